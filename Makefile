@@ -1,0 +1,44 @@
+# One-command entry points. `make demo` and `make test` set everything up first
+# (idempotent: the venv is rebuilt only when requirements.txt changes, the
+# packages reinstalled only when src/ changes).
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+NNMPC := $(VENV)/bin/nnmpc
+STAMPS := $(VENV)/.stamps
+SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
+
+# DDS discovery stays on this machine unless the caller chose otherwise.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
+
+.PHONY: setup demo test bench colcon clean
+
+setup: $(STAMPS)/packages
+
+$(STAMPS)/requirements: requirements.txt
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt 2> >(grep -v 'is ignored: it is neither' >&2)
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/packages: $(STAMPS)/requirements $(SRC_FILES)
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation --force-reinstall \
+		src/quad_sim src/traj_gen src/nnmpc_controller 2> >(grep -v 'is ignored: it is neither' >&2)
+	@rm -rf src/*/build src/*/*.egg-info
+	@touch $@
+
+demo: setup
+	$(NNMPC) fly --trajectory rd1 --controller geometric --duration 30 --bag bags/demo.mcap --metrics bags/demo.metrics.json
+
+test: setup
+	$(PY) -m pytest tests
+
+bench: setup
+	$(NNMPC) bench --out bags/bench.json
+
+# The same packages built by colcon into ros2_ws/{build,install,log}.
+colcon: setup
+	cd ros2_ws && ../$(VENV)/bin/colcon build --base-paths ../src
+
+clean:
+	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log .pytest_cache

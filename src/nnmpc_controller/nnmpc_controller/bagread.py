@@ -1,0 +1,108 @@
+"""The project's bag reader: an MCAP flight recording -> typed, time-aligned arrays.
+
+Odometry becomes the DESIGN.md 12-state (world-frame velocity, unwrapped
+yaw); the reference is the first point of each horizon; rotor commands are
+aligned to the tick whose odometry they answer (same log time). Reads
+unfinalised bags (a recorder that was killed) up to the last complete chunk.
+No rclpy here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["BagReadError", "Flight", "read_flight", "read_messages"]
+
+
+class BagReadError(RuntimeError):
+    """A bag that cannot be read; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class Flight:
+    """Per-tick arrays; row k of every array belongs to odometry tick k.
+
+    Attributes:
+        t: tick times, s (K,).
+        states: 12-states from odometry (K, 12).
+        commands: rotor inputs answering each tick (K, 4); NaN where none was recorded.
+        reference: reference position at each tick (K, 3); NaN where none was recorded.
+        reference_yaw: reference yaw (K,).
+        counts: messages per topic in the bag.
+    """
+
+    t: NDArray[np.float64]
+    states: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    reference: NDArray[np.float64]
+    reference_yaw: NDArray[np.float64]
+    counts: dict[str, int]
+
+
+def read_messages(path: Path | str, topics: set[str] | None = None):
+    """Yield (topic, log_time_ns, decoded message) in log-time order; tolerant of a truncated file."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = Path(path)
+    if not path.is_file():
+        raise BagReadError(f"{path}: no such bag file")
+    if path.stat().st_size == 0:
+        raise BagReadError(f"{path}: empty file, not an MCAP bag")
+    with path.open("rb") as stream:
+        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
+        try:
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+                yield channel.topic, message.log_time, decoded
+        except (McapError, EOFError, ValueError) as exc:
+            # A killed recorder leaves a partial chunk at the end: what came before is complete.
+            if "magic" in str(exc).lower() and not _starts_with_magic(path):
+                raise BagReadError(f"{path}: not an MCAP file ({exc})") from exc
+            return
+
+
+def _starts_with_magic(path: Path) -> bool:
+    with path.open("rb") as f:
+        return f.read(8) == b"\x89MCAP0\r\n"
+
+
+def read_flight(path: Path | str) -> Flight:
+    """Read one flight bag into per-tick arrays."""
+    from quad_sim.conversions import odometry_to_state
+    from traj_gen import msg_to_horizon
+
+    path = Path(path)
+    if not path.is_file() or path.stat().st_size == 0 or not _starts_with_magic(path):
+        raise BagReadError(f"{path}: not a readable MCAP bag (missing, empty or wrong magic)")
+    counts: dict[str, int] = {}
+    odom: dict[int, NDArray[np.float64]] = {}
+    cmds: dict[int, NDArray[np.float64]] = {}
+    refs: dict[int, tuple[NDArray[np.float64], float]] = {}
+    for topic, t_ns, msg in read_messages(path):
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic == "/quad/odom":
+            odom[t_ns] = odometry_to_state(msg)
+        elif topic == "/quad/rotor_cmd":
+            cmds[t_ns] = np.asarray(msg.data, dtype=float)
+        elif topic == "/quad/reference":
+            h = msg_to_horizon(msg)
+            refs[h.stamp_ns] = (h.position[0], float(h.yaw[0]))
+    if not odom:
+        raise BagReadError(f"{path}: no /quad/odom messages")
+    ticks = sorted(odom)
+    states = np.array([odom[t] for t in ticks])
+    states[:, 5] = np.unwrap(states[:, 5])
+    nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+    return Flight(
+        t=np.array(ticks) * 1e-9,
+        states=states,
+        commands=np.array([cmds.get(t, nan4) for t in ticks]),
+        reference=np.array([refs.get(t, (nan3, np.nan))[0] for t in ticks]),
+        reference_yaw=np.array([refs.get(t, (nan3, np.nan))[1] for t in ticks]),
+        counts=counts,
+    )

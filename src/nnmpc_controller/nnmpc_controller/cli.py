@@ -1,0 +1,134 @@
+"""The ``nnmpc`` command: one entry point with a subcommand per job (DESIGN.md §8)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from traj_gen import TRAJECTORIES, TrajectoryError
+
+from .controllers import CONTROLLERS
+
+__all__ = ["main", "flight_metrics"]
+
+
+def flight_metrics(bag: Path, settle_s: float = 5.0) -> dict[str, float | int | dict[str, int]]:
+    """Tracking metrics of a recorded flight, from the bag through the project's reader."""
+    from .bagread import read_flight
+
+    flight = read_flight(bag)
+    err = np.linalg.norm(flight.states[:, 0:3] - flight.reference, axis=1)
+    late = flight.t >= settle_s
+    return {
+        "ticks": int(flight.t.size),
+        "position_rmse_m": float(np.sqrt(np.nanmean(err**2))),
+        f"position_rmse_after_{settle_s:g}s_m": float(np.sqrt(np.nanmean(err[late] ** 2))) if late.any() else float("nan"),
+        "position_max_error_m": float(np.nanmax(err)),
+        "topic_counts": flight.counts,
+    }
+
+
+def _parse_params(entries: list[str]) -> dict[str, dict[str, str]]:
+    params: dict[str, dict[str, str]] = {}
+    for entry in entries:
+        node, sep, rest = entry.partition(":")
+        name, sep2, value = rest.partition(":=")
+        if not sep or not sep2 or not node or not name:
+            raise SystemExit(f"nnmpc fly: --param {entry!r} is not NODE:NAME:=VALUE")
+        params.setdefault(node, {})[name] = value
+    return params
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from .launcher import FlightError, FlightSpec, fly
+
+    spec = FlightSpec(
+        trajectory=args.trajectory,
+        controller=args.controller,
+        duration=args.duration,
+        mode=args.mode,
+        bag=Path(args.bag),
+        time_scale=args.time_scale,
+        params=_parse_params(args.param),
+    )
+    print(f"nnmpc fly: {spec.trajectory} with '{spec.controller}' for {spec.duration:g} s ({spec.mode}) -> {spec.bag}", file=sys.stderr)
+    try:
+        result = fly(spec, progress=not args.quiet)
+    except (FlightError, TrajectoryError) as exc:
+        print(f"nnmpc fly: FAILED: {exc}", file=sys.stderr)
+        return 1
+    metrics = flight_metrics(result.bag)
+    metrics["wall_s"] = round(result.wall_seconds, 3)
+    metrics["real_time_factor"] = round(spec.duration / result.wall_seconds, 2)
+    print(json.dumps(metrics, indent=2))
+    if args.metrics:
+        Path(args.metrics).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.metrics).write_text(json.dumps(metrics, indent=2))
+    print(
+        f"nnmpc fly: done in {result.wall_seconds:.1f} s wall (x{metrics['real_time_factor']} real time); "
+        f"position RMSE {metrics['position_rmse_m']:.3f} m, after 5 s {metrics['position_rmse_after_5s_m']:.3f} m; bag {result.bag}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    return run_bench(quick=args.quick, out=Path(args.out) if args.out else None)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="nnmpc",
+        description="Neural-ODE MPC flight stack for a simulated quadrotor (ROS 2 Jazzy).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap\n  nnmpc bench",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    fly = sub.add_parser(
+        "fly",
+        help="fly one simulated flight through the ROS 2 graph and record it to MCAP",
+        description="Start recorder, traj_gen, controller and quad_sim as processes; fly; stop them cleanly.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "examples:\n"
+            "  nnmpc fly --trajectory rd1 --controller geometric --duration 30 --bag bags/rd1.mcap\n"
+            "  nnmpc fly --trajectory rd3 --time-scale 0.75 --mode realtime --duration 20\n"
+            "  nnmpc fly --param quad_sim:A_k:=0.0          # aerodynamics off\n"
+            f"\ntrajectories: {', '.join(TRAJECTORIES)}\ncontrollers: {', '.join(CONTROLLERS)}"
+        ),
+    )
+    fly.add_argument("--trajectory", default="rd1", help="reference trajectory name (default rd1)")
+    fly.add_argument("--controller", default="geometric", help="controller name (default geometric)")
+    fly.add_argument("--duration", type=float, default=30.0, help="simulated seconds (default 30)")
+    fly.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"), help="sim pacing (default lockstep)")
+    fly.add_argument("--bag", default="bags/flight.mcap", help="output MCAP file (default bags/flight.mcap)")
+    fly.add_argument("--time-scale", type=float, default=1.0, help="trajectory time scale (default 1)")
+    fly.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE", help="extra ROS parameter for a node")
+    fly.add_argument("--metrics", help="also write the flight's metrics as JSON here")
+    fly.add_argument("--quiet", action="store_true", help="no progress bar")
+    fly.set_defaults(func=_cmd_fly)
+    bench = sub.add_parser(
+        "bench",
+        help="measure simulator, controller and lockstep-graph speed (p50/p99)",
+        epilog="examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bench.add_argument("--out", help="also write the figures as JSON here")
+    bench.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""What every controller provides, and the output guard every command passes.
+
+A controller maps (state, reference horizon) to the four rotor inputs once
+per tick. Controllers are chosen by name from :data:`CONTROLLERS` (see
+``controllers/__init__.py``). No rclpy here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_sim import QuadParams
+from traj_gen import Horizon
+
+__all__ = ["ControlOutput", "Controller", "guard_command"]
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One tick's decision.
+
+    Attributes:
+        u: rotor inputs u_i = omega_i^2, shape (4,), before the guard.
+        info: scalar diagnostics (name -> value), published as key/values.
+        predicted_positions: (n, 3) predicted path, when the controller has one.
+    """
+
+    u: NDArray[np.float64]
+    info: dict[str, float] = field(default_factory=dict)
+    predicted_positions: NDArray[np.float64] | None = None
+
+
+class Controller(Protocol):
+    """A tick-driven controller. ``compute`` must not raise on finite input."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget internal state (integrators, warm starts)."""
+
+    def compute(self, state: NDArray[np.float64], reference: Horizon) -> ControlOutput:
+        """Rotor inputs for this tick from the 12-state and the reference horizon."""
+        ...
+
+
+def guard_command(u: NDArray[np.float64], params: QuadParams) -> tuple[NDArray[np.float64], str]:
+    """The last line before publishing: finite and within [u_min, u_max], else hover.
+
+    Returns the command and "" if it passed untouched, or a word saying what was done.
+    """
+    u = np.asarray(u, dtype=float).reshape(-1)
+    if u.shape != (4,) or not np.all(np.isfinite(u)):
+        return np.full(4, params.hover_input), "non-finite"
+    clipped = np.clip(u, params.u_min, params.u_max)
+    return clipped, ("clipped" if np.any(clipped != u) else "")

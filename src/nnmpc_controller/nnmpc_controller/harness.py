@@ -1,0 +1,85 @@
+"""The closed loop without ROS: the same tick semantics as the node graph in lockstep.
+
+At tick k (t = k Ts): the controller sees the measured state and the
+reference horizon sampled from t_k, its guarded command is held for Ts, and
+the plant advances. Used by tests, benchmarks and data checks; a lockstep
+flight through DDS reproduces it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_sim import QuadParams, SimConfig, Simulator
+from traj_gen import Horizon, Trajectory, sample_horizon
+
+from .controllers import Controller, guard_command
+
+__all__ = ["FlightLog", "fly_closed_loop", "horizon_from_trajectory", "tracking_rmse"]
+
+
+@dataclass(frozen=True)
+class FlightLog:
+    """Per-tick arrays of one flight: times (K,), states (K, 12), commands (K, 4), references (K, 3)."""
+
+    t: NDArray[np.float64]
+    states: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    reference: NDArray[np.float64]
+    tick_seconds: NDArray[np.float64]
+
+
+def horizon_from_trajectory(trajectory: Trajectory, t: float, n_points: int, dt: float) -> Horizon:
+    """Sample a horizon as traj_gen would publish it, already decoded."""
+    points = sample_horizon(trajectory, t, n_points, dt)
+    return Horizon(
+        round(t * 1e9),
+        dt,
+        np.array([p.position for p in points]),
+        np.array([p.velocity for p in points]),
+        np.array([p.acceleration for p in points]),
+        np.unwrap([p.yaw for p in points]),
+    )
+
+
+def fly_closed_loop(
+    controller: Controller,
+    trajectory: Trajectory,
+    duration: float,
+    params: QuadParams,
+    *,
+    sim_config: SimConfig | None = None,
+    dt: float = 0.1,
+    horizon: int = 20,
+    initial_state: NDArray[np.float64] | None = None,
+) -> FlightLog:
+    """Fly ``duration`` s; the flight starts 1 m below the reference's first point unless told."""
+    start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
+    sim = Simulator(params, sim_config or SimConfig(), state=start)
+    n = round(duration / dt)
+    ts, states, cmds, refs, secs = [], [], [], [], []
+    controller.reset()
+    for k in range(n):
+        t = k * dt
+        measured = sim.measure()
+        ref = horizon_from_trajectory(trajectory, t, horizon + 1, dt)
+        t0 = time.perf_counter()
+        u, _ = guard_command(controller.compute(measured, ref).u, params)
+        secs.append(time.perf_counter() - t0)
+        ts.append(t)
+        states.append(sim.state.copy())
+        cmds.append(u)
+        refs.append(ref.position[0])
+        sim.step(u, dt)
+    return FlightLog(np.array(ts), np.array(states), np.array(cmds), np.array(refs), np.array(secs))
+
+
+def tracking_rmse(log: FlightLog, after: float = 0.0) -> float:
+    """Position RMSE (m) over ticks with t >= after."""
+    mask = log.t >= after
+    err = log.states[mask, 0:3] - log.reference[mask]
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))

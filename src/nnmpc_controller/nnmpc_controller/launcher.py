@@ -1,0 +1,216 @@
+"""``nnmpc fly``: start recorder, traj_gen, controller and sim as processes, fly, stop cleanly.
+
+The nodes are found through the ament index like ``ros2 run`` does. The sim
+holds tick 0 until the graph is connected (its ``start_when_subscribed``
+gate), ends the flight itself after ``duration`` simulated seconds, and then
+the launcher stops the other nodes with SIGINT, recorder last so the bag is
+finalised. If any node dies early, the others are stopped, the bag is
+finalised and the launcher exits non-zero naming the node.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from quad_sim.ros_support import apply_ros_env_defaults
+from traj_gen import make_trajectory
+
+from .controllers import make_controller  # noqa: F401  (validates names early via CONTROLLERS)
+from .controllers import CONTROLLERS
+from .ros2_run import find_executable
+
+__all__ = ["FlightSpec", "FlightError", "fly"]
+
+NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
+EXECUTABLES = {
+    "recorder": ("nnmpc_controller", "recorder"),
+    "traj_gen": ("traj_gen", "node"),
+    "nnmpc_controller": ("nnmpc_controller", "node"),
+    "quad_sim": ("quad_sim", "node"),
+}
+
+
+class FlightError(RuntimeError):
+    """A flight that could not start or did not finish; the message names the node or option."""
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """What to fly. ``params`` holds extra ``node -> {name: value}`` ROS parameters."""
+
+    trajectory: str = "rd1"
+    controller: str = "geometric"
+    duration: float = 30.0
+    mode: str = "lockstep"
+    bag: Path = Path("bags/flight.mcap")
+    time_scale: float = 1.0
+    params: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        make_trajectory(self.trajectory, time_scale=self.time_scale)  # raises TrajectoryError
+        if self.controller not in CONTROLLERS:
+            raise FlightError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+        if self.mode not in ("lockstep", "realtime"):
+            raise FlightError(f"--mode {self.mode!r}: must be lockstep or realtime")
+        if not (self.duration > 0):
+            raise FlightError(f"--duration {self.duration!r}: must be > 0 s")
+        unknown = set(self.params) - set(NODE_ORDER)
+        if unknown:
+            raise FlightError(f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}")
+
+
+def _fmt(value: object, *, quote: bool = False) -> str:
+    """A value as a ``-p name:=value`` override (YAML); strings in lists are quoted."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_fmt(v, quote=True) for v in value) + "]"
+    if isinstance(value, str) and quote:
+        return "'" + value.replace("'", "''") + "'"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
+    start = make_trajectory(spec.trajectory, time_scale=spec.time_scale).start_state()
+    gate = ["/quad/odom:2", "/clock:4", "/quad/reference:2", "/quad/rotor_cmd:2", "/nnmpc/diagnostics:1"]
+    base: dict[str, dict[str, object]] = {
+        "recorder": {"bag_path": str(spec.bag)},
+        "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale)},
+        "nnmpc_controller": {"controller": spec.controller},
+        "quad_sim": {
+            "mode": spec.mode,
+            "duration_s": float(spec.duration),
+            "initial_state": [float(v) for v in start],
+            "start_when_subscribed": gate,
+        },
+    }
+    for node, extra in spec.params.items():
+        base[node].update(extra)
+    return base
+
+
+class _Progress:
+    """Follows /clock from inside the launcher, to draw progress and know the flight's time."""
+
+    def __init__(self, duration: float, enabled: bool) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+
+        rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self._rclpy = rclpy
+        self.node = Node("nnmpc_fly")
+        self.sim_time = 0.0
+        self.duration = duration
+        self.enabled = enabled
+        self._last_draw = -1.0
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+
+    def _on_clock(self, msg) -> None:  # noqa: ANN001
+        self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+    def poll(self, wall_elapsed: float) -> None:
+        self._rclpy.spin_once(self.node, timeout_sec=0.05)
+        if self.enabled and self.sim_time != self._last_draw and (
+            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11
+        ):
+            self._last_draw = self.sim_time
+            frac = min(1.0, (self.sim_time + 0.1) / self.duration)
+            bar = "#" * int(30 * frac)
+            rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
+            print(f"\r  [{bar:<30}] {self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time", end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled:
+            print(file=sys.stderr)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    bag: Path
+    wall_seconds: float
+    sim_seconds: float
+    exit_codes: dict[str, int]
+
+
+def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None) -> FlightResult:
+    """Run one flight. Raises FlightError naming the node that failed."""
+    spec.validate()
+    apply_ros_env_defaults()
+    spec.bag.parent.mkdir(parents=True, exist_ok=True)
+    if spec.bag.exists():
+        spec.bag.unlink()
+    log_dir = log_dir or spec.bag.with_suffix(".logs")
+    log_dir.mkdir(parents=True, exist_ok=True)
+    params = _node_params(spec)
+    procs: dict[str, subprocess.Popen] = {}
+    logs = {}
+    tracker = _Progress(spec.duration, progress)
+    wall_start = time.monotonic()
+    failure: str | None = None
+    try:
+        for name in NODE_ORDER:
+            exe = find_executable(*EXECUTABLES[name])
+            args = [exe, "--ros-args", "-p", "use_sim_time:=true"]
+            for key, value in params[name].items():
+                args += ["-p", f"{key}:={_fmt(value)}"]
+            logs[name] = (log_dir / f"{name}.log").open("w")
+            procs[name] = subprocess.Popen(args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True)
+        while True:
+            tracker.poll(time.monotonic() - wall_start)
+            sim_rc = procs["quad_sim"].poll()
+            dead = [n for n, p in procs.items() if n != "quad_sim" and p.poll() is not None]
+            if dead:
+                failure = f"node '{dead[0]}' exited early with status {procs[dead[0]].returncode}"
+                break
+            if sim_rc is not None:
+                if sim_rc != 0:
+                    failure = f"node 'quad_sim' exited with status {sim_rc}"
+                break
+        # Let the last command and diagnostics reach the recorder before stopping it.
+        drain = time.monotonic() + 0.3
+        while time.monotonic() < drain:
+            tracker.poll(time.monotonic() - wall_start)
+    finally:
+        codes = _stop_all(procs)
+        tracker.close()
+        for f in logs.values():
+            f.close()
+    wall = time.monotonic() - wall_start
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if failure is None and bad:
+        name, code = next(iter(bad.items()))
+        failure = f"node '{name}' exited with status {code} when stopped"
+    if failure is not None:
+        tails = []
+        for name in bad or {n: 0 for n in procs}:
+            text = (log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()[-5:]
+            tails.append(f"--- {name} (log {log_dir / (name + '.log')}):\n" + "\n".join(text))
+        raise FlightError(failure + "\n" + "\n".join(tails))
+    return FlightResult(spec.bag, wall, tracker.sim_time, codes)
+
+
+def _stop_all(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dict[str, int]:
+    """SIGINT every node still running (recorder last), escalate to SIGKILL; return exit codes."""
+    codes: dict[str, int] = {}
+    for name in reversed(NODE_ORDER):
+        proc = procs.get(name)
+        if proc is None:
+            continue
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        codes[name] = proc.returncode
+    return codes

@@ -1,0 +1,39 @@
+# Defaults of the quad_sim node (ROS 2 parameter file). Physical constants are
+# the paper's Table 1; see shared DESIGN.md §3 for the model they feed.
+quad_sim:
+  ros__parameters:
+    # vehicle (Table 1)
+    g: 9.81        # m/s^2
+    m: 2.0         # kg
+    l: 0.25        # m, arm length
+    k: 1.0         # lift constant, f_i = k u_i
+    b: 0.2         # rotor drag constant, tau_psi = b sum(+-u_i)
+    A_k: 0.2       # kg/s, aerodynamic coefficient of eqs. (30)-(31); 0 = no aerodynamics
+    Ixx: 1.2       # kg m^2
+    Iyy: 1.2
+    Izz: 2.3
+    u_min: 0.0     # input limits, u_i = omega_i^2
+    u_max: 9.0
+    # timing
+    mode: lockstep          # lockstep | realtime
+    rate_hz: 10.0           # odometry and /clock rate, simulated time
+    dt_internal: 0.001      # s, RK4 step (1 kHz)
+    duration_s: 0.0         # simulated seconds to run, 0 = until stopped
+    lockstep_timeout_s: 5.0 # wall s to wait for a tick's command before holding the last one
+    start_timeout_s: 60.0   # wall s to wait for start_when_subscribed
+    start_when_subscribed: [""]  # "topic:count" entries the graph must show before tick 0
+    # initial state [x y z phi theta psi vx vy vz p q r]
+    initial_state: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # noise (off by default), seeded
+    seed: 0
+    disturbance_std_linear: 0.0   # m/s^2, world frame, per tick
+    disturbance_std_angular: 0.0  # rad/s^2, body frame, per tick
+    noise_std_position: 0.0       # m
+    noise_std_attitude: 0.0       # rad
+    noise_std_velocity: 0.0       # m/s
+    noise_std_rates: 0.0          # rad/s
+    # names
+    odom_topic: /quad/odom
+    cmd_topic: /quad/rotor_cmd
+    frame_id: world
+    child_frame_id: base_link

@@ -1,0 +1,240 @@
+"""quad_sim node: the plant on the ROS graph.
+
+Publishes ``/clock`` and ``/quad/odom`` once per tick of simulated time and
+applies the rotor command on ``/quad/rotor_cmd`` (zero-order hold). In
+``lockstep`` mode the simulation waits for each tick's command, so a flight
+is deterministic and runs as fast as the controller thinks; in ``realtime``
+mode it is paced by the wall clock and a late command means the previous one
+is held.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from nav_msgs.msg import Odometry
+from std_msgs.msg import Float64MultiArray
+
+from .conversions import ns_to_stamp, state_to_odometry
+from .dynamics import N_STATE
+from .params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams, load_default_yaml
+from .ros_support import StartupError, declare, run_node
+from .simulator import SimConfig, Simulator, check_command
+
+NOISE_PARAMS = (
+    "disturbance_std_linear",
+    "disturbance_std_angular",
+    "noise_std_position",
+    "noise_std_attitude",
+    "noise_std_velocity",
+    "noise_std_rates",
+)
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    """Timing and wiring of the node (validated once at start-up)."""
+
+    mode: str
+    rate_hz: float
+    duration_s: float
+    lockstep_timeout_s: float
+    start_timeout_s: float
+    start_when_subscribed: tuple[tuple[str, int], ...]
+    odom_topic: str
+    cmd_topic: str
+    frame_id: str
+    child_frame_id: str
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.rate_hz)
+
+
+def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, int], ...]:
+    """["/topic:2", ...] -> (("/topic", 2), ...); empty strings are ignored."""
+    gate = []
+    for entry in (e.strip() for e in entries):
+        if not entry:
+            continue
+        topic, sep, count = entry.rpartition(":")
+        if not sep or not topic.startswith("/") or not count.isdigit():
+            raise StartupError(f"parameter 'start_when_subscribed': entry {entry!r} is not '/topic:count'")
+        gate.append((topic, int(count)))
+    return tuple(gate)
+
+
+class QuadSimNode(Node):
+    """Thin adapter between :class:`quad_sim.Simulator` and the ROS graph."""
+
+    def __init__(self) -> None:
+        super().__init__("quad_sim")
+        defaults = load_default_yaml()
+        physical = {
+            spec.name: declare(self, spec.name, float(defaults[spec.name]), spec.description, low=spec.low, high=spec.high)
+            for spec in PHYSICAL_PARAM_SPECS
+        }
+        params = QuadParams.from_mapping(physical)
+        noise = {
+            name: declare(self, name, float(defaults[name]), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0)
+            for name in NOISE_PARAMS
+        }
+        seed = declare(self, "seed", int(defaults["seed"]), "seed of disturbance and noise", low=0, high=2**62)
+        dt_internal = declare(self, "dt_internal", float(defaults["dt_internal"]), "RK4 step [s]", low=1e-5, high=0.1, read_only=True)
+        sim_config = SimConfig(dt_internal=dt_internal, seed=seed, **noise)
+
+        ro = {"read_only": True}
+        mode = declare(self, "mode", str(defaults["mode"]), "lockstep | realtime", **ro)
+        if mode not in ("lockstep", "realtime"):
+            raise StartupError(f"parameter 'mode' = {mode!r}: must be 'lockstep' or 'realtime'")
+        self.config = SimNodeConfig(
+            mode=mode,
+            rate_hz=declare(self, "rate_hz", float(defaults["rate_hz"]), "tick rate, simulated Hz", low=1.0, high=1000.0, **ro),
+            duration_s=declare(self, "duration_s", float(defaults["duration_s"]), "simulated s to run, 0 = until stopped", low=0.0, high=1e7, **ro),
+            lockstep_timeout_s=declare(self, "lockstep_timeout_s", float(defaults["lockstep_timeout_s"]), "wall s to wait for a command", low=0.001, high=3600.0, **ro),
+            start_timeout_s=declare(self, "start_timeout_s", float(defaults["start_timeout_s"]), "wall s to wait for the start gate", low=0.0, high=3600.0, **ro),
+            start_when_subscribed=parse_subscriber_gate(
+                declare(self, "start_when_subscribed", list(defaults["start_when_subscribed"]), "'/topic:count' to wait for before tick 0", **ro)
+            ),
+            odom_topic=declare(self, "odom_topic", str(defaults["odom_topic"]), "odometry topic", **ro),
+            cmd_topic=declare(self, "cmd_topic", str(defaults["cmd_topic"]), "rotor command topic", **ro),
+            frame_id=declare(self, "frame_id", str(defaults["frame_id"]), "world frame", **ro),
+            child_frame_id=declare(self, "child_frame_id", str(defaults["child_frame_id"]), "body frame", **ro),
+        )
+        initial = declare(self, "initial_state", [float(v) for v in defaults["initial_state"]], "[x y z phi theta psi vx vy vz p q r]", **ro)
+        if len(initial) != N_STATE or not all(math.isfinite(v) for v in initial):
+            raise StartupError(f"parameter 'initial_state': needs {N_STATE} finite numbers, got {list(initial)}")
+        if initial[2] < 0.0:
+            raise StartupError(f"parameter 'initial_state': z = {initial[2]} is below the ground plane")
+
+        self.sim = Simulator(params, sim_config, state=np.array(initial))
+        self.u = np.full(4, params.hover_input)
+        self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "missed": 0}
+        self._fresh_command = False
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
+        self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
+        self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # -- callbacks ---------------------------------------------------------
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        self.counts["commands"] += 1
+        self._fresh_command = True
+        check = check_command(msg.data, self.sim.params)
+        if not check.accepted:
+            self.counts["rejected"] += 1
+            self.get_logger().warning(
+                f"rejected rotor command ({check.reason}); holding the last valid one "
+                f"[{self.counts['rejected']} rejected so far]",
+                throttle_duration_sec=1.0,
+            )
+            return
+        if check.clipped:
+            self.counts["clipped"] += 1
+            self.get_logger().warning(
+                f"rotor command outside [{self.sim.params.u_min}, {self.sim.params.u_max}] clipped "
+                f"[{self.counts['clipped']} so far]",
+                throttle_duration_sec=1.0,
+            )
+        self.u = check.u
+
+    def _on_set_parameters(self, changes: list) -> SetParametersResult:
+        physical = {spec.name for spec in PHYSICAL_PARAM_SPECS}
+        new_params, new_config = self.sim.params, self.sim.config
+        try:
+            for change in changes:
+                if change.name in physical:
+                    new_params = replace(new_params, **{change.name: float(change.value)})
+                elif change.name in NOISE_PARAMS or change.name == "seed":
+                    new_config = replace(new_config, **{change.name: change.value})
+        except (InvalidParameterError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.sim.params, self.sim.config = new_params, new_config
+        return SetParametersResult(successful=True)
+
+    # -- main loop -----------------------------------------------------------
+    def run(self) -> None:
+        """Tick until ``duration_s`` of simulated time (or forever) in the configured mode."""
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        self._wait_for_gate(executor)
+        cfg = self.config
+        period_ns = cfg.period_ns
+        n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
+        wall_start = time.monotonic()
+        for tick in range(n_ticks):
+            t_ns = tick * period_ns
+            self._fresh_command = False
+            self._publish(t_ns)
+            if cfg.mode == "lockstep":
+                deadline = time.monotonic() + cfg.lockstep_timeout_s
+                while not self._fresh_command and time.monotonic() < deadline:
+                    executor.spin_once(timeout_sec=min(0.05, cfg.lockstep_timeout_s))
+                if not self._fresh_command:
+                    self.counts["missed"] += 1
+                    self.get_logger().warning(
+                        f"no command for tick {tick} within {cfg.lockstep_timeout_s} s; holding the last one",
+                        throttle_duration_sec=1.0,
+                    )
+            else:
+                next_wall = wall_start + (tick + 1) * period_ns * 1e-9
+                while (remaining := next_wall - time.monotonic()) > 0:
+                    executor.spin_once(timeout_sec=remaining)
+            self.sim.step(self.u, period_ns * 1e-9)
+            self.counts["ticks"] += 1
+        executor.remove_node(self)
+
+    def _publish(self, t_ns: int) -> None:
+        clock = Clock()
+        ns_to_stamp(t_ns, clock.clock)
+        self._clock_pub.publish(clock)
+        odom = state_to_odometry(
+            self.sim.measure(), t_ns, frame_id=self.config.frame_id, child_frame_id=self.config.child_frame_id
+        )
+        c = self.sim.config
+        for i, std in enumerate((c.noise_std_position,) * 3 + (c.noise_std_attitude,) * 3):
+            odom.pose.covariance[7 * i] = std * std
+        for i, std in enumerate((c.noise_std_velocity,) * 3 + (c.noise_std_rates,) * 3):
+            odom.twist.covariance[7 * i] = std * std
+        self._odom_pub.publish(odom)
+
+    def _wait_for_gate(self, executor: SingleThreadedExecutor) -> None:
+        """Hold tick 0 until every 'topic:count' of the gate is met, so no subscriber misses it."""
+        gate = self.config.start_when_subscribed
+        if not gate:
+            return
+        deadline = time.monotonic() + self.config.start_timeout_s
+        while True:
+            missing = [(t, n) for t, n in gate if self.count_subscribers(t) < n]
+            if not missing:
+                break
+            if time.monotonic() > deadline:
+                detail = ", ".join(f"{t} has {self.count_subscribers(t)}/{n}" for t, n in missing)
+                raise StartupError(f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s ({detail})")
+            executor.spin_once(timeout_sec=0.05)
+        # Discovery is symmetric but not simultaneous: let the other writers match too.
+        settle = time.monotonic() + 0.5
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        summary = ", ".join(f"{k}={v}" for k, v in self.counts.items())
+        self.get_logger().info(f"stopped at t={self.sim.time:.2f} s: {summary}")
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(QuadSimNode, args=args, spin=lambda node: node.run()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,138 @@
+"""The plant: RK4 at 1 kHz over :func:`quad_sim.dynamics.state_derivative`.
+
+Rotor commands are held between control ticks (zero-order hold); a ground
+plane at z = 0 stops the vehicle sinking; the disturbance d of the paper's
+robustness test and odometry measurement noise are seeded and off by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .dynamics import N_INPUT, N_STATE, rk4_step
+from .params import InvalidParameterError, QuadParams
+
+__all__ = ["SimConfig", "Simulator", "CommandCheck", "check_command"]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Integration and noise settings (all validated here, once)."""
+
+    dt_internal: float = 0.001
+    disturbance_std_linear: float = 0.0  # m/s^2, world frame, resampled every tick
+    disturbance_std_angular: float = 0.0  # rad/s^2, body frame
+    noise_std_position: float = 0.0  # m, on published odometry only
+    noise_std_attitude: float = 0.0  # rad
+    noise_std_velocity: float = 0.0  # m/s
+    noise_std_rates: float = 0.0  # rad/s
+    seed: int = 0
+    ground: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt_internal) and 1e-5 <= self.dt_internal <= 0.1):
+            raise InvalidParameterError("dt_internal", self.dt_internal, "must lie in [1e-5, 0.1] s")
+        for name in (
+            "disturbance_std_linear",
+            "disturbance_std_angular",
+            "noise_std_position",
+            "noise_std_attitude",
+            "noise_std_velocity",
+            "noise_std_rates",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 100.0):
+                raise InvalidParameterError(name, value, "must be a finite standard deviation in [0, 100]")
+        if not 0 <= self.seed < 2**63:
+            raise InvalidParameterError("seed", self.seed, "must be a non-negative 64-bit integer")
+
+
+@dataclass(frozen=True)
+class CommandCheck:
+    """Outcome of validating one rotor command."""
+
+    accepted: bool
+    u: NDArray[np.float64] | None  # clipped command when accepted
+    clipped: int  # how many entries were outside [u_min, u_max]
+    reason: str = ""
+
+
+def check_command(values: ArrayLike, params: QuadParams) -> CommandCheck:
+    """Accept exactly 4 finite numbers; clip them into the input limits."""
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        return CommandCheck(False, None, 0, f"not numeric: {exc}")
+    if arr.shape != (N_INPUT,):
+        return CommandCheck(False, None, 0, f"expected {N_INPUT} values, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        return CommandCheck(False, None, 0, "non-finite value")
+    clipped = np.clip(arr, params.u_min, params.u_max)
+    return CommandCheck(True, clipped, int(np.count_nonzero(clipped != arr)))
+
+
+@dataclass
+class Simulator:
+    """Deterministic quadrotor plant. ``step(u, duration)`` advances the true state."""
+
+    params: QuadParams
+    config: SimConfig = field(default_factory=SimConfig)
+    state: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N_STATE))
+    time: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.state = np.array(self.state, dtype=float).reshape(N_STATE)
+        if not np.all(np.isfinite(self.state)):
+            raise InvalidParameterError("initial_state", self.state.tolist(), "must be finite")
+        self._rng = np.random.default_rng(self.config.seed)
+        self._noise_rng = np.random.default_rng([self.config.seed, 1])
+
+    def step(self, u: ArrayLike, duration: float) -> NDArray[np.float64]:
+        """Advance ``duration`` seconds holding ``u`` (clipped to the limits); returns the state."""
+        u = np.clip(np.asarray(u, dtype=float), self.params.u_min, self.params.u_max)
+        n_sub = max(1, round(duration / self.config.dt_internal))
+        h = duration / n_sub
+        disturbance = self._draw_disturbance()
+        s = self.state
+        for _ in range(n_sub):
+            s = rk4_step(s, u, h, self.params, disturbance)
+            if self.config.ground:
+                s = self._ground_contact(s, u)
+        self.state = s
+        self.time += duration
+        return s.copy()
+
+    def measure(self) -> NDArray[np.float64]:
+        """The state as odometry reports it: true state plus seeded measurement noise."""
+        c = self.config
+        std = np.repeat(
+            [c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], 3
+        )
+        if not np.any(std):
+            return self.state.copy()
+        return self.state + self._noise_rng.normal(0.0, 1.0, N_STATE) * std
+
+    def _draw_disturbance(self) -> NDArray[np.float64] | None:
+        c = self.config
+        if c.disturbance_std_linear == 0.0 and c.disturbance_std_angular == 0.0:
+            return None
+        std = np.repeat([c.disturbance_std_linear, c.disturbance_std_angular], 3)
+        return self._rng.normal(0.0, 1.0, 6) * std
+
+    def _ground_contact(self, s: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Inelastic contact with z = 0; a vehicle resting on the ground does not slide or spin."""
+        if s[2] > 0.0:
+            return s
+        s = s.copy()
+        s[2] = 0.0
+        s[8] = max(s[8], 0.0)
+        lift = self.params.k * float(np.sum(u)) * math.cos(s[3]) * math.cos(s[4])
+        if lift <= self.params.m * self.params.g:
+            s[6:8] = 0.0
+            s[8] = 0.0
+            s[9:12] = 0.0
+        return s

@@ -1,0 +1,73 @@
+"""traj_gen node: publishes the N+1-point reference horizon on every tick of /clock."""
+
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_sim.ros_support import StartupError, declare, run_node
+
+from .messages import horizon_to_msg
+from .trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
+
+
+class TrajGenNode(Node):
+    """Samples a registry trajectory at the simulated time of each /clock message."""
+
+    def __init__(self) -> None:
+        super().__init__("traj_gen")
+        ro = {"read_only": True}
+        name = declare(self, "trajectory", "rd1", f"trajectory name: {', '.join(TRAJECTORIES)}", **ro)
+        if name not in TRAJECTORIES:
+            raise StartupError(f"parameter 'trajectory' = {name!r}: unknown; known: {', '.join(TRAJECTORIES)}")
+        self.horizon = declare(self, "horizon", 20, "N: the horizon has N + 1 points", low=1, high=1000, **ro)
+        self.dt = declare(self, "dt", 0.1, "spacing of horizon points [s] (the controller's Ts)", low=1e-3, high=10.0, **ro)
+        default_offset = [float(v) for v in TRAJECTORIES[name][1]]
+        offset = declare(self, "offset", default_offset, "world-frame offset [m] added to the shape", **ro)
+        options = {
+            "offset": tuple(offset),
+            "scale": declare(self, "scale", 1.0, "spatial scale of the shape", low=1e-3, high=1e3, **ro),
+            "time_scale": declare(self, "time_scale", 1.0, "t -> time_scale * t", low=1e-3, high=1e3, **ro),
+            "seed": declare(self, "seed", 0, "seed of the random excitation", low=0, high=2**62, **ro),
+            "v_max": declare(self, "v_max", 4.0, "random: speed bound [m/s]", low=1e-3, high=100.0, **ro),
+            "a_max": declare(self, "a_max", 4.0, "random: acceleration bound [m/s^2]", low=1e-3, high=100.0, **ro),
+            "step_time": declare(self, "step_time", 1.0, "step: time of the step [s]", low=0.0, high=1e6, **ro),
+            "step_size": tuple(declare(self, "step_size", [1.0, 0.0, 0.0], "step: jump [m]", **ro)),
+        }
+        if len(options["step_size"]) != 3:
+            raise StartupError(f"parameter 'step_size' needs 3 numbers, got {list(options['step_size'])}")
+        try:
+            self.trajectory = make_trajectory(name, **options)
+        except TrajectoryError as exc:
+            raise StartupError(f"parameter 'trajectory' options: {exc}") from exc
+        self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
+        topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, reliable)
+        self.create_subscription(Clock, "/clock", self._on_clock, reliable)
+        self._last_ns: int | None = None
+        self.published = 0
+
+    def _on_clock(self, msg: Clock) -> None:
+        t_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+        if t_ns == self._last_ns:
+            return
+        self._last_ns = t_ns
+        points = sample_horizon(self.trajectory, t_ns * 1e-9, self.horizon + 1, self.dt)
+        self._pub.publish(horizon_to_msg(points, t_ns, self.dt, self.frame_id))
+        self.published += 1
+
+    def close(self) -> None:
+        self.get_logger().info(f"published {self.published} reference horizons of '{self.trajectory.name}'")
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(TrajGenNode, args=args))
+
+
+if __name__ == "__main__":
+    main()
