@@ -50,16 +50,24 @@ class TrajGenNode(Node):
         self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, reliable)
         self.create_subscription(Clock, "/clock", self._on_clock, reliable)
         self._last_ns: int | None = None
+        self._prepared: tuple[int, MultiDOFJointTrajectory] | None = None
         self.published = 0
+
+    def _build(self, t_ns: int) -> MultiDOFJointTrajectory:
+        points = sample_horizon(self.trajectory, t_ns * 1e-9, self.horizon + 1, self.dt)
+        return horizon_to_msg(points, t_ns, self.dt, self.frame_id)
 
     def _on_clock(self, msg: Clock) -> None:
         t_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
         if t_ns == self._last_ns:
             return
         self._last_ns = t_ns
-        points = sample_horizon(self.trajectory, t_ns * 1e-9, self.horizon + 1, self.dt)
-        self._pub.publish(horizon_to_msg(points, t_ns, self.dt, self.frame_id))
+        prepared = self._prepared
+        self._pub.publish(prepared[1] if prepared is not None and prepared[0] == t_ns else self._build(t_ns))
         self.published += 1
+        # Ticks are regular: build the next horizon now, off the lockstep critical path.
+        next_ns = t_ns + round(self.dt * 1e9)
+        self._prepared = (next_ns, self._build(next_ns))
 
     def close(self) -> None:
         self.get_logger().info(f"published {self.published} reference horizons of '{self.trajectory.name}'")

@@ -1,0 +1,30 @@
+"""Test environment: DDS on loopback, a domain of our own, the venv's ament prefix."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+# Before anything imports rclpy: discovery never leaves the machine, and the
+# suite's traffic stays in its own domain (override with NNMPC_TEST_DOMAIN_ID).
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ["ROS_DOMAIN_ID"] = os.environ.get("NNMPC_TEST_DOMAIN_ID", "42")
+if sys.prefix not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        p for p in (sys.prefix, os.environ.get("AMENT_PREFIX_PATH", "")) if p
+    )
+os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+
+
+@pytest.fixture(scope="session")
+def rclpy_context():
+    """One rclpy context for the in-process node tests."""
+    import rclpy
+
+    rclpy.init(args=[])
+    yield rclpy
+    rclpy.try_shutdown()

@@ -1,0 +1,174 @@
+"""One lockstep rd1 flight through real processes and DDS, its bag read back by rosbags.
+
+The flight runs once per module (about 10 s of wall time); the tests check
+the graph's contract on what it recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from netwatch import RtpsWatch, interfaces, send_rtps_probe_on_loopback
+from nnmpc_controller.controllers import make_controller
+from nnmpc_controller.harness import fly_closed_loop
+from quad_sim import QuadParams, Simulator
+from traj_gen import make_trajectory
+
+DURATION = 30.0
+TICKS = 300
+GRAPH_TOPICS = ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("flight")
+    bag = out / "rd1.mcap"
+    names = interfaces()
+    with RtpsWatch(names, outgoing_only=True) as watch:
+        proc = subprocess.run(
+            [str(Path(sys.executable).parent / "nnmpc"), "fly", "--trajectory", "rd1", "--controller", "geometric",
+             "--duration", str(DURATION), "--bag", str(bag), "--metrics", str(out / "metrics.json"), "--quiet"],
+            capture_output=True, text=True, timeout=240,
+        )
+        send_rtps_probe_on_loopback()  # the positive control for the watcher
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    messages: dict[str, list[tuple[int, object]]] = {}
+    with AnyReader([bag]) as reader:
+        for conn, t_ns, raw in reader.messages():
+            messages.setdefault(conn.topic, []).append((t_ns, reader.deserialize(raw, conn.msgtype)))
+    return {"bag": bag, "messages": messages, "watch": watch.counts, "metrics": json.loads((out / "metrics.json").read_text())}
+
+
+def _states(flight) -> np.ndarray:
+    from quad_sim.conversions import euler_from_quaternion
+
+    rows = []
+    for _, m in flight["messages"]["/quad/odom"]:
+        p, q, v, w = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist.linear, m.twist.twist.angular
+        phi, theta, psi = euler_from_quaternion(q.x, q.y, q.z, q.w)
+        from quad_sim import rotation_matrix
+
+        v_world = rotation_matrix(phi, theta, psi) @ np.array([v.x, v.y, v.z])
+        rows.append([p.x, p.y, p.z, phi, theta, psi, *v_world, w.x, w.y, w.z])
+    return np.array(rows)
+
+
+def test_every_graph_topic_has_one_message_per_tick(flight):
+    counts = {topic: len(msgs) for topic, msgs in flight["messages"].items()}
+    for topic in GRAPH_TOPICS:
+        assert counts.get(topic) == TICKS, counts
+
+
+def test_odometry_is_10_hz_on_the_bag_clock(flight):
+    times = np.array([t for t, _ in flight["messages"]["/quad/odom"]])
+    np.testing.assert_array_equal(times, np.arange(TICKS) * 100_000_000)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in flight["messages"]["/quad/odom"]]
+    np.testing.assert_array_equal(stamps, times)
+
+
+def test_command_of_tick_k_carries_the_time_of_odometry_k(flight):
+    cmd_times = [t for t, _ in flight["messages"]["/quad/rotor_cmd"]]
+    np.testing.assert_array_equal(cmd_times, np.arange(TICKS) * 100_000_000)
+
+
+def test_recorded_transitions_agree_with_the_design_model(flight):
+    """Re-simulate every tick from the recorded state and command: the next recorded state must follow."""
+    states = _states(flight)
+    commands = np.array([m.data for _, m in flight["messages"]["/quad/rotor_cmd"]])
+    params = QuadParams()
+    worst = 0.0
+    for k in range(TICKS - 1):
+        sim = Simulator(params, state=states[k])
+        predicted = sim.step(commands[k], 0.1)
+        worst = max(worst, float(np.abs(predicted - states[k + 1]).max()))
+    assert worst < 1e-9, worst
+
+
+def test_graph_flight_reproduces_the_in_process_loop(flight):
+    params = QuadParams()
+    log = fly_closed_loop(make_controller("geometric", params), make_trajectory("rd1"), DURATION, params)
+    np.testing.assert_allclose(_states(flight), log.states, atol=1e-6)
+
+
+def test_tracking_rmse_bound(flight):
+    """Same bound as the in-process test (see test_controller.test_rd1_tracking_with_aerodynamics_on)."""
+    assert flight["metrics"]["position_rmse_after_5s_m"] < 0.35
+    assert flight["metrics"]["ticks"] == TICKS
+
+
+def test_no_dds_packet_leaves_on_a_non_loopback_interface(flight):
+    counts = flight["watch"]
+    assert counts.get("lo", 0) > 0, "the watcher saw no RTPS on loopback: it is not working"
+    leaked = {name: n for name, n in counts.items() if name != "lo" and n}
+    assert not leaked, leaked
+
+
+def test_bag_has_ros2_profile_and_schemas_with_dependencies(flight):
+    from mcap.reader import make_reader
+
+    with flight["bag"].open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+    schemas = {s.name: s for s in summary.schemas.values()}
+    odom = schemas["nav_msgs/msg/Odometry"]
+    assert odom.encoding == "ros2msg" and b"MSG: std_msgs/Header" in odom.data
+    assert all(c.message_encoding == "cdr" for c in summary.channels.values())
+    assert summary.chunk_indexes and all(ci.compression == "zstd" for ci in summary.chunk_indexes)
+
+
+def _nnmpc(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([str(Path(sys.executable).parent / "nnmpc"), *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_realtime_mode_is_paced_by_the_wall_clock(tmp_path):
+    import time
+
+    bag = tmp_path / "rt.mcap"
+    start = time.monotonic()
+    proc = _nnmpc("fly", "--mode", "realtime", "--duration", "3", "--bag", str(bag), "--quiet")
+    wall = time.monotonic() - start
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with AnyReader([bag]) as reader:
+        odom = [t for c, t, _ in reader.messages() if c.topic == "/quad/odom"]
+    assert len(odom) == 30
+    assert wall >= 3.0  # a lower bound only: realtime can never run ahead of the wall clock
+
+
+def test_killing_a_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path):
+    import os
+    import signal
+    import time
+
+    bag = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [str(Path(sys.executable).parent / "nnmpc"), "fly", "--mode", "realtime", "--duration", "60", "--bag", str(bag), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        pid = None
+        while pid is None and time.monotonic() < deadline:  # find the controller process once the flight runs
+            time.sleep(0.5)
+            out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "nnmpc_controller.node"], capture_output=True, text=True).stdout.split()
+            if out and bag.exists() and bag.stat().st_size > 0:
+                pid = int(out[0])
+        assert pid is not None
+        time.sleep(3.0)
+        os.kill(pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    assert "node 'nnmpc_controller'" in err
+    with AnyReader([bag]) as reader:  # finalised: the summary is there and rosbags reads it
+        n_odom = sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom")
+    assert n_odom >= 20

@@ -1,0 +1,145 @@
+"""Node callbacks called directly, in process, with real rclpy nodes (no spinning)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from nnmpc_controller.node import ControllerNode
+from quad_sim.conversions import state_to_odometry
+from quad_sim.node import QuadSimNode, parse_subscriber_gate
+from quad_sim.ros_support import StartupError
+from traj_gen import horizon_to_msg, make_trajectory, msg_to_horizon, sample_horizon
+from traj_gen.node import TrajGenNode
+
+
+class Capture:
+    """Stands in for a publisher's ``publish`` and keeps what was published."""
+
+    def __init__(self) -> None:
+        self.messages: list[object] = []
+
+    def __call__(self, msg: object) -> None:
+        self.messages.append(msg)
+
+
+@pytest.fixture
+def sim_node(rclpy_context):
+    node = QuadSimNode()
+    yield node
+    node.destroy_node()
+
+
+@pytest.fixture
+def controller_node(rclpy_context):
+    node = ControllerNode()
+    node._cmd_pub.publish = Capture()
+    node._diag_pub.publish = Capture()
+    yield node
+    node.destroy_node()
+
+
+def _cmd(values) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in values]
+    return msg
+
+
+def test_sim_rejects_bad_commands_and_holds_the_last_valid_one(sim_node):
+    sim_node._on_command(_cmd([5.0, 5.0, 5.0, 5.0]))
+    assert sim_node.u.tolist() == [5.0] * 4
+    for bad in ([1.0, 2.0, 3.0], [1.0, 2.0, 3.0, 4.0, 5.0], [math.nan, 1.0, 1.0, 1.0], [math.inf, 1.0, 1.0, 1.0], []):
+        sim_node._on_command(_cmd(bad))
+        assert sim_node.u.tolist() == [5.0] * 4
+    assert sim_node.counts["rejected"] == 5
+
+
+def test_sim_clips_out_of_range_commands_and_counts_them(sim_node):
+    sim_node._on_command(_cmd([-1.0, 12.0, 3.0, 9.0]))
+    assert sim_node.u.tolist() == [0.0, 9.0, 3.0, 9.0]
+    assert sim_node.counts["clipped"] == 1 and sim_node.counts["rejected"] == 0
+
+
+def test_sim_rejects_an_invalid_mass_update_and_keeps_the_old_value(sim_node):
+    result = sim_node.set_parameters([Parameter("m", value=-2.0)])[0]
+    assert not result.successful
+    result = sim_node.set_parameters([Parameter("m", value=20.0)])[0]  # hover would need u > 9
+    assert not result.successful and "'m'" in result.reason
+    assert sim_node.sim.params.m == 2.0
+    assert sim_node.set_parameters([Parameter("m", value=2.5)])[0].successful
+    assert sim_node.sim.params.m == 2.5
+
+
+def test_subscriber_gate_parsing():
+    assert parse_subscriber_gate(["/a:2", "", "/b/c:1"]) == (("/a", 2), ("/b/c", 1))
+    with pytest.raises(StartupError, match="start_when_subscribed"):
+        parse_subscriber_gate(["a:2"])
+
+
+def test_traj_gen_publishes_the_horizon_for_each_new_clock(rclpy_context):
+    node = TrajGenNode()
+    try:
+        node._pub.publish = capture = Capture()
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = 1, 500_000_000
+        node._on_clock(clock)
+        node._on_clock(clock)  # the same time again: nothing new
+        assert len(capture.messages) == 1
+        h = msg_to_horizon(capture.messages[0])
+        assert len(h) == 21 and h.stamp_ns == 1_500_000_000
+        np.testing.assert_allclose(h.position[3], make_trajectory("rd1")(1.8).position, atol=1e-12)
+    finally:
+        node.destroy_node()
+
+
+def _reference(t: float):
+    return horizon_to_msg(sample_horizon(make_trajectory("hover"), t, 21, 0.1), round(t * 1e9), 0.1)
+
+
+def test_controller_ticks_when_odometry_and_reference_of_the_tick_are_in(controller_node):
+    node = controller_node
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
+    assert not node._cmd_pub.publish.messages  # waits for the reference of tick 0
+    node._on_reference(_reference(0.0))
+    cmd = node._cmd_pub.publish.messages[-1]
+    np.testing.assert_allclose(cmd.data, [4.905] * 4, atol=1e-12)
+    diag = node._diag_pub.publish.messages[-1]
+    assert diag.status[0].level == b"\x00" and diag.header.stamp.sec == 0
+    keys = {kv.key for kv in diag.status[0].values}
+    assert {"compute_ms", "tick_stamp_ns", "u1", "guard"} <= keys
+
+
+def test_controller_answers_bad_odometry_with_hover_and_an_error(controller_node):
+    node = controller_node
+    odom = state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0)
+    odom.pose.pose.position.z = math.nan
+    node._on_odom(odom)
+    cmd = node._cmd_pub.publish.messages[-1]
+    assert all(math.isfinite(v) for v in cmd.data)
+    np.testing.assert_allclose(cmd.data, [4.905] * 4)
+    assert node._diag_pub.publish.messages[-1].status[0].level == b"\x02"
+    assert node.counts["bad_odometry"] == 1
+
+
+def test_controller_without_reference_holds_position(controller_node):
+    node = controller_node
+    state = np.r_[1.0, 2.0, 3.0, np.zeros(9)]
+    node._on_odom(state_to_odometry(state, 0))
+    node._maybe_tick(force=True)
+    np.testing.assert_allclose(node._cmd_pub.publish.messages[-1].data, [4.905] * 4, atol=1e-12)
+    assert node.counts["no_reference"] == 1
+    assert node._diag_pub.publish.messages[-1].status[0].level == b"\x01"
+
+
+def test_controller_uses_a_late_reference_shifted_to_now(controller_node):
+    node = controller_node
+    node._on_reference(_reference(0.0))
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 300_000_000))
+    assert not node._cmd_pub.publish.messages
+    node._maybe_tick(force=True)
+    assert node.counts["late_reference"] == 1 and len(node._cmd_pub.publish.messages) == 1
