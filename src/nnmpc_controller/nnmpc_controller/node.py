@@ -19,14 +19,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_sim import QuadParams
 from quad_sim.conversions import ns_to_stamp, odometry_to_state, stamp_to_ns
 from quad_sim.params import PHYSICAL_PARAM_SPECS, load_default_yaml
-from quad_sim.ros_support import StartupError, declare, run_node
+from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen import Horizon, HorizonError, msg_to_horizon
 
 from .controllers import CONTROLLERS, guard_command, make_controller
@@ -59,7 +58,7 @@ class ControllerNode(Node):
             low=0.0, high=60.0, **ro,
         )
         self.controller = make_controller(name, self.params, self.dt)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = graph_qos()
         topic = lambda key, default: declare(self, key, default, f"topic ({key})", **ro)  # noqa: E731
         self._cmd_pub = self.create_publisher(Float64MultiArray, topic("cmd_topic", "/quad/rotor_cmd"), reliable)
         self._diag_pub = self.create_publisher(DiagnosticArray, topic("diagnostics_topic", "/nnmpc/diagnostics"), reliable)

@@ -19,7 +19,6 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
@@ -27,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from .conversions import ns_to_stamp, state_to_odometry
 from .dynamics import N_STATE
 from .params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams, load_default_yaml
-from .ros_support import StartupError, declare, run_node
+from .ros_support import StartupError, declare, graph_qos, run_node
 from .simulator import SimConfig, Simulator, check_command
 
 NOISE_PARAMS = (
@@ -120,7 +119,7 @@ class QuadSimNode(Node):
         self.u = np.full(4, params.hover_input)
         self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "missed": 0}
         self._fresh_command = False
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = graph_qos()
         self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
         self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)

@@ -14,7 +14,11 @@ import signal
 import sys
 from typing import Any, Callable, Sequence
 
-__all__ = ["apply_ros_env_defaults", "declare", "run_node", "StartupError"]
+__all__ = ["apply_ros_env_defaults", "declare", "graph_qos", "run_node", "StartupError"]
+
+# Reliable, and deep enough that a lagging subscriber (the recorder on a busy
+# 2-core machine, with lockstep running faster than real time) loses nothing.
+GRAPH_QOS_DEPTH = 1000
 
 
 class StartupError(RuntimeError):
@@ -28,6 +32,13 @@ def apply_ros_env_defaults() -> None:
     ament = os.environ.get("AMENT_PREFIX_PATH", "")
     if prefix not in ament.split(os.pathsep) and os.path.isdir(os.path.join(prefix, "share", "ament_index")):
         os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in (ament, prefix) if p)
+
+
+def graph_qos() -> Any:
+    """QoS of every topic of the flight graph: reliable, volatile, keep last GRAPH_QOS_DEPTH."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=GRAPH_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def declare(

@@ -5,11 +5,10 @@ from __future__ import annotations
 import sys
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_sim.ros_support import StartupError, declare, run_node
+from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
 
 from .messages import horizon_to_msg
 from .trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
@@ -46,7 +45,7 @@ class TrajGenNode(Node):
             raise StartupError(f"parameter 'trajectory' options: {exc}") from exc
         self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
         topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = graph_qos()
         self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, reliable)
         self.create_subscription(Clock, "/clock", self._on_clock, reliable)
         self._last_ns: int | None = None

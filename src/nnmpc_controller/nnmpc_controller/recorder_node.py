@@ -1,0 +1,299 @@
+"""ROS 2 node "recorder": records every topic of the graph to one MCAP file.
+
+Thin adapter around :class:`nnmpc_controller.recorder.McapRecorder`. Messages
+are taken serialized (``raw=True``) and logged at the simulated time at which
+they were *published*: the ``/clock`` value whose publication (DDS source
+timestamp, one wall clock on this machine) last preceded the message's own.
+Delivery order across topics does not matter then: the command of tick k
+carries the time of odometry k even when the recorder, lagging, takes the
+``/clock`` of tick k+1 first. Before any ``/clock`` (or with ``/clock``
+excluded) the largest ``std_msgs/Header`` stamp seen so far stands in.
+SIGINT and SIGTERM finish the file and exit 0; start-up errors exit 2.
+"""
+
+from __future__ import annotations
+
+import bisect
+import importlib
+import struct
+import sys
+from functools import partial
+from pathlib import Path
+
+import rclpy
+import rclpy.logging
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.subscription import Subscription
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+
+from quad_sim.ros_support import apply_ros_env_defaults
+
+from nnmpc_controller.recorder import (
+    McapRecorder,
+    OfferedQos,
+    RecorderError,
+    offered_qos_yaml,
+)
+
+_NODE_NAME = "recorder"
+_SUBSCRIPTION_DEPTH = 1000
+_CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+_HEADER_TYPE = "std_msgs/Header"
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec.
+_STAMP_BE = struct.Struct(">iI")
+_CDR_HEADER_SIZE = 4
+_CLOCK_MARKS_KEPT = 10_000  # how far back a late message can still be placed (1000 s at 10 Hz)
+
+
+def _float_parameter(description: str, low: float, high: float) -> ParameterDescriptor:
+    return ParameterDescriptor(
+        description=description,
+        floating_point_range=[FloatingPointRange(from_value=low, to_value=high)],
+    )
+
+
+def _import_message(msg_type: str) -> type:
+    """Import the Python class of ``pkg/msg/Type`` (rclpy needs it for type support)."""
+    module_name, _, class_name = msg_type.rpartition("/")
+    return getattr(importlib.import_module(module_name.replace("/", ".")), class_name)
+
+
+def _starts_with_stamp(msg_type: str, msg_class: type) -> bool:
+    """Whether the CDR body starts with a builtin_interfaces/Time worth tracking.
+
+    That is /clock's Clock and any type whose first field is a std_msgs/Header.
+    Other types starting with a bare Time (rcl_interfaces/Log on /rosout) are
+    left out: their stamps are wall-clock time, not simulated time.
+    """
+    if msg_type == _CLOCK_TYPE:
+        return True
+    fields = msg_class.get_fields_and_field_types()  # type: ignore[attr-defined]
+    return next(iter(fields.values()), None) == _HEADER_TYPE
+
+
+def _leading_stamp_ns(data: bytes) -> int | None:
+    """Read the Time at the start of a CDR body (after the 4-byte encapsulation header)."""
+    if len(data) < _CDR_HEADER_SIZE + _STAMP.size:
+        return None
+    # Encapsulation id 0x0001 (CDR_LE) or 0x0003 (PL_CDR_LE): the low bit says little endian.
+    layout = _STAMP if data[1] & 1 else _STAMP_BE
+    sec, nanosec = layout.unpack_from(data, _CDR_HEADER_SIZE)
+    return sec * 1_000_000_000 + nanosec
+
+
+def _offered_qos(profile: QoSProfile) -> OfferedQos:
+    return OfferedQos(
+        history=profile.history.name.lower(),
+        depth=profile.depth,
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds,
+        liveliness=profile.liveliness.name.lower(),
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
+    )
+
+
+class RecorderNode(Node):
+    """Subscribes to every topic as it appears and writes its messages to ``bag_path``."""
+
+    def __init__(self) -> None:
+        """Declare parameters, create the file and start topic discovery.
+
+        Raises:
+            RecorderError: ``bag_path`` is empty or cannot be recorded to.
+            ParameterException: A parameter override has a wrong type or range.
+        """
+        super().__init__(_NODE_NAME)
+        bag_path = self.declare_parameter(
+            "bag_path", "", ParameterDescriptor(description="MCAP file to write (required).")
+        ).value
+        discovery_period_s = self.declare_parameter(
+            "discovery_period_s",
+            0.2,
+            _float_parameter("Wall-clock seconds between topic discovery passes.", 0.01, 10.0),
+        ).value
+        chunk_flush_period_s = self.declare_parameter(
+            "chunk_flush_period_s",
+            1.0,
+            _float_parameter(
+                "Simulated seconds between chunk flushes: at most this much is lost on a crash.",
+                0.05,
+                10.0,
+            ),
+        ).value
+        # Declared by type: rclpy would infer BYTE_ARRAY from an empty default list.
+        excluded = self.declare_parameter(
+            "exclude_topics",
+            Parameter.Type.STRING_ARRAY,
+            ParameterDescriptor(description="Topics not to record (default: none)."),
+        ).value
+        if not bag_path:
+            raise RecorderError("parameter 'bag_path' is required (the MCAP file to write)")
+        self._recorder = McapRecorder(
+            Path(bag_path), chunk_flush_period_ns=round(chunk_flush_period_s * 1e9)
+        )
+        self._excluded = frozenset(excluded or ())
+        self._recorded: dict[str, Subscription] = {}
+        self._unrecordable: set[str] = set()
+        self._sim_now_ns = 0  # largest header stamp so far: the fallback without /clock
+        # (source timestamp ns, simulated ns) of recent /clock messages, ascending.
+        self._clock_marks: list[tuple[int, int]] = []
+        # Steady clock: with use_sim_time the default timer clock stops while /clock is paused.
+        self._discovery_timer = self.create_timer(
+            discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self.get_logger().info(f"recording to {self._recorder.path}")
+
+    def close(self) -> None:
+        """Finish the file, destroy the node and log a one-line summary.
+
+        Raises:
+            RecorderError: The file could not be finished.
+        """
+        try:
+            self._recorder.close()
+        finally:
+            counts = self._recorder.counts
+            self.destroy_node()
+            # Logged after destroy_node so that rcl does not try to publish it on /rosout,
+            # whose context is usually shut down by now.
+            rclpy.logging.get_logger(_NODE_NAME).info(
+                f"wrote {sum(counts.values())} messages to {self._recorder.path}: "
+                + (", ".join(f"{topic}={n}" for topic, n in sorted(counts.items())) or "no topics")
+            )
+
+    def _discover(self) -> None:
+        """Subscribe to topics that appeared since the last pass."""
+        added = False
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recorded or topic in self._excluded or topic in self._unrecordable:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                # Wait for a publisher: its offered QoS decides what we can request.
+                continue
+            if len(types) > 1:
+                self.get_logger().warning(
+                    f"topic {topic} has several types {types}; recording it as {types[0]}"
+                )
+            msg_type = types[0]
+            try:
+                msg_class = _import_message(msg_type)
+                self._recorder.add_topic(
+                    topic,
+                    msg_type,
+                    offered_qos_yaml([_offered_qos(p.qos_profile) for p in publishers]),
+                )
+            except (ImportError, AttributeError, RecorderError) as exc:
+                self.get_logger().warning(f"not recording {topic} ({msg_type}): {exc}")
+                self._unrecordable.add(topic)
+                continue
+            self._recorded[topic] = self.create_subscription(
+                msg_class,
+                topic,
+                partial(self._on_message, topic, _starts_with_stamp(msg_type, msg_class)),
+                self._request_qos(publishers),
+                raw=True,
+            )
+            added = True
+        if added:
+            topics = sorted(self._recorded)
+            print(
+                f"recorder: subscribed to {len(topics)} topics: {' '.join(topics)}", flush=True
+            )
+
+    @staticmethod
+    def _request_qos(publishers: list[TopicEndpointInfo]) -> QoSProfile:
+        """Pick a QoS every current publisher is compatible with, as rosbag2 does.
+
+        Reliable unless some publisher is best effort; transient local (to get
+        latched messages such as /rosout history or /tf_static) only if all are.
+        """
+        offers = [p.qos_profile for p in publishers]
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+        transient_local = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=_SUBSCRIPTION_DEPTH,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=(
+                DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE
+            ),
+        )
+
+    def _on_message(self, topic: str, has_stamp: bool, data: bytes, info: dict) -> None:
+        source_ns = int(info.get("source_timestamp") or 0)
+        stamp_ns = _leading_stamp_ns(data) if has_stamp else None
+        if stamp_ns is not None and stamp_ns > self._sim_now_ns:
+            self._sim_now_ns = stamp_ns
+        if topic == "/clock" and stamp_ns is not None:
+            bisect.insort(self._clock_marks, (source_ns, stamp_ns))
+            if len(self._clock_marks) > 2 * _CLOCK_MARKS_KEPT:
+                del self._clock_marks[:-_CLOCK_MARKS_KEPT]
+            log_ns = stamp_ns
+        else:
+            log_ns = self._published_at(source_ns)
+        self._recorder.write(topic, log_ns, data)
+
+    def _published_at(self, source_ns: int) -> int:
+        """Simulated time when a message with this source timestamp was published."""
+        i = bisect.bisect_right(self._clock_marks, (source_ns, 2**63))
+        if i == 0:
+            # Published before any /clock we know of (or /clock not recorded).
+            return self._clock_marks[0][1] if self._clock_marks and source_ns else self._sim_now_ns
+        return self._clock_marks[i - 1][1]
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the recorder until SIGINT/SIGTERM; exit 2 on start-up errors, 1 on write errors."""
+    apply_ros_env_defaults()
+    # rclpy's default signal handlers turn SIGINT and SIGTERM alike into a context
+    # shutdown, i.e. ExternalShutdownException out of spin().
+    rclpy.init(args=args)
+    logger = rclpy.logging.get_logger(_NODE_NAME)
+    try:
+        node = RecorderNode()
+    except (RecorderError, ParameterException) as exc:
+        logger.error(f"cannot start: {exc}")
+        rclpy.try_shutdown()
+        sys.exit(2)
+    status = 0
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RecorderError as exc:
+        logger.error(f"recording failed: {exc}")
+        status = 1
+    except RuntimeError:
+        # The signal handler shuts the context down asynchronously: if that lands while the
+        # executor builds its wait set (or discovery queries the graph), rcl raises RCLError
+        # instead of ExternalShutdownException (ros2/rclpy#398). That is still a clean stop.
+        if rclpy.ok():
+            raise
+    finally:
+        try:
+            node.close()
+        except RecorderError as exc:
+            logger.error(str(exc))
+            status = 1
+        rclpy.try_shutdown()
+    if status:
+        sys.exit(status)
+
+
+if __name__ == "__main__":
+    main()
