@@ -172,3 +172,17 @@ def test_killing_a_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path):
     with AnyReader([bag]) as reader:  # finalised: the summary is there and rosbags reads it
         n_odom = sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom")
     assert n_odom >= 20
+
+
+def test_a_launcher_started_with_sigint_ignored_still_stops_its_nodes(tmp_path):
+    """A shell's background job inherits SIGINT as ignored; the nodes must still stop on it."""
+    import signal
+
+    bag = tmp_path / "bg.mcap"
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / "nnmpc"), "fly", "--duration", "2", "--bag", str(bag), "--quiet"],
+        capture_output=True, text=True, timeout=120, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with AnyReader([bag]) as reader:
+        assert sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom") == 20

@@ -27,16 +27,8 @@ from .conversions import ns_to_stamp, state_to_odometry
 from .dynamics import N_STATE
 from .params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams, load_default_yaml
 from .ros_support import StartupError, declare, graph_qos, run_node
-from .simulator import SimConfig, Simulator, check_command
+from .simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
 
-NOISE_PARAMS = (
-    "disturbance_std_linear",
-    "disturbance_std_angular",
-    "noise_std_position",
-    "noise_std_attitude",
-    "noise_std_velocity",
-    "noise_std_rates",
-)
 
 
 @dataclass(frozen=True)
@@ -85,7 +77,7 @@ class QuadSimNode(Node):
         params = QuadParams.from_mapping(physical)
         noise = {
             name: declare(self, name, float(defaults[name]), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0)
-            for name in NOISE_PARAMS
+            for name in NOISE_FIELDS
         }
         seed = declare(self, "seed", int(defaults["seed"]), "seed of disturbance and noise", low=0, high=2**62)
         dt_internal = declare(self, "dt_internal", float(defaults["dt_internal"]), "RK4 step [s]", low=1e-5, high=0.1, read_only=True)
@@ -154,7 +146,7 @@ class QuadSimNode(Node):
             for change in changes:
                 if change.name in physical:
                     new_params = replace(new_params, **{change.name: float(change.value)})
-                elif change.name in NOISE_PARAMS or change.name == "seed":
+                elif change.name in NOISE_FIELDS or change.name == "seed":
                     new_config = replace(new_config, **{change.name: change.value})
         except (InvalidParameterError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))

@@ -101,6 +101,9 @@ def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None,
     # Our own handlers: SIGINT/SIGTERM raise KeyboardInterrupt, so the node can
     # still log and finalise (rclpy's handler would invalidate the context first).
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    # Explicit for SIGINT too: a process started in the background by a shell
+    # inherits SIGINT as ignored, and Python then installs no handler of its own.
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     node = None
     status = 0

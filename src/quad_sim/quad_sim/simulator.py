@@ -16,7 +16,17 @@ from numpy.typing import ArrayLike, NDArray
 from .dynamics import N_INPUT, N_STATE, rk4_step
 from .params import InvalidParameterError, QuadParams
 
-__all__ = ["SimConfig", "Simulator", "CommandCheck", "check_command"]
+__all__ = ["NOISE_FIELDS", "SimConfig", "Simulator", "CommandCheck", "check_command"]
+
+# Standard deviations of SimConfig: the disturbance d, then the odometry noise.
+NOISE_FIELDS: tuple[str, ...] = (
+    "disturbance_std_linear",
+    "disturbance_std_angular",
+    "noise_std_position",
+    "noise_std_attitude",
+    "noise_std_velocity",
+    "noise_std_rates",
+)
 
 
 @dataclass(frozen=True)
@@ -36,14 +46,7 @@ class SimConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt_internal) and 1e-5 <= self.dt_internal <= 0.1):
             raise InvalidParameterError("dt_internal", self.dt_internal, "must lie in [1e-5, 0.1] s")
-        for name in (
-            "disturbance_std_linear",
-            "disturbance_std_angular",
-            "noise_std_position",
-            "noise_std_attitude",
-            "noise_std_velocity",
-            "noise_std_rates",
-        ):
+        for name in NOISE_FIELDS:
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 100.0):
                 raise InvalidParameterError(name, value, "must be a finite standard deviation in [0, 100]")
