@@ -40,7 +40,14 @@ def _time_calls(fn, n: int) -> list[float]:  # noqa: ANN001
 
 
 def machine_description() -> str:
-    return f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}, Python {platform.python_version()}"
+    """CPU model, core count and Python version: the figures mean nothing without them."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{model}, {os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}"
 
 
 def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
