@@ -162,12 +162,34 @@ def test_disturbance_adds_to_accelerations_only():
 
 
 @pytest.mark.parametrize(
-    "field, value",
-    [("m", -1.0), ("m", float("nan")), ("Ixx", 0.0), ("u_max", -1.0), ("k", float("inf")), ("m", 10.0)],
+    "field, value, named",
+    [("m", -1.0, "m"), ("m", float("nan"), "m"), ("Ixx", 0.0, "Ixx"), ("u_max", -1.0, "u_max"),
+     ("k", float("inf"), "k"), ("m", 10.0, "m"), ("u_max", 4.0, "m")],  # the last two: hover out of reach
 )
-def test_invalid_parameters_name_the_parameter(field, value):
-    with pytest.raises(InvalidParameterError, match=f"'{field}'|'u_max'|'m'"):
+def test_invalid_parameters_name_the_parameter(field, value, named):
+    with pytest.raises(InvalidParameterError) as info:
         QuadParams(**{field: value})
+    assert info.value.name == named and f"'{named}'" in str(info.value)
+
+
+def test_rotor_layout_is_plus_with_rotor_4_on_plus_y():
+    """More lift on rotor 4 (+y) than 2 (-y) rolls the vehicle right (+phi, FLU), so it accelerates to -y."""
+    h = P.hover_input
+    sim = Simulator(P.aero_off, state=hover_state((0, 0, 5)))
+    sim.step([h, h - 0.05, h, h + 0.05], 0.5)
+    assert sim.state[3] > 0 and sim.state[7] < 0 and abs(sim.state[4]) < 1e-12
+    sim = Simulator(P.aero_off, state=hover_state((0, 0, 5)))
+    sim.step([h - 0.05, h, h + 0.05, h], 0.5)  # rotor 3 (-x) over rotor 1 (+x): pitch up (+theta), accelerate to +x
+    assert sim.state[4] > 0 and sim.state[6] > 0 and abs(sim.state[3]) < 1e-12
+
+
+def test_a_blown_up_state_is_an_error_not_odometry():
+    from quad_sim import SimulationError
+
+    sim = Simulator(P, state=hover_state((0, 0, 5)))
+    sim.state[6] = 1e200  # drag of v|v| overflows
+    with pytest.raises(SimulationError, match="non-finite"):
+        sim.step(np.full(4, P.hover_input), 0.1)
 
 
 def test_simulator_noise_is_seeded_and_off_by_default():

@@ -129,40 +129,86 @@ def _nnmpc(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 
 
 def test_realtime_mode_is_paced_by_the_wall_clock(tmp_path):
-    import time
+    """Odometry's publish times (wall clock, from DDS) are 0.1 s apart, not as fast as the graph goes."""
+    from mcap.reader import make_reader
 
     bag = tmp_path / "rt.mcap"
-    start = time.monotonic()
     proc = _nnmpc("fly", "--mode", "realtime", "--duration", "3", "--bag", str(bag), "--quiet")
-    wall = time.monotonic() - start
     assert proc.returncode == 0, proc.stderr[-2000:]
-    with AnyReader([bag]) as reader:
-        odom = [t for c, t, _ in reader.messages() if c.topic == "/quad/odom"]
-    assert len(odom) == 30
-    assert wall >= 3.0  # a lower bound only: realtime can never run ahead of the wall clock
+    with bag.open("rb") as f:
+        sent = [m.publish_time for _, _, m in make_reader(f).iter_messages(topics=["/quad/odom"])]
+    assert len(sent) == 30
+    # A lower bound only (a slow machine cannot make it fail): lockstep sends 30 ticks in ~0.4 s.
+    assert (sent[-1] - sent[0]) * 1e-9 >= 2.8
+
+
+def _start_flight_and_wait(bag: Path, min_ticks: int = 20) -> subprocess.Popen:
+    """A long realtime flight, returned once ``min_ticks`` of odometry are safely in the bag."""
+    import time
+
+    from nnmpc_controller.bagread import read_messages
+
+    proc = subprocess.Popen(
+        [str(Path(sys.executable).parent / "nnmpc"), "fly", "--mode", "realtime", "--duration", "60", "--bag", str(bag), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 90
+    flown = 0
+    while flown < min_ticks and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+        if bag.exists() and bag.stat().st_size > 0:
+            flown = sum(1 for _ in read_messages(bag, topics={"/quad/odom"}))
+    assert flown >= min_ticks, "the flight did not start"
+    return proc
+
+
+def _children(pid: int) -> list[int]:
+    return [int(p) for p in subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()]
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_stopping_the_launcher_stops_every_node_and_finalises_the_bag(tmp_path, how):
+    import os
+    import signal
+    import time
+
+    bag = tmp_path / f"{how}.mcap"
+    proc = _start_flight_and_wait(bag)
+    nodes = _children(proc.pid)
+    assert len(nodes) == 4
+    try:
+        os.kill(proc.pid, getattr(signal, how))
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30  # orphans of a SIGKILLed launcher get SIGINT from the kernel
+        while time.monotonic() < deadline and any(os.path.exists(f"/proc/{pid}") and _alive(pid) for pid in nodes):
+            time.sleep(0.2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == (130 if how == "SIGTERM" else -9)
+    assert not [pid for pid in nodes if _alive(pid)], "a node outlived the launcher"
+    with AnyReader([bag]) as reader:  # finalised: rosbags needs the summary
+        assert sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom") >= 20
+
+
+def _alive(pid: int) -> bool:
+    """Running and not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def test_killing_a_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path):
     import os
     import signal
-    import time
 
     bag = tmp_path / "killed.mcap"
-    proc = subprocess.Popen(
-        [str(Path(sys.executable).parent / "nnmpc"), "fly", "--mode", "realtime", "--duration", "60", "--bag", str(bag), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    proc = _start_flight_and_wait(bag)
     try:
-        deadline = time.monotonic() + 60
-        pid = None
-        while pid is None and time.monotonic() < deadline:  # find the controller process once the flight runs
-            time.sleep(0.5)
-            out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "nnmpc_controller.node"], capture_output=True, text=True).stdout.split()
-            if out and bag.exists() and bag.stat().st_size > 0:
-                pid = int(out[0])
-        assert pid is not None
-        time.sleep(3.0)
-        os.kill(pid, signal.SIGKILL)
+        out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "nnmpc_controller.node"], capture_output=True, text=True).stdout.split()
+        os.kill(int(out[0]), signal.SIGKILL)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -186,3 +232,30 @@ def test_a_launcher_started_with_sigint_ignored_still_stops_its_nodes(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     with AnyReader([bag]) as reader:
         assert sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom") == 20
+
+
+def test_bag_reader_reads_a_truncated_bag_and_rejects_a_corrupt_one(flight, tmp_path):
+    from nnmpc_controller.bagread import BagReadError, read_flight, read_messages
+
+    data = flight["bag"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])  # what a killed recorder leaves
+    n_cut = sum(1 for topic, _, _ in read_messages(cut) if topic == "/quad/odom")
+    assert 0 < n_cut < TICKS
+    full = read_flight(flight["bag"])
+    np.testing.assert_allclose(read_flight(cut).states, full.states[:n_cut])
+    from mcap.reader import make_reader
+
+    with flight["bag"].open("rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]  # corrupt the middle of the second chunk
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    bad = bytearray(data)
+    bad[middle : middle + 64] = b"\xff" * 64
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(bad))
+    with pytest.raises(BagReadError, match="corrupt"):
+        list(read_messages(corrupt))
+    for name, content in (("empty.mcap", b""), ("text.mcap", b"not a bag")):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(BagReadError, match=name):
+            read_flight(tmp_path / name)

@@ -11,7 +11,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from nnmpc_controller.node import ControllerNode
-from quad_sim.conversions import state_to_odometry
+from quad_sim.conversions import command_stamp_ns, command_to_msg, state_to_odometry
 from quad_sim.node import QuadSimNode, parse_subscriber_gate
 from quad_sim.ros_support import StartupError
 from traj_gen import horizon_to_msg, make_trajectory, msg_to_horizon, sample_horizon
@@ -44,7 +44,9 @@ def controller_node(rclpy_context):
     node.destroy_node()
 
 
-def _cmd(values) -> Float64MultiArray:
+def _cmd(values, stamp_ns: int | None = None) -> Float64MultiArray:
+    if stamp_ns is not None:
+        return command_to_msg(values, stamp_ns)
     msg = Float64MultiArray()
     msg.data = [float(v) for v in values]
     return msg
@@ -59,10 +61,33 @@ def test_sim_rejects_bad_commands_and_holds_the_last_valid_one(sim_node):
     assert sim_node.counts["rejected"] == 5
 
 
+def test_lockstep_sim_applies_only_the_command_of_its_tick(sim_node):
+    sim_node._tick_stamp = 500_000_000
+    sim_node._on_command(_cmd([6.0] * 4, stamp_ns=400_000_000))  # a late answer to the previous tick
+    assert not sim_node._fresh_command and sim_node.u.tolist() == [4.905] * 4
+    assert sim_node.counts["stale"] == 1
+    sim_node._on_command(_cmd([5.0] * 4, stamp_ns=500_000_000))
+    assert sim_node._fresh_command and sim_node.u.tolist() == [5.0] * 4
+    sim_node._fresh_command = False
+    sim_node._on_command(_cmd([5.5] * 4))  # untagged (a hand-typed command) counts for the current tick
+    assert sim_node._fresh_command and sim_node.u.tolist() == [5.5] * 4
+
+
+def test_command_tick_tag_round_trip():
+    msg = command_to_msg([1, 2, 3, 4], 1_234_000_000)
+    assert command_stamp_ns(msg) == 1_234_000_000 and list(msg.data) == [1.0, 2.0, 3.0, 4.0]
+    assert command_stamp_ns(_cmd([1, 2, 3, 4])) is None
+
+
 def test_sim_clips_out_of_range_commands_and_counts_them(sim_node):
     sim_node._on_command(_cmd([-1.0, 12.0, 3.0, 9.0]))
     assert sim_node.u.tolist() == [0.0, 9.0, 3.0, 9.0]
     assert sim_node.counts["clipped"] == 1 and sim_node.counts["rejected"] == 0
+
+
+def test_sim_seed_is_read_only(sim_node):
+    result = sim_node.set_parameters([Parameter("seed", value=7)])[0]
+    assert not result.successful
 
 
 def test_sim_rejects_an_invalid_mass_update_and_keeps_the_old_value(sim_node):
@@ -76,9 +101,10 @@ def test_sim_rejects_an_invalid_mass_update_and_keeps_the_old_value(sim_node):
 
 
 def test_subscriber_gate_parsing():
-    assert parse_subscriber_gate(["/a:2", "", "/b/c:1"]) == (("/a", 2), ("/b/c", 1))
-    with pytest.raises(StartupError, match="start_when_subscribed"):
-        parse_subscriber_gate(["a:2"])
+    assert parse_subscriber_gate(["/a:2", "", "/b/c@recorder"]) == (("/a", "2"), ("/b/c", "@recorder"))
+    for bad in ("a:2", "/a:x", "/a@"):
+        with pytest.raises(StartupError, match="start_when_subscribed"):
+            parse_subscriber_gate([bad])
 
 
 def test_traj_gen_publishes_the_horizon_for_each_new_clock(rclpy_context):
@@ -138,8 +164,30 @@ def test_controller_without_reference_holds_position(controller_node):
 
 def test_controller_uses_a_late_reference_shifted_to_now(controller_node):
     node = controller_node
-    node._on_reference(_reference(0.0))
-    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 300_000_000))
-    assert not node._cmd_pub.publish.messages
+    traj = make_trajectory("rd1")
+    node._on_reference(horizon_to_msg(sample_horizon(traj, 0.0, 21, 0.1), 0, 0.1))
+    state = np.r_[traj(0.3).position, np.zeros(9)]
+    node._on_odom(state_to_odometry(state, 300_000_000))
+    assert not node._cmd_pub.publish.messages  # still hoping for the tick's own reference
     node._maybe_tick(force=True)
     assert node.counts["late_reference"] == 1 and len(node._cmd_pub.publish.messages) == 1
+    # The command equals what the controller gives for the reference sampled at 0.3 s itself.
+    from nnmpc_controller.controllers import make_controller
+    from nnmpc_controller.harness import horizon_from_trajectory
+
+    expected = make_controller("geometric", node.params).compute(state, horizon_from_trajectory(traj, 0.3, 21, 0.1)).u
+    np.testing.assert_allclose(node._cmd_pub.publish.messages[0].data, expected, atol=1e-9)
+
+
+def test_controller_survives_a_controller_bug(controller_node):
+    node = controller_node
+
+    def broken(state, reference):
+        raise KeyError("bug")
+
+    node.controller.compute = broken
+    node._on_reference(_reference(0.0))
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
+    np.testing.assert_allclose(node._cmd_pub.publish.messages[-1].data, [4.905] * 4)
+    status = node._diag_pub.publish.messages[-1].status[0]
+    assert status.level == b"\x02" and "controller failed" in status.message

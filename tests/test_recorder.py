@@ -36,7 +36,10 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
+from std_msgs.msg import Float64MultiArray
+
 from nnmpc_controller.recorder import (
+    SimTimeMapper,
     DEFAULT_OFFERED_QOS,
     McapRecorder,
     RecorderError,
@@ -426,10 +429,6 @@ def sim_publishers(node: Node) -> tuple[Publisher, Publisher]:
 def publish_sim(clock_pub: Publisher, odom_pub: Publisher, ticks: int) -> list[int]:
     """Publish /clock and a stamped /odom per 10 Hz simulated tick, 5x faster than real time.
 
-    The pause per tick matters: the recorder's executor serves its subscriptions in
-    turn, so a next-tick /clock queued beside this tick's /odom could be taken first
-    and (log time being monotone) become that /odom's log time.
-
     Returns:
         The simulated times published, in ns.
     """
@@ -437,7 +436,6 @@ def publish_sim(clock_pub: Publisher, odom_pub: Publisher, ticks: int) -> list[i
     for i, ns in enumerate(stamps):
         clock_pub.publish(clock_msg(ns))
         odom_pub.publish(odom_msg(ns, float(i)))
-        time.sleep(0.02)
     return stamps
 
 
@@ -559,3 +557,42 @@ def test_node_startup_errors_exit_2(tmp_path: Path) -> None:
     assert missing_code == 2 and "bag_path" in missing_err
     assert bad_code == 2 and str(bad_path) in bad_err
     assert range_code == 2 and "discovery_period_s" in range_err
+
+
+def test_sim_time_mapper_places_by_publication_not_by_arrival() -> None:
+    mapper = SimTimeMapper()
+    assert mapper.mark(100, 0) == []
+    assert mapper.place(150, "cmd0") is None  # no /clock after it yet: it must wait
+    # /clock of tick 1, published at 200, arrives: cmd0 (published at 150) belongs to tick 0.
+    assert mapper.mark(200, 100_000_000) == [(0, "cmd0")]
+    assert mapper.place(120, "late") == 0  # taken late, published during tick 0
+    assert mapper.place(250, "cmd1") is None
+    assert mapper.place(260, "cmd1b") is None
+    assert mapper.mark(300, 200_000_000) == [(100_000_000, "cmd1"), (100_000_000, "cmd1b")]
+    assert mapper.place(50, "before any clock") == 0
+    assert mapper.place(400, "end") is None
+    assert mapper.flush() == [(200_000_000, "end")]
+    assert SimTimeMapper().flush() == []
+
+
+def test_node_logs_unstamped_messages_at_the_tick_they_were_published_in(tmp_path: Path, node: Node) -> None:
+    """Bursts of /clock and an unstamped command, as fast as DDS goes: arrival order varies, log times do not."""
+    clock_pub = node.create_publisher(Clock, "/clock", PUBLISHER_DEPTH)
+    cmd_pub = node.create_publisher(Float64MultiArray, "/cmd", PUBLISHER_DEPTH)
+    path = tmp_path / "unstamped.mcap"
+    recorder = RecorderProcess("-p", f"bag_path:={path}", "-p", "use_sim_time:=true")
+    ticks = 60
+    try:
+        recorder.wait_for_topics("/clock", "/cmd")
+        wait_for_subscribers({clock_pub: 2, cmd_pub: 1})
+        for i in range(ticks):
+            clock_pub.publish(clock_msg(SIM_START_NS + i * TICK_NS))
+            cmd_pub.publish(Float64MultiArray(data=[float(i)]))
+        assert clock_pub.wait_for_all_acked(Duration(seconds=5))
+        assert cmd_pub.wait_for_all_acked(Duration(seconds=5))
+        code, output = recorder.stop(signal.SIGINT)
+    finally:
+        recorder.kill()
+    assert code == 0, output
+    bag = read_bag(path)
+    assert [(t, m.data[0]) for t, m in bag["/cmd"]] == [(SIM_START_NS + i * TICK_NS, float(i)) for i in range(ticks)]

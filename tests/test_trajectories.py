@@ -32,7 +32,8 @@ def test_positions_match_design_formulas(name, formula):
 @pytest.mark.parametrize("name", ["rd1", "rd2", "rd3", "hover", "random"])
 @pytest.mark.parametrize("time_scale", [1.0, 0.75])
 def test_derivatives_match_central_differences(name, time_scale):
-    traj = make_trajectory(name, time_scale=time_scale, scale=1.3, seed=5)
+    options = {"seed": 5} if name == "random" else {"time_scale": time_scale, "scale": 1.3}
+    traj = make_trajectory(name, **options)
     h = 1e-5
     for t in TIMES:
         p = traj(t)
@@ -78,7 +79,9 @@ def test_offset_scale_and_start_state():
 @pytest.mark.parametrize(
     "kwargs, match",
     [({"name": "nope"}, "unknown trajectory 'nope'"), ({"name": "rd1", "scale": -1.0}, "scale"),
-     ({"name": "rd1", "time_scale": float("nan")}, "time_scale"), ({"name": "rd1", "offset": (0.0, 1.0)}, "offset")],
+     ({"name": "rd1", "time_scale": float("nan")}, "time_scale"), ({"name": "rd1", "offset": (0.0, 1.0)}, "offset"),
+     ({"name": "step", "step_size": (float("nan"), 0.0, 0.0)}, "step_size"), ({"name": "step", "step_time": float("inf")}, "step_time"),
+     ({"name": "random", "v_max": float("nan")}, "v_max"), ({"name": "random", "time_scale": 2.0}, "not scale or time_scale")],
 )
 def test_bad_options_are_named(kwargs, match):
     name = kwargs.pop("name")
@@ -111,6 +114,17 @@ def test_bad_horizon_messages_are_rejected():
     msg.points[1].transforms[0].translation.x = float("nan")
     with pytest.raises(HorizonError, match="non-finite"):
         msg_to_horizon(msg)
+    msg.points[1].transforms[0].translation.x = 0.0
+    msg.points[2].transforms[0].rotation.w = 0.0
+    with pytest.raises(HorizonError, match="orientation"):
+        msg_to_horizon(msg)
     msg.points = []
     with pytest.raises(HorizonError, match="empty"):
         msg_to_horizon(msg)
+
+
+def test_yaw_from_a_non_unit_quaternion():
+    msg = horizon_to_msg(sample_horizon(make_trajectory("hover"), 0.0, 2, 0.1), 0, 0.1)
+    q = msg.points[0].transforms[0].rotation
+    q.x, q.y, q.z, q.w = 0.0, 0.0, 2.0 * math.sin(0.4), 2.0 * math.cos(0.4)  # yaw 0.8, |q| = 2
+    assert msg_to_horizon(msg).yaw[0] == pytest.approx(0.8, abs=1e-12)

@@ -44,8 +44,13 @@ class Flight:
 
 
 def read_messages(path: Path | str, topics: set[str] | None = None):
-    """Yield (topic, log_time_ns, decoded message) in log-time order; tolerant of a truncated file."""
-    from mcap.exceptions import McapError
+    """Yield (topic, log_time_ns, decoded message) in file order, tolerant of a truncated file.
+
+    File order, not log-time order: sorting would need the whole file first,
+    and a file cut short by a killed recorder has to be read as far as it goes.
+    Everything before the first incomplete record is yielded; a file that is
+    not MCAP at all raises BagReadError.
+    """
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -54,16 +59,21 @@ def read_messages(path: Path | str, topics: set[str] | None = None):
         raise BagReadError(f"{path}: no such bag file")
     if path.stat().st_size == 0:
         raise BagReadError(f"{path}: empty file, not an MCAP bag")
+    if not _starts_with_magic(path):
+        raise BagReadError(f"{path}: not an MCAP file (bad magic)")
+    size_at_open = path.stat().st_size
     with path.open("rb") as stream:
-        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
+        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
         try:
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(
+                topics=sorted(topics) if topics else None, log_time_order=False
+            ):
                 yield channel.topic, message.log_time, decoded
-        except (McapError, EOFError, ValueError) as exc:
-            # A killed recorder leaves a partial chunk at the end: what came before is complete.
-            if "magic" in str(exc).lower() and not _starts_with_magic(path):
-                raise BagReadError(f"{path}: not an MCAP file ({exc})") from exc
-            return
+        except Exception as exc:  # noqa: BLE001 - any reader failure (mcap, struct, zstd, lz4) ends the readable part
+            # A killed recorder leaves a partial record at the end: what came before is complete.
+            # Failing before the end (as it was when we opened it, for a bag still being written) is corruption.
+            if stream.tell() < size_at_open:
+                raise BagReadError(f"{path}: corrupt at byte {stream.tell()} of {size_at_open} ({exc!r})") from exc
 
 
 def _starts_with_magic(path: Path) -> bool:
@@ -73,12 +83,10 @@ def _starts_with_magic(path: Path) -> bool:
 
 def read_flight(path: Path | str) -> Flight:
     """Read one flight bag into per-tick arrays."""
-    from quad_sim.conversions import odometry_to_state
+    from quad_sim.conversions import odometry_to_state, stamp_to_ns
     from traj_gen import msg_to_horizon
 
     path = Path(path)
-    if not path.is_file() or path.stat().st_size == 0 or not _starts_with_magic(path):
-        raise BagReadError(f"{path}: not a readable MCAP bag (missing, empty or wrong magic)")
     counts: dict[str, int] = {}
     odom: dict[int, NDArray[np.float64]] = {}
     cmds: dict[int, NDArray[np.float64]] = {}
@@ -86,7 +94,7 @@ def read_flight(path: Path | str) -> Flight:
     for topic, t_ns, msg in read_messages(path):
         counts[topic] = counts.get(topic, 0) + 1
         if topic == "/quad/odom":
-            odom[t_ns] = odometry_to_state(msg)
+            odom[stamp_to_ns(msg.header.stamp)] = odometry_to_state(msg)
         elif topic == "/quad/rotor_cmd":
             cmds[t_ns] = np.asarray(msg.data, dtype=float)
         elif topic == "/quad/reference":

@@ -61,6 +61,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     except (FlightError, TrajectoryError) as exc:
         print(f"nnmpc fly: FAILED: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"\nnnmpc fly: interrupted; nodes stopped, bag finalised: {spec.bag}", file=sys.stderr)
+        return 130
     metrics = flight_metrics(result.bag)
     metrics["wall_s"] = round(result.wall_seconds, 3)
     metrics["real_time_factor"] = round(spec.duration / result.wall_seconds, 2)

@@ -10,6 +10,7 @@ finalised and the launcher exits non-zero naming the node.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -21,11 +22,12 @@ from pathlib import Path
 from quad_sim.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
 
-from .controllers import make_controller  # noqa: F401  (validates names early via CONTROLLERS)
 from .controllers import CONTROLLERS
-from .ros2_run import find_executable
+from .ros2_run import LookupFailure, find_executable
 
 __all__ = ["FlightSpec", "FlightError", "fly"]
+
+_PR_SET_PDEATHSIG = 1
 
 NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
 EXECUTABLES = {
@@ -78,7 +80,9 @@ def _fmt(value: object, *, quote: bool = False) -> str:
 
 def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     start = make_trajectory(spec.trajectory, time_scale=spec.time_scale).start_state()
-    gate = ["/quad/odom:2", "/clock:4", "/quad/reference:2", "/quad/rotor_cmd:2", "/nnmpc/diagnostics:1"]
+    # Tick 0 waits until every node that must see it, the recorder above all, subscribes.
+    gate = [f"{topic}@recorder" for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")]
+    gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
     base: dict[str, dict[str, object]] = {
         "recorder": {"bag_path": str(spec.bag)},
         "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale)},
@@ -153,17 +157,25 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     params = _node_params(spec)
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
-    tracker = _Progress(spec.duration, progress)
+    tracker: _Progress | None = None
     wall_start = time.monotonic()
     failure: str | None = None
+    previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
+        # Nodes first, then the launcher's own DDS participant: fork before any DDS thread exists.
         for name in NODE_ORDER:
-            exe = find_executable(*EXECUTABLES[name])
+            try:
+                exe = find_executable(*EXECUTABLES[name])
+            except LookupFailure as exc:
+                raise FlightError(f"node '{name}': {exc} (is the package installed? run `make setup`)") from exc
             args = [exe, "--ros-args", "-p", "use_sim_time:=true"]
             for key, value in params[name].items():
                 args += ["-p", f"{key}:={_fmt(value)}"]
             logs[name] = (log_dir / f"{name}.log").open("w")
-            procs[name] = subprocess.Popen(args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True)
+            procs[name] = subprocess.Popen(
+                args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent
+            )
+        tracker = _Progress(spec.duration, progress)
         while True:
             tracker.poll(time.monotonic() - wall_start)
             sim_rc = procs["quad_sim"].poll()
@@ -181,9 +193,12 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             tracker.poll(time.monotonic() - wall_start)
     finally:
         codes = _stop_all(procs)
-        tracker.close()
+        if tracker is not None:
+            tracker.close()
         for f in logs.values():
             f.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     wall = time.monotonic() - wall_start
     bad = {n: c for n, c in codes.items() if c != 0}
     if failure is None and bad:
@@ -195,22 +210,44 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             text = (log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()[-5:]
             tails.append(f"--- {name} (log {log_dir / (name + '.log')}):\n" + "\n".join(text))
         raise FlightError(failure + "\n" + "\n".join(tails))
-    return FlightResult(spec.bag, wall, tracker.sim_time, codes)
+    return FlightResult(spec.bag, wall, tracker.sim_time if tracker else 0.0, codes)
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGINT when the launcher dies, so no node outlives it (Linux)."""
+    try:
+        ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+    except (OSError, AttributeError):
+        pass  # not Linux: the launcher's own handlers still stop the nodes
 
 
 def _stop_all(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dict[str, int]:
-    """SIGINT every node still running (recorder last), escalate to SIGKILL; return exit codes."""
+    """SIGINT every node still running (the recorder last), escalate to SIGKILL; return exit codes.
+
+    Further SIGINT/SIGTERM to the launcher are ignored meanwhile: a second
+    Ctrl-C must not leave the recorder running with an unfinished bag.
+    """
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
     codes: dict[str, int] = {}
-    for name in reversed(NODE_ORDER):
-        proc = procs.get(name)
-        if proc is None:
-            continue
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-        codes[name] = proc.returncode
+    try:
+        # Every publisher first, all at once; the recorder last, once nothing new can come.
+        for group in ([n for n in NODE_ORDER if n != "recorder"], ["recorder"]):
+            running = [procs[n] for n in group if n in procs and procs[n].poll() is None]
+            for proc in running:
+                proc.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + timeout
+            for proc in running:
+                try:
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+        codes = {name: proc.returncode for name, proc in procs.items()}
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return codes

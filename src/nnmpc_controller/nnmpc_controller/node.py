@@ -19,11 +19,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_sim import QuadParams
-from quad_sim.conversions import ns_to_stamp, odometry_to_state, stamp_to_ns
+from quad_sim.conversions import command_to_msg, ns_to_stamp, odometry_to_state, stamp_to_ns
 from quad_sim.params import PHYSICAL_PARAM_SPECS, load_default_yaml
 from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen import Horizon, HorizonError, msg_to_horizon
@@ -114,7 +114,7 @@ class ControllerNode(Node):
         try:
             out = self.controller.compute(state, ref)
             u_raw, info = out.u, dict(out.info)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        except Exception as exc:  # noqa: BLE001 - a controller bug must cost one tick, not the node
             u_raw, info = np.full(4, np.nan), {}
             level, message = DiagnosticStatus.ERROR, f"controller failed: {exc}"
         info["compute_ms"] = (time.perf_counter() - start) * 1e3
@@ -127,10 +127,7 @@ class ControllerNode(Node):
             self.counts["guarded"] += 1
             if guard == "non-finite":
                 level, message = DiagnosticStatus.ERROR, f"{message}; non-finite command replaced by hover"
-        cmd = Float64MultiArray()
-        cmd.layout.dim = [MultiArrayDimension(label="rotor_u_sq_rad2_s2", size=4, stride=4)]
-        cmd.data = [float(v) for v in u]
-        self._cmd_pub.publish(cmd)
+        self._cmd_pub.publish(command_to_msg(u, t_ns))
 
         diag = DiagnosticArray()
         ns_to_stamp(t_ns, diag.header.stamp)

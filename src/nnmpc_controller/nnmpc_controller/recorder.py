@@ -10,6 +10,7 @@ reader can still recover.
 
 from __future__ import annotations
 
+import bisect
 import os
 from collections.abc import Callable, Sequence
 from contextlib import suppress
@@ -26,6 +27,7 @@ __all__ = [
     "McapRecorder",
     "OfferedQos",
     "RecorderError",
+    "SimTimeMapper",
     "message_definition",
     "offered_qos_yaml",
 ]
@@ -379,3 +381,50 @@ class McapRecorder:
             return method(*args)
         except OSError as exc:
             raise RecorderError(f"cannot write to {self._path}: {exc.strerror}") from exc
+
+
+class SimTimeMapper:
+    """Gives each message the simulated time at which it was *published*.
+
+    Marks are the (source timestamp, simulated time) of each ``/clock``
+    message. A message published at wall time w belongs to the latest
+    ``/clock`` published at or before w, whatever order the recorder happens
+    to take topics in. Source timestamps come from one wall clock, this
+    machine's, and ``/clock`` has one writer, whose samples arrive in order:
+    once a ``/clock`` published after w has arrived, every earlier one has,
+    and the answer is final. Until then the message waits (:meth:`place`
+    returns None); :meth:`flush` places whatever waits, at the end.
+    """
+
+    def __init__(self, keep: int = 10_000) -> None:
+        self._marks: list[tuple[int, int]] = []
+        self._keep = keep
+        self._waiting: list[tuple[int, object]] = []
+
+    def mark(self, source_ns: int, sim_ns: int) -> list[tuple[int, object]]:
+        """Record a /clock; returns the (simulated time, item) pairs it settles."""
+        bisect.insort(self._marks, (source_ns, sim_ns))
+        if len(self._marks) > 2 * self._keep:
+            del self._marks[: -self._keep]
+        settled = [(s, item) for s, item in self._waiting if s < source_ns]
+        self._waiting = [(s, item) for s, item in self._waiting if s >= source_ns]
+        return [(self.sim_time(s), item) for s, item in settled]
+
+    def place(self, source_ns: int, item: object) -> int | None:
+        """Simulated time of a message published at ``source_ns``, or None while it must wait."""
+        if self._marks and source_ns < self._marks[-1][0]:
+            return self.sim_time(source_ns)
+        self._waiting.append((source_ns, item))
+        return None
+
+    def sim_time(self, source_ns: int) -> int:
+        """Simulated time of the latest mark published at or before ``source_ns`` (the first, before any)."""
+        if not self._marks:
+            return 0
+        i = bisect.bisect_right(self._marks, (source_ns, 2**63))
+        return self._marks[max(i - 1, 0)][1]
+
+    def flush(self) -> list[tuple[int, object]]:
+        """Place every waiting item with the marks known now."""
+        waiting, self._waiting = self._waiting, []
+        return [(self.sim_time(s), item) for s, item in waiting]

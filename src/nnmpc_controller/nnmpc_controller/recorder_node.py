@@ -1,22 +1,25 @@
 """ROS 2 node "recorder": records every topic of the graph to one MCAP file.
 
 Thin adapter around :class:`nnmpc_controller.recorder.McapRecorder`. Messages
-are taken serialized (``raw=True``) and logged at the simulated time at which
-they were *published*: the ``/clock`` value whose publication (DDS source
-timestamp, one wall clock on this machine) last preceded the message's own.
-Delivery order across topics does not matter then: the command of tick k
-carries the time of odometry k even when the recorder, lagging, takes the
-``/clock`` of tick k+1 first. Before any ``/clock`` (or with ``/clock``
-excluded) the largest ``std_msgs/Header`` stamp seen so far stands in.
-SIGINT and SIGTERM finish the file and exit 0; start-up errors exit 2.
+are taken serialized (``raw=True``). Log time is simulated time: ``/clock``
+messages and messages stamped by a ``std_msgs/Header`` are logged at their
+stamp; the others (the rotor command) at the simulated time at which they were
+*published*, from their DDS source timestamp (see
+:class:`~nnmpc_controller.recorder.SimTimeMapper`), so the command of tick k
+carries the time of odometry k whatever order the recorder takes topics in.
+Without ``/clock`` in the graph, the latest header stamp seen stands in.
+Publish time is the DDS source timestamp (wall clock), as rosbag2 keeps it.
+SIGINT and SIGTERM stop the spin, drain what DDS still holds, finish the file
+and exit 0; start-up errors exit 2.
 """
 
 from __future__ import annotations
 
-import bisect
 import importlib
+import signal
 import struct
 import sys
+import time
 from functools import partial
 from pathlib import Path
 
@@ -26,6 +29,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -41,6 +45,7 @@ from quad_sim.ros_support import apply_ros_env_defaults
 
 from nnmpc_controller.recorder import (
     McapRecorder,
+    SimTimeMapper,
     OfferedQos,
     RecorderError,
     offered_qos_yaml,
@@ -53,7 +58,6 @@ _HEADER_TYPE = "std_msgs/Header"
 _STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec.
 _STAMP_BE = struct.Struct(">iI")
 _CDR_HEADER_SIZE = 4
-_CLOCK_MARKS_KEPT = 10_000  # how far back a late message can still be placed (1000 s at 10 Hz)
 
 
 def _float_parameter(description: str, low: float, high: float) -> ParameterDescriptor:
@@ -148,9 +152,9 @@ class RecorderNode(Node):
         self._excluded = frozenset(excluded or ())
         self._recorded: dict[str, Subscription] = {}
         self._unrecordable: set[str] = set()
-        self._sim_now_ns = 0  # largest header stamp so far: the fallback without /clock
-        # (source timestamp ns, simulated ns) of recent /clock messages, ascending.
-        self._clock_marks: list[tuple[int, int]] = []
+        self._mapper = SimTimeMapper()
+        self._latest_stamp_ns = 0
+        self.taken = 0
         # Steady clock: with use_sim_time the default timer clock stops while /clock is paused.
         self._discovery_timer = self.create_timer(
             discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -235,34 +239,53 @@ class RecorderNode(Node):
         )
 
     def _on_message(self, topic: str, has_stamp: bool, data: bytes, info: dict) -> None:
+        self.taken += 1
         source_ns = int(info.get("source_timestamp") or 0)
         stamp_ns = _leading_stamp_ns(data) if has_stamp else None
-        if stamp_ns is not None and stamp_ns > self._sim_now_ns:
-            self._sim_now_ns = stamp_ns
-        if topic == "/clock" and stamp_ns is not None:
-            bisect.insort(self._clock_marks, (source_ns, stamp_ns))
-            if len(self._clock_marks) > 2 * _CLOCK_MARKS_KEPT:
-                del self._clock_marks[:-_CLOCK_MARKS_KEPT]
-            log_ns = stamp_ns
-        else:
-            log_ns = self._published_at(source_ns)
-        self._recorder.write(topic, log_ns, data)
+        if stamp_ns is not None:
+            stamp_ns = max(stamp_ns, 0)
+            self._latest_stamp_ns = max(self._latest_stamp_ns, stamp_ns)
+            self._write(topic, stamp_ns, data, source_ns)
+            if topic == "/clock":
+                for sim_ns, (waiting_topic, waiting_data, waiting_source) in self._mapper.mark(source_ns, stamp_ns):
+                    self._write(waiting_topic, sim_ns, waiting_data, waiting_source)
+            return
+        if "/clock" not in self._recorded or not source_ns:
+            # Nothing to map with: the latest simulated stamp seen stands in.
+            self._write(topic, self._latest_stamp_ns, data, source_ns)
+            return
+        sim_ns = self._mapper.place(source_ns, (topic, data, source_ns))
+        if sim_ns is not None:
+            self._write(topic, sim_ns, data, source_ns)
 
-    def _published_at(self, source_ns: int) -> int:
-        """Simulated time when a message with this source timestamp was published."""
-        i = bisect.bisect_right(self._clock_marks, (source_ns, 2**63))
-        if i == 0:
-            # Published before any /clock we know of (or /clock not recorded).
-            return self._clock_marks[0][1] if self._clock_marks and source_ns else self._sim_now_ns
-        return self._clock_marks[i - 1][1]
+    def _write(self, topic: str, sim_ns: int, data: bytes, source_ns: int) -> None:
+        # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
+        self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
+
+    def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0) -> None:
+        """Take what DDS still holds for us (publishers may be gone already), then place the rest."""
+        deadline, quiet_since = time.monotonic() + limit_s, time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet_s:
+            before = self.taken
+            rclpy.spin_once(self, timeout_sec=0.05)
+            if self.taken != before:
+                quiet_since = time.monotonic()
+        for sim_ns, (topic, data, source_ns) in self._mapper.flush():
+            self._write(topic, sim_ns, data, source_ns)
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def main(args: list[str] | None = None) -> None:
     """Run the recorder until SIGINT/SIGTERM; exit 2 on start-up errors, 1 on write errors."""
     apply_ros_env_defaults()
-    # rclpy's default signal handlers turn SIGINT and SIGTERM alike into a context
-    # shutdown, i.e. ExternalShutdownException out of spin().
-    rclpy.init(args=args)
+    # Our handlers, not rclpy's: rclpy's would shut the context down at once and
+    # drop what DDS still queues for us; ours stop the spin and let drain() take it.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     logger = rclpy.logging.get_logger(_NODE_NAME)
     try:
         node = RecorderNode()
@@ -272,18 +295,19 @@ def main(args: list[str] | None = None) -> None:
         sys.exit(2)
     status = 0
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        try:
+            while rclpy.ok():
+                rclpy.spin_once(node, timeout_sec=0.1)
+        except KeyboardInterrupt:
+            # Ignore further signals: finishing the file matters more than stopping fast.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            node.drain()
+    except ExternalShutdownException:
         pass
     except RecorderError as exc:
         logger.error(f"recording failed: {exc}")
         status = 1
-    except RuntimeError:
-        # The signal handler shuts the context down asynchronously: if that lands while the
-        # executor builds its wait set (or discovery queries the graph), rcl raises RCLError
-        # instead of ExternalShutdownException (ros2/rclpy#398). That is still a clean stop.
-        if rclpy.ok():
-            raise
     finally:
         try:
             node.close()

@@ -19,7 +19,7 @@ from .dynamics import (
     unmix,
 )
 from .params import InvalidParameterError, QuadParams
-from .simulator import CommandCheck, SimConfig, Simulator, check_command
+from .simulator import CommandCheck, SimConfig, SimulationError, Simulator, check_command
 
 __all__ = [
     "INPUT_NAMES",
@@ -30,6 +30,7 @@ __all__ = [
     "InvalidParameterError",
     "QuadParams",
     "SimConfig",
+    "SimulationError",
     "Simulator",
     "check_command",
     "euler_rate_matrix",

@@ -22,7 +22,15 @@ __all__ = [
     "odometry_to_state",
     "stamp_to_ns",
     "ns_to_stamp",
+    "COMMAND_LABEL",
+    "command_to_msg",
+    "command_stamp_ns",
 ]
+
+# /quad/rotor_cmd is a std_msgs/Float64MultiArray, which has no header: the tick
+# a command answers travels in its dimension label, "<COMMAND_LABEL>;tick_stamp_ns=<ns>".
+COMMAND_LABEL = "rotor_u_sq_rad2_s2"
+_STAMP_KEY = ";tick_stamp_ns="
 
 
 def quaternion_from_euler(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
@@ -99,3 +107,22 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     if not np.all(np.isfinite(s)):
         raise ValueError("odometry contains non-finite values")
     return s
+
+
+def command_to_msg(u: ArrayLike, t_ns: int) -> "Float64MultiArray":  # noqa: F821
+    """Rotor inputs (4,) answering the odometry stamped ``t_ns`` -> std_msgs/Float64MultiArray."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=f"{COMMAND_LABEL}{_STAMP_KEY}{int(t_ns)}", size=4, stride=4)]
+    msg.data = [float(v) for v in np.asarray(u, dtype=float).reshape(-1)]
+    return msg
+
+
+def command_stamp_ns(msg: object) -> int | None:
+    """The tick stamp a rotor command carries, or None for an untagged command (e.g. ``ros2 topic pub``)."""
+    dims = msg.layout.dim  # type: ignore[attr-defined]
+    if not dims:
+        return None
+    _, sep, value = dims[0].label.partition(_STAMP_KEY)
+    return int(value) if sep and value.isdigit() else None

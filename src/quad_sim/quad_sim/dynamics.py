@@ -113,11 +113,15 @@ def state_derivative(
     """
     s = np.asarray(s, dtype=float)
     u = np.asarray(u, dtype=float)
+    out = None
     if s.ndim == 1 and u.ndim == 1:
         # A single state: the same equations on Python floats with ``math``,
         # about ten times faster than numpy on 0-d arrays (the simulator's case).
-        out = np.array(_equations(s.tolist(), u.tolist(), params, math.sin, math.cos, math.sqrt))
-    else:
+        try:
+            out = np.array(_equations(s.tolist(), u.tolist(), params, math.sin, math.cos, math.sqrt))
+        except (ValueError, OverflowError):
+            pass  # inf/nan in the state: numpy below returns nan/inf as an array would
+    if out is None:
         comps = _equations(
             [s[..., i] for i in range(N_STATE)], [u[..., i] for i in range(N_INPUT)], params, np.sin, np.cos, np.sqrt
         )

@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 
-from .conversions import ns_to_stamp, state_to_odometry
+from .conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from .dynamics import N_STATE
 from .params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams, load_default_yaml
 from .ros_support import StartupError, declare, graph_qos, run_node
@@ -39,8 +39,9 @@ class SimNodeConfig:
     rate_hz: float
     duration_s: float
     lockstep_timeout_s: float
+    max_missed_ticks: int
     start_timeout_s: float
-    start_when_subscribed: tuple[tuple[str, int], ...]
+    start_when_subscribed: tuple[tuple[str, str], ...]
     odom_topic: str
     cmd_topic: str
     frame_id: str
@@ -51,16 +52,25 @@ class SimNodeConfig:
         return round(1e9 / self.rate_hz)
 
 
-def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, int], ...]:
-    """["/topic:2", ...] -> (("/topic", 2), ...); empty strings are ignored."""
+def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, str], ...]:
+    """["/topic:2", "/topic@node", ...] -> (("/topic", "2"), ("/topic", "@node"), ...); "" is ignored.
+
+    "/topic:N" waits for N subscriptions of the topic in the graph; "/topic@node"
+    for one made by the node of that name (the recorder, say).
+    """
     gate = []
     for entry in (e.strip() for e in entries):
         if not entry:
             continue
-        topic, sep, count = entry.rpartition(":")
-        if not sep or not topic.startswith("/") or not count.isdigit():
-            raise StartupError(f"parameter 'start_when_subscribed': entry {entry!r} is not '/topic:count'")
-        gate.append((topic, int(count)))
+        if "@" in entry:
+            topic, _, node = entry.partition("@")
+            ok, want = bool(node), "@" + node
+        else:
+            topic, _, count = entry.rpartition(":")
+            ok, want = count.isdigit(), count
+        if not ok or not topic.startswith("/"):
+            raise StartupError(f"parameter 'start_when_subscribed': entry {entry!r} is not '/topic:count' or '/topic@node'")
+        gate.append((topic, want))
     return tuple(gate)
 
 
@@ -79,7 +89,7 @@ class QuadSimNode(Node):
             name: declare(self, name, float(defaults[name]), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0)
             for name in NOISE_FIELDS
         }
-        seed = declare(self, "seed", int(defaults["seed"]), "seed of disturbance and noise", low=0, high=2**62)
+        seed = declare(self, "seed", int(defaults["seed"]), "seed of disturbance and noise", low=0, high=2**62, read_only=True)
         dt_internal = declare(self, "dt_internal", float(defaults["dt_internal"]), "RK4 step [s]", low=1e-5, high=0.1, read_only=True)
         sim_config = SimConfig(dt_internal=dt_internal, seed=seed, **noise)
 
@@ -92,6 +102,7 @@ class QuadSimNode(Node):
             rate_hz=declare(self, "rate_hz", float(defaults["rate_hz"]), "tick rate, simulated Hz", low=1.0, high=1000.0, **ro),
             duration_s=declare(self, "duration_s", float(defaults["duration_s"]), "simulated s to run, 0 = until stopped", low=0.0, high=1e7, **ro),
             lockstep_timeout_s=declare(self, "lockstep_timeout_s", float(defaults["lockstep_timeout_s"]), "wall s to wait for a command", low=0.001, high=3600.0, **ro),
+            max_missed_ticks=declare(self, "max_missed_ticks", int(defaults["max_missed_ticks"]), "lockstep: consecutive ticks without a command before the sim gives up", low=0, high=1_000_000, **ro),
             start_timeout_s=declare(self, "start_timeout_s", float(defaults["start_timeout_s"]), "wall s to wait for the start gate", low=0.0, high=3600.0, **ro),
             start_when_subscribed=parse_subscriber_gate(
                 declare(self, "start_when_subscribed", list(defaults["start_when_subscribed"]), "'/topic:count' to wait for before tick 0", **ro)
@@ -109,8 +120,10 @@ class QuadSimNode(Node):
 
         self.sim = Simulator(params, sim_config, state=np.array(initial))
         self.u = np.full(4, params.hover_input)
-        self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "missed": 0}
+        self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "stale": 0, "missed": 0}
         self._fresh_command = False
+        self._tick_stamp = 0
+        self._last_applied_stamp = 0
         reliable = graph_qos()
         self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
@@ -120,6 +133,20 @@ class QuadSimNode(Node):
     # -- callbacks ---------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.counts["commands"] += 1
+        stamp = command_stamp_ns(msg)
+        # A tagged command answers one tick: in lockstep only the current tick's
+        # counts (a late answer to an earlier tick must not be applied to this one);
+        # in realtime the newest wins. Untagged commands count for the current tick.
+        if stamp is not None and (
+            stamp < self._last_applied_stamp or (self.config.mode == "lockstep" and stamp != self._tick_stamp)
+        ):
+            self.counts["stale"] += 1
+            self.get_logger().warning(
+                f"ignored a rotor command for t={stamp * 1e-9:.2f} s at t={self._tick_stamp * 1e-9:.2f} s "
+                f"[{self.counts['stale']} stale so far]",
+                throttle_duration_sec=1.0,
+            )
+            return
         self._fresh_command = True
         check = check_command(msg.data, self.sim.params)
         if not check.accepted:
@@ -138,6 +165,8 @@ class QuadSimNode(Node):
                 throttle_duration_sec=1.0,
             )
         self.u = check.u
+        if stamp is not None:
+            self._last_applied_stamp = stamp
 
     def _on_set_parameters(self, changes: list) -> SetParametersResult:
         physical = {spec.name for spec in PHYSICAL_PARAM_SPECS}
@@ -146,7 +175,7 @@ class QuadSimNode(Node):
             for change in changes:
                 if change.name in physical:
                     new_params = replace(new_params, **{change.name: float(change.value)})
-                elif change.name in NOISE_FIELDS or change.name == "seed":
+                elif change.name in NOISE_FIELDS:
                     new_config = replace(new_config, **{change.name: change.value})
         except (InvalidParameterError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -163,20 +192,30 @@ class QuadSimNode(Node):
         period_ns = cfg.period_ns
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
         wall_start = time.monotonic()
+        missed_in_a_row = 0
         for tick in range(n_ticks):
             t_ns = tick * period_ns
             self._fresh_command = False
+            self._tick_stamp = t_ns
             self._publish(t_ns)
             if cfg.mode == "lockstep":
                 deadline = time.monotonic() + cfg.lockstep_timeout_s
                 while not self._fresh_command and time.monotonic() < deadline:
                     executor.spin_once(timeout_sec=min(0.05, cfg.lockstep_timeout_s))
-                if not self._fresh_command:
+                if self._fresh_command:
+                    missed_in_a_row = 0
+                else:
                     self.counts["missed"] += 1
+                    missed_in_a_row += 1
                     self.get_logger().warning(
                         f"no command for tick {tick} within {cfg.lockstep_timeout_s} s; holding the last one",
                         throttle_duration_sec=1.0,
                     )
+                    if missed_in_a_row > cfg.max_missed_ticks:
+                        raise RuntimeError(
+                            f"no rotor command for {missed_in_a_row} ticks in a row (lockstep, "
+                            f"max_missed_ticks = {cfg.max_missed_ticks}): is the controller running?"
+                        )
             else:
                 next_wall = wall_start + (tick + 1) * period_ns * 1e-9
                 while (remaining := next_wall - time.monotonic()) > 0:
@@ -206,17 +245,23 @@ class QuadSimNode(Node):
             return
         deadline = time.monotonic() + self.config.start_timeout_s
         while True:
-            missing = [(t, n) for t, n in gate if self.count_subscribers(t) < n]
+            missing = [f"{t}{w if w.startswith('@') else ':' + w}" for t, w in gate if not self._gate_met(t, w)]
             if not missing:
                 break
             if time.monotonic() > deadline:
-                detail = ", ".join(f"{t} has {self.count_subscribers(t)}/{n}" for t, n in missing)
-                raise StartupError(f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s ({detail})")
+                raise StartupError(
+                    f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s: {', '.join(missing)}"
+                )
             executor.spin_once(timeout_sec=0.05)
         # Discovery is symmetric but not simultaneous: let the other writers match too.
         settle = time.monotonic() + 0.5
         while time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
+
+    def _gate_met(self, topic: str, want: str) -> bool:
+        if want.startswith("@"):
+            return any(info.node_name == want[1:] for info in self.get_subscriptions_info_by_topic(topic))
+        return self.count_subscribers(topic) >= int(want)
 
     def close(self) -> None:
         summary = ", ".join(f"{k}={v}" for k, v in self.counts.items())

@@ -90,8 +90,9 @@ def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
 def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
     """Init rclpy, build the node, spin it, shut down cleanly. Returns the exit status.
 
-    SIGINT and SIGTERM end the spin normally (exit 0); a start-up error is logged
-    with the parameter it names and gives exit status 2.
+    SIGINT and SIGTERM end the spin normally (exit 0). A start-up error (bad
+    parameter) is printed naming the parameter, exit 2; an error while running
+    is printed with its cause, exit 1.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -108,13 +109,17 @@ def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None,
     node = None
     status = 0
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (StartupError, ValueError) as exc:
+            print(f"[ERROR] cannot start: {exc}", file=sys.stderr, flush=True)
+            return 2
         (spin or _spin_interruptibly)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (StartupError, ValueError) as exc:
-        print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
-        status = 2
+    except Exception as exc:  # noqa: BLE001 - report any failure with its cause and a non-zero exit
+        print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        status = 1
     finally:
         if node is not None:
             close = getattr(node, "close", None)

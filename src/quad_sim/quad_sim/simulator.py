@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from .dynamics import N_INPUT, N_STATE, rk4_step
 from .params import InvalidParameterError, QuadParams
 
-__all__ = ["NOISE_FIELDS", "SimConfig", "Simulator", "CommandCheck", "check_command"]
+__all__ = ["SimulationError", "NOISE_FIELDS", "SimConfig", "Simulator", "CommandCheck", "check_command"]
 
 # Standard deviations of SimConfig: the disturbance d, then the odometry noise.
 NOISE_FIELDS: tuple[str, ...] = (
@@ -27,6 +27,10 @@ NOISE_FIELDS: tuple[str, ...] = (
     "noise_std_velocity",
     "noise_std_rates",
 )
+
+
+class SimulationError(RuntimeError):
+    """The integration blew up or was asked something impossible; never published as odometry."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,8 @@ class Simulator:
 
     def step(self, u: ArrayLike, duration: float) -> NDArray[np.float64]:
         """Advance ``duration`` seconds holding ``u`` (clipped to the limits); returns the state."""
+        if not (math.isfinite(duration) and duration > 0):
+            raise SimulationError(f"step duration {duration!r} must be finite and > 0 s")
         u = np.clip(np.asarray(u, dtype=float), self.params.u_min, self.params.u_max)
         n_sub = max(1, round(duration / self.config.dt_internal))
         h = duration / n_sub
@@ -105,6 +111,8 @@ class Simulator:
             s = rk4_step(s, u, h, self.params, disturbance)
             if self.config.ground:
                 s = self._ground_contact(s, u)
+        if not np.all(np.isfinite(s)):
+            raise SimulationError(f"the state became non-finite at t = {self.time + duration:.3f} s (u = {u.tolist()})")
         self.state = s
         self.time += duration
         return s.copy()

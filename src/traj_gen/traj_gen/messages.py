@@ -85,7 +85,11 @@ def msg_to_horizon(msg: object) -> Horizon:
         tf = p.transforms[0]
         pos[j] = (tf.translation.x, tf.translation.y, tf.translation.z)
         q = tf.rotation
-        yaw[j] = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        norm_sq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w
+        if not (math.isfinite(norm_sq) and norm_sq > 1e-12):
+            raise HorizonError(f"reference point {j} has no orientation (quaternion norm^2 {norm_sq})")
+        # atan2 of the unnormalised products: the 1/|q|^2 factor cancels.
+        yaw[j] = math.atan2(2.0 * (q.w * q.z + q.x * q.y), norm_sq - 2.0 * (q.y * q.y + q.z * q.z))
         if p.velocities:
             v = p.velocities[0].linear
             vel[j] = (v.x, v.y, v.z)

@@ -37,12 +37,10 @@ class TrajGenNode(Node):
             "step_time": declare(self, "step_time", 1.0, "step: time of the step [s]", low=0.0, high=1e6, **ro),
             "step_size": tuple(declare(self, "step_size", [1.0, 0.0, 0.0], "step: jump [m]", **ro)),
         }
-        if len(options["step_size"]) != 3:
-            raise StartupError(f"parameter 'step_size' needs 3 numbers, got {list(options['step_size'])}")
         try:
             self.trajectory = make_trajectory(name, **options)
         except TrajectoryError as exc:
-            raise StartupError(f"parameter 'trajectory' options: {exc}") from exc
+            raise StartupError(f"parameter {exc}") from exc
         self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
         topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
         reliable = graph_qos()

@@ -144,7 +144,7 @@ class Excitation:
     f_max: float = 0.3
 
     def build(self) -> tuple[Shape, Callable[[float], tuple[float, float]]]:
-        if self.v_max <= 0 or self.a_max <= 0:
+        if not (math.isfinite(self.v_max) and math.isfinite(self.a_max) and self.v_max > 0 and self.a_max > 0):
             raise TrajectoryError(f"excitation needs v_max > 0 and a_max > 0, got {self.v_max}, {self.a_max}")
         rng = np.random.default_rng(self.seed)
         freqs = 2 * math.pi * rng.uniform(self.f_min, self.f_max, (4, self.n_harmonics))
@@ -202,6 +202,14 @@ def make_trajectory(
     for label, value in (("scale", scale), ("time_scale", time_scale)):
         if not (math.isfinite(value) and value > 0):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0")
+    for label, value in (("v_max", v_max), ("a_max", a_max), ("step_time", step_time)):
+        if not math.isfinite(value):
+            raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite")
+    if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
+        raise TrajectoryError(f"trajectory option 'step_size' = {step_size!r} must be 3 finite numbers")
+    if name == "random" and (scale != 1.0 or time_scale != 1.0):
+        # Its speed and acceleration bounds are built in; scaling would break them silently.
+        raise TrajectoryError("trajectory 'random' takes v_max and a_max, not scale or time_scale")
     offset_t = TRAJECTORIES[name][1] if offset is None else tuple(float(v) for v in offset)
     if len(offset_t) != 3 or not all(math.isfinite(v) for v in offset_t):
         raise TrajectoryError(f"trajectory option 'offset' = {offset!r} must be 3 finite numbers")

@@ -20,6 +20,7 @@ quad_sim:
     dt_internal: 0.001      # s, RK4 step (1 kHz)
     duration_s: 0.0         # simulated seconds to run, 0 = until stopped
     lockstep_timeout_s: 5.0 # wall s to wait for a tick's command before holding the last one
+    max_missed_ticks: 3     # lockstep: more consecutive misses than this stop the sim (exit 1)
     start_timeout_s: 60.0   # wall s to wait for start_when_subscribed
     start_when_subscribed: [""]  # "topic:count" entries the graph must show before tick 0
     # initial state [x y z phi theta psi vx vy vz p q r]
