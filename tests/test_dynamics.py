@@ -188,7 +188,7 @@ def test_a_blown_up_state_is_an_error_not_odometry():
 
     sim = Simulator(P, state=hover_state((0, 0, 5)))
     sim.state[6] = 1e200  # drag of v|v| overflows
-    with pytest.raises(SimulationError, match="non-finite"):
+    with np.errstate(all="ignore"), pytest.raises(SimulationError, match="non-finite"):
         sim.step(np.full(4, P.hover_input), 0.1)
 
 

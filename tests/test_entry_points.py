@@ -104,3 +104,10 @@ def test_colcon_builds_the_workspace_with_ament_executables(tmp_path):
     assert out.returncode == 2 and "'m'" in out.stderr
     assert str(site) in run([sys.executable, "-c", "import quad_sim; print(quad_sim.__file__)"], env=env).stdout
     shutil.rmtree(ws)
+
+
+def test_lockstep_sim_without_a_controller_gives_up_naming_the_cause():
+    out = run([str(BIN / "ros2"), "run", "quad_sim", "node", "--ros-args", "-p", "lockstep_timeout_s:=0.05",
+               "-p", "max_missed_ticks:=2", "-p", "initial_state:=[0.0,0.0,3.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0]"])
+    assert out.returncode == 1
+    assert "no rotor command for 3 ticks in a row" in out.stderr and "missed=3" in out.stderr

@@ -140,6 +140,15 @@ def test_controller_ticks_when_odometry_and_reference_of_the_tick_are_in(control
     assert {"compute_ms", "tick_stamp_ns", "u1", "guard"} <= keys
 
 
+def test_controller_counts_an_odometry_period_that_disagrees_with_dt(controller_node):
+    node = controller_node
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 100_000_000))
+    assert node.counts["period_mismatch"] == 0
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 150_000_000))
+    assert node.counts["period_mismatch"] == 1
+
+
 def test_controller_answers_bad_odometry_with_hover_and_an_error(controller_node):
     node = controller_node
     odom = state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0)

@@ -67,7 +67,11 @@ class ControllerNode(Node):
         self.create_timer(0.02, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._reference: Horizon | None = None
         self._pending: tuple[int, np.ndarray, float] | None = None  # (stamp ns, state, wall time received)
-        self.counts = {"ticks": 0, "bad_odometry": 0, "bad_reference": 0, "late_reference": 0, "no_reference": 0, "guarded": 0}
+        self._last_odom_ns: int | None = None
+        self.counts = {
+            "ticks": 0, "bad_odometry": 0, "bad_reference": 0, "late_reference": 0, "no_reference": 0,
+            "guarded": 0, "period_mismatch": 0,
+        }
 
     def _on_odom(self, msg: Odometry) -> None:
         t_ns = stamp_to_ns(msg.header.stamp)
@@ -78,6 +82,14 @@ class ControllerNode(Node):
             self.get_logger().error(f"rejected odometry ({exc}); commanding hover", throttle_duration_sec=1.0)
             self._publish(t_ns, np.full(4, self.params.hover_input), {}, DiagnosticStatus.ERROR, f"bad odometry: {exc}")
             return
+        if self._last_odom_ns is not None and t_ns - self._last_odom_ns != round(self.dt * 1e9):
+            self.counts["period_mismatch"] += 1
+            self.get_logger().warning(
+                f"odometry {1e-9 * (t_ns - self._last_odom_ns):.3f} s after the last one, but dt = {self.dt} s: "
+                "the sim's rate_hz and this node's dt disagree (or ticks were lost)",
+                throttle_duration_sec=5.0,
+            )
+        self._last_odom_ns = t_ns
         self._pending = (t_ns, state, time.monotonic())
         self._maybe_tick()
 

@@ -112,7 +112,8 @@ class GeometricController:
         if len(reference) > 1:
             nxt = self._force(reference.acceleration[1], feedback)
             rot_next = _desired_rotation(nxt / np.linalg.norm(nxt), float(reference.yaw[1]))
-            omega_d = _vee(rot_d.T @ rot_next - rot_next.T @ rot_d) / (2.0 * g.dt)
+            step = reference.dt if reference.dt > 0 else g.dt
+            omega_d = _vee(rot_d.T @ rot_next - rot_next.T @ rot_d) / (2.0 * step)
 
         e_r = 0.5 * _vee(rot_d.T @ rot - rot.T @ rot_d)
         e_w = omega - rot.T @ rot_d @ omega_d
