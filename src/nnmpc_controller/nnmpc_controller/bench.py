@@ -39,6 +39,14 @@ def _time_calls(fn, n: int) -> list[float]:  # noqa: ANN001
     return out
 
 
+def _odometry_send_times(bag: Path) -> list[float]:
+    """Wall-clock send times (s) of the flight's odometry: the recorder keeps them as publish time."""
+    from mcap.reader import make_reader
+
+    with bag.open("rb") as f:
+        return [m.publish_time * 1e-9 for _, _, m in make_reader(f).iter_messages(topics=["/quad/odom"])]
+
+
 def machine_description() -> str:
     """CPU model, core count and Python version: the figures mean nothing without them."""
     model = platform.processor() or platform.machine()
@@ -73,11 +81,19 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     fly_closed_loop(make_controller("geometric", params), traj, duration, params)
     in_process = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
-        flight = fly(FlightSpec(duration=duration, bag=Path(tmp) / "bench.mcap"), progress=False)
+        bag = Path(tmp) / "bench.mcap"
+        launched = time.time()
+        flight = fly(FlightSpec(duration=duration, bag=bag), progress=False)
+        sent = _odometry_send_times(bag)
+    flying = sent[-1] - sent[0]
     results["lockstep_flight"] = {
         "sim_seconds": duration,
         "graph_wall_s": flight.wall_seconds,
         "graph_real_time_factor": duration / flight.wall_seconds,
+        "startup_s": sent[0] - launched,
+        "ticking_s": flying,
+        "ticking_real_time_factor": duration / flying,
+        "shutdown_s": flight.wall_seconds - (sent[-1] - launched),
         "in_process_wall_s": in_process,
         "graph_over_in_process": flight.wall_seconds / in_process,
     }
@@ -90,8 +106,9 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     lf = results["lockstep_flight"]
     print(
         f"lockstep rd1 flight, {duration:g} s sim: graph {lf['graph_wall_s']:.2f} s wall "
-        f"(x{lf['graph_real_time_factor']:.1f} real time), in-process {lf['in_process_wall_s']:.2f} s, "
-        f"graph/in-process = {lf['graph_over_in_process']:.2f}"
+        f"(x{lf['graph_real_time_factor']:.1f} real time) = start-up {lf['startup_s']:.2f} s "
+        f"+ ticking {lf['ticking_s']:.2f} s (x{lf['ticking_real_time_factor']:.1f}) + shutdown {lf['shutdown_s']:.2f} s; "
+        f"in-process {lf['in_process_wall_s']:.2f} s, graph/in-process = {lf['graph_over_in_process']:.2f}"
     )
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
