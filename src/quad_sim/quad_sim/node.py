@@ -140,33 +140,23 @@ class QuadSimNode(Node):
         if stamp is not None and (
             stamp < self._last_applied_stamp or (self.config.mode == "lockstep" and stamp != self._tick_stamp)
         ):
-            self.counts["stale"] += 1
-            self.get_logger().warning(
-                f"ignored a rotor command for t={stamp * 1e-9:.2f} s at t={self._tick_stamp * 1e-9:.2f} s "
-                f"[{self.counts['stale']} stale so far]",
-                throttle_duration_sec=1.0,
-            )
+            self._count_and_warn("stale", f"ignored a rotor command for t={stamp * 1e-9:.2f} s at t={self._tick_stamp * 1e-9:.2f} s")
             return
         self._fresh_command = True
         check = check_command(msg.data, self.sim.params)
         if not check.accepted:
-            self.counts["rejected"] += 1
-            self.get_logger().warning(
-                f"rejected rotor command ({check.reason}); holding the last valid one "
-                f"[{self.counts['rejected']} rejected so far]",
-                throttle_duration_sec=1.0,
-            )
+            self._count_and_warn("rejected", f"rejected rotor command ({check.reason}); holding the last valid one")
             return
         if check.clipped:
-            self.counts["clipped"] += 1
-            self.get_logger().warning(
-                f"rotor command outside [{self.sim.params.u_min}, {self.sim.params.u_max}] clipped "
-                f"[{self.counts['clipped']} so far]",
-                throttle_duration_sec=1.0,
-            )
+            self._count_and_warn("clipped", f"rotor command outside [{self.sim.params.u_min}, {self.sim.params.u_max}] clipped")
         self.u = check.u
         if stamp is not None:
             self._last_applied_stamp = stamp
+
+    def _count_and_warn(self, key: str, text: str) -> None:
+        """Count a bad command; say so at most once a second per kind."""
+        self.counts[key] += 1
+        self.get_logger().warning(f"{text} [{self.counts[key]} {key} so far]", throttle_duration_sec=1.0)
 
     def _on_set_parameters(self, changes: list) -> SetParametersResult:
         physical = {spec.name for spec in PHYSICAL_PARAM_SPECS}
