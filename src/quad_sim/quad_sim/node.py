@@ -124,6 +124,7 @@ class QuadSimNode(Node):
         self._fresh_command = False
         self._tick_stamp = 0
         self._last_applied_stamp = 0
+        self._last_warned: dict[str, float] = {}
         reliable = graph_qos()
         self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
@@ -154,9 +155,12 @@ class QuadSimNode(Node):
             self._last_applied_stamp = stamp
 
     def _count_and_warn(self, key: str, text: str) -> None:
-        """Count a bad command; say so at most once a second per kind."""
+        """Count a bad command; say so at most once a second per kind (wall clock)."""
         self.counts[key] += 1
-        self.get_logger().warning(f"{text} [{self.counts[key]} {key} so far]", throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self._last_warned.get(key, -math.inf) >= 1.0:
+            self._last_warned[key] = now
+            self.get_logger().warning(f"{text} [{self.counts[key]} {key} so far]")
 
     def _on_set_parameters(self, changes: list) -> SetParametersResult:
         physical = {spec.name for spec in PHYSICAL_PARAM_SPECS}
