@@ -29,6 +29,7 @@ $(STAMPS)/packages: $(STAMPS)/requirements $(SRC_FILES)
 
 demo: setup
 	$(NNMPC) fly --trajectory rd1 --controller geometric --duration 30 --bag bags/demo.mcap --metrics bags/demo.metrics.json
+	$(NNMPC) report bags/demo.mcap --out bags/demo_report
 
 test: setup
 	$(PY) -m pytest tests

@@ -32,7 +32,10 @@ class Flight:
         commands: rotor inputs answering each tick (K, 4); NaN where none was recorded.
         reference: reference position at each tick (K, 3); NaN where none was recorded.
         reference_yaw: reference yaw (K,).
+        diagnostics: numeric controller diagnostics per tick, name -> (K,), NaN where absent
+            (``compute_ms``, ``level`` as 0 OK / 1 WARN / 2 ERROR, and what the controller reports).
         counts: messages per topic in the bag.
+        unusable: messages skipped because they could not be decoded into the arrays (e.g. NaN odometry).
     """
 
     t: NDArray[np.float64]
@@ -40,7 +43,9 @@ class Flight:
     commands: NDArray[np.float64]
     reference: NDArray[np.float64]
     reference_yaw: NDArray[np.float64]
+    diagnostics: dict[str, NDArray[np.float64]]
     counts: dict[str, int]
+    unusable: int = 0
 
 
 def read_messages(path: Path | str, topics: set[str] | None = None):
@@ -83,7 +88,7 @@ def _starts_with_magic(path: Path) -> bool:
 
 def read_flight(path: Path | str) -> Flight:
     """Read one flight bag into per-tick arrays."""
-    from quad_sim.conversions import odometry_to_state, stamp_to_ns
+    from quad_sim.conversions import command_stamp_ns, odometry_to_state, stamp_to_ns
     from traj_gen import msg_to_horizon
 
     path = Path(path)
@@ -91,26 +96,49 @@ def read_flight(path: Path | str) -> Flight:
     odom: dict[int, NDArray[np.float64]] = {}
     cmds: dict[int, NDArray[np.float64]] = {}
     refs: dict[int, tuple[NDArray[np.float64], float]] = {}
+    diags: dict[int, dict[str, float]] = {}
+    unusable = 0
     for topic, t_ns, msg in read_messages(path):
         counts[topic] = counts.get(topic, 0) + 1
-        if topic == "/quad/odom":
-            odom[stamp_to_ns(msg.header.stamp)] = odometry_to_state(msg)
-        elif topic == "/quad/rotor_cmd":
-            cmds[t_ns] = np.asarray(msg.data, dtype=float)
-        elif topic == "/quad/reference":
-            h = msg_to_horizon(msg)
-            refs[h.stamp_ns] = (h.position[0], float(h.yaw[0]))
+        try:
+            if topic == "/quad/odom":
+                odom[stamp_to_ns(msg.header.stamp)] = odometry_to_state(msg)
+            elif topic == "/quad/rotor_cmd":
+                stamp = command_stamp_ns(msg)
+                cmds[t_ns if stamp is None else stamp] = np.asarray(msg.data, dtype=float)
+            elif topic == "/quad/reference":
+                h = msg_to_horizon(msg)
+                refs[h.stamp_ns] = (h.position[0], float(h.yaw[0]))
+            elif topic == "/nnmpc/diagnostics" and msg.status:
+                diags[stamp_to_ns(msg.header.stamp)] = _numeric_values(msg.status[0])
+        except ValueError:  # NaN odometry, a malformed horizon: recorded, but not a usable sample
+            unusable += 1
     if not odom:
-        raise BagReadError(f"{path}: no /quad/odom messages")
+        raise BagReadError(f"{path}: no usable /quad/odom messages")
     ticks = sorted(odom)
     states = np.array([odom[t] for t in ticks])
     states[:, 5] = np.unwrap(states[:, 5])
     nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+    names = sorted({k for d in diags.values() for k in d})
     return Flight(
         t=np.array(ticks) * 1e-9,
         states=states,
         commands=np.array([cmds.get(t, nan4) for t in ticks]),
         reference=np.array([refs.get(t, (nan3, np.nan))[0] for t in ticks]),
         reference_yaw=np.array([refs.get(t, (nan3, np.nan))[1] for t in ticks]),
+        diagnostics={k: np.array([diags.get(t, {}).get(k, np.nan) for t in ticks]) for k in names},
         counts=counts,
+        unusable=unusable,
     )
+
+
+def _numeric_values(status: object) -> dict[str, float]:
+    """A DiagnosticStatus as numbers: its level and every value that parses as a float."""
+    level = status.level  # type: ignore[attr-defined]
+    out = {"level": float(level[0] if isinstance(level, (bytes, bytearray)) else level)}
+    for kv in status.values:  # type: ignore[attr-defined]
+        try:
+            out[kv.key] = float(kv.value)
+        except ValueError:
+            continue
+    return out

@@ -13,23 +13,16 @@ from traj_gen import TRAJECTORIES, TrajectoryError
 
 from .controllers import CONTROLLERS
 
-__all__ = ["main", "flight_metrics"]
+__all__ = ["main", "flight_summary"]
 
 
-def flight_metrics(bag: Path, settle_s: float = 5.0) -> dict[str, float | int | dict[str, int]]:
-    """Tracking metrics of a recorded flight, from the bag through the project's reader."""
+def flight_summary(bag: Path) -> dict[str, object]:
+    """The report's metrics of one flight, with the bag's per-topic message counts."""
     from .bagread import read_flight
+    from .report import flight_metrics
 
     flight = read_flight(bag)
-    err = np.linalg.norm(flight.states[:, 0:3] - flight.reference, axis=1)
-    late = flight.t >= settle_s
-    return {
-        "ticks": int(flight.t.size),
-        "position_rmse_m": float(np.sqrt(np.nanmean(err**2))),
-        f"position_rmse_after_{settle_s:g}s_m": float(np.sqrt(np.nanmean(err[late] ** 2))) if late.any() else float("nan"),
-        "position_max_error_m": float(np.nanmax(err)),
-        "topic_counts": flight.counts,
-    }
+    return {**flight_metrics(flight), "topic_counts": flight.counts}
 
 
 def _parse_params(entries: list[str]) -> dict[str, dict[str, str]]:
@@ -64,7 +57,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"\nnnmpc fly: interrupted; nodes stopped, bag finalised: {spec.bag}", file=sys.stderr)
         return 130
-    metrics = flight_metrics(result.bag)
+    metrics = flight_summary(result.bag)
     metrics["wall_s"] = round(result.wall_seconds, 3)
     metrics["real_time_factor"] = round(spec.duration / result.wall_seconds, 2)
     print(json.dumps(metrics, indent=2))
@@ -79,6 +72,22 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .bagread import BagReadError
+    from .report import write_report
+
+    try:
+        result = write_report([Path(b) for b in args.bags], Path(args.out), progress=not args.quiet)
+    except BagReadError as exc:
+        print(f"nnmpc report: FAILED: {exc}", file=sys.stderr)
+        return 1
+    for name, m in result.metrics.items():
+        print(f"  {name}: position RMSE {m['position_rmse_m']:.3f} m, after 5 s {m['position_rmse_after_5s_m']:.3f} m, "
+              f"max {m['position_max_error_m']:.3f} m")
+    print(f"nnmpc report: {result.report} ({len(result.figures)} figures, metrics.json)")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -90,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="nnmpc",
         description="Neural-ODE MPC flight stack for a simulated quadrotor (ROS 2 Jazzy).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap\n  nnmpc bench",
+        epilog="examples:\n  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap\n  nnmpc report bags/rd1.mcap --out bags/rd1_report\n  nnmpc bench",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     fly = sub.add_parser(
@@ -116,6 +125,17 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--metrics", help="also write the flight's metrics as JSON here")
     fly.add_argument("--quiet", action="store_true", help="no progress bar")
     fly.set_defaults(func=_cmd_fly)
+    report = sub.add_parser(
+        "report",
+        help="metrics, figures and a one-page report of one or more flight bags",
+        description="Read flight bags; write metrics.json, PNG figures and report.md. Several bags are compared side by side.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  nnmpc report bags/demo.mcap --out bags/demo_report\n  nnmpc report bags/a.mcap bags/b.mcap --out out/compare",
+    )
+    report.add_argument("bags", nargs="+", metavar="BAG", help="MCAP flight bags")
+    report.add_argument("--out", required=True, help="output folder")
+    report.add_argument("--quiet", action="store_true", help="no progress lines")
+    report.set_defaults(func=_cmd_report)
     bench = sub.add_parser(
         "bench",
         help="measure simulator, controller and lockstep-graph speed (p50/p99)",
