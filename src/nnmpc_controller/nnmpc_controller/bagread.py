@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BagReadError", "Flight", "read_flight", "read_messages"]
+__all__ = ["BagReadError", "Flight", "read_flight", "read_messages", "read_raw_messages"]
 
 
 class BagReadError(RuntimeError):
@@ -54,12 +54,21 @@ def read_messages(path: Path | str, topics: set[str] | None = None):
     File order, not log-time order: sorting would need the whole file first,
     and a file cut short by a killed recorder has to be read as far as it goes.
     Everything before the first incomplete record is yielded; a file that is
-    not MCAP at all raises BagReadError.
+    not MCAP at all, or is corrupt before its end, raises BagReadError.
     """
+    for topic, _type, log_time, decoded in _records(Path(path), topics, decode=True):
+        yield topic, log_time, decoded
+
+
+def read_raw_messages(path: Path | str, topics: set[str] | None = None):
+    """Yield (topic, message type, log_time_ns, CDR bytes) in file order, as :func:`read_messages`."""
+    yield from _records(Path(path), topics, decode=False)
+
+
+def _records(path: Path, topics: set[str] | None, *, decode: bool):
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
-    path = Path(path)
     if not path.is_file():
         raise BagReadError(f"{path}: no such bag file")
     if path.stat().st_size == 0:
@@ -67,13 +76,16 @@ def read_messages(path: Path | str, topics: set[str] | None = None):
     if not _starts_with_magic(path):
         raise BagReadError(f"{path}: not an MCAP file (bad magic)")
     size_at_open = path.stat().st_size
+    selected = sorted(topics) if topics else None
     with path.open("rb") as stream:
         reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
         try:
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=sorted(topics) if topics else None, log_time_order=False
-            ):
-                yield channel.topic, message.log_time, decoded
+            if decode:
+                for schema, channel, message, decoded in reader.iter_decoded_messages(topics=selected, log_time_order=False):
+                    yield channel.topic, schema.name if schema else "", message.log_time, decoded
+            else:
+                for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
+                    yield channel.topic, schema.name if schema else "", message.log_time, message.data
         except Exception as exc:  # noqa: BLE001 - any reader failure (mcap, struct, zstd, lz4) ends the readable part
             # A killed recorder leaves a partial record at the end: what came before is complete.
             # Failing before the end (as it was when we opened it, for a bag still being written) is corruption.

@@ -88,6 +88,23 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .bagread import BagReadError
+    from .replay import ReplaySpec, replay
+
+    try:
+        spec = ReplaySpec(Path(args.bag), rate=args.rate, topics=tuple(args.topics), loop=args.loop, clock=args.clock)
+        sent = replay(spec, progress=not args.quiet)
+    except (BagReadError, ValueError) as exc:
+        print(f"nnmpc replay: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\nnnmpc replay: interrupted", file=sys.stderr)
+        return 130
+    print(f"nnmpc replay: sent {sent} messages from {args.bag}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -136,6 +153,23 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", required=True, help="output folder")
     report.add_argument("--quiet", action="store_true", help="no progress lines")
     report.set_defaults(func=_cmd_report)
+    rep = sub.add_parser(
+        "replay",
+        help="republish a bag's messages on their topics with the recorded timing",
+        description="Republish a recorded flight (serialized, as recorded) paced by its log times.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "examples:\n  nnmpc replay bags/demo.mcap\n  nnmpc replay bags/demo.mcap --rate 5 --topics /quad/odom /quad/reference\n"
+            "  nnmpc replay bags/demo.mcap --clock --loop   # drive /clock from the bag, forever"
+        ),
+    )
+    rep.add_argument("bag", metavar="BAG")
+    rep.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    rep.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="only these topics")
+    rep.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
+    rep.add_argument("--clock", action="store_true", help="publish /clock from the log times (the bag's own /clock is left out)")
+    rep.add_argument("--quiet", action="store_true", help="no progress line")
+    rep.set_defaults(func=_cmd_replay)
     bench = sub.add_parser(
         "bench",
         help="measure simulator, controller and lockstep-graph speed (p50/p99)",
