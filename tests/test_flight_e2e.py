@@ -73,6 +73,17 @@ def test_odometry_is_10_hz_on_the_bag_clock(flight):
     np.testing.assert_array_equal(stamps, times)
 
 
+def test_a_tf_stream_follows_the_odometry(flight):
+    tf = flight["messages"]["/tf"]
+    odom = flight["messages"]["/quad/odom"]
+    assert len(tf) == TICKS and [t for t, _ in tf] == [t for t, _ in odom]
+    for (_, m), (_, o) in zip(tf[::50], odom[::50]):
+        ts = m.transforms[0]
+        assert (ts.header.frame_id, ts.child_frame_id) == ("world", "base_link")
+        p = o.pose.pose.position
+        assert (ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z) == (p.x, p.y, p.z)
+
+
 def test_command_of_tick_k_carries_the_time_of_odometry_k(flight):
     cmd_times = [t for t, _ in flight["messages"]["/quad/rotor_cmd"]]
     np.testing.assert_array_equal(cmd_times, np.arange(TICKS) * 100_000_000)

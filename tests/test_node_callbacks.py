@@ -188,6 +188,21 @@ def test_controller_uses_a_late_reference_shifted_to_now(controller_node):
     np.testing.assert_allclose(node._cmd_pub.publish.messages[0].data, expected, atol=1e-9)
 
 
+def test_controller_publishes_the_predicted_path_when_it_has_one(controller_node):
+    from nnmpc_controller.controllers import ControlOutput
+
+    node = controller_node
+    node._path_pub.publish = capture = Capture()
+    predicted = np.array([[0.0, 0.0, 3.0], [0.1, 0.0, 3.0], [0.2, 0.1, 3.1]])
+    node.controller.compute = lambda state, ref: ControlOutput(u=np.full(4, 4.905), predicted_positions=predicted)
+    node._on_reference(_reference(0.0))
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
+    path = capture.messages[-1]
+    assert path.header.frame_id == "world" and len(path.poses) == 3
+    np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path.poses], predicted)
+    assert [p.header.stamp.nanosec for p in path.poses] == [0, 100_000_000, 200_000_000]
+
+
 def test_controller_survives_a_controller_bug(controller_node):
     node = controller_node
 

@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -62,6 +63,7 @@ class ControllerNode(Node):
         topic = lambda key, default: declare(self, key, default, f"topic ({key})", **ro)  # noqa: E731
         self._cmd_pub = self.create_publisher(Float64MultiArray, topic("cmd_topic", "/quad/rotor_cmd"), reliable)
         self._diag_pub = self.create_publisher(DiagnosticArray, topic("diagnostics_topic", "/nnmpc/diagnostics"), reliable)
+        self._path_pub = self.create_publisher(Path, topic("predicted_path_topic", "/nnmpc/predicted_path"), reliable)
         self.create_subscription(Odometry, topic("odom_topic", "/quad/odom"), self._on_odom, reliable)
         self.create_subscription(MultiDOFJointTrajectory, topic("reference_topic", "/quad/reference"), self._on_reference, reliable)
         self.create_timer(0.02, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -126,12 +128,31 @@ class ControllerNode(Node):
         try:
             out = self.controller.compute(state, ref)
             u_raw, info = out.u, dict(out.info)
+            if out.predicted_positions is not None:
+                self._publish_path(t_ns, out.predicted_positions, ref.dt or self.dt)
         except Exception as exc:  # noqa: BLE001 - a controller bug must cost one tick, not the node
             u_raw, info = np.full(4, np.nan), {}
             level, message = DiagnosticStatus.ERROR, f"controller failed: {exc}"
         info["compute_ms"] = (time.perf_counter() - start) * 1e3
         self.counts["ticks"] += 1
         self._publish(t_ns, u_raw, info, level, message)
+
+    def _publish_path(self, t_ns: int, positions: np.ndarray, dt: float) -> None:
+        """The controller's predicted positions, point j at t + j dt, for viewers."""
+        positions = np.asarray(positions, dtype=float)
+        if positions.ndim != 2 or positions.shape[1] != 3 or not np.all(np.isfinite(positions)):
+            return
+        path = Path()
+        ns_to_stamp(t_ns, path.header.stamp)
+        path.header.frame_id = "world"
+        for j, p in enumerate(positions):
+            pose = PoseStamped()
+            ns_to_stamp(t_ns + round(j * dt * 1e9), pose.header.stamp)
+            pose.header.frame_id = "world"
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in p)
+            pose.pose.orientation.w = 1.0
+            path.poses.append(pose)
+        self._path_pub.publish(path)
 
     def _publish(self, t_ns: int, u_raw: np.ndarray, info: dict[str, float], level: bytes, message: str) -> None:
         u, guard = guard_command(u_raw, self.params)

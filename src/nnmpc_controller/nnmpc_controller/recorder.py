@@ -151,7 +151,15 @@ def _field_dependencies(text: str, package: str) -> list[str]:
     return sorted(dependencies)
 
 
-def message_definition(msg_type: str, share_dirs: Sequence[Path] | None = None) -> str:
+def _read_msg_file(dirs: Sequence[Path], package: str, type_name: str) -> str | None:
+    for share in dirs:
+        candidate = share / package / "msg" / f"{type_name}.msg"
+        if candidate.is_file():
+            return candidate.read_text(encoding="utf-8")
+    return None
+
+
+def message_definition(msg_type: str, share_dirs: Sequence[Path] | None = None, *, root_text: str | None = None) -> str:
     """Build the ``ros2msg`` schema text of a message type, as rosbag2 stores it.
 
     The type's own .msg text comes first, then every (transitive) dependency once,
@@ -161,6 +169,8 @@ def message_definition(msg_type: str, share_dirs: Sequence[Path] | None = None) 
         msg_type: ``pkg/msg/Type`` (or ``pkg/Type``), e.g. ``nav_msgs/msg/Odometry``.
         share_dirs: Directories holding ``<pkg>/msg/<Type>.msg``; by default every
             ``<prefix>/share`` of ``AMENT_PREFIX_PATH``.
+        root_text: the .msg text of ``msg_type`` itself, for a type not installed here
+            whose dependencies are (tf2_msgs/TFMessage); dependencies still come from files.
 
     Returns:
         The concatenated definition text.
@@ -175,12 +185,8 @@ def message_definition(msg_type: str, share_dirs: Sequence[Path] | None = None) 
 
     def append(name: str) -> None:
         package, type_name = _split_type(name)
-        for share in dirs:
-            candidate = share / package / "msg" / f"{type_name}.msg"
-            if candidate.is_file():
-                text = candidate.read_text(encoding="utf-8")
-                break
-        else:
+        text = root_text if name == root and root_text is not None else _read_msg_file(dirs, package, type_name)
+        if text is None:
             missing = repr(msg_type) if name == root else f"{name!r} (needed by {msg_type!r})"
             searched = ", ".join(str(d) for d in dirs) or "nothing: AMENT_PREFIX_PATH is empty"
             raise RecorderError(f"no .msg definition of {missing}; searched {searched}")
@@ -270,7 +276,12 @@ class McapRecorder:
         return dict(self._counts)
 
     def add_topic(
-        self, topic: str, msg_type: str, offered_qos_profiles: str = DEFAULT_OFFERED_QOS
+        self,
+        topic: str,
+        msg_type: str,
+        offered_qos_profiles: str = DEFAULT_OFFERED_QOS,
+        *,
+        definition: str | None = None,
     ) -> None:
         """Register a topic (and its type's schema, once per type).
 
@@ -280,6 +291,8 @@ class McapRecorder:
             topic: Fully qualified topic name, e.g. ``/odom``.
             msg_type: ``pkg/msg/Type`` of the topic.
             offered_qos_profiles: YAML of the publishers' QoS (see ``offered_qos_yaml``).
+            definition: the ros2msg schema text, for a type whose .msg files are not
+                installed here (default: built by :func:`message_definition`).
 
         Raises:
             RecorderError: The topic is known with another type, the type's definition
@@ -296,7 +309,7 @@ class McapRecorder:
                 )
             return
         if schema_name not in self._schema_ids:
-            definition = message_definition(schema_name)
+            definition = definition or message_definition(schema_name)
             self._schema_ids[schema_name] = self._call_writer(
                 self._writer.register_schema, schema_name, "ros2msg", definition.encode()
             )

@@ -45,6 +45,7 @@ from quad_sim.ros_support import apply_ros_env_defaults
 
 from nnmpc_controller.recorder import (
     McapRecorder,
+    message_definition,
     SimTimeMapper,
     OfferedQos,
     RecorderError,
@@ -138,6 +139,14 @@ class RecorderNode(Node):
                 10.0,
             ),
         ).value
+        self._tf_source = self.declare_parameter(
+            "tf_from_odometry",
+            "/quad/odom",
+            ParameterDescriptor(
+                description="Odometry topic to derive a /tf stream from (frame_id -> child_frame_id), "
+                "so viewers show the vehicle; empty: none."
+            ),
+        ).value
         # Declared by type: rclpy would infer BYTE_ARRAY from an empty default list.
         excluded = self.declare_parameter(
             "exclude_topics",
@@ -152,6 +161,9 @@ class RecorderNode(Node):
         self._excluded = frozenset(excluded or ())
         self._recorded: dict[str, Subscription] = {}
         self._unrecordable: set[str] = set()
+        self._tf = TfFromOdometry()
+        if self._tf_source:
+            self._recorder.add_topic("/tf", TfFromOdometry.MSG_TYPE, definition=self._tf.definition)
         self._mapper = SimTimeMapper()
         self._latest_stamp_ns = 0
         self.taken = 0
@@ -261,6 +273,8 @@ class RecorderNode(Node):
     def _write(self, topic: str, sim_ns: int, data: bytes, source_ns: int) -> None:
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
         self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
+        if topic == self._tf_source:
+            self._recorder.write("/tf", sim_ns, self._tf.from_odometry(data), publish_time_ns=source_ns or sim_ns)
 
     def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0) -> None:
         """Take what DDS still holds for us (publishers may be gone already), then place the rest."""
@@ -272,6 +286,37 @@ class RecorderNode(Node):
                 quiet_since = time.monotonic()
         for sim_ns, (topic, data, source_ns) in self._mapper.flush():
             self._write(topic, sim_ns, data, source_ns)
+
+
+class TfFromOdometry:
+    """tf2_msgs/TFMessage (frame_id -> child_frame_id) from serialized nav_msgs/Odometry.
+
+    tf2_msgs is not installable from PyPI, so nothing in the graph can publish
+    /tf; the bag gets it derived from odometry, serialized with rosbags'
+    Jazzy type store, so that viewers (Foxglove's 3D panel) show the vehicle.
+    """
+
+    MSG_TYPE = "tf2_msgs/msg/TFMessage"
+
+    def __init__(self) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self._store = get_typestore(Stores.ROS2_JAZZY)
+        # tf2_msgs/msg/TFMessage.msg, verbatim; its dependencies are installed.
+        self.definition = message_definition(self.MSG_TYPE, root_text="geometry_msgs/TransformStamped[] transforms\n")
+
+    def from_odometry(self, data: bytes) -> bytes:
+        odom = self._store.deserialize_cdr(data, "nav_msgs/msg/Odometry")
+        types = self._store.types
+        pose = odom.pose.pose
+        transform = types["geometry_msgs/msg/Transform"](
+            translation=types["geometry_msgs/msg/Vector3"](x=pose.position.x, y=pose.position.y, z=pose.position.z),
+            rotation=pose.orientation,
+        )
+        stamped = types["geometry_msgs/msg/TransformStamped"](
+            header=odom.header, child_frame_id=odom.child_frame_id, transform=transform
+        )
+        return bytes(self._store.serialize_cdr(types[self.MSG_TYPE](transforms=[stamped]), self.MSG_TYPE))
 
 
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
