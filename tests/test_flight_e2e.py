@@ -270,3 +270,43 @@ def test_bag_reader_reads_a_truncated_bag_and_rejects_a_corrupt_one(flight, tmp_
         (tmp_path / name).write_bytes(content)
         with pytest.raises(BagReadError, match=name):
             read_flight(tmp_path / name)
+
+
+def test_a_recorder_killed_mid_flight_loses_at_most_two_seconds(tmp_path, rclpy_context):
+    """SIGKILL the recorder: the launcher names it; the file's complete chunks are read by our reader,
+    and by rosbags once `nnmpc recover` has given it a summary; at most ~2 s of simulated time is lost."""
+    import os
+    import signal
+
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from nnmpc_controller.bagread import read_messages
+
+    watcher = Node("kill_test_clock")
+    sim_now = [0]
+    watcher.create_subscription(Clock, "/clock", lambda m: sim_now.__setitem__(0, m.clock.sec * 10**9 + m.clock.nanosec), 10)
+    bag = tmp_path / "crash.mcap"
+    proc = _start_flight_and_wait(bag, min_ticks=30)
+    try:
+        for _ in range(20):
+            rclpy_context.spin_once(watcher, timeout_sec=0.05)
+        out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "recorder_node"], capture_output=True, text=True).stdout.split()
+        os.kill(int(out[0]), signal.SIGKILL)
+        killed_at = sim_now[0]
+        _, err = proc.communicate(timeout=60)
+    finally:
+        watcher.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1 and "node 'recorder'" in err
+    assert killed_at > 3_000_000_000
+    odom = [t for _, t, _ in read_messages(bag, topics={"/quad/odom"})]
+    assert odom and odom[-1] >= killed_at - 2_000_000_000, (odom[-1], killed_at)
+    fixed = tmp_path / "fixed.mcap"
+    out = subprocess.run([str(Path(sys.executable).parent / "nnmpc"), "recover", str(bag), "--out", str(fixed)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    with AnyReader([fixed]) as reader:
+        recovered = [t for c, t, _ in reader.messages() if c.topic == "/quad/odom"]
+    assert recovered == sorted(odom)

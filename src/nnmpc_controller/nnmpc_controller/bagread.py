@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BagReadError", "Flight", "read_flight", "read_messages", "read_raw_messages"]
+__all__ = ["BagReadError", "Flight", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
 
 
 class BagReadError(RuntimeError):
@@ -154,3 +154,42 @@ def _numeric_values(status: object) -> dict[str, float]:
         except ValueError:
             continue
     return out
+
+
+def recover_bag(src: Path | str, dst: Path | str) -> dict[str, int]:
+    """Rewrite what is readable of ``src`` (e.g. a killed recorder's file) as a finished MCAP at ``dst``.
+
+    Schemas, channels (with their metadata) and messages are copied as they
+    are, so tools that need the summary section (rosbags) open the result.
+    Returns the messages copied per topic.
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    src, dst = Path(src), Path(dst)
+    for _ in _records(src, {"/__check_only__"}, decode=False):  # validates the file, names it on error
+        pass
+    counts: dict[str, int] = {}
+    with src.open("rb") as stream, dst.open("wb") as out:
+        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="nnmpc_controller.bagread.recover_bag")
+        schemas: dict[int, int] = {}
+        channels: dict[int, tuple[int, str]] = {}
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel) and record.schema_id in schemas:
+                    channels[record.id] = (
+                        writer.register_channel(record.topic, record.message_encoding, schemas[record.schema_id], record.metadata),
+                        record.topic,
+                    )
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    new_id, topic = channels[record.channel_id]
+                    writer.add_message(new_id, record.log_time, record.data, record.publish_time, record.sequence)
+                    counts[topic] = counts.get(topic, 0) + 1
+        except Exception:  # noqa: BLE001 - the truncated tail: keep what came before
+            pass
+        writer.finish()
+    return counts

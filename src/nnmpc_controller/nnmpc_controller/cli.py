@@ -105,6 +105,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from .bagread import BagReadError, recover_bag
+
+    try:
+        counts = recover_bag(Path(args.bag), Path(args.out))
+    except BagReadError as exc:
+        print(f"nnmpc recover: FAILED: {exc}", file=sys.stderr)
+        return 1
+    summary = ", ".join(f"{t}={n}" for t, n in sorted(counts.items()))
+    print(f"nnmpc recover: wrote {sum(counts.values())} messages to {args.out}: {summary}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -170,6 +183,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--clock", action="store_true", help="publish /clock from the log times (the bag's own /clock is left out)")
     rep.add_argument("--quiet", action="store_true", help="no progress line")
     rep.set_defaults(func=_cmd_replay)
+    rec = sub.add_parser(
+        "recover",
+        help="rewrite the readable part of an unfinished bag (a killed recorder's) as a finished one",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  nnmpc recover bags/crashed.mcap --out bags/crashed.fixed.mcap",
+    )
+    rec.add_argument("bag", metavar="BAG")
+    rec.add_argument("--out", required=True, help="the finished MCAP to write")
+    rec.set_defaults(func=_cmd_recover)
     bench = sub.add_parser(
         "bench",
         help="measure simulator, controller and lockstep-graph speed (p50/p99)",
