@@ -161,9 +161,11 @@ class RecorderNode(Node):
         self._excluded = frozenset(excluded or ())
         self._recorded: dict[str, Subscription] = {}
         self._unrecordable: set[str] = set()
-        self._tf = TfFromOdometry()
-        if self._tf_source:
+        self._tf = TfFromOdometry() if self._tf_source else None
+        if self._tf is not None:
             self._recorder.add_topic("/tf", TfFromOdometry.MSG_TYPE, definition=self._tf.definition)
+            # One /tf stream in the bag: a graph that publishes /tf itself would interleave a second one.
+            self._excluded = self._excluded | {"/tf"}
         self._mapper = SimTimeMapper()
         self._latest_stamp_ns = 0
         self.taken = 0
@@ -273,7 +275,7 @@ class RecorderNode(Node):
     def _write(self, topic: str, sim_ns: int, data: bytes, source_ns: int) -> None:
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
         self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
-        if topic == self._tf_source:
+        if self._tf is not None and topic == self._tf_source:
             self._recorder.write("/tf", sim_ns, self._tf.from_odometry(data), publish_time_ns=source_ns or sim_ns)
 
     def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0) -> None:
