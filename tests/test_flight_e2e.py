@@ -310,3 +310,20 @@ def test_a_recorder_killed_mid_flight_loses_at_most_two_seconds(tmp_path, rclpy_
     with AnyReader([fixed]) as reader:
         recovered = [t for c, t, _ in reader.messages() if c.topic == "/quad/odom"]
     assert recovered == sorted(odom)
+
+
+def test_recover_refuses_a_corrupt_bag_and_leaves_no_file(flight, tmp_path):
+    from mcap.reader import make_reader
+
+    from nnmpc_controller.bagread import BagReadError, recover_bag
+
+    data = bytearray(flight["bag"].read_bytes())
+    with flight["bag"].open("rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    data[middle : middle + 64] = b"\xff" * 64
+    corrupt, dst = tmp_path / "corrupt.mcap", tmp_path / "fixed.mcap"
+    corrupt.write_bytes(bytes(data))
+    with pytest.raises(BagReadError, match="corrupt.mcap"):
+        recover_bag(corrupt, dst)
+    assert not dst.exists()

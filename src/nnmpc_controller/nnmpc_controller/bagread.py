@@ -69,13 +69,7 @@ def _records(path: Path, topics: set[str] | None, *, decode: bool):
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
-    if not path.is_file():
-        raise BagReadError(f"{path}: no such bag file")
-    if path.stat().st_size == 0:
-        raise BagReadError(f"{path}: empty file, not an MCAP bag")
-    if not _starts_with_magic(path):
-        raise BagReadError(f"{path}: not an MCAP file (bad magic)")
-    size_at_open = path.stat().st_size
+    size_at_open = _check_bag_file(path)
     selected = sorted(topics) if topics else None
     with path.open("rb") as stream:
         reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
@@ -87,10 +81,27 @@ def _records(path: Path, topics: set[str] | None, *, decode: bool):
                 for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
                     yield channel.topic, schema.name if schema else "", message.log_time, message.data
         except Exception as exc:  # noqa: BLE001 - any reader failure (mcap, struct, zstd, lz4) ends the readable part
-            # A killed recorder leaves a partial record at the end: what came before is complete.
-            # Failing before the end (as it was when we opened it, for a bag still being written) is corruption.
-            if stream.tell() < size_at_open:
-                raise BagReadError(f"{path}: corrupt at byte {stream.tell()} of {size_at_open} ({exc!r})") from exc
+            _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
+
+
+def _check_bag_file(path: Path) -> int:
+    """Raise BagReadError naming ``path`` unless it is a non-empty MCAP file; returns its size now."""
+    if not path.is_file():
+        raise BagReadError(f"{path}: no such bag file")
+    size = path.stat().st_size
+    if size == 0:
+        raise BagReadError(f"{path}: empty file, not an MCAP bag")
+    if not _starts_with_magic(path):
+        raise BagReadError(f"{path}: not an MCAP file (bad magic)")
+    return size
+
+
+def _raise_unless_truncated(path: Path, position: int, size_at_open: int, exc: Exception) -> None:
+    """A reader failure at the end of the file is a killed recorder's partial record: what came
+    before is complete. Failing before the end (as it was when we opened it, for a bag still
+    being written) is corruption."""
+    if position < size_at_open:
+        raise BagReadError(f"{path}: corrupt at byte {position} of {size_at_open} ({exc!r})") from exc
 
 
 def _starts_with_magic(path: Path) -> bool:
@@ -168,8 +179,7 @@ def recover_bag(src: Path | str, dst: Path | str) -> dict[str, int]:
     from mcap.writer import CompressionType, Writer
 
     src, dst = Path(src), Path(dst)
-    for _ in _records(src, {"/__check_only__"}, decode=False):  # validates the file, names it on error
-        pass
+    size_at_open = _check_bag_file(src)
     counts: dict[str, int] = {}
     with src.open("rb") as stream, dst.open("wb") as out:
         writer = Writer(out, compression=CompressionType.ZSTD)
@@ -189,7 +199,12 @@ def recover_bag(src: Path | str, dst: Path | str) -> dict[str, int]:
                     new_id, topic = channels[record.channel_id]
                     writer.add_message(new_id, record.log_time, record.data, record.publish_time, record.sequence)
                     counts[topic] = counts.get(topic, 0) + 1
-        except Exception:  # noqa: BLE001 - the truncated tail: keep what came before
-            pass
+        except Exception as exc:  # noqa: BLE001 - the truncated tail: keep what came before
+            try:
+                _raise_unless_truncated(src, stream.tell(), size_at_open, exc)
+            except BagReadError:
+                out.close()
+                dst.unlink()  # no half-copied file left behind for a corrupt source
+                raise
         writer.finish()
     return counts

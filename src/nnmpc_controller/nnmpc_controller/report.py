@@ -78,9 +78,9 @@ def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: f
     level = flight.diagnostics.get("level")
     if level is not None:
         metrics.update(warn_ticks=int(np.count_nonzero(level == 1)), error_ticks=int(np.count_nonzero(level == 2)))
-    for key in ("fallback_level",):  # the NNMPC's ladder, when its diagnostics carry it
-        if key in flight.diagnostics:
-            metrics["fallback_ticks"] = int(np.count_nonzero(np.nan_to_num(flight.diagnostics[key]) > 0))
+    fallback = flight.diagnostics.get("fallback_level")  # the NNMPC's ladder, when its diagnostics carry it
+    if fallback is not None:
+        metrics["fallback_ticks"] = int(np.count_nonzero(np.nan_to_num(fallback) > 0))
     return metrics
 
 
