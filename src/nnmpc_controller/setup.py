@@ -13,6 +13,8 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    # the shipped neural ODE models (weights.pt + model.json per folder; a few hundred kB each)
+    package_data={package_name: ['models/*/model.json', 'models/*/weights.pt']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

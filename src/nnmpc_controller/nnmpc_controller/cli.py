@@ -118,6 +118,84 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from .collect import CollectSpec, collect
+    from .launcher import FlightError
+
+    try:
+        spec = CollectSpec(
+            out=Path(args.out), flights=args.flights, seed=args.seed, duration=args.duration, dither_std=args.dither,
+            v_max=tuple(args.v_max), a_max=tuple(args.a_max), yaw_amplitude=args.yaw_amplitude,
+            aerodynamics=not args.no_aero,
+        )
+        flights = collect(spec, progress=not args.quiet)
+    except (ValueError, FlightError) as exc:
+        print(f"nnmpc collect: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\nnnmpc collect: interrupted; the bags written so far are complete", file=sys.stderr)
+        return 130
+    ticks = sum(f["ticks"] for f in flights)
+    peak = max(f["peak_speed_mps"] for f in flights)
+    print(f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks * 0.1 / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
+          file=sys.stderr)
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .artifact import ModelArtifactError
+    from .bagread import BagReadError
+    from .dataset import DatasetError
+    from .training import TrainConfig, train_artifact
+
+    try:
+        config = TrainConfig(
+            structure=args.structure, window=args.window, stride=args.stride, substeps=args.substeps,
+            batch_size=args.batch_size, learning_rate=args.lr, weight_decay=args.weight_decay,
+            warm_start_steps=args.warm_start_steps, curriculum=tuple(args.curriculum), max_epochs=args.max_epochs,
+            patience=args.patience, max_minutes=args.max_minutes, seed=args.seed, threads=args.threads,
+        )
+        out, result = train_artifact(args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet)
+    except (ValueError, DatasetError, BagReadError, ModelArtifactError) as exc:
+        print(f"nnmpc train: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"\nnnmpc train: interrupted; the last checkpoint is in {Path(args.out) / 'checkpoints'}", file=sys.stderr)
+        return 130
+    print(f"nnmpc train: {result.stopped}; best validation loss {result.best_validation:.5f} "
+          f"in {result.seconds / 60:.1f} min -> {out}", file=sys.stderr)
+    return 0
+
+
+def _cmd_eval_model(args: argparse.Namespace) -> int:
+    from .artifact import ModelArtifactError
+    from .bagread import BagReadError
+    from .dataset import DatasetError
+    from .model_eval import eval_model
+
+    try:
+        result = eval_model(args.model, args.data, Path(args.out), stride=args.stride, store_in_artifact=args.store)
+    except (DatasetError, BagReadError, ModelArtifactError) as exc:
+        print(f"nnmpc eval-model: FAILED: {exc}", file=sys.stderr)
+        return 1
+    m = result.metrics
+    if m["bags_seen_in_training"]:
+        print(f"nnmpc eval-model: WARNING: {len(m['bags_seen_in_training'])} bag(s) were used in training: "
+              f"{', '.join(m['bags_seen_in_training'])}", file=sys.stderr)
+    horizons = m["horizons_s"]
+    print(f"open-loop mean error on {m['errors']['neural']['n_starts']} start states, model {m['model_id']}")
+    print(f"{'group':<10}{'model':<9}" + "".join(f"{f'{h:g} s':>11}" for h in horizons))
+    for group in ("position", "attitude", "velocity", "rates"):
+        for name in ("neural", "nominal", "true"):
+            row = m["errors"][name][group]
+            print(f"{group:<10}{name:<9}" + "".join(f"{row[f'{h:g}']['mean']:>11.4g}" for h in horizons) + f"  {row['unit']}")
+    ratio = m.get("position_error_1s_ratio_nominal_over_neural")
+    if ratio is not None:
+        print(f"1 s position error, nominal / neural: {ratio:.2f}x")
+    print(f"nnmpc eval-model: {result.json_path} and {len(result.figures)} figures", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -129,7 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="nnmpc",
         description="Neural-ODE MPC flight stack for a simulated quadrotor (ROS 2 Jazzy).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap\n  nnmpc report bags/rd1.mcap --out bags/rd1_report\n  nnmpc bench",
+        epilog=(
+            "examples:\n  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap\n  nnmpc report bags/rd1.mcap --out bags/rd1_report\n"
+            "  nnmpc collect --out bags/train && nnmpc train --data bags/train --out models/mine\n  nnmpc bench"
+        ),
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     fly = sub.add_parser(
@@ -192,6 +273,69 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("bag", metavar="BAG")
     rec.add_argument("--out", required=True, help="the finished MCAP to write")
     rec.set_defaults(func=_cmd_recover)
+    col = sub.add_parser(
+        "collect",
+        help="record excitation flights (baseline controller, random trajectories, input dither) for training",
+        description="Fly seeded excitation flights through the graph, each recorded to DIR/excite_SEED.mcap.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  nnmpc collect --out bags/train --flights 24 --seed 0\n  nnmpc collect --out /tmp/few --flights 2 --duration 20",
+    )
+    col.add_argument("--out", required=True, metavar="DIR", help="folder for the bags")
+    col.add_argument("--flights", type=int, default=24, help="number of flights (default 24)")
+    col.add_argument("--seed", type=int, default=0, help="first seed; flight i uses seed + i (default 0)")
+    col.add_argument("--duration", type=float, default=60.0, help="simulated seconds per flight (default 60)")
+    col.add_argument("--dither", type=float, default=0.4, help="std of the rotor-input dither (default 0.4)")
+    col.add_argument("--v-max", type=float, nargs=2, default=(4.0, 7.0), metavar=("LOW", "HIGH"), help="speed bound drawn per flight (default 4 7 m/s)")
+    col.add_argument("--a-max", type=float, nargs=2, default=(3.0, 6.0), metavar=("LOW", "HIGH"), help="acceleration bound drawn per flight (default 3 6 m/s^2)")
+    col.add_argument("--yaw-amplitude", type=float, default=0.4, help="yaw excitation bound [rad] (default 0.4)")
+    col.add_argument("--no-aero", action="store_true", help="fly without the aerodynamic terms")
+    col.add_argument("--quiet", action="store_true", help="no progress bars")
+    col.set_defaults(func=_cmd_collect)
+    tr = sub.add_parser(
+        "train",
+        help="train a neural ODE model on recorded flights and write a model folder",
+        description="Split the flights into train/validation/test by flight, train (makima warm start, window loss of eq. 32), "
+        "evaluate on the test flights, and write weights.pt + model.json to --out.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "examples:\n  nnmpc train --data bags/train --out models/mine --window 51 --structure graybox\n"
+            "  nnmpc train --data bags/train --out models/l151 --window 151 --max-minutes 14"
+        ),
+    )
+    tr.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR", help="bags, or folders of bags")
+    tr.add_argument("--out", required=True, metavar="MODEL_DIR")
+    tr.add_argument("--structure", default="graybox", choices=("blackbox", "graybox"), help="model structure (default graybox)")
+    tr.add_argument("--window", type=int, default=51, help="sample length l in ticks (default 51)")
+    tr.add_argument("--stride", type=int, default=5, help="ticks between window starts (default 5)")
+    tr.add_argument("--substeps", type=int, default=1, help="RK4 steps per tick (default 1)")
+    tr.add_argument("--curriculum", type=int, nargs="*", default=[2], metavar="L", help="shorter windows trained first (default 2)")
+    tr.add_argument("--batch-size", type=int, default=64)
+    tr.add_argument("--lr", type=float, default=2e-3, help="Adam learning rate (default 2e-3)")
+    tr.add_argument("--weight-decay", type=float, default=1e-7, help="lambda of eq. (32) (default 1e-7)")
+    tr.add_argument("--warm-start-steps", type=int, default=3000, help="derivative-matching steps (default 3000)")
+    tr.add_argument("--max-epochs", type=int, default=400)
+    tr.add_argument("--patience", type=int, default=30, help="epochs without validation improvement before stopping")
+    tr.add_argument("--max-minutes", type=float, default=12.0, help="time budget (default 12)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--split-seed", type=int, default=0, help="seed of the split by flight")
+    tr.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=_cmd_train)
+    ev = sub.add_parser(
+        "eval-model",
+        help="open-loop prediction errors of a model against the nominal and true models",
+        description="Predict open loop from every recorded state under the recorded inputs; errors at 0.5, 1, 2, 3 s "
+        "per state group; writes eval.json and figures.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  nnmpc eval-model --data bags/test --out out/eval            # the shipped model\n"
+        "  nnmpc eval-model --model models/mine --data bags/train/excite_0005.mcap --out out/eval",
+    )
+    ev.add_argument("--model", default=None, metavar="MODEL_DIR", help="model folder (default: the shipped model)")
+    ev.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR")
+    ev.add_argument("--out", required=True, metavar="DIR")
+    ev.add_argument("--stride", type=int, default=1, help="ticks between start states (default 1: every state)")
+    ev.add_argument("--store", action="store_true", help="also store the metrics in the model's model.json")
+    ev.set_defaults(func=_cmd_eval_model)
     bench = sub.add_parser(
         "bench",
         help="measure simulator, controller and lockstep-graph speed (p50/p99)",

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from quad_sim import QuadParams, SimConfig, Simulator
 from traj_gen import Horizon, Trajectory, sample_horizon
 
-from .controllers import Controller, guard_command
+from .controllers import Controller, dither, guard_command
 
 __all__ = ["FlightLog", "fly_closed_loop", "horizon_from_trajectory", "tracking_rmse"]
 
@@ -56,8 +56,14 @@ def fly_closed_loop(
     dt: float = 0.1,
     horizon: int = 20,
     initial_state: NDArray[np.float64] | None = None,
+    dither_std: float = 0.0,
+    dither_seed: int = 0,
 ) -> FlightLog:
-    """Fly ``duration`` s; the flight starts 1 m below the reference's first point unless told."""
+    """Fly ``duration`` s; the flight starts 1 m below the reference's first point unless told.
+
+    ``dither_std`` adds the seeded input dither of data collection (see
+    :func:`~nnmpc_controller.controllers.dither`) before the guard, as the node does.
+    """
     start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
     sim = Simulator(params, sim_config or SimConfig(), state=start)
     n = round(duration / dt)
@@ -68,7 +74,7 @@ def fly_closed_loop(
         measured = sim.measure()
         ref = horizon_from_trajectory(trajectory, t, horizon + 1, dt)
         t0 = time.perf_counter()
-        u, _ = guard_command(controller.compute(measured, ref).u, params)
+        u, _ = guard_command(dither(controller.compute(measured, ref).u, dither_std, dither_seed, k), params)
         secs.append(time.perf_counter() - t0)
         ts.append(t)
         states.append(sim.state.copy())

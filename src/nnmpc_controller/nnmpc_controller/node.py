@@ -29,7 +29,7 @@ from quad_sim.params import PHYSICAL_PARAM_SPECS, load_default_yaml
 from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen import Horizon, HorizonError, msg_to_horizon
 
-from .controllers import CONTROLLERS, guard_command, make_controller
+from .controllers import CONTROLLERS, dither, guard_command, make_controller
 
 
 def hold_position_horizon(state: np.ndarray, t_ns: int, dt: float, n_points: int = 2) -> Horizon:
@@ -58,6 +58,11 @@ class ControllerNode(Node):
             self, "reference_wait_s", 0.5, "wall s to wait for the tick's reference before using the last one",
             low=0.0, high=60.0, **ro,
         )
+        self.dither_std = declare(
+            self, "input_dither_std", 0.0, "data collection: std of Gaussian dither added to each rotor input (0 = off)",
+            low=0.0, high=3.0, **ro,
+        )
+        self.dither_seed = declare(self, "input_dither_seed", 0, "seed of the input dither", low=0, high=2**62, **ro)
         self.controller = make_controller(name, self.params, self.dt)
         reliable = graph_qos()
         topic = lambda key, default: declare(self, key, default, f"topic ({key})", **ro)  # noqa: E731
@@ -134,6 +139,8 @@ class ControllerNode(Node):
             u_raw, info = np.full(4, np.nan), {}
             level, message = DiagnosticStatus.ERROR, f"controller failed: {exc}"
         info["compute_ms"] = (time.perf_counter() - start) * 1e3
+        if self.dither_std > 0.0:
+            u_raw = dither(u_raw, self.dither_std, self.dither_seed, round(t_ns / (self.dt * 1e9)))
         self.counts["ticks"] += 1
         self._publish(t_ns, u_raw, info, level, message)
 

@@ -139,6 +139,7 @@ class Excitation:
     a_max: float = 4.0
     z_center: float = 6.0
     z_amplitude: float = 4.0
+    yaw_amplitude: float = 1.0
     n_harmonics: int = 4
     f_min: float = 0.03
     f_max: float = 0.3
@@ -146,11 +147,14 @@ class Excitation:
     def build(self) -> tuple[Shape, Callable[[float], tuple[float, float]]]:
         if not (math.isfinite(self.v_max) and math.isfinite(self.a_max) and self.v_max > 0 and self.a_max > 0):
             raise TrajectoryError(f"excitation needs v_max > 0 and a_max > 0, got {self.v_max}, {self.a_max}")
+        if not (math.isfinite(self.yaw_amplitude) and 0 <= self.yaw_amplitude <= math.pi):
+            raise TrajectoryError(f"excitation needs 0 <= yaw_amplitude <= pi, got {self.yaw_amplitude}")
         rng = np.random.default_rng(self.seed)
         freqs = 2 * math.pi * rng.uniform(self.f_min, self.f_max, (4, self.n_harmonics))
         phases = rng.uniform(0, 2 * math.pi, (4, self.n_harmonics))
         amps = rng.uniform(0.2, 1.0, (4, self.n_harmonics)) / self.n_harmonics
         amps[:3] *= np.array([[8.0], [8.0], [self.z_amplitude]])  # raw spans before the bound scaling
+        amps[3] *= self.yaw_amplitude  # |psi| <= yaw_amplitude
         vel_bound = np.sqrt(np.sum(np.sum(amps[:3] * freqs[:3], axis=1) ** 2))
         acc_bound = np.sqrt(np.sum(np.sum(amps[:3] * freqs[:3] ** 2, axis=1) ** 2))
         gain = min(1.0, self.v_max / vel_bound, self.a_max / acc_bound)
@@ -193,6 +197,7 @@ def make_trajectory(
     seed: int = 0,
     v_max: float = 4.0,
     a_max: float = 4.0,
+    yaw_amplitude: float = 1.0,
     step_time: float = 1.0,
     step_size: tuple[float, float, float] = (1.0, 0.0, 0.0),
 ) -> Trajectory:
@@ -202,7 +207,7 @@ def make_trajectory(
     for label, value in (("scale", scale), ("time_scale", time_scale)):
         if not (math.isfinite(value) and value > 0):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0")
-    for label, value in (("v_max", v_max), ("a_max", a_max), ("step_time", step_time)):
+    for label, value in (("v_max", v_max), ("a_max", a_max), ("yaw_amplitude", yaw_amplitude), ("step_time", step_time)):
         if not math.isfinite(value):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite")
     if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
@@ -222,7 +227,7 @@ def make_trajectory(
         "step": lambda: _step(step_time, step_size),
     }
     if name == "random":
-        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max).build()
+        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=yaw_amplitude).build()
     else:
         shape = shapes[name]()
     return Trajectory(name, shape, offset_t, scale, time_scale, yaw)  # type: ignore[arg-type]

@@ -10,7 +10,7 @@ from typing import Callable
 
 from quad_sim import QuadParams
 
-from .base import ControlOutput, Controller, guard_command
+from .base import ControlOutput, Controller, dither, guard_command
 from .geometric import GeometricController, GeometricGains
 
 __all__ = [
@@ -20,6 +20,7 @@ __all__ = [
     "GeometricController",
     "GeometricGains",
     "UnknownControllerError",
+    "dither",
     "guard_command",
     "make_controller",
 ]

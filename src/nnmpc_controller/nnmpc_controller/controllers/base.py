@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from quad_sim import QuadParams
 from traj_gen import Horizon
 
-__all__ = ["ControlOutput", "Controller", "guard_command"]
+__all__ = ["ControlOutput", "Controller", "dither", "guard_command"]
 
 
 @dataclass(frozen=True)
@@ -57,3 +57,16 @@ def guard_command(u: NDArray[np.float64], params: QuadParams) -> tuple[NDArray[n
         return np.full(4, params.hover_input), "non-finite"
     clipped = np.clip(u, params.u_min, params.u_max)
     return clipped, ("clipped" if np.any(clipped != u) else "")
+
+
+def dither(u: NDArray[np.float64], std: float, seed: int, tick: int) -> NDArray[np.float64]:
+    """``u`` plus seeded Gaussian input dither for data collection (before the guard).
+
+    The noise of tick ``tick`` depends only on (seed, tick), so a lockstep
+    graph flight and the in-process loop dither identically, whatever the
+    message timing. ``std = 0`` returns ``u`` unchanged.
+    """
+    u = np.asarray(u, dtype=float)
+    if std == 0.0:
+        return u
+    return u + std * np.random.default_rng([int(seed), int(tick)]).standard_normal(u.shape)
