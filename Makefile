@@ -12,7 +12,10 @@ SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 
-.PHONY: setup demo test bench colcon clean
+MODELS := src/nnmpc_controller/nnmpc_controller/models
+TRAIN_DATA := bags/train
+
+.PHONY: setup demo test bench colcon clean data model models
 
 setup: $(STAMPS)/packages
 
@@ -36,6 +39,20 @@ test: setup
 
 bench: setup
 	$(NNMPC) bench --out bags/bench.json
+
+# The shipped neural ODE models, regenerated from scratch (collect about 8 min, each model 12 min, 2 cores).
+$(TRAIN_DATA)/collect.json:
+	$(MAKE) setup
+	$(NNMPC) collect --out $(TRAIN_DATA) --flights 24 --seed 0
+
+data: $(TRAIN_DATA)/collect.json
+
+model: setup data
+	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/default --structure graybox --window 51
+
+models: model
+	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/graybox-l151 --structure graybox --window 151
+	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/blackbox-l51 --structure blackbox --window 51
 
 # The same packages built by colcon into ros2_ws/{build,install,log}.
 colcon: setup

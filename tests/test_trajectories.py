@@ -68,6 +68,22 @@ def test_random_excitation_respects_bounds_and_is_seeded(seed):
     assert not np.allclose(traj(7.3).position, other(7.3).position)
 
 
+def test_random_excitation_collect_options_keep_their_bounds():
+    """The options `nnmpc collect` uses: wide, slow, with yaw held within +-yaw_amplitude."""
+    traj = make_trajectory("random", seed=3, v_max=8.0, a_max=4.0, yaw_amplitude=0.4, f_max=0.15, xy_span=20.0)
+    ts = np.arange(0.0, 120.0, 0.05)
+    pts = [traj(t) for t in ts]
+    v = np.array([np.linalg.norm(p.velocity) for p in pts])
+    a = np.array([np.linalg.norm(p.acceleration) for p in pts])
+    yaw = np.array([p.yaw for p in pts])
+    assert v.max() <= 8.0 + 1e-9 and a.max() <= 4.0 + 1e-9 and np.abs(yaw).max() <= 0.4 + 1e-9
+    assert v.max() > 3.0  # faster than the default span allows at this a_max
+    narrow = make_trajectory("random", seed=3, v_max=8.0, a_max=4.0, f_max=0.15)
+    assert v.max() > 1.5 * max(np.linalg.norm(narrow(t).velocity) for t in ts)
+    flat = make_trajectory("random", seed=3, yaw_amplitude=0.0)
+    assert all(flat(t).yaw == 0.0 for t in ts[:50])
+
+
 def test_offset_scale_and_start_state():
     traj = make_trajectory("rd1", offset=(1.0, 2.0, 3.0), scale=2.0)
     np.testing.assert_allclose(traj(0.0).position, [1.0, 8.0, 9.0])
@@ -81,7 +97,9 @@ def test_offset_scale_and_start_state():
     [({"name": "nope"}, "unknown trajectory 'nope'"), ({"name": "rd1", "scale": -1.0}, "scale"),
      ({"name": "rd1", "time_scale": float("nan")}, "time_scale"), ({"name": "rd1", "offset": (0.0, 1.0)}, "offset"),
      ({"name": "step", "step_size": (float("nan"), 0.0, 0.0)}, "step_size"), ({"name": "step", "step_time": float("inf")}, "step_time"),
-     ({"name": "random", "v_max": float("nan")}, "v_max"), ({"name": "random", "time_scale": 2.0}, "not scale or time_scale")],
+     ({"name": "random", "v_max": float("nan")}, "v_max"), ({"name": "random", "time_scale": 2.0}, "not scale or time_scale"),
+     ({"name": "random", "yaw_amplitude": 4.0}, "yaw_amplitude"), ({"name": "random", "f_max": 0.01}, "f_min < f_max"),
+     ({"name": "random", "xy_span": -1.0}, "xy_span")],
 )
 def test_bad_options_are_named(kwargs, match):
     name = kwargs.pop("name")

@@ -125,7 +125,8 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     try:
         spec = CollectSpec(
             out=Path(args.out), flights=args.flights, seed=args.seed, duration=args.duration, dither_std=args.dither,
-            v_max=tuple(args.v_max), a_max=tuple(args.a_max), yaw_amplitude=args.yaw_amplitude,
+            v_max=tuple(args.v_max), a_max=tuple(args.a_max), yaw_amplitude=args.yaw_amplitude, f_max=args.f_max,
+            xy_span=args.xy_span,
             aerodynamics=not args.no_aero,
         )
         flights = collect(spec, progress=not args.quiet)
@@ -150,7 +151,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     try:
         config = TrainConfig(
-            structure=args.structure, window=args.window, stride=args.stride, substeps=args.substeps,
+            structure=args.structure, hidden=tuple(args.hidden), window=args.window, stride=args.stride, substeps=args.substeps,
             batch_size=args.batch_size, learning_rate=args.lr, weight_decay=args.weight_decay,
             warm_start_steps=args.warm_start_steps, curriculum=tuple(args.curriculum), max_epochs=args.max_epochs,
             patience=args.patience, max_minutes=args.max_minutes, seed=args.seed, threads=args.threads,
@@ -285,9 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--seed", type=int, default=0, help="first seed; flight i uses seed + i (default 0)")
     col.add_argument("--duration", type=float, default=60.0, help="simulated seconds per flight (default 60)")
     col.add_argument("--dither", type=float, default=0.4, help="std of the rotor-input dither (default 0.4)")
-    col.add_argument("--v-max", type=float, nargs=2, default=(4.0, 7.0), metavar=("LOW", "HIGH"), help="speed bound drawn per flight (default 4 7 m/s)")
+    col.add_argument("--v-max", type=float, nargs=2, default=(6.0, 10.0), metavar=("LOW", "HIGH"),
+                     help="speed bound drawn per flight (default 6 10 m/s; flights peak at about half of it)")
     col.add_argument("--a-max", type=float, nargs=2, default=(3.0, 6.0), metavar=("LOW", "HIGH"), help="acceleration bound drawn per flight (default 3 6 m/s^2)")
     col.add_argument("--yaw-amplitude", type=float, default=0.4, help="yaw excitation bound [rad] (default 0.4)")
+    col.add_argument("--f-max", type=float, default=0.15, help="highest harmonic of the trajectories [Hz] (default 0.15)")
+    col.add_argument("--xy-span", type=float, default=20.0, help="horizontal amplitude bound [m] (default 20)")
     col.add_argument("--no-aero", action="store_true", help="fly without the aerodynamic terms")
     col.add_argument("--quiet", action="store_true", help="no progress bars")
     col.set_defaults(func=_cmd_collect)
@@ -305,10 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR", help="bags, or folders of bags")
     tr.add_argument("--out", required=True, metavar="MODEL_DIR")
     tr.add_argument("--structure", default="graybox", choices=("blackbox", "graybox"), help="model structure (default graybox)")
+    tr.add_argument("--hidden", type=int, nargs="+", default=[24, 32, 64, 128, 128, 128, 64, 32, 24], metavar="N",
+                    help="hidden layer sizes (default: the paper's 24 32 64 128 128 128 64 32 24)")
     tr.add_argument("--window", type=int, default=51, help="sample length l in ticks (default 51)")
     tr.add_argument("--stride", type=int, default=5, help="ticks between window starts (default 5)")
     tr.add_argument("--substeps", type=int, default=1, help="RK4 steps per tick (default 1)")
-    tr.add_argument("--curriculum", type=int, nargs="*", default=[2], metavar="L", help="shorter windows trained first (default 2)")
+    tr.add_argument("--curriculum", type=int, nargs="*", default=[2, 11], metavar="L", help="shorter windows trained first (default 2 11)")
     tr.add_argument("--batch-size", type=int, default=64)
     tr.add_argument("--lr", type=float, default=2e-3, help="Adam learning rate (default 2e-3)")
     tr.add_argument("--weight-decay", type=float, default=1e-7, help="lambda of eq. (32) (default 1e-7)")

@@ -37,9 +37,11 @@ class CollectSpec:
     seed: int = 0
     duration: float = 60.0
     dither_std: float = 0.4
-    v_max: tuple[float, float] = (4.0, 7.0)
+    v_max: tuple[float, float] = (6.0, 10.0)  # the sum-of-sines bound: the peaks reached are about half of it
     a_max: tuple[float, float] = (3.0, 6.0)
     yaw_amplitude: float = 0.4
+    f_max: float = 0.15
+    xy_span: float = 20.0
     aerodynamics: bool = True
 
     def validate(self) -> None:
@@ -61,7 +63,7 @@ def flight_settings(spec: CollectSpec, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, 7])
     v_max = float(rng.uniform(*spec.v_max))
     a_max = float(rng.uniform(*spec.a_max))
-    trajectory = make_trajectory("random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude)
+    trajectory = make_trajectory("random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span)
     start = trajectory(0.0)
     initial = np.zeros(12)
     initial[0:3], initial[5], initial[6:9] = start.position, start.yaw, start.velocity
@@ -82,7 +84,8 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
         s = flight_settings(spec, seed)
         bag = spec.out / f"excite_{seed:04d}.mcap"
         params: dict[str, dict[str, Any]] = {
-            "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude},
+            "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
+                         "xy_span": spec.xy_span},
             "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed},
             "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
         }

@@ -50,9 +50,9 @@ class TrainConfig:
     weight_decay: float = 1e-7  # λ of eq. (32)
     warm_start_steps: int = 3000
     warm_start_batch: int = 512
-    curriculum: tuple[int, ...] = (2,)  # shorter windows trained first (2 = one-tick prediction)
-    curriculum_share: float = 0.5  # of the time budget, for the curriculum's windows
-    final_lr_factor: float = 0.25  # learning rate of the last phase, relative
+    curriculum: tuple[int, ...] = (2, 11)  # shorter windows trained first (2 = one-tick prediction)
+    curriculum_share: float = 0.6  # of the time budget, for the curriculum's windows
+    final_lr_factor: float = 0.05  # learning rate of the last phase, relative (long windows diverge at higher rates)
     max_epochs: int = 400
     patience: int = 30
     max_minutes: float = 12.0
@@ -147,6 +147,8 @@ def train(
     torch.set_num_threads(config.threads)
     model_config = ModelConfig(config.structure, tuple(config.hidden))
     out_rows = slice(0, 12) if config.structure == "blackbox" else slice(6, 12)
+    tr_final = cut_windows(train_flights, config.window, config.stride)  # fail early if the windows do not fit
+    cut_windows(validation_flights, config.window, config.window)
 
     # Phase 1: makima derivative estimates, normalisation, warm start.
     xs, us, ds = (np.concatenate(a) for a in zip(*(makima_derivatives(f) for f in train_flights)))
@@ -177,7 +179,6 @@ def train(
 
     # Phase 2: windows, the curriculum's short ones first, then the window of eq. (32).
     phases = [n for n in config.curriculum if n < config.window] + [config.window]
-    tr_final = cut_windows(train_flights, config.window, config.stride)
     scale_np = state_loss_scale(tr_final)
     result.loss_scale = tuple(float(v) for v in scale_np)
     scale = torch.tensor(scale_np, dtype=torch.float32)

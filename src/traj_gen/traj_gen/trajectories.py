@@ -140,6 +140,7 @@ class Excitation:
     z_center: float = 6.0
     z_amplitude: float = 4.0
     yaw_amplitude: float = 1.0
+    xy_span: float = 8.0
     n_harmonics: int = 4
     f_min: float = 0.03
     f_max: float = 0.3
@@ -147,13 +148,17 @@ class Excitation:
     def build(self) -> tuple[Shape, Callable[[float], tuple[float, float]]]:
         if not (math.isfinite(self.v_max) and math.isfinite(self.a_max) and self.v_max > 0 and self.a_max > 0):
             raise TrajectoryError(f"excitation needs v_max > 0 and a_max > 0, got {self.v_max}, {self.a_max}")
+        if not (math.isfinite(self.xy_span) and self.xy_span > 0):
+            raise TrajectoryError(f"excitation needs xy_span > 0, got {self.xy_span}")
+        if not (math.isfinite(self.f_max) and 0 < self.f_min < self.f_max):
+            raise TrajectoryError(f"excitation needs 0 < f_min < f_max, got {self.f_min}, {self.f_max}")
         if not (math.isfinite(self.yaw_amplitude) and 0 <= self.yaw_amplitude <= math.pi):
             raise TrajectoryError(f"excitation needs 0 <= yaw_amplitude <= pi, got {self.yaw_amplitude}")
         rng = np.random.default_rng(self.seed)
         freqs = 2 * math.pi * rng.uniform(self.f_min, self.f_max, (4, self.n_harmonics))
         phases = rng.uniform(0, 2 * math.pi, (4, self.n_harmonics))
         amps = rng.uniform(0.2, 1.0, (4, self.n_harmonics)) / self.n_harmonics
-        amps[:3] *= np.array([[8.0], [8.0], [self.z_amplitude]])  # raw spans before the bound scaling
+        amps[:3] *= np.array([[self.xy_span], [self.xy_span], [self.z_amplitude]])  # raw spans before the bound scaling
         amps[3] *= self.yaw_amplitude  # |psi| <= yaw_amplitude
         vel_bound = np.sqrt(np.sum(np.sum(amps[:3] * freqs[:3], axis=1) ** 2))
         acc_bound = np.sqrt(np.sum(np.sum(amps[:3] * freqs[:3] ** 2, axis=1) ** 2))
@@ -198,6 +203,8 @@ def make_trajectory(
     v_max: float = 4.0,
     a_max: float = 4.0,
     yaw_amplitude: float = 1.0,
+    f_max: float = 0.3,
+    xy_span: float = 8.0,
     step_time: float = 1.0,
     step_size: tuple[float, float, float] = (1.0, 0.0, 0.0),
 ) -> Trajectory:
@@ -207,7 +214,7 @@ def make_trajectory(
     for label, value in (("scale", scale), ("time_scale", time_scale)):
         if not (math.isfinite(value) and value > 0):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0")
-    for label, value in (("v_max", v_max), ("a_max", a_max), ("yaw_amplitude", yaw_amplitude), ("step_time", step_time)):
+    for label, value in (("v_max", v_max), ("a_max", a_max), ("yaw_amplitude", yaw_amplitude), ("f_max", f_max), ("xy_span", xy_span), ("step_time", step_time)):
         if not math.isfinite(value):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite")
     if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
@@ -227,7 +234,7 @@ def make_trajectory(
         "step": lambda: _step(step_time, step_size),
     }
     if name == "random":
-        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=yaw_amplitude).build()
+        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=yaw_amplitude, f_max=f_max, xy_span=xy_span).build()
     else:
         shape = shapes[name]()
     return Trajectory(name, shape, offset_t, scale, time_scale, yaw)  # type: ignore[arg-type]

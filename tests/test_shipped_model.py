@@ -1,0 +1,82 @@
+"""The default model shipped in the package: it loads, its Jacobians are exact, and it beats the nominal model on new flights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnmpc_controller.artifact import default_model_path, load_artifact, shipped_models
+from nnmpc_controller.collect import CollectSpec, flight_settings
+from nnmpc_controller.controllers import make_controller
+from nnmpc_controller.dataset import flight_from_arrays
+from nnmpc_controller.dynamics_models import PhysicsModel
+from nnmpc_controller.harness import fly_closed_loop
+from nnmpc_controller.model_eval import open_loop_errors
+from nnmpc_controller.neural_ode import PAPER_HIDDEN
+from quad_sim import QuadParams, hover_state
+from traj_gen import make_trajectory
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return load_artifact()
+
+
+def test_the_default_model_is_the_documented_one(shipped) -> None:
+    assert shipped.path == default_model_path()
+    meta = shipped.meta
+    assert meta["architecture"]["hidden"] == list(PAPER_HIDDEN)
+    assert meta["architecture"]["structure"] == "graybox" and meta["training"]["window"] == 51
+    assert meta["data"]["n_flights"] == 24 and len(meta["data"]["split"]["test"]) >= 3
+    assert meta["training"]["seconds"] < 15 * 60  # trained within the issue's budget, as recorded by train
+    size = sum(p.stat().st_size for p in shipped.path.iterdir() if p.is_file())
+    assert size < 3_000_000
+    assert "default" in shipped_models()
+
+
+def states_in_the_envelope(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 12))
+    x[:, 0:3] = rng.uniform(-5, 5, (n, 3))
+    x[:, 3:5] = rng.uniform(-0.4, 0.4, (n, 2))
+    x[:, 5] = rng.uniform(-0.4, 0.4, n)
+    x[:, 6:9] = rng.uniform(-4, 4, (n, 3))
+    x[:, 9:12] = rng.uniform(-1, 1, (n, 3))
+    return x, rng.uniform(2, 8, (n, 4))
+
+
+def test_shipped_model_jacobians_match_finite_differences_to_1e_5(shipped) -> None:
+    model = shipped.model
+    xs, us = states_in_the_envelope(8)
+    xs = np.vstack([hover_state((0, 0, 3)), xs])
+    us = np.vstack([np.full(4, QuadParams().hover_input), us])
+    a, b = model.jacobians(xs, us)
+    h = 1e-6
+    for x, u, a_i, b_i in zip(xs, us, a, b):
+        z = np.concatenate([x, u])
+        cols = []
+        for i in range(16):
+            dz = np.zeros(16)
+            dz[i] = h
+            cols.append((model.f((z + dz)[:12], (z + dz)[12:]) - model.f((z - dz)[:12], (z - dz)[12:])) / (2 * h))
+        fd = np.stack(cols, 1)
+        analytic = np.concatenate([a_i, b_i], 1)
+        assert np.abs(analytic - fd).max() <= 1e-5 * np.abs(fd).max()
+
+
+def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shipped) -> None:
+    """Flights it never saw (seeds 1000+, the collect settings): 1 s open-loop position error at least 3x lower."""
+    params = QuadParams()
+    spec = CollectSpec(out=default_model_path())
+    flights = []
+    for seed in (1000, 1001, 1002):
+        s = flight_settings(spec, seed)
+        traj = make_trajectory("random", seed=seed, v_max=s["v_max"], a_max=s["a_max"], yaw_amplitude=spec.yaw_amplitude,
+                               f_max=spec.f_max, xy_span=spec.xy_span)
+        log = fly_closed_loop(make_controller("geometric", params), traj, 30.0, params, initial_state=np.array(s["initial_state"]),
+                              dither_std=spec.dither_std, dither_seed=seed)
+        flights.append(flight_from_arrays(f"new{seed}", log.t, log.states, log.commands))
+    neural = open_loop_errors(shipped.model, flights, (1.0,), substeps=shipped.substeps, stride=2)
+    nominal = open_loop_errors(PhysicsModel(params.aero_off), flights, (1.0,), substeps=20, stride=2)
+    ratio = nominal["position"]["1"]["mean"] / neural["position"]["1"]["mean"]
+    assert ratio >= 3.0, (neural["position"]["1"], nominal["position"]["1"])
