@@ -1,0 +1,68 @@
+"""Per-tick linearisation of a dynamics model and its zero-order-hold discretisation (DESIGN.md §7, eqs. 12, 25, 29).
+
+About an operating point (x̄, ū) that is in general not an equilibrium,
+
+    ẋ ≈ f(x̄, ū) + A (x − x̄) + B (u − ū) = A x + B u + c,   c = f(x̄, ū) − A x̄ − B ū,
+
+and with u held over a tick of length dt the exact discretisation of this
+affine system is
+
+    x⁺ = A_d x + B_d u + c_d,   [A_d B_d c_d] = top rows of expm(dt · [[A, B, c], [0, 0, 0]]).
+
+Keeping c matters: dropping it treats a moving operating point as an
+equilibrium. Batched over any leading axes (a horizon of operating points
+for the LTV case, eq. 29). No rclpy here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+__all__ = ["DiscreteAffine", "discretise_zoh", "linearise"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DiscreteAffine:
+    """x_{k+1} = ad x_k + bd u_k + cd, with leading batch axes when linearised along a trajectory."""
+
+    ad: FloatArray  # (..., n, n)
+    bd: FloatArray  # (..., n, m)
+    cd: FloatArray  # (..., n)
+
+    def step(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        return np.einsum("...ij,...j->...i", self.ad, x) + np.einsum("...ij,...j->...i", self.bd, u) + self.cd
+
+
+def discretise_zoh(a: FloatArray, b: FloatArray, c: FloatArray, dt: float) -> DiscreteAffine:
+    """Exact ZOH discretisation of ẋ = A x + B u + c over ``dt`` (batched matrix exponential)."""
+    a, b, c = (np.asarray(v, dtype=float) for v in (a, b, c))
+    n, m = a.shape[-1], b.shape[-1]
+    if a.shape[-2:] != (n, n) or b.shape[-2] != n or c.shape[-1] != n:
+        raise ValueError(f"shapes do not fit: A {a.shape}, B {b.shape}, c {c.shape}")
+    batch = np.broadcast_shapes(a.shape[:-2], b.shape[:-2], c.shape[:-1])
+    aug = np.zeros((*batch, n + m + 1, n + m + 1))
+    aug[..., :n, :n] = a
+    aug[..., :n, n : n + m] = b
+    aug[..., :n, n + m] = c
+    phi = expm(aug * dt)
+    return DiscreteAffine(phi[..., :n, :n], phi[..., :n, n : n + m], phi[..., :n, n + m])
+
+
+def linearise(model: Any, x_bar: FloatArray, u_bar: FloatArray, dt: float) -> DiscreteAffine:
+    """Jacobians of ``model`` at (x̄, ū) (single or batched), the affine term, and the ZOH discretisation."""
+    x_bar = np.asarray(x_bar, dtype=float)
+    u_bar = np.asarray(u_bar, dtype=float)
+    if hasattr(model, "f_and_jacobians"):
+        f, a, b = model.f_and_jacobians(x_bar, u_bar)
+    else:
+        f = model.f(x_bar, u_bar)
+        a, b = model.jacobians(x_bar, u_bar)
+    c = f - np.einsum("...ij,...j->...i", a, x_bar) - np.einsum("...ij,...j->...i", b, u_bar)
+    return discretise_zoh(a, b, c, dt)
