@@ -119,18 +119,29 @@ def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipelin
 @pytest.mark.parametrize(
     "args, message",
     [
-        (("train", "--data", "/nonexistent/bags", "--out", "/tmp/x"), "no such bag or folder"),
-        (("train", "--data", "DATA/excite_0005.mcap", "DATA/excite_0006.mcap", "--out", "/tmp/x"), "at least 3"),
-        (("train", "--data", "DATA", "--out", "/tmp/x", "--structure", "whitebox"), "invalid choice"),
-        (("train", "--data", "DATA", "--out", "/tmp/x", "--window", "1"), "window"),
-        (("train", "--data", "DATA", "--out", "/tmp/x", "--window", "500"), "no window of 500 ticks fits"),
-        (("eval-model", "--model", "/nonexistent/model", "--data", "DATA", "--out", "/tmp/x"), "no such folder"),
-        (("eval-model", "--model", "DATA", "--data", "DATA", "--out", "/tmp/x"), "model.json is missing"),
-        (("collect", "--out", "/tmp/x", "--flights", "0"), "need at least 1"),
+        (("train", "--data", "/nonexistent/bags", "--out", "OUT"), "no such bag or folder"),
+        (("train", "--data", "DATA/excite_0005.mcap", "DATA/excite_0006.mcap", "--out", "OUT"), "at least 3"),
+        (("train", "--data", "DATA", "DATA/excite_0005.mcap", "--out", "OUT"), "the same flight as"),
+        (("train", "--data", "DATA", "COPY", "--out", "OUT"), "given twice, or a copy"),
+        (("train", "--data", "DATA", "--out", "OUT", "--structure", "whitebox"), "invalid choice"),
+        (("train", "--data", "DATA", "--out", "OUT", "--window", "1"), "window"),
+        (("train", "--data", "DATA", "--out", "OUT", "--window", "500"), "no window of 500 ticks fits"),
+        (("train", "--data", "DATA", "--out", "DATA/collect.json"), "exists and is not a folder"),
+        (("train", "--data", "DATA/collect.json", "DATA", "--out", "OUT"), "not an MCAP file"),
+        (("eval-model", "--model", "/nonexistent/model", "--data", "DATA", "--out", "OUT"), "no such folder"),
+        (("eval-model", "--model", "DATA", "--data", "DATA", "--out", "OUT"), "model.json is missing"),
+        (("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "OUT", "--stride", "0"), "--stride 0"),
+        (("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "DATA/collect.json"), "exists and is not a folder"),
+        (("collect", "--out", "OUT", "--flights", "0"), "need at least 1"),
     ],
 )
-def test_cli_errors_name_the_problem(pipeline, args, message) -> None:
-    args = tuple(a.replace("DATA", str(pipeline["data"])) for a in args)
-    proc = run(*args, "--quiet" if args[0] in ("train", "collect") else "--stride", *(() if args[0] in ("train", "collect") else ("1",)))
-    assert proc.returncode != 0
+def test_cli_errors_name_the_problem(pipeline, tmp_path, args, message) -> None:
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    (copy / "renamed.mcap").write_bytes((pipeline["data"] / "excite_0007.mcap").read_bytes())
+    subs = {"DATA": str(pipeline["data"]), "MODEL": str(pipeline["model"]), "OUT": str(tmp_path / "out"), "COPY": str(copy)}
+    args = tuple(subs.get(a, a) if a in subs else a.replace("DATA", subs["DATA"]) for a in args)
+    proc = run(*args, *(("--quiet",) if args[0] in ("train", "collect") else ()))
+    assert proc.returncode == 1 or (proc.returncode == 2 and "invalid choice" in proc.stderr), proc.stderr
     assert message in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -65,7 +65,7 @@ def test_analytic_jacobians_match_finite_differences(structure: str) -> None:
         assert np.abs(a_i - a_fd).max() < 1e-7 * scale
         assert np.abs(b_i - b_fd).max() < 1e-7 * scale
     # position is not a feature: df/dp = 0 exactly, as for the true model
-    assert np.all(a[:, :, 0:3] == 0.0) if structure == "blackbox" else np.all(a[:, 6:, 0:3] == 0.0)
+    assert np.all(a[:, :, 0:3] == 0.0)  # kinematics included: nothing depends on position
 
 
 @pytest.mark.parametrize("structure", ["blackbox", "graybox"])
@@ -156,7 +156,7 @@ def test_fingerprint_changes_with_any_value() -> None:
     assert fingerprint([flight_from_arrays("a", t, s, c)]) == base
 
 
-def test_makima_derivatives_of_a_smooth_flight() -> None:
+def test_makima_warm_start_targets_pair_each_input_with_its_own_tick() -> None:
     t = np.arange(0, 10, 0.1)
     states = np.zeros((len(t), 12))
     states[:, 2] = 3 + np.sin(t)
@@ -164,13 +164,16 @@ def test_makima_derivatives_of_a_smooth_flight() -> None:
     fl = flight_from_arrays("s", t, states, np.ones((len(t), 4)))
     xs, us, ds = makima_derivatives(fl)
     assert len(xs) == len(t) - 1 and us.shape == (len(t) - 1, 4)
-    # makima is exact on straight lines and O(h^2) on smooth curves, worst near extrema where it
-    # flattens: at h = 0.1 s on sin(t) the error is 0.023 (2.3 % of the amplitude).
-    assert np.abs(ds[:, 2] - np.cos(t[:-1])).max() < 0.03
-    assert np.abs(ds[:, 8] + np.sin(t[:-1])).max() < 0.03
-    states[:, 6] = 2.0 - 0.7 * t
-    xs, us, ds = makima_derivatives(flight_from_arrays("s", t, states, np.ones((len(t), 4))))
-    assert np.abs(ds[:, 6] + 0.7).max() < 1e-12
+    mid = t[:-1] + 0.05
+    # the state is the makima interpolant at mid-tick: O(h^4)-accurate on a smooth curve
+    assert np.abs(xs[:, 2] - (3 + np.sin(mid))).max() < 2e-3
+    # the derivative is the tick's mean rate, which for sin is sin'(mid) * sinc(h/2)
+    assert np.abs(ds[:, 2] - np.cos(mid) * np.sin(0.05) / 0.05).max() < 1e-9
+    # with piecewise-constant inputs it is exactly what u_k did: a ramp whose slope jumps every tick
+    slopes = np.random.default_rng(0).normal(0, 1, len(t) - 1)
+    states[:, 6] = np.concatenate([[0.0], np.cumsum(slopes * 0.1)])
+    _, _, ds = makima_derivatives(flight_from_arrays("r", t, states, np.ones((len(t), 4))))
+    assert np.abs(ds[:, 6] - slopes).max() < 1e-12
 
 
 # ---------------------------------------------------------------- training a known system
@@ -224,18 +227,23 @@ def test_training_recovers_a_known_linear_ode() -> None:
     assert np.abs(a - A_TRUE).max() < 0.15 * np.abs(A_TRUE).max(), np.abs(a - A_TRUE).max()
     assert np.abs(b - B_TRUE).max() < 0.15 * np.abs(B_TRUE).max(), np.abs(b - B_TRUE).max()
     assert res.best_validation < 0.05
-    assert [h["phase"] for h in res.history if h["epoch"] == -1] == ["l=2", "l=11"]
+    assert [h["phase"] for h in res.history if h["epoch"] == -1] == ["warm_start", "l=2", "l=11"]
 
 
-def test_makima_warm_start_alone_fits_the_derivatives() -> None:
+def test_makima_warm_start_alone_recovers_the_linear_system() -> None:
+    """Warm start only (no window training): A within 25 % and B within 20 % of their largest entries.
+
+    Measured: 0.32 of 2.0 for A and 0.07 of 0.5 for B; pairing the interpolant's
+    derivative at the ticks with u_k instead gave an A error of 11.9.
+    """
     flights = linear_flights(3)
     cfg = TrainConfig(structure="blackbox", hidden=(32, 32), window=2, curriculum=(), warm_start_steps=1500, max_epochs=0, threads=1)
     res = train(flights[:2], flights[2:], cfg, progress=False)
-    model = NeuralModel.from_network(res.net)
-    xs, us, _ = makima_derivatives(flights[2])
-    exact = xs @ A_TRUE.T + (us - U0) @ B_TRUE.T
-    err = np.abs(model.f(xs, us) - exact)
-    assert np.median(err) < 0.05 * np.abs(exact).max()
+    x = np.zeros(12)
+    x[2] = 5.0
+    a, b = NeuralModel.from_network(res.net).jacobians(x, U0)
+    assert np.abs(a - A_TRUE).max() < 0.25 * np.abs(A_TRUE).max(), np.abs(a - A_TRUE).max()
+    assert np.abs(b - B_TRUE).max() < 0.2 * np.abs(B_TRUE).max(), np.abs(b - B_TRUE).max()
 
 
 # ---------------------------------------------------------------- artifacts
@@ -273,6 +281,13 @@ def test_artifact_round_trip(tmp_path) -> None:
         (lambda p: _edit(p, dt=-1), "dt -1"),
         (lambda p: _edit_norm(p, in_std=[0.0] * 13), "std must be > 0"),
         (lambda p: _edit_norm(p, out_mean=[1.0] * 7), "out_mean: 7 values"),
+        (lambda p: _edit(p, state_names=5), "state names 5"),
+        (lambda p: _edit(p, dt=True), "dt True"),
+        (lambda p: _edit(p, substeps=True), "substeps True"),
+        (lambda p: _edit_arch(p, hidden=[24, 32, 16.5]), "list of integers"),
+        (lambda p: _edit(p, weights_file="../elsewhere.pt"), "inside the folder"),
+        (lambda p: _edit(p, normalisation="none"), "normalisation needs lists"),
+        (lambda p: _edit(p, architecture=[1, 2]), "architecture is not an object"),
     ],
 )
 def test_artifact_errors_name_the_problem(tmp_path, damage, message) -> None:
@@ -281,6 +296,51 @@ def test_artifact_errors_name_the_problem(tmp_path, damage, message) -> None:
     with pytest.raises(ModelArtifactError, match=message) as info:
         load_artifact(path)
     assert str(path) in str(info.value)
+
+
+def test_a_failed_save_leaves_no_half_written_model(tmp_path) -> None:
+    path, net = saved(tmp_path)
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    with pytest.raises(ModelArtifactError, match="non-finite"):
+        save_artifact(path, random_network("graybox", seed=9), dt=0.1, substeps=1, data={}, training={"loss": float("nan")})
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before  # the old model is intact and loads
+    load_artifact(path)
+
+
+def test_non_finite_weights_are_refused(tmp_path) -> None:
+    net = random_network("blackbox")
+    with torch.no_grad():
+        net.mlp[0].weight[0, 0] = float("nan")
+    path = save_artifact(tmp_path / "nan", net, dt=0.1, substeps=1, data={}, training={})
+    with pytest.raises(ModelArtifactError, match="non-finite weights"):
+        load_artifact(path)
+
+
+def test_one_input_broadcasts_over_a_batch_of_states() -> None:
+    model = NeuralModel.from_network(random_network("graybox"))
+    xs, us = random_states(3)
+    f, a, b = model.f_and_jacobians(xs, us[0])
+    assert f.shape == (3, 12) and a.shape == (3, 12, 12) and b.shape == (3, 12, 4)
+    assert np.allclose(model.f(xs, us[0])[1], model.f(xs[1], us[0]))
+
+
+def test_open_loop_errors_count_blown_up_predictions_instead_of_averaging_them() -> None:
+    import json
+
+    from nnmpc_controller.model_eval import open_loop_errors
+
+    class Exploding:
+        def predict(self, x0, inputs, dt, substeps=1):
+            out = np.repeat(x0[:, None], inputs.shape[1] + 1, 1)
+            out[::2, 5:] = np.inf  # every other start blows up after half a second
+            return out
+
+    flights = [flight_from_arrays("a", *synthetic_flight("a", 60))]
+    stats = open_loop_errors(Exploding(), flights, (0.5, 1.0))
+    assert stats["n_starts"] == 50  # 60 ticks, 10 of them needed after each start
+    assert stats["position"]["1"]["n_nonfinite"] == 25 and stats["position"]["1"]["mean"] == 10.0  # the rest stood still while x moved 10 m
+    assert stats["position"]["0.5"]["n_nonfinite"] == 25
+    json.dumps(stats, allow_nan=False)  # valid JSON
 
 
 def test_swapped_weights_with_a_fixed_up_hash_still_fail_on_the_normalisation(tmp_path) -> None:
@@ -310,3 +370,18 @@ def _edit_norm(path, **changes) -> None:
     meta = json.loads((path / "model.json").read_text())
     meta["normalisation"].update(changes)
     (path / "model.json").write_text(json.dumps(meta))
+
+
+def test_a_diverging_phase_is_undone_not_kept() -> None:
+    """At an absurd learning rate every epoch blows up: each is undone, the rate halved, and the result is never worse."""
+    flights = linear_flights(3, n=60)
+    base = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(2,), warm_start_steps=200,
+                       max_epochs=20, patience=20, threads=1, max_minutes=0.3)
+    calm = train(flights[:2], flights[2:], base, progress=False)
+    wild = train(flights[:2], flights[2:], TrainConfig(**{**base.__dict__, "final_lr_factor": 1.0, "learning_rate": 0.5,
+                                                           "max_backtracks": 3}), progress=False)
+    final = [h for h in wild.history if h["phase"] == "l=11"]
+    assert any(h.get("backtracked") for h in final)
+    start = final[0]["validation"]  # epoch 0: where the phase began
+    assert wild.best_validation <= start and np.isfinite(wild.best_validation)
+    assert np.isfinite(calm.best_validation)

@@ -110,11 +110,13 @@ def save_artifact(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    weights = out / WEIGHTS_FILE
+    # Both files are written under temporary names and renamed at the end, so a failure
+    # midway never leaves new weights next to an old model.json (or the reverse).
+    weights = out / (WEIGHTS_FILE + ".tmp")
     torch.save(net.state_dict(), weights)
     digest = _sha256(weights)
     config: ModelConfig = net.config
-    norm = NeuralModel.from_network(net).norm
+    norm = Normalisation(*(tuple(float(v) for v in getattr(net, k).double().numpy()) for k in ("in_mean", "in_std", "out_mean", "out_std")))
     meta = {
         "format": ARTIFACT_FORMAT,
         "version": ARTIFACT_VERSION,
@@ -134,7 +136,14 @@ def save_artifact(
         "history": history or [],
         "metrics": metrics or {},
     }
-    (out / META_FILE).write_text(json.dumps(meta, indent=1, allow_nan=False))
+    try:
+        text = json.dumps(meta, indent=1, allow_nan=False)
+    except ValueError as exc:
+        weights.unlink()
+        raise ModelArtifactError(out, f"metadata has a non-finite number, nothing written ({exc})") from exc
+    (out / (META_FILE + ".tmp")).write_text(text)
+    weights.replace(out / WEIGHTS_FILE)
+    (out / (META_FILE + ".tmp")).replace(out / META_FILE)
     return out
 
 
@@ -171,32 +180,43 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
         raise ModelArtifactError(path, f"format {meta['format']!r} is not {ARTIFACT_FORMAT!r}")
     if meta["version"] != ARTIFACT_VERSION:
         raise ModelArtifactError(path, f"version {meta['version']!r}; this code reads version {ARTIFACT_VERSION}")
-    if list(meta["state_names"]) != list(STATE_NAMES):
+    if meta["state_names"] != list(STATE_NAMES):
         raise ModelArtifactError(path, f"state names {meta['state_names']} differ from this code's {list(STATE_NAMES)}")
-    if list(meta["input_names"]) != list(INPUT_NAMES):
+    if meta["input_names"] != list(INPUT_NAMES):
         raise ModelArtifactError(path, f"input names {meta['input_names']} differ from this code's {list(INPUT_NAMES)}")
     dt, substeps = meta["dt"], meta["substeps"]
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+    if not (type(dt) in (int, float) and math.isfinite(dt) and dt > 0):  # type(): a JSON true is not a number here
         raise ModelArtifactError(path, f"dt {dt!r} must be a positive number")
-    if not (isinstance(substeps, int) and substeps >= 1):
+    if not (type(substeps) is int and substeps >= 1):
         raise ModelArtifactError(path, f"substeps {substeps!r} must be a positive integer")
+    if meta.get("weights_file", WEIGHTS_FILE) != WEIGHTS_FILE:
+        raise ModelArtifactError(path, f"weights_file {meta.get('weights_file')!r}: must be {WEIGHTS_FILE!r}, inside the folder")
     arch = meta["architecture"]
     try:
-        if list(arch.get("features", [])) != list(range(3, 12)):
+        if not isinstance(arch, dict):
+            raise ValueError("architecture is not an object")
+        if arch.get("features") != list(range(3, 12)):
             raise ValueError(f"features {arch.get('features')} are not this code's (state indices 3..11)")
-        config = ModelConfig(str(arch["structure"]), tuple(int(h) for h in arch["hidden"]), str(arch["activation"]))
+        hidden = arch["hidden"]
+        if not (isinstance(hidden, list) and all(type(h) is int for h in hidden)):
+            raise ValueError(f"hidden sizes {hidden!r} must be a list of integers")
+        config = ModelConfig(str(arch["structure"]), tuple(hidden), str(arch["activation"]))
         n = meta["normalisation"]
+        if not (isinstance(n, dict) and all(isinstance(n.get(k), list) for k in ("in_mean", "in_std", "out_mean", "out_std"))):
+            raise ValueError("normalisation needs lists in_mean, in_std, out_mean, out_std")
         norm = Normalisation(*(tuple(float(v) for v in n[k]) for k in ("in_mean", "in_std", "out_mean", "out_std")))
         norm.check(config)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ModelArtifactError(path, f"architecture or normalisation is invalid: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - any other shape of bad JSON still names the folder
+        raise ModelArtifactError(path, f"model.json is malformed: {exc!r}") from exc
     return config, norm
 
 
 def _read_weights(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
     import torch
 
-    weights = path / str(meta.get("weights_file", WEIGHTS_FILE))
+    weights = path / WEIGHTS_FILE
     if not weights.is_file():
         raise ModelArtifactError(path, f"{weights.name} is missing")
     digest = _sha256(weights)

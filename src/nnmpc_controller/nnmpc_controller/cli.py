@@ -119,6 +119,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
+    from .bagread import BagReadError
     from .collect import CollectSpec, collect
     from .launcher import FlightError
 
@@ -130,7 +131,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
             aerodynamics=not args.no_aero,
         )
         flights = collect(spec, progress=not args.quiet)
-    except (ValueError, FlightError) as exc:
+    except (ValueError, FlightError, BagReadError, OSError) as exc:
         print(f"nnmpc collect: FAILED: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
@@ -157,7 +158,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             patience=args.patience, max_minutes=args.max_minutes, seed=args.seed, threads=args.threads,
         )
         out, result = train_artifact(args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet)
-    except (ValueError, DatasetError, BagReadError, ModelArtifactError) as exc:
+    except (ValueError, DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
         print(f"nnmpc train: FAILED: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
@@ -176,7 +177,7 @@ def _cmd_eval_model(args: argparse.Namespace) -> int:
 
     try:
         result = eval_model(args.model, args.data, Path(args.out), stride=args.stride, store_in_artifact=args.store)
-    except (DatasetError, BagReadError, ModelArtifactError) as exc:
+    except (DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
         print(f"nnmpc eval-model: FAILED: {exc}", file=sys.stderr)
         return 1
     m = result.metrics
@@ -189,7 +190,8 @@ def _cmd_eval_model(args: argparse.Namespace) -> int:
     for group in ("position", "attitude", "velocity", "rates"):
         for name in ("neural", "nominal", "true"):
             row = m["errors"][name][group]
-            print(f"{group:<10}{name:<9}" + "".join(f"{row[f'{h:g}']['mean']:>11.4g}" for h in horizons) + f"  {row['unit']}")
+            cells = [row[f"{h:g}"]["mean"] for h in horizons]
+            print(f"{group:<10}{name:<9}" + "".join(f"{'n/a' if v is None else f'{v:.4g}':>11}" for v in cells) + f"  {row['unit']}")
     ratio = m.get("position_error_1s_ratio_nominal_over_neural")
     if ratio is not None:
         print(f"1 s position error, nominal / neural: {ratio:.2f}x")

@@ -151,12 +151,16 @@ def load_flights(sources: Iterable[Path | str]) -> list[FlightData]:
     from .bagread import read_flight
 
     flights = []
+    seen: dict[object, str] = {}
     for path in bag_paths(sources):
         fl = read_flight(path)
-        flights.append(flight_from_arrays(str(path), fl.t, fl.states, fl.commands))
-    names = [f.name for f in flights]
-    if len(set(names)) != len(names):
-        raise DatasetError("the same bag is given twice")
+        flight = flight_from_arrays(str(path), fl.t, fl.states, fl.commands)
+        # the same flight twice (two paths to one file, or a copy) would leak across the split
+        for key in (path.resolve(), fingerprint([flight], names=False)):
+            if key in seen:
+                raise DatasetError(f"{path}: the same flight as {seen[key]} (given twice, or a copy)")
+            seen[key] = str(path)
+        flights.append(flight)
     return flights
 
 
@@ -200,10 +204,15 @@ def cut_windows(flights: Sequence[FlightData], length: int, stride: int = 1) -> 
 
 
 def makima_derivatives(flight: FlightData) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Derivative estimates by modified Akima interpolation at every tick: (states, inputs, x_dot) stacked over segments.
+    """Derivative targets for the warm start, one per transition: (states, inputs, x_dot).
 
-    The input paired with x_k is u_k (the one held after it); the last state
-    of a segment has no input and is left out.
+    Input u_k acts over [t_k, t_k+1] only, so the target paired with it is
+    the mean rate over that tick, (x_{k+1} - x_k) / dt, at the state in the
+    middle of the tick, which the modified Akima interpolant supplies (smooth,
+    no Runge overshoot). The interpolant's own derivative at the ticks (the
+    paper's reading) mixes u_{k-1} and u_k at the input jumps; on a known
+    linear system it gave a warm start with a 12 (of 2) error in A against
+    0.3 for this pairing (tests/test_neural_ode.py).
     """
     from scipy.interpolate import Akima1DInterpolator
 
@@ -211,20 +220,24 @@ def makima_derivatives(flight: FlightData) -> tuple[FloatArray, FloatArray, Floa
     for t, xs, us in flight.segments:
         if len(t) < 3:
             continue
-        deriv = Akima1DInterpolator(t, xs, axis=0, method="makima").derivative()(t)
-        xs_all.append(xs[:-1])
+        spline = Akima1DInterpolator(t, xs, axis=0, method="makima")
+        xs_all.append(spline(0.5 * (t[:-1] + t[1:])))
         us_all.append(us)
-        ds_all.append(deriv[:-1])
+        ds_all.append(np.diff(xs, axis=0) / np.diff(t)[:, None])
     if not xs_all:
         raise DatasetError(f"{flight.name}: no segment long enough (3 ticks) for derivative estimates")
     return np.concatenate(xs_all), np.concatenate(us_all), np.concatenate(ds_all)
 
 
-def fingerprint(flights: Sequence[FlightData]) -> str:
-    """sha256 of the flights' names and arrays, in name order: which data a model was trained on."""
+def fingerprint(flights: Sequence[FlightData], names: bool = True) -> str:
+    """sha256 of the flights' file names and arrays, in name order: which data a model was trained on.
+
+    ``names=False`` hashes the arrays only (the same flight under another name).
+    """
     h = hashlib.sha256()
     for fl in sorted(flights, key=lambda f: f.name):
-        h.update(Path(fl.name).name.encode())
+        if names:
+            h.update(Path(fl.name).name.encode())
         for t, xs, us in fl.segments:
             for arr in (t, xs, us):
                 h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from quad_sim import STATE_NAMES, QuadParams
 
-from .dataset import DatasetError, FlightData, load_flights
+from .dataset import DatasetError, FlightData, fingerprint, load_flights
 from .dynamics_models import DynamicsModel, PhysicsModel
 
 __all__ = ["GROUPS", "HORIZONS_S", "EvalResult", "open_loop_errors", "evaluate_models", "eval_model"]
@@ -72,13 +72,12 @@ def open_loop_errors(
         out[group] = {"unit": unit}
         for h, k in zip(horizons, steps):
             err = np.linalg.norm(pred[:, k, sl] - data.truth[:, k, sl], axis=1)
-            err = np.where(np.isfinite(err), err, np.inf)
-            out[group][f"{h:g}"] = {
-                "mean": float(np.mean(err)),
-                "median": float(np.median(err)),
-                "p90": float(np.percentile(err, 90)),
-                "max": float(np.max(err)),
-            }
+            finite = err[np.isfinite(err)]
+            # a prediction that blew up is counted, not averaged (JSON has no inf); stats are over the rest
+            stats: dict[str, Any] = {"n_nonfinite": int(err.size - finite.size)}
+            for name, fn in (("mean", np.mean), ("median", np.median), ("p90", lambda e: np.percentile(e, 90)), ("max", np.max)):
+                stats[name] = float(fn(finite)) if finite.size else None
+            out[group][f"{h:g}"] = stats
     return out
 
 
@@ -110,6 +109,11 @@ def eval_model(
     """Evaluate the artifact at ``model_dir`` (default: the shipped one) on ``bags``; write JSON and figures to ``out``."""
     from .artifact import load_artifact, update_metrics
 
+    if stride < 1:
+        raise DatasetError(f"--stride {stride}: must be >= 1")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out}: exists and is not a folder")
     loaded = load_artifact(model_dir)
     flights = load_flights(bags)
     dts = {round(f.dt, 9) for f in flights}
@@ -122,9 +126,12 @@ def eval_model(
         "true": (PhysicsModel(params), 100),
     }
     errors = evaluate_models(models, flights, horizons, stride)
-    seen = loaded.meta.get("data", {}).get("split", {})
-    trained_on = {Path(n).name for key in ("train", "validation") for n in seen.get(key, [])}
-    overlap = sorted(Path(f.name).name for f in flights if Path(f.name).name in trained_on)
+    data_meta = loaded.meta.get("data", {})
+    seen = data_meta.get("split", {})
+    hashes = data_meta.get("per_flight_sha256", {})
+    trained_on = {hashes.get(Path(n).name) for key in ("train", "validation") for n in seen.get(key, [])} - {None}
+    # by content, so a renamed or copied training bag is still recognised
+    overlap = sorted(f.name for f in flights if {fingerprint([f]), fingerprint([f], names=False)} & trained_on)
     pos1 = {name: errors[name]["position"].get("1", {}).get("mean") for name in models}
     metrics: dict[str, Any] = {
         "model": str(loaded.path),
@@ -134,12 +141,11 @@ def eval_model(
         "horizons_s": list(horizons),
         "errors": errors,
     }
-    if pos1.get("neural") and pos1.get("nominal") is not None:
+    if pos1.get("neural") and pos1.get("nominal"):
         metrics["position_error_1s_ratio_nominal_over_neural"] = float(pos1["nominal"] / pos1["neural"])
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     json_path = out / "eval.json"
-    json_path.write_text(json.dumps(metrics, indent=1))
+    json_path.write_text(json.dumps(metrics, indent=1, allow_nan=False))
     figs = _figures(loaded, models, flights, errors, horizons, out) if figures else []
     if store_in_artifact:
         update_metrics(loaded.path, {k: v for k, v in metrics.items() if k != "model"})
@@ -191,8 +197,9 @@ def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights:
     if history:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         x = np.arange(1, len(history) + 1)
-        ax.semilogy(x, [h["train"] for h in history], label="training window loss")
-        ax.semilogy(x, [h.get("validation", np.nan) for h in history], label="validation window loss")
+        value = lambda h, k: np.nan if h.get(k) is None else h[k]  # noqa: E731 - a diverged epoch is null
+        ax.semilogy(x, [value(h, "train") for h in history], label="training window loss")
+        ax.semilogy(x, [value(h, "validation") for h in history], label="validation window loss")
         for k, (a, b) in enumerate(zip(history, history[1:])):
             if a["phase"] != b["phase"]:
                 ax.axvline(k + 1.5, color="grey", lw=0.8)
@@ -211,7 +218,8 @@ def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights:
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
     for ax, (group, (_, unit)) in zip(axes, GROUPS.items()):
         for name in ("neural", "nominal"):
-            ax.plot(horizons, [errors[name][group][f"{h:g}"]["mean"] for h in horizons], marker="o", label=name)
+            means = [errors[name][group][f"{h:g}"]["mean"] for h in horizons]
+            ax.plot(horizons, [np.nan if v is None else v for v in means], marker="o", label=name)
         ax.set_title(group)
         ax.set_xlabel("horizon [s]")
         ax.set_ylabel(f"mean error [{unit}]")

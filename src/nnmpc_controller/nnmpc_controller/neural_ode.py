@@ -238,7 +238,7 @@ class NeuralModel:
     def f(self, x: ArrayLikeF, u: ArrayLikeF) -> FloatArray:
         """x_dot for a state (12,) and input (4,), or batches (..., 12), (..., 4)."""
         x = np.asarray(x, dtype=np.float64)
-        u = np.asarray(u, dtype=np.float64)
+        u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))  # one input for a batch of states
         y = self._mlp(self._features(x, u))
         if self.config.structure == "blackbox":
             return y
@@ -252,7 +252,7 @@ class NeuralModel:
     def f_and_jacobians(self, x: ArrayLikeF, u: ArrayLikeF) -> tuple[FloatArray, FloatArray, FloatArray]:
         """f, A and B in one pass (the forward activations are shared)."""
         x = np.asarray(x, dtype=np.float64)
-        u = np.asarray(u, dtype=np.float64)
+        u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))
         batch = x.shape[:-1]
         xs, us = x.reshape(-1, N_STATE), u.reshape(-1, N_INPUT)
         h = self._features(xs, us)

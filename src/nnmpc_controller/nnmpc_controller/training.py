@@ -52,9 +52,11 @@ class TrainConfig:
     warm_start_batch: int = 512
     curriculum: tuple[int, ...] = (2, 11)  # shorter windows trained first (2 = one-tick prediction)
     curriculum_share: float = 0.6  # of the time budget, for the curriculum's windows
-    final_lr_factor: float = 0.05  # learning rate of the last phase, relative (long windows diverge at higher rates)
+    final_lr_factor: float = 0.05  # learning rate of the phases after the first, relative (long windows diverge at higher rates)
     max_epochs: int = 400
     patience: int = 30
+    backtrack_factor: float = 1.5  # an epoch whose validation loss exceeds this times the best is undone
+    max_backtracks: int = 6
     max_minutes: float = 12.0
     grad_clip: float = 1.0
     seed: int = 0
@@ -78,6 +80,8 @@ class TrainConfig:
             "patience": self.patience >= 1,
             "max_minutes": math.isfinite(self.max_minutes) and self.max_minutes > 0,
             "grad_clip": math.isfinite(self.grad_clip) and self.grad_clip > 0,
+            "backtrack_factor": math.isfinite(self.backtrack_factor) and self.backtrack_factor > 1.0,
+            "max_backtracks": self.max_backtracks >= 0,
             "threads": self.threads >= 1,
         }
         bad = [name for name, ok in checks.items() if not ok]
@@ -122,6 +126,11 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+def _finite_or_none(value: float) -> float | None:
+    """JSON has no NaN: a diverged loss is recorded as null."""
+    return float(value) if math.isfinite(value) else None
+
+
 def _window_loss(net: Any, states: Any, inputs: Any, dt: float, substeps: int, scale: Any) -> Any:
     import torch
 
@@ -142,6 +151,9 @@ def train(
 
     if not train_flights or not validation_flights:
         raise DatasetError("training needs at least one training and one validation flight")
+    periods = {round(f.dt, 9) for f in (*train_flights, *validation_flights)}
+    if len(periods) > 1:
+        raise DatasetError(f"the flights tick at different periods {sorted(periods)} s; train on one rate")
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     torch.set_num_threads(config.threads)
@@ -175,7 +187,7 @@ def train(
         if step % 100 == 0 or step == config.warm_start_steps - 1:
             bar.line((step + 1) / config.warm_start_steps, f"warm start {step + 1}/{config.warm_start_steps} derivative MSE {loss.item():.4f}")
     bar.done()
-    result.history.append({"phase": "warm_start", "epoch": 0, "train": float(loss.item()) if config.warm_start_steps else math.nan})
+    result.history.append({"phase": "warm_start", "epoch": -1, "train": _finite_or_none(float(loss.item())) if config.warm_start_steps else None})
 
     # Phase 2: windows, the curriculum's short ones first, then the window of eq. (32).
     phases = [n for n in config.curriculum if n < config.window] + [config.window]
@@ -188,7 +200,8 @@ def train(
         # the curriculum's phases share the first curriculum_share of the budget, the final one the rest
         phase_deadline = deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(phases) - 1)
         stride = config.stride if final else 1
-        lr = config.learning_rate * (config.final_lr_factor if final and len(phases) > 1 else 1.0)
+        # multi-tick windows diverge at the first phase's rate: every phase after the first runs at the reduced one
+        lr = config.learning_rate * (config.final_lr_factor if i > 0 else 1.0)
         _fit_windows(
             net, train_flights, validation_flights, length, stride, lr, config, scale, phase_deadline, bar, result, final,
             checkpoint_dir,
@@ -231,7 +244,10 @@ def _fit_windows(
 
     best_state = copy.deepcopy(net.state_dict())
     best = validate()
-    best_epoch, stale = 0, 0
+    if not math.isfinite(best):
+        best = math.inf  # the starting weights diverge on these windows: any finite epoch is better
+    result.history.append({"phase": f"l={length}", "epoch": 0, "validation": _finite_or_none(best), "lr": lr})
+    best_epoch, stale, backtracks = 0, 0, 0
     stopped = "max_epochs"
     label = f"l={length}"
     batch_size = config.batch_size if final else max(config.batch_size, 256)
@@ -259,11 +275,26 @@ def _fit_windows(
         val = validate()
         plateau.step(val)
         result.history.append(
-            {"phase": label, "epoch": epoch, "train": total / (b + 1), "validation": val, "lr": opt.param_groups[0]["lr"]}
+            {"phase": label, "epoch": epoch, "train": _finite_or_none(total / (b + 1)), "validation": _finite_or_none(val),
+             "lr": opt.param_groups[0]["lr"]}
         )
-        if not math.isfinite(val):
-            stopped = "non-finite validation loss"
-            break
+        if not math.isfinite(val) or val > config.backtrack_factor * best:
+            # A diverging epoch (long rollouts are sharp): undo it and halve the rate, rather than
+            # keep training from a blown-up network. Stops when the rate has been halved too often.
+            net.load_state_dict(best_state)
+            for group in opt.param_groups:
+                group["lr"] *= 0.5
+            opt.state.clear()
+            backtracks += 1
+            result.history[-1]["backtracked"] = True
+            if backtracks > config.max_backtracks:
+                stopped = f"diverged {backtracks} times; kept the best weights"
+                break
+            stale += 1
+            if time.monotonic() > deadline:
+                stopped = "time budget"
+                break
+            continue
         if val < best * (1 - 1e-3):
             best, best_epoch, stale = val, epoch, 0
             best_state = copy.deepcopy(net.state_dict())
@@ -286,7 +317,9 @@ def _fit_windows(
     net.load_state_dict(best_state)
     if final:
         result.best_validation, result.best_epoch, result.stopped = best, best_epoch, stopped
-    result.history.append({"phase": label, "epoch": -1, "best_validation": best, "best_epoch": best_epoch, "stopped": stopped})
+    result.history.append(
+        {"phase": label, "epoch": -1, "best_validation": _finite_or_none(best), "best_epoch": best_epoch, "stopped": stopped}
+    )
 
 
 def train_artifact(
@@ -307,6 +340,8 @@ def train_artifact(
     from .dataset import bag_paths, fingerprint, load_flights, split_by_flight
 
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out}: exists and is not a folder")
     paths = bag_paths(sources)
     flights = load_flights(paths)
     split = split_by_flight(flights, seed=split_seed)
@@ -324,14 +359,14 @@ def train_artifact(
         "n_ticks": int(sum(f.n_ticks for f in flights)),
         "split": split.names(),
         "split_seed": split_seed,
-        "per_flight_sha256": {Path(f.name).name: fingerprint([f]) for f in flights},
+        "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
     }
     training = {
         **config.to_json(),
         "seconds": round(result.seconds, 1),
         "stopped": result.stopped,
         "best_epoch": result.best_epoch,
-        "best_validation_loss": result.best_validation,
+        "best_validation_loss": _finite_or_none(result.best_validation),
         "loss_scale": list(result.loss_scale),
     }
     save_artifact(out, result.net, dt=split.train[0].dt, substeps=config.substeps, data=data, training=training, history=result.history)
