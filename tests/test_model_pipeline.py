@@ -106,7 +106,7 @@ def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipelin
     # drag makes the nominal model's 1 s position error grow with the horizon
     nominal = [errors["nominal"]["position"][h]["mean"] for h in ("0.5", "1", "2", "3")]
     assert nominal == sorted(nominal)
-    assert sorted(metrics["bags_seen_in_training"]) == sorted(
+    assert sorted(Path(b).name for b in metrics["bags_seen_in_training"]) == sorted(
         Path(n).name for k in ("train", "validation") for n in load_artifact(pipeline["model"]).meta["data"]["split"][k]
     )
     assert "WARNING" in pipeline["eval_out"].stderr  # it was told about those bags

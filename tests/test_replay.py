@@ -54,7 +54,10 @@ def test_replay_round_trip_keeps_messages_and_timing(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     try:
-        time.sleep(1.5)  # the recorder is up and discovering
+        deadline = time.monotonic() + 60
+        while not copy.exists() and time.monotonic() < deadline:  # the recorder has started (it opens the bag first)
+            time.sleep(0.05)
+        time.sleep(0.5)  # and is discovering; the replay itself waits for its subscriptions
         rate = 4.0
         out = subprocess.run([str(BIN / "nnmpc"), "replay", str(src), "--rate", str(rate), "--quiet"],
                              capture_output=True, text=True, timeout=60)

@@ -29,6 +29,7 @@ class ReplaySpec:
     topics: tuple[str, ...] = ()
     loop: bool = False
     clock: bool = False
+    match_wait_s: float = 3.0  # at most this long for every topic to have a subscriber before sending
 
     def __post_init__(self) -> None:
         if not (self.rate > 0 and self.rate < 1e6):
@@ -74,8 +75,12 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
     try:
         publishers = {topic: node.create_publisher(_message_class(t), topic, graph_qos()) for topic, t, _, _ in rows}
         clock_pub = node.create_publisher(Clock, "/clock", graph_qos()) if spec.clock else None
-        # Give subscribers a moment to match before the first message goes out.
-        time.sleep(0.5)
+        # Give subscribers a moment to match before the first message goes out: until every topic
+        # has one (a recorder discovers the new topics, then subscribes), for at most match_wait_s.
+        deadline = time.monotonic() + spec.match_wait_s
+        time.sleep(0.2)
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in publishers.values()):
+            time.sleep(0.02)
         while True:
             start_wall, start_log = time.monotonic(), rows[0][2]
             last_clock = None
