@@ -18,12 +18,11 @@ import pytest
 
 from nnmpc_controller.artifact import load_artifact
 from nnmpc_controller.bagread import read_flight
-from nnmpc_controller.collect import CollectSpec, flight_settings
+from nnmpc_controller.collect import CollectSpec, excitation_trajectory, flight_settings
 from nnmpc_controller.controllers import make_controller
 from nnmpc_controller.dataset import load_flights
 from nnmpc_controller.harness import fly_closed_loop
 from quad_sim import QuadParams
-from traj_gen import make_trajectory
 
 NNMPC = str(Path(sys.executable).parent / "nnmpc")
 DURATION = 8.0
@@ -62,8 +61,7 @@ def test_recorded_commands_are_the_seeded_dithered_baseline(pipeline) -> None:
     spec = CollectSpec(out=pipeline["data"])
     settings = flight_settings(spec, 6)
     params = QuadParams()
-    trajectory = make_trajectory("random", seed=6, v_max=settings["v_max"], a_max=settings["a_max"],
-                                 yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span)
+    trajectory = excitation_trajectory(spec, 6, settings["v_max"], settings["a_max"])
     log = fly_closed_loop(make_controller("geometric", params), trajectory, DURATION, params,
                           initial_state=np.array(settings["initial_state"]), dither_std=spec.dither_std, dither_seed=6)
     flight = read_flight(pipeline["data"] / "excite_0006.mcap")

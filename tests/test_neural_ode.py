@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from numdiff import central_differences
 from nnmpc_controller.artifact import ModelArtifactError, load_artifact, load_network, save_artifact
 from nnmpc_controller.dataset import (
     DatasetError,
@@ -40,17 +41,6 @@ def random_states(n: int) -> tuple[np.ndarray, np.ndarray]:
     x = RNG.normal(0, 1, (n, 12))
     x[:, 3:5] *= 0.4  # keep away from the Euler singularity
     return x, RNG.uniform(0, 9, (n, 4))
-
-
-def central_differences(f, x: np.ndarray, u: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    z = np.concatenate([x, u])
-    cols = []
-    for i in range(16):
-        dz = np.zeros(16)
-        dz[i] = h
-        cols.append((f((z + dz)[:12], (z + dz)[12:]) - f((z - dz)[:12], (z - dz)[12:])) / (2 * h))
-    jac = np.stack(cols, 1)
-    return jac[:, :12], jac[:, 12:]
 
 
 @pytest.mark.parametrize("structure", ["blackbox", "graybox"])

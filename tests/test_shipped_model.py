@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from numdiff import central_differences
 from nnmpc_controller.artifact import default_model_path, load_artifact, shipped_models
-from nnmpc_controller.collect import CollectSpec, flight_settings
+from nnmpc_controller.collect import CollectSpec, excitation_trajectory, flight_settings
 from nnmpc_controller.controllers import make_controller
 from nnmpc_controller.dataset import flight_from_arrays
 from nnmpc_controller.dynamics_models import PhysicsModel
@@ -14,7 +15,6 @@ from nnmpc_controller.harness import fly_closed_loop
 from nnmpc_controller.model_eval import open_loop_errors
 from nnmpc_controller.neural_ode import PAPER_HIDDEN
 from quad_sim import QuadParams, hover_state
-from traj_gen import make_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -51,15 +51,8 @@ def test_shipped_model_jacobians_match_finite_differences_to_1e_5(shipped) -> No
     xs = np.vstack([hover_state((0, 0, 3)), xs])
     us = np.vstack([np.full(4, QuadParams().hover_input), us])
     a, b = model.jacobians(xs, us)
-    h = 1e-6
     for x, u, a_i, b_i in zip(xs, us, a, b):
-        z = np.concatenate([x, u])
-        cols = []
-        for i in range(16):
-            dz = np.zeros(16)
-            dz[i] = h
-            cols.append((model.f((z + dz)[:12], (z + dz)[12:]) - model.f((z - dz)[:12], (z - dz)[12:])) / (2 * h))
-        fd = np.stack(cols, 1)
+        fd = np.concatenate(central_differences(model.f, x, u), 1)
         analytic = np.concatenate([a_i, b_i], 1)
         assert np.abs(analytic - fd).max() <= 1e-5 * np.abs(fd).max()
 
@@ -71,8 +64,7 @@ def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shi
     flights = []
     for seed in (1000, 1001, 1002):
         s = flight_settings(spec, seed)
-        traj = make_trajectory("random", seed=seed, v_max=s["v_max"], a_max=s["a_max"], yaw_amplitude=spec.yaw_amplitude,
-                               f_max=spec.f_max, xy_span=spec.xy_span)
+        traj = excitation_trajectory(spec, seed, s["v_max"], s["a_max"])
         log = fly_closed_loop(make_controller("geometric", params), traj, 30.0, params, initial_state=np.array(s["initial_state"]),
                               dither_std=spec.dither_std, dither_seed=seed)
         flights.append(flight_from_arrays(f"new{seed}", log.t, log.states, log.commands))

@@ -116,14 +116,14 @@ def save_artifact(
     torch.save(net.state_dict(), weights)
     digest = _sha256(weights)
     config: ModelConfig = net.config
-    norm = Normalisation(*(tuple(float(v) for v in getattr(net, k).double().numpy()) for k in ("in_mean", "in_std", "out_mean", "out_std")))
+    norm = Normalisation.of_network(net)
     meta = {
         "format": ARTIFACT_FORMAT,
         "version": ARTIFACT_VERSION,
         "model_id": f"{config.structure}-{digest[:12]}",
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "architecture": config.to_json(),
-        "normalisation": {k: list(getattr(norm, k)) for k in ("in_mean", "in_std", "out_mean", "out_std")},
+        "normalisation": {k: list(getattr(norm, k)) for k in Normalisation.FIELDS},
         "state_names": list(STATE_NAMES),
         "input_names": list(INPUT_NAMES),
         "dt": float(dt),
@@ -202,9 +202,9 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
             raise ValueError(f"hidden sizes {hidden!r} must be a list of integers")
         config = ModelConfig(str(arch["structure"]), tuple(hidden), str(arch["activation"]))
         n = meta["normalisation"]
-        if not (isinstance(n, dict) and all(isinstance(n.get(k), list) for k in ("in_mean", "in_std", "out_mean", "out_std"))):
+        if not (isinstance(n, dict) and all(isinstance(n.get(k), list) for k in Normalisation.FIELDS)):
             raise ValueError("normalisation needs lists in_mean, in_std, out_mean, out_std")
-        norm = Normalisation(*(tuple(float(v) for v in n[k]) for k in ("in_mean", "in_std", "out_mean", "out_std")))
+        norm = Normalisation(*(tuple(float(v) for v in n[k]) for k in Normalisation.FIELDS))
         norm.check(config)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ModelArtifactError(path, f"architecture or normalisation is invalid: {exc}") from exc
@@ -246,8 +246,8 @@ def load_network(path: Path | str) -> Any:
         diff = sorted(set(expected.items()) ^ set(got.items()))[:4]
         raise ModelArtifactError(path, f"weights do not fit the architecture in {META_FILE} (first differences: {diff})")
     net.load_state_dict(state)
-    for name, buf in (("in_mean", norm.in_mean), ("in_std", norm.in_std), ("out_mean", norm.out_mean), ("out_std", norm.out_std)):
-        if not np.allclose(getattr(net, name).numpy(), np.array(buf, dtype=np.float32)):
+    for name in Normalisation.FIELDS:
+        if not np.allclose(getattr(net, name).numpy(), np.array(getattr(norm, name), dtype=np.float32)):
             raise ModelArtifactError(path, f"the weights' {name} buffer disagrees with {META_FILE}'s normalisation")
     return net
 

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from traj_gen import make_trajectory
+from traj_gen import Trajectory, make_trajectory
 
-__all__ = ["CollectSpec", "collect", "flight_settings"]
+__all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
 
 
 @dataclass(frozen=True)
@@ -58,13 +58,19 @@ class CollectSpec:
             raise ValueError(f"--seed {self.seed}: must be >= 0")
 
 
+def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:
+    """The random trajectory that flight ``seed`` of ``spec`` flies (what traj_gen builds from the same options)."""
+    return make_trajectory(
+        "random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span
+    )
+
+
 def flight_settings(spec: CollectSpec, seed: int) -> dict[str, Any]:
     """The per-flight draw: trajectory bounds and the start state on the reference."""
     rng = np.random.default_rng([seed, 7])
     v_max = float(rng.uniform(*spec.v_max))
     a_max = float(rng.uniform(*spec.a_max))
-    trajectory = make_trajectory("random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span)
-    start = trajectory(0.0)
+    start = excitation_trajectory(spec, seed, v_max, a_max)(0.0)
     initial = np.zeros(12)
     initial[0:3], initial[5], initial[6:9] = start.position, start.yaw, start.velocity
     return {"seed": seed, "v_max": v_max, "a_max": a_max, "initial_state": [float(v) for v in initial]}

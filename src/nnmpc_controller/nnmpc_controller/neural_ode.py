@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_sim import N_INPUT, N_STATE
+from quad_sim import N_INPUT, N_STATE, euler_rate_matrix
 
 __all__ = [
     "PAPER_HIDDEN",
@@ -109,6 +109,13 @@ class Normalisation:
         if not all(v > 0 for v in (*self.in_std, *self.out_std)):
             raise ValueError("normalisation: every std must be > 0")
 
+    FIELDS = ("in_mean", "in_std", "out_mean", "out_std")
+
+    @staticmethod
+    def of_network(net: Any) -> "Normalisation":
+        """The normalisation stored as buffers in a module made by :func:`build_network`."""
+        return Normalisation(*(tuple(float(v) for v in getattr(net, k).double().numpy()) for k in Normalisation.FIELDS))
+
     @staticmethod
     def fit(features: FloatArray, targets: FloatArray, floor: float = 1e-3, feature_floor: float = 0.05) -> "Normalisation":
         """From training features (n, n_features) and derivative targets (n, n_outputs).
@@ -172,7 +179,7 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
                 if i < len(sizes) - 2:
                     layers.append(torch.nn.Tanh())
             self.mlp = torch.nn.Sequential(*layers)
-            for name in ("in_mean", "in_std", "out_mean", "out_std"):
+            for name in Normalisation.FIELDS:
                 self.register_buffer(name, torch.tensor(getattr(norm, name), dtype=torch.float32))
             self.config = config
 
@@ -223,8 +230,7 @@ class NeuralModel:
         """From a torch module made by :func:`build_network`."""
         linears = [m for m in net.mlp if hasattr(m, "weight")]
         layers = [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in linears]
-        buf = {k: tuple(float(v) for v in getattr(net, k).double().numpy()) for k in ("in_mean", "in_std", "out_mean", "out_std")}
-        return cls(net.config, Normalisation(**buf), layers, model_id)
+        return cls(net.config, Normalisation.of_network(net), layers, model_id)
 
     def _features(self, x: FloatArray, u: FloatArray) -> FloatArray:
         return (np.concatenate([x[..., self._feat_idx], u], -1) - self._in_mean) * self._in_scale
@@ -305,8 +311,4 @@ def _euler_kinematics_jacobian(eta: FloatArray, omega: FloatArray) -> tuple[Floa
     d_eta[:, 1, 0] = -sf * q - cf * r
     d_eta[:, 2, 0] = (cf * q - sf * r) / ct
     d_eta[:, 2, 1] = (sf * q + cf * r) * st / ct**2
-    w = np.zeros((eta.shape[0], 3, 3))
-    w[:, 0] = np.stack([np.ones_like(phi), sf * tt, cf * tt], -1)
-    w[:, 1] = np.stack([np.zeros_like(phi), cf, -sf], -1)
-    w[:, 2] = np.stack([np.zeros_like(phi), sf / ct, cf / ct], -1)
-    return d_eta, w
+    return d_eta, euler_rate_matrix(phi, theta)
