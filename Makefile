@@ -31,7 +31,7 @@ $(STAMPS)/packages: $(STAMPS)/requirements $(SRC_FILES)
 	@touch $@
 
 demo: setup
-	$(NNMPC) fly --trajectory rd1 --controller geometric --duration 30 --bag bags/demo.mcap --metrics bags/demo.metrics.json
+	$(NNMPC) fly --trajectory rd1 --controller nnmpc --duration 30 --bag bags/demo.mcap --metrics bags/demo.metrics.json
 	$(NNMPC) report bags/demo.mcap --out bags/demo_report
 
 test: setup

@@ -69,3 +69,18 @@ def test_linearising_along_a_horizon_equals_point_by_point() -> None:
     for k in range(6):
         one = linearise(model, xs[k], us[k], 0.1)
         assert np.allclose(one.ad, batch.ad[k], atol=1e-12) and np.allclose(one.cd, batch.cd[k], atol=1e-12)
+
+
+def test_batched_expm_agrees_with_scipy() -> None:
+    from scipy.linalg import expm
+
+    from nnmpc_controller.linearise import expm_batched
+
+    rng = np.random.default_rng(3)
+    for scale in (1e-3, 0.3, 3.0, 40.0):  # no squaring up to several squarings
+        mats = scale * rng.standard_normal((5, 11, 11))
+        got = expm_batched(mats)
+        for m, g in zip(mats, got):
+            want = expm(m)
+            assert np.max(np.abs(g - want)) <= 1e-12 * max(1.0, np.max(np.abs(want))), scale
+    assert np.all(np.isnan(expm_batched(np.full((2, 3, 3), np.nan))))

@@ -37,7 +37,7 @@ def sim_node(rclpy_context):
 
 @pytest.fixture
 def controller_node(rclpy_context):
-    node = ControllerNode()
+    node = ControllerNode(parameter_overrides=[Parameter("controller", value="geometric")])
     node._cmd_pub.publish = Capture()
     node._diag_pub.publish = Capture()
     yield node

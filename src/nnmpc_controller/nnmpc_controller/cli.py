@@ -11,7 +11,7 @@ import numpy as np
 
 from traj_gen import TRAJECTORIES, TrajectoryError
 
-from .controllers import CONTROLLERS
+from .controllers import CONTROLLERS, DEFAULT_CONTROLLER
 
 __all__ = ["main", "flight_summary"]
 
@@ -47,6 +47,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         bag=Path(args.bag),
         time_scale=args.time_scale,
         params=_parse_params(args.param),
+        model=args.model,
     )
     print(f"nnmpc fly: {spec.trajectory} with '{spec.controller}' for {spec.duration:g} s ({spec.mode}) -> {spec.bag}", file=sys.stderr)
     try:
@@ -223,14 +224,17 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
             "examples:\n"
-            "  nnmpc fly --trajectory rd1 --controller geometric --duration 30 --bag bags/rd1.mcap\n"
+            "  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap          # the NNMPC, shipped model\n"
+            "  nnmpc fly --trajectory rd2 --controller mpc-oracle --bag bags/rd2_oracle.mcap\n"
+            "  nnmpc fly --model path/to/my_model --param nnmpc_controller:mpc.horizon:=30\n"
             "  nnmpc fly --trajectory rd3 --time-scale 0.75 --mode realtime --duration 20\n"
             "  nnmpc fly --param quad_sim:A_k:=0.0          # aerodynamics off\n"
             f"\ntrajectories: {', '.join(TRAJECTORIES)}\ncontrollers: {', '.join(CONTROLLERS)}"
         ),
     )
     fly.add_argument("--trajectory", default="rd1", help="reference trajectory name (default rd1)")
-    fly.add_argument("--controller", default="geometric", help="controller name (default geometric)")
+    fly.add_argument("--controller", default=DEFAULT_CONTROLLER, help=f"controller name (default {DEFAULT_CONTROLLER})")
+    fly.add_argument("--model", help="model artifact folder for nnmpc / nmpc-node (default: the shipped model)")
     fly.add_argument("--duration", type=float, default=30.0, help="simulated seconds (default 30)")
     fly.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"), help="sim pacing (default lockstep)")
     fly.add_argument("--bag", default="bags/flight.mcap", help="output MCAP file (default bags/flight.mcap)")

@@ -44,16 +44,19 @@ def prediction_matrices(dyn: DiscreteAffine, x0: FloatArray, u_prev: FloatArray,
     n_steps, n = ad.shape[0], ad.shape[1]
     m = bd.shape[-1]
     x = np.asarray(x0, dtype=float)
-    sens = np.zeros((n, nu * m))
-    y0, rows = [], []
+    sens = np.zeros((n, nu, m))  # d x_k / d Δu_i, one block per increment
+    xs = np.empty((n_steps, n))
+    sens_all = np.empty((n_steps, n, nu, m))
+    free = bd @ np.asarray(u_prev, dtype=float) + cd  # (N, n): input held at u_{-1}
     for k in range(n_steps):
-        x = ad[k] @ x + bd[k] @ u_prev + cd[k]
-        sens = ad[k] @ sens
-        for i in range(min(k, nu - 1) + 1):  # u_k depends on Δu_0 .. Δu_min(k, Nu-1)
-            sens[:, i * m : (i + 1) * m] += bd[k]
-        y0.append(c_out @ x)
-        rows.append(c_out @ sens)
-    return np.concatenate(y0), np.vstack(rows)
+        x = ad[k] @ x + free[k]
+        sens = np.einsum("ij,jbm->ibm", ad[k], sens)
+        sens[:, : min(k, nu - 1) + 1, :] += bd[k][:, None, :]  # u_k depends on Δu_0 .. Δu_min(k, Nu-1)
+        xs[k] = x
+        sens_all[k] = sens
+    y0 = xs @ c_out.T  # (N, p)
+    rows = np.einsum("pi,kiq->kpq", c_out, sens_all.reshape(n_steps, n, nu * m))
+    return y0.reshape(-1), rows.reshape(n_steps * c_out.shape[0], nu * m)
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,7 @@ class CondensedQP:
         max_iter: int = 4000,
         eps: float = 1e-5,
         time_limit_s: float = 0.0,
+        polish: bool = True,
     ) -> None:
         self.nu, self.m = nu, m
         self.n_var = nu * m
@@ -108,7 +112,7 @@ class CondensedQP:
         limit = {"time_limit": time_limit_s} if time_limit_s > 0 else {}  # 0 = no limit
         self._solver.setup(
             P=p_pattern, q=np.zeros(self.n_var), A=a_pattern, l=-np.ones(n_con), u=np.ones(n_con),
-            verbose=False, warm_starting=True, polishing=True, max_iter=max_iter, eps_abs=eps, eps_rel=eps, **limit,
+            verbose=False, warm_starting=True, polishing=polish, max_iter=max_iter, eps_abs=eps, eps_rel=eps, **limit,
         )
         self._n_con = n_con
         self._last: FloatArray | None = None

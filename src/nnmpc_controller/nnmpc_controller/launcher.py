@@ -22,7 +22,7 @@ from pathlib import Path
 from quad_sim.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
 
-from .controllers import CONTROLLERS
+from .controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from .ros2_run import LookupFailure, find_executable
 
 __all__ = ["FlightSpec", "FlightError", "fly"]
@@ -47,12 +47,13 @@ class FlightSpec:
     """What to fly. ``params`` holds extra ``node -> {name: value}`` ROS parameters."""
 
     trajectory: str = "rd1"
-    controller: str = "geometric"
+    controller: str = DEFAULT_CONTROLLER
     duration: float = 30.0
     mode: str = "lockstep"
     bag: Path = Path("bags/flight.mcap")
     time_scale: float = 1.0
     params: dict[str, dict[str, str]] = field(default_factory=dict)
+    model: str | None = None  # the controller's model folder; None: the shipped default
 
     def validate(self) -> None:
         make_trajectory(self.trajectory, time_scale=self.time_scale)  # raises TrajectoryError
@@ -86,7 +87,7 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     base: dict[str, dict[str, object]] = {
         "recorder": {"bag_path": str(spec.bag)},
         "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale)},
-        "nnmpc_controller": {"controller": spec.controller},
+        "nnmpc_controller": {"controller": spec.controller, **({"model_path": str(spec.model)} if spec.model else {})},
         "quad_sim": {
             "mode": spec.mode,
             "duration_s": float(spec.duration),

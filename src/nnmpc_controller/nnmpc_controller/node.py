@@ -1,12 +1,23 @@
 """nnmpc_controller node: odometry + reference horizon -> rotor command, once per odometry tick.
 
-The controller itself is chosen by name (parameter ``controller``) from the
-registry in :mod:`nnmpc_controller.controllers`; this node only adapts
-messages. It computes when it has the odometry of tick k and a reference
-stamped at or after it; if the reference is late by more than
-``reference_wait_s`` of wall time it uses the last one, shifted to now, and
-with none at all it holds the position where the vehicle is. Every command
-passes :func:`guard_command`: never a NaN, never outside the input limits.
+The controller itself is chosen by name (parameter ``controller``, default
+the NNMPC) from the registry in :mod:`nnmpc_controller.controllers`; this
+node only adapts messages and keeps the vehicle safe around it:
+
+- It computes when it has the odometry of tick k and a reference stamped at
+  or after it; if the reference is late by more than ``reference_wait_s`` of
+  wall time it uses the last one, shifted to now. A reference older than
+  ``reference_timeout_s`` of simulated time (or none at all) means holding
+  the position where the vehicle was when it went stale.
+- Odometry watchdog: non-finite odometry, or none for ``odom_timeout_s`` of
+  simulated time, gives the safe command (every rotor at hover input) and an
+  ERROR diagnostic; the controller is used again only after
+  ``recover_ticks`` consecutive good odometry messages.
+- Every command passes :func:`guard_command`: never a NaN, never outside
+  the input limits.
+- The MPC's weights, horizons, limits and the model folder are parameters
+  (``mpc.*``, ``model_path``) that can be changed while running; an invalid
+  value is rejected with the reason and the old one kept.
 """
 
 from __future__ import annotations
@@ -15,9 +26,13 @@ import sys
 import time
 
 import numpy as np
+from dataclasses import replace
+from typing import Any
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -29,22 +44,39 @@ from quad_sim.params import PHYSICAL_PARAM_SPECS, load_default_yaml
 from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen import Horizon, HorizonError, msg_to_horizon
 
-from .controllers import CONTROLLERS, dither, guard_command, make_controller
+from .artifact import ModelArtifactError
+from .controllers import (
+    CONTROLLERS, DEFAULT_CONTROLLER, ControllerOptions, MPCConfig, dither, guard_command, hold_position_horizon, make_controller,
+)
 
-
-def hold_position_horizon(state: np.ndarray, t_ns: int, dt: float, n_points: int = 2) -> Horizon:
-    """A horizon that holds ``state``'s position and yaw at rest."""
-    zeros = np.zeros((n_points, 3))
-    return Horizon(t_ns, dt, np.repeat(state[None, 0:3], n_points, 0), zeros, zeros, np.full(n_points, state[5]))
+# mpc.<field>: (description, low, high); ranges are checked by rclpy, the rest by MPCConfig.
+MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
+    "horizon": ("prediction steps N of the position stage", 2, 200),
+    "control_horizon": ("free input moves Nu (held afterwards)", 1, 50),
+    "attitude_horizon": ("prediction steps of the attitude stage", 2, 200),
+    "q_position": ("Q on x, y, z (the paper's 1.5, 5, 5)", None, None),
+    "q_attitude": ("Q on phi, theta, psi (the paper's 1, 1, 1)", None, None),
+    "q_velocity": ("Q on the velocity error (the paper's 0)", 0.0, 1e6),
+    "r_input": ("R on each rotor's input increment (the paper's 0.1)", 1e-9, 1e6),
+    "q_attitude_track": ("attitude stage: weight on the position stage's attitude plan", 0.0, 1e6),
+    "q_collective_track": ("attitude stage: weight on the planned collective", 0.0, 1e6),
+    "du_max": ("limit on each rotor's input change per tick", 1e-3, 100.0),
+    "max_tilt_rad": ("limit on the planned roll and pitch [rad]", 1e-3, 1.5),
+    "linearisation": ("ltv (along the last prediction) or current (about the measured state)", None, None),
+    "qp_max_iter": ("OSQP iteration limit per QP", 1, 1_000_000),
+    "qp_eps": ("OSQP absolute and relative tolerance", 1e-10, 1.0),
+    "time_budget_ms": ("a tick computing longer than this is a failure (fallback ladder)", 0.1, 1e5),
+    "max_shift": ("ticks the last plan may be shifted before hover-hold", 0, 50),
+}
 
 
 class ControllerNode(Node):
     """Thin adapter around a registry controller."""
 
-    def __init__(self) -> None:
-        super().__init__("nnmpc_controller")
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("nnmpc_controller", **node_kwargs)
         ro = {"read_only": True}
-        name = declare(self, "controller", "geometric", f"controller: {', '.join(CONTROLLERS)}", **ro)
+        name = declare(self, "controller", DEFAULT_CONTROLLER, f"controller: {', '.join(CONTROLLERS)}", **ro)
         if name not in CONTROLLERS:
             raise StartupError(f"parameter 'controller' = {name!r}: unknown; known: {', '.join(CONTROLLERS)}")
         self.dt = declare(self, "dt", 0.1, "control period Ts [s]", low=1e-3, high=10.0, **ro)
@@ -63,7 +95,23 @@ class ControllerNode(Node):
             low=0.0, high=3.0, **ro,
         )
         self.dither_seed = declare(self, "input_dither_seed", 0, "seed of the input dither", low=0, high=2**62, **ro)
-        self.controller = make_controller(name, self.params, self.dt)
+        self.odom_timeout_s = declare(
+            self, "odom_timeout_s", 0.2, "simulated s without odometry before the safe command (2 lost ticks; with the 25 ms check, safe within 0.25 s)", low=0.01, high=60.0,
+        )
+        self.reference_timeout_s = declare(
+            self, "reference_timeout_s", 1.0, "simulated s after which the last reference is stale: hold position",
+            low=0.0, high=3600.0,
+        )
+        self.recover_ticks = declare(
+            self, "recover_ticks", 3, "consecutive good odometry messages before leaving the safe command", low=1, high=1000,
+        )
+        self.controller_name = name
+        self.options = ControllerOptions(model=self._declare_model_path(), mpc=self._declare_mpc())
+        try:
+            self.controller = make_controller(name, self.params, self.dt, self.options)
+        except ModelArtifactError as exc:
+            raise StartupError(f"parameter 'model_path': {exc}") from exc
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         reliable = graph_qos()
         topic = lambda key, default: declare(self, key, default, f"topic ({key})", **ro)  # noqa: E731
         self._cmd_pub = self.create_publisher(Float64MultiArray, topic("cmd_topic", "/quad/rotor_cmd"), reliable)
@@ -72,14 +120,60 @@ class ControllerNode(Node):
         self.create_subscription(Odometry, topic("odom_topic", "/quad/odom"), self._on_odom, reliable)
         self.create_subscription(MultiDOFJointTrajectory, topic("reference_topic", "/quad/reference"), self._on_reference, reliable)
         self.create_timer(0.02, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(0.025, self._on_watchdog)  # on the node's clock: simulated time under use_sim_time
         self._reference: Horizon | None = None
         self._pending: tuple[int, np.ndarray, float] | None = None  # (stamp ns, state, wall time received)
         self._last_odom_ns: int | None = None
+        self._recovering = 0  # good odometry messages still needed after a fault
+        self._hold_state: np.ndarray | None = None  # where the vehicle was when the reference went stale
         self.counts = {
             "ticks": 0, "bad_odometry": 0, "bad_reference": 0, "late_reference": 0, "no_reference": 0,
+            "stale_reference": 0, "odom_timeout": 0, "safe_commands": 0, "fallbacks": 0,
             "guarded": 0, "period_mismatch": 0,
         }
 
+    # -- parameters ----------------------------------------------------------
+    def _declare_model_path(self) -> str | None:
+        path = declare(self, "model_path", "", "model artifact folder ('' = the shipped default model)")
+        return path or None
+
+    def _declare_mpc(self) -> MPCConfig:
+        defaults = MPCConfig()
+        values: dict[str, Any] = {}
+        for key, (description, low, high) in MPC_PARAMETERS.items():
+            default = getattr(defaults, key)
+            default = [float(v) for v in default] if isinstance(default, tuple) else default
+            values[key] = _mpc_value(key, declare(self, f"mpc.{key}", default, f"MPC: {description}", low=low, high=high))
+        try:
+            return MPCConfig(**{**values, "dt": self.dt})
+        except ValueError as exc:
+            raise StartupError(f"parameter 'mpc.{_named(exc)}': {exc}") from exc
+
+    def _on_set_parameters(self, changes: list) -> SetParametersResult:
+        """Validate every change against the whole configuration; rebuild the controller once if all pass."""
+        mpc, model = self.options.mpc, self.options.model
+        touched = False
+        try:
+            for change in changes:
+                if change.name.startswith("mpc.") and change.name[4:] in MPC_PARAMETERS:
+                    key = change.name[4:]
+                    mpc = replace(mpc, **{key: _mpc_value(key, change.value)})
+                    touched = True
+                elif change.name == "model_path":
+                    model = change.value or None
+                    touched = True
+            if not touched:
+                return SetParametersResult(successful=True)
+            options = ControllerOptions(model=model, mpc=mpc)
+            controller = make_controller(self.controller_name, self.params, self.dt, options)
+        except (ValueError, TypeError, ModelArtifactError) as exc:
+            name = next((c.name for c in changes if c.name.startswith("mpc.") or c.name == "model_path"), "?")
+            return SetParametersResult(successful=False, reason=f"parameter '{name}': {exc}")
+        self.options, self.controller = options, controller
+        self.get_logger().info(f"controller '{self.controller_name}' rebuilt with the new parameters")
+        return SetParametersResult(successful=True)
+
+    # -- callbacks -----------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         t_ns = stamp_to_ns(msg.header.stamp)
         try:
@@ -87,8 +181,16 @@ class ControllerNode(Node):
         except ValueError as exc:
             self.counts["bad_odometry"] += 1
             self.get_logger().error(f"rejected odometry ({exc}); commanding hover", throttle_duration_sec=1.0)
-            self._publish(t_ns, np.full(4, self.params.hover_input), {}, DiagnosticStatus.ERROR, f"bad odometry: {exc}")
+            self._safe_command(t_ns, f"bad odometry: {exc}")
             return
+        if self._recovering > 0:
+            self._recovering -= 1
+            self._last_odom_ns = t_ns
+            if self._recovering > 0:
+                self._safe_command(t_ns, f"recovering: {self._recovering} more good odometry messages before control")
+                return
+            self.controller.reset()  # its warm starts and last input are from before the fault
+            self.get_logger().info("odometry healthy again: control resumed")
         if self._last_odom_ns is not None and t_ns - self._last_odom_ns != round(self.dt * 1e9):
             self.counts["period_mismatch"] += 1
             self.get_logger().warning(
@@ -109,6 +211,27 @@ class ControllerNode(Node):
             return
         self._maybe_tick()
 
+    def _on_watchdog(self) -> None:
+        """No odometry for ``odom_timeout_s`` of the node's (simulated) clock: the safe command."""
+        if self._last_odom_ns is None:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns - self._last_odom_ns > self.odom_timeout_s * 1e9:
+            self.counts["odom_timeout"] += 1
+            self.get_logger().error(
+                f"no odometry for {1e-9 * (now_ns - self._last_odom_ns):.2f} s (> odom_timeout_s = {self.odom_timeout_s} s): "
+                "commanding hover", throttle_duration_sec=1.0,
+            )
+            self._safe_command(now_ns, "odometry timeout")
+            self._pending = None
+
+    def _safe_command(self, t_ns: int, message: str) -> None:
+        """Every rotor at hover input, an ERROR diagnostic, and recovery needed before control resumes."""
+        self.counts["safe_commands"] += 1
+        if not message.startswith("recovering"):
+            self._recovering = self.recover_ticks
+        self._publish(t_ns, np.full(4, self.params.hover_input), {"safe_command": 1.0}, DiagnosticStatus.ERROR, message)
+
     def _on_wall_timer(self) -> None:
         if self._pending is not None and time.monotonic() - self._pending[2] > self.reference_wait_s:
             self._maybe_tick(force=True)
@@ -118,14 +241,29 @@ class ControllerNode(Node):
             return
         t_ns, state, _ = self._pending
         ref = self._reference
+        if ref is not None and t_ns - ref.stamp_ns > self.reference_timeout_s * 1e9:
+            self.counts["stale_reference"] += 1
+            if self._hold_state is None:
+                self._hold_state = state.copy()
+                self.get_logger().warning(
+                    f"reference {1e-9 * (t_ns - ref.stamp_ns):.2f} s old (> reference_timeout_s = {self.reference_timeout_s} s): "
+                    f"holding position at {np.round(state[0:3], 2).tolist()}"
+                )
+            self._tick(t_ns, state, hold_position_horizon(self._hold_state, t_ns, self.dt, len(ref)), DiagnosticStatus.WARN,
+                       "reference stale: holding position")
+            return
         if ref is not None and ref.stamp_ns >= t_ns:
+            self._hold_state = None
             self._tick(t_ns, state, ref, DiagnosticStatus.OK, "ok")
         elif force and ref is not None:
             self.counts["late_reference"] += 1
             self._tick(t_ns, state, ref.shifted(t_ns), DiagnosticStatus.WARN, "reference late: using the last one")
         elif force:
             self.counts["no_reference"] += 1
-            self._tick(t_ns, state, hold_position_horizon(state, t_ns, self.dt), DiagnosticStatus.WARN, "no reference: holding position")
+            if self._hold_state is None:
+                self._hold_state = state.copy()
+            self._tick(t_ns, state, hold_position_horizon(self._hold_state, t_ns, self.dt, 21), DiagnosticStatus.WARN,
+                       "no reference: holding position")
 
     def _tick(self, t_ns: int, state: np.ndarray, ref: Horizon, level: bytes, message: str) -> None:
         self._pending = None
@@ -133,6 +271,12 @@ class ControllerNode(Node):
         try:
             out = self.controller.compute(state, ref)
             u_raw, info = out.u, dict(out.info)
+            if out.status:
+                info["qp_status"] = out.status
+            if info.get("fallback_level", 0.0) > 0:
+                self.counts["fallbacks"] += 1
+                level = max(level, DiagnosticStatus.WARN)
+                message = f"fallback level {int(info['fallback_level'])}: {out.status}"
             if out.predicted_positions is not None:
                 self._publish_path(t_ns, out.predicted_positions, ref.dt or self.dt)
         except Exception as exc:  # noqa: BLE001 - a controller bug must cost one tick, not the node
@@ -161,7 +305,7 @@ class ControllerNode(Node):
             path.poses.append(pose)
         self._path_pub.publish(path)
 
-    def _publish(self, t_ns: int, u_raw: np.ndarray, info: dict[str, float], level: bytes, message: str) -> None:
+    def _publish(self, t_ns: int, u_raw: np.ndarray, info: dict[str, Any], level: bytes, message: str) -> None:
         u, guard = guard_command(u_raw, self.params)
         if guard:
             self.counts["guarded"] += 1
@@ -172,7 +316,11 @@ class ControllerNode(Node):
         diag = DiagnosticArray()
         ns_to_stamp(t_ns, diag.header.stamp)
         status = DiagnosticStatus(level=level, name="nnmpc_controller", message=message, hardware_id=self.controller.name)
-        values = {"tick_stamp_ns": t_ns, "guard": guard or "none", **info, **{f"u{i + 1}": v for i, v in enumerate(u)}}
+        model_id = getattr(self.controller, "model_id", "")
+        values = {
+            "tick_stamp_ns": t_ns, "guard": guard or "none", **({"model_id": model_id} if model_id else {}),
+            **info, **{f"u{i + 1}": v for i, v in enumerate(u)},
+        }
         status.values = [KeyValue(key=k, value=f"{v:.9g}" if isinstance(v, float) else str(v)) for k, v in values.items()]
         diag.status = [status]
         self._diag_pub.publish(diag)
@@ -180,6 +328,19 @@ class ControllerNode(Node):
     def close(self) -> None:
         summary = ", ".join(f"{k}={v}" for k, v in self.counts.items())
         self.get_logger().info(f"controller '{self.controller.name}' stopped: {summary}")
+
+
+def _mpc_value(key: str, value: Any) -> Any:
+    """A ROS parameter value as MPCConfig wants it (arrays as tuples of floats)."""
+    if key in ("q_position", "q_attitude"):
+        return tuple(float(v) for v in value)
+    return value
+
+
+def _named(exc: ValueError) -> str:
+    """The MPCConfig field an error message names ('MPC parameter 'x' = ...')."""
+    text = str(exc)
+    return text.split("'")[1] if text.count("'") >= 2 else "?"
 
 
 def main(args: list[str] | None = None) -> None:

@@ -27,6 +27,7 @@ __all__ = [
     "N_STATE",
     "N_INPUT",
     "state_derivative",
+    "dynamics_equations",
     "rk4_step",
     "rotation_matrix",
     "euler_rate_matrix",
@@ -118,11 +119,11 @@ def state_derivative(
         # A single state: the same equations on Python floats with ``math``,
         # about ten times faster than numpy on 0-d arrays (the simulator's case).
         try:
-            out = np.array(_equations(s.tolist(), u.tolist(), params, math.sin, math.cos, math.sqrt))
+            out = np.array(dynamics_equations(s.tolist(), u.tolist(), params, math.sin, math.cos, math.sqrt))
         except (ValueError, OverflowError):
             pass  # inf/nan in the state: numpy below returns nan/inf as an array would
     if out is None:
-        comps = _equations(
+        comps = dynamics_equations(
             [s[..., i] for i in range(N_STATE)], [u[..., i] for i in range(N_INPUT)], params, np.sin, np.cos, np.sqrt
         )
         out = np.stack(np.broadcast_arrays(*comps), axis=-1)
@@ -131,7 +132,7 @@ def state_derivative(
     return out
 
 
-def _equations(
+def dynamics_equations(
     s: Sequence[Any],
     u: Sequence[Any],
     params: QuadParams,
@@ -139,7 +140,12 @@ def _equations(
     cos: Callable[[Any], Any],
     sqrt: Callable[[Any], Any],
 ) -> list[Any]:
-    """The right-hand side, written once for floats (``math``) and arrays (``numpy``)."""
+    """The right-hand side, written once for floats (``math``), arrays (``numpy``) and symbols (CasADi).
+
+    ``s`` and ``u`` are sequences of 12 and 4 scalars (floats, arrays or
+    symbolic expressions); ``sin``, ``cos``, ``sqrt`` the matching functions.
+    ``abs`` and arithmetic are Python's, so any type overloading them works.
+    """
     _, _, _, phi, theta, psi, vx, vy, vz, p, q, r = s
     u1, u2, u3, u4 = u
 

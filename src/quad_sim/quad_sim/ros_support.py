@@ -14,7 +14,7 @@ import signal
 import sys
 from typing import Any, Callable, Sequence
 
-__all__ = ["apply_ros_env_defaults", "declare", "graph_qos", "run_node", "StartupError"]
+__all__ = ["apply_ros_env_defaults", "declare", "graph_qos", "run_node", "single_threaded_blas", "StartupError"]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
 # 2-core machine, with lockstep running faster than real time) loses nothing.
@@ -87,6 +87,16 @@ def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def single_threaded_blas() -> None:
+    """One BLAS thread in this process: a 10 Hz loop of small matrices gains nothing from
+    more, and on a loaded machine spinning BLAS threads made a 5 ms tick take 400 ms."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a requirement; without it the default threading stays
+        return
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
     """Init rclpy, build the node, spin it, shut down cleanly. Returns the exit status.
 
@@ -99,6 +109,7 @@ def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None,
     from rclpy.signals import SignalHandlerOptions
 
     apply_ros_env_defaults()
+    single_threaded_blas()
     # Our own handlers: SIGINT/SIGTERM raise KeyboardInterrupt, so the node can
     # still log and finalise (rclpy's handler would invalidate the context first).
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -1,24 +1,41 @@
 """Controllers by name: every controller of the project flies on the same harness.
 
-``make_controller(name, params)`` builds one; the node, ``nnmpc fly
---controller NAME`` and the benchmarks all go through it.
+``make_controller(name, params, dt, options)`` builds one; the node, ``nnmpc
+fly --controller NAME`` and the benchmarks all go through it.
+
+=============  ==============================================================
+nnmpc          the product: the neural ODE linearised every tick, cascade QP on OSQP
+mpc-oracle     the same MPC on the true model (the simulator's, aerodynamics on): the bound
+nmpc-node      nonlinear MPC (CasADi + IPOPT) on the same neural ODE, no linearisation
+nmpc-nominal   nonlinear MPC on the Newton-Euler model without aerodynamics ("traditional NMPC")
+geometric      SE(3) geometric tracking on the nominal model
+=============  ==============================================================
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
 
 from quad_sim import QuadParams
 
 from .base import ControlOutput, Controller, dither, guard_command
+from .cascade_mpc import CascadeMPC, MPCConfig
+from .fallback import FallbackLadder, hold_position_horizon
 from .geometric import GeometricController, GeometricGains
 
 __all__ = [
     "CONTROLLERS",
+    "CascadeMPC",
+    "ControllerOptions",
+    "FallbackLadder",
+    "MPCConfig",
+    "hold_position_horizon",
     "ControlOutput",
     "Controller",
     "GeometricController",
     "GeometricGains",
+    "DEFAULT_CONTROLLER",
     "UnknownControllerError",
     "dither",
     "guard_command",
@@ -30,18 +47,66 @@ class UnknownControllerError(ValueError):
     """No controller of that name."""
 
 
+@dataclass(frozen=True)
+class ControllerOptions:
+    """What a controller may be told beyond the vehicle: the learned model and the MPC settings.
+
+    ``model`` is a folder (``None``: the shipped default) or an already loaded
+    model object (anything with ``f`` and ``jacobians``).
+    """
+
+    model: Any = None
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+
+
+def _learned_model(options: ControllerOptions) -> Any:
+    if options.model is None or isinstance(options.model, str) or hasattr(options.model, "__fspath__"):
+        from ..artifact import load_artifact
+
+        return load_artifact(options.model).model
+    return options.model
+
+
+def _nnmpc(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    return CascadeMPC(_learned_model(options), params, replace(options.mpc, dt=dt), name="nnmpc")
+
+
+def _mpc_oracle(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    from ..dynamics_models import PhysicsModel
+
+    return CascadeMPC(PhysicsModel(params), params, replace(options.mpc, dt=dt), name="mpc-oracle")
+
+
+def _nmpc_node(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    from .nmpc import make_nmpc_node  # CasADi is imported only when asked for
+
+    return make_nmpc_node(params, dt, _learned_model(options))
+
+
+def _nmpc_nominal(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    from .nmpc import make_nmpc_nominal
+
+    return make_nmpc_nominal(params, dt)
+
+
 # name -> (factory, one-line description). The nominal model (no aerodynamics)
-# is what a controller may know unless it learns more.
-CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float], Controller], str]] = {
+# is what a controller may know unless it learns more; the oracle is told the truth.
+CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Controller], str]] = {
+    "nnmpc": (_nnmpc, "the NNMPC: neural ODE linearised every tick, cascade QP (position -> attitude -> rotors) on OSQP"),
+    "mpc-oracle": (_mpc_oracle, "the same cascade MPC on the true model (aerodynamics on): the bound"),
+    "nmpc-node": (_nmpc_node, "nonlinear MPC (CasADi + IPOPT) on the same neural ODE, no linearisation"),
+    "nmpc-nominal": (_nmpc_nominal, "nonlinear MPC (CasADi + IPOPT) on the Newton-Euler model without aerodynamics"),
     "geometric": (
-        lambda params, dt: GeometricController(params.aero_off, GeometricGains(dt=dt)),
+        lambda params, dt, options: GeometricController(params.aero_off, GeometricGains(dt=dt)),
         "Lee et al. SE(3) geometric tracking with integral action on the nominal model (baseline)",
     ),
 }
 
+DEFAULT_CONTROLLER = "nnmpc"
 
-def make_controller(name: str, params: QuadParams, dt: float = 0.1) -> Controller:
+
+def make_controller(name: str, params: QuadParams, dt: float = 0.1, options: ControllerOptions | None = None) -> Controller:
     """Build the controller ``name`` for a vehicle with ``params``, ticking every ``dt`` s."""
     if name not in CONTROLLERS:
         raise UnknownControllerError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
-    return CONTROLLERS[name][0](params, dt)
+    return CONTROLLERS[name][0](params, dt, options or ControllerOptions())

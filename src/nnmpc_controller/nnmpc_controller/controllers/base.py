@@ -27,11 +27,13 @@ class ControlOutput:
         u: rotor inputs u_i = omega_i^2, shape (4,), before the guard.
         info: scalar diagnostics (name -> value), published as key/values.
         predicted_positions: (n, 3) predicted path, when the controller has one.
+        status: the optimiser's status by name this tick ("" for controllers without one).
     """
 
     u: NDArray[np.float64]
     info: dict[str, float] = field(default_factory=dict)
     predicted_positions: NDArray[np.float64] | None = None
+    status: str = ""
 
 
 class Controller(Protocol):

@@ -1,0 +1,324 @@
+"""The NNMPC: per-tick linearisation of a dynamics model and a two-stage cascade of condensed QPs (DESIGN.md §7).
+
+Every tick, with x̄ the measured state and ū the last applied input:
+
+1. **Linearise** the model once, ẋ ≈ A x + B u + c about (x̄, ū) (analytic
+   Jacobians through the network for the neural ODE, eq. 12/25), with the
+   affine term c kept (:mod:`..linearise`). With ``linearisation = "ltv"``
+   the model is instead linearised at every step of the previous tick's
+   predicted trajectory, shifted by one tick (eq. 29).
+2. **Position stage** ("thrust and attitude targets"). The states that
+   position depends on, z = (x, y, z, φ, θ, vx, vy, vz, p, q), and three
+   virtual inputs w = (U, dφ, dθ): the collective U = mean(u) and the roll
+   and pitch differentials u4 − u2, u3 − u1, with the yaw differential held
+   at ū's. The rotor inputs are u = ū + T (w − w̄), T the 4 × 3 map below, so
+   the stage's model is the sub-block (A_zz, B_z T) of the same linearisation,
+   discretised by ZOH. Its condensed QP (eqs. 18-22) tracks the reference
+   position with the paper's Q restricted to z (attitude towards level) and
+   R on Δw equal to the paper's R on Δu through T (R_w = 0.1 Tᵀ T). Its
+   solution is the attitude plan (φ_k, θ_k) and the collective plan U_k.
+3. **Attitude stage** ("rotor inputs"). States a = (φ, θ, ψ, p, q, r) plus
+   an output for the collective, inputs the four rotors, the sub-block
+   (A_aa, B_a) of the same linearisation: its QP tracks the position
+   stage's (φ_k, θ_k), the reference yaw and U_k, under the hard limits
+   u ∈ [u_min, u_max] and |Δu| ≤ Δu_max. Its first input is the command.
+
+Each QP is OSQP set up once (:class:`..condensed_qp.CondensedQP`) and
+warm-started; its status is checked by name. Any failure, a non-finite
+state, or a tick over ``time_budget_ms`` goes to the
+:class:`.fallback.FallbackLadder`. No rclpy here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_sim import QuadParams
+from traj_gen import Horizon
+
+from ..condensed_qp import CondensedQP, prediction_matrices
+from ..linearise import DiscreteAffine, discretise_zoh
+from .base import ControlOutput
+from .fallback import FallbackLadder
+
+__all__ = ["MPCConfig", "CascadeMPC", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
+
+FloatArray = NDArray[np.float64]
+
+POSITION_STATES = (0, 1, 2, 3, 4, 6, 7, 8, 9, 10)  # x y z phi theta vx vy vz p q
+ATTITUDE_STATES = (3, 4, 5, 9, 10, 11)  # phi theta psi p q r
+# u - ū = T (w - w̄) for w = (U, u4 - u2, u3 - u1), yaw differential unchanged.
+VIRTUAL_INPUT_MAP = np.array([[1.0, 0.0, -0.5], [1.0, -0.5, 0.0], [1.0, 0.0, 0.5], [1.0, 0.5, 0.0]])
+LINEARISATIONS = ("current", "ltv")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Weights, horizons and limits of the cascade. Defaults: DESIGN.md §7 where it speaks."""
+
+    horizon: int = 20  # N, prediction steps of the position stage
+    control_horizon: int = 5  # Nu, free input moves (held afterwards)
+    attitude_horizon: int = 20  # prediction steps of the attitude stage (shorter lets the rates build up: rd1 diverged at 10)
+    dt: float = 0.1
+    q_position: tuple[float, float, float] = (1.5, 5.0, 5.0)  # the paper's Q on x, y, z
+    q_attitude: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the paper's Q on phi, theta, psi
+    q_velocity: float = 3.0  # on the reference velocity; the paper's Q has 0 (R_d3 diverged without it)
+    r_input: float = 0.1  # the paper's R on each rotor's Δu
+    q_attitude_track: float = 20.0  # attitude stage: weight on following the position stage's attitude plan
+    q_collective_track: float = 20.0  # attitude stage: weight on following its collective plan
+    du_max: float = 3.0  # per rotor per tick
+    max_tilt_rad: float = 0.6  # bound on the planned roll/pitch (position stage)
+    linearisation: str = "ltv"  # along the last prediction (eq. 29); "current": about (x̄, ū) only
+    qp_max_iter: int = 200
+    qp_eps: float = 1e-4
+    time_budget_ms: float = 50.0  # a tick's compute above this is a failure (fallback)
+    max_shift: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "control_horizon", "attitude_horizon", "qp_max_iter", "max_shift"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "max_shift" else 1):
+                raise ValueError(f"MPC parameter '{name}' = {value!r} must be an integer >= {0 if name == 'max_shift' else 1}")
+        if self.control_horizon > min(self.horizon, self.attitude_horizon):
+            raise ValueError(
+                f"MPC parameter 'control_horizon' = {self.control_horizon} must not exceed 'horizon' = {self.horizon} "
+                f"or 'attitude_horizon' = {self.attitude_horizon}"
+            )
+        for name in ("q_position", "q_attitude"):
+            value = getattr(self, name)
+            if len(value) != 3 or not all(math.isfinite(v) and v >= 0 for v in value):
+                raise ValueError(f"MPC parameter '{name}' = {value!r} must be 3 finite values >= 0")
+        for name in ("q_velocity", "q_attitude_track", "q_collective_track"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"MPC parameter '{name}' = {getattr(self, name)!r} must be finite and >= 0")
+        for name in ("dt", "r_input", "du_max", "max_tilt_rad", "qp_eps", "time_budget_ms"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"MPC parameter '{name}' = {getattr(self, name)!r} must be finite and > 0")
+        if self.max_tilt_rad >= math.pi / 2:
+            raise ValueError(f"MPC parameter 'max_tilt_rad' = {self.max_tilt_rad} must be below pi/2")
+        if self.linearisation not in LINEARISATIONS:
+            raise ValueError(f"MPC parameter 'linearisation' = {self.linearisation!r}: one of {', '.join(LINEARISATIONS)}")
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+def _pad_reference(ref: Horizon, n_points: int) -> Horizon:
+    """At least ``n_points`` points: a short horizon is held at its last point."""
+    if len(ref) >= n_points:
+        return ref
+    extra = n_points - len(ref)
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])  # noqa: E731
+    return Horizon(ref.stamp_ns, ref.dt, pad(ref.position), pad(ref.velocity), pad(ref.acceleration), pad(ref.yaw))
+
+
+class CascadeMPC:
+    """Linearised cascade MPC on any model with ``f_and_jacobians`` (or ``f`` and ``jacobians``)."""
+
+    def __init__(self, model: Any, params: QuadParams, config: MPCConfig | None = None, name: str = "nnmpc") -> None:
+        self.model = model
+        self.params = params
+        self.config = cfg = config or MPCConfig()
+        self.name = name
+        self.model_id = str(getattr(model, "model_id", "")) or getattr(model, "name", "model")
+        n, nu, na = cfg.horizon, cfg.control_horizon, cfg.attitude_horizon
+        self._t = VIRTUAL_INPUT_MAP
+        self._t_pinv = np.linalg.pinv(VIRTUAL_INPUT_MAP)
+        self._ps, self._at = np.array(POSITION_STATES), np.array(ATTITUDE_STATES)
+        self._ps_held = np.setdiff1d(np.arange(12), self._ps)
+        self._at_held = np.setdiff1d(np.arange(12), self._at)
+        # Position stage outputs per step: x y z phi theta vx vy vz (rates untracked).
+        self._pos_c = np.zeros((8, len(POSITION_STATES)))
+        self._pos_c[np.arange(8), [0, 1, 2, 3, 4, 5, 6, 7]] = 1.0
+        q_pos = np.array([*cfg.q_position, cfg.q_attitude[0], cfg.q_attitude[1], *([cfg.q_velocity] * 3)])
+        r_w = cfg.r_input * np.diag(self._t.T @ self._t)
+        self._pos_qp = CondensedQP(n * 8, nu, 3, np.tile(q_pos, n), np.tile(r_w, nu), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False)
+        # Attitude stage: augmented state (a, U_k) with U_{k+1} = mean(u_k); outputs phi theta psi U.
+        self._att_c = np.zeros((4, len(ATTITUDE_STATES) + 1))
+        self._att_c[[0, 1, 2, 3], [0, 1, 2, 6]] = 1.0
+        q_att = np.array([cfg.q_attitude_track, cfg.q_attitude_track, cfg.q_attitude[2] * cfg.q_attitude_track, cfg.q_collective_track])
+        self._att_qp = CondensedQP(na * 4, nu, 4, np.tile(q_att, na), np.full(nu * 4, cfg.r_input), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False)
+        self._ladder = FallbackLadder(params, cfg.dt, cfg.max_shift)
+        self.reset()
+
+    # ------------------------------------------------------------------ public
+    def reset(self) -> None:
+        self._u_prev = np.full(4, self.params.hover_input)
+        self._pos_qp.reset()
+        self._att_qp.reset()
+        self._ladder.reset()
+        self._trajectory: tuple[FloatArray, FloatArray] | None = None  # predicted (states (N, 12), inputs (N, 4))
+        self.last_status = "not run"
+
+    @property
+    def fallback_level(self) -> int:
+        return self._ladder.level
+
+    def compute(self, state: FloatArray, reference: Horizon) -> ControlOutput:
+        start = time.perf_counter()
+        state = np.asarray(state, dtype=float)
+        info: dict[str, float] = {}
+        if state.shape != (12,) or not np.all(np.isfinite(state)):
+            return self._fail(state, "non-finite state", info, start, None)
+        try:
+            solved = self._solve(state, _pad_reference(reference, self.config.horizon + 1), info)
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
+            return self._fail(state, f"error: {exc}", info, start, None)
+        status, plan, positions = solved
+        total = (time.perf_counter() - start) * 1e3
+        if status == "solved" and total > self.config.time_budget_ms:
+            status = f"over time budget ({total:.1f} ms > {self.config.time_budget_ms:g} ms)"
+        if status != "solved" or plan is None:
+            return self._fail(state, status, info, start, positions)
+        u = self._ladder.accept(plan)
+        self._u_prev = u
+        self.last_status = status
+        info.update(total_ms=(time.perf_counter() - start) * 1e3, fallback_level=0.0)
+        return ControlOutput(u=u, info=info, predicted_positions=positions, status=status)
+
+    # ----------------------------------------------------------------- private
+    def _fail(self, state: FloatArray, status: str, info: dict[str, float], start: float, positions: FloatArray | None) -> ControlOutput:
+        self._pos_qp.reset()
+        self._att_qp.reset()
+        self._trajectory = None
+        u, level = self._ladder.fail(state)
+        self._u_prev = np.clip(np.where(np.isfinite(u), u, self.params.hover_input), self.params.u_min, self.params.u_max)
+        self.last_status = status
+        info.update(total_ms=(time.perf_counter() - start) * 1e3, fallback_level=float(level))
+        return ControlOutput(u=u, info=info, predicted_positions=None, status=status)
+
+    def _operating_points(self, state: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(x̄_k, ū_k) for k = 0..N-1: the current point held, or the previous prediction shifted (LTV)."""
+        n = self.config.horizon
+        if self.config.linearisation == "ltv" and self._trajectory is not None:
+            xs, us = self._trajectory
+            xs = np.concatenate([state[None], xs[2:], np.repeat(xs[-1:], 2, 0)])[:n]
+            us = np.concatenate([us[1:], us[-1:]])[:n]
+            return xs, us
+        return np.repeat(state[None], n, 0), np.repeat(self._u_prev[None], n, 0)
+
+    def _linearise(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if np.all(xs == xs[0]) and np.all(us == us[0]):  # one point: linearise once
+            f, a, b = self._jacobians(xs[:1], us[:1])
+        else:
+            f, a, b = self._jacobians(xs, us)
+        c = f - np.einsum("kij,kj->ki", a, xs[: len(f)]) - np.einsum("kij,kj->ki", b, us[: len(f)])
+        return a, b, c
+
+    def _jacobians(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if hasattr(self.model, "f_and_jacobians"):
+            return self.model.f_and_jacobians(xs, us)
+        a, b = self.model.jacobians(xs, us)
+        return self.model.f(xs, us), a, b
+
+    def _solve(self, state: FloatArray, ref: Horizon, info: dict[str, float]) -> tuple[str, FloatArray | None, FloatArray | None]:
+        cfg, p = self.config, self.params
+        n, na = cfg.horizon, cfg.attitude_horizon
+        t0 = time.perf_counter()
+        xs, us = self._operating_points(state)
+        a, b, c = self._linearise(xs, us)
+        ps, at = self._ps, self._at
+        x_op, u_op = xs[: len(a)], us[: len(a)]
+        # Position stage model in (z, w): the affine term absorbs every state held at x̄_k and ū_k's yaw differential.
+        w_bar = u_op @ self._t_pinv.T
+        a_z = a[:, ps][:, :, ps]
+        b_z = b[:, ps] @ self._t
+        c_z = c[:, ps] + np.einsum("kij,kj->ki", a[:, ps][:, :, self._ps_held], x_op[:, self._ps_held])
+        c_z = c_z + np.einsum("kij,kj->ki", b[:, ps], u_op) - np.einsum("kij,kj->ki", b_z, w_bar)
+        pos_dyn = _stack(discretise_zoh(a_z, b_z, c_z, cfg.dt), n)
+        a_a = a[:, at][:, :, at]
+        b_a = b[:, at]
+        c_a = c[:, at] + np.einsum("kij,kj->ki", a[:, at][:, :, self._at_held], x_op[:, self._at_held])
+        att_dyn = _augment_collective(_stack(discretise_zoh(a_a, b_a, c_a, cfg.dt), na))
+        info["lin_ms"] = (time.perf_counter() - t0) * 1e3
+
+        # Position stage.
+        t1 = time.perf_counter()
+        w_prev = self._t_pinv @ self._u_prev
+        y0, m = prediction_matrices(pos_dyn, state[ps], w_prev, self._pos_c, cfg.control_horizon)
+        r = np.zeros((n, 8))
+        r[:, 0:3] = ref.position[1 : n + 1]
+        r[:, 5:8] = ref.velocity[1 : n + 1]
+        tilt = cfg.max_tilt_rad
+        span = p.u_max - p.u_min
+        w_min = np.array([p.u_min + 0.05 * span, -0.5 * span, -0.5 * span])
+        w_max = np.array([p.u_max - 0.05 * span, 0.5 * span, 0.5 * span])
+        pos = self._pos_qp.solve(m, y0, r.reshape(-1), w_prev, w_min, w_max, np.array([cfg.du_max, 2 * cfg.du_max, 2 * cfg.du_max]))
+        info.update(pos_qp_ms=pos.solve_ms, pos_qp_iterations=float(pos.iterations))
+        if not pos.ok:
+            info["qp_ms"] = (time.perf_counter() - t1) * 1e3
+            return f"position QP: {pos.status}", None, None
+        w_plan = _plan(w_prev, pos.du, n)
+        z_pred = (y0 + m @ pos.du.reshape(-1)).reshape(n, 8)
+        att_plan = np.clip(z_pred[:, 3:5], -tilt, tilt)
+
+        # Attitude stage: follow the attitude plan, the reference yaw and the collective plan.
+        y0a, ma = prediction_matrices(att_dyn, np.append(state[at], np.mean(self._u_prev)), self._u_prev, self._att_c, cfg.control_horizon)
+        ra = np.zeros((na, 4))
+        ra[:, 0:2] = att_plan[:na]
+        ra[:, 2] = _unwrap_near(ref.yaw[1 : na + 1], state[5])
+        ra[:, 3] = w_plan[:na, 0]
+        u_lo, u_hi = np.full(4, p.u_min), np.full(4, p.u_max)
+        att = self._att_qp.solve(ma, y0a, ra.reshape(-1), self._u_prev, u_lo, u_hi, np.full(4, cfg.du_max))
+        info.update(att_qp_ms=att.solve_ms, att_qp_iterations=float(att.iterations))
+        info["qp_ms"] = (time.perf_counter() - t1) * 1e3
+        info["qp_iterations"] = float(pos.iterations + att.iterations)
+        positions = np.vstack([state[None, 0:3], z_pred[:, 0:3]])
+        if not att.ok:
+            return f"attitude QP: {att.status}", None, positions
+        # OSQP meets its bounds to its tolerance only: make the limits exact before anything is applied.
+        u_plan = np.clip(_plan(self._u_prev, np.clip(att.du, -cfg.du_max, cfg.du_max), na), p.u_min, p.u_max)
+        if cfg.linearisation == "ltv":
+            self._trajectory = self._predicted_trajectory(state, z_pred, (y0a + ma @ att.du.reshape(-1)).reshape(na, 4), u_plan)
+        return "solved", u_plan, positions
+
+    def _predicted_trajectory(self, state: FloatArray, z_pred: FloatArray, att_pred: FloatArray, u_plan: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The full-state prediction (N, 12) from both stages, for next tick's LTV operating points."""
+        n, na = self.config.horizon, self.config.attitude_horizon
+        xs = np.repeat(state[None], n, 0)
+        xs[:, [0, 1, 2]] = z_pred[:, 0:3]
+        xs[:, [6, 7, 8]] = z_pred[:, 5:8]
+        xs[:, [3, 4]] = z_pred[:, 3:5]
+        xs[:na, 5] = att_pred[:, 2]
+        xs[na:, 5] = att_pred[-1, 2]
+        us = np.vstack([u_plan, np.repeat(u_plan[-1:], n - na, 0)]) if n > na else u_plan[:n]
+        return np.vstack([state[None], xs[:-1]]), us
+
+
+def _stack(dyn: DiscreteAffine, n: int) -> DiscreteAffine:
+    """N models: the one linearisation repeated, or the LTV stack cut (or held at its last) to n."""
+    idx = np.minimum(np.arange(n), dyn.ad.shape[0] - 1)
+    return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
+
+
+def _augment_collective(dyn: DiscreteAffine) -> DiscreteAffine:
+    """Append the state U_{k+1} = mean(u_k), so the collective is an output of the condensed form."""
+    k, n, m = dyn.bd.shape
+    ad = np.zeros((k, n + 1, n + 1))
+    ad[:, :n, :n] = dyn.ad
+    bd = np.zeros((k, n + 1, m))
+    bd[:, :n] = dyn.bd
+    bd[:, n] = 1.0 / m
+    cd = np.zeros((k, n + 1))
+    cd[:, :n] = dyn.cd
+    return DiscreteAffine(ad, bd, cd)
+
+
+def _plan(u_prev: FloatArray, du: FloatArray, n: int) -> FloatArray:
+    """Absolute inputs for n steps from Nu increments (held after the last)."""
+    u = u_prev + np.cumsum(du, axis=0)
+    return np.vstack([u, np.repeat(u[-1:], n - len(u), 0)]) if n > len(u) else u[:n]
+
+
+def _unwrap_near(yaw: FloatArray, current: float) -> FloatArray:
+    """Reference yaw shifted by whole turns to lie near the current yaw."""
+    yaw = np.unwrap(np.asarray(yaw, dtype=float))
+    return yaw - 2 * math.pi * round((yaw[0] - current) / (2 * math.pi))
+

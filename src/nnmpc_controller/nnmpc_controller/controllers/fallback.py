@@ -1,0 +1,82 @@
+"""The fallback ladder every MPC of the project shares, and the hold-position reference.
+
+When an optimiser does not return a usable solution this tick (any status
+but ``solved``, a time budget overrun, a non-finite vector), the controller
+does not publish what the solver left behind. It steps down a ladder:
+
+- level 0: this tick's fresh solution (``accept``);
+- levels 1 .. ``max_shift`` (default 3): the last accepted plan, shifted by
+  the number of ticks since it was made (its input for *now*);
+- level ``max_shift + 1``: hover-hold, the geometric controller on the
+  nominal model holding the position (and yaw) where the vehicle was when the
+  ladder reached that level. It needs no optimiser, so it cannot fail the
+  same way; it stays until a fresh solution is accepted.
+
+No rclpy here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_sim import QuadParams
+from traj_gen import Horizon
+
+from .geometric import GeometricController, GeometricGains
+
+__all__ = ["FallbackLadder", "HOVER_HOLD", "hold_position_horizon"]
+
+FloatArray = NDArray[np.float64]
+
+
+def hold_position_horizon(state: FloatArray, t_ns: int, dt: float, n_points: int = 2) -> Horizon:
+    """A horizon that holds ``state``'s position and yaw at rest."""
+    zeros = np.zeros((n_points, 3))
+    return Horizon(t_ns, dt, np.repeat(np.asarray(state, dtype=float)[None, 0:3], n_points, 0), zeros, zeros, np.full(n_points, float(state[5])))
+
+
+HOVER_HOLD = "hover-hold"
+
+
+class FallbackLadder:
+    """Remembers the last good plan and says what to command when a solve fails."""
+
+    def __init__(self, params: QuadParams, dt: float, max_shift: int = 3) -> None:
+        if max_shift < 0:
+            raise ValueError(f"max_shift = {max_shift} must be >= 0")
+        self.max_shift = max_shift
+        self.dt = dt
+        self._hold = GeometricController(params.aero_off, GeometricGains(dt=dt))
+        self.reset()
+
+    @property
+    def hover_level(self) -> int:
+        return self.max_shift + 1
+
+    def reset(self) -> None:
+        self._plan: FloatArray | None = None
+        self._age = 0
+        self._hold_state: FloatArray | None = None
+        self.level = 0
+
+    def accept(self, plan: FloatArray) -> FloatArray:
+        """A fresh solution: ``plan`` (n, 4) absolute inputs from now on. Returns its first input (level 0)."""
+        plan = np.asarray(plan, dtype=float)
+        if plan.ndim != 2 or plan.shape[1] != 4 or plan.shape[0] < 1 or not np.all(np.isfinite(plan)):
+            raise ValueError(f"a plan must be a finite (n, 4) array, got shape {plan.shape}")
+        self._plan, self._age, self._hold_state, self.level = plan, 0, None, 0
+        return plan[0]
+
+    def fail(self, state: FloatArray) -> tuple[FloatArray, int]:
+        """No usable solution this tick: the command and the ladder's level (1 .. max_shift + 1)."""
+        self._age += 1
+        if self._plan is not None and self._age <= self.max_shift:
+            self.level = self._age
+            return self._plan[min(self._age, len(self._plan) - 1)], self.level
+        self.level = self.hover_level
+        if self._hold_state is None:
+            self._hold_state = np.asarray(state, dtype=float).copy()
+            self._hold.reset()
+        ref = hold_position_horizon(self._hold_state, 0, self.dt)
+        return self._hold.compute(np.asarray(state, dtype=float), ref).u, self.level
