@@ -39,6 +39,7 @@ test: setup
 
 bench: setup
 	$(NNMPC) bench --out bags/bench.json
+	$(NNMPC) bench controllers --out bags/bench_controllers.json
 
 # The shipped neural ODE models, regenerated from scratch (collect about 8 min, each model 12 min, 2 cores).
 $(TRAIN_DATA)/collect.json:

@@ -128,7 +128,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         spec = CollectSpec(
             out=Path(args.out), flights=args.flights, seed=args.seed, duration=args.duration, dither_std=args.dither,
             v_max=tuple(args.v_max), a_max=tuple(args.a_max), yaw_amplitude=args.yaw_amplitude, f_max=args.f_max,
-            xy_span=args.xy_span,
+            xy_span=args.xy_span, z_center=args.z_center, z_amplitude=args.z_amplitude,
             aerodynamics=not args.no_aero,
         )
         flights = collect(spec, progress=not args.quiet)
@@ -201,9 +201,26 @@ def _cmd_eval_model(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else None
+    if args.what == "controllers":
+        from .bench_controllers import ControllerBenchSpec, run_controller_bench
+
+        try:
+            spec = ControllerBenchSpec(
+                controllers=tuple(args.controllers.split(",")),
+                trajectories=tuple(args.trajectories.split(",")),
+                duration=10.0 if args.quick else args.duration,
+                timing_ticks=60 if args.quick else 300,
+                model=args.model,
+            )
+        except ValueError as exc:
+            print(f"nnmpc bench controllers: {exc}", file=sys.stderr)
+            return 2
+        run_controller_bench(spec, out=out)
+        return 0
     from .bench import run_bench
 
-    return run_bench(quick=args.quick, out=Path(args.out) if args.out else None)
+    return run_bench(quick=args.quick, out=out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -298,6 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--yaw-amplitude", type=float, default=0.4, help="yaw excitation bound [rad] (default 0.4)")
     col.add_argument("--f-max", type=float, default=0.15, help="highest harmonic of the trajectories [Hz] (default 0.15)")
     col.add_argument("--xy-span", type=float, default=20.0, help="horizontal amplitude bound [m] (default 20)")
+    col.add_argument("--z-center", type=float, default=6.0, help="centre height of the trajectories [m] (default 6)")
+    col.add_argument("--z-amplitude", type=float, default=4.0, help="height amplitude bound [m] (default 4)")
     col.add_argument("--no-aero", action="store_true", help="fly without the aerodynamic terms")
     col.add_argument("--quiet", action="store_true", help="no progress bars")
     col.set_defaults(func=_cmd_collect)
@@ -350,11 +369,25 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_eval_model)
     bench = sub.add_parser(
         "bench",
-        help="measure simulator, controller and lockstep-graph speed (p50/p99)",
-        epilog="examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json",
+        help="measure speed (p50/p99): the parts and the graph, or every controller with its tracking",
+        description=(
+            "nnmpc bench: dynamics call, simulator tick, baseline tick and a lockstep graph flight.\n"
+            "nnmpc bench controllers: every controller's compute time on one state sequence (single-threaded,\n"
+            "ratios to nnmpc) and its tracking RMSE on rd1, rd2, rd3 with aerodynamics on; checks the targets."
+        ),
+        epilog=(
+            "examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json\n"
+            "  nnmpc bench controllers --out bags/bench_controllers.json\n"
+            "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20"
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bench.add_argument("what", nargs="?", default="parts", choices=("parts", "controllers"), help="what to measure (default parts)")
+    bench.add_argument("--controllers", default="nnmpc,mpc-oracle,nmpc-node,nmpc-nominal,geometric", help="controllers: comma-separated names")
+    bench.add_argument("--trajectories", default="rd1,rd2,rd3", help="controllers: comma-separated trajectories")
+    bench.add_argument("--duration", type=float, default=30.0, help="controllers: seconds per flight (default 30)")
+    bench.add_argument("--model", help="controllers: model folder for nnmpc / nmpc-node (default: shipped)")
+    bench.add_argument("--quick", action="store_true", help="fewer repetitions (controllers: 10 s flights, 60 ticks)")
     bench.add_argument("--out", help="also write the figures as JSON here")
     bench.set_defaults(func=_cmd_bench)
     return parser

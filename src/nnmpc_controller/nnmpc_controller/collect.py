@@ -42,6 +42,8 @@ class CollectSpec:
     yaw_amplitude: float = 0.4
     f_max: float = 0.15
     xy_span: float = 20.0
+    z_center: float = 6.0
+    z_amplitude: float = 4.0
     aerodynamics: bool = True
 
     def validate(self) -> None:
@@ -61,7 +63,8 @@ class CollectSpec:
 def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:
     """The random trajectory that flight ``seed`` of ``spec`` flies (what traj_gen builds from the same options)."""
     return make_trajectory(
-        "random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span
+        "random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span,
+        z_center=spec.z_center, z_amplitude=spec.z_amplitude,
     )
 
 
@@ -91,7 +94,7 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
         bag = spec.out / f"excite_{seed:04d}.mcap"
         params: dict[str, dict[str, Any]] = {
             "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
-                         "xy_span": spec.xy_span},
+                         "xy_span": spec.xy_span, "z_center": spec.z_center, "z_amplitude": spec.z_amplitude},
             "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed},
             "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
         }

@@ -153,6 +153,7 @@ class ControllerNode(Node):
         """Validate every change against the whole configuration; rebuild the controller once if all pass."""
         mpc, model = self.options.mpc, self.options.model
         touched = False
+        watchdog = {c.name: c.value for c in changes if c.name in ("odom_timeout_s", "reference_timeout_s", "recover_ticks")}
         try:
             for change in changes:
                 if change.name.startswith("mpc.") and change.name[4:] in MPC_PARAMETERS:
@@ -163,6 +164,8 @@ class ControllerNode(Node):
                     model = change.value or None
                     touched = True
             if not touched:
+                for name, value in watchdog.items():  # ranges already checked by rclpy
+                    setattr(self, name, value)
                 return SetParametersResult(successful=True)
             options = ControllerOptions(model=model, mpc=mpc)
             controller = make_controller(self.controller_name, self.params, self.dt, options)
@@ -170,6 +173,8 @@ class ControllerNode(Node):
             name = next((c.name for c in changes if c.name.startswith("mpc.") or c.name == "model_path"), "?")
             return SetParametersResult(successful=False, reason=f"parameter '{name}': {exc}")
         self.options, self.controller = options, controller
+        for name, value in watchdog.items():
+            setattr(self, name, value)
         self.get_logger().info(f"controller '{self.controller_name}' rebuilt with the new parameters")
         return SetParametersResult(successful=True)
 

@@ -37,6 +37,8 @@ class TrajGenNode(Node):
             "yaw_amplitude": declare(self, "yaw_amplitude", 1.0, "random: yaw bound [rad]", low=0.0, high=3.14159, **ro),
             "f_max": declare(self, "f_max", 0.3, "random: highest harmonic [Hz]", low=0.031, high=10.0, **ro),
             "xy_span": declare(self, "xy_span", 8.0, "random: horizontal amplitude bound [m]", low=0.01, high=1000.0, **ro),
+            "z_center": declare(self, "z_center", 6.0, "random: centre height [m]", low=0.5, high=1000.0, **ro),
+            "z_amplitude": declare(self, "z_amplitude", 4.0, "random: height amplitude bound [m]", low=0.01, high=1000.0, **ro),
             "step_time": declare(self, "step_time", 1.0, "step: time of the step [s]", low=0.0, high=1e6, **ro),
             "step_size": tuple(declare(self, "step_size", [1.0, 0.0, 0.0], "step: jump [m]", **ro)),
         }

@@ -150,6 +150,11 @@ class Excitation:
             raise TrajectoryError(f"excitation needs v_max > 0 and a_max > 0, got {self.v_max}, {self.a_max}")
         if not (math.isfinite(self.xy_span) and self.xy_span > 0):
             raise TrajectoryError(f"excitation needs xy_span > 0, got {self.xy_span}")
+        if not (math.isfinite(self.z_amplitude) and self.z_amplitude > 0 and self.z_center - self.z_amplitude >= 0.5):
+            raise TrajectoryError(
+                f"excitation needs z_amplitude > 0 and z_center - z_amplitude >= 0.5 m (above the ground), "
+                f"got z_center {self.z_center}, z_amplitude {self.z_amplitude}"
+            )
         if not (math.isfinite(self.f_max) and 0 < self.f_min < self.f_max):
             raise TrajectoryError(f"excitation needs 0 < f_min < f_max, got {self.f_min}, {self.f_max}")
         if not (math.isfinite(self.yaw_amplitude) and 0 <= self.yaw_amplitude <= math.pi):
@@ -205,6 +210,8 @@ def make_trajectory(
     yaw_amplitude: float = 1.0,
     f_max: float = 0.3,
     xy_span: float = 8.0,
+    z_center: float = 6.0,
+    z_amplitude: float = 4.0,
     step_time: float = 1.0,
     step_size: tuple[float, float, float] = (1.0, 0.0, 0.0),
 ) -> Trajectory:
@@ -214,7 +221,7 @@ def make_trajectory(
     for label, value in (("scale", scale), ("time_scale", time_scale)):
         if not (math.isfinite(value) and value > 0):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0")
-    for label, value in (("v_max", v_max), ("a_max", a_max), ("yaw_amplitude", yaw_amplitude), ("f_max", f_max), ("xy_span", xy_span), ("step_time", step_time)):
+    for label, value in (("v_max", v_max), ("a_max", a_max), ("yaw_amplitude", yaw_amplitude), ("f_max", f_max), ("xy_span", xy_span), ("z_center", z_center), ("z_amplitude", z_amplitude), ("step_time", step_time)):
         if not math.isfinite(value):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite")
     if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
@@ -234,7 +241,8 @@ def make_trajectory(
         "step": lambda: _step(step_time, step_size),
     }
     if name == "random":
-        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=yaw_amplitude, f_max=f_max, xy_span=xy_span).build()
+        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=yaw_amplitude, f_max=f_max, xy_span=xy_span,
+                                z_center=z_center, z_amplitude=z_amplitude).build()
     else:
         shape = shapes[name]()
     return Trajectory(name, shape, offset_t, scale, time_scale, yaw)  # type: ignore[arg-type]

@@ -3,15 +3,13 @@
 The paper compares its linearised neural-ODE MPC against two nonlinear MPCs
 that keep the model's full nonlinearity inside the optimiser:
 
-- ``nmpc-node``: NMPC on the same neural ODE, "without Jacobian
-  linearization";
-- ``nmpc-nominal``: the "traditional NMPC" on the Newton-Euler model without
-  aerodynamics (``params.aero_off``).
+- ``nmpc-node`` (:func:`make_nmpc_node`): NMPC on the same neural ODE,
+  "without Jacobian linearization";
+- ``nmpc-nominal`` (:func:`make_nmpc_nominal`): the "traditional NMPC" on the
+  Newton-Euler model without aerodynamics (``params.aero_off``).
 
-Both are :class:`NonlinearMPC` with a different continuous dynamics
-``x_dot = f(x, u)`` written into a CasADi graph.
-
-The optimal control problem (direct multiple shooting), solved every tick::
+Both are a :class:`NonlinearMPC`. The optimal control problem (direct
+multiple shooting), solved every tick::
 
     min_{X_1..X_N, U_0..U_{N-1}}  sum_{k=1}^{N} ||X_k - r_k||_Q^2 + sum_{k=0}^{N-1} ||U_k - U_{k-1}||_R^2
     s.t.  X_{k+1} = F(X_k, U_k),  k = 0..N-1,   X_0 = x0 (the measured state)
@@ -24,21 +22,46 @@ reference state ``k`` ticks ahead: position, yaw in the psi slot, velocity,
 all other entries 0; with the default ``Q`` only position (1.5, 5, 5) and
 attitude (1, 1, 1) are weighted. Keeping every ``X_k`` as a decision variable
 (rather than substituting the rollout) keeps the nonlinearity local to one
-tick, so Newton's method on the KKT system behaves well from a shifted warm
-start, and the KKT matrix is banded.
+tick, so Newton's method behaves well from a shifted warm start, and the KKT
+matrix is banded.
 
 The solver is built once: ``x0``, ``u_prev`` and the ``N x 12`` reference are
-NLP parameters. Each tick is warm-started from the previous solution shifted
-by one tick (states, inputs and, for IPOPT's warm-start mode, the bound and
-constraint multipliers). Only ``Solve_Succeeded`` and
-``Solved_To_Acceptable_Level`` count as a solution; anything else (iteration
-or CPU-time limit, restoration failure, an exception, a non-finite vector, a
-non-finite measured state) goes to the shared :class:`FallbackLadder`, so a
-raw failed solver vector is never commanded. No rclpy here.
+NLP parameters. Each tick is warm-started from the previous primal-dual
+solution shifted by one tick (IPOPT's warm-start mode with the shifted bound
+and constraint multipliers, barrier started at 1e-3). Only
+``Solve_Succeeded`` and ``Solved_To_Acceptable_Level`` count as a solution;
+anything else (iteration or CPU-time limit, restoration failure, an
+exception, a non-finite vector, a non-finite measured state) goes to the
+shared :class:`FallbackLadder`, so a raw failed solver vector is never
+commanded.
+
+How the models get into the NLP, and why:
+
+- physics: :func:`casadi_physics_dynamics` (the simulator's own
+  ``dynamics_equations`` on CasADi symbols), RK4 in the graph, the whole NLP
+  expanded to ``SX``, exact Hessian by CasADi's AD;
+- neural ODE: :func:`casadi_neural_dynamics` writes the network into the
+  graph exactly, but IPOPT on that graph needed about 1 s per iteration with
+  the exact Hessian (dense 128-wide layers in CasADi's virtual machine; its
+  generated C was no faster) and every tick ran out of time; L-BFGS was as
+  slow per second and needed far more iterations. So by default the network
+  runs in numpy (:class:`NeuralTickMap`) behind CasADi callbacks, with exact
+  first and second derivatives (verified against CasADi's AD of the graph to
+  machine precision): about 20 ms of model work per iteration.
+
+Measured on rd1, true plant, 2-core machine shared with a training job,
+single-threaded BLAS (30 s, 300 ticks): nmpc-nominal solve p50 27 ms, p99
+87 ms, 2.6 IPOPT iterations per tick; nmpc-node p50 99 ms, p99 271 ms, 2.3
+iterations; every tick solved. Hessian choice (20 ticks each of hover and
+rd1): exact needs 1-5 iterations a tick; L-BFGS 25-87 (nominal, some ticks
+failing) or runs out of time (node); Gauss-Newton (dynamics curvature
+dropped) matches exact on the nominal model but cycles on the network.
+No rclpy here.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -59,13 +82,13 @@ __all__ = [
     "HESSIANS",
     "NODE_BACKENDS",
     "NMPCConfig",
+    "NeuralTickMap",
     "NonlinearMPC",
     "SUCCESS_STATUSES",
     "casadi_neural_dynamics",
     "casadi_physics_dynamics",
     "make_nmpc_node",
     "make_nmpc_nominal",
-    "NeuralTickMap",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -77,6 +100,11 @@ HESSIANS: dict[str, str] = {
     "exact": "exact Hessian of the Lagrangian (CasADi AD for a symbolic model, second-order adjoints for a NeuralModel)",
     "gauss-newton": "the cost's constant Hessian, the dynamics' curvature dropped (first derivatives only)",
     "limited-memory": "IPOPT's L-BFGS approximation (first derivatives only)",
+}
+
+NODE_BACKENDS: dict[str, str] = {
+    "numpy": "the network in numpy (BLAS) behind CasADi callbacks, exact first and second derivatives (NeuralTickMap)",
+    "casadi": "the network written into the CasADi MX graph (casadi_neural_dynamics), exact Hessian by AD (slow)",
 }
 
 
@@ -95,7 +123,10 @@ class NMPCConfig:
         tol: IPOPT convergence tolerance (``tol``).
         acceptable_tol: IPOPT's looser ``acceptable_tol``; a solve that
             stalls there for ``acceptable_iter`` iterations is still used.
-        max_cpu_time_s: IPOPT ``max_cpu_time`` per tick; past it the tick fails over.
+        max_cpu_time_s: IPOPT ``max_cpu_time`` per tick; past it the tick fails
+            over. It counts the process's CPU time, so threaded BLAS in the
+            neural model's callbacks spends it faster than the wall clock
+            (the node and benchmarks run single-threaded BLAS).
         hessian: a key of :data:`HESSIANS`. Gauss-Newton changes only the
             Newton steps, not the solution: IPOPT's optimality test uses the
             exact gradient and constraint Jacobian either way.
@@ -123,7 +154,10 @@ class NMPCConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
                 raise ValueError(f"nmpc '{name}' = {value!r} must be a finite number > 0")
         for name, n in (("q_weights", N_STATE), ("r_weights", N_INPUT)):
-            values = tuple(getattr(self, name))
+            try:
+                values = tuple(getattr(self, name))
+            except TypeError:
+                raise ValueError(f"nmpc '{name}' = {getattr(self, name)!r} must be a sequence of {n} weights") from None
             if len(values) != n:
                 raise ValueError(f"nmpc '{name}' has {len(values)} values, needs {n}")
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in values):
@@ -137,9 +171,11 @@ def casadi_physics_dynamics(params: QuadParams) -> SymbolicDynamics:
     """The Newton-Euler right-hand side of ``quad_sim`` (DESIGN.md §3) as a CasADi expression builder.
 
     It is the very function the simulator integrates, ``dynamics_equations``,
-    evaluated on CasADi scalars with ``casadi.sin/cos/sqrt``; Python's ``abs``
-    of the drag terms becomes ``fabs``. Aerodynamics are included when
-    ``params.A_k > 0`` (pass ``params.aero_off`` for the nominal model).
+    evaluated on CasADi scalars with ``casadi.sin/cos/sqrt``. CasADi's ``SX``
+    and ``MX`` do not implement Python's ``abs`` (casadi 3.7), which the drag
+    terms use, so the scalars go through :class:`_Scalar`, which maps it to
+    ``fabs``. Aerodynamics are included when ``params.A_k > 0`` (pass
+    ``params.aero_off`` for the nominal model).
 
     Note that ``sqrt(vx^2 + vy^2)`` of the aerodynamic lift is not
     differentiable at zero horizontal speed (its derivative is NaN there in
@@ -148,10 +184,70 @@ def casadi_physics_dynamics(params: QuadParams) -> SymbolicDynamics:
     """
 
     def f(x: Any, u: Any) -> Any:
-        rhs = dynamics_equations([x[i] for i in range(N_STATE)], [u[i] for i in range(N_INPUT)], params, ca.sin, ca.cos, ca.sqrt)
-        return ca.vertcat(*rhs)
+        rhs = dynamics_equations(
+            [_Scalar(x[i]) for i in range(N_STATE)],
+            [_Scalar(u[i]) for i in range(N_INPUT)],
+            params,
+            _Scalar.lift(ca.sin),
+            _Scalar.lift(ca.cos),
+            _Scalar.lift(ca.sqrt),
+        )
+        return ca.vertcat(*(_Scalar.unwrap(v) for v in rhs))
 
     return f
+
+
+class _Scalar:
+    """A CasADi scalar expression with Python's arithmetic, ``abs`` (as ``fabs``) included."""
+
+    __slots__ = ("e",)
+
+    def __init__(self, e: Any) -> None:
+        self.e = e
+
+    @staticmethod
+    def unwrap(v: Any) -> Any:
+        return v.e if isinstance(v, _Scalar) else v
+
+    @staticmethod
+    def lift(fn: Callable[[Any], Any]) -> Callable[[Any], "_Scalar"]:
+        return lambda v: _Scalar(fn(_Scalar.unwrap(v)))
+
+    def __add__(self, o: Any) -> "_Scalar":
+        return _Scalar(self.e + _Scalar.unwrap(o))
+
+    def __radd__(self, o: Any) -> "_Scalar":
+        return _Scalar(_Scalar.unwrap(o) + self.e)
+
+    def __sub__(self, o: Any) -> "_Scalar":
+        return _Scalar(self.e - _Scalar.unwrap(o))
+
+    def __rsub__(self, o: Any) -> "_Scalar":
+        return _Scalar(_Scalar.unwrap(o) - self.e)
+
+    def __mul__(self, o: Any) -> "_Scalar":
+        return _Scalar(self.e * _Scalar.unwrap(o))
+
+    def __rmul__(self, o: Any) -> "_Scalar":
+        return _Scalar(_Scalar.unwrap(o) * self.e)
+
+    def __truediv__(self, o: Any) -> "_Scalar":
+        return _Scalar(self.e / _Scalar.unwrap(o))
+
+    def __rtruediv__(self, o: Any) -> "_Scalar":
+        return _Scalar(_Scalar.unwrap(o) / self.e)
+
+    def __pow__(self, o: Any) -> "_Scalar":
+        return _Scalar(self.e ** _Scalar.unwrap(o))
+
+    def __neg__(self) -> "_Scalar":
+        return _Scalar(-self.e)
+
+    def __pos__(self) -> "_Scalar":
+        return self
+
+    def __abs__(self) -> "_Scalar":
+        return _Scalar(ca.fabs(self.e))
 
 
 def casadi_neural_dynamics(model: NeuralModel) -> SymbolicDynamics:
@@ -197,8 +293,8 @@ class NonlinearMPC:
             CasADi expression of x_dot (see :func:`casadi_physics_dynamics`,
             :func:`casadi_neural_dynamics`), integrated by RK4 in the graph,
             or a :class:`NeuralModel`, integrated by :class:`NeuralTickMap`
-            in numpy with exact first and second derivatives (same
-            problem, about 50 times faster per iteration than the network in
+            in numpy with exact first and second derivatives (the same
+            problem, some 30 times faster per iteration than the network in
             the CasADi graph).
         params: the vehicle: input bounds, hover input, fallback controller.
         config: the OCP and solver settings.
@@ -237,6 +333,7 @@ class NonlinearMPC:
             self._step_map = _rk4_function(model, cfg.dt, cfg.rk4_substeps, ca.SX if self.expand else ca.MX).map(n)
         else:
             raise ValueError(f"nmpc model: need a dynamics callable f(x, u) or a NeuralModel, got {type(model).__name__}")
+        self._blas_limit = _single_threaded_blas() if self._tick is not None else contextlib.nullcontext
         self._ipopt_extra = dict(ipopt_options or {})
         self._u_lo = np.full(N_INPUT, params.u_min)
         self._u_hi = np.full(N_INPUT, params.u_max)
@@ -279,6 +376,13 @@ class NonlinearMPC:
             "acceptable_iter": 5,
             "max_cpu_time": cfg.max_cpu_time_s,
             "mu_strategy": "adaptive",
+            # Warm start from the shifted previous primal-dual solution: start the
+            # barrier small and barely push the guess off the bounds (measured on
+            # rd1: about half the iterations of a cold start).
+            "warm_start_init_point": "yes",
+            "warm_start_bound_push": 1e-6,
+            "warm_start_mult_bound_push": 1e-6,
+            "mu_init": 1e-3,
             "hessian_approximation": "limited-memory" if cfg.hessian == "limited-memory" else "exact",
         }
         opts: dict[str, Any] = {"expand": self.expand, "print_time": False, "error_on_fail": False}
@@ -344,7 +448,8 @@ class NonlinearMPC:
             predicted = np.vstack([state[None, 0:3], xs[:, 0:3]])
             self._store_guess(xs, plan)
         else:
-            u, level = self._ladder.fail(state)
+            with np.errstate(invalid="ignore", over="ignore"):  # hover-hold on a non-finite state
+                u, level = self._ladder.fail(state)
             u = np.asarray(u, dtype=float)
             if not np.all(np.isfinite(u)):
                 # The hover-hold controller needs a finite state; with none, hold the hover input.
@@ -410,7 +515,8 @@ class NonlinearMPC:
         }
         if self._lam_x is not None and self._lam_g is not None:
             args["lam_x0"], args["lam_g0"] = self._lam_x, self._lam_g
-        sol = self._solver(**args)
+        with self._blas_limit():
+            sol = self._solver(**args)
         stats = self._solver.stats()
         status = str(stats.get("return_status", "unknown"))
         iterations = int(stats.get("iter_count", 0))
@@ -419,11 +525,13 @@ class NonlinearMPC:
             return status, iterations, None
         if not np.all(np.isfinite(w)):
             return "non_finite_solution", iterations, None
-        xs = w[: N_STATE * n].reshape(n, N_STATE)
-        us = w[N_STATE * n :].reshape(n, N_INPUT)
-        self._lam_x = np.asarray(sol["lam_x"], dtype=float).reshape(-1)
-        self._lam_g = np.asarray(sol["lam_g"], dtype=float).reshape(-1)
-        return status, iterations, (xs, us)
+        lam_x = np.asarray(sol["lam_x"], dtype=float).reshape(-1)
+        lam_g = np.asarray(sol["lam_g"], dtype=float).reshape(-1)
+        if np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g)):
+            self._lam_x, self._lam_g = lam_x, lam_g
+        else:
+            self._lam_x = self._lam_g = None
+        return status, iterations, (w[: N_STATE * n].reshape(n, N_STATE), w[N_STATE * n :].reshape(n, N_INPUT))
 
     def _project_plan(self, us: FloatArray) -> FloatArray:
         """Clip the plan onto the constraints IPOPT satisfies only to ~1e-8: |U_k - U_{k-1}| <= du_max, then the bounds.
@@ -451,11 +559,26 @@ class NonlinearMPC:
             self._lam_g = np.concatenate([_shift_blocks(self._lam_g[: N_STATE * n], N_STATE), _shift_blocks(self._lam_g[N_STATE * n :], N_INPUT)])
 
     def _age_guess(self) -> None:
-        """After a failed tick: shift the stored guess once more, drop the multipliers (they belong to the old problem)."""
-        self._lam_x = self._lam_g = None
+        """After a failed tick: shift the last good primal-dual guess once more (the failed iterate is discarded)."""
         if self._guess_x is not None and self._guess_u is not None:
-            self._guess_x = np.vstack([self._guess_x[1:], self._guess_x[-1:]])
-            self._guess_u = np.vstack([self._guess_u[1:], self._guess_u[-1:]])
+            self._store_guess(self._guess_x, self._guess_u)
+
+
+def _single_threaded_blas() -> Callable[[], Any]:
+    """A context-manager factory limiting BLAS to one thread (about 20 us per use).
+
+    The network's products are small: a second BLAS thread gains little, and
+    on a loaded 2-core machine spinning BLAS threads made the neural tick
+    several times slower (measured: 22 ms vs 118 ms per IPOPT iteration's
+    model work with a training job running) and spent IPOPT's CPU-time budget
+    twice as fast. Without threadpoolctl (a requirement) it does nothing.
+    """
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover
+        return contextlib.nullcontext
+    controller = ThreadpoolController()
+    return lambda: controller.limit(limits=1, user_api="blas")
 
 
 def _shift_blocks(v: FloatArray, size: int) -> FloatArray:
@@ -499,8 +622,8 @@ class NeuralTickMap:
     - Network: z = S zeta (feature selection and input scaling), s_0 = W_0 z + b_0,
       h_l = tanh(s_l), s_{l+1} = W_{l+1} h_l + b_{l+1}, y = out_mean + out_std * s_L.
       Forward tangents G_l = d s_l / d zeta = W_l diag(1 - h_{l-1}^2) G_{l-1}.
-    - Gray-box kinematics [v, W(eta) omega] and their derivatives come from a
-      small CasADi ``SX`` function (exact, cheap).
+    - Gray-box kinematics [v, W(eta) omega]: analytic first and second
+      derivatives (:func:`_kinematics`).
     - RK4 forward pass: stage inputs x_i = x_b + c_i h k_{i-1}, k_i = f(x_i, u),
       x_next = x_b + h/6 sum w_i k_i; their tangents d zeta_i / d(x0, u) are
       propagated alongside, which gives the Jacobian of F.
@@ -527,16 +650,16 @@ class NeuralTickMap:
         self._out_mean = np.asarray(model._out_mean, dtype=float)
         self._out_std = np.asarray(model._out_std, dtype=float)
         feat = list(FEATURE_STATES) + [N_STATE + j for j in range(N_INPUT)]
-        select = np.zeros((len(feat), _NZ))
-        select[np.arange(len(feat)), feat] = 1.0
         scale = np.asarray(model._in_scale, dtype=float)
         self._feat_idx = np.array(feat)
         self._in_mean = np.asarray(model._in_mean, dtype=float)
         self._in_scale = scale
-        self._g0 = self._weights[0] @ (scale[:, None] * select)  # d s_0 / d zeta, (width_0, 16)
+        # Tangents through the network live in feature space (13 directions; position
+        # is not a feature), scattered into zeta = (x, u) at the end.
+        self._g0 = self._weights[0] * scale  # d s_0 / d features, (width_0, 13)
+        self._nf = len(feat)
         self.blackbox = model.config.structure == "blackbox"
         self._nn_rows = slice(0, N_STATE) if self.blackbox else slice(6, N_STATE)
-        self._kin = None if self.blackbox else _kinematics_functions()
         self._cache_key: tuple[bytes, bytes] | None = None
         self._cache: Any = None
 
@@ -549,54 +672,50 @@ class NeuralTickMap:
         """x_dot (n, 12) for x (n, 12), u (n, 4): the same numbers as ``NeuralModel.f``."""
         return np.asarray(self.model.f(x, u), dtype=float)
 
-    def _f_with_tangents(self, zeta: FloatArray) -> tuple[FloatArray, FloatArray, list[tuple[FloatArray, FloatArray]]]:
-        """f (n, 12), df/dzeta (n, 12, 16), and per hidden layer (h_l (n, w), G_l (w, n, 16))."""
-        n = zeta.shape[0]
-        h = self._features(zeta)
-        g = np.broadcast_to(self._g0[:, None, :], (self._g0.shape[0], n, _NZ))
+    def _f_with_tangents(self, zeta: FloatArray) -> tuple[FloatArray, FloatArray, Any]:
+        """f (n, 12), df/dzeta (n, 12, 16), and what the Hessian needs: per hidden layer (h_l (n, w), G_l (w, n, 16)), kinematics."""
+        n, nf = zeta.shape[0], self._nf
+        s = self._features(zeta) @ self._weights[0].T + self._biases[0]
+        g = np.broadcast_to(self._g0[:, None, :], (self._g0.shape[0], n, nf))
         layers: list[tuple[FloatArray, FloatArray]] = []
-        last = len(self._weights) - 1
-        for i, (w, b) in enumerate(zip(self._weights, self._biases)):
+        for w, b in zip(self._weights[1:], self._biases[1:]):
+            h = np.tanh(s)
+            layers.append((h, g))
+            jac = (1.0 - h * h).T[:, :, None] * g  # d h_l / d features, (width, n, 13)
             s = h @ w.T + b
-            if i > 0:
-                g = (w @ jac.reshape(jac.shape[0], -1)).reshape(w.shape[0], n, _NZ)  # noqa: F821 - set below
-            if i < last:
-                h = np.tanh(s)
-                layers.append((h, g))
-                jac = (1.0 - h * h).T[:, :, None] * g  # d h_l / d zeta, (w, n, 16)
-            else:
-                h = s
-        y = self._out_mean + self._out_std * h
-        dy = self._out_std[None, :, None] * g.transpose(1, 0, 2)  # (n, n_out, 16)
+            # One BLAS product for all points and directions: (out, in) @ (in, n * 13).
+            g = (w @ jac.reshape(jac.shape[0], -1)).reshape(w.shape[0], n, nf)
+        y = self._out_mean + self._out_std * s
         fx = np.zeros((n, N_STATE))
         df = np.zeros((n, N_STATE, _NZ))
         fx[:, self._nn_rows] = y
-        df[:, self._nn_rows, :] = dy
+        df[:, self._nn_rows, self._feat_idx] = self._out_std[None, :, None] * g.transpose(1, 0, 2)
+        kin_hess = None
         if not self.blackbox:
-            kin_val, kin_jac = self._kin[0](zeta[:, :N_STATE].T)
             fx[:, 0:3] = zeta[:, 6:9]
             df[:, 0:3, 6:9] = np.eye(3)
-            fx[:, 3:6] = np.asarray(kin_val).T
-            df[:, 3:6, :N_STATE] = np.asarray(kin_jac).reshape(3, n, N_STATE).transpose(1, 0, 2)
-        return fx, df, layers
+            fx[:, 3:6], df[:, 3:6, :N_STATE], kin_hess = _kinematics(zeta[:, :N_STATE])
+        return fx, df, (layers, kin_hess)
 
-    def _f_hessian(self, zeta: FloatArray, alpha: FloatArray, layers: list[tuple[FloatArray, FloatArray]]) -> FloatArray:
-        """d2(alpha^T f)/dzeta2 (n, 16, 16) at the points whose hidden layers are ``layers``."""
+    def _f_hessian(self, zeta: FloatArray, alpha: FloatArray, second: Any) -> FloatArray:
+        """d2(alpha^T f)/dzeta2 (n, 16, 16) at the points whose forward data is ``second``."""
         n = zeta.shape[0]
+        layers, kin_hess = second
         beta = alpha[:, self._nn_rows] * self._out_std  # adjoint of s_L, (n, n_out)
         adj_h = beta @ self._weights[-1]  # adjoint of h_{L-1}, (n, w)
-        hess = np.zeros((n, _NZ, _NZ))
+        hess_feat = np.zeros((n, self._nf, self._nf))
         for l in range(len(layers) - 1, -1, -1):
             h, g = layers[l]
             d1 = 1.0 - h * h
             coef = adj_h * (-2.0 * h * d1)  # hbar * tanh''(s), (n, w)
-            gt = g.transpose(1, 0, 2)  # (n, w, 16)
-            hess += np.matmul(gt.transpose(0, 2, 1), coef[:, :, None] * gt)
+            gt = g.transpose(1, 0, 2)  # (n, w, 13)
+            hess_feat += np.matmul(gt.transpose(0, 2, 1), coef[:, :, None] * gt)
             if l > 0:
                 adj_h = (adj_h * d1) @ self._weights[l]
-        if not self.blackbox:
-            kin_hess = self._kin[1](zeta[:, :N_STATE].T, alpha[:, 3:6].T)
-            hess[:, :N_STATE, :N_STATE] += np.asarray(kin_hess).reshape(N_STATE, n, N_STATE).transpose(1, 0, 2)
+        hess = np.zeros((n, _NZ, _NZ))
+        hess[:, self._feat_idx[:, None], self._feat_idx[None, :]] = hess_feat
+        if kin_hess is not None:
+            hess[:, :N_STATE, :N_STATE] += kin_hess(alpha[:, 3:6])
         return hess
 
     # -- the tick map ------------------------------------------------------------------------------
@@ -670,31 +789,41 @@ class NeuralTickMap:
         return hess
 
 
-def _kinematics_functions() -> tuple[Any, Any]:
-    """Batched CasADi functions of the gray-box kinematics W(eta) omega: (value, Jacobian) and the Hessian of a^T (.)."""
-    x = ca.SX.sym("x", N_STATE)
-    a = ca.SX.sym("a", 3)
-    phi, theta, p, q, r = x[3], x[4], x[9], x[10], x[11]
-    sf, cf, ct, tt = ca.sin(phi), ca.cos(phi), ca.cos(theta), ca.tan(theta)
-    kin = ca.vertcat(p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct)
-    value = ca.Function("kin", [x], [kin, ca.jacobian(kin, x)])
-    hess = ca.Function("kin_hess", [x, a], [ca.hessian(ca.dot(a, kin), x)[0]])
-    return _BatchSX(value), _BatchSX(hess)
+def _kinematics(x: FloatArray) -> tuple[FloatArray, FloatArray, Callable[[FloatArray], FloatArray]]:
+    """eta_dot = W(eta) omega on a batch x (n, 12): value (n, 3), Jacobian (n, 3, 12), and a -> Hessian of a^T(.) (n, 12, 12).
 
+    With A = s_phi q + c_phi r and B = c_phi q - s_phi r (so dA/dphi = B,
+    dB/dphi = -A): eta_dot = [p + tan(theta) A, B, A / cos(theta)].
+    """
+    n = x.shape[0]
+    phi, theta, p, q, r = x[:, 3], x[:, 4], x[:, 9], x[:, 10], x[:, 11]
+    sf, cf, tt, sec = np.sin(phi), np.cos(phi), np.tan(theta), 1.0 / np.cos(theta)
+    sec2 = sec * sec
+    a_, b_ = sf * q + cf * r, cf * q - sf * r
+    value = np.stack([p + tt * a_, b_, a_ * sec], 1)
+    jac = np.zeros((n, 3, N_STATE))
+    jac[:, 0, 3], jac[:, 0, 4], jac[:, 0, 9], jac[:, 0, 10], jac[:, 0, 11] = tt * b_, sec2 * a_, 1.0, tt * sf, tt * cf
+    jac[:, 1, 3], jac[:, 1, 10], jac[:, 1, 11] = -a_, cf, -sf
+    jac[:, 2, 3], jac[:, 2, 4], jac[:, 2, 10], jac[:, 2, 11] = b_ * sec, a_ * sec * tt, sf * sec, cf * sec
 
-class _BatchSX:
-    """Evaluate a CasADi function column-wise on (rows, n) arrays (one ``map`` per batch size)."""
+    def hessian(a: FloatArray) -> FloatArray:
+        a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+        hess = np.zeros((n, N_STATE, N_STATE))
+        entries = {
+            (3, 3): -a0 * tt * a_ - a1 * b_ - a2 * a_ * sec,
+            (3, 4): a0 * sec2 * b_ + a2 * b_ * sec * tt,
+            (4, 4): 2.0 * a0 * sec2 * tt * a_ + a2 * a_ * sec * (tt * tt + sec2),
+            (3, 10): a0 * tt * cf - a1 * sf + a2 * cf * sec,
+            (3, 11): -a0 * tt * sf - a1 * cf - a2 * sf * sec,
+            (4, 10): a0 * sec2 * sf + a2 * sf * sec * tt,
+            (4, 11): a0 * sec2 * cf + a2 * cf * sec * tt,
+        }
+        for (i, j), v in entries.items():
+            hess[:, i, j] = v
+            hess[:, j, i] = v
+        return hess
 
-    def __init__(self, fn: Any) -> None:
-        self.fn = fn
-        self._maps: dict[int, Any] = {}
-
-    def __call__(self, *args: FloatArray) -> Any:
-        n = args[0].shape[1]
-        if n not in self._maps:
-            self._maps[n] = self.fn.map(n)
-        out = self._maps[n](*args)
-        return [np.asarray(o) for o in out] if isinstance(out, (list, tuple)) else np.asarray(out)
+    return value, jac, hessian
 
 
 class _StepCallback(ca.Callback):
@@ -773,7 +902,8 @@ class _DynamicsHessian(ca.Callback):
     Inputs: the shooting starts (12, N) (x0, X_1..X_{N-1}), U (4, N), the
     defect multipliers (12, N). Interval k's (16, 16) block sits on the
     variables of (X_k, U_k); for k = 0, X_0 = x0 is a parameter, so only its
-    (U_0, U_0) part enters.
+    (U_0, U_0) part enters. The blocks touch disjoint variables, so each
+    nonzero of the output is one entry of one block: a fixed gather.
     """
 
     def __init__(self, tick: NeuralTickMap, horizon: int) -> None:
@@ -787,17 +917,17 @@ class _DynamicsHessian(ca.Callback):
             if k > 0:
                 index[k, :N_STATE] = N_STATE * (k - 1) + np.arange(N_STATE)
             index[k, N_STATE:] = N_STATE * n + N_INPUT * k + np.arange(N_INPUT)
-        rows, cols = [], []
+        source: dict[tuple[int, int], int] = {}  # (row, col) in w -> flat index into the (n, 16, 16) blocks
         for k in range(n):
-            idx = index[k][index[k] >= 0]
-            rr, cc = np.meshgrid(idx, idx, indexing="ij")
-            keep = rr <= cc
-            rows.extend(rr[keep].tolist())
-            cols.extend(cc[keep].tolist())
-        self._sp = ca.Sparsity.triplet(nw, nw, rows, cols)
+            for i in range(_NZ):
+                for j in range(_NZ):
+                    r, c = int(index[k, i]), int(index[k, j])
+                    if r >= 0 and c >= 0 and r <= c:
+                        source[(r, c)] = (k * _NZ + i) * _NZ + j
+        pairs = sorted(source)
+        self._sp = ca.Sparsity.triplet(nw, nw, [r for r, _ in pairs], [c for _, c in pairs])
         nz_rows, nz_cols = self._sp.get_triplet()
-        self._nz_rows, self._nz_cols = np.array(nz_rows), np.array(nz_cols)
-        self._index, self._nw = index, nw
+        self._gather = np.array([source[(r, c)] for r, c in zip(nz_rows, nz_cols)])
         self.construct("neural_dynamics_hessian", {"enable_fd": False})
 
     def get_n_in(self) -> int:
@@ -814,11 +944,7 @@ class _DynamicsHessian(ca.Callback):
 
     def eval(self, arg: list[Any]) -> list[Any]:
         blocks = self.tick.hessian(np.asarray(arg[0]).T, np.asarray(arg[1]).T, np.asarray(arg[2]).T)
-        dense = np.zeros((self._nw + 1, self._nw + 1))  # row/column -1 collects the parameter's entries
-        for k in range(self.horizon):
-            idx = self._index[k]
-            dense[np.ix_(idx, idx)] += blocks[k]
-        return [ca.DM(self._sp, dense[self._nz_rows, self._nz_cols])]
+        return [ca.DM(self._sp, blocks.reshape(-1)[self._gather])]
 
 
 def _block_diagonal(n: int, rows: int, cols: int) -> Any:
@@ -826,9 +952,10 @@ def _block_diagonal(n: int, rows: int, cols: int) -> Any:
     return ca.diagcat(*[ca.Sparsity.dense(rows, cols)] * n)
 
 
-def _config_for(dt: float, config: NMPCConfig | None, **defaults: Any) -> NMPCConfig:
+def _config_for(dt: float, config: NMPCConfig | None) -> NMPCConfig:
+    """The default config at tick ``dt``, or ``config`` if its dt agrees."""
     if config is None:
-        return NMPCConfig(dt=dt, **defaults)
+        return NMPCConfig(dt=dt)
     if not math.isclose(config.dt, dt, rel_tol=1e-9, abs_tol=1e-12):
         raise ValueError(f"nmpc config dt = {config.dt} differs from the controller's tick dt = {dt}")
     return config
@@ -845,12 +972,6 @@ def make_nmpc_nominal(params: QuadParams, dt: float, config: NMPCConfig | None =
         model_id=f"physics-nominal-A_k={nominal.A_k:g}",
         expand=True,
     )
-
-
-NODE_BACKENDS: dict[str, str] = {
-    "numpy": "the network in numpy (BLAS) behind CasADi callbacks, exact first and second derivatives (NeuralTickMap)",
-    "casadi": "the network written into the CasADi MX graph (casadi_neural_dynamics), exact Hessian by AD (slow)",
-}
 
 
 def make_nmpc_node(
