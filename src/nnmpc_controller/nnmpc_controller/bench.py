@@ -83,7 +83,7 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bench.mcap"
         launched = time.time()
-        flight = fly(FlightSpec(duration=duration, bag=bag), progress=False)
+        flight = fly(FlightSpec(controller="geometric", duration=duration, bag=bag), progress=False)
         sent = _odometry_send_times(bag)
     flying = sent[-1] - sent[0]
     results["lockstep_flight"] = {

@@ -10,7 +10,8 @@ does not publish what the solver left behind. It steps down a ladder:
 - level ``max_shift + 1``: hover-hold, the geometric controller on the
   nominal model holding the position (and yaw) where the vehicle was when the
   ladder reached that level. It needs no optimiser, so it cannot fail the
-  same way; it stays until a fresh solution is accepted.
+  same way; it stays until a fresh solution is accepted. With a non-finite
+  state there is nothing to hold: every rotor at hover input.
 
 No rclpy here.
 """
@@ -75,6 +76,9 @@ class FallbackLadder:
             self.level = self._age
             return self._plan[min(self._age, len(self._plan) - 1)], self.level
         self.level = self.hover_level
+        state = np.asarray(state, dtype=float)
+        if state.shape != (12,) or not np.all(np.isfinite(state)):
+            return np.full(4, self._hold.params.hover_input), self.level  # nothing to hold on to: the safe command
         if self._hold_state is None:
             self._hold_state = np.asarray(state, dtype=float).copy()
             self._hold.reset()
