@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DiscreteAffine", "discretise_zoh", "expm_batched", "linearise"]
+__all__ = ["DiscreteAffine", "affine_jacobians", "discretise_zoh", "expm_batched", "linearise"]
 
 FloatArray = NDArray[np.float64]
 
@@ -80,8 +80,8 @@ def discretise_zoh(a: FloatArray, b: FloatArray, c: FloatArray, dt: float) -> Di
     return DiscreteAffine(phi[..., :n, :n], phi[..., :n, n : n + m], phi[..., :n, n + m])
 
 
-def linearise(model: Any, x_bar: FloatArray, u_bar: FloatArray, dt: float) -> DiscreteAffine:
-    """Jacobians of ``model`` at (x̄, ū) (single or batched), the affine term, and the ZOH discretisation."""
+def affine_jacobians(model: Any, x_bar: FloatArray, u_bar: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A, B and the affine term c = f(x̄, ū) − A x̄ − B ū of ``model`` at (x̄, ū), single or batched (continuous time)."""
     x_bar = np.asarray(x_bar, dtype=float)
     u_bar = np.asarray(u_bar, dtype=float)
     if hasattr(model, "f_and_jacobians"):
@@ -90,4 +90,9 @@ def linearise(model: Any, x_bar: FloatArray, u_bar: FloatArray, dt: float) -> Di
         f = model.f(x_bar, u_bar)
         a, b = model.jacobians(x_bar, u_bar)
     c = f - np.einsum("...ij,...j->...i", a, x_bar) - np.einsum("...ij,...j->...i", b, u_bar)
-    return discretise_zoh(a, b, c, dt)
+    return a, b, c
+
+
+def linearise(model: Any, x_bar: FloatArray, u_bar: FloatArray, dt: float) -> DiscreteAffine:
+    """Jacobians of ``model`` at (x̄, ū) (single or batched), the affine term, and the ZOH discretisation."""
+    return discretise_zoh(*affine_jacobians(model, x_bar, u_bar), dt)

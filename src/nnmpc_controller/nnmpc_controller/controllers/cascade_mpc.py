@@ -43,7 +43,7 @@ from quad_sim import QuadParams
 from traj_gen import Horizon
 
 from ..condensed_qp import CondensedQP, prediction_matrices
-from ..linearise import DiscreteAffine, discretise_zoh
+from ..linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from .base import ControlOutput
 from .fallback import FallbackLadder
 
@@ -205,18 +205,10 @@ class CascadeMPC:
         return np.repeat(state[None], n, 0), np.repeat(self._u_prev[None], n, 0)
 
     def _linearise(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        if np.all(xs == xs[0]) and np.all(us == us[0]):  # one point: linearise once
-            f, a, b = self._jacobians(xs[:1], us[:1])
-        else:
-            f, a, b = self._jacobians(xs, us)
-        c = f - np.einsum("kij,kj->ki", a, xs[: len(f)]) - np.einsum("kij,kj->ki", b, us[: len(f)])
-        return a, b, c
-
-    def _jacobians(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        if hasattr(self.model, "f_and_jacobians"):
-            return self.model.f_and_jacobians(xs, us)
-        a, b = self.model.jacobians(xs, us)
-        return self.model.f(xs, us), a, b
+        """(A, B, c) per step; one point when every operating point is the same (the "current" case)."""
+        if np.all(xs == xs[0]) and np.all(us == us[0]):
+            return affine_jacobians(self.model, xs[:1], us[:1])
+        return affine_jacobians(self.model, xs, us)
 
     def _solve(self, state: FloatArray, ref: Horizon, info: dict[str, float]) -> tuple[str, FloatArray | None, FloatArray | None]:
         cfg, p = self.config, self.params
