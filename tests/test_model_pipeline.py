@@ -131,6 +131,8 @@ def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipelin
         (("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "OUT", "--stride", "0"), "--stride 0"),
         (("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "DATA/collect.json"), "exists and is not a folder"),
         (("collect", "--out", "OUT", "--flights", "0"), "need at least 1"),
+        (("collect", "--out", "OUT", "--controller", "nope"), "--controller 'nope': unknown"),
+        (("collect", "--out", "OUT", "--z-center", "3", "--z-amplitude", "4"), "above the ground"),
     ],
 )
 def test_cli_errors_name_the_problem(pipeline, tmp_path, args, message) -> None:

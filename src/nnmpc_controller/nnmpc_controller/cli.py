@@ -128,7 +128,8 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         spec = CollectSpec(
             out=Path(args.out), flights=args.flights, seed=args.seed, duration=args.duration, dither_std=args.dither,
             v_max=tuple(args.v_max), a_max=tuple(args.a_max), yaw_amplitude=args.yaw_amplitude, f_max=args.f_max,
-            xy_span=args.xy_span, z_center=args.z_center, z_amplitude=args.z_amplitude,
+            xy_span=args.xy_span, z_center=args.z_center, z_amplitude=args.z_amplitude, controller=args.controller,
+            model=args.model,
             aerodynamics=not args.no_aero,
         )
         flights = collect(spec, progress=not args.quiet)
@@ -302,7 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="record excitation flights (baseline controller, random trajectories, input dither) for training",
         description="Fly seeded excitation flights through the graph, each recorded to DIR/excite_SEED.mcap.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  nnmpc collect --out bags/train --flights 24 --seed 0\n  nnmpc collect --out /tmp/few --flights 2 --duration 20",
+        epilog=(
+            "examples:\n  nnmpc collect --out bags/train --flights 24 --seed 0\n  nnmpc collect --out /tmp/few --flights 2 --duration 20\n"
+            "  nnmpc collect --out bags/train_nnmpc --flights 12 --seed 200 --controller nnmpc --v-max 10 14 --a-max 5 8 \\\n"
+            "      --f-max 0.25 --xy-span 10 --z-center 14 --z-amplitude 12     # flown by the NNMPC, near its envelope"
+        ),
     )
     col.add_argument("--out", required=True, metavar="DIR", help="folder for the bags")
     col.add_argument("--flights", type=int, default=24, help="number of flights (default 24)")
@@ -317,6 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--xy-span", type=float, default=20.0, help="horizontal amplitude bound [m] (default 20)")
     col.add_argument("--z-center", type=float, default=6.0, help="centre height of the trajectories [m] (default 6)")
     col.add_argument("--z-amplitude", type=float, default=4.0, help="height amplitude bound [m] (default 4)")
+    col.add_argument("--controller", default="geometric", help="who flies the excitation (default geometric, the baseline)")
+    col.add_argument("--model", help="model folder for --controller nnmpc (default: the shipped model)")
     col.add_argument("--no-aero", action="store_true", help="fly without the aerodynamic terms")
     col.add_argument("--quiet", action="store_true", help="no progress bars")
     col.set_defaults(func=_cmd_collect)

@@ -45,6 +45,8 @@ class CollectSpec:
     z_center: float = 6.0
     z_amplitude: float = 4.0
     aerodynamics: bool = True
+    controller: str = "geometric"  # who flies: the baseline needs no model; "nnmpc" collects where the model is used
+    model: str | None = None  # the model folder the controller flies with (nnmpc, nmpc-node); None: the shipped default
 
     def validate(self) -> None:
         if self.flights < 1:
@@ -58,6 +60,10 @@ class CollectSpec:
                 raise ValueError(f"--{name} {lo} {hi}: need 0 < low <= high")
         if self.seed < 0:
             raise ValueError(f"--seed {self.seed}: must be >= 0")
+        from .controllers import CONTROLLERS
+
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
 
 
 def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:
@@ -95,13 +101,14 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
         params: dict[str, dict[str, Any]] = {
             "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
                          "xy_span": spec.xy_span, "z_center": spec.z_center, "z_amplitude": spec.z_amplitude},
-            "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed},
+            "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed,
+                                 **({"model_path": str(spec.model)} if spec.model else {})},
             "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
         }
         if progress:
             print(f"nnmpc collect: flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
                   f"a_max {s['a_max']:.1f} m/s^2) -> {bag}", file=sys.stderr)
-        fly(FlightSpec(trajectory="random", controller="geometric", duration=spec.duration, bag=bag, params=params), progress=progress)
+        fly(FlightSpec(trajectory="random", controller=spec.controller, duration=spec.duration, bag=bag, params=params), progress=progress)
         fl = read_flight(bag)
         speed = np.linalg.norm(fl.states[:, 6:9], axis=1)
         tilt = np.degrees(np.max(np.abs(fl.states[:, 3:5]), axis=1))
