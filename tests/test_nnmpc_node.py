@@ -20,6 +20,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from capture import Capture
 from nnmpc_controller.artifact import load_artifact
 from nnmpc_controller.node import ControllerNode
 from quad_sim import QuadParams, hover_state
@@ -29,14 +30,6 @@ from traj_gen import horizon_to_msg, make_trajectory, sample_horizon
 
 HOVER = QuadParams().hover_input
 ERROR, WARN = b"\x02", b"\x01"
-
-
-class Capture:
-    def __init__(self) -> None:
-        self.messages: list[object] = []
-
-    def __call__(self, msg: object) -> None:
-        self.messages.append(msg)
 
 
 @pytest.fixture

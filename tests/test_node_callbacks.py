@@ -10,22 +10,13 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
+from capture import Capture
 from nnmpc_controller.node import ControllerNode
 from quad_sim.conversions import command_stamp_ns, command_to_msg, state_to_odometry
 from quad_sim.node import QuadSimNode, parse_subscriber_gate
 from quad_sim.ros_support import StartupError
 from traj_gen import horizon_to_msg, make_trajectory, msg_to_horizon, sample_horizon
 from traj_gen.node import TrajGenNode
-
-
-class Capture:
-    """Stands in for a publisher's ``publish`` and keeps what was published."""
-
-    def __init__(self) -> None:
-        self.messages: list[object] = []
-
-    def __call__(self, msg: object) -> None:
-        self.messages.append(msg)
 
 
 @pytest.fixture

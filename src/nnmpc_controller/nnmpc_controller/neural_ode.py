@@ -39,6 +39,7 @@ __all__ = [
     "NeuralModel",
     "build_network",
     "euler_kinematics",
+    "rk4_held",
     "rollout",
 ]
 
@@ -139,6 +140,20 @@ def euler_kinematics(xp: Any, eta: Any, omega: Any) -> Any:
     return xp.stack([p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct], -1)
 
 
+def rk4_held(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, substeps: int) -> Any:
+    """``substeps`` classical RK4 steps of length ``h`` of x_dot = f(x, u) with u held.
+
+    Only arithmetic on ``x``: numpy, torch and CasADi symbols alike.
+    """
+    for _ in range(substeps):
+        k1 = f(x, u)
+        k2 = f(x + 0.5 * h * k1, u)
+        k3 = f(x + 0.5 * h * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
 def rollout(
     f: Callable[[Any, Any], Any], x0: Any, inputs: Sequence[Any] | Any, dt: float, substeps: int, stack: Callable[[list[Any]], Any]
 ) -> Any:
@@ -150,13 +165,7 @@ def rollout(
     x = x0
     out = [x0]
     for k in range(inputs.shape[1]):
-        u = inputs[:, k]
-        for _ in range(substeps):
-            k1 = f(x, u)
-            k2 = f(x + 0.5 * h * k1, u)
-            k3 = f(x + 0.5 * h * k2, u)
-            k4 = f(x + h * k3, u)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x = rk4_held(f, x, inputs[:, k], h, substeps)
         out.append(x)
     return stack(out)
 

@@ -167,19 +167,17 @@ class ControllerNode(Node):
                 elif change.name == "model_path":
                     model = change.value or None
                     touched = True
-            if not touched:
-                for name, value in watchdog.items():  # ranges already checked by rclpy
-                    setattr(self, name, value)
-                return SetParametersResult(successful=True)
-            options = ControllerOptions(model=model, mpc=mpc)
-            controller = make_controller(self.controller_name, self.params, self.dt, options)
+            if touched:
+                options = ControllerOptions(model=model, mpc=mpc)
+                controller = make_controller(self.controller_name, self.params, self.dt, options)
         except (ValueError, TypeError, ModelArtifactError) as exc:
             name = next((c.name for c in changes if c.name.startswith("mpc.") or c.name == "model_path"), "?")
             return SetParametersResult(successful=False, reason=f"parameter '{name}': {exc}")
-        self.options, self.controller = options, controller
-        for name, value in watchdog.items():
+        if touched:
+            self.options, self.controller = options, controller
+            self.get_logger().info(f"controller '{self.controller_name}' rebuilt with the new parameters")
+        for name, value in watchdog.items():  # ranges already checked by rclpy
             setattr(self, name, value)
-        self.get_logger().info(f"controller '{self.controller_name}' rebuilt with the new parameters")
         return SetParametersResult(successful=True)
 
     # -- callbacks -----------------------------------------------------------

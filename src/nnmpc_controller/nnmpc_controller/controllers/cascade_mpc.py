@@ -166,17 +166,17 @@ class CascadeMPC:
         state = np.asarray(state, dtype=float)
         info: dict[str, float] = {}
         if state.shape != (12,) or not np.all(np.isfinite(state)):
-            return self._fail(state, "non-finite state", info, start, None)
+            return self._fail(state, "non-finite state", info, start)
         try:
             solved = self._solve(state, _pad_reference(reference, self.config.horizon + 1), info)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
-            return self._fail(state, f"error: {exc}", info, start, None)
+            return self._fail(state, f"error: {exc}", info, start)
         status, plan, positions = solved
         total = (time.perf_counter() - start) * 1e3
         if status == "solved" and total > self.config.time_budget_ms:
             status = f"over time budget ({total:.1f} ms > {self.config.time_budget_ms:g} ms)"
         if status != "solved" or plan is None:
-            return self._fail(state, status, info, start, positions)
+            return self._fail(state, status, info, start)
         u = self._ladder.accept(plan)
         self._u_prev = u
         self.last_status = status
@@ -184,12 +184,12 @@ class CascadeMPC:
         return ControlOutput(u=u, info=info, predicted_positions=positions, status=status)
 
     # ----------------------------------------------------------------- private
-    def _fail(self, state: FloatArray, status: str, info: dict[str, float], start: float, positions: FloatArray | None) -> ControlOutput:
+    def _fail(self, state: FloatArray, status: str, info: dict[str, float], start: float) -> ControlOutput:
         self._pos_qp.reset()
         self._att_qp.reset()
         self._trajectory = None
         u, level = self._ladder.fail(state)
-        self._u_prev = np.clip(np.where(np.isfinite(u), u, self.params.hover_input), self.params.u_min, self.params.u_max)
+        self._u_prev = np.clip(u, self.params.u_min, self.params.u_max)  # the ladder's command is always finite
         self.last_status = status
         info.update(total_ms=(time.perf_counter() - start) * 1e3, fallback_level=float(level))
         return ControlOutput(u=u, info=info, predicted_positions=None, status=status)

@@ -70,17 +70,19 @@ class FallbackLadder:
         return plan[0]
 
     def fail(self, state: FloatArray) -> tuple[FloatArray, int]:
-        """No usable solution this tick: the command and the ladder's level (1 .. max_shift + 1)."""
+        """No usable solution this tick: the command (always finite) and the ladder's level (1 .. max_shift + 1)."""
         self._age += 1
         if self._plan is not None and self._age <= self.max_shift:
             self.level = self._age
             return self._plan[min(self._age, len(self._plan) - 1)], self.level
         self.level = self.hover_level
+        hover = np.full(4, self._hold.params.hover_input)
         state = np.asarray(state, dtype=float)
         if state.shape != (12,) or not np.all(np.isfinite(state)):
-            return np.full(4, self._hold.params.hover_input), self.level  # nothing to hold on to: the safe command
+            return hover, self.level  # nothing to hold on to: the safe command
         if self._hold_state is None:
-            self._hold_state = np.asarray(state, dtype=float).copy()
+            self._hold_state = state.copy()
             self._hold.reset()
-        ref = hold_position_horizon(self._hold_state, 0, self.dt)
-        return self._hold.compute(np.asarray(state, dtype=float), ref).u, self.level
+        with np.errstate(invalid="ignore", over="ignore"):
+            u = self._hold.compute(state, hold_position_horizon(self._hold_state, 0, self.dt)).u
+        return (u if np.all(np.isfinite(u)) else hover), self.level

@@ -74,7 +74,7 @@ from numpy.typing import NDArray
 from quad_sim import N_INPUT, N_STATE, QuadParams, dynamics_equations
 from traj_gen import Horizon
 
-from ..neural_ode import FEATURE_STATES, NeuralModel
+from ..neural_ode import FEATURE_STATES, NeuralModel, rk4_held
 from .base import ControlOutput
 from .fallback import FallbackLadder
 
@@ -448,12 +448,7 @@ class NonlinearMPC:
             predicted = np.vstack([state[None, 0:3], xs[:, 0:3]])
             self._store_guess(xs, plan)
         else:
-            with np.errstate(invalid="ignore", over="ignore"):  # hover-hold on a non-finite state
-                u, level = self._ladder.fail(state)
-            u = np.asarray(u, dtype=float)
-            if not np.all(np.isfinite(u)):
-                # The hover-hold controller needs a finite state; with none, hold the hover input.
-                u = np.full(N_INPUT, self.params.hover_input)
+            u, level = self._ladder.fail(state)  # always finite
             u = np.clip(u, self._u_lo, self._u_hi)
             self._age_guess()
         u = np.asarray(u, dtype=float).copy()
@@ -591,15 +586,7 @@ def _rk4_function(dynamics: SymbolicDynamics, dt: float, substeps: int, sym: Any
     x = sym.sym("x", N_STATE)
     u = sym.sym("u", N_INPUT)
     f = ca.Function("f", [x, u], [dynamics(x, u)])
-    h = dt / substeps
-    xn = x
-    for _ in range(substeps):
-        k1 = f(xn, u)
-        k2 = f(xn + 0.5 * h * k1, u)
-        k3 = f(xn + 0.5 * h * k2, u)
-        k4 = f(xn + h * k3, u)
-        xn = xn + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return ca.Function("rk4_step", [x, u], [xn])
+    return ca.Function("rk4_step", [x, u], [rk4_held(f, x, u, dt / substeps, substeps)])
 
 
 # -- the neural tick map in numpy: values, Jacobians and exact Hessians ----------------------------
