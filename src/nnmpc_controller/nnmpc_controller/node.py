@@ -90,10 +90,6 @@ class ControllerNode(Node):
             self, "reference_wait_s", 0.5, "wall s to wait for the tick's reference before using the last one",
             low=0.0, high=60.0, **ro,
         )
-        self.first_reference_wait_s = declare(
-            self, "first_reference_wait_s", 5.0, "wall s to wait for the very first reference before holding position",
-            low=0.0, high=600.0, **ro,
-        )
         self.dither_std = declare(
             self, "input_dither_std", 0.0, "data collection: std of Gaussian dither added to each rotor input (0 = off)",
             low=0.0, high=3.0, **ro,
@@ -240,9 +236,7 @@ class ControllerNode(Node):
         self._publish(t_ns, np.full(4, self.params.hover_input), {"safe_command": 1.0}, DiagnosticStatus.ERROR, message)
 
     def _on_wall_timer(self) -> None:
-        # Before the first reference there is none to shift: wait longer (DDS matching, traj_gen's first message).
-        wait = self.reference_wait_s if self._reference is not None else max(self.reference_wait_s, self.first_reference_wait_s)
-        if self._pending is not None and time.monotonic() - self._pending[2] > wait:
+        if self._pending is not None and time.monotonic() - self._pending[2] > self.reference_wait_s:
             self._maybe_tick(force=True)
 
     def _maybe_tick(self, force: bool = False) -> None:
