@@ -134,7 +134,7 @@ class Driver:
         qos = graph_qos()
         self.clock = self.node.create_publisher(Clock, "/clock", qos)
         self.odom = self.node.create_publisher(Odometry, "/quad/odom", qos)
-        self.ref = self.node.create_publisher(MultiDOFJointTrajectory, "/quad/reference", qos)
+        self.ref = self.node.create_publisher(MultiDOFJointTrajectory, "/quad/reference", graph_qos(latched=True))
         self.commands: list[tuple[int | None, list[float]]] = []
         self.diags: list[tuple[int, bytes, str]] = []
         self.node.create_subscription(Float64MultiArray, "/quad/rotor_cmd", lambda m: self.commands.append((command_stamp_ns(m), list(m.data))), qos)
@@ -217,3 +217,27 @@ def test_watchdog_settings_can_be_changed_while_running(nnmpc_node):
     assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful and node.odom_timeout_s == 0.5
     assert not node.set_parameters([Parameter("odom_timeout_s", value=-1.0)])[0].successful and node.odom_timeout_s == 0.5
     assert node.set_parameters([Parameter("recover_ticks", value=5)])[0].successful and node.recover_ticks == 5
+
+
+def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rclpy_context):
+    """The start-up race: traj_gen's tick-0 reference goes out before the controller's subscription
+    has matched. The reference topic is latched, so the controller still tracks it at tick 0
+    instead of holding position (which is what a volatile topic gave under CPU load)."""
+    driver = Driver(rclpy_context)
+    driver.ref.publish(_hold_reference(0.0, position=(1.0, -2.0, 4.0)))  # nobody is subscribed yet
+    controller = ControllerNode(parameter_overrides=[Parameter("controller", value="geometric")])
+    executor = SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(driver.node)
+    try:
+        # Matched (not just seen in the graph): odometry and commands must not be lost themselves.
+        assert _spin_until(executor, lambda: driver.odom.get_subscription_count() and controller._cmd_pub.get_subscription_count() and controller._diag_pub.get_subscription_count())
+        driver.odom.publish(state_to_odometry(hover_state((0.0, 0.0, 3.0)), 0))
+        assert _spin_until(executor, lambda: any(s == 0 for s, _ in driver.commands) and driver.diags)
+        assert controller.counts["no_reference"] == 0
+        assert controller._reference is not None and list(controller._reference.position[0]) == pytest.approx([1.0, -2.0, 4.0])
+        assert driver.commands[0][1] != [HOVER] * 4  # flying towards (1, -2, 4), not holding (0, 0, 3)
+    finally:
+        executor.shutdown()
+        controller.destroy_node()
+        driver.node.destroy_node()

@@ -206,3 +206,22 @@ def test_controller_survives_a_controller_bug(controller_node):
     np.testing.assert_allclose(node._cmd_pub.publish.messages[-1].data, [4.905] * 4)
     status = node._diag_pub.publish.messages[-1].status[0]
     assert status.level == b"\x02" and "controller failed" in status.message
+
+
+def test_controller_waits_longer_for_the_first_reference_than_for_later_ones(controller_node):
+    import time as _time
+
+    node = controller_node
+    state = np.r_[1.0, 2.0, 3.0, np.zeros(9)]
+    node._on_odom(state_to_odometry(state, 0))
+    node._pending = (0, state, _time.monotonic() - 1.0)  # 1 s waited: more than reference_wait_s (0.5 s)
+    node._on_wall_timer()
+    assert not node._cmd_pub.publish.messages  # but no reference ever came: keep waiting (first_reference_wait_s = 5 s)
+    node._pending = (0, state, _time.monotonic() - 6.0)
+    node._on_wall_timer()
+    assert node.counts["no_reference"] == 1 and len(node._cmd_pub.publish.messages) == 1
+    node._on_reference(_reference(0.0))
+    node._on_odom(state_to_odometry(state, 500_000_000))
+    node._pending = (500_000_000, state, _time.monotonic() - 1.0)  # with a reference in hand, 0.5 s is the limit
+    node._on_wall_timer()
+    assert node.counts["late_reference"] == 1

@@ -90,6 +90,11 @@ class ControllerNode(Node):
             self, "reference_wait_s", 0.5, "wall s to wait for the tick's reference before using the last one",
             low=0.0, high=60.0, **ro,
         )
+        self.first_reference_wait_s = declare(
+            self, "first_reference_wait_s", 5.0,
+            "wall s to wait for the very first reference (DDS matching under load) before holding position",
+            low=0.0, high=600.0, **ro,
+        )
         self.dither_std = declare(
             self, "input_dither_std", 0.0, "data collection: std of Gaussian dither added to each rotor input (0 = off)",
             low=0.0, high=3.0, **ro,
@@ -118,7 +123,7 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topic("diagnostics_topic", "/nnmpc/diagnostics"), reliable)
         self._path_pub = self.create_publisher(Path, topic("predicted_path_topic", "/nnmpc/predicted_path"), reliable)
         self.create_subscription(Odometry, topic("odom_topic", "/quad/odom"), self._on_odom, reliable)
-        self.create_subscription(MultiDOFJointTrajectory, topic("reference_topic", "/quad/reference"), self._on_reference, reliable)
+        self.create_subscription(MultiDOFJointTrajectory, topic("reference_topic", "/quad/reference"), self._on_reference, graph_qos(latched=True))
         self.create_timer(0.02, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(0.025, self._on_watchdog)  # on the node's clock: simulated time under use_sim_time
         self._reference: Horizon | None = None
@@ -236,7 +241,10 @@ class ControllerNode(Node):
         self._publish(t_ns, np.full(4, self.params.hover_input), {"safe_command": 1.0}, DiagnosticStatus.ERROR, message)
 
     def _on_wall_timer(self) -> None:
-        if self._pending is not None and time.monotonic() - self._pending[2] > self.reference_wait_s:
+        # Before the first reference there is none to use: wait longer. The reference topic is
+        # latched, so one that went out before this subscription matched traj_gen still arrives.
+        wait = self.reference_wait_s if self._reference is not None else max(self.reference_wait_s, self.first_reference_wait_s)
+        if self._pending is not None and time.monotonic() - self._pending[2] > wait:
             self._maybe_tick(force=True)
 
     def _maybe_tick(self, force: bool = False) -> None:

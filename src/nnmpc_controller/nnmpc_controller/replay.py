@@ -73,7 +73,7 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
     node = Node("nnmpc_replay")
     sent = 0
     try:
-        publishers = {topic: node.create_publisher(_message_class(t), topic, graph_qos()) for topic, t, _, _ in rows}
+        publishers = {topic: node.create_publisher(_message_class(t), topic, graph_qos(latched=True)) for topic, t, _, _ in rows}
         clock_pub = node.create_publisher(Clock, "/clock", graph_qos()) if spec.clock else None
         # Give subscribers a moment to match before the first message goes out: until every topic
         # has one (a recorder discovers the new topics, then subscribes), for at most match_wait_s.

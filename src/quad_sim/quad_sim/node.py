@@ -128,7 +128,7 @@ class QuadSimNode(Node):
         reliable = graph_qos()
         self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
-        self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
+        self._cmd_sub = self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # -- callbacks ---------------------------------------------------------
@@ -240,6 +240,7 @@ class QuadSimNode(Node):
         deadline = time.monotonic() + self.config.start_timeout_s
         while True:
             missing = [f"{t}{w if w.startswith('@') else ':' + w}" for t, w in gate if not self._gate_met(t, w)]
+            missing += self._unmatched_endpoints()
             if not missing:
                 break
             if time.monotonic() > deadline:
@@ -247,10 +248,26 @@ class QuadSimNode(Node):
                     f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s: {', '.join(missing)}"
                 )
             executor.spin_once(timeout_sec=0.05)
-        # Discovery is symmetric but not simultaneous: let the other writers match too.
+        # The other nodes' writers and readers match each other on their own schedule: the
+        # reference topic is latched for that, and this short settle keeps the usual case tidy.
         settle = time.monotonic() + 0.5
         while time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
+
+    def _unmatched_endpoints(self) -> list[str]:
+        """This node's endpoints not yet matched to every peer the graph already shows.
+
+        The graph (what the gate reads) learns of a subscription before DDS has
+        matched it to this node's writer; a message published in between is
+        lost to that subscriber, so tick 0 waits for the match itself.
+        """
+        out = []
+        for pub in (self._clock_pub, self._odom_pub):
+            if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
+                out.append(f"{pub.topic_name} (subscriptions not yet matched)")
+        if self._cmd_sub.get_publisher_count() < self.count_publishers(self._cmd_sub.topic_name):
+            out.append(f"{self._cmd_sub.topic_name} (publishers not yet matched)")
+        return out
 
     def _gate_met(self, topic: str, want: str) -> bool:
         if want.startswith("@"):

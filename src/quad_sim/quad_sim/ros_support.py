@@ -34,11 +34,20 @@ def apply_ros_env_defaults() -> None:
         os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in (ament, prefix) if p)
 
 
-def graph_qos() -> Any:
-    """QoS of every topic of the flight graph: reliable, volatile, keep last GRAPH_QOS_DEPTH."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+def graph_qos(latched: bool = False) -> Any:
+    """QoS of every topic of the flight graph: reliable, keep last GRAPH_QOS_DEPTH.
 
-    return QoSProfile(depth=GRAPH_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+    Volatile, except with ``latched`` (the reference horizon): transient local,
+    so a subscription that matches its publisher late still gets the samples
+    it missed. Discovery under CPU load can match the controller to traj_gen
+    after tick 0's reference went out; volatile, that reference was lost.
+    A latched subscription needs a latched publisher (DDS: a volatile offer
+    cannot serve a transient-local request).
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+    return QoSProfile(depth=GRAPH_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
 def declare(

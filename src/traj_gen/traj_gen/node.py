@@ -48,9 +48,8 @@ class TrajGenNode(Node):
             raise StartupError(f"parameter {exc}") from exc
         self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
         topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
-        reliable = graph_qos()
-        self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, reliable)
-        self.create_subscription(Clock, "/clock", self._on_clock, reliable)
+        self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, graph_qos(latched=True))
+        self.create_subscription(Clock, "/clock", self._on_clock, graph_qos())
         self._last_ns: int | None = None
         self._prepared: tuple[int, MultiDOFJointTrajectory] | None = None
         self.published = 0
