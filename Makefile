@@ -15,7 +15,7 @@ export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_
 MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
-.PHONY: setup demo test bench colcon clean data model models
+.PHONY: setup demo test bench soak colcon clean data model models
 
 setup: $(STAMPS)/packages
 
@@ -41,15 +41,60 @@ bench: setup
 	$(NNMPC) bench --out bags/bench.json
 	$(NNMPC) bench controllers --out bags/bench_controllers.json
 
-# The shipped neural ODE models, regenerated from scratch (collect about 8 min, each model 12 min, 2 cores).
+# 30 simulated minutes with a fault every 60 s, plus a longer fuzzing run (issue 7); prints its figures.
+soak: setup
+	$(PY) tests/robustness/soak.py --bag bags/soak.mcap
+	NNMPC_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q tests/robustness/test_fuzz.py
+
+# The shipped neural ODE models, regenerated from scratch (2 cores: a collect is 4 to 7 min, a model 12 min).
+#   graybox-l51, graybox-l151, blackbox-l51: the 24 excitation flights of the geometric baseline (Case 2).
+#   default: 12 flights with vertical excitation and three rounds of dataset aggregation (DAgger) on
+#   top: each round, 12 flights are flown by the NNMPC with the previous model near the edge of its
+#   envelope, and a model is trained on every flight so far (the last round by fine-tuning the one
+#   before). `make model` runs the whole chain (about 80 min); intermediate models go to
+#   bags/candidates/ (git-ignored).
+CANDIDATES := bags/candidates
+DAGGER_FLIGHTS := --flights 12 --controller nnmpc --v-max 10 14 --a-max 5 8 --f-max 0.25 --xy-span 10 --z-center 14 --z-amplitude 12
+TRAIN_GRAYBOX := $(NNMPC) train --structure graybox --window 51
+ROUND_DATA := $(TRAIN_DATA) bags/train_vertical bags/train_nnmpc bags/train_nnmpc2 bags/train_nnmpc3
+
 $(TRAIN_DATA)/collect.json:
 	$(MAKE) setup
 	$(NNMPC) collect --out $(TRAIN_DATA) --flights 24 --seed 0
 
+bags/train_vertical/collect.json:
+	$(MAKE) setup
+	$(NNMPC) collect --out bags/train_vertical --flights 12 --seed 100 --xy-span 12 --z-center 10 --z-amplitude 8
+
+# Stamps in bags/, not the model files in src/: those are prerequisites of `setup`, which must
+# never start a training run.
+$(CANDIDATES)/graybox-l51.done: $(TRAIN_DATA)/collect.json
+	$(TRAIN_GRAYBOX) --data $(TRAIN_DATA) --out $(MODELS)/graybox-l51
+	@mkdir -p $(@D) && touch $@
+
+bags/train_nnmpc/collect.json: $(CANDIDATES)/graybox-l51.done
+	$(NNMPC) collect --out bags/train_nnmpc --seed 200 $(DAGGER_FLIGHTS) --model $(MODELS)/graybox-l51
+
+$(CANDIDATES)/graybox-dagger1/model.json: bags/train_nnmpc/collect.json bags/train_vertical/collect.json
+	$(TRAIN_GRAYBOX) --data $(wordlist 1,3,$(ROUND_DATA)) --out $(CANDIDATES)/graybox-dagger1
+
+bags/train_nnmpc2/collect.json: $(CANDIDATES)/graybox-dagger1/model.json
+	$(NNMPC) collect --out bags/train_nnmpc2 --seed 300 $(DAGGER_FLIGHTS) --model $(CANDIDATES)/graybox-dagger1
+
+$(CANDIDATES)/graybox-dagger2/model.json: bags/train_nnmpc2/collect.json
+	$(TRAIN_GRAYBOX) --data $(wordlist 1,4,$(ROUND_DATA)) --out $(CANDIDATES)/graybox-dagger2
+
+bags/train_nnmpc3/collect.json: $(CANDIDATES)/graybox-dagger2/model.json
+	$(NNMPC) collect --out bags/train_nnmpc3 --seed 400 $(DAGGER_FLIGHTS) --model $(CANDIDATES)/graybox-dagger2
+
+# The last round fine-tunes the round-2 model on all 72 flights (the final window only, the whole budget).
+$(CANDIDATES)/default.done: bags/train_nnmpc3/collect.json
+	$(TRAIN_GRAYBOX) --init $(CANDIDATES)/graybox-dagger2 --curriculum --data $(ROUND_DATA) --out $(MODELS)/default
+	@mkdir -p $(@D) && touch $@
+
 data: $(TRAIN_DATA)/collect.json
 
-model: setup data
-	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/default --structure graybox --window 51
+model: setup $(CANDIDATES)/default.done
 
 models: model
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/graybox-l151 --structure graybox --window 151

@@ -211,21 +211,30 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_killing_a_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path):
+@pytest.mark.parametrize("node, pattern", [
+    ("nnmpc_controller", "nnmpc_controller.node"), ("traj_gen", "traj_gen.node"),
+    ("quad_sim", "quad_sim.node"), ("recorder", "nnmpc_controller.recorder"),
+])
+def test_killing_any_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path, node, pattern):
     import os
     import signal
 
     bag = tmp_path / "killed.mcap"
     proc = _start_flight_and_wait(bag)
     try:
-        out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "nnmpc_controller.node"], capture_output=True, text=True).stdout.split()
+        out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", pattern], capture_output=True, text=True).stdout.split()
+        assert len(out) == 1, out
+        others = [pid for pid in _children(proc.pid) if pid != int(out[0])]
         os.kill(int(out[0]), signal.SIGKILL)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 1
-    assert "node 'nnmpc_controller'" in err
+    assert f"node '{node}'" in err and "-9" in err, err[-2000:]
+    assert not [pid for pid in others if _alive(pid)], "a node outlived the flight"
+    if node == "recorder":  # nobody could finish its file: the launcher rewrote it from the last complete chunk
+        assert "finalised from its last complete chunk" in err
     with AnyReader([bag]) as reader:  # finalised: the summary is there and rosbags reads it
         n_odom = sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom")
     assert n_odom >= 20

@@ -375,3 +375,25 @@ def test_a_diverging_phase_is_undone_not_kept() -> None:
     start = final[0]["validation"]  # epoch 0: where the phase began
     assert wild.best_validation <= start and np.isfinite(wild.best_validation)
     assert np.isfinite(calm.best_validation)
+
+
+def test_fine_tuning_starts_from_the_given_model_and_keeps_its_normalisation(tmp_path) -> None:
+    """`nnmpc train --init`: the weights and normalisation of the model given, no warm start, then window training."""
+    import torch
+
+    flights = linear_flights(3, n=60)
+    base_cfg = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(2,), warm_start_steps=200,
+                           max_epochs=3, threads=1, max_minutes=0.3)
+    base = train(flights[:2], flights[2:], base_cfg, progress=False)
+    path = save_artifact(tmp_path / "base", base.net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 11})
+    same = TrainConfig(**{**base_cfg.__dict__, "init": str(path), "curriculum": (), "max_epochs": 0})
+    untouched = train(flights[:2], flights[2:], same, progress=False)
+    for name, value in base.net.state_dict().items():  # weights and normalisation buffers alike
+        assert torch.equal(untouched.net.state_dict()[name], value), name
+    assert untouched.history[0] == {"phase": "warm_start", "epoch": -1, "train": None, "init": str(path)}
+    tuned = train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "max_epochs": 5}), progress=False)
+    phase = [h for h in tuned.history if h["phase"] == "l=11"]
+    assert phase[0]["validation"] == pytest.approx(base.best_validation, rel=1e-5)  # it starts where the base model ended
+    assert tuned.best_validation <= phase[0]["validation"]
+    with pytest.raises(ValueError, match="--init .*hidden \\[16\\].*hidden \\[8\\]"):
+        train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "hidden": (8,)}), progress=False)

@@ -147,3 +147,27 @@ def test_registry_builds_every_mpc_from_options(shipped):
     assert nn.name == "nnmpc" and nn.model_id == shipped.model_id and nn.config.horizon == 12
     assert oracle.name == "mpc-oracle" and "physics-true" in oracle.model_id
     assert make_controller("nnmpc", P).model_id == load_artifact().model_id  # None: the shipped default
+
+
+def test_braking_horizon_is_constant_deceleration_to_rest_then_holds():
+    from nnmpc_controller.controllers import braking_horizon
+
+    state = hover_state((1.0, 2.0, 3.0))
+    state[5], state[6:9] = 0.3, (3.0, -4.0, 0.0)  # 5 m/s; at 2 m/s^2 it stops after 2.5 s and 6.25 m
+    h = braking_horizon(state, 0, 0, 0.1, 41, 2.0)
+    direction = np.array([0.6, -0.8, 0.0])
+    t = 0.1 * np.arange(41)
+    tau = np.minimum(t, 2.5)
+    np.testing.assert_allclose(h.position, state[0:3] + (5.0 * tau - tau**2)[:, None] * direction, atol=1e-12)
+    np.testing.assert_allclose(h.velocity, (5.0 - 2.0 * tau)[:, None] * direction, atol=1e-12)
+    np.testing.assert_allclose(h.position[-1], state[0:3] + 6.25 * direction, atol=1e-12)  # v0|v0| / 2a
+    np.testing.assert_allclose(h.acceleration[t < 2.4] @ direction, -2.0, atol=1e-12)
+    assert np.all(h.acceleration[t > 2.6] == 0.0)
+    np.testing.assert_allclose(np.diff(h.position, axis=0), 0.05 * (h.velocity[1:] + h.velocity[:-1]), atol=1e-12)  # consistent
+    assert np.all(h.yaw == 0.3)
+    later = braking_horizon(state, 0, 1_000_000_000, 0.1, 11, 2.0)  # the same profile, seen 1 s later
+    np.testing.assert_allclose(later.position, h.position[10:21], atol=1e-12)
+    rest = braking_horizon(hover_state((1.0, 2.0, 3.0)), 0, 0, 0.1, 5, 2.0)
+    np.testing.assert_array_equal(rest.position, np.repeat([[1.0, 2.0, 3.0]], 5, 0))
+    with pytest.raises(ValueError, match="deceleration"):
+        braking_horizon(state, 0, 0, 0.1, 5, 0.0)

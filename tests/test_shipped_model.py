@@ -27,11 +27,15 @@ def test_the_default_model_is_the_documented_one(shipped) -> None:
     meta = shipped.meta
     assert meta["architecture"]["hidden"] == list(PAPER_HIDDEN)
     assert meta["architecture"]["structure"] == "graybox" and meta["training"]["window"] == 51
-    assert meta["data"]["n_flights"] == 24 and len(meta["data"]["split"]["test"]) >= 3
+    # The 24 excitation flights, 12 with vertical excitation, and 3 rounds of 12 flown by the NNMPC (make model).
+    assert meta["data"]["n_flights"] == 72 and len(meta["data"]["split"]["test"]) >= 3
     assert meta["training"]["seconds"] < 15 * 60  # trained within the budget, as recorded by train
     size = sum(p.stat().st_size for p in shipped.path.iterdir() if p.is_file())
     assert size < 3_000_000
-    assert "default" in shipped_models()
+    models = shipped_models()
+    assert {"default", "graybox-l51", "graybox-l151", "blackbox-l51"} <= set(models)
+    for name in ("graybox-l51", "graybox-l151", "blackbox-l51"):  # Case 2 and the structure ablation: the 24 flights
+        assert load_artifact(models[name]).meta["data"]["n_flights"] == 24, name
 
 
 def states_in_the_envelope(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -136,6 +136,14 @@ def test_bad_horizon_messages_are_rejected():
     msg.points[2].transforms[0].rotation.w = 0.0
     with pytest.raises(HorizonError, match="orientation"):
         msg_to_horizon(msg)
+    msg.points[2].transforms[0].rotation.w = 1.0
+    msg.points[0].transforms[0].translation.y = 2e6
+    with pytest.raises(HorizonError, match=r"position 2e\+06 m is beyond \+-1e\+06 m"):
+        msg_to_horizon(msg)
+    msg.points[0].transforms[0].translation.y = 0.0
+    msg.points[1].velocities[0].linear.z = -1e154
+    with pytest.raises(HorizonError, match="velocity 1e\\+154 m/s is beyond"):
+        msg_to_horizon(msg)
     msg.points = []
     with pytest.raises(HorizonError, match="empty"):
         msg_to_horizon(msg)

@@ -158,6 +158,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             batch_size=args.batch_size, learning_rate=args.lr, weight_decay=args.weight_decay,
             warm_start_steps=args.warm_start_steps, curriculum=tuple(args.curriculum), max_epochs=args.max_epochs,
             patience=args.patience, max_minutes=args.max_minutes, seed=args.seed, threads=args.threads,
+            init=str(args.init) if args.init else "",
         )
         out, result = train_artifact(args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet)
     except (ValueError, DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
@@ -357,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--split-seed", type=int, default=0, help="seed of the split by flight")
     tr.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    tr.add_argument("--init", metavar="MODEL_DIR",
+                    help="fine-tune: start from this model's weights and normalisation (no warm start; use with --curriculum and no lengths to train only the final window)")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=_cmd_train)
     ev = sub.add_parser(

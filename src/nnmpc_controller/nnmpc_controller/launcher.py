@@ -205,6 +205,8 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     if failure is None and bad:
         name, code = next(iter(bad.items()))
         failure = f"node '{name}' exited with status {code} when stopped"
+    if "recorder" in bad:
+        failure += "; " + _finalise_unfinished_bag(spec.bag)
     if failure is not None:
         tails = []
         for name in bad or {n: 0 for n in procs}:
@@ -212,6 +214,21 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             tails.append(f"--- {name} (log {log_dir / (name + '.log')}):\n" + "\n".join(text))
         raise FlightError(failure + "\n" + "\n".join(tails))
     return FlightResult(spec.bag, wall, tracker.sim_time if tracker else 0.0, codes)
+
+
+def _finalise_unfinished_bag(bag: Path) -> str:
+    """The recorder died, so nobody finished its file: rewrite what is readable as a finished MCAP."""
+    from .bagread import BagReadError, recover_bag
+
+    if not bag.exists():
+        return f"no bag was written ({bag})"
+    tmp = bag.with_name(bag.name + ".recovering")
+    try:
+        counts = recover_bag(bag, tmp)
+    except BagReadError as exc:
+        return f"the bag could not be recovered ({exc}); left as it was"
+    os.replace(tmp, bag)
+    return f"bag {bag} finalised from its last complete chunk ({sum(counts.values())} messages)"
 
 
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:

@@ -46,7 +46,7 @@ from traj_gen import Horizon, HorizonError, msg_to_horizon
 
 from .artifact import ModelArtifactError
 from .controllers import (
-    CONTROLLERS, DEFAULT_CONTROLLER, ControllerOptions, MPCConfig, dither, guard_command, hold_position_horizon, make_controller,
+    CONTROLLERS, DEFAULT_CONTROLLER, ControllerOptions, MPCConfig, dither, guard_command, braking_horizon, make_controller,
 )
 
 # mpc.<field>: (description, low, high); ranges are checked by rclpy, the rest by MPCConfig.
@@ -68,6 +68,10 @@ MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "time_budget_ms": ("a tick computing longer than this is a failure (fallback ladder)", 0.1, 1e5),
     "max_shift": ("ticks the last plan may be shifted before hover-hold", 0, 50),
 }
+
+
+HOLD_REST_SPEED = 0.1  # m/s: holding latches the position once the vehicle is this slow ...
+HOLD_SETTLE_S = 10.0  # ... or this long after the hold began
 
 
 class ControllerNode(Node):
@@ -101,11 +105,15 @@ class ControllerNode(Node):
         )
         self.dither_seed = declare(self, "input_dither_seed", 0, "seed of the input dither", low=0, high=2**62, **ro)
         self.odom_timeout_s = declare(
-            self, "odom_timeout_s", 0.2, "simulated s without odometry before the safe command (2 lost ticks; with the 25 ms check, safe within 0.25 s)", low=0.01, high=60.0,
+            self, "odom_timeout_s", 0.2, "simulated s of odometry age that gives the safe command (0.2: two lost 10 Hz ticks; checked every 25 ms and on every /clock step)", low=0.01, high=60.0,
         )
         self.reference_timeout_s = declare(
             self, "reference_timeout_s", 1.0, "simulated s after which the last reference is stale: hold position",
             low=0.0, high=3600.0,
+        )
+        self.hold_deceleration = declare(
+            self, "hold_deceleration", 2.0, "m/s^2: without a usable reference, brake to rest at this rate, then hold there",
+            low=0.1, high=20.0, **ro,
         )
         self.recover_ticks = declare(
             self, "recover_ticks", 3, "consecutive good odometry messages before leaving the safe command", low=1, high=1000,
@@ -130,7 +138,9 @@ class ControllerNode(Node):
         self._pending: tuple[int, np.ndarray, float] | None = None  # (stamp ns, state, wall time received)
         self._last_odom_ns: int | None = None
         self._recovering = 0  # good odometry messages still needed after a fault
-        self._hold_state: np.ndarray | None = None  # where the vehicle was when the reference went stale
+        self._hold_state: np.ndarray | None = None  # the vehicle's state when the reference went stale (or never came)
+        self._hold_ns = 0  # ... and when
+        self._hold_began_ns, self._hold_latched = 0, False
         self.counts = {
             "ticks": 0, "bad_odometry": 0, "bad_reference": 0, "late_reference": 0, "no_reference": 0,
             "stale_reference": 0, "odom_timeout": 0, "safe_commands": 0, "fallbacks": 0,
@@ -224,10 +234,10 @@ class ControllerNode(Node):
         if self._last_odom_ns is None:
             return
         now_ns = self.get_clock().now().nanoseconds
-        if now_ns - self._last_odom_ns > self.odom_timeout_s * 1e9:
+        if now_ns - self._last_odom_ns >= round(self.odom_timeout_s * 1e9):
             self.counts["odom_timeout"] += 1
             self.get_logger().error(
-                f"no odometry for {1e-9 * (now_ns - self._last_odom_ns):.2f} s (> odom_timeout_s = {self.odom_timeout_s} s): "
+                f"no odometry for {1e-9 * (now_ns - self._last_odom_ns):.2f} s (>= odom_timeout_s = {self.odom_timeout_s} s): "
                 "commanding hover", throttle_duration_sec=1.0,
             )
             self._safe_command(now_ns, "odometry timeout")
@@ -255,12 +265,11 @@ class ControllerNode(Node):
         if ref is not None and t_ns - ref.stamp_ns > self.reference_timeout_s * 1e9:
             self.counts["stale_reference"] += 1
             if self._hold_state is None:
-                self._hold_state = state.copy()
                 self.get_logger().warning(
                     f"reference {1e-9 * (t_ns - ref.stamp_ns):.2f} s old (> reference_timeout_s = {self.reference_timeout_s} s): "
-                    f"holding position at {np.round(state[0:3], 2).tolist()}"
+                    f"braking to rest from {np.round(state[0:3], 2).tolist()} at {self.hold_deceleration} m/s^2 and holding there"
                 )
-            self._tick(t_ns, state, hold_position_horizon(self._hold_state, t_ns, self.dt, len(ref)), DiagnosticStatus.WARN,
+            self._tick(t_ns, state, self._hold_horizon(state, t_ns, len(ref)), DiagnosticStatus.WARN,
                        "reference stale: holding position")
             return
         if ref is not None and ref.stamp_ns >= t_ns:
@@ -271,10 +280,24 @@ class ControllerNode(Node):
             self._tick(t_ns, state, ref.shifted(t_ns), DiagnosticStatus.WARN, "reference late: using the last one")
         elif force:
             self.counts["no_reference"] += 1
-            if self._hold_state is None:
-                self._hold_state = state.copy()
-            self._tick(t_ns, state, hold_position_horizon(self._hold_state, t_ns, self.dt, 21), DiagnosticStatus.WARN,
+            self._tick(t_ns, state, self._hold_horizon(state, t_ns, 21), DiagnosticStatus.WARN,
                        "no reference: holding position")
+
+    def _hold_horizon(self, state: np.ndarray, t_ns: int, n_points: int) -> Horizon:
+        """Without a usable reference: brake to rest, then hold where the vehicle came to rest.
+
+        While the vehicle is faster than HOLD_REST_SPEED the braking profile
+        starts afresh from its current state every tick (so it never has to
+        come back to a stopping point it overshot); once it is that slow, or
+        HOLD_SETTLE_S after the hold began, the state is latched and held.
+        """
+        if self._hold_state is None:
+            self._hold_began_ns, self._hold_latched = t_ns, False
+        if not self._hold_latched:
+            self._hold_state, self._hold_ns = state.copy(), t_ns
+            slow = np.linalg.norm(state[6:9]) <= HOLD_REST_SPEED
+            self._hold_latched = bool(slow or t_ns - self._hold_began_ns >= HOLD_SETTLE_S * 1e9)
+        return braking_horizon(self._hold_state, self._hold_ns, t_ns, self.dt, n_points, self.hold_deceleration)
 
     def _tick(self, t_ns: int, state: np.ndarray, ref: Horizon, level: bytes, message: str) -> None:
         self._pending = None

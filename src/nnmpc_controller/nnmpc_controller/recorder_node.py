@@ -22,6 +22,7 @@ import sys
 import time
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import rclpy
 import rclpy.logging
@@ -114,14 +115,14 @@ def _offered_qos(profile: QoSProfile) -> OfferedQos:
 class RecorderNode(Node):
     """Subscribes to every topic as it appears and writes its messages to ``bag_path``."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs: Any) -> None:
         """Declare parameters, create the file and start topic discovery.
 
         Raises:
             RecorderError: ``bag_path`` is empty or cannot be recorded to.
             ParameterException: A parameter override has a wrong type or range.
         """
-        super().__init__(_NODE_NAME)
+        super().__init__(_NODE_NAME, **node_kwargs)
         bag_path = self.declare_parameter(
             "bag_path", "", ParameterDescriptor(description="MCAP file to write (required).")
         ).value
@@ -169,6 +170,7 @@ class RecorderNode(Node):
         self._mapper = SimTimeMapper()
         self._latest_stamp_ns = 0
         self.taken = 0
+        self.counts = {"unreadable": 0}  # odometry whose /tf could not be derived (the message itself is kept)
         # Steady clock: with use_sim_time the default timer clock stops while /clock is paused.
         self._discovery_timer = self.create_timer(
             discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -276,7 +278,13 @@ class RecorderNode(Node):
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
         self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
         if self._tf is not None and topic == self._tf_source:
-            self._recorder.write("/tf", sim_ns, self._tf.from_odometry(data), publish_time_ns=source_ns or sim_ns)
+            try:
+                tf = self._tf.from_odometry(data)
+            except Exception as exc:  # noqa: BLE001 - bytes that are not an Odometry: keep them, skip their /tf
+                self.counts["unreadable"] += 1
+                self.get_logger().warning(f"{topic}: no /tf from a message that does not decode ({exc})", throttle_duration_sec=5.0)
+                return
+            self._recorder.write("/tf", sim_ns, tf, publish_time_ns=source_ns or sim_ns)
 
     def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0) -> None:
         """Take what DDS still holds for us (publishers may be gone already), then place the rest."""

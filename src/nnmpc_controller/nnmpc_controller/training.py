@@ -61,6 +61,7 @@ class TrainConfig:
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 2
+    init: str = ""  # a model folder to start from (fine-tuning: its weights and normalisation, no warm start)
 
     def __post_init__(self) -> None:
         ModelConfig(self.structure, tuple(self.hidden))  # validates structure and sizes
@@ -162,11 +163,15 @@ def train(
     tr_final = cut_windows(train_flights, config.window, config.stride)  # fail early if the windows do not fit
     cut_windows(validation_flights, config.window, config.window)
 
-    # Phase 1: makima derivative estimates, normalisation, warm start.
+    # Phase 1: makima derivative estimates, normalisation, warm start (or, fine-tuning, the given model).
     xs, us, ds = (np.concatenate(a) for a in zip(*(makima_derivatives(f) for f in train_flights)))
-    features = np.concatenate([xs[:, list(FEATURE_STATES)], us], 1)
-    norm = Normalisation.fit(features, ds[:, out_rows])
-    net = build_network(model_config, norm)
+    if config.init:
+        net = _initial_network(config, model_config)
+        norm = Normalisation.of_network(net)
+    else:
+        features = np.concatenate([xs[:, list(FEATURE_STATES)], us], 1)
+        norm = Normalisation.fit(features, ds[:, out_rows])
+        net = build_network(model_config, norm)
     bar = _Progress(progress)
     result = TrainResult(net=net)
     start = time.monotonic()
@@ -177,17 +182,19 @@ def train(
     d_t = torch.tensor(ds[:, out_rows], dtype=torch.float32)
     out_std = torch.tensor(norm.out_std, dtype=torch.float32)
     opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
-    for step in range(config.warm_start_steps):
+    warm_steps = 0 if config.init else config.warm_start_steps
+    for step in range(warm_steps):
         idx = torch.from_numpy(rng.integers(0, len(x_t), min(config.warm_start_batch, len(x_t))))
         pred = net(x_t[idx], u_t[idx])[:, out_rows]
         loss = torch.mean(((pred - d_t[idx]) / out_std) ** 2)
         opt.zero_grad()
         loss.backward()
         opt.step()
-        if step % 100 == 0 or step == config.warm_start_steps - 1:
-            bar.line((step + 1) / config.warm_start_steps, f"warm start {step + 1}/{config.warm_start_steps} derivative MSE {loss.item():.4f}")
+        if step % 100 == 0 or step == warm_steps - 1:
+            bar.line((step + 1) / warm_steps, f"warm start {step + 1}/{warm_steps} derivative MSE {loss.item():.4f}")
     bar.done()
-    result.history.append({"phase": "warm_start", "epoch": -1, "train": _finite_or_none(float(loss.item())) if config.warm_start_steps else None})
+    result.history.append({"phase": "warm_start", "epoch": -1, "train": _finite_or_none(float(loss.item())) if warm_steps else None,
+                           **({"init": config.init} if config.init else {})})
 
     # Phase 2: windows, the curriculum's short ones first, then the window of eq. (32).
     phases = [n for n in config.curriculum if n < config.window] + [config.window]
@@ -200,8 +207,8 @@ def train(
         # the curriculum's phases share the first curriculum_share of the budget, the final one the rest
         phase_deadline = deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(phases) - 1)
         stride = config.stride if final else 1
-        # multi-tick windows diverge at the first phase's rate: every phase after the first runs at the reduced one
-        lr = config.learning_rate * (config.final_lr_factor if i > 0 else 1.0)
+        # multi-tick windows diverge at the one-tick phase's rate: they run at the reduced one
+        lr = config.learning_rate * (config.final_lr_factor if length > 2 else 1.0)
         _fit_windows(
             net, train_flights, validation_flights, length, stride, lr, config, scale, phase_deadline, bar, result, final,
             checkpoint_dir,
@@ -320,6 +327,18 @@ def _fit_windows(
     result.history.append(
         {"phase": label, "epoch": -1, "best_validation": _finite_or_none(best), "best_epoch": best_epoch, "stopped": stopped}
     )
+
+
+def _initial_network(config: TrainConfig, model_config: ModelConfig) -> Any:
+    """The network of ``config.init``, which must have the structure and sizes being trained."""
+    from .artifact import load_network
+
+    net = load_network(config.init)
+    got = (net.config.structure, tuple(net.config.hidden))
+    if got != (model_config.structure, tuple(model_config.hidden)):
+        raise ValueError(f"--init {config.init}: a {got[0]} network with hidden {list(got[1])}, "
+                         f"but training {model_config.structure} with hidden {list(model_config.hidden)}")
+    return net
 
 
 def train_artifact(

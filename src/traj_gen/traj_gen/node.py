@@ -17,8 +17,8 @@ from .trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample
 class TrajGenNode(Node):
     """Samples a registry trajectory at the simulated time of each /clock message."""
 
-    def __init__(self) -> None:
-        super().__init__("traj_gen")
+    def __init__(self, **node_kwargs) -> None:  # noqa: ANN003 - rclpy Node options (tests: parameter_overrides)
+        super().__init__("traj_gen", **node_kwargs)
         ro = {"read_only": True}
         name = declare(self, "trajectory", "rd1", f"trajectory name: {', '.join(TRAJECTORIES)}", **ro)
         if name not in TRAJECTORIES:

@@ -21,7 +21,7 @@ from quad_sim import QuadParams
 
 from .base import ControlOutput, Controller, dither, guard_command
 from .cascade_mpc import CascadeMPC, MPCConfig
-from .fallback import FallbackLadder, hold_position_horizon
+from .fallback import FallbackLadder, braking_horizon, hold_position_horizon
 from .geometric import GeometricController, GeometricGains
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "ControllerOptions",
     "FallbackLadder",
     "MPCConfig",
+    "braking_horizon",
     "hold_position_horizon",
     "ControlOutput",
     "Controller",

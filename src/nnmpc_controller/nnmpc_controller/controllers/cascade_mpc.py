@@ -75,7 +75,7 @@ class MPCConfig:
     du_max: float = 3.0  # per rotor per tick
     max_tilt_rad: float = 0.6  # bound on the planned roll/pitch (position stage)
     linearisation: str = "ltv"  # along the last prediction (eq. 29); "current": about (x̄, ū) only
-    qp_max_iter: int = 200
+    qp_max_iter: int = 400
     qp_eps: float = 1e-4
     time_budget_ms: float = 50.0  # a tick's compute above this is a failure (fallback)
     max_shift: int = 3

@@ -37,6 +37,31 @@ def hold_position_horizon(state: FloatArray, t_ns: int, dt: float, n_points: int
     return Horizon(t_ns, dt, np.repeat(np.asarray(state, dtype=float)[None, 0:3], n_points, 0), zeros, zeros, np.full(n_points, float(state[5])))
 
 
+def braking_horizon(state: FloatArray, start_ns: int, t_ns: int, dt: float, n_points: int, decel: float) -> Horizon:
+    """Brake to rest along the velocity of ``state`` (latched at ``start_ns``), then hold there.
+
+    Constant deceleration ``decel`` [m/s^2] from the latched position and
+    velocity until the speed is zero, at p0 + v0 |v0| / (2 decel); yaw is held.
+    Sampled from ``t_ns`` on, so the node can latch once and ask every tick.
+    A vehicle at rest gets :func:`hold_position_horizon`'s horizon.
+    """
+    if not decel > 0:
+        raise ValueError(f"braking deceleration {decel!r} must be > 0 m/s^2")
+    state = np.asarray(state, dtype=float)
+    p0, v0 = state[0:3], state[6:9]
+    speed = float(np.linalg.norm(v0))
+    if speed < 1e-9:
+        return hold_position_horizon(state, t_ns, dt, n_points)
+    direction = v0 / speed
+    tau = np.clip((t_ns - start_ns) * 1e-9 + dt * np.arange(n_points), 0.0, speed / decel)  # time spent braking
+    travelled = speed * tau - 0.5 * decel * tau**2
+    braking = tau < speed / decel
+    position = p0 + travelled[:, None] * direction
+    velocity = (speed - decel * tau)[:, None] * direction
+    acceleration = np.where(braking[:, None], -decel * direction, 0.0)
+    return Horizon(t_ns, dt, position, velocity, acceleration, np.full(n_points, float(state[5])))
+
+
 HOVER_HOLD = "hover-hold"
 
 
