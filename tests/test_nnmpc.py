@@ -94,13 +94,19 @@ def test_forced_qp_failure_walks_down_every_fallback_level(shipped):
         out = mpc.compute(state, horizon_from_trajectory(traj, 0.1 * level, 21, 0.1))
         assert "maximum iterations" in out.status and out.info["fallback_level"] == level
         np.testing.assert_array_equal(out.u, plan[level])  # the last good plan, shifted; never the raw solver vector
+    from nnmpc_controller.controllers import braking_horizon
+
     hold = make_controller("geometric", P)
+    moving = state.copy()
+    moving[6:9] = (1.5, 0.5, 0.0)
     for tick in range(3):  # then hover-hold, for as long as it takes
-        out = mpc.compute(state, horizon_from_trajectory(traj, 0.4 + 0.1 * tick, 21, 0.1))
+        out = mpc.compute(moving, horizon_from_trajectory(traj, 0.4 + 0.1 * tick, 21, 0.1))
         assert out.info["fallback_level"] == 4 and np.all(np.isfinite(out.u))
         assert np.all(out.u >= P.u_min) and np.all(out.u <= P.u_max)
-        # hover-hold is the geometric controller holding where the vehicle was when the ladder got there
-        np.testing.assert_allclose(out.u, hold.compute(state, _hold(tuple(state[0:3]), 2)).u, atol=1e-9)
+        # hover-hold is the geometric controller braking at 2 m/s^2 from where the vehicle was when the
+        # ladder got there, then holding where it stops
+        expected = hold.compute(moving, braking_horizon(moving, 0, tick * 100_000_000, 0.1, 21, 2.0)).u
+        np.testing.assert_allclose(out.u, expected, atol=1e-9)
     fresh = CascadeMPC(shipped, P)
     mpc._pos_qp, mpc._att_qp = fresh._pos_qp, fresh._att_qp
     assert mpc.compute(state, _hold(tuple(state[0:3]))).info["fallback_level"] == 0  # a good solve clears the ladder
@@ -171,3 +177,31 @@ def test_braking_horizon_is_constant_deceleration_to_rest_then_holds():
     np.testing.assert_array_equal(rest.position, np.repeat([[1.0, 2.0, 3.0]], 5, 0))
     with pytest.raises(ValueError, match="deceleration"):
         braking_horizon(state, 0, 0, 0.1, 5, 0.0)
+
+
+@pytest.mark.parametrize("fault_tick", [88, 95, 137])
+def test_one_second_of_solver_failure_at_speed_does_not_lose_the_vehicle(shipped, fault_tick):
+    """Every tick over budget for 1 s on R_d1 (1.9 m/s): the ladder, then the MPC again; the vehicle comes back.
+
+    With hover-hold as a step to the latched point, the geometric controller saturated the rotors and
+    these three fault times lost the vehicle (final error 14 to 22 m); with the braking hold all 15
+    fault times tried came back (final error <= 0.11 m). The excursion after the MPC resumes is still
+    4 to 10 m (README, Known limitations), so the bound is on coming back, 10 s later.
+    """
+    from dataclasses import replace
+
+    mpc = CascadeMPC(shipped, P)
+    normal = mpc.config
+    ticks = iter(range(10**6))
+    compute = mpc.compute
+
+    def faulty(state, ref):
+        k = next(ticks)
+        mpc.config = replace(normal, time_budget_ms=1e-3) if fault_tick <= k < fault_tick + 10 else normal
+        return compute(state, ref)
+
+    mpc.compute = faulty
+    traj = make_trajectory("rd1")
+    log = fly_closed_loop(mpc, traj, (fault_tick + 10) * 0.1 + 15.0, P)
+    error = np.linalg.norm(log.states[-1, 0:3] - traj(log.t[-1]).position)
+    assert error < 0.3, error

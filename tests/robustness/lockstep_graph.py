@@ -84,6 +84,7 @@ class LockstepGraph:
         self.u = np.full(4, params.hover_input)
         self.tick_index = 0
         self.odometry_on = True
+        self.corrupt_next_odometry = None  # a callable that edits the next odometry message in place
         self.ticks: list[Tick] = []
         self._wait_until_matched()
 
@@ -145,7 +146,11 @@ class LockstepGraph:
         self.publish_clock(t_ns)
         state = self.plant.sim.state.copy()
         if self.odometry_on:
-            self._odom_pub.publish(state_to_odometry(self.plant.sim.measure(), t_ns))
+            odom = state_to_odometry(self.plant.sim.measure(), t_ns)
+            if self.corrupt_next_odometry is not None:  # a fault: this tick's odometry, edited
+                self.corrupt_next_odometry(odom)
+                self.corrupt_next_odometry = None
+            self._odom_pub.publish(odom)
         wait = command_timeout if self.odometry_on else lost_odometry_wait
         command = self.plant.commands[t_ns] if self.spin_until(lambda: t_ns in self.plant.commands, timeout=wait) else None
         if command is not None:

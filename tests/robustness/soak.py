@@ -61,7 +61,6 @@ def main(argv: list[str] | None = None) -> int:
     from nnmpc_controller.controllers import MPCConfig
     from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
     from nnmpc_controller.recorder_node import RecorderNode
-    from quad_sim.conversions import state_to_odometry
     from quad_sim.ros_support import apply_ros_env_defaults, graph_qos, single_threaded_blas
     from traj_gen import make_trajectory
 
@@ -103,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
                     g.odometry_on = False
                     active["end_tick"] = k + 5
                 elif kind == "non-finite odometry":
-                    g._odom_pub.publish(_nan_odometry(state_to_odometry, g.plant.sim.state, g.t_ns))
+                    g.corrupt_next_odometry = lambda msg: setattr(msg.pose.pose.position, "x", math.nan)
                 elif kind == "traj_gen killed":
                     g.kill_traj_gen()
                     active["end_tick"] = k + 30
@@ -213,12 +212,6 @@ def bag_log_times(path: Path) -> dict[str, list[int]]:
         for connection, log_time, _raw in reader.messages():
             out.setdefault(connection.topic, []).append(log_time)
     return out
-
-
-def _nan_odometry(state_to_odometry, state, t_ns):
-    msg = state_to_odometry(state, t_ns)
-    msg.pose.pose.position.x = math.nan
-    return msg
 
 
 if __name__ == "__main__":

@@ -63,6 +63,7 @@ def braking_horizon(state: FloatArray, start_ns: int, t_ns: int, dt: float, n_po
 
 
 HOVER_HOLD = "hover-hold"
+HOLD_DECELERATION = 2.0  # m/s^2, as the node's brake-and-hold
 
 
 class FallbackLadder:
@@ -106,8 +107,12 @@ class FallbackLadder:
         if state.shape != (12,) or not np.all(np.isfinite(state)):
             return hover, self.level  # nothing to hold on to: the safe command
         if self._hold_state is None:
-            self._hold_state = state.copy()
+            self._hold_state, self._hold_ticks = state.copy(), 0
             self._hold.reset()
+        # Brake to rest at HOLD_DECELERATION and hold there: a step to the latched point at speed made the
+        # geometric controller saturate the rotors, and the MPC could not take back the tumbling vehicle.
+        t_ns = round(self._hold_ticks * self.dt * 1e9)
+        self._hold_ticks += 1
         with np.errstate(invalid="ignore", over="ignore"):
-            u = self._hold.compute(state, hold_position_horizon(self._hold_state, 0, self.dt)).u
+            u = self._hold.compute(state, braking_horizon(self._hold_state, 0, t_ns, self.dt, 21, HOLD_DECELERATION)).u
         return (u if np.all(np.isfinite(u)) else hover), self.level
