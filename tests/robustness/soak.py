@@ -8,8 +8,8 @@ QP failing for 1 s, a malformed reference from a stray publisher. Pass
 criteria (printed, exit status 1 if any fails):
 
 - zero crashes (no exception anywhere, every tick answered once odometry flows);
-- every fault recovered: within 5 s of its end the diagnostics are OK and
-  the position error is under 0.3 m;
+- every fault recovered: within 10 s of its end the diagnostics are OK and
+  the position error under 0.3 m, and they stay so for 3 s;
 - memory (this process's RSS) grows under 5 % from minute 1 to the end;
 - no gap longer than two ticks in the bag's /clock and /quad/rotor_cmd, and
   in /quad/odom outside the injected odometry losses. The bag is read back by
@@ -34,7 +34,8 @@ import numpy as np  # noqa: E402
 
 FAULTS = ("odometry loss", "non-finite odometry", "traj_gen killed", "solver failure", "malformed reference")
 TICK_S = 0.1
-RECOVERY_S = 10.0  # a fault is recovered when, this soon after it ends, diagnostics are OK and the error < 0.3 m
+RECOVERY_S = 10.0  # a fault is recovered when, this soon after it ends, diagnostics are OK and the error < 0.3 m ...
+STEADY_S = 3.0  # ... and stay so for this long
 
 
 def rss_kib() -> int:
@@ -127,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
                 # Judge the faults whose recovery window has closed, then drop the harness's own records
                 # older than 30 s: memory growth is the graph's, not this script's bookkeeping.
                 for f in faults:
-                    if "recovery_s" not in f and k > f["end_tick"] + round(RECOVERY_S / TICK_S) + 5:
+                    if "recovery_s" not in f and k > f["end_tick"] + round((RECOVERY_S + STEADY_S) / TICK_S) + 5:
                         _evaluate(f, g, traj)
                 _trim(g, tick.t_ns - 30 * 10**9)
             if g.odometry_on and tick.command is None:
@@ -184,15 +185,21 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _evaluate(fault: dict, g, traj) -> None:
-    """Recovered: the first tick after the fault ends whose diagnostics are OK and position error < 0.3 m."""
+    """Recovered: from this tick after the fault's end on, diagnostics OK and position error < 0.3 m for STEADY_S."""
     end_ns = fault["end_tick"] * round(TICK_S * 1e9)
     level = {d.stamp_ns: d.level for d in g.plant.diagnostics if d.stamp_ns >= end_ns}
-    for tick in g.ticks:
-        if end_ns <= tick.t_ns <= end_ns + RECOVERY_S * 1e9:
-            err = float(np.linalg.norm(tick.state[0:3] - traj(tick.t_ns * 1e-9).position))
-            if level.get(tick.t_ns) == b"\x00" and err < 0.3:
-                fault["recovery_s"] = round((tick.t_ns - end_ns) * 1e-9, 1)
-                return
+    good = [
+        (t.t_ns, level.get(t.t_ns) == b"\x00" and float(np.linalg.norm(t.state[0:3] - traj(t.t_ns * 1e-9).position)) < 0.3)
+        for t in g.ticks if end_ns <= t.t_ns <= end_ns + (RECOVERY_S + STEADY_S) * 1e9
+    ]
+    steady = round(STEADY_S / TICK_S)
+    for i, (t_ns, _ok) in enumerate(good):
+        if t_ns > end_ns + RECOVERY_S * 1e9:
+            break
+        window = good[i:i + steady]
+        if len(window) == steady and all(ok for _, ok in window):
+            fault["recovery_s"] = round((t_ns - end_ns) * 1e-9, 1)
+            return
     fault["recovery_s"] = None
 
 
