@@ -66,7 +66,7 @@ def controller(rclpy_context):
 
 @st.composite
 def odometry(draw) -> tuple[Odometry, bool]:
-    """An odometry message near hover with some fields hostile; returns it and whether it is all finite."""
+    """An odometry message near hover with some fields hostile; returns it and whether it is plausible."""
     state = hover_state((0.0, 0.0, 3.0)) + np.array(draw(st.lists(st.floats(-0.5, 0.5), min_size=12, max_size=12)))
     msg = state_to_odometry(state, draw(st.integers(0, 10**12)))
     fields = [
@@ -81,7 +81,11 @@ def odometry(draw) -> tuple[Odometry, bool]:
         setattr(obj, name, draw(NUMBER))
     msg.header.stamp.sec, msg.header.stamp.nanosec = draw(STAMP_SEC), draw(STAMP_NSEC)
     values = [getattr(o, n) for o, n in fields]
-    return msg, all(math.isfinite(v) for v in values)
+    # Surely rejected: anything non-finite, a position beyond 1e6 m, or a twist component beyond 2e3 (whose
+    # world-frame rotation then exceeds the 1e3 bound of odometry_to_state). A finite quaternion is normalised.
+    bad = (not all(math.isfinite(v) for v in values) or max(abs(v) for v in values[0:3]) > 1e6
+           or max(abs(v) for v in values[7:]) > 2e3)
+    return msg, not bad
 
 
 @st.composite
@@ -131,7 +135,7 @@ def reference(draw) -> MultiDOFJointTrajectory:
 @FUZZ
 @given(odometry())
 def test_fuzzed_odometry_never_escapes_and_never_yields_a_bad_command(controller, case):
-    msg, finite = case
+    msg, plausible = case
     node = controller
     node._pending, node._recovering = None, 0
     node._on_reference(horizon_to_msg(sample_horizon(make_trajectory("hover"), 0.0, 21, 0.1), 0, 0.1))
@@ -144,7 +148,7 @@ def test_fuzzed_odometry_never_escapes_and_never_yields_a_bad_command(controller
     new = node._cmd_pub.publish.messages[published:]
     assert len(new) == 1  # every odometry message gets exactly one command: control or the safe command
     _assert_commands_safe(new)
-    if not finite:
+    if not plausible:
         assert node.counts["bad_odometry"] == rejected + 1
         np.testing.assert_array_equal(new[0].data, [P.hover_input] * 4)
 

@@ -92,8 +92,17 @@ def state_to_odometry(
     return msg
 
 
+# Finite odometry that no flight can produce is refused too (the controller's arithmetic overflows on it).
+MAX_POSITION = 1e6  # m
+MAX_VELOCITY = 1e3  # m/s
+MAX_RATE = 1e3  # rad/s
+
+
 def odometry_to_state(msg: object) -> NDArray[np.float64]:
-    """nav_msgs/Odometry -> 12-state (world velocity, yaw in (-pi, pi]). Raises ValueError if non-finite."""
+    """nav_msgs/Odometry -> 12-state (world velocity, yaw in (-pi, pi]).
+
+    Raises ValueError if non-finite or beyond any flight (MAX_POSITION, MAX_VELOCITY, MAX_RATE).
+    """
     pose = msg.pose.pose  # type: ignore[attr-defined]
     twist = msg.twist.twist  # type: ignore[attr-defined]
     q = pose.orientation
@@ -106,6 +115,11 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     s[9:12] = (twist.angular.x, twist.angular.y, twist.angular.z)
     if not np.all(np.isfinite(s)):
         raise ValueError("odometry contains non-finite values")
+    for what, values, bound, unit in (("position", s[0:3], MAX_POSITION, "m"), ("velocity", s[6:9], MAX_VELOCITY, "m/s"),
+                                      ("body rate", s[9:12], MAX_RATE, "rad/s")):
+        worst = float(np.abs(values).max())
+        if worst > bound:
+            raise ValueError(f"odometry {what} {worst:.3g} {unit} is beyond +-{bound:g} {unit}: not a flight")
     return s
 
 
