@@ -45,6 +45,7 @@ from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen import Horizon, HorizonError, msg_to_horizon
 
 from .artifact import ModelArtifactError
+from .controllers.fallback import HOLD_DECELERATION
 from .controllers import (
     CONTROLLERS, DEFAULT_CONTROLLER, ControllerOptions, MPCConfig, dither, guard_command, braking_horizon, make_controller,
 )
@@ -112,7 +113,7 @@ class ControllerNode(Node):
             low=0.0, high=3600.0,
         )
         self.hold_deceleration = declare(
-            self, "hold_deceleration", 2.0, "m/s^2: without a usable reference, brake to rest at this rate, then hold there",
+            self, "hold_deceleration", HOLD_DECELERATION, "m/s^2: without a usable reference, brake to rest at this rate, then hold there",
             low=0.1, high=20.0, **ro,
         )
         self.recover_ticks = declare(

@@ -25,6 +25,7 @@ __all__ = [
     "COMMAND_LABEL",
     "command_to_msg",
     "command_stamp_ns",
+    "flight_bound_violation",
 ]
 
 # /quad/rotor_cmd is a std_msgs/Float64MultiArray, which has no header: the tick
@@ -92,10 +93,20 @@ def state_to_odometry(
     return msg
 
 
-# Finite odometry that no flight can produce is refused too (the controller's arithmetic overflows on it).
+# Finite values that no flight can have are refused too, in odometry and references (the
+# controller's arithmetic overflows on them long before they could be flown).
 MAX_POSITION = 1e6  # m
 MAX_VELOCITY = 1e3  # m/s
 MAX_RATE = 1e3  # rad/s
+
+
+def flight_bound_violation(checks: tuple[tuple[str, ArrayLike, float, str], ...]) -> str | None:
+    """The first ``(name, values, bound, unit)`` whose largest magnitude exceeds its bound, described; else None."""
+    for what, values, bound, unit in checks:
+        worst = float(np.abs(np.asarray(values, dtype=float)).max())
+        if worst > bound:
+            return f"{what} {worst:.3g} {unit} is beyond +-{bound:g} {unit}: not a flight"
+    return None
 
 
 def odometry_to_state(msg: object) -> NDArray[np.float64]:
@@ -115,11 +126,10 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     s[9:12] = (twist.angular.x, twist.angular.y, twist.angular.z)
     if not np.all(np.isfinite(s)):
         raise ValueError("odometry contains non-finite values")
-    for what, values, bound, unit in (("position", s[0:3], MAX_POSITION, "m"), ("velocity", s[6:9], MAX_VELOCITY, "m/s"),
-                                      ("body rate", s[9:12], MAX_RATE, "rad/s")):
-        worst = float(np.abs(values).max())
-        if worst > bound:
-            raise ValueError(f"odometry {what} {worst:.3g} {unit} is beyond +-{bound:g} {unit}: not a flight")
+    why = flight_bound_violation((("position", s[0:3], MAX_POSITION, "m"), ("velocity", s[6:9], MAX_VELOCITY, "m/s"),
+                                  ("body rate", s[9:12], MAX_RATE, "rad/s")))
+    if why:
+        raise ValueError(f"odometry {why}")
     return s
 
 

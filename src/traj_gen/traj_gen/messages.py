@@ -14,16 +14,14 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_sim.conversions import MAX_POSITION, MAX_VELOCITY, flight_bound_violation
+
 from .trajectories import TrajectoryPoint
 
 __all__ = ["Horizon", "HorizonError", "horizon_to_msg", "msg_to_horizon"]
 
 
-# Finite but meaningless references (what no flight can mean) are rejected too: the MPC's
-# arithmetic overflows on them long before they could be flown.
-MAX_POSITION = 1e6  # m
-MAX_VELOCITY = 1e3  # m/s
-MAX_ACCELERATION = 1e4  # m/s^2
+MAX_ACCELERATION = 1e4  # m/s^2: with quad_sim's MAX_POSITION and MAX_VELOCITY, the bounds of any flight
 
 
 class HorizonError(ValueError):
@@ -106,11 +104,10 @@ def msg_to_horizon(msg: object) -> Horizon:
         t_from[j] = p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(acc)) and np.all(np.isfinite(yaw))):
         raise HorizonError("reference horizon contains non-finite values")
-    for what, values, bound, unit in (("position", pos, MAX_POSITION, "m"), ("velocity", vel, MAX_VELOCITY, "m/s"),
-                                      ("acceleration", acc, MAX_ACCELERATION, "m/s^2")):
-        worst = float(np.abs(values).max())
-        if worst > bound:
-            raise HorizonError(f"reference {what} {worst:.3g} {unit} is beyond +-{bound:g} {unit}: not a flight")
+    why = flight_bound_violation((("position", pos, MAX_POSITION, "m"), ("velocity", vel, MAX_VELOCITY, "m/s"),
+                                  ("acceleration", acc, MAX_ACCELERATION, "m/s^2")))
+    if why:
+        raise HorizonError(f"reference {why}")
     dt = float(t_from[1] - t_from[0]) if n > 1 else 0.0
     if n > 1 and (dt <= 0 or not np.allclose(np.diff(t_from), dt, atol=1e-6)):
         raise HorizonError("reference points are not evenly spaced in time_from_start")

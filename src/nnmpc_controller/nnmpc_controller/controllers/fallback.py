@@ -63,7 +63,7 @@ def braking_horizon(state: FloatArray, start_ns: int, t_ns: int, dt: float, n_po
 
 
 HOVER_HOLD = "hover-hold"
-HOLD_DECELERATION = 2.0  # m/s^2, as the node's brake-and-hold
+HOLD_DECELERATION = 2.0  # m/s^2: hover-hold's braking, and the default of the node's brake-and-hold
 
 
 class FallbackLadder:
