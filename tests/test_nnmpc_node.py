@@ -225,18 +225,27 @@ def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rcl
     instead of holding position (which is what a volatile topic gave under CPU load)."""
     driver = Driver(rclpy_context)
     driver.ref.publish(_hold_reference(0.0, position=(1.0, -2.0, 4.0)))  # nobody is subscribed yet
-    controller = ControllerNode(parameter_overrides=[Parameter("controller", value="geometric")])
+    # Simulated time (held at 0): on the wall clock the odometry watchdog would see odometry stamped 0 as stale.
+    controller = ControllerNode(parameter_overrides=[Parameter("controller", value="geometric"), Parameter("use_sim_time", value=True)])
     executor = SingleThreadedExecutor()
     executor.add_node(controller)
     executor.add_node(driver.node)
     try:
         # Matched (not just seen in the graph): odometry and commands must not be lost themselves.
         assert _spin_until(executor, lambda: driver.odom.get_subscription_count() and controller._cmd_pub.get_subscription_count() and controller._diag_pub.get_subscription_count())
-        driver.odom.publish(state_to_odometry(hover_state((0.0, 0.0, 3.0)), 0))
-        assert _spin_until(executor, lambda: any(s == 0 for s, _ in driver.commands) and driver.diags)
+        # Tick 0's odometry, sent again each second until answered: on a busy CI machine the first one
+        # could still be lost to a match the counts above did not show (1 clean-clone run in 3). What is
+        # under test is the reference, sent once, before the controller existed.
+        answered = lambda: any(s == 0 for s, _ in driver.commands) and driver.diags  # noqa: E731
+        for _ in range(20):
+            driver.publish_clock(0)
+            driver.odom.publish(state_to_odometry(hover_state((0.0, 0.0, 3.0)), 0))
+            if _spin_until(executor, answered, timeout=1.0):
+                break
+        assert answered()
         assert controller.counts["no_reference"] == 0
         assert controller._reference is not None and list(controller._reference.position[0]) == pytest.approx([1.0, -2.0, 4.0])
-        assert driver.commands[0][1] != [HOVER] * 4  # flying towards (1, -2, 4), not holding (0, 0, 3)
+        assert [u for s, u in driver.commands if s == 0][0] != [HOVER] * 4  # flying towards (1, -2, 4), not holding (0, 0, 3)
     finally:
         executor.shutdown()
         controller.destroy_node()
