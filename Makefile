@@ -15,7 +15,7 @@ export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_
 MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
-.PHONY: setup demo test bench soak colcon clean data model models
+.PHONY: setup demo test bench experiment soak colcon clean data model models
 
 setup: $(STAMPS)/packages
 
@@ -40,6 +40,11 @@ test: setup
 bench: setup
 	$(NNMPC) bench --out bags/bench.json
 	$(NNMPC) bench controllers --out bags/bench_controllers.json
+
+# The paper's experiments (issue 6): results in bags/paper/, and the README's generated Results block
+# with its figures in docs/results/. About 25 min on 2 cores; `nnmpc experiment paper --quick` is the CI-sized run.
+experiment: setup
+	$(NNMPC) experiment paper --out bags/paper --readme README.md
 
 # 30 simulated minutes with a fault every 60 s, plus a longer fuzzing run (issue 7); prints its figures.
 soak: setup

@@ -225,6 +225,32 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return run_bench(quick=args.quick, out=out)
 
 
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from .experiments import PaperExperimentSpec, run_paper_experiments, update_readme
+
+    try:
+        spec = PaperExperimentSpec(
+            quick=args.quick, seed=args.seed, retrain=args.retrain, data=tuple(args.data), train_minutes=args.train_minutes,
+            model=args.model,
+        )
+    except ValueError as exc:
+        print(f"nnmpc experiment paper: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    try:
+        run_paper_experiments(spec, out, progress=not args.quiet)
+        if args.readme:
+            update_readme(Path(args.readme), out)
+            print(f"nnmpc experiment paper: updated the generated Results block of {args.readme}", file=sys.stderr)
+    except (FileNotFoundError, ValueError, OSError) as exc:
+        print(f"nnmpc experiment paper: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\nnnmpc experiment paper: interrupted; no results written", file=sys.stderr)
+        return 130
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="nnmpc",
@@ -400,6 +426,35 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="fewer repetitions (controllers: 10 s flights, 60 ticks)")
     bench.add_argument("--out", help="also write the figures as JSON here")
     bench.set_defaults(func=_cmd_bench)
+    exp = sub.add_parser(
+        "experiment",
+        help="rerun the paper's experiments (Cases 1-3, Table 3, robustness, ablations) and write a results folder",
+        description=(
+            "nnmpc experiment paper: every experiment of the paper's section 4.3 from the shipped models, in process and seeded:\n"
+            "the tracking matrix of every controller on R_d1-R_d3 (Case 1, Case 3 and Figure 19, Table 3's computing time),\n"
+            "Case 2's sample lengths, a robustness sweep over the disturbance std and seeds, and the ablations\n"
+            "(linearisation point, black-box vs gray-box, horizon). Writes results.json, results.md (the paper's numbers\n"
+            "beside ours) and the figures. About 25 min on 2 cores; --quick is the CI-sized run (a few minutes)."
+        ),
+        epilog=(
+            "examples:\n  nnmpc experiment paper --out bags/paper\n  nnmpc experiment paper --out /tmp/paper --quick\n"
+            "  nnmpc experiment paper --out bags/paper --readme README.md     # also regenerate the README's Results block\n"
+            "  nnmpc experiment paper --out bags/paper_retrained --retrain --data bags/train --train-minutes 12"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    exp.add_argument("what", choices=("paper",), help="which experiments (paper: the paper's section 4.3)")
+    exp.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    exp.add_argument("--quick", action="store_true", help="CI-sized: 12 s flights, 2 disturbance levels x 2 seeds, 2 horizons")
+    exp.add_argument("--seed", type=int, default=0, help="base seed of the disturbance draws (default 0)")
+    exp.add_argument("--model", metavar="MODEL_DIR", help="the NNMPC's model (default: the shipped one)")
+    exp.add_argument("--retrain", action="store_true",
+                     help="retrain the Case-2 and ablation models (graybox-l51, graybox-l151, blackbox-l51) from --data first")
+    exp.add_argument("--data", nargs="+", default=["bags/train"], metavar="BAG_OR_DIR", help="--retrain: the flights (default bags/train)")
+    exp.add_argument("--train-minutes", type=float, default=12.0, help="--retrain: budget per model (default 12)")
+    exp.add_argument("--readme", metavar="README", help="also replace this README's generated Results block (figures to docs/results/)")
+    exp.add_argument("--quiet", action="store_true", help="no progress bar")
+    exp.set_defaults(func=_cmd_experiment)
     return parser
 
 

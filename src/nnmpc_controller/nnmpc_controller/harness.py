@@ -58,11 +58,15 @@ def fly_closed_loop(
     initial_state: NDArray[np.float64] | None = None,
     dither_std: float = 0.0,
     dither_seed: int = 0,
+    stop_error_m: float | None = None,
 ) -> FlightLog:
     """Fly ``duration`` s; the flight starts 1 m below the reference's first point unless told.
 
     ``dither_std`` adds the seeded input dither of data collection (see
     :func:`~nnmpc_controller.controllers.dither`) before the guard, as the node does.
+    ``stop_error_m`` ends the flight early, after the tick whose state is
+    non-finite or farther than that from the reference (a lost vehicle: the
+    log is shorter than ``duration``).
     """
     start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
     sim = Simulator(params, sim_config or SimConfig(), state=start)
@@ -80,6 +84,10 @@ def fly_closed_loop(
         states.append(sim.state.copy())
         cmds.append(u)
         refs.append(ref.position[0])
+        if stop_error_m is not None:
+            error = float(np.linalg.norm(sim.state[0:3] - ref.position[0]))
+            if not (np.all(np.isfinite(sim.state)) and error <= stop_error_m):
+                break
         sim.step(u, dt)
     return FlightLog(np.array(ts), np.array(states), np.array(cmds), np.array(refs), np.array(secs))
 

@@ -19,7 +19,7 @@ from quad_sim import QuadParams
 
 from .bagread import Flight, read_flight
 
-__all__ = ["flight_metrics", "write_report", "ReportResult"]
+__all__ = ["flight_metrics", "write_figures", "write_report", "ReportResult"]
 
 SETTLE_S = 5.0  # the paper's initial phase: Case 1 starts 1 m below the reference
 
@@ -99,11 +99,6 @@ def _label(bag: Path, others: list[Path]) -> str:
 
 def write_report(bags: list[Path], out: Path, *, progress: bool = False) -> ReportResult:
     """Read every bag, write metrics.json, the figures and report.md into ``out``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out.mkdir(parents=True, exist_ok=True)
     flights: dict[str, Flight] = {}
     for i, bag in enumerate(bags):
@@ -112,6 +107,43 @@ def write_report(bags: list[Path], out: Path, *, progress: bool = False) -> Repo
         flights[_label(bag, bags)] = read_flight(bag)
     metrics = {name: flight_metrics(f) for name, f in flights.items()}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=True))
+    figures = write_figures(flights, out)
+
+    report = out / "report.md"
+    report.write_text(_markdown(metrics, figures, out))
+    return ReportResult(out, report, metrics, figures)
+
+
+def slug(name: str) -> str:
+    """A file-name-safe form of a flight's label."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def write_figures(
+    flights: dict[str, Flight],
+    out: Path,
+    *,
+    per_flight: tuple[str, ...] = ("path3d", "states", "inputs"),
+    error_norms: str | None = "error_norms.png",
+    error_title: str = "tracking error norms (cf. the paper's Figure 19)",
+    settle_s: float = SETTLE_S,
+) -> list[Path]:
+    """The paper-style figures of ``flights`` (label -> flight) into ``out``; returns their paths.
+
+    Per flight, any of ``path3d`` (3D path against the reference), ``states``
+    (x/y/z and φ/θ/ψ against time, cf. Figure 14) and ``inputs`` (rotor inputs
+    against their limits); and one figure overlaying every flight's error
+    norms E_x and E_η (cf. Figure 19) unless ``error_norms`` is None.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    unknown = set(per_flight) - {"path3d", "states", "inputs"}
+    if unknown:
+        raise ValueError(f"unknown per-flight figure(s) {sorted(unknown)}: choose from path3d, states, inputs")
+    out.mkdir(parents=True, exist_ok=True)
     params = QuadParams()
     figures: list[Path] = []
 
@@ -123,55 +155,54 @@ def write_report(bags: list[Path], out: Path, *, progress: bool = False) -> Repo
         figures.append(path)
 
     for name, f in flights.items():
-        slug = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
-        fig = plt.figure(figsize=(6, 5))
-        ax = fig.add_subplot(projection="3d")
-        ax.plot(*f.reference.T, "--", color="tab:orange", label="reference")
-        ax.plot(*f.states[:, 0:3].T, color="tab:blue", label="flown")
-        ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
-        ax.set_title(f"{name}: path")
-        ax.legend()
-        save(fig, f"{slug}_path3d.png")
+        stem = slug(name)
+        if "path3d" in per_flight:
+            fig = plt.figure(figsize=(6, 5))
+            ax = fig.add_subplot(projection="3d")
+            ax.plot(*f.reference.T, "--", color="tab:orange", label="reference")
+            ax.plot(*f.states[:, 0:3].T, color="tab:blue", label="flown")
+            ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+            ax.set_title(f"{name}: path")
+            ax.legend()
+            save(fig, f"{stem}_path3d.png")
+        if "states" in per_flight:
+            fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+            for i, axis in enumerate("xyz"):
+                axes[i, 0].plot(f.t, f.reference[:, i], "--", color="tab:orange", label="reference")
+                axes[i, 0].plot(f.t, f.states[:, i], color="tab:blue", label="flown")
+                axes[i, 0].set_ylabel(f"{axis} [m]")
+            ref_att = np.column_stack([np.zeros_like(f.t), np.zeros_like(f.t), f.reference_yaw])
+            for i, angle in enumerate(("φ", "θ", "ψ")):
+                axes[i, 1].plot(f.t, ref_att[:, i], "--", color="tab:orange")
+                axes[i, 1].plot(f.t, f.states[:, 3 + i], color="tab:blue")
+                axes[i, 1].set_ylabel(f"{angle} [rad]")
+            axes[0, 0].legend()
+            axes[2, 0].set_xlabel("t [s]"), axes[2, 1].set_xlabel("t [s]")
+            fig.suptitle(f"{name}: position and attitude (cf. the paper's Figure 14)")
+            save(fig, f"{stem}_states.png")
+        if "inputs" in per_flight:
+            fig, ax = plt.subplots(figsize=(8, 3.5))
+            for i in range(4):
+                ax.step(f.t, f.commands[:, i], where="post", label=f"u{i + 1}")
+            for limit in (params.u_min, params.u_max):
+                ax.axhline(limit, color="k", linestyle=":", linewidth=1)
+            ax.set_xlabel("t [s]"), ax.set_ylabel("u = ω² [(rad/s)²]")
+            ax.set_title(f"{name}: rotor inputs and their limits")
+            ax.legend(ncol=4)
+            save(fig, f"{stem}_inputs.png")
 
-        fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
-        for i, axis in enumerate("xyz"):
-            axes[i, 0].plot(f.t, f.reference[:, i], "--", color="tab:orange", label="reference")
-            axes[i, 0].plot(f.t, f.states[:, i], color="tab:blue", label="flown")
-            axes[i, 0].set_ylabel(f"{axis} [m]")
-        ref_att = np.column_stack([np.zeros_like(f.t), np.zeros_like(f.t), f.reference_yaw])
-        for i, angle in enumerate(("φ", "θ", "ψ")):
-            axes[i, 1].plot(f.t, ref_att[:, i], "--", color="tab:orange")
-            axes[i, 1].plot(f.t, f.states[:, 3 + i], color="tab:blue")
-            axes[i, 1].set_ylabel(f"{angle} [rad]")
-        axes[0, 0].legend()
-        axes[2, 0].set_xlabel("t [s]"), axes[2, 1].set_xlabel("t [s]")
-        fig.suptitle(f"{name}: position and attitude (cf. the paper's Figure 14)")
-        save(fig, f"{slug}_states.png")
-
-        fig, ax = plt.subplots(figsize=(8, 3.5))
-        for i in range(4):
-            ax.step(f.t, f.commands[:, i], where="post", label=f"u{i + 1}")
-        for limit in (params.u_min, params.u_max):
-            ax.axhline(limit, color="k", linestyle=":", linewidth=1)
-        ax.set_xlabel("t [s]"), ax.set_ylabel("u = ω² [(rad/s)²]")
-        ax.set_title(f"{name}: rotor inputs and their limits")
-        ax.legend(ncol=4)
-        save(fig, f"{slug}_inputs.png")
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    for name, f in flights.items():
-        ax1.plot(f.t, position_error(f), label=name)
-        ax2.plot(f.t, attitude_error(f), label=name)
-    ax1.set_ylabel("E_x = |X_d − X| [m]"), ax2.set_ylabel("E_η = |η_d − η| [rad]"), ax2.set_xlabel("t [s]")
-    ax1.axvline(SETTLE_S, color="k", linestyle=":", linewidth=1)
-    ax2.axvline(SETTLE_S, color="k", linestyle=":", linewidth=1)
-    ax1.legend()
-    fig.suptitle("tracking error norms (cf. the paper's Figure 19)")
-    save(fig, "error_norms.png")
-
-    report = out / "report.md"
-    report.write_text(_markdown(metrics, figures, out))
-    return ReportResult(out, report, metrics, figures)
+    if error_norms is not None:
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+        for name, f in flights.items():
+            ax1.plot(f.t, position_error(f), label=name)
+            ax2.plot(f.t, attitude_error(f), label=name)
+        ax1.set_ylabel("E_x = |X_d − X| [m]"), ax2.set_ylabel("E_η = |η_d − η| [rad]"), ax2.set_xlabel("t [s]")
+        ax1.axvline(settle_s, color="k", linestyle=":", linewidth=1)
+        ax2.axvline(settle_s, color="k", linestyle=":", linewidth=1)
+        ax1.legend()
+        fig.suptitle(error_title)
+        save(fig, error_norms)
+    return figures
 
 
 def _markdown(metrics: dict[str, dict[str, float]], figures: list[Path], out: Path) -> str:
