@@ -271,20 +271,21 @@ class NeuralModel:
         batch = x.shape[:-1]
         xs, us = x.reshape(-1, N_STATE), u.reshape(-1, N_INPUT)
         h = self._features(xs, us)
-        # J: d(activation)/d(features), propagated forward layer by layer, (n, width, n_features).
-        jac = np.broadcast_to(self.weights[0] * self._in_scale, (h.shape[0], *self.weights[0].shape))
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            pre = h @ w.T + b
-            if i > 0:
-                jac = np.matmul(w, jac)
-            if i < len(self.weights) - 1:
-                h = np.tanh(pre)
-                jac = (1.0 - h * h)[:, :, None] * jac
-            else:
-                h = pre
-        y = self._out_mean + self._out_std * h
-        jac = self._out_std[None, :, None] * jac  # (n, n_out, n_features)
+        # Forward pass keeping each hidden layer's tanh derivative, then the Jacobian of the outputs
+        # by the chain rule from the output back (reverse mode: the network has fewer outputs than
+        # features), one matrix product over the whole batch per layer.
         n = xs.shape[0]
+        slopes = []
+        for w, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = np.tanh(h @ w.T + b)
+            slopes.append(1.0 - h * h)
+        w_out = self.weights[-1]
+        y = self._out_mean + self._out_std * (h @ w_out.T + self.biases[-1])
+        n_out = w_out.shape[0]
+        jac = np.broadcast_to(self._out_std[:, None] * w_out, (n, n_out, w_out.shape[1]))  # d y / d h_last
+        for w, slope in zip(self.weights[-2::-1], slopes[::-1]):
+            jac = ((jac * slope[:, None, :]).reshape(n * n_out, -1) @ w).reshape(n, n_out, -1)
+        jac = jac * self._in_scale  # (n, n_out, n_features)
         nf = len(FEATURE_STATES)
         a = np.zeros((n, N_STATE, N_STATE))
         bmat = np.zeros((n, N_STATE, N_INPUT))
