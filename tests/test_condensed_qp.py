@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nnmpc_controller.condensed_qp import CondensedQP, prediction_matrices
+from nnmpc_controller.condensed_qp import CondensedQP, move_counts, prediction_matrices, shift_matrix
 from nnmpc_controller.linearise import DiscreteAffine
 
 RNG = np.random.default_rng(21)
@@ -32,6 +32,33 @@ def test_prediction_matrices_reproduce_a_simulation_of_the_affine_ltv_model() ->
         x = dyn.ad[k] @ x + dyn.bd[k] @ u + dyn.cd[k]
         ys.append(c_out @ x)
     assert np.abs(y0 + m_mat @ du.reshape(-1) - np.concatenate(ys)).max() < 1e-12
+
+
+def test_move_blocking_predictions_hold_each_move_until_the_next() -> None:
+    dyn, c_out = ltv_system()
+    x0, u_prev = RNG.normal(0, 1, NX), RNG.normal(0, 1, M)
+    du = RNG.normal(0, 1, (NU, M))
+    steps = np.array([0, 1, 3, 6])
+    y0, m_mat = prediction_matrices(dyn, x0, u_prev, c_out, NU, steps)
+    x, u, ys = x0, u_prev.copy(), []
+    for k in range(N):
+        if k in steps:
+            u = u + du[list(steps).index(k)]
+        x = dyn.ad[k] @ x + dyn.bd[k] @ u + dyn.cd[k]
+        ys.append(c_out @ x)
+    assert np.abs(y0 + m_mat @ du.reshape(-1) - np.concatenate(ys)).max() < 1e-12
+
+
+@pytest.mark.parametrize("steps", [None, np.array([0, 1, 3, 6]), np.array([0, 1, 2, 5])])
+def test_the_warm_start_is_the_plan_shifted_by_one_tick(steps) -> None:
+    du = RNG.normal(0, 1, (NU, M))
+    counts = move_counts(N + 1, NU, steps)
+    plan = np.cumsum(du, 0)[counts - 1]  # inputs (relative to u_prev) at steps 0..N
+    shifted = (np.kron(shift_matrix(NU, steps), np.eye(M)) @ du.reshape(-1)).reshape(NU, M)
+    relative = plan - plan[0]  # the shifted plan starts from the input applied at step 0
+    new_plan = np.cumsum(shifted, 0)[move_counts(N, NU, steps) - 1]
+    at = np.arange(N)[np.isin(np.arange(N), steps if steps is not None else np.arange(NU))]
+    np.testing.assert_allclose(new_plan[at], relative[at + 1], atol=1e-12)
 
 
 def problem():

@@ -1,7 +1,8 @@
 """The condensed MPC quadratic program of the paper's eqs. (18)-(22), in the input increments Δu, solved by OSQP.
 
 Prediction over N ticks of the (linear time-varying, affine) model
-x_{k+1} = A_k x_k + B_k u_k + c_k, with u_k = u_{-1} + Σ_{i ≤ min(k, Nu-1)} Δu_i,
+x_{k+1} = A_k x_k + B_k u_k + c_k, with u_k = u_{-1} + Σ_{i ≤ min(k, Nu-1)} Δu_i
+(or, with move blocking, the sum over the increments whose step s_i ≤ k),
 and outputs y_k = C x_k (k = 1..N), is Y = Y0 + M ΔU: Y0 the free response
 (u held at u_{-1}), M the sensitivity (eq. 20, here for the LTV case). The
 problem
@@ -28,15 +29,41 @@ from numpy.typing import NDArray
 
 from .linearise import DiscreteAffine
 
-__all__ = ["QPResult", "CondensedQP", "prediction_matrices"]
+__all__ = ["QPResult", "CondensedQP", "move_counts", "prediction_matrices", "shift_matrix"]
 
 FloatArray = NDArray[np.float64]
 
 
-def prediction_matrices(dyn: DiscreteAffine, x0: FloatArray, u_prev: FloatArray, c_out: FloatArray, nu: int) -> tuple[FloatArray, FloatArray]:
+def move_counts(n_steps: int, nu: int, move_steps: FloatArray | None = None) -> NDArray[np.int64]:
+    """How many of the Nu increments act on the input of each step k = 0..N-1.
+
+    Increment i takes effect at step ``move_steps[i]`` (default: step i, the
+    paper's Δu_0 .. Δu_{Nu-1} on consecutive ticks) and is held afterwards.
+    """
+    steps = np.arange(nu) if move_steps is None else np.asarray(move_steps)
+    return np.searchsorted(steps, np.arange(n_steps), side="right")
+
+
+def shift_matrix(nu: int, move_steps: FloatArray | None = None) -> FloatArray:
+    """S (Nu, Nu) with ΔU_next = S ΔU: a plan of increments shifted by one tick (the warm start).
+
+    Move j of the shifted plan takes effect at step s_j, i.e. at the old plan's
+    step s_j + 1; its cumulative input is the old one there less the old first
+    move (now applied). Consecutive moves give the plain shift.
+    """
+    steps = np.arange(nu) if move_steps is None else np.asarray(move_steps)
+    cum = ((np.arange(nu)[None, :] >= 1) & (steps[None, :] <= steps[:, None] + 1)).astype(float)
+    return cum - np.vstack([np.zeros((1, nu)), cum[:-1]])
+
+
+def prediction_matrices(
+    dyn: DiscreteAffine, x0: FloatArray, u_prev: FloatArray, c_out: FloatArray, nu: int, move_steps: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """Free response Y0 (N p,) and sensitivity M (N p, Nu m) of the outputs y = C x over the N steps of ``dyn``.
 
     ``dyn`` holds N models (leading axis) for the LTV case, or one, used for every step.
+    ``move_steps`` (Nu increasing steps from 0) is where each increment takes
+    effect (move blocking); by default on the first Nu steps.
     """
     ad, bd, cd = dyn.ad, dyn.bd, dyn.cd
     if ad.ndim == 2:
@@ -44,18 +71,20 @@ def prediction_matrices(dyn: DiscreteAffine, x0: FloatArray, u_prev: FloatArray,
     n_steps, n = ad.shape[0], ad.shape[1]
     m = bd.shape[-1]
     x = np.asarray(x0, dtype=float)
-    sens = np.zeros((n, nu, m))  # d x_k / d Δu_i, one block per increment
+    sens = np.zeros((n, nu * m))  # d x_k / d ΔU, one block of m columns per increment
     xs = np.empty((n_steps, n))
-    sens_all = np.empty((n_steps, n, nu, m))
+    sens_all = np.empty((n_steps, n, nu * m))
     free = bd @ np.asarray(u_prev, dtype=float) + cd  # (N, n): input held at u_{-1}
+    acting = move_counts(n_steps, nu, move_steps)
     for k in range(n_steps):
         x = ad[k] @ x + free[k]
-        sens = np.einsum("ij,jbm->ibm", ad[k], sens)
-        sens[:, : min(k, nu - 1) + 1, :] += bd[k][:, None, :]  # u_k depends on Δu_0 .. Δu_min(k, Nu-1)
+        sens = ad[k] @ sens
+        # u_k depends on the increments that have taken effect by step k
+        sens.reshape(n, nu, m)[:, : acting[k], :] += bd[k][:, None, :]
         xs[k] = x
         sens_all[k] = sens
     y0 = xs @ c_out.T  # (N, p)
-    rows = np.einsum("pi,kiq->kpq", c_out, sens_all.reshape(n_steps, n, nu * m))
+    rows = c_out @ sens_all  # (N, p, Nu m)
     return y0.reshape(-1), rows.reshape(n_steps * c_out.shape[0], nu * m)
 
 
@@ -88,6 +117,7 @@ class CondensedQP:
         eps: float = 1e-5,
         time_limit_s: float = 0.0,
         polish: bool = True,
+        move_steps: FloatArray | None = None,
     ) -> None:
         self.nu, self.m = nu, m
         self.n_var = nu * m
@@ -115,6 +145,7 @@ class CondensedQP:
             verbose=False, warm_starting=True, polishing=polish, max_iter=max_iter, eps_abs=eps, eps_rel=eps, **limit,
         )
         self._n_con = n_con
+        self._shift = np.kron(shift_matrix(nu, move_steps), np.eye(m))
         self._last: FloatArray | None = None
         self.setups = 1
 
@@ -154,7 +185,7 @@ class CondensedQP:
             return QPResult(nan, "invalid bounds (lower above upper)", 0, 0.0, float("nan"))
         self._solver.update(q=q, l=lo, u=hi, Px=_csc_values(p, self._p_order), Ax=_csc_values(a, self._a_order))
         if self._last is not None:  # warm start: the last solution shifted by one tick
-            shifted = np.concatenate([self._last[self.m :], np.zeros(self.m)])
+            shifted = self._shift @ self._last
             self._solver.warm_start(x=shifted)
         res = self._solver.solve(raise_error=False)  # statuses are handled by name below
         elapsed = (time.perf_counter() - start) * 1e3

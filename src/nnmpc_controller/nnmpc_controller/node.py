@@ -54,6 +54,7 @@ from .controllers import (
 MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "horizon": ("prediction steps N of the position stage", 2, 200),
     "control_horizon": ("free input moves Nu (held afterwards)", 1, 50),
+    "move_blocking": ("where the moves act: none (the first Nu steps) or triangular (steps 0, 1, 3, 6, 10, ...)", None, None),
     "attitude_horizon": ("prediction steps of the attitude stage", 2, 200),
     "q_position": ("Q on x, y, z (the paper's 1.5, 5, 5)", None, None),
     "q_attitude": ("Q on phi, theta, psi (the paper's 1, 1, 1)", None, None),
@@ -61,6 +62,10 @@ MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "r_input": ("R on each rotor's input increment (the paper's 0.1)", 1e-9, 1e6),
     "q_attitude_track": ("attitude stage: weight on the position stage's attitude plan", 0.0, 1e6),
     "q_collective_track": ("attitude stage: weight on the planned collective", 0.0, 1e6),
+    "q_rate_track": ("attitude stage: weight on the position stage's planned roll and pitch rates", 0.0, 1e6),
+    "disturbance_gain": ("filter gain of the estimated model residual (0 = off)", 0.0, 1.0),
+    "disturbance_tau_s": ("time constant over which the residual estimate fades along the horizon [s]", 1e-3, 1e3),
+    "disturbance_max": ("bound on each estimated residual acceleration", 1e-6, 1e3),
     "du_max": ("limit on each rotor's input change per tick", 1e-3, 100.0),
     "max_tilt_rad": ("limit on the planned roll and pitch [rad]", 1e-3, 1.5),
     "linearisation": ("ltv (along the last prediction) or current (about the measured state)", None, None),

@@ -16,12 +16,19 @@ Every tick, with x̄ the measured state and ū the last applied input:
    discretised by ZOH. Its condensed QP (eqs. 18-22) tracks the reference
    position with the paper's Q restricted to z (attitude towards level) and
    R on Δw equal to the paper's R on Δu through T (R_w = 0.1 Tᵀ T). Its
-   solution is the attitude plan (φ_k, θ_k) and the collective plan U_k.
+   solution is the attitude plan (φ_k, θ_k, p_k, q_k) and the collective plan U_k.
 3. **Attitude stage** ("rotor inputs"). States a = (φ, θ, ψ, p, q, r) plus
    an output for the collective, inputs the four rotors, the sub-block
    (A_aa, B_a) of the same linearisation: its QP tracks the position
-   stage's (φ_k, θ_k), the reference yaw and U_k, under the hard limits
+   stage's (φ_k, θ_k) and, with a lighter weight, its planned rates
+   (p_k, q_k), the reference yaw and U_k, under the hard limits
    u ∈ [u_min, u_max] and |Δu| ≤ Δu_max. Its first input is the command.
+
+Both stages have Nu input moves; with ``move_blocking = "triangular"`` they
+act at steps 0, 1, 3, 6, 10 (held in between and after), not on the first Nu
+ticks, so a plan can still turn late in its 2 s. With ``disturbance_gain`` > 0 the model's residual on
+the accelerations, measured over the last tick, is added to the affine term
+and fades over the horizon (offset-free prediction, ``_update_disturbance``).
 
 Each QP is OSQP set up once (:class:`..condensed_qp.CondensedQP`) and
 warm-started; its status is checked by name. Any failure, a non-finite
@@ -42,12 +49,12 @@ from numpy.typing import NDArray
 from quad_sim import QuadParams
 from traj_gen import Horizon
 
-from ..condensed_qp import CondensedQP, prediction_matrices
+from ..condensed_qp import CondensedQP, move_counts, prediction_matrices
 from ..linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from .base import ControlOutput
 from .fallback import FallbackLadder
 
-__all__ = ["MPCConfig", "CascadeMPC", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
+__all__ = ["MPCConfig", "CascadeMPC", "move_steps", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
 
 FloatArray = NDArray[np.float64]
 
@@ -56,6 +63,7 @@ ATTITUDE_STATES = (3, 4, 5, 9, 10, 11)  # phi theta psi p q r
 # u - ū = T (w - w̄) for w = (U, u4 - u2, u3 - u1), yaw differential unchanged.
 VIRTUAL_INPUT_MAP = np.array([[1.0, 0.0, -0.5], [1.0, -0.5, 0.0], [1.0, 0.0, 0.5], [1.0, 0.5, 0.0]])
 LINEARISATIONS = ("current", "ltv")
+MOVE_BLOCKINGS = ("none", "quadratic", "triangular")
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,7 @@ class MPCConfig:
 
     horizon: int = 20  # N, prediction steps of the position stage
     control_horizon: int = 5  # Nu, free input moves (held afterwards)
+    move_blocking: str = "triangular"  # where the Nu moves act: "none" the first Nu steps; "triangular" 0 1 3 6 10 ...; "quadratic" 0 1 2 5 10 ...
     attitude_horizon: int = 20  # prediction steps of the attitude stage (shorter lets the rates build up: rd1 diverged at 10)
     dt: float = 0.1
     q_position: tuple[float, float, float] = (1.5, 5.0, 5.0)  # the paper's Q on x, y, z
@@ -72,9 +81,13 @@ class MPCConfig:
     r_input: float = 0.1  # the paper's R on each rotor's Δu
     q_attitude_track: float = 20.0  # attitude stage: weight on following the position stage's attitude plan
     q_collective_track: float = 20.0  # attitude stage: weight on following its collective plan
+    q_rate_track: float = 1.0  # attitude stage: weight on following the position stage's planned roll and pitch rates
     du_max: float = 3.0  # per rotor per tick
     max_tilt_rad: float = 0.6  # bound on the planned roll/pitch (position stage)
     linearisation: str = "ltv"  # along the last prediction (eq. 29); "current": about (x̄, ū) only
+    disturbance_gain: float = 0.3  # filter gain of the model-residual estimate (0: off, 1: the last tick's residual)
+    disturbance_tau_s: float = 0.3  # the estimate fades over the horizon with this time constant
+    disturbance_max: float = 5.0  # bound on each estimated residual acceleration (m/s^2, rad/s^2)
     qp_max_iter: int = 400
     qp_eps: float = 1e-4
     time_budget_ms: float = 50.0  # a tick's compute above this is a failure (fallback)
@@ -90,14 +103,18 @@ class MPCConfig:
                 f"MPC parameter 'control_horizon' = {self.control_horizon} must not exceed 'horizon' = {self.horizon} "
                 f"or 'attitude_horizon' = {self.attitude_horizon}"
             )
+        if self.move_blocking not in MOVE_BLOCKINGS:
+            raise ValueError(f"MPC parameter 'move_blocking' = {self.move_blocking!r}: one of {', '.join(MOVE_BLOCKINGS)}")
         for name in ("q_position", "q_attitude"):
             value = getattr(self, name)
             if len(value) != 3 or not all(math.isfinite(v) and v >= 0 for v in value):
                 raise ValueError(f"MPC parameter '{name}' = {value!r} must be 3 finite values >= 0")
-        for name in ("q_velocity", "q_attitude_track", "q_collective_track"):
+        for name in ("q_velocity", "q_attitude_track", "q_collective_track", "q_rate_track"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"MPC parameter '{name}' = {getattr(self, name)!r} must be finite and >= 0")
-        for name in ("dt", "r_input", "du_max", "max_tilt_rad", "qp_eps", "time_budget_ms"):
+        if not (math.isfinite(self.disturbance_gain) and 0.0 <= self.disturbance_gain <= 1.0):
+            raise ValueError(f"MPC parameter 'disturbance_gain' = {self.disturbance_gain!r} must lie in [0, 1]")
+        for name in ("dt", "r_input", "du_max", "max_tilt_rad", "qp_eps", "time_budget_ms", "disturbance_tau_s", "disturbance_max"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"MPC parameter '{name}' = {getattr(self, name)!r} must be finite and > 0")
         if self.max_tilt_rad >= math.pi / 2:
@@ -129,22 +146,23 @@ class CascadeMPC:
         self.name = name
         self.model_id = str(getattr(model, "model_id", "")) or getattr(model, "name", "model")
         n, nu, na = cfg.horizon, cfg.control_horizon, cfg.attitude_horizon
+        self._moves = move_steps(cfg)
         self._t = VIRTUAL_INPUT_MAP
         self._t_pinv = np.linalg.pinv(VIRTUAL_INPUT_MAP)
         self._ps, self._at = np.array(POSITION_STATES), np.array(ATTITUDE_STATES)
         self._ps_held = np.setdiff1d(np.arange(12), self._ps)
         self._at_held = np.setdiff1d(np.arange(12), self._at)
-        # Position stage outputs per step: x y z phi theta vx vy vz (rates untracked).
-        self._pos_c = np.zeros((8, len(POSITION_STATES)))
-        self._pos_c[np.arange(8), [0, 1, 2, 3, 4, 5, 6, 7]] = 1.0
-        q_pos = np.array([*cfg.q_position, cfg.q_attitude[0], cfg.q_attitude[1], *([cfg.q_velocity] * 3)])
+        # Position stage outputs per step: x y z phi theta vx vy vz p q (rates untracked: weight 0, the attitude stage's plan).
+        self._pos_c = np.eye(len(POSITION_STATES))
+        q_pos = np.array([*cfg.q_position, cfg.q_attitude[0], cfg.q_attitude[1], *([cfg.q_velocity] * 3), 0.0, 0.0])
         r_w = cfg.r_input * np.diag(self._t.T @ self._t)
-        self._pos_qp = CondensedQP(n * 8, nu, 3, np.tile(q_pos, n), np.tile(r_w, nu), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False)
-        # Attitude stage: augmented state (a, U_k) with U_{k+1} = mean(u_k); outputs phi theta psi U.
-        self._att_c = np.zeros((4, len(ATTITUDE_STATES) + 1))
-        self._att_c[[0, 1, 2, 3], [0, 1, 2, 6]] = 1.0
-        q_att = np.array([cfg.q_attitude_track, cfg.q_attitude_track, cfg.q_attitude[2] * cfg.q_attitude_track, cfg.q_collective_track])
-        self._att_qp = CondensedQP(na * 4, nu, 4, np.tile(q_att, na), np.full(nu * 4, cfg.r_input), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False)
+        self._pos_qp = CondensedQP(n * 10, nu, 3, np.tile(q_pos, n), np.tile(r_w, nu), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False, move_steps=self._moves)
+        # Attitude stage: augmented state (a, U_k) with U_{k+1} = mean(u_k); outputs phi theta psi U p q.
+        self._att_c = np.zeros((6, len(ATTITUDE_STATES) + 1))
+        self._att_c[[0, 1, 2, 3, 4, 5], [0, 1, 2, 6, 3, 4]] = 1.0
+        q_att = np.array([cfg.q_attitude_track, cfg.q_attitude_track, cfg.q_attitude[2] * cfg.q_attitude_track, cfg.q_collective_track,
+                          cfg.q_rate_track, cfg.q_rate_track])
+        self._att_qp = CondensedQP(na * 6, nu, 4, np.tile(q_att, na), np.full(nu * 4, cfg.r_input), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False, move_steps=self._moves)
         self._ladder = FallbackLadder(params, cfg.dt, cfg.max_shift)
         self.reset()
 
@@ -155,7 +173,12 @@ class CascadeMPC:
         self._att_qp.reset()
         self._ladder.reset()
         self._trajectory: tuple[FloatArray, FloatArray] | None = None  # predicted (states (N, 12), inputs (N, 4))
+        self._reset_disturbance()
         self.last_status = "not run"
+
+    def _reset_disturbance(self) -> None:
+        self._disturbance = np.zeros(6)  # estimated model residual on (v̇, ω̇)
+        self._last_tick: tuple[FloatArray, FloatArray] | None = None  # (x_k, f(x_k, u_k)) of the last solved tick
 
     @property
     def fallback_level(self) -> int:
@@ -179,6 +202,9 @@ class CascadeMPC:
             return self._fail(state, status, info, start)
         u = self._ladder.accept(plan)
         self._u_prev = u
+        if self.config.disturbance_gain > 0.0:
+            f0, u0, b0 = self._f_now  # f(x_k, u_k) from the model at (x_k, ū_0), to first order in u
+            self._last_tick = (state, f0 + b0 @ (u - u0))
         self.last_status = status
         info.update(total_ms=(time.perf_counter() - start) * 1e3, fallback_level=0.0)
         return ControlOutput(u=u, info=info, predicted_positions=positions, status=status)
@@ -188,6 +214,7 @@ class CascadeMPC:
         self._pos_qp.reset()
         self._att_qp.reset()
         self._trajectory = None
+        self._reset_disturbance()
         u, level = self._ladder.fail(state)
         self._u_prev = np.clip(u, self.params.u_min, self.params.u_max)  # the ladder's command is always finite
         self.last_status = status
@@ -216,6 +243,8 @@ class CascadeMPC:
         t0 = time.perf_counter()
         xs, us = self._operating_points(state)
         a, b, c = self._linearise(xs, us)
+        if cfg.disturbance_gain > 0.0:
+            c = self._update_disturbance(state, xs[0], us[0], a[0], b[0], c)
         ps, at = self._ps, self._at
         x_op, u_op = xs[: len(a)], us[: len(a)]
         # Position stage model in (z, w): the affine term absorbs every state held at x̄_k and ū_k's yaw differential.
@@ -234,8 +263,8 @@ class CascadeMPC:
         # Position stage.
         t1 = time.perf_counter()
         w_prev = self._t_pinv @ self._u_prev
-        y0, m = prediction_matrices(pos_dyn, state[ps], w_prev, self._pos_c, cfg.control_horizon)
-        r = np.zeros((n, 8))
+        y0, m = prediction_matrices(pos_dyn, state[ps], w_prev, self._pos_c, cfg.control_horizon, self._moves)
+        r = np.zeros((n, 10))
         r[:, 0:3] = ref.position[1 : n + 1]
         r[:, 5:8] = ref.velocity[1 : n + 1]
         tilt = cfg.max_tilt_rad
@@ -247,14 +276,15 @@ class CascadeMPC:
         if not pos.ok:
             info["qp_ms"] = (time.perf_counter() - t1) * 1e3
             return f"position QP: {pos.status}", None, None
-        w_plan = _plan(w_prev, pos.du, n)
-        z_pred = (y0 + m @ pos.du.reshape(-1)).reshape(n, 8)
+        w_plan = _plan(w_prev, pos.du, n, self._moves)
+        z_pred = (y0 + m @ pos.du.reshape(-1)).reshape(n, 10)
         att_plan = np.clip(z_pred[:, 3:5], -tilt, tilt)
 
         # Attitude stage: follow the attitude plan, the reference yaw and the collective plan.
-        y0a, ma = prediction_matrices(att_dyn, np.append(state[at], np.mean(self._u_prev)), self._u_prev, self._att_c, cfg.control_horizon)
-        ra = np.zeros((na, 4))
+        y0a, ma = prediction_matrices(att_dyn, np.append(state[at], np.mean(self._u_prev)), self._u_prev, self._att_c, cfg.control_horizon, self._moves)
+        ra = np.zeros((na, 6))
         ra[:, 0:2] = att_plan[:na]
+        ra[:, 4:6] = z_pred[:na, 8:10]
         ra[:, 2] = _unwrap_near(ref.yaw[1 : na + 1], state[5])
         ra[:, 3] = w_plan[:na, 0]
         u_lo, u_hi = np.full(4, p.u_min), np.full(4, p.u_max)
@@ -266,10 +296,36 @@ class CascadeMPC:
         if not att.ok:
             return f"attitude QP: {att.status}", None, positions
         # OSQP meets its bounds to its tolerance only: make the limits exact before anything is applied.
-        u_plan = np.clip(_plan(self._u_prev, np.clip(att.du, -cfg.du_max, cfg.du_max), na), p.u_min, p.u_max)
+        u_plan = np.clip(_plan(self._u_prev, np.clip(att.du, -cfg.du_max, cfg.du_max), na, self._moves), p.u_min, p.u_max)
         if cfg.linearisation == "ltv":
-            self._trajectory = self._predicted_trajectory(state, z_pred, (y0a + ma @ att.du.reshape(-1)).reshape(na, 4), u_plan)
+            self._trajectory = self._predicted_trajectory(state, z_pred, (y0a + ma @ att.du.reshape(-1)).reshape(na, 6), u_plan)
         return "solved", u_plan, positions
+
+    def _update_disturbance(self, state: FloatArray, x0: FloatArray, u0: FloatArray, a0: FloatArray, b0: FloatArray, c: FloatArray) -> FloatArray:
+        """Offset-free prediction: the model's residual on the accelerations, estimated from the last tick, added to c.
+
+        f(x̄_0, ū_0) is recovered from the affine term (c = f − A x̄ − B ū). The
+        residual is the measured mean acceleration over the last tick (Δv / Ts,
+        Δω / Ts) minus the model's (trapezoid of f at both ends under the
+        applied input), low-pass filtered with ``disturbance_gain`` and bounded;
+        it is added to the velocity and rate rows of c, fading over the horizon
+        as exp(−k Ts / disturbance_tau_s) (a model error that depends on the
+        state is not constant along the prediction). Returns c (N, 12).
+        """
+        cfg = self.config
+        f0 = c[0] + a0 @ x0 + b0 @ u0
+        self._f_now = (f0, u0, b0)
+        if self._last_tick is not None:
+            x_prev, f_prev = self._last_tick
+            f_end = f0 + b0 @ (self._u_prev - u0)
+            residual = (state[6:12] - x_prev[6:12]) / cfg.dt - 0.5 * (f_prev[6:12] + f_end[6:12])
+            if np.all(np.isfinite(residual)):
+                d = self._disturbance + cfg.disturbance_gain * (residual - self._disturbance)
+                self._disturbance = np.clip(d, -cfg.disturbance_max, cfg.disturbance_max)
+        c = np.repeat(c, cfg.horizon, 0) if len(c) == 1 else c.copy()  # one row per step: the estimate fades
+        fade = np.exp(-np.arange(len(c)) * cfg.dt / cfg.disturbance_tau_s)
+        c[:, 6:12] += fade[:, None] * self._disturbance
+        return c
 
     def _predicted_trajectory(self, state: FloatArray, z_pred: FloatArray, att_pred: FloatArray, u_plan: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The full-state prediction (N, 12) from both stages, for next tick's LTV operating points."""
@@ -278,10 +334,28 @@ class CascadeMPC:
         xs[:, [0, 1, 2]] = z_pred[:, 0:3]
         xs[:, [6, 7, 8]] = z_pred[:, 5:8]
         xs[:, [3, 4]] = z_pred[:, 3:5]
+        xs[:, [9, 10]] = z_pred[:, 8:10]
         xs[:na, 5] = att_pred[:, 2]
         xs[na:, 5] = att_pred[-1, 2]
         us = np.vstack([u_plan, np.repeat(u_plan[-1:], n - na, 0)]) if n > na else u_plan[:n]
         return np.vstack([state[None], xs[:-1]]), us
+
+
+def move_steps(cfg: MPCConfig) -> NDArray[np.int64]:
+    """The step at which each of the Nu input moves takes effect (held until the next).
+
+    "none": steps 0 .. Nu-1 (the paper's control horizon). "quadratic": move
+    i >= 1 at step 1 + (i - 1)^2, i.e. 0, 1, 2, 5, 10 for Nu = 5; "triangular":
+    i (i + 1) / 2, i.e. 0, 1, 3, 6, 10. Fine early and coarse late, so a plan's
+    inputs can still change late in the horizon at the same QP size. Kept
+    strictly increasing and inside the shorter of the two horizons.
+    """
+    i = np.arange(cfg.control_horizon)
+    if cfg.move_blocking == "none":
+        return i
+    steps = i * (i + 1) // 2 if cfg.move_blocking == "triangular" else np.where(i == 0, 0, 1 + (i - 1) ** 2)
+    last = min(cfg.horizon, cfg.attitude_horizon)
+    return np.maximum(i, np.minimum(steps, last - cfg.control_horizon + i))
 
 
 def _stack(dyn: DiscreteAffine, n: int) -> DiscreteAffine:
@@ -303,10 +377,10 @@ def _augment_collective(dyn: DiscreteAffine) -> DiscreteAffine:
     return DiscreteAffine(ad, bd, cd)
 
 
-def _plan(u_prev: FloatArray, du: FloatArray, n: int) -> FloatArray:
-    """Absolute inputs for n steps from Nu increments (held after the last)."""
+def _plan(u_prev: FloatArray, du: FloatArray, n: int, moves: FloatArray) -> FloatArray:
+    """Absolute inputs for n steps from Nu increments, each from its move's step on (held after the last)."""
     u = u_prev + np.cumsum(du, axis=0)
-    return np.vstack([u, np.repeat(u[-1:], n - len(u), 0)]) if n > len(u) else u[:n]
+    return u[move_counts(n, len(u), moves) - 1]
 
 
 def _unwrap_near(yaw: FloatArray, current: float) -> FloatArray:
