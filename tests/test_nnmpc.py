@@ -140,7 +140,8 @@ def test_a_short_reference_is_held_at_its_last_point(shipped):
     [("horizon", 0, "horizon"), ("control_horizon", 30, "control_horizon"), ("q_position", (1.0, 2.0), "q_position"),
      ("r_input", 0.0, "r_input"), ("du_max", float("nan"), "du_max"), ("linearisation", "exact", "linearisation"),
      ("max_tilt_rad", 2.0, "max_tilt_rad"), ("horizon", 2.5, "horizon"), ("move_blocking", "sparse", "move_blocking"),
-     ("disturbance_gain", 1.5, "disturbance_gain"), ("q_rate_track", -1.0, "q_rate_track")],
+     ("disturbance_gain", 1.5, "disturbance_gain"), ("q_rate_track", -1.0, "q_rate_track"),
+     ("horizon", 10, "attitude_horizon")],  # the default attitude horizon 20 would outrun the position plan
 )
 def test_invalid_mpc_settings_are_refused_by_name(field, value, word):
     with pytest.raises(ValueError, match=word):

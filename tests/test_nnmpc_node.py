@@ -73,6 +73,7 @@ def test_nnmpc_tick_publishes_every_diagnostic_and_the_predicted_path(nnmpc_node
     [
         ("mpc.horizon", 0, "mpc.horizon"),  # below the declared range
         ("mpc.control_horizon", 30, "control_horizon"),  # in range, but more than the horizon
+        ("mpc.horizon", 10, "attitude_horizon"),  # in range, but shorter than the attitude stage's 20
         ("mpc.q_position", [1.0, 2.0], "q_position"),  # wrong length
         ("mpc.du_max", math.nan, "du_max"),
         ("mpc.linearisation", "exact", "linearisation"),
@@ -93,8 +94,11 @@ def test_invalid_parameter_updates_are_rejected_with_a_reason_and_the_old_value_
 
 def test_a_valid_parameter_update_rebuilds_the_controller(nnmpc_node):
     node = nnmpc_node
-    assert node.set_parameters([Parameter("mpc.horizon", value=15), Parameter("mpc.attitude_horizon", value=15)])[0].successful
+    # Both horizons at once (one after the other, the horizon would first undercut the attitude horizon and be refused).
+    assert node.set_parameters_atomically([Parameter("mpc.horizon", value=15), Parameter("mpc.attitude_horizon", value=15)]).successful
     assert node.controller.config.horizon == 15 and node.controller.config.attitude_horizon == 15
+    assert node.set_parameters([Parameter("mpc.horizon", value=25)])[0].successful  # longer than the attitude stage: fine
+    assert node.controller.config.horizon == 25
     assert node.set_parameters([Parameter("mpc.q_position", value=[1.0, 1.0, 1.0])])[0].successful
     assert node.controller.config.q_position == (1.0, 1.0, 1.0)
 

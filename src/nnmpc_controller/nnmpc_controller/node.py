@@ -54,7 +54,7 @@ from .controllers import (
 MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "horizon": ("prediction steps N of the position stage", 2, 200),
     "control_horizon": ("free input moves Nu (held afterwards)", 1, 50),
-    "move_blocking": ("where the moves act: none (the first Nu steps) or triangular (steps 0, 1, 3, 6, 10, ...)", None, None),
+    "move_blocking": ("where the moves act: none (the first Nu steps), triangular (steps 0, 1, 3, 6, 10, ...) or quadratic (0, 1, 2, 5, 10, ...)", None, None),
     "attitude_horizon": ("prediction steps of the attitude stage", 2, 200),
     "q_position": ("Q on x, y, z (the paper's 1.5, 5, 5)", None, None),
     "q_attitude": ("Q on phi, theta, psi (the paper's 1, 1, 1)", None, None),
@@ -176,14 +176,17 @@ class ControllerNode(Node):
         touched = False
         watchdog = {c.name: c.value for c in changes if c.name in ("odom_timeout_s", "reference_timeout_s", "recover_ticks")}
         try:
+            updates = {}  # applied together, so related settings (both horizons) can change in one atomic set
             for change in changes:
                 if change.name.startswith("mpc.") and change.name[4:] in MPC_PARAMETERS:
                     key = change.name[4:]
-                    mpc = replace(mpc, **{key: _mpc_value(key, change.value)})
+                    updates[key] = _mpc_value(key, change.value)
                     touched = True
                 elif change.name == "model_path":
                     model = change.value or None
                     touched = True
+            if updates:
+                mpc = replace(mpc, **updates)
             if touched:
                 options = ControllerOptions(model=model, mpc=mpc)
                 controller = make_controller(self.controller_name, self.params, self.dt, options)

@@ -103,6 +103,12 @@ class MPCConfig:
                 f"MPC parameter 'control_horizon' = {self.control_horizon} must not exceed 'horizon' = {self.horizon} "
                 f"or 'attitude_horizon' = {self.attitude_horizon}"
             )
+        if self.attitude_horizon > self.horizon:
+            # The attitude stage follows the position stage's plan, which is only `horizon` steps long.
+            raise ValueError(
+                f"MPC parameter 'attitude_horizon' = {self.attitude_horizon} must not exceed 'horizon' = {self.horizon} "
+                "(the attitude stage tracks the position stage's plan)"
+            )
         if self.move_blocking not in MOVE_BLOCKINGS:
             raise ValueError(f"MPC parameter 'move_blocking' = {self.move_blocking!r}: one of {', '.join(MOVE_BLOCKINGS)}")
         for name in ("q_position", "q_attitude"):
