@@ -42,7 +42,7 @@ bench: setup
 	$(NNMPC) bench controllers --out bags/bench_controllers.json
 
 # The paper's experiments (issue 6): results in bags/paper/, and the README's generated Results block
-# with its figures in docs/results/. About 25 min on 2 cores; `nnmpc experiment paper --quick` is the CI-sized run.
+# with its figures in docs/results/. About 35 min on 2 cores (284 flights); `nnmpc experiment paper --quick` is the CI-sized run.
 experiment: setup
 	$(NNMPC) experiment paper --out bags/paper --readme README.md
 

@@ -207,3 +207,6 @@ def test_one_second_of_solver_failure_at_speed_does_not_lose_the_vehicle(shipped
     log = fly_closed_loop(mpc, traj, (fault_tick + 10) * 0.1 + 15.0, P)
     error = np.linalg.norm(log.states[-1, 0:3] - traj(log.t[-1]).position)
     assert error < 0.3, error
+    # The log records the ladder tick by tick: the shifted plans (1, 2, 3), then hover-hold, and fresh solutions before.
+    assert log.fallback_levels[fault_tick : fault_tick + 10].tolist() == [1, 2, 3, 4, 4, 4, 4, 4, 4, 4]
+    assert not log.fallback_levels[:fault_tick].any() and log.fallback_ticks >= 10

@@ -78,16 +78,6 @@ def _time_controller(ctrl: Any, sequence: list[tuple[np.ndarray, Any]]) -> list[
 
 def _track(name: str, traj_name: str, params: QuadParams, duration: float, options: ControllerOptions) -> dict[str, Any]:
     ctrl = make_controller(name, params, 0.1, options)
-    fallbacks = 0
-    compute = ctrl.compute
-
-    def counted(state: np.ndarray, ref: Any) -> Any:
-        nonlocal fallbacks
-        out = compute(state, ref)
-        fallbacks += int(out.info.get("fallback_level", 0.0) > 0)
-        return out
-
-    ctrl.compute = counted  # type: ignore[method-assign]
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), duration, params)
     err = np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1)
     crashed = bool(not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
@@ -95,7 +85,7 @@ def _track(name: str, traj_name: str, params: QuadParams, duration: float, optio
         "rmse_m": tracking_rmse(log),
         "rmse_after_5s_m": tracking_rmse(log, after=5.0),
         "max_error_m": float(np.nanmax(err)),
-        "fallback_ticks": fallbacks,
+        "fallback_ticks": log.fallback_ticks,
         "crashed": crashed,
     }
 

@@ -434,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
             "the tracking matrix of every controller on R_d1-R_d3 (Case 1, Case 3 and Figure 19, Table 3's computing time),\n"
             "Case 2's sample lengths, a robustness sweep over the disturbance std and seeds, and the ablations\n"
             "(linearisation point, black-box vs gray-box, horizon). Writes results.json, results.md (the paper's numbers\n"
-            "beside ours) and the figures. About 25 min on 2 cores; --quick is the CI-sized run (a few minutes)."
+            "beside ours) and the figures. About 35 min on 2 cores; --quick is the CI-sized run (about 3 min)."
         ),
         epilog=(
             "examples:\n  nnmpc experiment paper --out bags/paper\n  nnmpc experiment paper --out /tmp/paper --quick\n"

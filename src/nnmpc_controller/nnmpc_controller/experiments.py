@@ -163,27 +163,17 @@ def _fly(controller: str, traj_name: str, spec: PaperExperimentSpec, params: Qua
     """Fly one controller on one trajectory; its metrics and log."""
     options = ControllerOptions(model=model if model is not None else spec.model, mpc=mpc or MPCConfig())
     ctrl = make_controller(controller, params, DT, options)
-    fallbacks = 0
-    compute = ctrl.compute
-
-    def counted(state: np.ndarray, ref: Any) -> Any:
-        nonlocal fallbacks
-        out = compute(state, ref)
-        fallbacks += int(out.info.get("fallback_level", 0.0) > 0)
-        return out
-
-    ctrl.compute = counted  # type: ignore[method-assign]
     horizon = (mpc or MPCConfig()).horizon if controller in ("nnmpc", "mpc-oracle") else 20
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), spec.duration, params, sim_config=sim_config, dt=DT,
                           horizon=max(horizon, 20), stop_error_m=CRASH_DISTANCE_M)
-    return _metrics(log, spec.duration, fallbacks, getattr(ctrl, "model_id", None)), log
+    return _metrics(log, spec.duration, getattr(ctrl, "model_id", None)), log
 
 
 def _rms(err: np.ndarray) -> float:
     return float(np.sqrt(np.mean(err**2))) if err.size else float("nan")
 
 
-def _metrics(log: FlightLog, duration: float, fallbacks: int, model_id: str | None) -> dict[str, Any]:
+def _metrics(log: FlightLog, duration: float, model_id: str | None) -> dict[str, Any]:
     err = np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1)
     n_planned = round(duration / DT)
     crashed = bool(len(log.t) < n_planned or not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
@@ -197,7 +187,7 @@ def _metrics(log: FlightLog, duration: float, fallbacks: int, model_id: str | No
         "rmse_after_5s_m": _rms(err[late]) if late.any() else None,
         "max_error_m": float(np.nanmax(err)),
         "max_error_after_5s_m": float(np.nanmax(err[late])) if late.any() else None,
-        "fallback_ticks": fallbacks,
+        "fallback_ticks": log.fallback_ticks,
         "ticks": int(len(log.t)),
         "compute_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
                        "mean": float(ms.mean())},

@@ -24,13 +24,20 @@ __all__ = ["FlightLog", "fly_closed_loop", "horizon_from_trajectory", "tracking_
 
 @dataclass(frozen=True)
 class FlightLog:
-    """Per-tick arrays of one flight: times (K,), states (K, 12), commands (K, 4), references (K, 3)."""
+    """Per-tick arrays of one flight: times (K,), states (K, 12), commands (K, 4), references (K, 3),
+    compute seconds (K,) and the fallback level the controller reported (K,; 0 when it reports none)."""
 
     t: NDArray[np.float64]
     states: NDArray[np.float64]
     commands: NDArray[np.float64]
     reference: NDArray[np.float64]
     tick_seconds: NDArray[np.float64]
+    fallback_levels: NDArray[np.float64]
+
+    @property
+    def fallback_ticks(self) -> int:
+        """Ticks on which the controller's fallback ladder answered instead of a fresh solution."""
+        return int(np.count_nonzero(self.fallback_levels > 0))
 
 
 def horizon_from_trajectory(trajectory: Trajectory, t: float, n_points: int, dt: float) -> Horizon:
@@ -71,15 +78,17 @@ def fly_closed_loop(
     start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
     sim = Simulator(params, sim_config or SimConfig(), state=start)
     n = round(duration / dt)
-    ts, states, cmds, refs, secs = [], [], [], [], []
+    ts, states, cmds, refs, secs, levels = [], [], [], [], [], []
     controller.reset()
     for k in range(n):
         t = k * dt
         measured = sim.measure()
         ref = horizon_from_trajectory(trajectory, t, horizon + 1, dt)
         t0 = time.perf_counter()
-        u, _ = guard_command(dither(controller.compute(measured, ref).u, dither_std, dither_seed, k), params)
+        out = controller.compute(measured, ref)
+        u, _ = guard_command(dither(out.u, dither_std, dither_seed, k), params)
         secs.append(time.perf_counter() - t0)
+        levels.append(float(out.info.get("fallback_level", 0.0)))
         ts.append(t)
         states.append(sim.state.copy())
         cmds.append(u)
@@ -89,7 +98,7 @@ def fly_closed_loop(
             if not (np.all(np.isfinite(sim.state)) and error <= stop_error_m):
                 break
         sim.step(u, dt)
-    return FlightLog(np.array(ts), np.array(states), np.array(cmds), np.array(refs), np.array(secs))
+    return FlightLog(np.array(ts), np.array(states), np.array(cmds), np.array(refs), np.array(secs), np.array(levels))
 
 
 def tracking_rmse(log: FlightLog, after: float = 0.0) -> float:
