@@ -79,7 +79,7 @@ def _time_controller(ctrl: Any, sequence: list[tuple[np.ndarray, Any]]) -> list[
 def _track(name: str, traj_name: str, params: QuadParams, duration: float, options: ControllerOptions) -> dict[str, Any]:
     ctrl = make_controller(name, params, 0.1, options)
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), duration, params)
-    err = np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1)
+    err = log.position_error
     crashed = bool(not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
     return {
         "rmse_m": tracking_rmse(log),

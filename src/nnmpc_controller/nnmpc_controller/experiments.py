@@ -42,11 +42,12 @@ import numpy as np
 from quad_sim import QuadParams, SimConfig
 from traj_gen import make_trajectory, sample_horizon
 
-from .bench import machine_description
 from .bagread import Flight
+from .bench import _percentiles, machine_description
+from .bench_controllers import CRASH_DISTANCE_M  # farther than this from the reference (or non-finite): lost
 from .controllers import ControllerOptions, MPCConfig, make_controller
-from .harness import FlightLog, fly_closed_loop
-from .report import position_error, write_figures
+from .harness import FlightLog, fly_closed_loop, tracking_rmse
+from .report import SETTLE_S, save_figure, write_figures
 
 __all__ = [
     "PAPER",
@@ -58,8 +59,6 @@ __all__ = [
 ]
 
 DT = 0.1
-SETTLE_S = 5.0  # the paper's initial phase (Case 1 starts 1 m below the reference)
-CRASH_DISTANCE_M = 10.0  # farther than this from the reference (or non-finite): lost, the flight ends
 SUCCESS_BOUND_M = 1.0  # a disturbed flight succeeds when its error after SETTLE_S stays within this
 SETTLED_M = 0.3  # Case 3: the initial response has settled once the error stays below this for 1 s
 TRAJECTORIES = ("rd1", "rd2", "rd3")
@@ -161,36 +160,32 @@ def _disturbance(sigma: float, params: QuadParams, seed: int) -> SimConfig:
 def _fly(controller: str, traj_name: str, spec: PaperExperimentSpec, params: QuadParams, *, model: Any = None,
          mpc: MPCConfig | None = None, sim_config: SimConfig | None = None) -> tuple[dict[str, Any], FlightLog]:
     """Fly one controller on one trajectory; its metrics and log."""
-    options = ControllerOptions(model=model if model is not None else spec.model, mpc=mpc or MPCConfig())
+    mpc = mpc or MPCConfig()
+    options = ControllerOptions(model=model if model is not None else spec.model, mpc=mpc)
     ctrl = make_controller(controller, params, DT, options)
-    horizon = (mpc or MPCConfig()).horizon if controller in ("nnmpc", "mpc-oracle") else 20
+    horizon = mpc.horizon if controller in ("nnmpc", "mpc-oracle") else 20
+    # The flight ends when the vehicle is lost (no point flying on for minutes of failing IPOPT solves).
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), spec.duration, params, sim_config=sim_config, dt=DT,
                           horizon=max(horizon, 20), stop_error_m=CRASH_DISTANCE_M)
     return _metrics(log, spec.duration, getattr(ctrl, "model_id", None)), log
 
 
-def _rms(err: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(err**2))) if err.size else float("nan")
-
-
 def _metrics(log: FlightLog, duration: float, model_id: str | None) -> dict[str, Any]:
-    err = np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1)
+    err = log.position_error
     n_planned = round(duration / DT)
     crashed = bool(len(log.t) < n_planned or not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
     late = log.t >= SETTLE_S
-    ms = log.tick_seconds * 1e3
     out: dict[str, Any] = {
         "crashed": crashed,
         "crash_time_s": float(log.t[-1]) if crashed else None,
-        "rmse_m": _rms(err),
+        "rmse_m": tracking_rmse(log),
         # None when the vehicle was lost within the first 5 s: there is no "after".
-        "rmse_after_5s_m": _rms(err[late]) if late.any() else None,
+        "rmse_after_5s_m": tracking_rmse(log, after=SETTLE_S) if late.any() else None,
         "max_error_m": float(np.nanmax(err)),
         "max_error_after_5s_m": float(np.nanmax(err[late])) if late.any() else None,
         "fallback_ticks": log.fallback_ticks,
         "ticks": int(len(log.t)),
-        "compute_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
-                       "mean": float(ms.mean())},
+        "compute_ms": {**_percentiles(list(log.tick_seconds), 1e3), "mean": float(log.tick_seconds.mean() * 1e3)},
         "compute_total_s": float(log.tick_seconds.sum()),
     }
     if model_id:
@@ -200,7 +195,7 @@ def _metrics(log: FlightLog, duration: float, model_id: str | None) -> dict[str,
 
 def _initial_response(log: FlightLog) -> dict[str, Any]:
     """Figure 19's first 5 s: the peak error, its mean, and when the error settles below SETTLED_M for 1 s."""
-    err = np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1)
+    err = log.position_error
     first = log.t < SETTLE_S
     window = round(1.0 / DT)
     settle = None
@@ -421,10 +416,7 @@ def _robustness_figure(rob: dict[str, Any], spec: PaperExperimentSpec, path: Pat
         axes[0, j].set_ylim(-5, 105)
     axes[0, 0].legend()
     fig.suptitle("robustness to the Gaussian disturbance d")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _horizon_figure(rows: dict[str, Any], spec: PaperExperimentSpec, path: Path) -> Path:
@@ -443,10 +435,7 @@ def _horizon_figure(rows: dict[str, Any], spec: PaperExperimentSpec, path: Path)
     ax1.set_xlabel("horizon N (both stages)"), ax1.set_ylabel("tick compute [ms]"), ax1.legend(fontsize=8)
     ax2.set_xlabel("horizon N (both stages)"), ax2.set_ylabel("RMSE after 5 s [m] (crashed: no point)"), ax2.legend()
     fig.suptitle("NNMPC: prediction horizon against compute time and tracking error")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # --- agreement with the paper and the markdown -----------------------------------------------------

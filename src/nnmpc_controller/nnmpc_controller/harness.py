@@ -35,6 +35,11 @@ class FlightLog:
     fallback_levels: NDArray[np.float64]
 
     @property
+    def position_error(self) -> NDArray[np.float64]:
+        """|X_d − X| per tick (m)."""
+        return np.linalg.norm(self.states[:, 0:3] - self.reference, axis=1)
+
+    @property
     def fallback_ticks(self) -> int:
         """Ticks on which the controller's fallback ladder answered instead of a fresh solution."""
         return int(np.count_nonzero(self.fallback_levels > 0))
@@ -103,6 +108,4 @@ def fly_closed_loop(
 
 def tracking_rmse(log: FlightLog, after: float = 0.0) -> float:
     """Position RMSE (m) over ticks with t >= after."""
-    mask = log.t >= after
-    err = log.states[mask, 0:3] - log.reference[mask]
-    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+    return float(np.sqrt(np.mean(log.position_error[log.t >= after] ** 2)))

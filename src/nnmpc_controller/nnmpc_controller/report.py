@@ -19,7 +19,7 @@ from quad_sim import QuadParams
 
 from .bagread import Flight, read_flight
 
-__all__ = ["flight_metrics", "write_figures", "write_report", "ReportResult"]
+__all__ = ["flight_metrics", "save_figure", "write_figures", "write_report", "ReportResult"]
 
 SETTLE_S = 5.0  # the paper's initial phase: Case 1 starts 1 m below the reference
 
@@ -119,6 +119,16 @@ def slug(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
+def save_figure(fig, path: Path) -> Path:  # noqa: ANN001 - a matplotlib Figure
+    """Lay out, write (PNG, 110 dpi) and close one figure; returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_figures(
     flights: dict[str, Flight],
     out: Path,
@@ -148,11 +158,7 @@ def write_figures(
     figures: list[Path] = []
 
     def save(fig, name: str) -> None:  # noqa: ANN001
-        path = out / name
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        figures.append(path)
+        figures.append(save_figure(fig, out / name))
 
     for name, f in flights.items():
         stem = slug(name)
