@@ -386,9 +386,11 @@ def _command(spec: PaperExperimentSpec) -> str:
     if spec.quick:
         parts.append("--quick")
     if spec.retrain:
-        parts.append("--retrain")
+        parts.append(f"--retrain --data {' '.join(spec.data)} --train-minutes {spec.train_minutes:g}")
     if spec.seed:
         parts.append(f"--seed {spec.seed}")
+    if spec.model:
+        parts.append(f"--model {spec.model}")
     return " ".join(parts)
 
 
