@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -214,7 +213,7 @@ def test_the_repository_readme_is_generated_by_a_full_run() -> None:
         assert (REPO / "docs" / "results" / fig).is_file()
 
 
-def test_bad_experiment_settings_are_refused_by_name() -> None:
+def test_bad_experiment_settings_are_refused_by_name(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="duration"):
         PaperExperimentSpec(duration=3.0)
     with pytest.raises(ValueError, match="sigmas"):
@@ -224,8 +223,8 @@ def test_bad_experiment_settings_are_refused_by_name() -> None:
     with pytest.raises(ValueError, match="seeds"):
         PaperExperimentSpec(seeds=-1)
     nnmpc = str(Path(sys.executable).parent / "nnmpc")
-    proc = subprocess.run([nnmpc, "experiment", "paper", "--out", "/tmp/never", "--retrain", "--data", "/nonexistent/flights",
+    out = tmp_path / "never"
+    proc = subprocess.run([nnmpc, "experiment", "paper", "--out", str(out), "--retrain", "--data", "/nonexistent/flights",
                            "--quiet"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and "/nonexistent/flights" in proc.stderr and "FAILED" in proc.stderr
-    assert not Path("/tmp/never/results.json").exists()
-    shutil.rmtree("/tmp/never", ignore_errors=True)
+    assert not (out / "results.json").exists()
