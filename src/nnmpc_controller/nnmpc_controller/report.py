@@ -136,7 +136,6 @@ def write_figures(
     per_flight: tuple[str, ...] = ("path3d", "states", "inputs"),
     error_norms: str | None = "error_norms.png",
     error_title: str = "tracking error norms (cf. the paper's Figure 19)",
-    settle_s: float = SETTLE_S,
 ) -> list[Path]:
     """The paper-style figures of ``flights`` (label -> flight) into ``out``; returns their paths.
 
@@ -203,8 +202,8 @@ def write_figures(
             ax1.plot(f.t, position_error(f), label=name)
             ax2.plot(f.t, attitude_error(f), label=name)
         ax1.set_ylabel("E_x = |X_d − X| [m]"), ax2.set_ylabel("E_η = |η_d − η| [rad]"), ax2.set_xlabel("t [s]")
-        ax1.axvline(settle_s, color="k", linestyle=":", linewidth=1)
-        ax2.axvline(settle_s, color="k", linestyle=":", linewidth=1)
+        ax1.axvline(SETTLE_S, color="k", linestyle=":", linewidth=1)
+        ax2.axvline(SETTLE_S, color="k", linestyle=":", linewidth=1)
         ax1.legend()
         fig.suptitle(error_title)
         save(fig, error_norms)
