@@ -26,7 +26,7 @@ $(STAMPS)/requirements: requirements.txt
 
 $(STAMPS)/packages: $(STAMPS)/requirements $(SRC_FILES)
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation --force-reinstall \
-		src/quad_sim src/traj_gen src/nnmpc_controller 2> >(grep -v 'is ignored: it is neither' >&2)
+		src/quad_common src/quad_sim src/traj_gen src/nnmpc_controller 2> >(grep -v 'is ignored: it is neither' >&2)
 	@rm -rf src/*/build src/*/*.egg-info
 	@touch $@
 

@@ -24,4 +24,4 @@ COPY src/ src/
 RUN . /opt/ros/jazzy/setup.sh && colcon build --base-paths src
 
 # `docker run IMAGE` flies the demo: ros2 run works on the colcon install.
-CMD ["bash", "-c", ". /opt/ros/jazzy/setup.sh && . /ws/install/setup.sh && export AMENT_PREFIX_PATH=/ws/install/quad_sim:/ws/install/traj_gen:/ws/install/nnmpc_controller:$AMENT_PREFIX_PATH && ros2 run nnmpc_controller nnmpc fly --trajectory rd1 --duration 30 --bag /ws/bags/demo.mcap"]
+CMD ["bash", "-c", ". /opt/ros/jazzy/setup.sh && . /ws/install/setup.sh && export AMENT_PREFIX_PATH=/ws/install/quad_common:/ws/install/quad_sim:/ws/install/traj_gen:/ws/install/nnmpc_controller:$AMENT_PREFIX_PATH && ros2 run nnmpc_controller nnmpc fly --trajectory rd1 --duration 30 --bag /ws/bags/demo.mcap"]

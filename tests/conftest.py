@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+# The suite's shared helpers (capture, numdiff, netwatch, robustness/lockstep_graph) import by bare name
+# from every folder of the mirrored tree.
+sys.path[:0] = [str(REPO / "tests"), str(REPO / "tests" / "robustness")]
 # Before anything imports rclpy: discovery never leaves the machine, and the
 # suite's traffic stays in its own domain (override with NNMPC_TEST_DOMAIN_ID).
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

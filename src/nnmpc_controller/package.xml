@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>quad_common</exec_depend>
+  <!-- the simulator and trajectories only for the tools (nnmpc fly, collect, bench, experiments), not the node -->
   <exec_depend>quad_sim</exec_depend>
   <exec_depend>traj_gen</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

@@ -28,8 +28,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'nnmpc = nnmpc_controller.cli:main',
-            'ros2 = nnmpc_controller.ros2_run:main',
+            'nnmpc = nnmpc_controller.tools.cli:main',
+            'ros2 = nnmpc_controller.tools.ros2_run:main',
         ],
     },
 )

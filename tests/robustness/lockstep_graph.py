@@ -24,10 +24,11 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from nnmpc_controller.node import ControllerNode
-from quad_sim import QuadParams, SimConfig, Simulator
-from quad_sim.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
-from quad_sim.ros_support import graph_qos
+from nnmpc_controller.nodes.controller import ControllerNode
+from quad_common import QuadParams
+from quad_sim import SimConfig, Simulator
+from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
+from quad_common.ros_support import graph_qos
 from traj_gen import make_trajectory
 from traj_gen.node import TrajGenNode
 

@@ -61,8 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     from lockstep_graph import LockstepGraph
     from nnmpc_controller.controllers import MPCConfig
     from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
-    from nnmpc_controller.recorder_node import RecorderNode
-    from quad_sim.ros_support import apply_ros_env_defaults, graph_qos, single_threaded_blas
+    from nnmpc_controller.nodes.recorder import RecorderNode
+    from quad_common.ros_support import apply_ros_env_defaults, graph_qos, single_threaded_blas
     from traj_gen import make_trajectory
 
     apply_ros_env_defaults()  # loopback discovery, and this venv's ament prefix for the recorder's schemas

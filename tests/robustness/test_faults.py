@@ -19,10 +19,11 @@ from capture import Capture
 from lockstep_graph import TICK_NS, LockstepGraph
 from nnmpc_controller.controllers import MPCConfig
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
-from nnmpc_controller.node import ControllerNode
-from quad_sim import QuadParams, hover_state
-from quad_sim.conversions import state_to_odometry
-from traj_gen import horizon_to_msg, make_trajectory, sample_horizon
+from nnmpc_controller.nodes.controller import ControllerNode
+from quad_common import QuadParams, hover_state
+from quad_common.conversions import state_to_odometry
+from quad_common import horizon_to_msg
+from traj_gen import make_trajectory, sample_horizon
 from rclpy.parameter import Parameter
 
 P = QuadParams()

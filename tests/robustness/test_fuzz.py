@@ -26,14 +26,15 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from capture import Capture
-from nnmpc_controller.harness import horizon_from_trajectory
-from nnmpc_controller.node import ControllerNode
-from nnmpc_controller.recorder_node import RecorderNode
-from quad_sim import QuadParams, hover_state
-from quad_sim.conversions import state_to_odometry
+from nnmpc_controller.analysis.harness import horizon_from_trajectory
+from nnmpc_controller.nodes.controller import ControllerNode
+from nnmpc_controller.nodes.recorder import RecorderNode
+from quad_common import QuadParams, hover_state
+from quad_common.conversions import state_to_odometry
 from quad_sim.node import QuadSimNode
-from traj_gen import horizon_to_msg, make_trajectory, msg_to_horizon, sample_horizon
-from traj_gen.messages import Horizon
+from quad_common import horizon_to_msg, msg_to_horizon
+from traj_gen import make_trajectory, sample_horizon
+from quad_common.horizon import Horizon
 from traj_gen.node import TrajGenNode
 
 P = QuadParams()

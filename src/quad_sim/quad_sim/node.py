@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
+from importlib import resources
+from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -22,12 +24,13 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
+import yaml
 
-from .conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
-from .dynamics import N_STATE
-from .params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams, load_default_yaml
-from .ros_support import StartupError, declare, graph_qos, run_node
-from .simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
+from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
+from quad_common.dynamics import N_STATE
+from quad_common.params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams
+from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_sim.simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
 
 
 
@@ -74,14 +77,22 @@ def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, str], ...]:
     return tuple(gate)
 
 
+def load_default_yaml() -> dict[str, Any]:
+    """The ``ros__parameters`` of the shipped ``quad_sim.yaml`` (its vehicle block equals ``QuadParams()``, tested)."""
+    text = resources.files("quad_sim").joinpath("config/quad_sim.yaml").read_text()
+    data = yaml.safe_load(text)
+    return dict(data["quad_sim"]["ros__parameters"])
+
+
 class QuadSimNode(Node):
     """Thin adapter between :class:`quad_sim.Simulator` and the ROS graph."""
 
     def __init__(self) -> None:
         super().__init__("quad_sim")
         defaults = load_default_yaml()
+        vehicle = asdict(QuadParams())
         physical = {
-            spec.name: declare(self, spec.name, float(defaults[spec.name]), spec.description, low=spec.low, high=spec.high)
+            spec.name: declare(self, spec.name, float(vehicle[spec.name]), spec.description, low=spec.low, high=spec.high)
             for spec in PHYSICAL_PARAM_SPECS
         }
         params = QuadParams.from_mapping(physical)

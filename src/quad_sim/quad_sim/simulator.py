@@ -1,4 +1,4 @@
-"""The plant: RK4 at 1 kHz over :func:`quad_sim.dynamics.state_derivative`.
+"""The plant: RK4 at 1 kHz over :func:`quad_common.dynamics.state_derivative`.
 
 Rotor commands are held between control ticks (zero-order hold); a ground
 plane at z = 0 stops the vehicle sinking; the disturbance d of the paper's
@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .dynamics import N_INPUT, N_STATE, rk4_step
-from .params import InvalidParameterError, QuadParams
+from quad_common.dynamics import N_INPUT, N_STATE, rk4_step
+from quad_common.params import InvalidParameterError, QuadParams
 
 __all__ = ["SimulationError", "NOISE_FIELDS", "SimConfig", "Simulator", "CommandCheck", "check_command"]
 

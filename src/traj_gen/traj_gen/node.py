@@ -8,10 +8,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_sim.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 
-from .messages import horizon_to_msg
-from .trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
+from quad_common.horizon import horizon_to_msg
+from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
 
 class TrajGenNode(Node):

@@ -17,12 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
-from quad_sim import QuadParams
+from quad_common import QuadParams
 
-from .base import ControlOutput, Controller, dither, guard_command
-from .cascade_mpc import CascadeMPC, MPCConfig
-from .fallback import FallbackLadder, braking_horizon, hold_position_horizon
-from .geometric import GeometricController, GeometricGains
+from nnmpc_controller.controllers.base import ControlOutput, Controller, dither, guard_command
+from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
+from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizon, hold_position_horizon
+from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 
 __all__ = [
     "CONTROLLERS",
@@ -62,7 +62,7 @@ class ControllerOptions:
 
 def _learned_model(options: ControllerOptions) -> Any:
     if options.model is None or isinstance(options.model, str) or hasattr(options.model, "__fspath__"):
-        from ..artifact import load_artifact
+        from nnmpc_controller.learning.artifact import load_artifact
 
         return load_artifact(options.model).model
     return options.model
@@ -73,19 +73,19 @@ def _nnmpc(params: QuadParams, dt: float, options: ControllerOptions) -> Control
 
 
 def _mpc_oracle(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
-    from ..dynamics_models import PhysicsModel
+    from nnmpc_controller.control.models import PhysicsModel
 
     return CascadeMPC(PhysicsModel(params), params, replace(options.mpc, dt=dt), name="mpc-oracle")
 
 
 def _nmpc_node(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
-    from .nmpc import make_nmpc_node  # CasADi is imported only when asked for
+    from nnmpc_controller.controllers.nmpc import make_nmpc_node  # CasADi is imported only when asked for
 
     return make_nmpc_node(params, dt, _learned_model(options))
 
 
 def _nmpc_nominal(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
-    from .nmpc import make_nmpc_nominal
+    from nnmpc_controller.controllers.nmpc import make_nmpc_nominal
 
     return make_nmpc_nominal(params, dt)
 

@@ -13,8 +13,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_sim import QuadParams
-from traj_gen import Horizon
+from quad_common import QuadParams
+from quad_common import Horizon
 
 __all__ = ["ControlOutput", "Controller", "dither", "guard_command"]
 

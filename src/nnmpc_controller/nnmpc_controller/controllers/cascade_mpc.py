@@ -46,13 +46,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_sim import QuadParams
-from traj_gen import Horizon
+from quad_common import QuadParams
+from quad_common import Horizon
 
-from ..condensed_qp import CondensedQP, move_counts, prediction_matrices
-from ..linearise import DiscreteAffine, affine_jacobians, discretise_zoh
-from .base import ControlOutput
-from .fallback import FallbackLadder
+from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, prediction_matrices
+from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
+from nnmpc_controller.controllers.base import ControlOutput
+from nnmpc_controller.controllers.fallback import FallbackLadder
 
 __all__ = ["MPCConfig", "CascadeMPC", "move_steps", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
 

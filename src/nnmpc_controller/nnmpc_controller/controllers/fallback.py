@@ -21,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_sim import QuadParams
-from traj_gen import Horizon
+from quad_common import QuadParams
+from quad_common import Horizon
 
-from .geometric import GeometricController, GeometricGains
+from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 
 __all__ = ["FallbackLadder", "HOVER_HOLD", "hold_position_horizon"]
 

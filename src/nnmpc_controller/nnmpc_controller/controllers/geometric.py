@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_sim import QuadParams, mixer_matrix, rotation_matrix
-from traj_gen import Horizon
+from quad_common import QuadParams, mixer_matrix, rotation_matrix
+from quad_common import Horizon
 
-from .base import ControlOutput
+from nnmpc_controller.controllers.base import ControlOutput
 
 __all__ = ["GeometricGains", "GeometricController"]
 

@@ -71,12 +71,12 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_sim import N_INPUT, N_STATE, QuadParams, dynamics_equations
-from traj_gen import Horizon
+from quad_common import N_INPUT, N_STATE, QuadParams, dynamics_equations
+from quad_common import Horizon
 
-from ..neural_ode import FEATURE_STATES, NeuralModel, rk4_held
-from .base import ControlOutput
-from .fallback import FallbackLadder
+from nnmpc_controller.learning.neural_ode import FEATURE_STATES, NeuralModel, rk4_held
+from nnmpc_controller.controllers.base import ControlOutput
+from nnmpc_controller.controllers.fallback import FallbackLadder
 
 __all__ = [
     "HESSIANS",
@@ -977,7 +977,7 @@ def make_nmpc_node(
     if backend not in NODE_BACKENDS:
         raise ValueError(f"nmpc-node backend {backend!r}: unknown; known: {', '.join(NODE_BACKENDS)}")
     if model is None:
-        from ..artifact import load_artifact
+        from nnmpc_controller.learning.artifact import load_artifact
 
         model = load_artifact().model
     cfg = _config_for(dt, config)

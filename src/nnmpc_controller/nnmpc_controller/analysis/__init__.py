@@ -1,0 +1,1 @@
+"""Flight analysis: the in-process closed-loop harness, metrics, reports, benchmarks and the paper experiments."""

@@ -1,0 +1,210 @@
+"""The project's bag reader: an MCAP flight recording -> typed, time-aligned arrays.
+
+Odometry becomes the DESIGN.md 12-state (world-frame velocity, unwrapped
+yaw); the reference is the first point of each horizon; rotor commands are
+aligned to the tick whose odometry they answer (same log time). Reads
+unfinalised bags (a recorder that was killed) up to the last complete chunk.
+No rclpy here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["BagReadError", "Flight", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
+
+
+class BagReadError(RuntimeError):
+    """A bag that cannot be read; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class Flight:
+    """Per-tick arrays; row k of every array belongs to odometry tick k.
+
+    Attributes:
+        t: tick times, s (K,).
+        states: 12-states from odometry (K, 12).
+        commands: rotor inputs answering each tick (K, 4); NaN where none was recorded.
+        reference: reference position at each tick (K, 3); NaN where none was recorded.
+        reference_yaw: reference yaw (K,).
+        diagnostics: numeric controller diagnostics per tick, name -> (K,), NaN where absent
+            (``compute_ms``, ``level`` as 0 OK / 1 WARN / 2 ERROR, and what the controller reports).
+        counts: messages per topic in the bag.
+        unusable: messages skipped because they could not be decoded into the arrays (e.g. NaN odometry).
+    """
+
+    t: NDArray[np.float64]
+    states: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    reference: NDArray[np.float64]
+    reference_yaw: NDArray[np.float64]
+    diagnostics: dict[str, NDArray[np.float64]]
+    counts: dict[str, int]
+    unusable: int = 0
+
+
+def read_messages(path: Path | str, topics: set[str] | None = None):
+    """Yield (topic, log_time_ns, decoded message) in file order, tolerant of a truncated file.
+
+    File order, not log-time order: sorting would need the whole file first,
+    and a file cut short by a killed recorder has to be read as far as it goes.
+    Everything before the first incomplete record is yielded; a file that is
+    not MCAP at all, or is corrupt before its end, raises BagReadError.
+    """
+    for topic, _type, log_time, decoded in _records(Path(path), topics, decode=True):
+        yield topic, log_time, decoded
+
+
+def read_raw_messages(path: Path | str, topics: set[str] | None = None):
+    """Yield (topic, message type, log_time_ns, CDR bytes) in file order, as :func:`read_messages`."""
+    yield from _records(Path(path), topics, decode=False)
+
+
+def _records(path: Path, topics: set[str] | None, *, decode: bool):
+    from mcap.reader import NonSeekingReader
+    from mcap_ros2.decoder import DecoderFactory
+
+    size_at_open = _check_bag_file(path)
+    selected = sorted(topics) if topics else None
+    with path.open("rb") as stream:
+        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        try:
+            if decode:
+                for schema, channel, message, decoded in reader.iter_decoded_messages(topics=selected, log_time_order=False):
+                    yield channel.topic, schema.name if schema else "", message.log_time, decoded
+            else:
+                for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
+                    yield channel.topic, schema.name if schema else "", message.log_time, message.data
+        except Exception as exc:  # noqa: BLE001 - any reader failure (mcap, struct, zstd, lz4) ends the readable part
+            _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
+
+
+def _check_bag_file(path: Path) -> int:
+    """Raise BagReadError naming ``path`` unless it is a non-empty MCAP file; returns its size now."""
+    if not path.is_file():
+        raise BagReadError(f"{path}: no such bag file")
+    size = path.stat().st_size
+    if size == 0:
+        raise BagReadError(f"{path}: empty file, not an MCAP bag")
+    if not _starts_with_magic(path):
+        raise BagReadError(f"{path}: not an MCAP file (bad magic)")
+    return size
+
+
+def _raise_unless_truncated(path: Path, position: int, size_at_open: int, exc: Exception) -> None:
+    """A reader failure at the end of the file is a killed recorder's partial record: what came
+    before is complete. Failing before the end (as it was when we opened it, for a bag still
+    being written) is corruption."""
+    if position < size_at_open:
+        raise BagReadError(f"{path}: corrupt at byte {position} of {size_at_open} ({exc!r})") from exc
+
+
+def _starts_with_magic(path: Path) -> bool:
+    with path.open("rb") as f:
+        return f.read(8) == b"\x89MCAP0\r\n"
+
+
+def read_flight(path: Path | str) -> Flight:
+    """Read one flight bag into per-tick arrays."""
+    from quad_common.conversions import command_stamp_ns, odometry_to_state, stamp_to_ns
+    from quad_common import msg_to_horizon
+
+    path = Path(path)
+    counts: dict[str, int] = {}
+    odom: dict[int, NDArray[np.float64]] = {}
+    cmds: dict[int, NDArray[np.float64]] = {}
+    refs: dict[int, tuple[NDArray[np.float64], float]] = {}
+    diags: dict[int, dict[str, float]] = {}
+    unusable = 0
+    for topic, t_ns, msg in read_messages(path):
+        counts[topic] = counts.get(topic, 0) + 1
+        try:
+            if topic == "/quad/odom":
+                odom[stamp_to_ns(msg.header.stamp)] = odometry_to_state(msg)
+            elif topic == "/quad/rotor_cmd":
+                stamp = command_stamp_ns(msg)
+                cmds[t_ns if stamp is None else stamp] = np.asarray(msg.data, dtype=float)
+            elif topic == "/quad/reference":
+                h = msg_to_horizon(msg)
+                refs[h.stamp_ns] = (h.position[0], float(h.yaw[0]))
+            elif topic == "/nnmpc/diagnostics" and msg.status:
+                diags[stamp_to_ns(msg.header.stamp)] = _numeric_values(msg.status[0])
+        except ValueError:  # NaN odometry, a malformed horizon: recorded, but not a usable sample
+            unusable += 1
+    if not odom:
+        raise BagReadError(f"{path}: no usable /quad/odom messages")
+    ticks = sorted(odom)
+    states = np.array([odom[t] for t in ticks])
+    states[:, 5] = np.unwrap(states[:, 5])
+    nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+    names = sorted({k for d in diags.values() for k in d})
+    return Flight(
+        t=np.array(ticks) * 1e-9,
+        states=states,
+        commands=np.array([cmds.get(t, nan4) for t in ticks]),
+        reference=np.array([refs.get(t, (nan3, np.nan))[0] for t in ticks]),
+        reference_yaw=np.array([refs.get(t, (nan3, np.nan))[1] for t in ticks]),
+        diagnostics={k: np.array([diags.get(t, {}).get(k, np.nan) for t in ticks]) for k in names},
+        counts=counts,
+        unusable=unusable,
+    )
+
+
+def _numeric_values(status: object) -> dict[str, float]:
+    """A DiagnosticStatus as numbers: its level and every value that parses as a float."""
+    level = status.level  # type: ignore[attr-defined]
+    out = {"level": float(level[0] if isinstance(level, (bytes, bytearray)) else level)}
+    for kv in status.values:  # type: ignore[attr-defined]
+        try:
+            out[kv.key] = float(kv.value)
+        except ValueError:
+            continue
+    return out
+
+
+def recover_bag(src: Path | str, dst: Path | str) -> dict[str, int]:
+    """Rewrite what is readable of ``src`` (e.g. a killed recorder's file) as a finished MCAP at ``dst``.
+
+    Schemas, channels (with their metadata) and messages are copied as they
+    are, so tools that need the summary section (rosbags) open the result.
+    Returns the messages copied per topic.
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    src, dst = Path(src), Path(dst)
+    size_at_open = _check_bag_file(src)
+    counts: dict[str, int] = {}
+    with src.open("rb") as stream, dst.open("wb") as out:
+        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="nnmpc_controller.bags.reader.recover_bag")
+        schemas: dict[int, int] = {}
+        channels: dict[int, tuple[int, str]] = {}
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel) and record.schema_id in schemas:
+                    channels[record.id] = (
+                        writer.register_channel(record.topic, record.message_encoding, schemas[record.schema_id], record.metadata),
+                        record.topic,
+                    )
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    new_id, topic = channels[record.channel_id]
+                    writer.add_message(new_id, record.log_time, record.data, record.publish_time, record.sequence)
+                    counts[topic] = counts.get(topic, 0) + 1
+        except Exception as exc:  # noqa: BLE001 - the truncated tail: keep what came before
+            try:
+                _raise_unless_truncated(src, stream.tell(), size_at_open, exc)
+            except BagReadError:
+                out.close()
+                dst.unlink()  # no half-copied file left behind for a corrupt source
+                raise
+        writer.finish()
+    return counts

@@ -1,0 +1,70 @@
+"""The models a controller or an evaluation can use, behind one interface.
+
+- :class:`~nnmpc_controller.learning.neural_ode.NeuralModel`: the learned neural ODE;
+- :class:`PhysicsModel`: the DESIGN.md dynamics (``quad_sim.state_derivative``)
+  with given parameters: the *true* model (aerodynamics on, the simulator's)
+  or the *nominal* one (``params.aero_off``, no aerodynamics).
+
+Each has ``f(x, u)`` on single states or batches, ``jacobians(x, u)`` and
+``predict(x0, inputs, dt, substeps)``. No rclpy here.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_common import N_INPUT, N_STATE, QuadParams, state_derivative
+
+from nnmpc_controller.learning.neural_ode import rollout
+
+__all__ = ["DynamicsModel", "PhysicsModel"]
+
+FloatArray = NDArray[np.float64]
+
+
+class DynamicsModel(Protocol):
+    name: str
+    model_id: str
+
+    def f(self, x: Any, u: Any) -> FloatArray: ...
+
+    def jacobians(self, x: Any, u: Any) -> tuple[FloatArray, FloatArray]: ...
+
+    def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 1) -> FloatArray: ...
+
+
+class PhysicsModel:
+    """The Newton-Euler model of DESIGN.md §3 with ``params``; Jacobians by central differences."""
+
+    def __init__(self, params: QuadParams, name: str | None = None, fd_step: float = 1e-6) -> None:
+        self.params = params
+        self.name = name or ("nominal" if params.A_k == 0.0 else "true")
+        self.model_id = f"physics-{self.name}-A_k={params.A_k:g}"
+        self.fd_step = fd_step
+
+    def f(self, x: Any, u: Any) -> FloatArray:
+        return state_derivative(np.asarray(x, dtype=float), np.asarray(u, dtype=float), self.params)
+
+    def jacobians(self, x: Any, u: Any) -> tuple[FloatArray, FloatArray]:
+        """A (..., 12, 12), B (..., 12, 4): one batched call over all 2 x 16 perturbations."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        batch = x.shape[:-1]
+        z = np.concatenate([x, np.broadcast_to(u, (*batch, N_INPUT))], -1).reshape(-1, N_STATE + N_INPUT)
+        n, m = z.shape
+        h = self.fd_step * np.maximum(1.0, np.abs(z))  # (n, m)
+        pert = np.repeat(z[:, None, :], 2 * m, 1)
+        idx = np.arange(m)
+        pert[:, idx, idx] += h
+        pert[:, m + idx, idx] -= h
+        vals = state_derivative(pert[..., :N_STATE], pert[..., N_STATE:], self.params)  # (n, 2m, 12)
+        jac = (vals[:, :m] - vals[:, m:]) / (2.0 * h[:, :, None])  # (n, m, 12)
+        jac = np.swapaxes(jac, 1, 2)
+        return jac[:, :, :N_STATE].reshape(*batch, N_STATE, N_STATE), jac[:, :, N_STATE:].reshape(*batch, N_STATE, N_INPUT)
+
+    def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 100) -> FloatArray:
+        """Open-loop states (B, K + 1, 12); 100 sub-steps per 0.1 s tick is the simulator's 1 kHz RK4."""
+        return rollout(self.f, np.asarray(x0, dtype=float), np.asarray(inputs, dtype=float), dt, substeps, lambda xs: np.stack(xs, 1))

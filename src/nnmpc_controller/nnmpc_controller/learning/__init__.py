@@ -1,0 +1,1 @@
+"""The learning pipeline: the neural ODE (the one place the network is evaluated), datasets from bags, training, model artifacts, open-loop evaluation and data collection."""

@@ -1,0 +1,264 @@
+"""Model artifacts: a folder with ``weights.pt`` (a torch state_dict) and ``model.json``.
+
+``model.json`` holds the format and version, the architecture, the
+normalisation, the state and input names, the tick period and integrator
+sub-steps the model was trained with, the sha256 of the weights file, the
+fingerprint and split of the training data, every training setting, the
+training history and the evaluation metrics. :func:`load_artifact` checks all
+of it and raises :class:`ModelArtifactError` naming the folder and the
+problem: a missing or unreadable file, a weights file that does not match
+its recorded hash (corrupt, or swapped), names or shapes that do not match
+this code. The default model ships inside the package (``models/default``).
+No rclpy here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quad_common import INPUT_NAMES, STATE_NAMES
+
+from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+
+__all__ = [
+    "ARTIFACT_FORMAT",
+    "ARTIFACT_VERSION",
+    "LoadedModel",
+    "ModelArtifactError",
+    "default_model_path",
+    "load_artifact",
+    "load_network",
+    "save_artifact",
+    "update_metrics",
+    "shipped_models",
+]
+
+ARTIFACT_FORMAT = "nnmpc-neural-ode"
+ARTIFACT_VERSION = 1
+WEIGHTS_FILE = "weights.pt"
+META_FILE = "model.json"
+REQUIRED_KEYS = ("format", "version", "model_id", "architecture", "normalisation", "state_names", "input_names", "dt", "substeps", "weights_sha256")
+
+
+class ModelArtifactError(ValueError):
+    """A model folder that cannot be used; the message names the folder and the problem."""
+
+    def __init__(self, path: Path | str, reason: str) -> None:
+        super().__init__(f"model artifact {path}: {reason}")
+        self.path = Path(path)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """A checked artifact: the float64 model for control and evaluation, and its metadata."""
+
+    path: Path
+    model: NeuralModel
+    meta: dict[str, Any]
+
+    @property
+    def model_id(self) -> str:
+        return str(self.meta["model_id"])
+
+    @property
+    def dt(self) -> float:
+        return float(self.meta["dt"])
+
+    @property
+    def substeps(self) -> int:
+        return int(self.meta["substeps"])
+
+
+def default_model_path() -> Path:
+    """The model shipped with the package (trained by the commands in the README)."""
+    return Path(str(resources.files("nnmpc_controller").joinpath("models/default")))
+
+
+def shipped_models() -> dict[str, Path]:
+    """Every model folder shipped with the package, by name."""
+    root = Path(str(resources.files("nnmpc_controller").joinpath("models")))
+    return {p.name: p for p in sorted(root.iterdir()) if (p / META_FILE).is_file()} if root.is_dir() else {}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def save_artifact(
+    out: Path | str,
+    net: Any,
+    *,
+    dt: float,
+    substeps: int,
+    data: dict[str, Any],
+    training: dict[str, Any],
+    history: list[dict[str, Any]] | None = None,
+    metrics: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``net`` (from :func:`~nnmpc_controller.learning.neural_ode.build_network`) and its metadata to ``out``."""
+    import torch
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    # Both files are written under temporary names and renamed at the end, so a failure
+    # midway never leaves new weights next to an old model.json (or the reverse).
+    weights = out / (WEIGHTS_FILE + ".tmp")
+    torch.save(net.state_dict(), weights)
+    digest = _sha256(weights)
+    config: ModelConfig = net.config
+    norm = Normalisation.of_network(net)
+    meta = {
+        "format": ARTIFACT_FORMAT,
+        "version": ARTIFACT_VERSION,
+        "model_id": f"{config.structure}-{digest[:12]}",
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "architecture": config.to_json(),
+        "normalisation": {k: list(getattr(norm, k)) for k in Normalisation.FIELDS},
+        "state_names": list(STATE_NAMES),
+        "input_names": list(INPUT_NAMES),
+        "dt": float(dt),
+        "substeps": int(substeps),
+        "weights_file": WEIGHTS_FILE,
+        "weights_sha256": digest,
+        "parameter_count": int(sum(p.numel() for p in net.parameters())),
+        "data": data,
+        "training": training,
+        "history": history or [],
+        "metrics": metrics or {},
+    }
+    try:
+        text = json.dumps(meta, indent=1, allow_nan=False)
+    except ValueError as exc:
+        weights.unlink()
+        raise ModelArtifactError(out, f"metadata has a non-finite number, nothing written ({exc})") from exc
+    (out / (META_FILE + ".tmp")).write_text(text)
+    weights.replace(out / WEIGHTS_FILE)
+    (out / (META_FILE + ".tmp")).replace(out / META_FILE)
+    return out
+
+
+def update_metrics(path: Path | str, metrics: dict[str, Any]) -> None:
+    """Store evaluation metrics in an artifact's ``model.json`` (the weights are untouched)."""
+    path = Path(path)
+    meta = _read_meta(path)
+    meta["metrics"] = metrics
+    (path / META_FILE).write_text(json.dumps(meta, indent=1, allow_nan=False))
+
+
+def _read_meta(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        raise ModelArtifactError(path, "no such folder")
+    if not path.is_dir():
+        raise ModelArtifactError(path, "not a folder (a model is a folder with model.json and weights.pt)")
+    meta_file = path / META_FILE
+    if not meta_file.is_file():
+        raise ModelArtifactError(path, f"{META_FILE} is missing")
+    try:
+        meta = json.loads(meta_file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ModelArtifactError(path, f"{META_FILE} is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise ModelArtifactError(path, f"{META_FILE} is not a JSON object")
+    return meta
+
+
+def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalisation]:
+    missing = [k for k in REQUIRED_KEYS if k not in meta]
+    if missing:
+        raise ModelArtifactError(path, f"{META_FILE} lacks {', '.join(missing)}")
+    if meta["format"] != ARTIFACT_FORMAT:
+        raise ModelArtifactError(path, f"format {meta['format']!r} is not {ARTIFACT_FORMAT!r}")
+    if meta["version"] != ARTIFACT_VERSION:
+        raise ModelArtifactError(path, f"version {meta['version']!r}; this code reads version {ARTIFACT_VERSION}")
+    if meta["state_names"] != list(STATE_NAMES):
+        raise ModelArtifactError(path, f"state names {meta['state_names']} differ from this code's {list(STATE_NAMES)}")
+    if meta["input_names"] != list(INPUT_NAMES):
+        raise ModelArtifactError(path, f"input names {meta['input_names']} differ from this code's {list(INPUT_NAMES)}")
+    dt, substeps = meta["dt"], meta["substeps"]
+    if not (type(dt) in (int, float) and math.isfinite(dt) and dt > 0):  # type(): a JSON true is not a number here
+        raise ModelArtifactError(path, f"dt {dt!r} must be a positive number")
+    if not (type(substeps) is int and substeps >= 1):
+        raise ModelArtifactError(path, f"substeps {substeps!r} must be a positive integer")
+    if meta.get("weights_file", WEIGHTS_FILE) != WEIGHTS_FILE:
+        raise ModelArtifactError(path, f"weights_file {meta.get('weights_file')!r}: must be {WEIGHTS_FILE!r}, inside the folder")
+    arch = meta["architecture"]
+    try:
+        if not isinstance(arch, dict):
+            raise ValueError("architecture is not an object")
+        if arch.get("features") != list(range(3, 12)):
+            raise ValueError(f"features {arch.get('features')} are not this code's (state indices 3..11)")
+        hidden = arch["hidden"]
+        if not (isinstance(hidden, list) and all(type(h) is int for h in hidden)):
+            raise ValueError(f"hidden sizes {hidden!r} must be a list of integers")
+        config = ModelConfig(str(arch["structure"]), tuple(hidden), str(arch["activation"]))
+        n = meta["normalisation"]
+        if not (isinstance(n, dict) and all(isinstance(n.get(k), list) for k in Normalisation.FIELDS)):
+            raise ValueError("normalisation needs lists in_mean, in_std, out_mean, out_std")
+        norm = Normalisation(*(tuple(float(v) for v in n[k]) for k in Normalisation.FIELDS))
+        norm.check(config)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ModelArtifactError(path, f"architecture or normalisation is invalid: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - any other shape of bad JSON still names the folder
+        raise ModelArtifactError(path, f"model.json is malformed: {exc!r}") from exc
+    return config, norm
+
+
+def _read_weights(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    import torch
+
+    weights = path / WEIGHTS_FILE
+    if not weights.is_file():
+        raise ModelArtifactError(path, f"{weights.name} is missing")
+    digest = _sha256(weights)
+    if digest != meta["weights_sha256"]:
+        raise ModelArtifactError(
+            path, f"{weights.name} has sha256 {digest[:12]}..., {META_FILE} records {str(meta['weights_sha256'])[:12]}... (corrupt or swapped)"
+        )
+    try:
+        state = torch.load(weights, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds here
+        raise ModelArtifactError(path, f"{weights.name} cannot be read by torch ({exc})") from exc
+    if not isinstance(state, dict):
+        raise ModelArtifactError(path, f"{weights.name} is not a state_dict")
+    return state
+
+
+def load_network(path: Path | str) -> Any:
+    """The torch module of an artifact (for fine-tuning or torch-side evaluation), checked like :func:`load_artifact`."""
+    path = Path(path)
+    meta = _read_meta(path)
+    config, norm = _check_meta(path, meta)
+    state = _read_weights(path, meta)
+    net = build_network(config, norm)
+    expected = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in state.items()}
+    if expected != got:
+        diff = sorted(set(expected.items()) ^ set(got.items()))[:4]
+        raise ModelArtifactError(path, f"weights do not fit the architecture in {META_FILE} (first differences: {diff})")
+    net.load_state_dict(state)
+    for name in Normalisation.FIELDS:
+        if not np.allclose(getattr(net, name).numpy(), np.array(getattr(norm, name), dtype=np.float32)):
+            raise ModelArtifactError(path, f"the weights' {name} buffer disagrees with {META_FILE}'s normalisation")
+    return net
+
+
+def load_artifact(path: Path | str | None = None) -> LoadedModel:
+    """Load and check a model folder (default: the shipped model) as a float64 :class:`NeuralModel`."""
+    path = default_model_path() if path is None else Path(path)
+    net = load_network(path)
+    meta = _read_meta(path)
+    try:
+        model = NeuralModel.from_network(net, model_id=str(meta["model_id"]))
+    except ValueError as exc:
+        raise ModelArtifactError(path, str(exc)) from exc
+    return LoadedModel(path, model, meta)

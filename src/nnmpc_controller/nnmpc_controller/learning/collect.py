@@ -1,0 +1,131 @@
+"""``nnmpc collect``: excitation flights through the ROS 2 graph, recorded to bags, for training.
+
+Each flight is an ordinary ``nnmpc fly`` (lockstep, aerodynamics on) of the
+baseline geometric controller on a seeded random smooth trajectory, with
+seeded Gaussian dither added to the rotor inputs so the data excite the
+input directions the MPC's B matrix needs, not only the controller's own
+feedback. Speed and acceleration bounds and the dither are drawn per flight
+from the seed. The vehicle starts on the reference (position and velocity),
+which avoids the 1 m take-off transient that saturates the baseline at these
+speeds. Flights that leave the envelope (tilt beyond 60°) are kept: the
+dataset uses their ticks before that (see :mod:`nnmpc_controller.learning.dataset`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from traj_gen import Trajectory, make_trajectory
+
+__all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
+
+
+@dataclass(frozen=True)
+class CollectSpec:
+    """The dataset: ``flights`` flights of ``duration`` s from seeds ``seed``, ``seed + 1``, ..."""
+
+    out: Path
+    flights: int = 24
+    seed: int = 0
+    duration: float = 60.0
+    dither_std: float = 0.4
+    v_max: tuple[float, float] = (6.0, 10.0)  # the sum-of-sines bound: the peaks reached are about half of it
+    a_max: tuple[float, float] = (3.0, 6.0)
+    yaw_amplitude: float = 0.4
+    f_max: float = 0.15
+    xy_span: float = 20.0
+    z_center: float = 6.0
+    z_amplitude: float = 4.0
+    aerodynamics: bool = True
+    controller: str = "geometric"  # who flies: the baseline needs no model; "nnmpc" collects where the model is used
+    model: str | None = None  # the model folder the controller flies with (nnmpc, nmpc-node); None: the shipped default
+
+    def validate(self) -> None:
+        if self.flights < 1:
+            raise ValueError(f"--flights {self.flights}: need at least 1")
+        if not (math.isfinite(self.duration) and self.duration >= 1.0):
+            raise ValueError(f"--duration {self.duration}: need at least 1 s")
+        if not (math.isfinite(self.dither_std) and 0.0 <= self.dither_std <= 3.0):
+            raise ValueError(f"--dither {self.dither_std}: need 0 <= dither <= 3")
+        for name, (lo, hi) in (("v-max", self.v_max), ("a-max", self.a_max)):
+            if not (0 < lo <= hi and math.isfinite(hi)):
+                raise ValueError(f"--{name} {lo} {hi}: need 0 < low <= high")
+        if self.seed < 0:
+            raise ValueError(f"--seed {self.seed}: must be >= 0")
+        from nnmpc_controller.controllers import CONTROLLERS
+
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+
+
+def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:
+    """The random trajectory that flight ``seed`` of ``spec`` flies (what traj_gen builds from the same options)."""
+    return make_trajectory(
+        "random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span,
+        z_center=spec.z_center, z_amplitude=spec.z_amplitude,
+    )
+
+
+def flight_settings(spec: CollectSpec, seed: int) -> dict[str, Any]:
+    """The per-flight draw: trajectory bounds and the start state on the reference."""
+    rng = np.random.default_rng([seed, 7])
+    v_max = float(rng.uniform(*spec.v_max))
+    a_max = float(rng.uniform(*spec.a_max))
+    start = excitation_trajectory(spec, seed, v_max, a_max)(0.0)
+    initial = np.zeros(12)
+    initial[0:3], initial[5], initial[6:9] = start.position, start.yaw, start.velocity
+    return {"seed": seed, "v_max": v_max, "a_max": a_max, "initial_state": [float(v) for v in initial]}
+
+
+def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]:
+    """Fly and record every flight; returns one summary per flight and writes ``collect.json`` in ``out``."""
+    from nnmpc_controller.bags.reader import read_flight
+    from nnmpc_controller.tools.launcher import FlightSpec, fly
+
+    spec.validate()
+    spec.out.mkdir(parents=True, exist_ok=True)
+    summaries = []
+    t0 = time.monotonic()
+    for i in range(spec.flights):
+        seed = spec.seed + i
+        s = flight_settings(spec, seed)
+        bag = spec.out / f"excite_{seed:04d}.mcap"
+        params: dict[str, dict[str, Any]] = {
+            "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
+                         "xy_span": spec.xy_span, "z_center": spec.z_center, "z_amplitude": spec.z_amplitude},
+            "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed,
+                                 **({"model_path": str(spec.model)} if spec.model else {})},
+            "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
+        }
+        if progress:
+            print(f"nnmpc collect: flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
+                  f"a_max {s['a_max']:.1f} m/s^2) -> {bag}", file=sys.stderr)
+        fly(FlightSpec(trajectory="random", controller=spec.controller, duration=spec.duration, bag=bag, params=params), progress=progress)
+        fl = read_flight(bag)
+        speed = np.linalg.norm(fl.states[:, 6:9], axis=1)
+        tilt = np.degrees(np.max(np.abs(fl.states[:, 3:5]), axis=1))
+        left = np.flatnonzero(tilt > 60.0)
+        summary = {
+            **s,
+            "bag": str(bag),
+            "ticks": int(len(fl.t)),
+            "peak_speed_mps": float(speed.max()),
+            "peak_tilt_deg": float(tilt.max()),
+            "saturated_share": float(np.mean(np.any((fl.commands <= 0.0) | (fl.commands >= 9.0), axis=1))),
+            "left_envelope_at_s": float(fl.t[left[0]]) if len(left) else None,
+        }
+        if progress and len(left):
+            print(f"nnmpc collect: flight {seed} left the envelope at t = {fl.t[left[0]]:.1f} s; only its ticks before are used",
+                  file=sys.stderr)
+        summaries.append(summary)
+    record = {"spec": {**asdict(spec), "out": str(spec.out)}, "flights": summaries, "wall_s": time.monotonic() - t0}
+    (spec.out / "collect.json").write_text(json.dumps(record, indent=1))
+    return summaries

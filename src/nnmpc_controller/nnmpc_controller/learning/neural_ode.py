@@ -1,0 +1,324 @@
+"""The neural ODE model x_dot = NN(x, u) (DESIGN.md §6, the paper's §2.2): torch for training, numpy for control.
+
+Two structures, chosen by name:
+
+- ``blackbox`` (the paper's): the MLP gives all 12 state derivatives;
+- ``graybox``: the kinematics are known (p_dot = v, eta_dot = W(eta) omega)
+  and the MLP gives the 6 accelerations (v_dot, omega_dot).
+
+The MLP has the paper's hidden sizes [24, 32, 64, 128, 128, 128, 64, 32, 24]
+and tanh activations (smooth, so its Jacobians are too). Its features are
+the attitude, velocity, rates and the four inputs, normalised: the dynamics
+above the ground do not depend on position, so position is not a feature
+(∂f/∂p = 0 exactly, as for the true model). Outputs are de-normalised with
+the statistics of the training derivatives.
+
+:class:`NeuralModel` evaluates a trained network in float64 numpy, with
+analytic Jacobians through the layers, batched (no Python loop over
+outputs): this is what the controller linearises every tick. No rclpy here;
+torch is imported only by the training side (:func:`build_network`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_common import N_INPUT, N_STATE, euler_rate_matrix
+
+__all__ = [
+    "PAPER_HIDDEN",
+    "FEATURE_STATES",
+    "STRUCTURES",
+    "ModelConfig",
+    "Normalisation",
+    "NeuralModel",
+    "build_network",
+    "euler_kinematics",
+    "rk4_held",
+    "rollout",
+]
+
+FloatArray = NDArray[np.float64]
+ArrayLikeF = Any
+
+PAPER_HIDDEN: tuple[int, ...] = (24, 32, 64, 128, 128, 128, 64, 32, 24)
+FEATURE_STATES: tuple[int, ...] = tuple(range(3, 12))  # phi theta psi vx vy vz p q r
+STRUCTURES: dict[str, str] = {
+    "blackbox": "the MLP gives all 12 state derivatives (the paper's)",
+    "graybox": "known kinematics p_dot = v, eta_dot = W(eta) omega; the MLP gives v_dot and omega_dot",
+}
+ACTIVATIONS = ("tanh",)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture of the network; validated on construction."""
+
+    structure: str = "graybox"
+    hidden: tuple[int, ...] = PAPER_HIDDEN
+    activation: str = "tanh"
+
+    def __post_init__(self) -> None:
+        if self.structure not in STRUCTURES:
+            raise ValueError(f"model structure {self.structure!r}: unknown; known: {', '.join(STRUCTURES)}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"model activation {self.activation!r}: unknown; known: {', '.join(ACTIVATIONS)}")
+        if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
+            raise ValueError(f"model hidden sizes {self.hidden!r}: need one or more positive integers")
+
+    @property
+    def n_features(self) -> int:
+        return len(FEATURE_STATES) + N_INPUT
+
+    @property
+    def n_outputs(self) -> int:
+        return N_STATE if self.structure == "blackbox" else 6
+
+    @property
+    def layer_sizes(self) -> tuple[int, ...]:
+        return (self.n_features, *self.hidden, self.n_outputs)
+
+    def to_json(self) -> dict[str, Any]:
+        return {**asdict(self), "hidden": list(self.hidden), "features": [int(i) for i in FEATURE_STATES]}
+
+
+@dataclass(frozen=True)
+class Normalisation:
+    """z = (feature - in_mean) / in_std; output = out_mean + out_std * mlp(z)."""
+
+    in_mean: tuple[float, ...]
+    in_std: tuple[float, ...]
+    out_mean: tuple[float, ...]
+    out_std: tuple[float, ...]
+
+    def check(self, config: ModelConfig) -> None:
+        for name, values, n in (
+            ("in_mean", self.in_mean, config.n_features),
+            ("in_std", self.in_std, config.n_features),
+            ("out_mean", self.out_mean, config.n_outputs),
+            ("out_std", self.out_std, config.n_outputs),
+        ):
+            if len(values) != n:
+                raise ValueError(f"normalisation {name}: {len(values)} values, the {config.structure} model needs {n}")
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f"normalisation {name}: non-finite value")
+        if not all(v > 0 for v in (*self.in_std, *self.out_std)):
+            raise ValueError("normalisation: every std must be > 0")
+
+    FIELDS = ("in_mean", "in_std", "out_mean", "out_std")
+
+    @staticmethod
+    def of_network(net: Any) -> "Normalisation":
+        """The normalisation stored as buffers in a module made by :func:`build_network`."""
+        return Normalisation(*(tuple(float(v) for v in getattr(net, k).double().numpy()) for k in Normalisation.FIELDS))
+
+    @staticmethod
+    def fit(features: FloatArray, targets: FloatArray, floor: float = 1e-3, feature_floor: float = 0.05) -> "Normalisation":
+        """From training features (n, n_features) and derivative targets (n, n_outputs).
+
+        A feature that barely varies in the data gets a std of at least
+        ``feature_floor``, so the network cannot blow up along a direction it never saw.
+        """
+        return Normalisation(
+            tuple(float(v) for v in features.mean(0)),
+            tuple(float(max(v, feature_floor)) for v in features.std(0)),
+            tuple(float(v) for v in targets.mean(0)),
+            tuple(float(max(v, floor)) for v in targets.std(0)),
+        )
+
+
+def euler_kinematics(xp: Any, eta: Any, omega: Any) -> Any:
+    """eta_dot = W(eta) omega for numpy or torch arrays (..., 3); ``xp`` is the array module."""
+    phi, theta = eta[..., 0], eta[..., 1]
+    p, q, r = omega[..., 0], omega[..., 1], omega[..., 2]
+    sf, cf, ct, tt = xp.sin(phi), xp.cos(phi), xp.cos(theta), xp.tan(theta)
+    return xp.stack([p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct], -1)
+
+
+def rk4_held(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, substeps: int) -> Any:
+    """``substeps`` classical RK4 steps of length ``h`` of x_dot = f(x, u) with u held.
+
+    Only arithmetic on ``x``: numpy, torch and CasADi symbols alike.
+    """
+    for _ in range(substeps):
+        k1 = f(x, u)
+        k2 = f(x + 0.5 * h * k1, u)
+        k3 = f(x + 0.5 * h * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def rollout(
+    f: Callable[[Any, Any], Any], x0: Any, inputs: Sequence[Any] | Any, dt: float, substeps: int, stack: Callable[[list[Any]], Any]
+) -> Any:
+    """Integrate x_dot = f(x, u) from ``x0`` (B, 12) under inputs (B, K, 4) held per tick: RK4, ``substeps`` per tick.
+
+    Works for numpy and torch alike; returns (B, K + 1, 12) including x0.
+    """
+    h = dt / substeps
+    x = x0
+    out = [x0]
+    for k in range(inputs.shape[1]):
+        x = rk4_held(f, x, inputs[:, k], h, substeps)
+        out.append(x)
+    return stack(out)
+
+
+def build_network(config: ModelConfig, norm: Normalisation) -> Any:
+    """The torch module of ``config`` (float32), with the normalisation as buffers."""
+    import torch
+
+    norm.check(config)
+
+    class NeuralODE(torch.nn.Module):
+        """x_dot = f(x, u); forward takes (..., 12) and (..., 4)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            sizes = config.layer_sizes
+            layers: list[torch.nn.Module] = []
+            for i in range(len(sizes) - 1):
+                layers.append(torch.nn.Linear(sizes[i], sizes[i + 1]))
+                if i < len(sizes) - 2:
+                    layers.append(torch.nn.Tanh())
+            self.mlp = torch.nn.Sequential(*layers)
+            for name in Normalisation.FIELDS:
+                self.register_buffer(name, torch.tensor(getattr(norm, name), dtype=torch.float32))
+            self.config = config
+
+        def forward(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+            feat = torch.cat([x[..., FEATURE_STATES[0]:], u], -1)
+            y = self.out_mean + self.out_std * self.mlp((feat - self.in_mean) / self.in_std)
+            if config.structure == "blackbox":
+                return y
+            return torch.cat([x[..., 6:9], euler_kinematics(torch, x[..., 3:6], x[..., 9:12]), y], -1)
+
+    return NeuralODE()
+
+
+class NeuralModel:
+    """A trained neural ODE in float64 numpy: ``f``, analytic ``jacobians``, ``predict``.
+
+    Built from the layer weights ``[(W, b), ...]`` (W of shape (out, in)).
+    Satisfies the controllers' dynamics-model interface (``f``, ``jacobians``).
+    """
+
+    def __init__(self, config: ModelConfig, norm: Normalisation, layers: Sequence[tuple[FloatArray, FloatArray]], model_id: str = "") -> None:
+        norm.check(config)
+        sizes = config.layer_sizes
+        if len(layers) != len(sizes) - 1:
+            raise ValueError(f"{len(layers)} layers given, the architecture has {len(sizes) - 1}")
+        self.weights: list[FloatArray] = []
+        self.biases: list[FloatArray] = []
+        for i, (w, b) in enumerate(layers):
+            w, b = np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)
+            if w.shape != (sizes[i + 1], sizes[i]) or b.shape != (sizes[i + 1],):
+                raise ValueError(f"layer {i}: weight {w.shape} / bias {b.shape}, expected {(sizes[i + 1], sizes[i])} / {(sizes[i + 1],)}")
+            if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+                raise ValueError(f"layer {i}: non-finite weights")
+            self.weights.append(w)
+            self.biases.append(b)
+        self.config = config
+        self.norm = norm
+        self.model_id = model_id
+        self.name = f"neural-{config.structure}"
+        self._in_mean = np.array(norm.in_mean)
+        self._in_scale = 1.0 / np.array(norm.in_std)
+        self._out_mean = np.array(norm.out_mean)
+        self._out_std = np.array(norm.out_std)
+        self._feat_idx = np.array(FEATURE_STATES)
+
+    @classmethod
+    def from_network(cls, net: Any, model_id: str = "") -> "NeuralModel":
+        """From a torch module made by :func:`build_network`."""
+        linears = [m for m in net.mlp if hasattr(m, "weight")]
+        layers = [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in linears]
+        return cls(net.config, Normalisation.of_network(net), layers, model_id)
+
+    def _features(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        return (np.concatenate([x[..., self._feat_idx], u], -1) - self._in_mean) * self._in_scale
+
+    def _mlp(self, z: FloatArray) -> FloatArray:
+        h = z
+        for w, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = np.tanh(h @ w.T + b)
+        return self._out_mean + self._out_std * (h @ self.weights[-1].T + self.biases[-1])
+
+    def f(self, x: ArrayLikeF, u: ArrayLikeF) -> FloatArray:
+        """x_dot for a state (12,) and input (4,), or batches (..., 12), (..., 4)."""
+        x = np.asarray(x, dtype=np.float64)
+        u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))  # one input for a batch of states
+        y = self._mlp(self._features(x, u))
+        if self.config.structure == "blackbox":
+            return y
+        return np.concatenate([x[..., 6:9], euler_kinematics(np, x[..., 3:6], x[..., 9:12]), y], -1)
+
+    def jacobians(self, x: ArrayLikeF, u: ArrayLikeF) -> tuple[FloatArray, FloatArray]:
+        """A = ∂f/∂x (..., 12, 12) and B = ∂f/∂u (..., 12, 4), analytic through the layers."""
+        _, a, b = self.f_and_jacobians(x, u)
+        return a, b
+
+    def f_and_jacobians(self, x: ArrayLikeF, u: ArrayLikeF) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """f, A and B in one pass (the forward activations are shared)."""
+        x = np.asarray(x, dtype=np.float64)
+        u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))
+        batch = x.shape[:-1]
+        xs, us = x.reshape(-1, N_STATE), u.reshape(-1, N_INPUT)
+        h = self._features(xs, us)
+        # Forward pass keeping each hidden layer's tanh derivative, then the Jacobian of the outputs
+        # by the chain rule from the output back (reverse mode: the network has fewer outputs than
+        # features), one matrix product over the whole batch per layer.
+        n = xs.shape[0]
+        slopes = []
+        for w, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = np.tanh(h @ w.T + b)
+            slopes.append(1.0 - h * h)
+        w_out = self.weights[-1]
+        y = self._out_mean + self._out_std * (h @ w_out.T + self.biases[-1])
+        n_out = w_out.shape[0]
+        jac = np.broadcast_to(self._out_std[:, None] * w_out, (n, n_out, w_out.shape[1]))  # d y / d h_last
+        for w, slope in zip(self.weights[-2::-1], slopes[::-1]):
+            jac = ((jac * slope[:, None, :]).reshape(n * n_out, -1) @ w).reshape(n, n_out, -1)
+        jac = jac * self._in_scale  # (n, n_out, n_features)
+        nf = len(FEATURE_STATES)
+        a = np.zeros((n, N_STATE, N_STATE))
+        bmat = np.zeros((n, N_STATE, N_INPUT))
+        rows = slice(0, N_STATE) if self.config.structure == "blackbox" else slice(6, N_STATE)
+        a[:, rows, FEATURE_STATES[0]:] = jac[:, :, :nf]
+        bmat[:, rows, :] = jac[:, :, nf:]
+        if self.config.structure == "blackbox":
+            fx = y
+        else:
+            eta, omega = xs[:, 3:6], xs[:, 9:12]
+            fx = np.concatenate([xs[:, 6:9], euler_kinematics(np, eta, omega), y], -1)
+            a[:, 0:3, 6:9] = np.eye(3)
+            a[:, 3:6, 3:6], a[:, 3:6, 9:12] = _euler_kinematics_jacobian(eta, omega)
+        return fx.reshape(*batch, N_STATE), a.reshape(*batch, N_STATE, N_STATE), bmat.reshape(*batch, N_STATE, N_INPUT)
+
+    def predict(self, x0: ArrayLikeF, inputs: ArrayLikeF, dt: float, substeps: int = 1) -> FloatArray:
+        """Open-loop states (B, K + 1, 12) from x0 (B, 12) under inputs (B, K, 4) held per tick."""
+        return rollout(self.f, np.asarray(x0, dtype=float), np.asarray(inputs, dtype=float), dt, substeps, lambda xs: np.stack(xs, 1))
+
+    def parameter_count(self) -> int:
+        return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases)))
+
+
+def _euler_kinematics_jacobian(eta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """∂(W(eta) omega)/∂eta and ∂/∂omega = W(eta), each (n, 3, 3)."""
+    phi, theta = eta[:, 0], eta[:, 1]
+    q, r = omega[:, 1], omega[:, 2]
+    sf, cf, ct, st, tt = np.sin(phi), np.cos(phi), np.cos(theta), np.sin(theta), np.tan(theta)
+    sec2 = 1.0 / ct**2
+    d_eta = np.zeros((eta.shape[0], 3, 3))
+    d_eta[:, 0, 0] = tt * (cf * q - sf * r)
+    d_eta[:, 0, 1] = sec2 * (sf * q + cf * r)
+    d_eta[:, 1, 0] = -sf * q - cf * r
+    d_eta[:, 2, 0] = (cf * q - sf * r) / ct
+    d_eta[:, 2, 1] = (sf * q + cf * r) * st / ct**2
+    return d_eta, euler_rate_matrix(phi, theta)

@@ -1,0 +1,405 @@
+"""Training the neural ODE on flight windows (the paper's §4.2, eq. 32), CPU only, seeded.
+
+Two phases:
+
+1. **Derivative-matching warm start.** Modified Akima interpolation of each
+   flight's states gives x_dot estimates at the ticks; the network is
+   regressed onto them (mean squared error on normalised outputs). Cheap,
+   and it starts the window phase near a model that integrates sensibly.
+2. **Window training (eq. 32).** Each window's first state is integrated
+   through the window under its recorded inputs (RK4, inputs held per tick,
+   ``substeps`` per tick); the loss is the mean absolute error over the
+   window, per state divided by that state's spread in the training data so
+   metres, radians and rates weigh alike, plus λ‖θ‖². Adam, gradient-norm
+   clipping, learning rate halved on a validation plateau, early stopping on
+   the validation loss (the best weights are kept), a checkpoint after every
+   epoch and a time budget.
+
+No rclpy here.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from nnmpc_controller.learning.dataset import DatasetError, FlightData, Windows, cut_windows, makima_derivatives
+from nnmpc_controller.learning.neural_ode import PAPER_HIDDEN, FEATURE_STATES, ModelConfig, Normalisation, build_network, rollout
+
+__all__ = ["TrainConfig", "TrainResult", "train", "state_loss_scale"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every training setting; stored in the artifact. Defaults give the shipped model."""
+
+    structure: str = "graybox"
+    hidden: tuple[int, ...] = PAPER_HIDDEN
+    window: int = 51
+    stride: int = 5
+    substeps: int = 1
+    batch_size: int = 64
+    learning_rate: float = 2e-3
+    weight_decay: float = 1e-7  # λ of eq. (32)
+    warm_start_steps: int = 3000
+    warm_start_batch: int = 512
+    curriculum: tuple[int, ...] = (2, 11)  # shorter windows trained first (2 = one-tick prediction)
+    curriculum_share: float = 0.6  # of the time budget, for the curriculum's windows
+    final_lr_factor: float = 0.05  # learning rate of the phases after the first, relative (long windows diverge at higher rates)
+    max_epochs: int = 400
+    patience: int = 30
+    backtrack_factor: float = 1.5  # an epoch whose validation loss exceeds this times the best is undone
+    max_backtracks: int = 6
+    max_minutes: float = 12.0
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 2
+    init: str = ""  # a model folder to start from (fine-tuning: its weights and normalisation, no warm start)
+
+    def __post_init__(self) -> None:
+        ModelConfig(self.structure, tuple(self.hidden))  # validates structure and sizes
+        checks = {
+            "window": self.window >= 2,
+            "stride": self.stride >= 1,
+            "substeps": self.substeps >= 1,
+            "batch_size": self.batch_size >= 1,
+            "learning_rate": math.isfinite(self.learning_rate) and self.learning_rate > 0,
+            "weight_decay": math.isfinite(self.weight_decay) and self.weight_decay >= 0,
+            "warm_start_steps": self.warm_start_steps >= 0,
+            "warm_start_batch": self.warm_start_batch >= 1,
+            "max_epochs": self.max_epochs >= 0,
+            "curriculum": all(isinstance(n, int) and n >= 2 for n in self.curriculum),
+            "curriculum_share": 0.0 < self.curriculum_share < 1.0,
+            "final_lr_factor": 0.0 < self.final_lr_factor <= 1.0,
+            "patience": self.patience >= 1,
+            "max_minutes": math.isfinite(self.max_minutes) and self.max_minutes > 0,
+            "grad_clip": math.isfinite(self.grad_clip) and self.grad_clip > 0,
+            "backtrack_factor": math.isfinite(self.backtrack_factor) and self.backtrack_factor > 1.0,
+            "max_backtracks": self.max_backtracks >= 0,
+            "threads": self.threads >= 1,
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"training setting(s) out of range: {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}")
+
+    def to_json(self) -> dict[str, Any]:
+        return {**asdict(self), "hidden": list(self.hidden), "curriculum": list(self.curriculum)}
+
+
+@dataclass
+class TrainResult:
+    net: Any
+    history: list[dict[str, float]] = field(default_factory=list)
+    best_validation: float = math.inf
+    best_epoch: int = 0
+    seconds: float = 0.0
+    stopped: str = ""
+    loss_scale: tuple[float, ...] = ()
+
+
+def state_loss_scale(windows: Windows, floor: float = 0.05) -> np.ndarray:
+    """Per-state spread (std) of the training states, floored: the divisor of the window loss."""
+    return np.maximum(windows.states.reshape(-1, windows.states.shape[-1]).std(0), floor)
+
+
+class _Progress:
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.t0 = time.monotonic()
+
+    def line(self, fraction: float, text: str) -> None:
+        if not self.enabled:
+            return
+        n = 24
+        filled = int(round(n * min(max(fraction, 0.0), 1.0)))
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (n - filled)}] {text} {time.monotonic() - self.t0:6.0f}s ")
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _finite_or_none(value: float) -> float | None:
+    """JSON has no NaN: a diverged loss is recorded as null."""
+    return float(value) if math.isfinite(value) else None
+
+
+def _window_loss(net: Any, states: Any, inputs: Any, dt: float, substeps: int, scale: Any) -> Any:
+    import torch
+
+    pred = rollout(net, states[:, 0], inputs, dt, substeps, lambda xs: torch.stack(xs, 1))
+    return torch.mean(torch.abs(pred[:, 1:] - states[:, 1:]) / scale)
+
+
+def train(
+    train_flights: Sequence[FlightData],
+    validation_flights: Sequence[FlightData],
+    config: TrainConfig = TrainConfig(),
+    *,
+    checkpoint_dir: Path | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Fit the neural ODE to ``train_flights``; early-stop on ``validation_flights``."""
+    import torch
+
+    if not train_flights or not validation_flights:
+        raise DatasetError("training needs at least one training and one validation flight")
+    periods = {round(f.dt, 9) for f in (*train_flights, *validation_flights)}
+    if len(periods) > 1:
+        raise DatasetError(f"the flights tick at different periods {sorted(periods)} s; train on one rate")
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    torch.set_num_threads(config.threads)
+    model_config = ModelConfig(config.structure, tuple(config.hidden))
+    out_rows = slice(0, 12) if config.structure == "blackbox" else slice(6, 12)
+    tr_final = cut_windows(train_flights, config.window, config.stride)  # fail early if the windows do not fit
+    cut_windows(validation_flights, config.window, config.window)
+
+    # Phase 1: makima derivative estimates, normalisation, warm start (or, fine-tuning, the given model).
+    xs, us, ds = (np.concatenate(a) for a in zip(*(makima_derivatives(f) for f in train_flights)))
+    if config.init:
+        net = _initial_network(config, model_config)
+        norm = Normalisation.of_network(net)
+    else:
+        features = np.concatenate([xs[:, list(FEATURE_STATES)], us], 1)
+        norm = Normalisation.fit(features, ds[:, out_rows])
+        net = build_network(model_config, norm)
+    bar = _Progress(progress)
+    result = TrainResult(net=net)
+    start = time.monotonic()
+    budget_s = 60.0 * config.max_minutes
+
+    x_t = torch.tensor(xs, dtype=torch.float32)
+    u_t = torch.tensor(us, dtype=torch.float32)
+    d_t = torch.tensor(ds[:, out_rows], dtype=torch.float32)
+    out_std = torch.tensor(norm.out_std, dtype=torch.float32)
+    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    warm_steps = 0 if config.init else config.warm_start_steps
+    for step in range(warm_steps):
+        idx = torch.from_numpy(rng.integers(0, len(x_t), min(config.warm_start_batch, len(x_t))))
+        pred = net(x_t[idx], u_t[idx])[:, out_rows]
+        loss = torch.mean(((pred - d_t[idx]) / out_std) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % 100 == 0 or step == warm_steps - 1:
+            bar.line((step + 1) / warm_steps, f"warm start {step + 1}/{warm_steps} derivative MSE {loss.item():.4f}")
+    bar.done()
+    result.history.append({"phase": "warm_start", "epoch": -1, "train": _finite_or_none(float(loss.item())) if warm_steps else None,
+                           **({"init": config.init} if config.init else {})})
+
+    # Phase 2: windows, the curriculum's short ones first, then the window of eq. (32).
+    phases = [n for n in config.curriculum if n < config.window] + [config.window]
+    scale_np = state_loss_scale(tr_final)
+    result.loss_scale = tuple(float(v) for v in scale_np)
+    scale = torch.tensor(scale_np, dtype=torch.float32)
+    deadline = start + budget_s
+    for i, length in enumerate(phases):
+        final = i == len(phases) - 1
+        # the curriculum's phases share the first curriculum_share of the budget, the final one the rest
+        phase_deadline = deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(phases) - 1)
+        stride = config.stride if final else 1
+        # multi-tick windows diverge at the one-tick phase's rate: they run at the reduced one
+        lr = config.learning_rate * (config.final_lr_factor if length > 2 else 1.0)
+        _fit_windows(
+            net, train_flights, validation_flights, length, stride, lr, config, scale, phase_deadline, bar, result, final,
+            checkpoint_dir,
+        )
+    result.seconds = time.monotonic() - start
+    return result
+
+
+def _fit_windows(
+    net: Any,
+    train_flights: Sequence[FlightData],
+    validation_flights: Sequence[FlightData],
+    length: int,
+    stride: int,
+    lr: float,
+    config: TrainConfig,
+    scale: Any,
+    deadline: float,
+    bar: _Progress,
+    result: TrainResult,
+    final: bool,
+    checkpoint_dir: Path | None,
+) -> None:
+    """One phase of window training; leaves the phase's best weights in ``net``."""
+    import torch
+
+    rng = np.random.default_rng([config.seed, length])
+    tr = cut_windows(train_flights, length, stride)
+    va = cut_windows(validation_flights, length, max(stride, length // 4))
+    tr_x = torch.tensor(tr.states, dtype=torch.float32)
+    tr_u = torch.tensor(tr.inputs, dtype=torch.float32)
+    va_x = torch.tensor(va.states, dtype=torch.float32)
+    va_u = torch.tensor(va.inputs, dtype=torch.float32)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, config.patience // 3))
+
+    def validate() -> float:
+        with torch.no_grad():
+            return float(_window_loss(net, va_x, va_u, tr.dt, config.substeps, scale))
+
+    best_state = copy.deepcopy(net.state_dict())
+    best = validate()
+    if not math.isfinite(best):
+        best = math.inf  # the starting weights diverge on these windows: any finite epoch is better
+    result.history.append({"phase": f"l={length}", "epoch": 0, "validation": _finite_or_none(best), "lr": lr})
+    best_epoch, stale, backtracks = 0, 0, 0
+    stopped = "max_epochs"
+    label = f"l={length}"
+    batch_size = config.batch_size if final else max(config.batch_size, 256)
+    n_batches = max(1, math.ceil(len(tr) / batch_size))
+    for epoch in range(1, config.max_epochs + 1):
+        perm = torch.from_numpy(rng.permutation(len(tr)))
+        total = 0.0
+        b = 0
+        for b in range(n_batches):
+            idx = perm[b * batch_size : (b + 1) * batch_size]
+            loss = _window_loss(net, tr_x[idx], tr_u[idx], tr.dt, config.substeps, scale)
+            reg = sum(torch.sum(p * p) for p in net.parameters())
+            opt.zero_grad()
+            (loss + config.weight_decay * reg).backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
+            opt.step()
+            total += float(loss.detach())
+            if b % 5 == 0 or b == n_batches - 1:
+                bar.line(
+                    (epoch - 1 + (b + 1) / n_batches) / config.max_epochs,
+                    f"{label} epoch {epoch} batch {b + 1}/{n_batches} loss {total / (b + 1):.5f} val(best) {best:.5f}",
+                )
+            if time.monotonic() > deadline:
+                break
+        val = validate()
+        plateau.step(val)
+        result.history.append(
+            {"phase": label, "epoch": epoch, "train": _finite_or_none(total / (b + 1)), "validation": _finite_or_none(val),
+             "lr": opt.param_groups[0]["lr"]}
+        )
+        if not math.isfinite(val) or val > config.backtrack_factor * best:
+            # A diverging epoch (long rollouts are sharp): undo it and halve the rate, rather than
+            # keep training from a blown-up network. Stops when the rate has been halved too often.
+            net.load_state_dict(best_state)
+            for group in opt.param_groups:
+                group["lr"] *= 0.5
+            opt.state.clear()
+            backtracks += 1
+            result.history[-1]["backtracked"] = True
+            if backtracks > config.max_backtracks:
+                stopped = f"diverged {backtracks} times; kept the best weights"
+                break
+            stale += 1
+            if time.monotonic() > deadline:
+                stopped = "time budget"
+                break
+            continue
+        if val < best * (1 - 1e-3):
+            best, best_epoch, stale = val, epoch, 0
+            best_state = copy.deepcopy(net.state_dict())
+        else:
+            stale += 1
+        if checkpoint_dir is not None:
+            checkpoint_dir.mkdir(parents=True, exist_ok=True)
+            torch.save(
+                {"phase": label, "epoch": epoch, "model": net.state_dict(), "best_model": best_state,
+                 "optimizer": opt.state_dict(), "history": result.history, "config": config.to_json()},
+                checkpoint_dir / "checkpoint.pt",
+            )
+        if stale >= config.patience:
+            stopped = f"early stop: no validation improvement in {config.patience} epochs"
+            break
+        if time.monotonic() > deadline:
+            stopped = "time budget"
+            break
+    bar.done()
+    net.load_state_dict(best_state)
+    if final:
+        result.best_validation, result.best_epoch, result.stopped = best, best_epoch, stopped
+    result.history.append(
+        {"phase": label, "epoch": -1, "best_validation": _finite_or_none(best), "best_epoch": best_epoch, "stopped": stopped}
+    )
+
+
+def _initial_network(config: TrainConfig, model_config: ModelConfig) -> Any:
+    """The network of ``config.init``, which must have the structure and sizes being trained."""
+    from nnmpc_controller.learning.artifact import load_network
+
+    net = load_network(config.init)
+    got = (net.config.structure, tuple(net.config.hidden))
+    if got != (model_config.structure, tuple(model_config.hidden)):
+        raise ValueError(f"--init {config.init}: a {got[0]} network with hidden {list(got[1])}, "
+                         f"but training {model_config.structure} with hidden {list(model_config.hidden)}")
+    return net
+
+
+def train_artifact(
+    sources: Sequence[Path | str],
+    out: Path | str,
+    config: TrainConfig = TrainConfig(),
+    *,
+    split_seed: int = 0,
+    progress: bool = True,
+    evaluate: bool = True,
+) -> tuple[Path, TrainResult]:
+    """Bags -> split by flight -> :func:`train` -> artifact at ``out``, evaluated on the test flights.
+
+    The test flights' open-loop errors (``model_eval``) are stored in the
+    artifact's metrics; checkpoints go to ``out/checkpoints``.
+    """
+    from nnmpc_controller.learning.artifact import save_artifact, update_metrics
+    from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out}: exists and is not a folder")
+    paths = bag_paths(sources)
+    flights = load_flights(paths)
+    split = split_by_flight(flights, seed=split_seed)
+    if progress:
+        print(
+            f"nnmpc train: {len(flights)} flights ({sum(f.n_ticks for f in flights)} ticks): "
+            f"{len(split.train)} train, {len(split.validation)} validation, {len(split.test)} test; "
+            f"{config.structure}, window l = {config.window}",
+            file=sys.stderr,
+        )
+    result = train(split.train, split.validation, config, checkpoint_dir=out / "checkpoints", progress=progress)
+    data = {
+        "fingerprint_sha256": fingerprint(flights),
+        "n_flights": len(flights),
+        "n_ticks": int(sum(f.n_ticks for f in flights)),
+        "split": split.names(),
+        "split_seed": split_seed,
+        "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
+    }
+    training = {
+        **config.to_json(),
+        "seconds": round(result.seconds, 1),
+        "stopped": result.stopped,
+        "best_epoch": result.best_epoch,
+        "best_validation_loss": _finite_or_none(result.best_validation),
+        "loss_scale": list(result.loss_scale),
+    }
+    save_artifact(out, result.net, dt=split.train[0].dt, substeps=config.substeps, data=data, training=training, history=result.history)
+    if evaluate:
+        from nnmpc_controller.learning.evaluation import eval_model
+
+        test_bags = [Path(f.name) for f in split.test]
+        ev = eval_model(out, test_bags, out / "eval", store_in_artifact=True)
+        if progress:
+            pos = ev.metrics["errors"]
+            print(
+                "nnmpc train: test flights, 1 s open-loop position error: "
+                f"neural {pos['neural']['position']['1']['mean']:.4f} m, nominal {pos['nominal']['position']['1']['mean']:.4f} m "
+                f"(ratio {ev.metrics.get('position_error_1s_ratio_nominal_over_neural', float('nan')):.1f}x)",
+                file=sys.stderr,
+            )
+    return out, result

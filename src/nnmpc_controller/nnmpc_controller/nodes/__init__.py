@@ -1,0 +1,1 @@
+"""The ROS 2 nodes of this package: thin adapters between the graph and the rclpy-free core (controller, recorder)."""

@@ -1,0 +1,271 @@
+"""``nnmpc fly``: start recorder, traj_gen, controller and sim as processes, fly, stop cleanly.
+
+The nodes are found through the ament index like ``ros2 run`` does. The sim
+holds tick 0 until the graph is connected (its ``start_when_subscribed``
+gate), ends the flight itself after ``duration`` simulated seconds, and then
+the launcher stops the other nodes with SIGINT, recorder last so the bag is
+finalised. If any node dies early, the others are stopped, the bag is
+finalised and the launcher exits non-zero naming the node.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from quad_common.ros_support import apply_ros_env_defaults
+from traj_gen import make_trajectory
+
+from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
+
+__all__ = ["FlightSpec", "FlightError", "fly"]
+
+_PR_SET_PDEATHSIG = 1
+
+NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
+EXECUTABLES = {
+    "recorder": ("nnmpc_controller", "recorder"),
+    "traj_gen": ("traj_gen", "node"),
+    "nnmpc_controller": ("nnmpc_controller", "node"),
+    "quad_sim": ("quad_sim", "node"),
+}
+
+
+class FlightError(RuntimeError):
+    """A flight that could not start or did not finish; the message names the node or option."""
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """What to fly. ``params`` holds extra ``node -> {name: value}`` ROS parameters."""
+
+    trajectory: str = "rd1"
+    controller: str = DEFAULT_CONTROLLER
+    duration: float = 30.0
+    mode: str = "lockstep"
+    bag: Path = Path("bags/flight.mcap")
+    time_scale: float = 1.0
+    params: dict[str, dict[str, str]] = field(default_factory=dict)
+    model: str | None = None  # the controller's model folder; None: the shipped default
+
+    def validate(self) -> None:
+        make_trajectory(self.trajectory, time_scale=self.time_scale)  # raises TrajectoryError
+        if self.controller not in CONTROLLERS:
+            raise FlightError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+        if self.mode not in ("lockstep", "realtime"):
+            raise FlightError(f"--mode {self.mode!r}: must be lockstep or realtime")
+        if not (self.duration > 0):
+            raise FlightError(f"--duration {self.duration!r}: must be > 0 s")
+        unknown = set(self.params) - set(NODE_ORDER)
+        if unknown:
+            raise FlightError(f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}")
+
+
+def _fmt(value: object, *, quote: bool = False) -> str:
+    """A value as a ``-p name:=value`` override (YAML); strings in lists are quoted."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_fmt(v, quote=True) for v in value) + "]"
+    if isinstance(value, str) and quote:
+        return "'" + value.replace("'", "''") + "'"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
+    start = make_trajectory(spec.trajectory, time_scale=spec.time_scale).start_state()
+    # Tick 0 waits until every node that must see it, the recorder above all, subscribes.
+    gate = [f"{topic}@recorder" for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")]
+    gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
+    base: dict[str, dict[str, object]] = {
+        "recorder": {"bag_path": str(spec.bag)},
+        "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale)},
+        "nnmpc_controller": {"controller": spec.controller, **({"model_path": str(spec.model)} if spec.model else {})},
+        "quad_sim": {
+            "mode": spec.mode,
+            "duration_s": float(spec.duration),
+            "initial_state": [float(v) for v in start],
+            "start_when_subscribed": gate,
+        },
+    }
+    for node, extra in spec.params.items():
+        base[node].update(extra)
+    return base
+
+
+class _Progress:
+    """Follows /clock from inside the launcher, to draw progress and know the flight's time."""
+
+    def __init__(self, duration: float, enabled: bool) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+
+        rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self._rclpy = rclpy
+        self.node = Node("nnmpc_fly")
+        self.sim_time = 0.0
+        self.duration = duration
+        self.enabled = enabled
+        self._last_draw = -1.0
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+
+    def _on_clock(self, msg) -> None:  # noqa: ANN001
+        self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+    def poll(self, wall_elapsed: float) -> None:
+        self._rclpy.spin_once(self.node, timeout_sec=0.05)
+        if self.enabled and self.sim_time != self._last_draw and (
+            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11
+        ):
+            self._last_draw = self.sim_time
+            frac = min(1.0, (self.sim_time + 0.1) / self.duration)
+            bar = "#" * int(30 * frac)
+            rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
+            print(f"\r  [{bar:<30}] {self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time", end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled:
+            print(file=sys.stderr)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    bag: Path
+    wall_seconds: float
+    sim_seconds: float
+    exit_codes: dict[str, int]
+
+
+def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None) -> FlightResult:
+    """Run one flight. Raises FlightError naming the node that failed."""
+    spec.validate()
+    apply_ros_env_defaults()
+    spec.bag.parent.mkdir(parents=True, exist_ok=True)
+    if spec.bag.exists():
+        spec.bag.unlink()
+    log_dir = log_dir or spec.bag.with_suffix(".logs")
+    log_dir.mkdir(parents=True, exist_ok=True)
+    params = _node_params(spec)
+    procs: dict[str, subprocess.Popen] = {}
+    logs = {}
+    tracker: _Progress | None = None
+    wall_start = time.monotonic()
+    failure: str | None = None
+    previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        # Nodes first, then the launcher's own DDS participant: fork before any DDS thread exists.
+        for name in NODE_ORDER:
+            try:
+                exe = find_executable(*EXECUTABLES[name])
+            except LookupFailure as exc:
+                raise FlightError(f"node '{name}': {exc} (is the package installed? run `make setup`)") from exc
+            args = [exe, "--ros-args", "-p", "use_sim_time:=true"]
+            for key, value in params[name].items():
+                args += ["-p", f"{key}:={_fmt(value)}"]
+            logs[name] = (log_dir / f"{name}.log").open("w")
+            procs[name] = subprocess.Popen(
+                args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent
+            )
+        tracker = _Progress(spec.duration, progress)
+        while True:
+            tracker.poll(time.monotonic() - wall_start)
+            sim_rc = procs["quad_sim"].poll()
+            dead = [n for n, p in procs.items() if n != "quad_sim" and p.poll() is not None]
+            if dead:
+                failure = f"node '{dead[0]}' exited early with status {procs[dead[0]].returncode}"
+                break
+            if sim_rc is not None:
+                if sim_rc != 0:
+                    failure = f"node 'quad_sim' exited with status {sim_rc}"
+                break
+        # Let the last command and diagnostics reach the recorder before stopping it.
+        drain = time.monotonic() + 0.3
+        while time.monotonic() < drain:
+            tracker.poll(time.monotonic() - wall_start)
+    finally:
+        codes = _stop_all(procs)
+        if tracker is not None:
+            tracker.close()
+        for f in logs.values():
+            f.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    wall = time.monotonic() - wall_start
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if failure is None and bad:
+        name, code = next(iter(bad.items()))
+        failure = f"node '{name}' exited with status {code} when stopped"
+    if "recorder" in bad:
+        failure += "; " + _finalise_unfinished_bag(spec.bag)
+    if failure is not None:
+        tails = []
+        for name in bad or {n: 0 for n in procs}:
+            text = (log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()[-5:]
+            tails.append(f"--- {name} (log {log_dir / (name + '.log')}):\n" + "\n".join(text))
+        raise FlightError(failure + "\n" + "\n".join(tails))
+    return FlightResult(spec.bag, wall, tracker.sim_time if tracker else 0.0, codes)
+
+
+def _finalise_unfinished_bag(bag: Path) -> str:
+    """The recorder died, so nobody finished its file: rewrite what is readable as a finished MCAP."""
+    from nnmpc_controller.bags.reader import BagReadError, recover_bag
+
+    if not bag.exists():
+        return f"no bag was written ({bag})"
+    tmp = bag.with_name(bag.name + ".recovering")
+    try:
+        counts = recover_bag(bag, tmp)
+    except BagReadError as exc:
+        return f"the bag could not be recovered ({exc}); left as it was"
+    os.replace(tmp, bag)
+    return f"bag {bag} finalised from its last complete chunk ({sum(counts.values())} messages)"
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGINT when the launcher dies, so no node outlives it (Linux)."""
+    try:
+        ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+    except (OSError, AttributeError):
+        pass  # not Linux: the launcher's own handlers still stop the nodes
+
+
+def _stop_all(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dict[str, int]:
+    """SIGINT every node still running (the recorder last), escalate to SIGKILL; return exit codes.
+
+    Further SIGINT/SIGTERM to the launcher are ignored meanwhile: a second
+    Ctrl-C must not leave the recorder running with an unfinished bag.
+    """
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    codes: dict[str, int] = {}
+    try:
+        # Every publisher first, all at once; the recorder last, once nothing new can come.
+        for group in ([n for n in NODE_ORDER if n != "recorder"], ["recorder"]):
+            running = [procs[n] for n in group if n in procs and procs[n].poll() is None]
+            for proc in running:
+                proc.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + timeout
+            for proc in running:
+                try:
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+        codes = {name: proc.returncode for name, proc in procs.items()}
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return codes

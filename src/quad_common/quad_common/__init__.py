@@ -1,0 +1,55 @@
+"""quad_common: what the simulator, the trajectory generator and the controller all need.
+
+The one dynamics function (:func:`state_derivative`, Newton-Euler plus the
+paper's aerodynamics) with its kinematics, the vehicle parameters, the
+state <-> message conversions, the reference horizon and the rclpy helpers of
+every node. The controller depends on this package alone, never on the
+simulator, so it installs and runs on a vehicle that has no ``quad_sim``.
+No module here imports rclpy at import time.
+"""
+
+from quad_common.dynamics import (
+    INPUT_NAMES,
+    N_INPUT,
+    N_STATE,
+    STATE_NAMES,
+    dynamics_equations,
+    euler_rate_matrix,
+    hover_state,
+    mix,
+    mixer_matrix,
+    rk4_step,
+    rotation_matrix,
+    state_derivative,
+    unmix,
+)
+from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
+from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
+from quad_common.params import PHYSICAL_PARAM_SPECS, ParamSpec, QuadParams
+
+__all__ = [
+    "INPUT_NAMES",
+    "N_INPUT",
+    "N_STATE",
+    "PHYSICAL_PARAM_SPECS",
+    "STATE_NAMES",
+    "Horizon",
+    "HorizonError",
+    "HorizonPoint",
+    "InvalidParameterError",
+    "NnmpcError",
+    "ParamSpec",
+    "QuadParams",
+    "StartupError",
+    "dynamics_equations",
+    "euler_rate_matrix",
+    "horizon_to_msg",
+    "hover_state",
+    "mix",
+    "mixer_matrix",
+    "msg_to_horizon",
+    "rk4_step",
+    "rotation_matrix",
+    "state_derivative",
+    "unmix",
+]

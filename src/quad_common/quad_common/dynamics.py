@@ -1,0 +1,217 @@
+"""Quadrotor Newton-Euler dynamics with the aerodynamic terms of DESIGN.md §3.
+
+This is the one dynamics function of the project: the simulator integrates
+it, the nominal model is the same function with ``A_k = 0``, the controllers'
+feed-forward and the tests use it. It is plain numpy, works on a single state
+``(12,)`` or a batch ``(..., 12)``, and never imports rclpy.
+
+State ``s = [x, y, z, phi, theta, psi, vx, vy, vz, p, q, r]``: position and
+velocity in the world frame (ENU, z up, m and m/s), ZYX Euler angles (rad),
+body rates (rad/s). Input ``u = [u1, u2, u3, u4]``, ``u_i = omega_i^2``
+((rad/s)^2); rotor layout "+": 1 at +x, 2 at -y, 3 at -x, 4 at +y.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from quad_common.params import QuadParams
+
+__all__ = [
+    "STATE_NAMES",
+    "INPUT_NAMES",
+    "N_STATE",
+    "N_INPUT",
+    "state_derivative",
+    "dynamics_equations",
+    "rk4_step",
+    "rotation_matrix",
+    "euler_rate_matrix",
+    "mixer_matrix",
+    "mix",
+    "unmix",
+    "hover_state",
+]
+
+STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "p", "q", "r")
+INPUT_NAMES: tuple[str, ...] = ("u1", "u2", "u3", "u4")
+N_STATE = 12
+N_INPUT = 4
+
+FloatArray = NDArray[np.float64]
+
+
+def rotation_matrix(phi: ArrayLike, theta: ArrayLike, psi: ArrayLike) -> FloatArray:
+    """Body-to-world rotation R = Rz(psi) Ry(theta) Rx(phi), eq. (3); shape (..., 3, 3)."""
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    row0 = np.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], axis=-1)
+    row1 = np.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], axis=-1)
+    row2 = np.stack([-st, ct * sf, ct * cf], axis=-1)
+    return np.stack([row0, row1, row2], axis=-2)
+
+
+def euler_rate_matrix(phi: ArrayLike, theta: ArrayLike) -> FloatArray:
+    """W(eta) with eta_dot = W(eta) omega_body; shape (..., 3, 3). Singular at theta = ±pi/2."""
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, tt = np.cos(theta), np.tan(theta)
+    one, zero = np.ones_like(cf), np.zeros_like(cf)
+    return np.stack(
+        [
+            np.stack([one, sf * tt, cf * tt], axis=-1),
+            np.stack([zero, cf, -sf], axis=-1),
+            np.stack([zero, sf / ct, cf / ct], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def mixer_matrix(params: QuadParams) -> FloatArray:
+    """M with [T, tau_phi, tau_theta, tau_psi] = M u (eqs. 1-2, "+" layout)."""
+    k, lk, b = params.k, params.l * params.k, params.b
+    return np.array(
+        [
+            [k, k, k, k],
+            [0.0, -lk, 0.0, lk],
+            [-lk, 0.0, lk, 0.0],
+            [-b, b, -b, b],
+        ]
+    )
+
+
+def mix(u: ArrayLike, params: QuadParams) -> FloatArray:
+    """Rotor inputs (..., 4) -> [thrust N, tau_phi, tau_theta, tau_psi N m] (..., 4)."""
+    return np.asarray(u, dtype=float) @ mixer_matrix(params).T
+
+
+def unmix(wrench: ArrayLike, params: QuadParams) -> FloatArray:
+    """[thrust, tau_phi, tau_theta, tau_psi] (..., 4) -> rotor inputs (..., 4), unsaturated."""
+    return np.asarray(wrench, dtype=float) @ np.linalg.inv(mixer_matrix(params)).T
+
+
+def state_derivative(
+    s: ArrayLike,
+    u: ArrayLike,
+    params: QuadParams,
+    disturbance: ArrayLike | None = None,
+) -> FloatArray:
+    """s_dot = f(s, u) of DESIGN.md §3, aerodynamics included when ``params.A_k > 0``.
+
+    Args:
+        s: state (..., 12).
+        u: rotor inputs u_i = omega_i^2 (..., 4); not clipped here (the plant clips).
+        params: vehicle constants.
+        disturbance: optional additive accelerations (..., 6): linear (world, m/s^2)
+            then angular (body, rad/s^2), the paper's Gaussian d.
+
+    Returns:
+        s_dot with the broadcast leading shape of ``s`` and ``u``.
+    """
+    s = np.asarray(s, dtype=float)
+    u = np.asarray(u, dtype=float)
+    out = None
+    if s.ndim == 1 and u.ndim == 1:
+        # A single state: the same equations on Python floats with ``math``,
+        # about ten times faster than numpy on 0-d arrays (the simulator's case).
+        try:
+            out = np.array(dynamics_equations(s.tolist(), u.tolist(), params, math.sin, math.cos, math.sqrt))
+        except (ValueError, OverflowError):
+            pass  # inf/nan in the state: numpy below returns nan/inf as an array would
+    if out is None:
+        comps = dynamics_equations(
+            [s[..., i] for i in range(N_STATE)], [u[..., i] for i in range(N_INPUT)], params, np.sin, np.cos, np.sqrt
+        )
+        out = np.stack(np.broadcast_arrays(*comps), axis=-1)
+    if disturbance is not None:
+        out[..., 6:12] += np.asarray(disturbance, dtype=float)
+    return out
+
+
+def dynamics_equations(
+    s: Sequence[Any],
+    u: Sequence[Any],
+    params: QuadParams,
+    sin: Callable[[Any], Any],
+    cos: Callable[[Any], Any],
+    sqrt: Callable[[Any], Any],
+) -> list[Any]:
+    """The right-hand side, written once for floats (``math``), arrays (``numpy``) and symbols (CasADi).
+
+    ``s`` and ``u`` are sequences of 12 and 4 scalars (floats, arrays or
+    symbolic expressions); ``sin``, ``cos``, ``sqrt`` the matching functions.
+    ``abs`` and arithmetic are Python's, so any type overloading them works.
+    """
+    _, _, _, phi, theta, psi, vx, vy, vz, p, q, r = s
+    u1, u2, u3, u4 = u
+
+    cf, sf = cos(phi), sin(phi)
+    ct, st = cos(theta), sin(theta)
+    cp, sp = cos(psi), sin(psi)
+    tt = st / ct
+
+    thrust = params.k * (u1 + u2 + u3 + u4)
+    tau_phi = params.l * params.k * (u4 - u2)
+    tau_theta = params.l * params.k * (u3 - u1)
+    tau_psi = params.b * (-u1 + u2 - u3 + u4)
+
+    # Euler-angle rates, eta_dot = W(eta) omega.
+    phi_dot = p + sf * tt * q + cf * tt * r
+    theta_dot = cf * q - sf * r
+    psi_dot = (sf * q + cf * r) / ct
+
+    # Translational: -g e3 + R e3 T / m + a_aero (world frame).
+    t_m = thrust / params.m
+    ax = (cp * st * cf + sp * sf) * t_m
+    ay = (sp * st * cf - cp * sf) * t_m
+    az = ct * cf * t_m - params.g
+
+    # Rotational: I^-1 (tau - omega x I omega).
+    ixx, iyy, izz = params.Ixx, params.Iyy, params.Izz
+    p_dot = (tau_phi + (iyy - izz) * q * r) / ixx
+    q_dot = (tau_theta + (izz - ixx) * p * r) / iyy
+    r_dot = (tau_psi + (ixx - iyy) * p * q) / izz
+
+    if params.A_k != 0.0:
+        # Eqs. (30)-(31) as decided in DESIGN.md §3: drag opposes motion, the
+        # angular term is a force at the arm l divided by the inertia.
+        dx, dy, dz = vx + vx * abs(vx), vy + vy * abs(vy), vz + vz * abs(vz)
+        horiz_sq = vx * vx + vy * vy
+        c_lin = params.A_k / params.m
+        ax = ax - c_lin * dx
+        ay = ay - c_lin * dy
+        az = az + c_lin * (-dz + sqrt(horiz_sq) + horiz_sq)
+        c_ang = params.A_k * params.l
+        p_dot = p_dot + c_ang * dy / ixx
+        q_dot = q_dot + c_ang * dx / iyy
+        r_dot = r_dot + c_ang * (vx + vy) / izz
+
+    return [vx, vy, vz, phi_dot, theta_dot, psi_dot, ax, ay, az, p_dot, q_dot, r_dot]
+
+
+def rk4_step(
+    s: ArrayLike,
+    u: ArrayLike,
+    dt: float,
+    params: QuadParams,
+    disturbance: ArrayLike | None = None,
+) -> FloatArray:
+    """One classical Runge-Kutta step of ``state_derivative`` with u held (zero-order hold)."""
+    s = np.asarray(s, dtype=float)
+    k1 = state_derivative(s, u, params, disturbance)
+    k2 = state_derivative(s + 0.5 * dt * k1, u, params, disturbance)
+    k3 = state_derivative(s + 0.5 * dt * k2, u, params, disturbance)
+    k4 = state_derivative(s + dt * k3, u, params, disturbance)
+    return s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def hover_state(position: ArrayLike = (0.0, 0.0, 0.0), yaw: float = 0.0) -> FloatArray:
+    """A state at rest, level, at ``position`` with heading ``yaw``."""
+    s = np.zeros(N_STATE)
+    s[0:3] = np.asarray(position, dtype=float)
+    s[5] = yaw
+    return s

@@ -1,0 +1,35 @@
+"""The project's errors: one base class, so a caller can catch everything the stack raises on purpose.
+
+Every error the packages raise for bad input (parameters, files, messages) derives
+from :class:`NnmpcError` and carries a message that names the offending field.
+The shared package's own errors live here; each other package keeps its own
+``errors.py`` whose classes derive from the same base.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["HorizonError", "InvalidParameterError", "NnmpcError", "StartupError"]
+
+
+class NnmpcError(Exception):
+    """Base of every error this project raises on purpose."""
+
+
+class InvalidParameterError(NnmpcError, ValueError):
+    """A parameter value is out of range or inconsistent; the message names it."""
+
+    def __init__(self, name: str, value: Any, reason: str) -> None:
+        super().__init__(f"parameter '{name}' = {value!r} is invalid: {reason}")
+        self.name = name
+        self.value = value
+        self.reason = reason
+
+
+class HorizonError(NnmpcError, ValueError):
+    """A reference message that cannot be used; the message says why."""
+
+
+class StartupError(NnmpcError, RuntimeError):
+    """A node cannot start (bad parameter, missing file): reported without a traceback, exit status 2."""

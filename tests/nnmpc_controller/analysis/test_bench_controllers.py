@@ -1,0 +1,49 @@
+"""``nnmpc bench controllers`` on a small set: the table, the JSON and the targets are consistent (no timing asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec
+
+
+def test_controller_bench_writes_consistent_json(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / "nnmpc"), "bench", "controllers", "--controllers", "nnmpc,mpc-oracle,geometric",
+         "--trajectories", "rd1", "--quick", "--out", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    results = json.loads(out.read_text())
+    assert set(results["timing_ms"]) == {"nnmpc", "mpc-oracle", "geometric"}
+    for row in results["timing_ms"].values():
+        assert row["n"] == 60 and 0 < row["p50"] <= row["p99"] <= row["max"] and math.isfinite(row["p50_over_nnmpc"])
+    assert results["timing_ms"]["nnmpc"]["p50_over_nnmpc"] == 1.0
+    rd1 = results["tracking"]["rd1"]
+    for row in rd1.values():
+        assert math.isfinite(row["rmse_after_5s_m"]) and row["rmse_after_5s_m"] <= row["max_error_m"]
+    assert not rd1["nnmpc"]["crashed"] and rd1["nnmpc"]["fallback_ticks"] == 0
+    targets = {t["target"]: t for t in results["targets"]}
+    assert "nnmpc tick p99 <= 10 ms" in targets and "rd1: nnmpc within 25% of mpc-oracle" in targets
+    assert targets["rd1: nnmpc within 25% of mpc-oracle"]["met"] == (
+        rd1["nnmpc"]["rmse_after_5s_m"] <= 1.25 * rd1["mpc-oracle"]["rmse_after_5s_m"]
+    )
+    for name in ("nnmpc", "mpc-oracle", "geometric"):  # one table row each
+        assert any(line.startswith(name) for line in proc.stdout.splitlines()), proc.stdout
+
+
+@pytest.mark.parametrize(
+    "kwargs,word",
+    [({"controllers": ("nope",)}, "unknown"), ({"controllers": ("geometric",)}, "nnmpc"), ({"duration": 3.0}, "duration"),
+     ({"timing_ticks": 2}, "timing_ticks")],
+)
+def test_controller_bench_refuses_bad_specs(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        ControllerBenchSpec(**kwargs)

@@ -1,0 +1,94 @@
+"""`nnmpc report` against synthetic bags whose errors are known exactly."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.serialization import serialize_message
+
+from nnmpc_controller.bags.reader import read_flight
+from nnmpc_controller.bags.recorder import McapRecorder
+from nnmpc_controller.analysis.report import flight_metrics, write_report
+from quad_common import QuadParams
+from quad_common.conversions import command_to_msg, ns_to_stamp, state_to_odometry
+from quad_common import horizon_to_msg
+from traj_gen import make_trajectory, sample_horizon
+
+TICKS = 100
+TOPICS = {
+    "/quad/odom": "nav_msgs/msg/Odometry",
+    "/quad/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "/quad/rotor_cmd": "std_msgs/msg/Float64MultiArray",
+    "/nnmpc/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+def synthetic_bag(path: Path, offset: tuple[float, float, float], saturated_ticks: int = 10) -> Path:
+    """rd1 flown with a constant position offset; rotor 1 at its 9.0 limit for ``saturated_ticks``."""
+    traj = make_trajectory("rd1")
+    hover = QuadParams().hover_input
+    with McapRecorder(path) as rec:
+        for topic, msg_type in TOPICS.items():
+            rec.add_topic(topic, msg_type)
+        for k in range(TICKS):
+            t_ns = k * 100_000_000
+            point = traj(k * 0.1)
+            state = np.zeros(12)
+            state[0:3] = point.position + np.asarray(offset)
+            state[6:9] = point.velocity
+            u = [9.0 if k < saturated_ticks else hover, hover, hover, hover]
+            diag = DiagnosticArray()
+            ns_to_stamp(t_ns, diag.header.stamp)
+            diag.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name="c", values=[KeyValue(key="compute_ms", value=str(float(k)))])]
+            for topic, msg in (
+                ("/quad/odom", state_to_odometry(state, t_ns)),
+                ("/quad/reference", horizon_to_msg(sample_horizon(traj, k * 0.1, 21, 0.1), t_ns, 0.1)),
+                ("/quad/rotor_cmd", command_to_msg(u, t_ns)),
+                ("/nnmpc/diagnostics", diag),
+            ):
+                rec.write(topic, t_ns, serialize_message(msg))
+    return path
+
+
+def test_metrics_are_exact_on_a_known_offset(tmp_path):
+    m = flight_metrics(read_flight(synthetic_bag(tmp_path / "a.mcap", (0.06, 0.08, 0.0))))
+    assert m["ticks"] == TICKS and m["duration_s"] == pytest.approx(10.0)
+    for key in ("position_rmse_m", "position_max_error_m", "position_rmse_after_5s_m"):
+        assert m[key] == pytest.approx(0.1, abs=1e-12)
+    assert m["attitude_rmse_rad"] == pytest.approx(0.0, abs=1e-12)
+    assert m["saturation_time_s"] == pytest.approx(1.0)  # 10 ticks of 0.1 s
+    hover = QuadParams().hover_input
+    assert m["control_effort_rms"] == pytest.approx(np.sqrt(10 * (9.0 - hover) ** 2 / (4 * TICKS)))
+    assert m["tick_ms_p50"] == pytest.approx(np.percentile(np.arange(TICKS), 50))
+    assert m["tick_ms_max"] == pytest.approx(TICKS - 1)
+    assert m["ticks_without_command"] == 0 and m["error_ticks"] == 0
+
+
+def test_report_compares_several_bags_and_writes_non_empty_figures(tmp_path):
+    bags = [synthetic_bag(tmp_path / "small.mcap", (0.1, 0.0, 0.0)), synthetic_bag(tmp_path / "large.mcap", (0.0, 0.0, 0.2))]
+    result = write_report(bags, tmp_path / "out")
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert set(metrics) == {"small", "large"}
+    assert metrics["small"]["position_rmse_m"] == pytest.approx(0.1) and metrics["large"]["position_rmse_m"] == pytest.approx(0.2)
+    names = {p.name for p in result.figures}
+    assert {"error_norms.png", "small_path3d.png", "large_states.png", "large_inputs.png"} <= names
+    for fig in result.figures:
+        data = fig.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    text = result.report.read_text()
+    assert "| metric | small | large |" in text
+    assert all(f"]({p.name})" in text for p in result.figures)
+
+
+def test_report_command_fails_clearly_on_bad_files(tmp_path):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    out = subprocess.run([str(Path(sys.executable).parent / "nnmpc"), "report", str(empty), "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "empty.mcap" in out.stderr and "FAILED" in out.stderr

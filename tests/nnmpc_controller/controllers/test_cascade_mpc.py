@@ -1,0 +1,212 @@
+"""The NNMPC (cascade MPC on the linearised neural ODE) in process: exact answers, limits, the fallback ladder.
+
+Real OSQP and the shipped model throughout. The graph-level checks (DDS,
+watchdog, parameters) are in ``test_nnmpc_node.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnmpc_controller.learning.artifact import load_artifact
+from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
+from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
+from nnmpc_controller.controllers.fallback import hold_position_horizon
+from nnmpc_controller.control.models import PhysicsModel
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory, tracking_rmse
+from quad_common import QuadParams, hover_state
+from traj_gen import make_trajectory
+
+P = QuadParams()
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return load_artifact().model
+
+
+def _hold(position=(0.0, 0.0, 3.0), n=21):
+    return hold_position_horizon(hover_state(position), 0, 0.1, n)
+
+
+@pytest.mark.parametrize("linearisation", ["current", "ltv"])
+def test_oracle_at_its_equilibrium_commands_exactly_hover(linearisation):
+    """At the true model's hover equilibrium with a hold reference, Δu = 0 is optimal: u = m g / 4 k."""
+    mpc = CascadeMPC(PhysicsModel(P), P, MPCConfig(linearisation=linearisation, qp_eps=1e-8, qp_max_iter=20000))
+    state = hover_state((1.0, -2.0, 3.0))
+    for _ in range(5):
+        out = mpc.compute(state, _hold((1.0, -2.0, 3.0)))
+        assert out.status == "solved"
+        np.testing.assert_allclose(out.u, P.hover_input, atol=1e-6)
+    np.testing.assert_allclose(out.predicted_positions, np.tile([1.0, -2.0, 3.0], (21, 1)), atol=1e-6)
+
+
+def test_hover_holds_with_the_shipped_model(shipped):
+    """20 s at hover, starting 1 m below: after 5 s within 5 cm (measured 0.020 m RMSE; the model's own
+    hover bias is what is left), every command finite and in [0, 9], never a fallback."""
+    mpc = CascadeMPC(shipped, P)
+    levels = []
+    compute = mpc.compute
+    mpc.compute = lambda s, r: (out := compute(s, r), levels.append(out.info["fallback_level"]))[0]
+    log = fly_closed_loop(mpc, make_trajectory("hover"), 20.0, P)
+    assert tracking_rmse(log, after=5.0) < 0.05
+    assert np.all(np.isfinite(log.commands)) and log.commands.min() >= 0.0 and log.commands.max() <= 9.0
+    assert max(levels) == 0
+
+
+def test_rd1_with_the_shipped_model_beats_the_nominal_linear_mpc(shipped):
+    """rd1, aerodynamics on, 30 s. Measured RMSE after 5 s: NNMPC 0.069 m, the same MPC on the true model
+    0.074 m, on the nominal model 0.44 m. Bound: 0.12 m, under a third of the nominal MPC's error."""
+    log = fly_closed_loop(CascadeMPC(shipped, P), make_trajectory("rd1"), 30.0, P)
+    rmse = tracking_rmse(log, after=5.0)
+    nominal = tracking_rmse(fly_closed_loop(CascadeMPC(PhysicsModel(P.aero_off), P), make_trajectory("rd1"), 30.0, P), after=5.0)
+    assert rmse < 0.12 and rmse < nominal / 3, (rmse, nominal)
+
+
+def test_commands_respect_the_input_and_rate_limits_far_from_the_reference(shipped):
+    mpc = CascadeMPC(shipped, P)
+    state = np.r_[5.0, -4.0, 1.0, 0.4, -0.3, 0.5, 2.0, -1.0, 0.5, 0.3, -0.2, 0.1]
+    u_prev = np.full(4, P.hover_input)
+    for _ in range(10):
+        out = mpc.compute(state, _hold())
+        assert out.status == "solved"
+        assert np.all(out.u >= P.u_min - 1e-9) and np.all(out.u <= P.u_max + 1e-9)
+        assert np.all(np.abs(out.u - u_prev) <= mpc.config.du_max + 1e-4)
+        u_prev = out.u
+
+
+def _force_failures(mpc: CascadeMPC) -> None:
+    """Swap in the same QPs with one OSQP iteration: a real 'maximum iterations reached' every tick."""
+    weak = CascadeMPC(mpc.model, mpc.params, MPCConfig(qp_max_iter=1, qp_eps=1e-12))
+    mpc._pos_qp, mpc._att_qp = weak._pos_qp, weak._att_qp
+
+
+def test_forced_qp_failure_walks_down_every_fallback_level(shipped):
+    mpc = CascadeMPC(shipped, P)
+    traj = make_trajectory("rd1")
+    state = traj.start_state()
+    first = mpc.compute(state, horizon_from_trajectory(traj, 0.0, 21, 0.1))
+    assert first.status == "solved" and first.info["fallback_level"] == 0
+    plan = mpc._ladder._plan.copy()
+    _force_failures(mpc)
+    for level in (1, 2, 3):
+        out = mpc.compute(state, horizon_from_trajectory(traj, 0.1 * level, 21, 0.1))
+        assert "maximum iterations" in out.status and out.info["fallback_level"] == level
+        np.testing.assert_array_equal(out.u, plan[level])  # the last good plan, shifted; never the raw solver vector
+    from nnmpc_controller.controllers import braking_horizon
+
+    hold = make_controller("geometric", P)
+    moving = state.copy()
+    moving[6:9] = (1.5, 0.5, 0.0)
+    for tick in range(3):  # then hover-hold, for as long as it takes
+        out = mpc.compute(moving, horizon_from_trajectory(traj, 0.4 + 0.1 * tick, 21, 0.1))
+        assert out.info["fallback_level"] == 4 and np.all(np.isfinite(out.u))
+        assert np.all(out.u >= P.u_min) and np.all(out.u <= P.u_max)
+        # hover-hold is the geometric controller braking at 2 m/s^2 from where the vehicle was when the
+        # ladder got there, then holding where it stops
+        expected = hold.compute(moving, braking_horizon(moving, 0, tick * 100_000_000, 0.1, 21, 2.0)).u
+        np.testing.assert_allclose(out.u, expected, atol=1e-9)
+    fresh = CascadeMPC(shipped, P)
+    mpc._pos_qp, mpc._att_qp = fresh._pos_qp, fresh._att_qp
+    assert mpc.compute(state, _hold(tuple(state[0:3]))).info["fallback_level"] == 0  # a good solve clears the ladder
+
+
+def test_a_tick_over_its_time_budget_is_a_failure(shipped):
+    mpc = CascadeMPC(shipped, P, MPCConfig(time_budget_ms=1e-3))  # no tick takes under a microsecond
+    out = mpc.compute(hover_state((0, 0, 3)), _hold())
+    assert out.status.startswith("over time budget") and out.info["fallback_level"] == 4  # no plan yet: hover-hold
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_state_gives_a_finite_command(shipped, bad):
+    mpc = CascadeMPC(shipped, P)
+    mpc.compute(hover_state((0, 0, 3)), _hold())
+    state = hover_state((0, 0, 3))
+    state[4] = bad
+    out = mpc.compute(state, _hold())
+    assert out.status == "non-finite state" and out.info["fallback_level"] == 1
+    assert np.all(np.isfinite(out.u))
+
+
+def test_a_short_reference_is_held_at_its_last_point(shipped):
+    mpc = CascadeMPC(shipped, P)
+    out = mpc.compute(hover_state((0, 0, 3)), _hold(n=3))
+    assert out.status == "solved" and out.predicted_positions.shape == (21, 3)
+
+
+@pytest.mark.parametrize(
+    "field,value,word",
+    [("horizon", 0, "horizon"), ("control_horizon", 30, "control_horizon"), ("q_position", (1.0, 2.0), "q_position"),
+     ("r_input", 0.0, "r_input"), ("du_max", float("nan"), "du_max"), ("linearisation", "exact", "linearisation"),
+     ("max_tilt_rad", 2.0, "max_tilt_rad"), ("horizon", 2.5, "horizon"), ("move_blocking", "sparse", "move_blocking"),
+     ("disturbance_gain", 1.5, "disturbance_gain"), ("q_rate_track", -1.0, "q_rate_track"),
+     ("horizon", 10, "attitude_horizon")],  # the default attitude horizon 20 would outrun the position plan
+)
+def test_invalid_mpc_settings_are_refused_by_name(field, value, word):
+    with pytest.raises(ValueError, match=word):
+        MPCConfig(**{field: value})
+
+
+def test_registry_builds_every_mpc_from_options(shipped):
+    opts = ControllerOptions(model=shipped, mpc=MPCConfig(horizon=12, attitude_horizon=12))
+    nn = make_controller("nnmpc", P, 0.1, opts)
+    oracle = make_controller("mpc-oracle", P, 0.1, opts)
+    assert nn.name == "nnmpc" and nn.model_id == shipped.model_id and nn.config.horizon == 12
+    assert oracle.name == "mpc-oracle" and "physics-true" in oracle.model_id
+    assert make_controller("nnmpc", P).model_id == load_artifact().model_id  # None: the shipped default
+
+
+def test_braking_horizon_is_constant_deceleration_to_rest_then_holds():
+    from nnmpc_controller.controllers import braking_horizon
+
+    state = hover_state((1.0, 2.0, 3.0))
+    state[5], state[6:9] = 0.3, (3.0, -4.0, 0.0)  # 5 m/s; at 2 m/s^2 it stops after 2.5 s and 6.25 m
+    h = braking_horizon(state, 0, 0, 0.1, 41, 2.0)
+    direction = np.array([0.6, -0.8, 0.0])
+    t = 0.1 * np.arange(41)
+    tau = np.minimum(t, 2.5)
+    np.testing.assert_allclose(h.position, state[0:3] + (5.0 * tau - tau**2)[:, None] * direction, atol=1e-12)
+    np.testing.assert_allclose(h.velocity, (5.0 - 2.0 * tau)[:, None] * direction, atol=1e-12)
+    np.testing.assert_allclose(h.position[-1], state[0:3] + 6.25 * direction, atol=1e-12)  # v0|v0| / 2a
+    np.testing.assert_allclose(h.acceleration[t < 2.4] @ direction, -2.0, atol=1e-12)
+    assert np.all(h.acceleration[t > 2.6] == 0.0)
+    np.testing.assert_allclose(np.diff(h.position, axis=0), 0.05 * (h.velocity[1:] + h.velocity[:-1]), atol=1e-12)  # consistent
+    assert np.all(h.yaw == 0.3)
+    later = braking_horizon(state, 0, 1_000_000_000, 0.1, 11, 2.0)  # the same profile, seen 1 s later
+    np.testing.assert_allclose(later.position, h.position[10:21], atol=1e-12)
+    rest = braking_horizon(hover_state((1.0, 2.0, 3.0)), 0, 0, 0.1, 5, 2.0)
+    np.testing.assert_array_equal(rest.position, np.repeat([[1.0, 2.0, 3.0]], 5, 0))
+    with pytest.raises(ValueError, match="deceleration"):
+        braking_horizon(state, 0, 0, 0.1, 5, 0.0)
+
+
+@pytest.mark.parametrize("fault_tick", [88, 95, 137])
+def test_one_second_of_solver_failure_at_speed_does_not_lose_the_vehicle(shipped, fault_tick):
+    """Every tick over budget for 1 s on R_d1 (1.9 m/s): the ladder, then the MPC again; the vehicle comes back.
+
+    With hover-hold as a step to the latched point, the geometric controller saturated the rotors and
+    these three fault times lost the vehicle (final error 14 to 22 m); with the braking hold all 15
+    fault times tried came back (final error <= 0.11 m). The excursion after the MPC resumes is still
+    4 to 10 m (README, Known limitations), so the bound is on coming back, 10 s later.
+    """
+    from dataclasses import replace
+
+    mpc = CascadeMPC(shipped, P)
+    normal = mpc.config
+    ticks = iter(range(10**6))
+    compute = mpc.compute
+
+    def faulty(state, ref):
+        k = next(ticks)
+        mpc.config = replace(normal, time_budget_ms=1e-3) if fault_tick <= k < fault_tick + 10 else normal
+        return compute(state, ref)
+
+    mpc.compute = faulty
+    traj = make_trajectory("rd1")
+    log = fly_closed_loop(mpc, traj, (fault_tick + 10) * 0.1 + 15.0, P)
+    error = np.linalg.norm(log.states[-1, 0:3] - traj(log.t[-1]).position)
+    assert error < 0.3, error
+    # The log records the ladder tick by tick: the shifted plans (1, 2, 3), then hover-hold, and fresh solutions before.
+    assert log.fallback_levels[fault_tick : fault_tick + 10].tolist() == [1, 2, 3, 4, 4, 4, 4, 4, 4, 4]
+    assert not log.fallback_levels[:fault_tick].any() and log.fallback_ticks >= 10

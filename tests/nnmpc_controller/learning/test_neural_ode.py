@@ -1,0 +1,399 @@
+"""The neural ODE: analytic Jacobians, dataset windows and split, makima warm start, training, artifacts."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from numdiff import central_differences
+from nnmpc_controller.learning.artifact import ModelArtifactError, load_artifact, load_network, save_artifact
+from nnmpc_controller.learning.dataset import (
+    DatasetError,
+    cut_windows,
+    fingerprint,
+    flight_from_arrays,
+    makima_derivatives,
+    split_by_flight,
+)
+from nnmpc_controller.control.models import PhysicsModel
+from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+from nnmpc_controller.learning.training import TrainConfig, train
+from quad_common import QuadParams, hover_state, state_derivative
+
+RNG = np.random.default_rng(3)
+
+
+def random_network(structure: str, hidden=(24, 32, 16), seed: int = 0):
+    torch.manual_seed(seed)
+    cfg = ModelConfig(structure, hidden)
+    norm = Normalisation(
+        tuple(RNG.normal(0, 0.3, cfg.n_features)), tuple(RNG.uniform(0.5, 2, cfg.n_features)),
+        tuple(RNG.normal(0, 1, cfg.n_outputs)), tuple(RNG.uniform(0.5, 3, cfg.n_outputs)),
+    )
+    return build_network(cfg, norm)
+
+
+def random_states(n: int) -> tuple[np.ndarray, np.ndarray]:
+    x = RNG.normal(0, 1, (n, 12))
+    x[:, 3:5] *= 0.4  # keep away from the Euler singularity
+    return x, RNG.uniform(0, 9, (n, 4))
+
+
+@pytest.mark.parametrize("structure", ["blackbox", "graybox"])
+def test_analytic_jacobians_match_finite_differences(structure: str) -> None:
+    model = NeuralModel.from_network(random_network(structure))
+    xs, us = random_states(6)
+    a, b = model.jacobians(xs, us)
+    assert a.shape == (6, 12, 12) and b.shape == (6, 12, 4)
+    for x, u, a_i, b_i in zip(xs, us, a, b):
+        a_fd, b_fd = central_differences(model.f, x, u)
+        scale = max(np.abs(a_fd).max(), np.abs(b_fd).max())
+        assert np.abs(a_i - a_fd).max() < 1e-7 * scale
+        assert np.abs(b_i - b_fd).max() < 1e-7 * scale
+    # position is not a feature: df/dp = 0 exactly, as for the true model
+    assert np.all(a[:, :, 0:3] == 0.0)  # kinematics included: nothing depends on position
+
+
+@pytest.mark.parametrize("structure", ["blackbox", "graybox"])
+def test_numpy_model_is_the_torch_network(structure: str) -> None:
+    net = random_network(structure)
+    model = NeuralModel.from_network(net)
+    xs, us = random_states(50)
+    with torch.no_grad():
+        ref = net(torch.tensor(xs, dtype=torch.float32), torch.tensor(us, dtype=torch.float32)).double().numpy()
+    out = model.f(xs, us)
+    assert np.abs(out - ref).max() < 1e-4 * max(1.0, np.abs(ref).max())
+    f, a, b = model.f_and_jacobians(xs[0], us[0])  # a single state works too
+    assert f.shape == (12,) and a.shape == (12, 12) and b.shape == (12, 4)
+    assert np.allclose(f, out[0])
+
+
+def test_graybox_kinematics_are_exact() -> None:
+    model = NeuralModel.from_network(random_network("graybox"))
+    x, u = random_states(20)
+    ref = state_derivative(x, u, QuadParams())
+    assert np.allclose(model.f(x, u)[:, 0:6], ref[:, 0:6], atol=1e-12)
+
+
+def test_physics_model_jacobians_match_the_analytic_hover_linearisation() -> None:
+    p = QuadParams(A_k=0.0)
+    a, b = PhysicsModel(p).jacobians(hover_state((0, 0, 3)), np.full(4, p.hover_input))
+    assert np.allclose(a[6, 4], p.g, atol=1e-6) and np.allclose(a[7, 3], -p.g, atol=1e-6)  # vx_dot = g theta, vy_dot = -g phi
+    assert np.allclose(a[0:3, 6:9], np.eye(3), atol=1e-9)
+    assert np.allclose(b[8], p.k / p.m, atol=1e-6)  # vz_dot = k sum(u) / m
+    assert np.allclose(b[9], [0, -p.l * p.k / p.Ixx, 0, p.l * p.k / p.Ixx], atol=1e-6)
+
+
+# ---------------------------------------------------------------- dataset
+
+
+def synthetic_flight(name: str, n: int = 40, dt: float = 0.1) -> tuple:
+    t = np.arange(n) * dt
+    states = np.zeros((n, 12))
+    states[:, 2] = 3.0
+    states[:, 0] = np.arange(n)  # tick index in x: windows are easy to check
+    cmds = np.tile(np.arange(n)[:, None] + 0.5, (1, 4))
+    return t, states, cmds
+
+
+def test_windows_are_consecutive_ticks_with_the_inputs_between_them() -> None:
+    fl = flight_from_arrays("a", *synthetic_flight("a", 40))
+    w = cut_windows([fl], 11, stride=3)
+    assert w.states.shape == (10, 11, 12) and w.inputs.shape == (10, 10, 4)  # starts 0, 3, ..., 27
+    assert np.array_equal(w.states[2, :, 0], np.arange(6, 17))
+    assert np.array_equal(w.inputs[2, :, 0], np.arange(6, 16) + 0.5)  # u_k held from x_k to x_k+1
+
+
+def test_a_window_never_crosses_a_gap_nan_or_ground_contact() -> None:
+    t, states, cmds = synthetic_flight("a", 40)
+    states[10, 5] = np.nan  # non-finite state at tick 10
+    cmds[25] = np.nan  # no command at tick 25
+    states[33:, 2] = 0.05  # on the ground from tick 33
+    fl = flight_from_arrays("a", t, states, cmds)
+    spans = [(int(s[1][0, 0]), int(s[1][-1, 0])) for s in fl.segments]
+    assert spans == [(0, 9), (11, 25), (26, 32)]
+    w = cut_windows([fl], 5)
+    for win in w.states[:, :, 0]:
+        assert np.array_equal(np.diff(win), np.ones(4))
+        assert not ({10, 33} & set(win.astype(int)))
+    assert len(w) == (10 - 4) + (15 - 4) + (7 - 4)
+    with pytest.raises(DatasetError, match="no window of 20 ticks fits"):
+        cut_windows([fl], 20)
+
+
+def test_split_is_by_flight_deterministic_and_disjoint() -> None:
+    flights = [flight_from_arrays(f"f{i}", *synthetic_flight(f"f{i}")) for i in range(10)]
+    split = split_by_flight(flights, seed=4)
+    names = split.names()
+    assert sorted(sum(names.values(), [])) == sorted(f.name for f in flights)
+    assert len(names["validation"]) >= 1 and len(names["test"]) >= 1
+    assert split_by_flight(list(reversed(flights)), seed=4).names() == names  # order of the input does not matter
+    assert split_by_flight(flights, seed=5).names() != names
+    with pytest.raises(DatasetError, match="at least 3"):
+        split_by_flight(flights[:2])
+
+
+def test_fingerprint_changes_with_any_value() -> None:
+    t, s, c = synthetic_flight("a")
+    base = fingerprint([flight_from_arrays("a", t, s, c)])
+    s2 = s.copy()
+    s2[7, 8] += 1e-12
+    assert fingerprint([flight_from_arrays("a", t, s2, c)]) != base
+    assert fingerprint([flight_from_arrays("a", t, s, c)]) == base
+
+
+def test_makima_warm_start_targets_pair_each_input_with_its_own_tick() -> None:
+    t = np.arange(0, 10, 0.1)
+    states = np.zeros((len(t), 12))
+    states[:, 2] = 3 + np.sin(t)
+    states[:, 8] = np.cos(t)
+    fl = flight_from_arrays("s", t, states, np.ones((len(t), 4)))
+    xs, us, ds = makima_derivatives(fl)
+    assert len(xs) == len(t) - 1 and us.shape == (len(t) - 1, 4)
+    mid = t[:-1] + 0.05
+    # the state is the makima interpolant at mid-tick: O(h^4)-accurate on a smooth curve
+    assert np.abs(xs[:, 2] - (3 + np.sin(mid))).max() < 2e-3
+    # the derivative is the tick's mean rate, which for sin is sin'(mid) * sinc(h/2)
+    assert np.abs(ds[:, 2] - np.cos(mid) * np.sin(0.05) / 0.05).max() < 1e-9
+    # with piecewise-constant inputs it is exactly what u_k did: a ramp whose slope jumps every tick
+    slopes = np.random.default_rng(0).normal(0, 1, len(t) - 1)
+    states[:, 6] = np.concatenate([[0.0], np.cumsum(slopes * 0.1)])
+    _, _, ds = makima_derivatives(flight_from_arrays("r", t, states, np.ones((len(t), 4))))
+    assert np.abs(ds[:, 6] - slopes).max() < 1e-12
+
+
+# ---------------------------------------------------------------- training a known system
+
+A_TRUE = np.zeros((12, 12))
+B_TRUE = np.zeros((12, 4))
+for i, j, v in ((3, 9, 1.0), (4, 10, 1.0), (5, 11, 1.0), (6, 6, -0.5), (7, 7, -0.5), (8, 8, -0.5), (9, 3, -2.0), (10, 4, -2.0), (11, 5, -1.0), (9, 9, -0.8), (10, 10, -0.8), (11, 11, -0.8), (0, 6, 1.0), (1, 7, 1.0), (2, 8, 1.0), (6, 4, 1.5)):
+    A_TRUE[i, j] = v
+B_TRUE[6] = [0.2, 0, -0.2, 0]
+B_TRUE[7] = [0, 0.2, 0, -0.2]
+B_TRUE[8] = 0.5
+B_TRUE[9] = [0, -0.3, 0, 0.3]
+B_TRUE[10] = [-0.3, 0, 0.3, 0]
+B_TRUE[11] = [-0.2, 0.2, -0.2, 0.2]
+U0 = np.full(4, 4.0)
+
+
+def linear_flights(n_flights: int, n: int = 200, dt: float = 0.1) -> list:
+    """x_dot = A x + B (u - u0), simulated exactly (matrix exponential, inputs held per tick)."""
+    from scipy.linalg import expm
+
+    m = np.zeros((17, 17))
+    m[:12, :12], m[:12, 12:16], m[:12, 16] = A_TRUE, B_TRUE, -B_TRUE @ U0
+    phi = expm(m * dt)
+    flights = []
+    rng = np.random.default_rng(11)
+    for f in range(n_flights):
+        x = np.zeros(12)
+        x[2] = 5.0
+        xs, us = [], []
+        for _ in range(n):
+            u = U0 + rng.normal(0, 1.0, 4)
+            xs.append(x)
+            us.append(u)
+            x = phi[:12, :12] @ x + phi[:12, 12:16] @ u + phi[:12, 16]
+        flights.append(flight_from_arrays(f"lin{f}", np.arange(n) * dt, np.array(xs), np.array(us)))
+    return flights
+
+
+def test_training_recovers_a_known_linear_ode() -> None:
+    flights = linear_flights(4)
+    cfg = TrainConfig(structure="blackbox", hidden=(32, 32), window=11, curriculum=(2,), warm_start_steps=300,
+                      max_minutes=0.6, max_epochs=600, patience=40, learning_rate=3e-3, threads=1)
+    res = train(flights[:3], flights[3:], cfg, progress=False)
+    model = NeuralModel.from_network(res.net)
+    x = np.zeros(12)
+    x[2] = 5.0
+    a, b = model.jacobians(x, U0)
+    # Tolerance: 15 % of the largest true entry, for a small tanh net trained for under a minute
+    # (measured: 10 % for A, 10 % for B; a zero or sign-flipped model is off by 100 %).
+    assert np.abs(a - A_TRUE).max() < 0.15 * np.abs(A_TRUE).max(), np.abs(a - A_TRUE).max()
+    assert np.abs(b - B_TRUE).max() < 0.15 * np.abs(B_TRUE).max(), np.abs(b - B_TRUE).max()
+    assert res.best_validation < 0.05
+    assert [h["phase"] for h in res.history if h["epoch"] == -1] == ["warm_start", "l=2", "l=11"]
+
+
+def test_makima_warm_start_alone_recovers_the_linear_system() -> None:
+    """Warm start only (no window training): A within 25 % and B within 20 % of their largest entries.
+
+    Measured: 0.32 of 2.0 for A and 0.07 of 0.5 for B; pairing the interpolant's
+    derivative at the ticks with u_k instead gave an A error of 11.9.
+    """
+    flights = linear_flights(3)
+    cfg = TrainConfig(structure="blackbox", hidden=(32, 32), window=2, curriculum=(), warm_start_steps=1500, max_epochs=0, threads=1)
+    res = train(flights[:2], flights[2:], cfg, progress=False)
+    x = np.zeros(12)
+    x[2] = 5.0
+    a, b = NeuralModel.from_network(res.net).jacobians(x, U0)
+    assert np.abs(a - A_TRUE).max() < 0.25 * np.abs(A_TRUE).max(), np.abs(a - A_TRUE).max()
+    assert np.abs(b - B_TRUE).max() < 0.2 * np.abs(B_TRUE).max(), np.abs(b - B_TRUE).max()
+
+
+# ---------------------------------------------------------------- artifacts
+
+
+def saved(tmp_path, structure="graybox"):
+    net = random_network(structure)
+    return save_artifact(tmp_path / "m", net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 51}), net
+
+
+def test_artifact_round_trip(tmp_path) -> None:
+    path, net = saved(tmp_path)
+    loaded = load_artifact(path)
+    xs, us = random_states(10)
+    assert np.allclose(loaded.model.f(xs, us), NeuralModel.from_network(net).f(xs, us), rtol=0, atol=1e-12)
+    assert loaded.model_id.startswith("graybox-") and loaded.dt == 0.1 and loaded.substeps == 1
+    meta = json.loads((path / "model.json").read_text())
+    assert meta["state_names"][0] == "x" and meta["input_names"] == ["u1", "u2", "u3", "u4"]
+    assert meta["architecture"]["hidden"] == [24, 32, 16] and meta["data"]["fingerprint_sha256"] == "x"
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda p: shutil.rmtree(p), "no such folder"),
+        (lambda p: (p / "model.json").unlink(), "model.json is missing"),
+        (lambda p: (p / "model.json").write_text("{not json"), "not valid JSON"),
+        (lambda p: (p / "weights.pt").unlink(), "weights.pt is missing"),
+        (lambda p: (p / "weights.pt").write_bytes((p / "weights.pt").read_bytes()[:-10] + b"0123456789"), "corrupt or swapped"),
+        (lambda p: _edit(p, state_names=["a"] * 12), "state names"),
+        (lambda p: _edit(p, version=99), "version 99"),
+        (lambda p: _edit(p, format="other"), "format"),
+        (lambda p: _edit_arch(p, hidden=[24, 32, 17]), "do not fit the architecture"),
+        (lambda p: _edit_arch(p, structure="whitebox"), "structure 'whitebox'"),
+        (lambda p: _edit(p, dt=-1), "dt -1"),
+        (lambda p: _edit_norm(p, in_std=[0.0] * 13), "std must be > 0"),
+        (lambda p: _edit_norm(p, out_mean=[1.0] * 7), "out_mean: 7 values"),
+        (lambda p: _edit(p, state_names=5), "state names 5"),
+        (lambda p: _edit(p, dt=True), "dt True"),
+        (lambda p: _edit(p, substeps=True), "substeps True"),
+        (lambda p: _edit_arch(p, hidden=[24, 32, 16.5]), "list of integers"),
+        (lambda p: _edit(p, weights_file="../elsewhere.pt"), "inside the folder"),
+        (lambda p: _edit(p, normalisation="none"), "normalisation needs lists"),
+        (lambda p: _edit(p, architecture=[1, 2]), "architecture is not an object"),
+    ],
+)
+def test_artifact_errors_name_the_problem(tmp_path, damage, message) -> None:
+    path, _ = saved(tmp_path)
+    damage(path)
+    with pytest.raises(ModelArtifactError, match=message) as info:
+        load_artifact(path)
+    assert str(path) in str(info.value)
+
+
+def test_a_failed_save_leaves_no_half_written_model(tmp_path) -> None:
+    path, net = saved(tmp_path)
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    with pytest.raises(ModelArtifactError, match="non-finite"):
+        save_artifact(path, random_network("graybox", seed=9), dt=0.1, substeps=1, data={}, training={"loss": float("nan")})
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before  # the old model is intact and loads
+    load_artifact(path)
+
+
+def test_non_finite_weights_are_refused(tmp_path) -> None:
+    net = random_network("blackbox")
+    with torch.no_grad():
+        net.mlp[0].weight[0, 0] = float("nan")
+    path = save_artifact(tmp_path / "nan", net, dt=0.1, substeps=1, data={}, training={})
+    with pytest.raises(ModelArtifactError, match="non-finite weights"):
+        load_artifact(path)
+
+
+def test_one_input_broadcasts_over_a_batch_of_states() -> None:
+    model = NeuralModel.from_network(random_network("graybox"))
+    xs, us = random_states(3)
+    f, a, b = model.f_and_jacobians(xs, us[0])
+    assert f.shape == (3, 12) and a.shape == (3, 12, 12) and b.shape == (3, 12, 4)
+    assert np.allclose(model.f(xs, us[0])[1], model.f(xs[1], us[0]))
+
+
+def test_open_loop_errors_count_blown_up_predictions_instead_of_averaging_them() -> None:
+    import json
+
+    from nnmpc_controller.learning.evaluation import open_loop_errors
+
+    class Exploding:
+        def predict(self, x0, inputs, dt, substeps=1):
+            out = np.repeat(x0[:, None], inputs.shape[1] + 1, 1)
+            out[::2, 5:] = np.inf  # every other start blows up after half a second
+            return out
+
+    flights = [flight_from_arrays("a", *synthetic_flight("a", 60))]
+    stats = open_loop_errors(Exploding(), flights, (0.5, 1.0))
+    assert stats["n_starts"] == 50  # 60 ticks, 10 of them needed after each start
+    assert stats["position"]["1"]["n_nonfinite"] == 25 and stats["position"]["1"]["mean"] == 10.0  # the rest stood still while x moved 10 m
+    assert stats["position"]["0.5"]["n_nonfinite"] == 25
+    json.dumps(stats, allow_nan=False)  # valid JSON
+
+
+def test_swapped_weights_with_a_fixed_up_hash_still_fail_on_the_normalisation(tmp_path) -> None:
+    path, _ = saved(tmp_path)
+    other = random_network("graybox", seed=5)  # same shapes, different normalisation buffers
+    torch.save(other.state_dict(), path / "weights.pt")
+    import hashlib
+
+    _edit(path, weights_sha256=hashlib.sha256((path / "weights.pt").read_bytes()).hexdigest())
+    with pytest.raises(ModelArtifactError, match="buffer disagrees"):
+        load_network(path)
+
+
+def _edit(path, **changes) -> None:
+    meta = json.loads((path / "model.json").read_text())
+    meta.update(changes)
+    (path / "model.json").write_text(json.dumps(meta))
+
+
+def _edit_arch(path, **changes) -> None:
+    meta = json.loads((path / "model.json").read_text())
+    meta["architecture"].update(changes)
+    (path / "model.json").write_text(json.dumps(meta))
+
+
+def _edit_norm(path, **changes) -> None:
+    meta = json.loads((path / "model.json").read_text())
+    meta["normalisation"].update(changes)
+    (path / "model.json").write_text(json.dumps(meta))
+
+
+def test_a_diverging_phase_is_undone_not_kept() -> None:
+    """At an absurd learning rate every epoch blows up: each is undone, the rate halved, and the result is never worse."""
+    flights = linear_flights(3, n=60)
+    base = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(2,), warm_start_steps=200,
+                       max_epochs=20, patience=20, threads=1, max_minutes=0.3)
+    calm = train(flights[:2], flights[2:], base, progress=False)
+    wild = train(flights[:2], flights[2:], TrainConfig(**{**base.__dict__, "final_lr_factor": 1.0, "learning_rate": 0.5,
+                                                           "max_backtracks": 3}), progress=False)
+    final = [h for h in wild.history if h["phase"] == "l=11"]
+    assert any(h.get("backtracked") for h in final)
+    start = final[0]["validation"]  # epoch 0: where the phase began
+    assert wild.best_validation <= start and np.isfinite(wild.best_validation)
+    assert np.isfinite(calm.best_validation)
+
+
+def test_fine_tuning_starts_from_the_given_model_and_keeps_its_normalisation(tmp_path) -> None:
+    """`nnmpc train --init`: the weights and normalisation of the model given, no warm start, then window training."""
+    import torch
+
+    flights = linear_flights(3, n=60)
+    base_cfg = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(2,), warm_start_steps=200,
+                           max_epochs=3, threads=1, max_minutes=0.3)
+    base = train(flights[:2], flights[2:], base_cfg, progress=False)
+    path = save_artifact(tmp_path / "base", base.net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 11})
+    same = TrainConfig(**{**base_cfg.__dict__, "init": str(path), "curriculum": (), "max_epochs": 0})
+    untouched = train(flights[:2], flights[2:], same, progress=False)
+    for name, value in base.net.state_dict().items():  # weights and normalisation buffers alike
+        assert torch.equal(untouched.net.state_dict()[name], value), name
+    assert untouched.history[0] == {"phase": "warm_start", "epoch": -1, "train": None, "init": str(path)}
+    tuned = train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "max_epochs": 5}), progress=False)
+    phase = [h for h in tuned.history if h["phase"] == "l=11"]
+    assert phase[0]["validation"] == pytest.approx(base.best_validation, rel=1e-5)  # it starts where the base model ended
+    assert tuned.best_validation <= phase[0]["validation"]
+    with pytest.raises(ValueError, match="--init .*hidden \\[16\\].*hidden \\[8\\]"):
+        train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "hidden": (8,)}), progress=False)

@@ -1,0 +1,257 @@
+"""The controller node running the NNMPC: diagnostics, parameters, and the odometry/reference watchdogs.
+
+Callbacks are called directly where only the node's logic is under test; the
+watchdog runs through real DDS and a simulated /clock, since it lives on the
+node's sim-time timer.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from capture import Capture
+from nnmpc_controller.learning.artifact import load_artifact
+from nnmpc_controller.nodes.controller import ControllerNode
+from quad_common import QuadParams, hover_state
+from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
+from quad_common.ros_support import StartupError, graph_qos
+from quad_common import horizon_to_msg
+from traj_gen import make_trajectory, sample_horizon
+
+HOVER = QuadParams().hover_input
+ERROR, WARN = b"\x02", b"\x01"
+
+
+@pytest.fixture
+def nnmpc_node(rclpy_context):
+    node = ControllerNode()  # the default controller: the NNMPC with the shipped model
+    node._cmd_pub.publish = Capture()
+    node._diag_pub.publish = Capture()
+    node._path_pub.publish = Capture()
+    yield node
+    node.destroy_node()
+
+
+def _hold_reference(t: float, position=(0.0, 0.0, 3.0)):
+    traj = make_trajectory("hover", offset=(position[0], position[1], position[2] - 3.0))
+    return horizon_to_msg(sample_horizon(traj, t, 21, 0.1), round(t * 1e9), 0.1)
+
+
+def _values(diag) -> dict[str, str]:
+    return {kv.key: kv.value for kv in diag.status[0].values}
+
+
+def test_nnmpc_tick_publishes_every_diagnostic_and_the_predicted_path(nnmpc_node):
+    node = nnmpc_node
+    assert node.controller.name == "nnmpc"
+    node._on_reference(_hold_reference(0.0))
+    node._on_odom(state_to_odometry(hover_state((0, 0, 3.0)), 0))
+    cmd = node._cmd_pub.publish.messages[-1]
+    assert all(math.isfinite(v) and 0.0 <= v <= 9.0 for v in cmd.data)
+    values = _values(node._diag_pub.publish.messages[-1])
+    for key in ("lin_ms", "qp_ms", "total_ms", "qp_status", "qp_iterations", "fallback_level", "model_id", "compute_ms"):
+        assert key in values, key
+    assert values["qp_status"] == "solved" and float(values["fallback_level"]) == 0.0
+    assert values["model_id"] == load_artifact().model_id
+    assert float(values["lin_ms"]) + float(values["qp_ms"]) <= float(values["total_ms"]) + 1e-6
+    path = node._path_pub.publish.messages[-1]
+    assert len(path.poses) == node.controller.config.horizon + 1
+
+
+@pytest.mark.parametrize(
+    "name,value,word",
+    [
+        ("mpc.horizon", 0, "mpc.horizon"),  # below the declared range
+        ("mpc.control_horizon", 30, "control_horizon"),  # in range, but more than the horizon
+        ("mpc.horizon", 10, "attitude_horizon"),  # in range, but shorter than the attitude stage's 20
+        ("mpc.q_position", [1.0, 2.0], "q_position"),  # wrong length
+        ("mpc.du_max", math.nan, "du_max"),
+        ("mpc.linearisation", "exact", "linearisation"),
+        ("model_path", "/nonexistent/model", "model_path"),
+        ("controller", "geometric", "read-only"),
+    ],
+)
+def test_invalid_parameter_updates_are_rejected_with_a_reason_and_the_old_value_kept(nnmpc_node, name, value, word):
+    node = nnmpc_node
+    before_value, before_controller = node.get_parameter(name).value, node.controller
+    result = node.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert word in result.reason or (word == "read-only" and "read" in result.reason.lower()), result.reason
+    after = node.get_parameter(name).value
+    assert (after == before_value) or (isinstance(before_value, float) and math.isnan(before_value) and math.isnan(after))
+    assert node.controller is before_controller
+
+
+def test_a_valid_parameter_update_rebuilds_the_controller(nnmpc_node):
+    node = nnmpc_node
+    # Both horizons at once (one after the other, the horizon would first undercut the attitude horizon and be refused).
+    assert node.set_parameters_atomically([Parameter("mpc.horizon", value=15), Parameter("mpc.attitude_horizon", value=15)]).successful
+    assert node.controller.config.horizon == 15 and node.controller.config.attitude_horizon == 15
+    assert node.set_parameters([Parameter("mpc.horizon", value=25)])[0].successful  # longer than the attitude stage: fine
+    assert node.controller.config.horizon == 25
+    assert node.set_parameters([Parameter("mpc.q_position", value=[1.0, 1.0, 1.0])])[0].successful
+    assert node.controller.config.q_position == (1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize(
+    "name,value",
+    [("mpc.control_horizon", 50), ("model_path", "/nonexistent/model"), ("mpc.linearisation", "exact"), ("mpc.horizon", 1)],
+)
+def test_bad_values_at_start_up_stop_the_node_naming_the_parameter(rclpy_context, name, value):
+    with pytest.raises(StartupError, match=name.replace(".", r"\.")):
+        ControllerNode(parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_a_stale_reference_holds_the_position_where_it_went_stale(nnmpc_node):
+    node = nnmpc_node
+    node._on_reference(_hold_reference(0.0, (5.0, 5.0, 5.0)))
+    state = hover_state((1.0, 2.0, 3.0))
+    node._on_odom(state_to_odometry(state, 1_500_000_000))  # the last reference is 1.5 s old (> 1 s)
+    assert node.counts["stale_reference"] == 1
+    diag = node._diag_pub.publish.messages[-1]
+    assert diag.status[0].level == WARN and "stale" in diag.status[0].message
+    node._on_odom(state_to_odometry(hover_state((1.2, 2.0, 3.0)), 1_600_000_000))
+    np.testing.assert_allclose(node._hold_state[0:3], [1.0, 2.0, 3.0])  # latched, not following the vehicle
+    path = node._path_pub.publish.messages[-1]
+    end = path.poses[-1].pose.position
+    assert math.dist((end.x, end.y, end.z), (1.0, 2.0, 3.0)) < 0.2  # the plan goes back to the hold point
+    node._on_reference(_hold_reference(1.7, (5.0, 5.0, 5.0)))
+    node._on_odom(state_to_odometry(hover_state((1.2, 2.0, 3.0)), 1_700_000_000))
+    assert node._hold_state is None  # a fresh reference ends the hold
+
+
+class Driver:
+    """Plays the simulator and traj_gen on DDS: publishes /clock, odometry and references; records commands."""
+
+    def __init__(self, rclpy) -> None:
+        self.node = rclpy.create_node("watchdog_driver")
+        qos = graph_qos()
+        self.clock = self.node.create_publisher(Clock, "/clock", qos)
+        self.odom = self.node.create_publisher(Odometry, "/quad/odom", qos)
+        self.ref = self.node.create_publisher(MultiDOFJointTrajectory, "/quad/reference", graph_qos(latched=True))
+        self.commands: list[tuple[int | None, list[float]]] = []
+        self.diags: list[tuple[int, bytes, str]] = []
+        self.node.create_subscription(Float64MultiArray, "/quad/rotor_cmd", lambda m: self.commands.append((command_stamp_ns(m), list(m.data))), qos)
+        self.node.create_subscription(
+            DiagnosticArray, "/nnmpc/diagnostics",
+            lambda m: self.diags.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.status[0].level, m.status[0].message)), qos,
+        )
+
+    def publish_clock(self, t_ns: int) -> None:
+        msg = Clock()
+        ns_to_stamp(t_ns, msg.clock)
+        self.clock.publish(msg)
+
+
+def _spin_until(executor, condition, timeout=20.0) -> bool:
+    end = time.monotonic() + timeout
+    while not condition() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    return condition()
+
+
+def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_context):
+    controller = ControllerNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
+    driver = Driver(rclpy_context)
+    executor = SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(driver.node)
+    try:
+        assert _spin_until(executor, lambda: controller.count_publishers("/quad/odom") and driver.node.count_subscribers("/quad/rotor_cmd"))
+        state = hover_state((0.0, 0.0, 3.0))
+
+        def tick(k: int, odom: Odometry | None = None) -> None:
+            t_ns = k * 100_000_000
+            driver.publish_clock(t_ns)
+            driver.ref.publish(_hold_reference(k * 0.1))
+            driver.odom.publish(odom or state_to_odometry(state, t_ns))
+            assert _spin_until(executor, lambda: any(s == t_ns for s, _ in driver.commands)), f"no command for tick {k}"
+
+        for k in range(5):
+            tick(k)
+        assert controller.counts["safe_commands"] == 0
+        # Odometry stops; simulated time goes on in 10 ms steps.
+        last_odom_ns = 4 * 100_000_000
+        n_before = len(driver.commands)
+        safe_at = None
+        for step in range(1, 41):
+            now = last_odom_ns + step * 10_000_000
+            driver.publish_clock(now)
+            _spin_until(executor, lambda: controller.get_clock().now().nanoseconds >= now, timeout=2.0)
+            executor.spin_once(timeout_sec=0.01)
+            safe = [(s, u) for s, u in driver.commands[n_before:] if u == [HOVER] * 4]
+            if safe:
+                safe_at = safe[0][0]
+                break
+        assert safe_at is not None, "no safe command after 0.4 s without odometry"
+        assert safe_at - last_odom_ns <= 250_000_000, f"safe command {1e-9 * (safe_at - last_odom_ns):.3f} s after the last odometry"
+        assert _spin_until(executor, lambda: any(level == ERROR and "odometry timeout" in msg for _, level, msg in driver.diags))
+
+        # Odometry back, but non-finite: the safe command at once; then 3 good ones before control resumes.
+        bad = state_to_odometry(state, 10 * 100_000_000)
+        bad.pose.pose.position.x = math.nan
+        tick(10, bad)
+        assert [u for s, u in driver.commands if s == 10 * 100_000_000][-1] == [HOVER] * 4
+        for k in (11, 12):
+            tick(k)
+            assert [u for s, u in driver.commands if s == k * 100_000_000][-1] == [HOVER] * 4  # still recovering
+        tick(13)
+        _spin_until(executor, lambda: any(s == 13 * 100_000_000 for s, _, _ in driver.diags))
+        level13 = [(lvl, msg) for s, lvl, msg in driver.diags if s == 13 * 100_000_000][-1]
+        assert level13[0] != ERROR and "recovering" not in level13[1], level13
+        assert all(math.isfinite(v) and 0.0 <= v <= 9.0 for _, u in driver.commands for v in u)
+    finally:
+        executor.shutdown()
+        controller.destroy_node()
+        driver.node.destroy_node()
+
+
+def test_watchdog_settings_can_be_changed_while_running(nnmpc_node):
+    node = nnmpc_node
+    assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful and node.odom_timeout_s == 0.5
+    assert not node.set_parameters([Parameter("odom_timeout_s", value=-1.0)])[0].successful and node.odom_timeout_s == 0.5
+    assert node.set_parameters([Parameter("recover_ticks", value=5)])[0].successful and node.recover_ticks == 5
+
+
+def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rclpy_context):
+    """The start-up race: traj_gen's tick-0 reference goes out before the controller's subscription
+    has matched. The reference topic is latched, so the controller still tracks it at tick 0
+    instead of holding position (which is what a volatile topic gave under CPU load)."""
+    driver = Driver(rclpy_context)
+    driver.ref.publish(_hold_reference(0.0, position=(1.0, -2.0, 4.0)))  # nobody is subscribed yet
+    # Simulated time (held at 0): on the wall clock the odometry watchdog would see odometry stamped 0 as stale.
+    controller = ControllerNode(parameter_overrides=[Parameter("controller", value="geometric"), Parameter("use_sim_time", value=True)])
+    executor = SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(driver.node)
+    try:
+        # Matched (not just seen in the graph): odometry and commands must not be lost themselves.
+        assert _spin_until(executor, lambda: driver.odom.get_subscription_count() and controller._cmd_pub.get_subscription_count() and controller._diag_pub.get_subscription_count())
+        # Tick 0's odometry, sent again each second until answered: on a busy CI machine the first one
+        # could still be lost to a match the counts above did not show (1 clean-clone run in 3). What is
+        # under test is the reference, sent once, before the controller existed.
+        answered = lambda: any(s == 0 for s, _ in driver.commands) and driver.diags  # noqa: E731
+        for _ in range(20):
+            driver.publish_clock(0)
+            driver.odom.publish(state_to_odometry(hover_state((0.0, 0.0, 3.0)), 0))
+            if _spin_until(executor, answered, timeout=1.0):
+                break
+        assert answered()
+        assert controller.counts["no_reference"] == 0
+        assert controller._reference is not None and list(controller._reference.position[0]) == pytest.approx([1.0, -2.0, 4.0])
+        assert [u for s, u in driver.commands if s == 0][0] != [HOVER] * 4  # flying towards (1, -2, 4), not holding (0, 0, 3)
+    finally:
+        executor.shutdown()
+        controller.destroy_node()
+        driver.node.destroy_node()
