@@ -15,7 +15,7 @@ export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_
 MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
-.PHONY: setup demo test bench experiment soak colcon clean data model models
+.PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models
 
 setup: $(STAMPS)/packages
 
@@ -34,8 +34,22 @@ demo: setup
 	$(NNMPC) fly --trajectory rd1 --controller nnmpc --duration 30 --bag bags/demo.mcap --metrics bags/demo.metrics.json
 	$(NNMPC) report bags/demo.mcap --out bags/demo_report
 
-test: setup
+# ruff (lint and format check) and mypy (strict on the rclpy-free core; see pyproject.toml).
+lint: setup
+	$(VENV)/bin/ruff check src tests
+	$(VENV)/bin/ruff format --check src tests
+	$(VENV)/bin/mypy
+
+format: setup
+	$(VENV)/bin/ruff check --fix src tests
+	$(VENV)/bin/ruff format src tests
+
+# Everything, lint first (CI fails on a lint or type error). `make test-fast` leaves out the graph flights.
+test: setup lint
 	$(PY) -m pytest tests
+
+test-fast: setup
+	$(PY) -m pytest tests -m "not graph"
 
 bench: setup
 	$(NNMPC) bench --out bags/bench.json
