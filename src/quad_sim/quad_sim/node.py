@@ -14,7 +14,6 @@ import math
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
-from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -24,7 +23,6 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
-import yaml
 
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from quad_common.dynamics import N_STATE
@@ -36,19 +34,21 @@ from quad_sim.simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
 
 @dataclass(frozen=True)
 class SimNodeConfig:
-    """Timing and wiring of the node (validated once at start-up)."""
+    """Timing and wiring of the node (validated once at start-up). The field defaults are the node's parameter
+    defaults; ``config/quad_sim.yaml`` is a parameter file tested to carry the same values."""
 
-    mode: str
-    rate_hz: float
-    duration_s: float
-    lockstep_timeout_s: float
-    max_missed_ticks: int
-    start_timeout_s: float
-    start_when_subscribed: tuple[tuple[str, str], ...]
-    odom_topic: str
-    cmd_topic: str
-    frame_id: str
-    child_frame_id: str
+    mode: str = "lockstep"
+    rate_hz: float = 10.0
+    duration_s: float = 0.0
+    lockstep_timeout_s: float = 5.0
+    max_missed_ticks: int = 3
+    start_timeout_s: float = 60.0
+    start_when_subscribed: tuple[tuple[str, str], ...] = ()
+    odom_topic: str = "/quad/odom"
+    cmd_topic: str = "/quad/rotor_cmd"
+    frame_id: str = "world"
+    child_frame_id: str = "base_link"
+    initial_state: tuple[float, ...] = (0.0,) * N_STATE
 
     @property
     def period_ns(self) -> int:
@@ -77,55 +77,28 @@ def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, str], ...]:
     return tuple(gate)
 
 
-def load_default_yaml() -> dict[str, Any]:
-    """The ``ros__parameters`` of the shipped ``quad_sim.yaml`` (its vehicle block equals ``QuadParams()``, tested)."""
-    text = resources.files("quad_sim").joinpath("config/quad_sim.yaml").read_text()
-    data = yaml.safe_load(text)
-    return dict(data["quad_sim"]["ros__parameters"])
-
-
 class QuadSimNode(Node):
     """Thin adapter between :class:`quad_sim.Simulator` and the ROS graph."""
 
     def __init__(self) -> None:
         super().__init__("quad_sim")
-        defaults = load_default_yaml()
-        vehicle = asdict(QuadParams())
+        vehicle, sim, node = asdict(QuadParams()), SimConfig(), SimNodeConfig()
         physical = {
             spec.name: declare(self, spec.name, float(vehicle[spec.name]), spec.description, low=spec.low, high=spec.high)
             for spec in PHYSICAL_PARAM_SPECS
         }
         params = QuadParams.from_mapping(physical)
         noise = {
-            name: declare(self, name, float(defaults[name]), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0)
+            name: declare(self, name, float(getattr(sim, name)), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0)
             for name in NOISE_FIELDS
         }
-        seed = declare(self, "seed", int(defaults["seed"]), "seed of disturbance and noise", low=0, high=2**62, read_only=True)
-        dt_internal = declare(self, "dt_internal", float(defaults["dt_internal"]), "RK4 step [s]", low=1e-5, high=0.1, read_only=True)
+        seed = declare(self, "seed", sim.seed, "seed of disturbance and noise", low=0, high=2**62, read_only=True)
+        dt_internal = declare(self, "dt_internal", sim.dt_internal, "RK4 step [s]", low=1e-5, high=0.1, read_only=True)
         sim_config = SimConfig(dt_internal=dt_internal, seed=seed, **noise)
-
-        ro = {"read_only": True}
-        mode = declare(self, "mode", str(defaults["mode"]), "lockstep | realtime", **ro)
-        if mode not in ("lockstep", "realtime"):
-            raise StartupError(f"parameter 'mode' = {mode!r}: must be 'lockstep' or 'realtime'")
-        self.config = SimNodeConfig(
-            mode=mode,
-            rate_hz=declare(self, "rate_hz", float(defaults["rate_hz"]), "tick rate, simulated Hz", low=1.0, high=1000.0, **ro),
-            duration_s=declare(self, "duration_s", float(defaults["duration_s"]), "simulated s to run, 0 = until stopped", low=0.0, high=1e7, **ro),
-            lockstep_timeout_s=declare(self, "lockstep_timeout_s", float(defaults["lockstep_timeout_s"]), "wall s to wait for a command", low=0.001, high=3600.0, **ro),
-            max_missed_ticks=declare(self, "max_missed_ticks", int(defaults["max_missed_ticks"]), "lockstep: consecutive ticks without a command before the sim gives up", low=0, high=1_000_000, **ro),
-            start_timeout_s=declare(self, "start_timeout_s", float(defaults["start_timeout_s"]), "wall s to wait for the start gate", low=0.0, high=3600.0, **ro),
-            start_when_subscribed=parse_subscriber_gate(
-                declare(self, "start_when_subscribed", list(defaults["start_when_subscribed"]), "'/topic:count' to wait for before tick 0", **ro)
-            ),
-            odom_topic=declare(self, "odom_topic", str(defaults["odom_topic"]), "odometry topic", **ro),
-            cmd_topic=declare(self, "cmd_topic", str(defaults["cmd_topic"]), "rotor command topic", **ro),
-            frame_id=declare(self, "frame_id", str(defaults["frame_id"]), "world frame", **ro),
-            child_frame_id=declare(self, "child_frame_id", str(defaults["child_frame_id"]), "body frame", **ro),
-        )
-        initial = declare(self, "initial_state", [float(v) for v in defaults["initial_state"]], "[x y z phi theta psi vx vy vz p q r]", **ro)
+        self.config = self._declare_node_config(node)
+        initial = list(self.config.initial_state)
         if len(initial) != N_STATE or not all(math.isfinite(v) for v in initial):
-            raise StartupError(f"parameter 'initial_state': needs {N_STATE} finite numbers, got {list(initial)}")
+            raise StartupError(f"parameter 'initial_state': needs {N_STATE} finite numbers, got {initial}")
         if initial[2] < 0.0:
             raise StartupError(f"parameter 'initial_state': z = {initial[2]} is below the ground plane")
 
@@ -141,6 +114,28 @@ class QuadSimNode(Node):
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
         self._cmd_sub = self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _declare_node_config(self, d: SimNodeConfig) -> SimNodeConfig:
+        """Declare the read-only timing and wiring parameters, defaults from ``SimNodeConfig``."""
+        ro = {"read_only": True}
+        mode = declare(self, "mode", d.mode, "lockstep | realtime", **ro)
+        if mode not in ("lockstep", "realtime"):
+            raise StartupError(f"parameter 'mode' = {mode!r}: must be 'lockstep' or 'realtime'")
+        gate = declare(self, "start_when_subscribed", [""], "'/topic:count' to wait for before tick 0", **ro)
+        return SimNodeConfig(
+            mode=mode,
+            rate_hz=declare(self, "rate_hz", d.rate_hz, "tick rate, simulated Hz", low=1.0, high=1000.0, **ro),
+            duration_s=declare(self, "duration_s", d.duration_s, "simulated s to run, 0 = until stopped", low=0.0, high=1e7, **ro),
+            lockstep_timeout_s=declare(self, "lockstep_timeout_s", d.lockstep_timeout_s, "wall s to wait for a command", low=0.001, high=3600.0, **ro),
+            max_missed_ticks=declare(self, "max_missed_ticks", d.max_missed_ticks, "lockstep: consecutive ticks without a command before the sim gives up", low=0, high=1_000_000, **ro),
+            start_timeout_s=declare(self, "start_timeout_s", d.start_timeout_s, "wall s to wait for the start gate", low=0.0, high=3600.0, **ro),
+            start_when_subscribed=parse_subscriber_gate(gate),
+            odom_topic=declare(self, "odom_topic", d.odom_topic, "odometry topic", **ro),
+            cmd_topic=declare(self, "cmd_topic", d.cmd_topic, "rotor command topic", **ro),
+            frame_id=declare(self, "frame_id", d.frame_id, "world frame", **ro),
+            child_frame_id=declare(self, "child_frame_id", d.child_frame_id, "body frame", **ro),
+            initial_state=tuple(declare(self, "initial_state", list(d.initial_state), "[x y z phi theta psi vx vy vz p q r]", **ro)),
+        )
 
     # -- callbacks ---------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray) -> None:

@@ -1,5 +1,6 @@
-# Defaults of the quad_sim node (ROS 2 parameter file). Physical constants are
-# the paper's Table 1; see shared DESIGN.md §3 for the model they feed.
+# The quad_sim node's parameters with their defaults (ROS 2 parameter file, for --params-file).
+# The defaults themselves live in QuadParams, SimConfig and SimNodeConfig; tests/quad_sim/test_params_file.py
+# keeps this file equal to them. Physical constants are the paper's Table 1 (shared DESIGN.md §3).
 quad_sim:
   ros__parameters:
     # vehicle (Table 1)
