@@ -25,14 +25,16 @@ from quad_common.dynamics import (
 )
 from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
 from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
-from quad_common.params import PHYSICAL_PARAM_SPECS, ParamSpec, QuadParams
+from quad_common.params import HORIZON_STEPS, PHYSICAL_PARAM_SPECS, TICK_S, ParamSpec, QuadParams
 
 __all__ = [
+    "HORIZON_STEPS",
     "INPUT_NAMES",
     "N_INPUT",
     "N_STATE",
     "PHYSICAL_PARAM_SPECS",
     "STATE_NAMES",
+    "TICK_S",
     "Horizon",
     "HorizonError",
     "HorizonPoint",

@@ -13,7 +13,12 @@ from typing import Any, Mapping
 
 from quad_common.errors import InvalidParameterError
 
-__all__ = ["QuadParams", "ParamSpec", "PHYSICAL_PARAM_SPECS", "InvalidParameterError"]
+__all__ = ["HORIZON_STEPS", "PHYSICAL_PARAM_SPECS", "TICK_S", "InvalidParameterError", "ParamSpec", "QuadParams"]
+
+# The paper's control period Ts and horizon N (DESIGN.md §7): the defaults of every node's ``dt``/``rate_hz`` and
+# ``horizon`` parameters and of the in-process tools. Code takes them from its parameters, never as literals.
+TICK_S = 0.1
+HORIZON_STEPS = 20  # a reference horizon carries HORIZON_STEPS + 1 points
 
 
 @dataclass(frozen=True)

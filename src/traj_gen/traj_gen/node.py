@@ -3,28 +3,31 @@
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common.ros_support import StartupError, declare, graph_qos, run_node
-
 from quad_common.horizon import horizon_to_msg
+from quad_common.params import HORIZON_STEPS, TICK_S
+from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
+
+__all__ = ["TrajGenNode", "main"]
 
 
 class TrajGenNode(Node):
     """Samples a registry trajectory at the simulated time of each /clock message."""
 
-    def __init__(self, **node_kwargs) -> None:  # noqa: ANN003 - rclpy Node options (tests: parameter_overrides)
+    def __init__(self, **node_kwargs: Any) -> None:  # rclpy Node options (tests: parameter_overrides)
         super().__init__("traj_gen", **node_kwargs)
         ro = {"read_only": True}
         name = declare(self, "trajectory", "rd1", f"trajectory name: {', '.join(TRAJECTORIES)}", **ro)
         if name not in TRAJECTORIES:
             raise StartupError(f"parameter 'trajectory' = {name!r}: unknown; known: {', '.join(TRAJECTORIES)}")
-        self.horizon = declare(self, "horizon", 20, "N: the horizon has N + 1 points", low=1, high=1000, **ro)
-        self.dt = declare(self, "dt", 0.1, "spacing of horizon points [s] (the controller's Ts)", low=1e-3, high=10.0, **ro)
+        self.horizon = declare(self, "horizon", HORIZON_STEPS, "N: the horizon has N + 1 points", low=1, high=1000, **ro)
+        self.dt = declare(self, "dt", TICK_S, "spacing of horizon points [s] (the controller's Ts)", low=1e-3, high=10.0, **ro)
         default_offset = [float(v) for v in TRAJECTORIES[name][1]]
         offset = declare(self, "offset", default_offset, "world-frame offset [m] added to the shape", **ro)
         options = {
