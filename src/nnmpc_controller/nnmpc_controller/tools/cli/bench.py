@@ -1,0 +1,73 @@
+"""``nnmpc bench`` and ``nnmpc bench controllers``: speed of the parts, and every controller's speed and tracking."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from nnmpc_controller.analysis.bench import run_bench
+from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec, run_controller_bench
+from nnmpc_controller.tools.cli.defaults import field_default, number
+
+__all__ = ["QUICK_DURATION_S", "QUICK_TIMING_TICKS", "add_parser", "run"]
+
+# ``bench controllers --quick``: shorter flights and fewer timed ticks than ControllerBenchSpec's defaults.
+QUICK_DURATION_S = 10.0
+QUICK_TIMING_TICKS = 60
+
+_DESCRIPTION = (
+    "nnmpc bench: dynamics call, simulator tick, baseline tick and a lockstep graph flight.\n"
+    "nnmpc bench controllers: every controller's compute time on one state sequence (single-threaded,\n"
+    "ratios to nnmpc) and its tracking RMSE on rd1, rd2, rd3 with aerodynamics on; checks the targets."
+)
+_EPILOG = (
+    "examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json\n"
+    "  nnmpc bench controllers --out bags/bench_controllers.json\n"
+    "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20"
+)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``bench``; the ``controllers`` options' defaults are :class:`ControllerBenchSpec`'s."""
+    p = subparsers.add_parser(
+        "bench",
+        help="measure speed (p50/p99): the parts and the graph, or every controller with its tracking",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    duration = field_default(ControllerBenchSpec, "duration")
+    p.add_argument("what", nargs="?", default="parts", choices=("parts", "controllers"), help="what to measure (default parts)")
+    p.add_argument("--controllers", default=",".join(field_default(ControllerBenchSpec, "controllers")),
+                   help="controllers: comma-separated names")
+    p.add_argument("--trajectories", default=",".join(field_default(ControllerBenchSpec, "trajectories")),
+                   help="controllers: comma-separated trajectories")
+    p.add_argument("--duration", type=float, default=duration, help=f"controllers: seconds per flight (default {number(duration)})")
+    p.add_argument("--model", default=field_default(ControllerBenchSpec, "model"),
+                   help="controllers: model folder for nnmpc / nmpc-node (default: shipped)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"fewer repetitions (controllers: {number(QUICK_DURATION_S)} s flights, {QUICK_TIMING_TICKS} ticks)")
+    p.add_argument("--out", help="also write the figures as JSON here")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chosen benchmark; its exit status (2: a bad ``controllers`` option)."""
+    out = Path(args.out) if args.out else None
+    if args.what == "controllers":
+        try:
+            spec = ControllerBenchSpec(
+                controllers=tuple(args.controllers.split(",")),
+                trajectories=tuple(args.trajectories.split(",")),
+                duration=QUICK_DURATION_S if args.quick else args.duration,
+                timing_ticks=QUICK_TIMING_TICKS if args.quick else field_default(ControllerBenchSpec, "timing_ticks"),
+                model=args.model,
+            )
+        except ValueError as exc:
+            print(f"nnmpc bench controllers: {exc}", file=sys.stderr)
+            return 2
+        run_controller_bench(spec, out=out)
+        return 0
+    return run_bench(quick=args.quick, out=out)

@@ -1,0 +1,50 @@
+"""Option defaults read from the dataclasses (and keyword arguments) they fill, never retyped.
+
+A default typed twice, once in the parser and once in the spec, drifts: the
+``--help`` text then promises one value while the code runs another. Every
+subcommand therefore asks this module for the default of the field its option
+fills, and formats the ``(default ...)`` of its help text from the same value.
+``tests/nnmpc_controller/tools/test_cli_defaults.py`` checks that they agree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from collections.abc import Callable, Iterable
+from typing import Any
+
+__all__ = ["field_default", "kwarg_default", "number", "numbers"]
+
+
+def field_default(cls: type, name: str) -> Any:
+    """The default of dataclass ``cls``'s field ``name`` (a ``default_factory`` is called)."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            raise LookupError(f"{cls.__name__}.{name} has no default")
+    raise LookupError(f"{cls.__name__} has no field {name!r}")
+
+
+def kwarg_default(func: Callable[..., Any], name: str) -> Any:
+    """The default of ``func``'s parameter ``name``."""
+    default = inspect.signature(func).parameters[name].default
+    if default is inspect.Parameter.empty:
+        raise LookupError(f"{func.__qualname__}({name}) has no default")
+    return default
+
+
+def number(value: float) -> str:
+    """A number as a person types it in help text: 30.0 -> ``30``, 0.15 -> ``0.15``, 2e-3 -> ``2e-3``."""
+    if value != 0 and abs(value) < 1e-2:
+        mantissa, exponent = f"{value:e}".split("e")
+        return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+    return f"{value:g}"
+
+
+def numbers(values: Iterable[float]) -> str:
+    """Numbers separated by spaces, as ``nargs`` options take them: (6.0, 10.0) -> ``6 10``."""
+    return " ".join(number(v) for v in values)

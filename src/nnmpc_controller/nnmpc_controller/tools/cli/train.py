@@ -1,0 +1,92 @@
+"""``nnmpc train``: train a neural ODE on recorded flights and write a model folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from nnmpc_controller.learning.training import TrainConfig, train_artifact
+from nnmpc_controller.tools.cli.defaults import field_default, kwarg_default, number, numbers
+
+__all__ = ["add_parser", "run"]
+
+# option dest -> the TrainConfig field it fills, where the names differ
+FIELDS = {"lr": "learning_rate"}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``train``; its defaults are :class:`TrainConfig`'s (``--split-seed``: :func:`train_artifact`'s)."""
+    p = subparsers.add_parser(
+        "train",
+        help="train a neural ODE model on recorded flights and write a model folder",
+        description="Split the flights into train/validation/test by flight, train (makima warm start, window loss of eq. 32), "
+        "evaluate on the test flights, and write weights.pt + model.json to --out.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "examples:\n  nnmpc train --data bags/train --out models/mine --window 51 --structure graybox\n"
+            "  nnmpc train --data bags/train --out models/l151 --window 151 --max-minutes 14"
+        ),
+    )
+
+    def d(name: str) -> Any:
+        return field_default(TrainConfig, FIELDS.get(name, name))
+
+    def add(flag: str, kind: type, help_text: str | None = None) -> None:
+        """An option filling the TrainConfig field of its name; ``{}`` in the help is its default."""
+        default = d(flag.removeprefix("--").replace("-", "_"))
+        p.add_argument(flag, type=kind, default=default, help=None if help_text is None else help_text.format(number(default)))
+
+    p.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR", help="bags, or folders of bags")
+    p.add_argument("--out", required=True, metavar="MODEL_DIR")
+    p.add_argument("--structure", default=d("structure"), choices=("blackbox", "graybox"),
+                   help=f"model structure (default {d('structure')})")
+    p.add_argument("--hidden", type=int, nargs="+", default=list(d("hidden")), metavar="N",
+                   help=f"hidden layer sizes (default: the paper's {numbers(d('hidden'))})")
+    add("--window", int, "sample length l in ticks (default {})")
+    add("--stride", int, "ticks between window starts (default {})")
+    add("--substeps", int, "RK4 steps per tick (default {})")
+    p.add_argument("--curriculum", type=int, nargs="*", default=list(d("curriculum")), metavar="L",
+                   help=f"shorter windows trained first (default {numbers(d('curriculum'))})")
+    add("--batch-size", int)
+    add("--lr", float, "Adam learning rate (default {})")
+    add("--weight-decay", float, "lambda of eq. (32) (default {})")
+    add("--warm-start-steps", int, "derivative-matching steps (default {})")
+    add("--max-epochs", int)
+    add("--patience", int, "epochs without validation improvement before stopping")
+    add("--max-minutes", float, "time budget (default {})")
+    add("--seed", int)
+    p.add_argument("--split-seed", type=int, default=kwarg_default(train_artifact, "split_seed"), help="seed of the split by flight")
+    add("--threads", int, "torch CPU threads (default {})")
+    p.add_argument("--init", metavar="MODEL_DIR",
+                   help="fine-tune: start from this model's weights and normalisation (no warm start; use with --curriculum and no lengths to train only the final window)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train and write the model folder. 0 done, 1 failed, 130 interrupted."""
+    from nnmpc_controller.bags.reader import BagReadError
+    from nnmpc_controller.learning.artifact import ModelArtifactError
+    from nnmpc_controller.learning.dataset import DatasetError
+
+    try:
+        config = TrainConfig(
+            structure=args.structure, hidden=tuple(args.hidden), window=args.window, stride=args.stride, substeps=args.substeps,
+            batch_size=args.batch_size, learning_rate=args.lr, weight_decay=args.weight_decay,
+            warm_start_steps=args.warm_start_steps, curriculum=tuple(args.curriculum), max_epochs=args.max_epochs,
+            patience=args.patience, max_minutes=args.max_minutes, seed=args.seed, threads=args.threads,
+            init=str(args.init) if args.init else "",
+        )
+        out, result = train_artifact(args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet)
+    except (ValueError, DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
+        print(f"nnmpc train: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"\nnnmpc train: interrupted; the last checkpoint is in {Path(args.out) / 'checkpoints'}", file=sys.stderr)
+        return 130
+    print(f"nnmpc train: {result.stopped}; best validation loss {result.best_validation:.5f} "
+          f"in {result.seconds / 60:.1f} min -> {out}", file=sys.stderr)
+    return 0
