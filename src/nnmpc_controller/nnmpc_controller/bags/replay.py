@@ -11,11 +11,11 @@ are not replayed unless asked for by ``topics``.
 from __future__ import annotations
 
 import importlib
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from nnmpc_controller.bags.reader import BagReadError, read_raw_messages
+from nnmpc_controller.tools.progress import Progress
 
 __all__ = ["ReplaySpec", "replay", "recorded_messages"]
 
@@ -72,6 +72,7 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = Node("nnmpc_replay")
     sent = 0
+    bar = Progress(len(rows), enabled=progress)
     try:
         publishers = {topic: node.create_publisher(_message_class(t), topic, graph_qos(latched=True)) for topic, t, _, _ in rows}
         clock_pub = node.create_publisher(Clock, "/clock", graph_qos()) if spec.clock else None
@@ -95,9 +96,8 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
                     last_clock = log_ns
                 publishers[topic].publish(data)
                 sent += 1
-                if progress and (i % 200 == 0 or i == len(rows) - 1):
-                    print(f"\r  replayed {i + 1}/{len(rows)} messages, t = {(log_ns - start_log) * 1e-9:.1f} s",
-                          end="", file=sys.stderr, flush=True)
+                if i % 200 == 0 or i == len(rows) - 1:
+                    bar.update(i + 1, f"replayed {i + 1}/{len(rows)} messages, t = {(log_ns - start_log) * 1e-9:.1f} s")
             if not spec.loop:
                 break
         # Reliable delivery: wait until every subscriber has what was sent.
@@ -106,8 +106,7 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
         for pub in publishers.values():
             pub.wait_for_all_acked(Duration(seconds=5))
     finally:
-        if progress:
-            print(file=sys.stderr)
+        bar.close()
         node.destroy_node()
         rclpy.try_shutdown()
     return sent

@@ -14,7 +14,6 @@ import ctypes
 import os
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +22,7 @@ from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
 
 from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
 
 __all__ = ["FlightSpec", "FlightError", "fly"]
@@ -100,8 +100,8 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     return base
 
 
-class _Progress:
-    """Follows /clock from inside the launcher, to draw progress and know the flight's time."""
+class _ClockFollower:
+    """Follows /clock from inside the launcher, to know the flight's time and draw its progress bar."""
 
     def __init__(self, duration: float, enabled: bool) -> None:
         import rclpy
@@ -113,7 +113,7 @@ class _Progress:
         self.node = Node("nnmpc_fly")
         self.sim_time = 0.0
         self.duration = duration
-        self.enabled = enabled
+        self.bar = Progress(duration, enabled=enabled)
         self._last_draw = -1.0
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
 
@@ -121,19 +121,16 @@ class _Progress:
         self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
 
     def poll(self, wall_elapsed: float) -> None:
+        """Spin once; redraw after each simulated second and at the last tick (``duration`` - 0.1 s)."""
         self._rclpy.spin_once(self.node, timeout_sec=0.05)
-        if self.enabled and self.sim_time != self._last_draw and (
-            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11
-        ):
+        if self.sim_time != self._last_draw and (self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11):
             self._last_draw = self.sim_time
-            frac = min(1.0, (self.sim_time + 0.1) / self.duration)
-            bar = "#" * int(30 * frac)
             rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
-            print(f"\r  [{bar:<30}] {self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time", end="", file=sys.stderr, flush=True)
+            # The clock of the last tick reads duration - 0.1 s: count the tick it starts as done.
+            self.bar.update(self.sim_time + 0.1, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time")
 
     def close(self) -> None:
-        if self.enabled:
-            print(file=sys.stderr)
+        self.bar.close()
         self.node.destroy_node()
         self._rclpy.try_shutdown()
 
@@ -158,7 +155,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     params = _node_params(spec)
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
-    tracker: _Progress | None = None
+    tracker: _ClockFollower | None = None
     wall_start = time.monotonic()
     failure: str | None = None
     previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
@@ -176,7 +173,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             procs[name] = subprocess.Popen(
                 args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent
             )
-        tracker = _Progress(spec.duration, progress)
+        tracker = _ClockFollower(spec.duration, progress)
         while True:
             tracker.poll(time.monotonic() - wall_start)
             sim_rc = procs["quad_sim"].poll()

@@ -28,7 +28,7 @@ _EPILOG = (
 )
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``bench``; the ``controllers`` options' defaults are :class:`ControllerBenchSpec`'s."""
     p = subparsers.add_parser(
         "bench",

@@ -16,7 +16,7 @@ __all__ = ["add_parser", "run"]
 FIELDS = {"dither": "dither_std"}
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``collect``; its defaults are :class:`CollectSpec`'s."""
     p = subparsers.add_parser(
         "collect",

@@ -16,7 +16,7 @@ GROUPS = ("position", "attitude", "velocity", "rates")
 MODELS = ("neural", "nominal", "true")
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``eval-model``; its defaults are :func:`eval_model`'s keyword arguments."""
     p = subparsers.add_parser(
         "eval-model",

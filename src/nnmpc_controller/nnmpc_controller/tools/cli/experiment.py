@@ -31,7 +31,7 @@ def _quick_help() -> str:
     return f"CI-sized: {number(q.duration)} s flights, {len(q.sigmas)} disturbance levels x {q.seeds} seeds, {len(q.horizons)} horizons"
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``experiment``; its defaults are :class:`PaperExperimentSpec`'s."""
     p = subparsers.add_parser(
         "experiment",

@@ -26,7 +26,7 @@ _EPILOG = (
 )
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``fly``; its defaults are :class:`FlightSpec`'s."""
     p = subparsers.add_parser(
         "fly",

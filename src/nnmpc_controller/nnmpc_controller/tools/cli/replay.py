@@ -13,7 +13,7 @@ from nnmpc_controller.tools.cli.defaults import field_default, number
 __all__ = ["add_parser", "run"]
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``replay``; its defaults are :class:`ReplaySpec`'s."""
     p = subparsers.add_parser(
         "replay",

@@ -16,7 +16,7 @@ __all__ = ["add_parser", "run"]
 FIELDS = {"lr": "learning_rate"}
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``train``; its defaults are :class:`TrainConfig`'s (``--split-seed``: :func:`train_artifact`'s)."""
     p = subparsers.add_parser(
         "train",
@@ -60,7 +60,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--split-seed", type=int, default=kwarg_default(train_artifact, "split_seed"), help="seed of the split by flight")
     add("--threads", int, "torch CPU threads (default {})")
     p.add_argument("--init", metavar="MODEL_DIR",
-                   help="fine-tune: start from this model's weights and normalisation (no warm start; use with --curriculum and no lengths to train only the final window)")
+                   help="fine-tune: start from this model's weights and normalisation "
+                   "(no warm start; use with --curriculum and no lengths to train only the final window)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
     return p
