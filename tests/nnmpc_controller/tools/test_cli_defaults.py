@@ -8,8 +8,8 @@ with a default must be added here or to ``CLI_ONLY``, so none escapes the check.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
