@@ -171,3 +171,12 @@ def test_field_default_calls_the_factory_and_names_what_is_missing() -> None:
         field_default(CollectSpec, "out")  # required: no default
     with pytest.raises(LookupError, match="sources"):
         kwarg_default(train_artifact, "sources")
+
+
+def test_choices_are_the_specs() -> None:
+    from nnmpc_controller.learning.neural_ode import STRUCTURES
+    from nnmpc_controller.tools.launcher import MODES
+
+    subs = _subparsers()
+    assert subs["fly"]._option_string_actions["--mode"].choices == MODES == ("lockstep", "realtime")
+    assert tuple(subs["train"]._option_string_actions["--structure"].choices) == tuple(STRUCTURES) == ("blackbox", "graybox")

@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from quad_common.errors import NnmpcError
 from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
 
@@ -25,9 +26,11 @@ from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
 
-__all__ = ["FlightSpec", "FlightError", "fly"]
+__all__ = ["MODES", "FlightSpec", "FlightError", "fly"]
 
 _PR_SET_PDEATHSIG = 1
+
+MODES = ("lockstep", "realtime")  # the sim's pacing: wait for each command, or keep the wall clock
 
 NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
 EXECUTABLES = {
@@ -38,7 +41,7 @@ EXECUTABLES = {
 }
 
 
-class FlightError(RuntimeError):
+class FlightError(NnmpcError, RuntimeError):
     """A flight that could not start or did not finish; the message names the node or option."""
 
 
@@ -59,8 +62,8 @@ class FlightSpec:
         make_trajectory(self.trajectory, time_scale=self.time_scale)  # raises TrajectoryError
         if self.controller not in CONTROLLERS:
             raise FlightError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
-        if self.mode not in ("lockstep", "realtime"):
-            raise FlightError(f"--mode {self.mode!r}: must be lockstep or realtime")
+        if self.mode not in MODES:
+            raise FlightError(f"--mode {self.mode!r}: must be {' or '.join(MODES)}")
         if not (self.duration > 0):
             raise FlightError(f"--duration {self.duration!r}: must be > 0 s")
         unknown = set(self.params) - set(NODE_ORDER)

@@ -11,7 +11,7 @@ from traj_gen import TRAJECTORIES, TrajectoryError
 
 from nnmpc_controller.controllers import CONTROLLERS
 from nnmpc_controller.tools.cli.defaults import field_default, number
-from nnmpc_controller.tools.launcher import FlightError, FlightSpec, fly
+from nnmpc_controller.tools.launcher import MODES, FlightError, FlightSpec, fly
 
 __all__ = ["add_parser", "flight_summary", "parse_params", "run"]
 
@@ -40,7 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument("--controller", default=d["controller"], help=f"controller name (default {d['controller']})")
     p.add_argument("--model", default=d["model"], help="model artifact folder for nnmpc / nmpc-node (default: the shipped model)")
     p.add_argument("--duration", type=float, default=d["duration"], help=f"simulated seconds (default {number(d['duration'])})")
-    p.add_argument("--mode", default=d["mode"], choices=("lockstep", "realtime"), help=f"sim pacing (default {d['mode']})")
+    p.add_argument("--mode", default=d["mode"], choices=MODES, help=f"sim pacing (default {d['mode']})")
     p.add_argument("--bag", default=str(d["bag"]), help=f"output MCAP file (default {d['bag']})")
     p.add_argument("--time-scale", type=float, default=d["time_scale"], help=f"trajectory time scale (default {number(d['time_scale'])})")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE", help="extra ROS parameter for a node")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from nnmpc_controller.learning.neural_ode import STRUCTURES
 from nnmpc_controller.learning.training import TrainConfig, train_artifact
 from nnmpc_controller.tools.cli.defaults import field_default, kwarg_default, number, numbers
 
@@ -40,7 +41,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
     p.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR", help="bags, or folders of bags")
     p.add_argument("--out", required=True, metavar="MODEL_DIR")
-    p.add_argument("--structure", default=d("structure"), choices=("blackbox", "graybox"),
+    p.add_argument("--structure", default=d("structure"), choices=tuple(STRUCTURES),
                    help=f"model structure (default {d('structure')})")
     p.add_argument("--hidden", type=int, nargs="+", default=list(d("hidden")), metavar="N",
                    help=f"hidden layer sizes (default: the paper's {numbers(d('hidden'))})")
