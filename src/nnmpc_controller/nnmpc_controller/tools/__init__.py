@@ -1,1 +1,4 @@
-"""User-facing tools: the nnmpc command line, the launcher that starts a flight graph, and the ros2 entry point."""
+"""User-facing tools: the nnmpc command line (one module per subcommand), the launcher that starts a flight graph,
+the ros2 entry point, and the one progress bar every long job draws."""
+
+__all__: list[str] = []
