@@ -14,7 +14,6 @@ from quad_common.dynamics import (
     N_STATE,
     STATE_NAMES,
     dynamics_equations,
-    euler_rate_matrix,
     hover_state,
     mix,
     mixer_matrix,
@@ -22,6 +21,14 @@ from quad_common.dynamics import (
     rotation_matrix,
     state_derivative,
     unmix,
+)
+from quad_common.kinematics import (
+    euler_rate_matrix,
+    euler_rates,
+    euler_rates_from_trig,
+    euler_rates_hessian,
+    euler_rates_jacobian,
+    euler_rates_of,
 )
 from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
 from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
@@ -43,6 +50,11 @@ __all__ = [
     "StartupError",
     "dynamics_equations",
     "euler_rate_matrix",
+    "euler_rates",
+    "euler_rates_from_trig",
+    "euler_rates_hessian",
+    "euler_rates_jacobian",
+    "euler_rates_of",
     "horizon_to_msg",
     "hover_state",
     "mix",

@@ -19,6 +19,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from quad_common.kinematics import euler_rates_from_trig
 from quad_common.params import QuadParams
 
 __all__ = [
@@ -30,7 +31,6 @@ __all__ = [
     "dynamics_equations",
     "rk4_step",
     "rotation_matrix",
-    "euler_rate_matrix",
     "mixer_matrix",
     "mix",
     "unmix",
@@ -54,21 +54,6 @@ def rotation_matrix(phi: ArrayLike, theta: ArrayLike, psi: ArrayLike) -> FloatAr
     row1 = np.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], axis=-1)
     row2 = np.stack([-st, ct * sf, ct * cf], axis=-1)
     return np.stack([row0, row1, row2], axis=-2)
-
-
-def euler_rate_matrix(phi: ArrayLike, theta: ArrayLike) -> FloatArray:
-    """W(eta) with eta_dot = W(eta) omega_body; shape (..., 3, 3). Singular at theta = ±pi/2."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, tt = np.cos(theta), np.tan(theta)
-    one, zero = np.ones_like(cf), np.zeros_like(cf)
-    return np.stack(
-        [
-            np.stack([one, sf * tt, cf * tt], axis=-1),
-            np.stack([zero, cf, -sf], axis=-1),
-            np.stack([zero, sf / ct, cf / ct], axis=-1),
-        ],
-        axis=-2,
-    )
 
 
 def mixer_matrix(params: QuadParams) -> FloatArray:
@@ -159,10 +144,8 @@ def dynamics_equations(
     tau_theta = params.l * params.k * (u3 - u1)
     tau_psi = params.b * (-u1 + u2 - u3 + u4)
 
-    # Euler-angle rates, eta_dot = W(eta) omega.
-    phi_dot = p + sf * tt * q + cf * tt * r
-    theta_dot = cf * q - sf * r
-    psi_dot = (sf * q + cf * r) / ct
+    # Euler-angle rates, eta_dot = W(eta) omega (quad_common.kinematics).
+    phi_dot, theta_dot, psi_dot = euler_rates_from_trig(sf, cf, tt, ct, p, q, r)
 
     # Translational: -g e3 + R e3 T / m + a_aero (world frame).
     t_m = thrust / params.m

@@ -1,4 +1,4 @@
-"""The nonlinear MPC baselines (controllers/nmpc.py): exact models, exact derivatives, real IPOPT solves."""
+"""The nonlinear MPC baselines (controllers/nmpc/): exact models, exact derivatives, real IPOPT solves."""
 
 from __future__ import annotations
 
@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from nnmpc_controller.learning.artifact import load_artifact
+from nnmpc_controller.controllers import MPCConfig
 from nnmpc_controller.controllers.nmpc import (
+    SUCCESS_STATUSES,
     NMPCConfig,
     NeuralTickMap,
     NonlinearMPC,
-    _rk4_function,
+    rk4_function,
     casadi_neural_dynamics,
     casadi_physics_dynamics,
     make_nmpc_node,
@@ -96,7 +98,7 @@ def test_tick_map_value_jacobian_and_hessian_match_casadi_ad(which: str, substep
     model = shipped if which == "shipped-graybox" else _random_network(which.split("-")[1], seed=5)
     tick = NeuralTickMap(model, 0.1, substeps)
     x, u, lam = ca.MX.sym("x", 12), ca.MX.sym("u", 4), ca.MX.sym("lam", 12)
-    step = _rk4_function(casadi_neural_dynamics(model), 0.1, substeps, ca.MX)(x, u)
+    step = rk4_function(casadi_neural_dynamics(model), 0.1, substeps, ca.MX)(x, u)
     zeta = ca.vertcat(x, u)
     ref = ca.Function("ref", [x, u, lam], [step, ca.jacobian(step, zeta), ca.hessian(ca.dot(lam, step), zeta)[0]])
     rng = np.random.default_rng(2)
@@ -191,6 +193,23 @@ def test_failed_solves_walk_down_the_fallback_ladder():
     assert np.all(np.isfinite(out.u))
 
 
+def test_every_command_carries_the_solver_status(nominal: NonlinearMPC):
+    # A solved tick reports IPOPT's return status; a forced failure (max_iter = 1 far
+    # from the hover equilibrium: deterministic) carries its status through the
+    # fallback, which the node's diagnostic message prints ("fallback level 1: ...").
+    nominal.reset()
+    solved = nominal.compute(hover_state((0, 0, 3)), HOVER_REF)
+    assert solved.status == "Solve_Succeeded" == nominal.last_status and solved.status in SUCCESS_STATUSES
+    ctrl = make_nmpc_nominal(P, 0.1, NMPCConfig(max_iter=1, tol=1e-2))
+    assert ctrl.compute(hover_state((0, 0, 3)), HOVER_REF).status == "Solve_Succeeded"
+    failed = ctrl.compute(hover_state((1.0, -1.0, 2.0)), HOVER_REF)
+    assert failed.info["fallback_level"] == 1.0 and failed.info["solver_ok"] == 0.0
+    assert failed.status == "Maximum_Iterations_Exceeded" == ctrl.last_status
+    nan_state = hover_state((0, 0, 3))
+    nan_state[0] = np.nan
+    assert ctrl.compute(nan_state, HOVER_REF).status == "invalid_state"
+
+
 def test_non_finite_state_on_a_fresh_controller_is_finite(nominal: NonlinearMPC):
     nominal.reset()
     state = hover_state((0, 0, 3))
@@ -271,6 +290,14 @@ def test_nmpc_node_flies_rd1_on_the_true_plant(node: NonlinearMPC, shipped: Neur
 def test_invalid_config_is_named(kwargs: dict, match: str):
     with pytest.raises(ValueError, match=match):
         NMPCConfig(**kwargs)
+
+
+def test_defaults_shared_with_the_cascade_mpc_come_from_mpc_config():
+    shared, cfg = MPCConfig(), NMPCConfig()
+    assert (cfg.horizon, cfg.dt, cfg.du_max) == (shared.horizon, shared.dt, shared.du_max) == (20, 0.1, 3.0)
+    assert cfg.q_weights == (*shared.q_position, *shared.q_attitude, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert cfg.q_weights == (1.5, 5.0, 5.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the paper's Q
+    assert cfg.r_weights == (shared.r_input,) * 4 == (0.1, 0.1, 0.1, 0.1)
 
 
 def test_factories_check_their_arguments(shipped: NeuralModel):

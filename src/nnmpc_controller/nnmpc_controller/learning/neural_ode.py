@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE, euler_rate_matrix
+from quad_common import N_INPUT, N_STATE, euler_rates, euler_rates_hessian, euler_rates_jacobian
 
 __all__ = [
     "PAPER_HIDDEN",
@@ -37,8 +37,8 @@ __all__ = [
     "ModelConfig",
     "Normalisation",
     "NeuralModel",
+    "TangentPass",
     "build_network",
-    "euler_kinematics",
     "rk4_held",
     "rollout",
 ]
@@ -53,6 +53,9 @@ STRUCTURES: dict[str, str] = {
     "graybox": "known kinematics p_dot = v, eta_dot = W(eta) omega; the MLP gives v_dot and omega_dot",
 }
 ACTIVATIONS = ("tanh",)
+_NZ = N_STATE + N_INPUT  # zeta = (x, u), the arguments of f
+_FEATURES_IN_ZETA = np.array([*FEATURE_STATES, *range(N_STATE, _NZ)])  # the 13 features' places in zeta
+_KINEMATIC_STATES = np.array([3, 4, 5, 9, 10, 11])  # (eta, omega) in the state
 
 
 @dataclass(frozen=True)
@@ -132,14 +135,6 @@ class Normalisation:
         )
 
 
-def euler_kinematics(xp: Any, eta: Any, omega: Any) -> Any:
-    """eta_dot = W(eta) omega for numpy or torch arrays (..., 3); ``xp`` is the array module."""
-    phi, theta = eta[..., 0], eta[..., 1]
-    p, q, r = omega[..., 0], omega[..., 1], omega[..., 2]
-    sf, cf, ct, tt = xp.sin(phi), xp.cos(phi), xp.cos(theta), xp.tan(theta)
-    return xp.stack([p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct], -1)
-
-
 def rk4_held(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, substeps: int) -> Any:
     """``substeps`` classical RK4 steps of length ``h`` of x_dot = f(x, u) with u held.
 
@@ -197,7 +192,7 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
             y = self.out_mean + self.out_std * self.mlp((feat - self.in_mean) / self.in_std)
             if config.structure == "blackbox":
                 return y
-            return torch.cat([x[..., 6:9], euler_kinematics(torch, x[..., 3:6], x[..., 9:12]), y], -1)
+            return torch.cat([x[..., 6:9], euler_rates(torch, x[..., 3:6], x[..., 9:12]), y], -1)
 
     return NeuralODE()
 
@@ -233,6 +228,7 @@ class NeuralModel:
         self._out_mean = np.array(norm.out_mean)
         self._out_std = np.array(norm.out_std)
         self._feat_idx = np.array(FEATURE_STATES)
+        self._network_rows = slice(0, N_STATE) if config.structure == "blackbox" else slice(6, N_STATE)
 
     @classmethod
     def from_network(cls, net: Any, model_id: str = "") -> "NeuralModel":
@@ -242,22 +238,36 @@ class NeuralModel:
         return cls(net.config, Normalisation.of_network(net), layers, model_id)
 
     def _features(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return (np.concatenate([x[..., self._feat_idx], u], -1) - self._in_mean) * self._in_scale
+        return self.normalise(np.concatenate([x[..., self._feat_idx], u], -1))
 
-    def _mlp(self, z: FloatArray) -> FloatArray:
+    def network(self, z: Any, tanh: Callable[[Any], Any] = np.tanh, affine: Callable[[Any, FloatArray, FloatArray], Any] | None = None) -> Any:
+        """The MLP on normalised features ``z``, de-normalised: the one place its layers are applied.
+
+        ``affine(h, W, b)`` is one layer's pre-activation; the default,
+        ``h @ W.T + b``, takes rows (..., width) of numpy arrays. Only
+        ``affine``, ``tanh`` and arithmetic with numpy constants are used, so
+        CasADi columns work too, given ``casadi.tanh`` and ``W @ h + b``
+        (see ``controllers.nmpc.symbolic``). ``z`` is
+        ``(features - in_mean) / in_std`` (:meth:`normalise`).
+        """
+        layer = _affine_rows if affine is None else affine
         h = z
         for w, b in zip(self.weights[:-1], self.biases[:-1]):
-            h = np.tanh(h @ w.T + b)
-        return self._out_mean + self._out_std * (h @ self.weights[-1].T + self.biases[-1])
+            h = tanh(layer(h, w, b))
+        return self._out_mean + self._out_std * layer(h, self.weights[-1], self.biases[-1])
+
+    def normalise(self, features: Any) -> Any:
+        """z = (features - in_mean) / in_std (as a product with 1 / in_std), features (..., 13) or a CasADi column (13, 1)."""
+        return (features - self._in_mean) * self._in_scale
 
     def f(self, x: ArrayLikeF, u: ArrayLikeF) -> FloatArray:
         """x_dot for a state (12,) and input (4,), or batches (..., 12), (..., 4)."""
         x = np.asarray(x, dtype=np.float64)
         u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))  # one input for a batch of states
-        y = self._mlp(self._features(x, u))
+        y = self.network(self._features(x, u))
         if self.config.structure == "blackbox":
             return y
-        return np.concatenate([x[..., 6:9], euler_kinematics(np, x[..., 3:6], x[..., 9:12]), y], -1)
+        return np.concatenate([x[..., 6:9], euler_rates(np, x[..., 3:6], x[..., 9:12]), y], -1)
 
     def jacobians(self, x: ArrayLikeF, u: ArrayLikeF) -> tuple[FloatArray, FloatArray]:
         """A = ∂f/∂x (..., 12, 12) and B = ∂f/∂u (..., 12, 4), analytic through the layers."""
@@ -296,10 +306,71 @@ class NeuralModel:
             fx = y
         else:
             eta, omega = xs[:, 3:6], xs[:, 9:12]
-            fx = np.concatenate([xs[:, 6:9], euler_kinematics(np, eta, omega), y], -1)
+            fx = np.concatenate([xs[:, 6:9], euler_rates(np, eta, omega), y], -1)
             a[:, 0:3, 6:9] = np.eye(3)
-            a[:, 3:6, 3:6], a[:, 3:6, 9:12] = _euler_kinematics_jacobian(eta, omega)
+            a[:, 3:6, 3:6], a[:, 3:6, 9:12] = euler_rates_jacobian(eta, omega)
         return fx.reshape(*batch, N_STATE), a.reshape(*batch, N_STATE, N_STATE), bmat.reshape(*batch, N_STATE, N_INPUT)
+
+    def f_and_tangents(self, zeta: FloatArray) -> tuple[FloatArray, FloatArray, "TangentPass"]:
+        """f (n, 12), d f / d zeta (n, 12, 16) at zeta = (x, u) (n, 16), and what :meth:`weighted_hessian` needs.
+
+        Forward mode: the tangents G_l = d s_l / d features (width, n, 13) of
+        each layer's pre-activation s_l go through the layers with the values
+        (13 directions: position is not a feature), scattered into zeta's 16
+        at the end. The values are those of :meth:`f`.
+        """
+        n, nf = zeta.shape[0], _FEATURES_IN_ZETA.size
+        s = self.normalise(zeta[:, _FEATURES_IN_ZETA]) @ self.weights[0].T + self.biases[0]
+        g0 = self.weights[0] * self._in_scale  # d s_0 / d features, (width_0, 13)
+        g = np.broadcast_to(g0[:, None, :], (g0.shape[0], n, nf))
+        layers: list[tuple[FloatArray, FloatArray]] = []
+        for w, b in zip(self.weights[1:], self.biases[1:]):
+            h = np.tanh(s)
+            layers.append((h, g))
+            jac = (1.0 - h * h).T[:, :, None] * g  # d h_l / d features, (width, n, 13)
+            s = h @ w.T + b
+            # One BLAS product for all points and directions: (out, in) @ (in, n * 13).
+            g = (w @ jac.reshape(jac.shape[0], -1)).reshape(w.shape[0], n, nf)
+        rows = self._network_rows
+        fx = np.zeros((n, N_STATE))
+        df = np.zeros((n, N_STATE, _NZ))
+        fx[:, rows] = self._out_mean + self._out_std * s
+        df[:, rows, _FEATURES_IN_ZETA] = self._out_std[None, :, None] * g.transpose(1, 0, 2)
+        if self.config.structure != "blackbox":
+            eta, omega = zeta[:, 3:6], zeta[:, 9:12]
+            fx[:, 0:3] = zeta[:, 6:9]
+            df[:, 0:3, 6:9] = np.eye(3)
+            fx[:, 3:6] = euler_rates(np, eta, omega)
+            df[:, 3:6, 3:6], df[:, 3:6, 9:12] = euler_rates_jacobian(eta, omega)
+        return fx, df, TangentPass(zeta, layers)
+
+    def weighted_hessian(self, tangents: "TangentPass", alpha: FloatArray) -> FloatArray:
+        """d2(alpha^T f) / d zeta^2 (n, 16, 16) at the points of ``tangents`` (from :meth:`f_and_tangents`), alpha (n, 12).
+
+        Second-order adjoints: with hbar_l the adjoint of h_l = tanh(s_l),
+        ``d2(beta^T y) / dz^2 = sum_l sum_j hbar_{l,j} tanh''(s_{l,j}) g g^T``
+        (g = G_{l,j}, tanh'' = -2 tanh (1 - tanh^2)), plus the kinematics'
+        own Hessian (:func:`quad_common.euler_rates_hessian`) for the gray box.
+        """
+        zeta, layers = tangents.zeta, tangents.layers
+        n, nf = zeta.shape[0], _FEATURES_IN_ZETA.size
+        beta = alpha[:, self._network_rows] * self._out_std  # adjoint of s_L, (n, n_out)
+        adj_h = beta @ self.weights[-1]  # adjoint of h_{L-1}, (n, w)
+        hess_feat = np.zeros((n, nf, nf))
+        for l in range(len(layers) - 1, -1, -1):
+            h, g = layers[l]
+            d1 = 1.0 - h * h
+            coef = adj_h * (-2.0 * h * d1)  # hbar * tanh''(s), (n, w)
+            gt = g.transpose(1, 0, 2)  # (n, w, 13)
+            hess_feat += np.matmul(gt.transpose(0, 2, 1), coef[:, :, None] * gt)
+            if l > 0:
+                adj_h = (adj_h * d1) @ self.weights[l]
+        hess = np.zeros((n, _NZ, _NZ))
+        hess[:, _FEATURES_IN_ZETA[:, None], _FEATURES_IN_ZETA[None, :]] = hess_feat
+        if self.config.structure != "blackbox":
+            kin = euler_rates_hessian(zeta[:, 3:6], zeta[:, 9:12], alpha[:, 3:6])
+            hess[:, _KINEMATIC_STATES[:, None], _KINEMATIC_STATES[None, :]] += kin
+        return hess
 
     def predict(self, x0: ArrayLikeF, inputs: ArrayLikeF, dt: float, substeps: int = 1) -> FloatArray:
         """Open-loop states (B, K + 1, 12) from x0 (B, 12) under inputs (B, K, 4) held per tick."""
@@ -309,16 +380,19 @@ class NeuralModel:
         return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases)))
 
 
-def _euler_kinematics_jacobian(eta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """∂(W(eta) omega)/∂eta and ∂/∂omega = W(eta), each (n, 3, 3)."""
-    phi, theta = eta[:, 0], eta[:, 1]
-    q, r = omega[:, 1], omega[:, 2]
-    sf, cf, ct, st, tt = np.sin(phi), np.cos(phi), np.cos(theta), np.sin(theta), np.tan(theta)
-    sec2 = 1.0 / ct**2
-    d_eta = np.zeros((eta.shape[0], 3, 3))
-    d_eta[:, 0, 0] = tt * (cf * q - sf * r)
-    d_eta[:, 0, 1] = sec2 * (sf * q + cf * r)
-    d_eta[:, 1, 0] = -sf * q - cf * r
-    d_eta[:, 2, 0] = (cf * q - sf * r) / ct
-    d_eta[:, 2, 1] = (sf * q + cf * r) * st / ct**2
-    return d_eta, euler_rate_matrix(phi, theta)
+@dataclass(frozen=True)
+class TangentPass:
+    """The forward data of :meth:`NeuralModel.f_and_tangents` that its second derivative reuses.
+
+    Attributes:
+        zeta: the points (x, u), (n, 16).
+        layers: per hidden layer, h_l = tanh(s_l) (n, width) and its pre-activation's tangent G_l (width, n, 13).
+    """
+
+    zeta: FloatArray
+    layers: list[tuple[FloatArray, FloatArray]]
+
+
+def _affine_rows(h: Any, w: FloatArray, b: FloatArray) -> Any:
+    """One layer's pre-activation on rows (..., in): h W^T + b."""
+    return h @ w.T + b

@@ -1,0 +1,99 @@
+"""Settings of a nonlinear MPC (:class:`NMPCConfig`) and the names it accepts.
+
+The OCP's weights, horizon, tick and rate limit are the cascade MPC's
+(:class:`~nnmpc_controller.controllers.cascade_mpc.MPCConfig`) defaults, read
+from there so each default has one home; only the solver settings (IPOPT's
+limits, the Hessian) are this controller's own. The NMPC weights the paper's
+Q, position and attitude only: no velocity weight (the cascade's
+``q_velocity`` is its own addition). No rclpy here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from quad_common import N_INPUT, N_STATE
+
+from nnmpc_controller.controllers.cascade_mpc import MPCConfig
+
+__all__ = ["HESSIANS", "NODE_BACKENDS", "NMPCConfig", "SUCCESS_STATUSES"]
+
+SUCCESS_STATUSES: frozenset[str] = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+"""IPOPT return statuses whose solution is commanded; any other goes to the fallback ladder."""
+
+HESSIANS: dict[str, str] = {
+    "exact": "exact Hessian of the Lagrangian (CasADi AD for a symbolic model, second-order adjoints for a NeuralModel)",
+    "gauss-newton": "the cost's constant Hessian, the dynamics' curvature dropped (first derivatives only)",
+    "limited-memory": "IPOPT's L-BFGS approximation (first derivatives only)",
+}
+
+NODE_BACKENDS: dict[str, str] = {
+    "numpy": "the network in numpy (BLAS) behind CasADi callbacks, exact first and second derivatives (NeuralTickMap)",
+    "casadi": "the network written into the CasADi MX graph (casadi_neural_dynamics), exact Hessian by AD (slow)",
+}
+
+_SHARED = MPCConfig()  # the shared defaults: horizon, tick, the paper's Q and R, the rate limit
+
+
+@dataclass(frozen=True)
+class NMPCConfig:
+    """Settings of one nonlinear MPC; validated on construction.
+
+    The defaults of ``horizon``, ``dt``, ``q_weights`` (the paper's Q:
+    ``q_position``, ``q_attitude``, 0 elsewhere), ``r_weights`` (``r_input``
+    on each rotor) and ``du_max`` are :class:`MPCConfig`'s.
+
+    Attributes:
+        horizon: N, the number of ticks predicted.
+        dt: tick period (s), the shooting interval.
+        q_weights: diagonal of Q on the 12-state error X_k - r_k, k = 1..N.
+        r_weights: diagonal of R on the input increments U_k - U_{k-1}.
+        du_max: largest input change per tick per rotor (a hard constraint).
+        rk4_substeps: RK4 steps per tick in the prediction.
+        max_iter: IPOPT iteration limit per tick.
+        tol: IPOPT convergence tolerance (``tol``).
+        acceptable_tol: IPOPT's looser ``acceptable_tol``; a solve that
+            stalls there for ``acceptable_iter`` iterations is still used.
+        max_cpu_time_s: IPOPT ``max_cpu_time`` per tick; past it the tick fails
+            over. It counts the process's CPU time, so threaded BLAS in the
+            neural model's callbacks spends it faster than the wall clock
+            (the node and benchmarks run single-threaded BLAS).
+        hessian: a key of :data:`HESSIANS`. Gauss-Newton changes only the
+            Newton steps, not the solution: IPOPT's optimality test uses the
+            exact gradient and constraint Jacobian either way.
+    """
+
+    horizon: int = _SHARED.horizon
+    dt: float = _SHARED.dt
+    q_weights: tuple[float, ...] = (*_SHARED.q_position, *_SHARED.q_attitude, *(0.0,) * (N_STATE - 6))
+    r_weights: tuple[float, ...] = (_SHARED.r_input,) * N_INPUT
+    du_max: float = _SHARED.du_max
+    rk4_substeps: int = 1
+    max_iter: int = 100
+    tol: float = 1e-6
+    acceptable_tol: float = 1e-4
+    max_cpu_time_s: float = 1.0
+    hessian: str = "exact"
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "rk4_substeps", "max_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"nmpc '{name}' = {value!r} must be an integer >= 1")
+        for name in ("dt", "du_max", "tol", "acceptable_tol", "max_cpu_time_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+                raise ValueError(f"nmpc '{name}' = {value!r} must be a finite number > 0")
+        for name, n in (("q_weights", N_STATE), ("r_weights", N_INPUT)):
+            try:
+                values = tuple(getattr(self, name))
+            except TypeError:
+                raise ValueError(f"nmpc '{name}' = {getattr(self, name)!r} must be a sequence of {n} weights") from None
+            if len(values) != n:
+                raise ValueError(f"nmpc '{name}' has {len(values)} values, needs {n}")
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in values):
+                raise ValueError(f"nmpc '{name}' = {values!r}: every weight must be a finite number >= 0")
+            object.__setattr__(self, name, tuple(float(v) for v in values))
+        if self.hessian not in HESSIANS:
+            raise ValueError(f"nmpc 'hessian' = {self.hessian!r}: unknown; known: {', '.join(HESSIANS)}")
