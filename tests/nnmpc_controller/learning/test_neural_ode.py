@@ -59,6 +59,34 @@ def test_analytic_jacobians_match_finite_differences(structure: str) -> None:
 
 
 @pytest.mark.parametrize("structure", ["blackbox", "graybox"])
+def test_tangents_and_weighted_hessian_match_finite_differences(structure: str) -> None:
+    # The forward-mode pass the nonlinear MPC uses: its value is f itself (same operations,
+    # same batch), its tangent the reverse-mode Jacobian, and d2(alpha^T f)/dzeta2 is the
+    # central difference of the gradient alpha^T (df/dzeta).
+    model = NeuralModel.from_network(random_network(structure))
+    xs, us = random_states(5)
+    zeta = np.concatenate([xs, us], 1)
+    f, df, tangents = model.f_and_tangents(zeta)
+    assert f.shape == (5, 12) and df.shape == (5, 12, 16)
+    np.testing.assert_array_equal(f, model.f(xs, us))
+    _, a, b = model.f_and_jacobians(xs, us)
+    np.testing.assert_allclose(df, np.concatenate([a, b], 2), rtol=0, atol=1e-12 * max(1.0, np.abs(df).max()))
+    alpha = RNG.normal(0, 1, (5, 12))
+    hess = model.weighted_hessian(tangents, alpha)
+    assert hess.shape == (5, 16, 16)
+    np.testing.assert_allclose(hess, hess.transpose(0, 2, 1), rtol=0, atol=1e-12 * max(1.0, np.abs(hess).max()))
+    for i in range(5):
+
+        def gradient(x: np.ndarray, u: np.ndarray, i: int = i) -> np.ndarray:
+            return alpha[i] @ model.f_and_tangents(np.concatenate([x, u])[None, :])[1][0]
+
+        h_x, h_u = central_differences(gradient, xs[i], us[i])
+        want = np.hstack([h_x, h_u])
+        assert np.abs(hess[i] - want).max() < 1e-6 * max(1.0, np.abs(want).max())
+    assert np.all(hess[:, 0:3, :] == 0.0) and np.all(hess[:, :, 0:3] == 0.0)  # position is not a feature
+
+
+@pytest.mark.parametrize("structure", ["blackbox", "graybox"])
 def test_numpy_model_is_the_torch_network(structure: str) -> None:
     net = random_network(structure)
     model = NeuralModel.from_network(net)

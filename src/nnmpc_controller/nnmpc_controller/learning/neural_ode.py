@@ -13,10 +13,16 @@ above the ground do not depend on position, so position is not a feature
 (∂f/∂p = 0 exactly, as for the true model). Outputs are de-normalised with
 the statistics of the training derivatives.
 
-:class:`NeuralModel` evaluates a trained network in float64 numpy, with
-analytic Jacobians through the layers, batched (no Python loop over
-outputs): this is what the controller linearises every tick. No rclpy here;
-torch is imported only by the training side (:func:`build_network`).
+:class:`NeuralModel` is the one float64 evaluator of a trained network,
+batched (no Python loop over outputs): values (:meth:`NeuralModel.f`),
+analytic Jacobians by reverse mode (:meth:`NeuralModel.f_and_jacobians`,
+what the NNMPC linearises every tick), forward tangents and the exact
+Hessian of a weighted sum of outputs (:meth:`NeuralModel.f_and_tangents`,
+:meth:`NeuralModel.weighted_hessian`, what the nonlinear MPC's IPOPT
+callbacks use), and the layers on other array types
+(:meth:`NeuralModel.network`, which writes the network into a CasADi
+graph). The known kinematics are :mod:`quad_common.kinematics`. No rclpy
+here; torch is imported only by the training side (:func:`build_network`).
 """
 
 from __future__ import annotations
@@ -198,10 +204,12 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
 
 
 class NeuralModel:
-    """A trained neural ODE in float64 numpy: ``f``, analytic ``jacobians``, ``predict``.
+    """A trained neural ODE in float64 numpy: ``f``, analytic ``jacobians``, tangents and Hessians, ``predict``.
 
     Built from the layer weights ``[(W, b), ...]`` (W of shape (out, in)).
     Satisfies the controllers' dynamics-model interface (``f``, ``jacobians``).
+    Everything a controller needs of the network is a public method here, so
+    no caller reads the normalisation arrays or re-implements the layers.
     """
 
     def __init__(self, config: ModelConfig, norm: Normalisation, layers: Sequence[tuple[FloatArray, FloatArray]], model_id: str = "") -> None:
@@ -241,14 +249,17 @@ class NeuralModel:
         return self.normalise(np.concatenate([x[..., self._feat_idx], u], -1))
 
     def network(self, z: Any, tanh: Callable[[Any], Any] = np.tanh, affine: Callable[[Any, FloatArray, FloatArray], Any] | None = None) -> Any:
-        """The MLP on normalised features ``z``, de-normalised: the one place its layers are applied.
+        """The MLP on normalised features ``z``, de-normalised: the plain forward pass.
 
         ``affine(h, W, b)`` is one layer's pre-activation; the default,
         ``h @ W.T + b``, takes rows (..., width) of numpy arrays. Only
         ``affine``, ``tanh`` and arithmetic with numpy constants are used, so
         CasADi columns work too, given ``casadi.tanh`` and ``W @ h + b``
         (see ``controllers.nmpc.symbolic``). ``z`` is
-        ``(features - in_mean) / in_std`` (:meth:`normalise`).
+        ``(features - in_mean) / in_std`` (:meth:`normalise`). The derivative
+        passes (:meth:`f_and_jacobians`, :meth:`f_and_tangents`) run the same
+        layers keeping their activations, with the same operations, so on the
+        same batch their values are exactly those of :meth:`f`.
         """
         layer = _affine_rows if affine is None else affine
         h = z

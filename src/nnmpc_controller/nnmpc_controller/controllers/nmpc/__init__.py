@@ -58,10 +58,10 @@ _rk4_function = rk4_function  # the name before the split into a package
 __all__ = [
     "HESSIANS",
     "NODE_BACKENDS",
+    "SUCCESS_STATUSES",
     "NMPCConfig",
     "NeuralTickMap",
     "NonlinearMPC",
-    "SUCCESS_STATUSES",
     "SymbolicDynamics",
     "casadi_neural_dynamics",
     "casadi_physics_dynamics",

@@ -17,7 +17,7 @@ from quad_common import N_INPUT, N_STATE
 
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig
 
-__all__ = ["HESSIANS", "NODE_BACKENDS", "NMPCConfig", "SUCCESS_STATUSES"]
+__all__ = ["HESSIANS", "NODE_BACKENDS", "SUCCESS_STATUSES", "NMPCConfig"]
 
 SUCCESS_STATUSES: frozenset[str] = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 """IPOPT return statuses whose solution is commanded; any other goes to the fallback ladder."""

@@ -146,7 +146,7 @@ class NonlinearMPC:
             lam_g = ca.MX.sym("lam_g", nlp["g"].shape[0])
             hess_cost = ca.Function("h", [w, p], [ca.hessian(cost, w)[0]])(np.zeros(w.shape[0]), np.zeros(p.shape[0]))
             hess = ca.triu(lam_f * ca.sparsify(ca.DM(hess_cost)))
-            if cfg.hessian == "exact":
+            if cfg.hessian == "exact" and self._tick is not None:
                 self._dyn_hess = DynamicsHessian(self._tick, n)
                 hess = hess + self._dyn_hess(starts, us, ca.reshape(lam_g[: N_STATE * n], N_STATE, n))
             else:
@@ -184,7 +184,6 @@ class NonlinearMPC:
         """
         t0 = time.perf_counter()
         state = np.asarray(state, dtype=float).reshape(-1)
-        n = self._n
         status, iterations = "invalid_state", 0
         solution: tuple[FloatArray, FloatArray] | None = None
         if state.shape == (N_STATE,) and np.all(np.isfinite(state)):
