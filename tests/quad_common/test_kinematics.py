@@ -11,6 +11,7 @@ from quad_common import (
     QuadParams,
     euler_rate_matrix,
     euler_rates,
+    euler_rates_factored,
     euler_rates_from_trig,
     euler_rates_hessian,
     euler_rates_jacobian,
@@ -80,6 +81,24 @@ def test_jacobian_matches_central_differences():
     np.testing.assert_array_equal(d_omega, euler_rate_matrix(eta[:, 0], eta[:, 1]))
     single = euler_rates_jacobian(eta[0], omega[0])
     np.testing.assert_array_equal(single[0], d_eta[0])
+
+
+def test_factored_form_is_the_same_function_and_jacobian():
+    # The NMPC's second-order pass evaluates eta_dot and its Jacobian as [p + tan A, B, A sec]:
+    # equal to the direct form to rounding, and its Jacobian to finite differences.
+    eta, omega = _points(5, 10)
+    value, d_eta, d_omega = euler_rates_factored(eta, omega)
+    np.testing.assert_allclose(value, euler_rates(np, eta, omega), rtol=0, atol=1e-14)
+    direct_eta, direct_omega = euler_rates_jacobian(eta, omega)
+    np.testing.assert_allclose(d_eta, direct_eta, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(d_omega, direct_omega, rtol=0, atol=1e-14)
+    for i in range(len(eta)):
+        fd_eta, fd_omega = central_differences(lambda e, o: euler_rates_factored(e, o)[0], eta[i], omega[i])
+        np.testing.assert_allclose(d_eta[i], fd_eta, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(d_omega[i], fd_omega, rtol=0, atol=1e-8)
+    level = euler_rates_factored(np.zeros(3), np.array([0.3, -1.2, 2.5]))
+    np.testing.assert_array_equal(level[0], [0.3, -1.2, 2.5])
+    np.testing.assert_array_equal(level[2], np.eye(3))
 
 
 def _gradient(a: np.ndarray) -> object:

@@ -25,6 +25,7 @@ from quad_common.dynamics import (
 from quad_common.kinematics import (
     euler_rate_matrix,
     euler_rates,
+    euler_rates_factored,
     euler_rates_from_trig,
     euler_rates_hessian,
     euler_rates_jacobian,
@@ -51,6 +52,7 @@ __all__ = [
     "dynamics_equations",
     "euler_rate_matrix",
     "euler_rates",
+    "euler_rates_factored",
     "euler_rates_from_trig",
     "euler_rates_hessian",
     "euler_rates_jacobian",

@@ -26,7 +26,16 @@ Two layers:
 The derivatives (numpy, batched ``(..., 3)``): :func:`euler_rate_matrix`
 (d eta_dot / d omega), :func:`euler_rates_jacobian` (both blocks) and
 :func:`euler_rates_hessian` (the Hessian of a^T eta_dot in (eta, omega)).
-No rclpy here.
+
+The second-order pass of the nonlinear MPC evaluates eta_dot and its
+Jacobian in the factored form the Hessian is written in,
+A = s_phi q + c_phi r, B = c_phi q - s_phi r, eta_dot = [p + tan(theta) A,
+B, A / cos(theta)] (:func:`euler_rates_factored`): the same function,
+rounded differently in the last bit. It is kept as it was so the NMPC's
+commands stay bitwise those before the kinematics were gathered here (its
+IPOPT solves amplify a last-bit change to ~1e-6 through a flipped
+termination test); the tests hold both forms to each other and to finite
+differences. No rclpy here.
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "euler_rate_matrix",
     "euler_rates",
+    "euler_rates_factored",
     "euler_rates_from_trig",
     "euler_rates_hessian",
     "euler_rates_jacobian",
@@ -95,6 +105,29 @@ def euler_rates_jacobian(eta: FloatArray, omega: FloatArray) -> tuple[FloatArray
     d_eta[..., 2, 0] = (cf * q - sf * r) / ct
     d_eta[..., 2, 1] = (sf * q + cf * r) * st / ct**2
     return d_eta, euler_rate_matrix(phi, theta)
+
+
+def euler_rates_factored(eta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """eta_dot, d eta_dot / d eta and d eta_dot / d omega ((..., 3), (..., 3, 3), (..., 3, 3)) in the factored form.
+
+    With A = s_phi q + c_phi r and B = c_phi q - s_phi r: eta_dot =
+    [p + tan(theta) A, B, A sec(theta)], the form :func:`euler_rates_hessian`
+    is written in (see the module's docstring for why it is kept).
+    """
+    phi, theta, p, q, r = eta[..., 0], eta[..., 1], omega[..., 0], omega[..., 1], omega[..., 2]
+    sf, cf, tt, sec = np.sin(phi), np.cos(phi), np.tan(theta), 1.0 / np.cos(theta)
+    sec2 = sec * sec
+    a_, b_ = sf * q + cf * r, cf * q - sf * r
+    value = np.stack([p + tt * a_, b_, a_ * sec], -1)
+    d_eta = np.zeros((*np.shape(phi), 3, 3))
+    d_omega = np.zeros((*np.shape(phi), 3, 3))
+    d_eta[..., 0, 0], d_eta[..., 0, 1] = tt * b_, sec2 * a_
+    d_omega[..., 0, 0], d_omega[..., 0, 1], d_omega[..., 0, 2] = 1.0, tt * sf, tt * cf
+    d_eta[..., 1, 0] = -a_
+    d_omega[..., 1, 1], d_omega[..., 1, 2] = cf, -sf
+    d_eta[..., 2, 0], d_eta[..., 2, 1] = b_ * sec, a_ * sec * tt
+    d_omega[..., 2, 1], d_omega[..., 2, 2] = sf * sec, cf * sec
+    return value, d_eta, d_omega
 
 
 def euler_rates_hessian(eta: FloatArray, omega: FloatArray, a: FloatArray) -> FloatArray:

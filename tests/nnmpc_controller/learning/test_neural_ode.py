@@ -60,15 +60,18 @@ def test_analytic_jacobians_match_finite_differences(structure: str) -> None:
 
 @pytest.mark.parametrize("structure", ["blackbox", "graybox"])
 def test_tangents_and_weighted_hessian_match_finite_differences(structure: str) -> None:
-    # The forward-mode pass the nonlinear MPC uses: its value is f itself (same operations,
-    # same batch), its tangent the reverse-mode Jacobian, and d2(alpha^T f)/dzeta2 is the
-    # central difference of the gradient alpha^T (df/dzeta).
+    # The forward-mode pass the nonlinear MPC uses: its network outputs are f's (same
+    # operations, same batch), its kinematics f's to rounding (the factored form), its
+    # tangent the reverse-mode Jacobian, and d2(alpha^T f)/dzeta2 the central difference
+    # of the gradient alpha^T (df/dzeta).
     model = NeuralModel.from_network(random_network(structure))
     xs, us = random_states(5)
     zeta = np.concatenate([xs, us], 1)
     f, df, tangents = model.f_and_tangents(zeta)
     assert f.shape == (5, 12) and df.shape == (5, 12, 16)
-    np.testing.assert_array_equal(f, model.f(xs, us))
+    rows = slice(0, 12) if structure == "blackbox" else slice(6, 12)
+    np.testing.assert_array_equal(f[:, rows], model.f(xs, us)[:, rows])
+    np.testing.assert_allclose(f, model.f(xs, us), rtol=1e-15, atol=1e-15)
     _, a, b = model.f_and_jacobians(xs, us)
     np.testing.assert_allclose(df, np.concatenate([a, b], 2), rtol=0, atol=1e-12 * max(1.0, np.abs(df).max()))
     alpha = RNG.normal(0, 1, (5, 12))

@@ -34,7 +34,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE, euler_rates, euler_rates_hessian, euler_rates_jacobian
+from quad_common import N_INPUT, N_STATE, euler_rates, euler_rates_factored, euler_rates_hessian, euler_rates_jacobian
 
 __all__ = [
     "PAPER_HIDDEN",
@@ -258,8 +258,7 @@ class NeuralModel:
         (see ``controllers.nmpc.symbolic``). ``z`` is
         ``(features - in_mean) / in_std`` (:meth:`normalise`). The derivative
         passes (:meth:`f_and_jacobians`, :meth:`f_and_tangents`) run the same
-        layers keeping their activations, with the same operations, so on the
-        same batch their values are exactly those of :meth:`f`.
+        layers keeping their activations, with the same operations.
         """
         layer = _affine_rows if affine is None else affine
         h = z
@@ -328,7 +327,9 @@ class NeuralModel:
         Forward mode: the tangents G_l = d s_l / d features (width, n, 13) of
         each layer's pre-activation s_l go through the layers with the values
         (13 directions: position is not a feature), scattered into zeta's 16
-        at the end. The values are those of :meth:`f`.
+        at the end. The network's values are those of :meth:`f`; the gray
+        box's kinematics are in the factored form its Hessian is written in
+        (``quad_common.euler_rates_factored``, equal to rounding).
         """
         n, nf = zeta.shape[0], _FEATURES_IN_ZETA.size
         s = self.normalise(zeta[:, _FEATURES_IN_ZETA]) @ self.weights[0].T + self.biases[0]
@@ -351,8 +352,7 @@ class NeuralModel:
             eta, omega = zeta[:, 3:6], zeta[:, 9:12]
             fx[:, 0:3] = zeta[:, 6:9]
             df[:, 0:3, 6:9] = np.eye(3)
-            fx[:, 3:6] = euler_rates(np, eta, omega)
-            df[:, 3:6, 3:6], df[:, 3:6, 9:12] = euler_rates_jacobian(eta, omega)
+            fx[:, 3:6], df[:, 3:6, 3:6], df[:, 3:6, 9:12] = euler_rates_factored(eta, omega)
         return fx, df, TangentPass(zeta, layers)
 
     def weighted_hessian(self, tangents: "TangentPass", alpha: FloatArray) -> FloatArray:
