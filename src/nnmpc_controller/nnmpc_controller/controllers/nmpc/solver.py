@@ -318,24 +318,23 @@ class NonlinearMPC:
 def _ipopt_options(cfg: NMPCConfig) -> dict[str, Any]:
     """IPOPT's settings for ``cfg``, before the caller's overrides."""
     return {
-
-            "print_level": 0,
-            "sb": "yes",
-            "max_iter": cfg.max_iter,
-            "tol": cfg.tol,
-            "acceptable_tol": cfg.acceptable_tol,
-            "acceptable_iter": 5,
-            "max_cpu_time": cfg.max_cpu_time_s,
-            "mu_strategy": "adaptive",
-            # Warm start from the shifted previous primal-dual solution: start the
-            # barrier small and barely push the guess off the bounds (measured on
-            # rd1: about half the iterations of a cold start).
-            "warm_start_init_point": "yes",
-            "warm_start_bound_push": 1e-6,
-            "warm_start_mult_bound_push": 1e-6,
-            "mu_init": 1e-3,
-            "hessian_approximation": "limited-memory" if cfg.hessian == "limited-memory" else "exact",
-        }
+        "print_level": 0,
+        "sb": "yes",
+        "max_iter": cfg.max_iter,
+        "tol": cfg.tol,
+        "acceptable_tol": cfg.acceptable_tol,
+        "acceptable_iter": 5,
+        "max_cpu_time": cfg.max_cpu_time_s,
+        "mu_strategy": "adaptive",
+        # Warm start from the shifted previous primal-dual solution: start the
+        # barrier small and barely push the guess off the bounds (measured on
+        # rd1: about half the iterations of a cold start).
+        "warm_start_init_point": "yes",
+        "warm_start_bound_push": 1e-6,
+        "warm_start_mult_bound_push": 1e-6,
+        "mu_init": 1e-3,
+        "hessian_approximation": "limited-memory" if cfg.hessian == "limited-memory" else "exact",
+    }
 
 
 def _single_threaded_blas() -> Callable[[], Any]:
