@@ -14,7 +14,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from quad_common.dynamics import N_INPUT, N_STATE, rk4_step
-from quad_common.params import InvalidParameterError, QuadParams
+from quad_common.errors import InvalidParameterError, NnmpcError
+from quad_common.params import QuadParams
 
 __all__ = ["SimulationError", "NOISE_FIELDS", "SimConfig", "Simulator", "CommandCheck", "check_command"]
 
@@ -29,7 +30,7 @@ NOISE_FIELDS: tuple[str, ...] = (
 )
 
 
-class SimulationError(RuntimeError):
+class SimulationError(NnmpcError, RuntimeError):
     """The integration blew up or was asked something impossible; never published as odometry."""
 
 

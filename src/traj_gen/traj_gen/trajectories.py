@@ -16,6 +16,8 @@ from typing import Callable, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_common.errors import NnmpcError
+
 __all__ = [
     "TrajectoryPoint",
     "Trajectory",
@@ -29,7 +31,7 @@ FloatArray = NDArray[np.float64]
 OMEGA = 0.2 * math.pi  # rad/s, the paper's circle and lemniscate rate
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(NnmpcError, ValueError):
     """Unknown trajectory name or invalid option; the message names it."""
 
 

@@ -20,6 +20,7 @@ from types import TracebackType
 from typing import BinaryIO, TypeVar
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from nnmpc_controller.errors import RecorderError
 
 __all__ = [
     "DEFAULT_OFFERED_QOS",
@@ -49,10 +50,6 @@ _BUILTIN_TYPES = frozenset(
 
 INFINITE_DURATION_NS = 2**63 - 1
 """RMW_DURATION_INFINITE in nanoseconds; serialised as {sec: 9223372036, nsec: 854775807}."""
-
-
-class RecorderError(Exception):
-    """A recording could not be started, written or finished."""
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from nnmpc_controller.controllers.base import ControlOutput, Controller, dither,
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
 from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizon, hold_position_horizon
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
+from nnmpc_controller.errors import UnknownControllerError
 
 __all__ = [
     "CONTROLLERS",
@@ -42,10 +43,6 @@ __all__ = [
     "guard_command",
     "make_controller",
 ]
-
-
-class UnknownControllerError(ValueError):
-    """No controller of that name."""
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ import numpy as np
 from quad_common import INPUT_NAMES, STATE_NAMES
 
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+from nnmpc_controller.errors import ModelArtifactError
 
 __all__ = [
     "ARTIFACT_FORMAT",
@@ -47,15 +48,6 @@ ARTIFACT_VERSION = 1
 WEIGHTS_FILE = "weights.pt"
 META_FILE = "model.json"
 REQUIRED_KEYS = ("format", "version", "model_id", "architecture", "normalisation", "state_names", "input_names", "dt", "substeps", "weights_sha256")
-
-
-class ModelArtifactError(ValueError):
-    """A model folder that cannot be used; the message names the folder and the problem."""
-
-    def __init__(self, path: Path | str, reason: str) -> None:
-        super().__init__(f"model artifact {path}: {reason}")
-        self.path = Path(path)
-        self.reason = reason
 
 
 @dataclass(frozen=True)

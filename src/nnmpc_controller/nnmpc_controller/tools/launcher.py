@@ -18,13 +18,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from quad_common.errors import NnmpcError
 from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
 
 from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
+from nnmpc_controller.errors import FlightError
 
 __all__ = ["MODES", "FlightSpec", "FlightError", "fly"]
 
@@ -39,10 +39,6 @@ EXECUTABLES = {
     "nnmpc_controller": ("nnmpc_controller", "node"),
     "quad_sim": ("quad_sim", "node"),
 }
-
-
-class FlightError(NnmpcError, RuntimeError):
-    """A flight that could not start or did not finish; the message names the node or option."""
 
 
 @dataclass(frozen=True)

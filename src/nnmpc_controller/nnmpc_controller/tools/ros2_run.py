@@ -13,12 +13,9 @@ import shlex
 import sys
 
 from quad_common.ros_support import apply_ros_env_defaults
+from nnmpc_controller.errors import LookupFailure
 
 __all__ = ["find_executable", "list_executables", "main"]
-
-
-class LookupFailure(RuntimeError):
-    """Package or executable not found; the message says which."""
 
 
 def _package_libexec(package: str) -> str:

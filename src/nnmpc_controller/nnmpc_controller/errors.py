@@ -1,0 +1,53 @@
+"""Errors of the nnmpc_controller package, all under the project's one base class.
+
+Every class here derives from :class:`quad_common.errors.NnmpcError` (so ``except NnmpcError`` catches
+anything the stack raises on purpose) and from the built-in its callers have always caught
+(``ValueError`` for bad input, ``RuntimeError`` for a run that could not go on). Each message names the
+field, file or node at fault; where a caller needs that name it is an attribute, never parsed from the text.
+The modules that raise them import them from here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
+
+__all__ = [
+    "BagReadError",
+    "DatasetError",
+    "FlightError",
+    "HorizonError",
+    "InvalidParameterError",
+    "LookupFailure",
+    "ModelArtifactError",
+    "NnmpcError",
+    "RecorderError",
+    "StartupError",
+    "UnknownControllerError",
+]
+
+
+class UnknownControllerError(NnmpcError, ValueError):
+    """No controller of that name."""
+
+
+class ModelArtifactError(NnmpcError, ValueError):
+    """A model folder that cannot be used; the message names the folder and the problem."""
+
+    def __init__(self, path: Path | str, reason: str) -> None:
+        super().__init__(f"model artifact {path}: {reason}")
+        self.path = Path(path)
+        self.reason = reason
+
+
+class RecorderError(NnmpcError, RuntimeError):
+    """A recording could not be started, written or finished."""
+
+
+class FlightError(NnmpcError, RuntimeError):
+    """A flight that could not start or did not finish; the message names the node or option."""
+
+
+class LookupFailure(NnmpcError, RuntimeError):
+    """Package or executable not found (``ros2 run``); the message says which."""
