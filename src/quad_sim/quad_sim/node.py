@@ -31,6 +31,8 @@ from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 from quad_sim.simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
 
 
+__all__ = ["QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
+
 
 @dataclass(frozen=True)
 class SimNodeConfig:

@@ -53,6 +53,8 @@ from nnmpc_controller.bags.recorder import (
     offered_qos_yaml,
 )
 
+__all__ = ["RecorderNode", "TfFromOdometry", "main"]
+
 _NODE_NAME = "recorder"
 _SUBSCRIPTION_DEPTH = 1000
 _CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
