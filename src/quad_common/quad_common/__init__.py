@@ -31,9 +31,10 @@ from quad_common.kinematics import (
     euler_rates_jacobian,
     euler_rates_of,
 )
-from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
+from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError, VehicleError
 from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
 from quad_common.params import HORIZON_STEPS, PHYSICAL_PARAM_SPECS, TICK_S, ParamSpec, QuadParams
+from quad_common.vehicle import VEHICLES, Rotor, Vehicle, load_vehicle
 
 __all__ = [
     "HORIZON_STEPS",
@@ -43,6 +44,7 @@ __all__ = [
     "PHYSICAL_PARAM_SPECS",
     "STATE_NAMES",
     "TICK_S",
+    "VEHICLES",
     "Horizon",
     "HorizonError",
     "HorizonPoint",
@@ -50,7 +52,10 @@ __all__ = [
     "NnmpcError",
     "ParamSpec",
     "QuadParams",
+    "Rotor",
     "StartupError",
+    "Vehicle",
+    "VehicleError",
     "dynamics_equations",
     "euler_rate_matrix",
     "euler_rates",
@@ -61,6 +66,7 @@ __all__ = [
     "euler_rates_of",
     "horizon_to_msg",
     "hover_state",
+    "load_vehicle",
     "mix",
     "mixer_matrix",
     "msg_to_horizon",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["HorizonError", "InvalidParameterError", "NnmpcError", "StartupError"]
+__all__ = ["HorizonError", "InvalidParameterError", "NnmpcError", "StartupError", "VehicleError"]
 
 
 class NnmpcError(Exception):
@@ -33,3 +33,16 @@ class HorizonError(NnmpcError, ValueError):
 
 class StartupError(NnmpcError, RuntimeError):
     """A node cannot start (bad parameter, missing file): reported without a traceback, exit status 2."""
+
+
+class VehicleError(NnmpcError, ValueError):
+    """A vehicle description that cannot be used: ``.path`` names the file, ``.field`` the offending field.
+
+    Callers branch on ``.field`` (a dotted path such as ``rotors[2].spin``), never on the message text.
+    """
+
+    def __init__(self, path: str, field: str, reason: str) -> None:
+        super().__init__(f"vehicle file {path}: field '{field}': {reason}")
+        self.path = path
+        self.field = field
+        self.reason = reason
