@@ -46,6 +46,7 @@ import math
 import os
 from dataclasses import dataclass
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any, Final
 
@@ -58,7 +59,9 @@ from quad_common.params import QuadParams
 
 __all__ = [
     "DEFAULT_VEHICLE",
+    "DOCUMENT",
     "INPUT_QUANTITIES",
+    "IN_MEMORY",
     "VEHICLES",
     "Aerodynamics",
     "Rotor",
@@ -561,9 +564,9 @@ def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, d
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
 
 
-def _packaged(name: str) -> Path:
-    """The installed file of a shipped vehicle."""
-    return Path(str(resources.files("quad_common") / "vehicles" / f"{name}.yaml"))
+def _packaged(name: str) -> Traversable:
+    """The installed file of a shipped vehicle (read through importlib.resources, so any install works)."""
+    return resources.files("quad_common") / "vehicles" / f"{name}.yaml"
 
 
 def load_vehicle(name_or_path: str | os.PathLike[str] = DEFAULT_VEHICLE) -> Vehicle:
@@ -578,7 +581,7 @@ def load_vehicle(name_or_path: str | os.PathLike[str] = DEFAULT_VEHICLE) -> Vehi
     )
     if not is_path and text_arg not in VEHICLES:
         raise VehicleError(text_arg, "name", f"unknown vehicle {text_arg!r}; known: {', '.join(VEHICLES)}")
-    path = Path(text_arg) if is_path else _packaged(text_arg)
+    path: Path | Traversable = Path(text_arg) if is_path else _packaged(text_arg)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as err:
