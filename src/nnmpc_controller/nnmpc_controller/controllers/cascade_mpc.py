@@ -46,15 +46,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import QuadParams
-from quad_common import Horizon
+from quad_common import Horizon, QuadParams
+from quad_common.errors import NnmpcError
 
 from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, prediction_matrices
 from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
 
-__all__ = ["MPCConfig", "CascadeMPC", "move_steps", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
+__all__ = ["MPCConfig", "MPCConfigError", "CascadeMPC", "move_steps", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
 
 FloatArray = NDArray[np.float64]
 
@@ -64,6 +64,22 @@ ATTITUDE_STATES = (3, 4, 5, 9, 10, 11)  # phi theta psi p q r
 VIRTUAL_INPUT_MAP = np.array([[1.0, 0.0, -0.5], [1.0, -0.5, 0.0], [1.0, 0.0, 0.5], [1.0, 0.5, 0.0]])
 LINEARISATIONS = ("current", "ltv")
 MOVE_BLOCKINGS = ("none", "quadratic", "triangular")
+
+
+class MPCConfigError(NnmpcError, ValueError):
+    """An MPC setting out of range, or inconsistent with others.
+
+    ``name`` is the field at fault and ``value`` its value; ``fields`` is
+    ``name`` first, then every other field the rule involves (a caller that
+    changed only ``horizon`` can say so when ``attitude_horizon`` no longer fits).
+    """
+
+    def __init__(self, name: str, value: Any, reason: str, *, involves: tuple[str, ...] = (), sep: str = " ") -> None:
+        super().__init__(f"MPC parameter '{name}' = {value!r}{sep}{reason}")
+        self.name = name
+        self.value = value
+        self.reason = reason
+        self.fields = (name, *involves)
 
 
 @dataclass(frozen=True)
@@ -95,51 +111,68 @@ class MPCConfig:
 
     def __post_init__(self) -> None:
         for name in ("horizon", "control_horizon", "attitude_horizon", "qp_max_iter", "max_shift"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "max_shift" else 1):
-                raise ValueError(f"MPC parameter '{name}' = {value!r} must be an integer >= {0 if name == 'max_shift' else 1}")
+            value, low = getattr(self, name), 0 if name == "max_shift" else 1
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise MPCConfigError(name, value, f"must be an integer >= {low}")
         if self.control_horizon > min(self.horizon, self.attitude_horizon):
-            raise ValueError(
-                f"MPC parameter 'control_horizon' = {self.control_horizon} must not exceed 'horizon' = {self.horizon} "
-                f"or 'attitude_horizon' = {self.attitude_horizon}"
+            raise MPCConfigError(
+                "control_horizon", self.control_horizon,
+                f"must not exceed 'horizon' = {self.horizon} or 'attitude_horizon' = {self.attitude_horizon}",
+                involves=("horizon", "attitude_horizon"),
             )
         if self.attitude_horizon > self.horizon:
             # The attitude stage follows the position stage's plan, which is only `horizon` steps long.
-            raise ValueError(
-                f"MPC parameter 'attitude_horizon' = {self.attitude_horizon} must not exceed 'horizon' = {self.horizon} "
-                "(the attitude stage tracks the position stage's plan)"
+            raise MPCConfigError(
+                "attitude_horizon", self.attitude_horizon,
+                f"must not exceed 'horizon' = {self.horizon} (the attitude stage tracks the position stage's plan)",
+                involves=("horizon",),
             )
         if self.move_blocking not in MOVE_BLOCKINGS:
-            raise ValueError(f"MPC parameter 'move_blocking' = {self.move_blocking!r}: one of {', '.join(MOVE_BLOCKINGS)}")
+            raise MPCConfigError("move_blocking", self.move_blocking, f"one of {', '.join(MOVE_BLOCKINGS)}", sep=": ")
         for name in ("q_position", "q_attitude"):
             value = getattr(self, name)
             if len(value) != 3 or not all(math.isfinite(v) and v >= 0 for v in value):
-                raise ValueError(f"MPC parameter '{name}' = {value!r} must be 3 finite values >= 0")
+                raise MPCConfigError(name, value, "must be 3 finite values >= 0")
         for name in ("q_velocity", "q_attitude_track", "q_collective_track", "q_rate_track"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise ValueError(f"MPC parameter '{name}' = {getattr(self, name)!r} must be finite and >= 0")
+                raise MPCConfigError(name, getattr(self, name), "must be finite and >= 0")
         if not (math.isfinite(self.disturbance_gain) and 0.0 <= self.disturbance_gain <= 1.0):
-            raise ValueError(f"MPC parameter 'disturbance_gain' = {self.disturbance_gain!r} must lie in [0, 1]")
+            raise MPCConfigError("disturbance_gain", self.disturbance_gain, "must lie in [0, 1]")
         for name in ("dt", "r_input", "du_max", "max_tilt_rad", "qp_eps", "time_budget_ms", "disturbance_tau_s", "disturbance_max"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(f"MPC parameter '{name}' = {getattr(self, name)!r} must be finite and > 0")
+                raise MPCConfigError(name, getattr(self, name), "must be finite and > 0")
         if self.max_tilt_rad >= math.pi / 2:
-            raise ValueError(f"MPC parameter 'max_tilt_rad' = {self.max_tilt_rad} must be below pi/2")
+            raise MPCConfigError("max_tilt_rad", self.max_tilt_rad, "must be below pi/2")
         if self.linearisation not in LINEARISATIONS:
-            raise ValueError(f"MPC parameter 'linearisation' = {self.linearisation!r}: one of {', '.join(LINEARISATIONS)}")
+            raise MPCConfigError("linearisation", self.linearisation, f"one of {', '.join(LINEARISATIONS)}", sep=": ")
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
 
 
-def _pad_reference(ref: Horizon, n_points: int) -> Horizon:
-    """At least ``n_points`` points: a short horizon is held at its last point."""
-    if len(ref) >= n_points:
-        return ref
-    extra = n_points - len(ref)
-    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])  # noqa: E731
-    return Horizon(ref.stamp_ns, ref.dt, pad(ref.position), pad(ref.velocity), pad(ref.acceleration), pad(ref.yaw))
+def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
+    """The reference at t = k ``dt``, k = 0 .. ``n_points`` - 1 from its stamp, held at its last point past its end.
+
+    A horizon spaced by the MPC's own ``dt`` (or of one point) is used as
+    given, padded with its last point; one spaced otherwise is resampled
+    linearly in time, as the NMPC does (``NonlinearMPC.reference_states``),
+    so a 0.05 s reference is not read as 0.1 s apart. A horizon of several
+    points without a spacing (dt <= 0) is its first point, held.
+    """
+    if len(ref) == 1 or math.isclose(ref.dt, dt, rel_tol=1e-9, abs_tol=0.0):
+        if len(ref) >= n_points:
+            return ref
+        extra = n_points - len(ref)
+        pad = lambda a: np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])  # noqa: E731
+        return Horizon(ref.stamp_ns, ref.dt, pad(ref.position), pad(ref.velocity), pad(ref.acceleration), pad(ref.yaw))
+    if ref.dt <= 0:
+        first = np.zeros(n_points, dtype=int)
+        return Horizon(ref.stamp_ns, dt, ref.position[first], ref.velocity[first], ref.acceleration[first], ref.yaw[first])
+    t_need, t_have = dt * np.arange(n_points), ref.dt * np.arange(len(ref))
+    along = lambda a: np.stack([np.interp(t_need, t_have, col) for col in np.asarray(a, dtype=float).T], axis=1)  # noqa: E731
+    yaw = np.interp(t_need, t_have, np.unwrap(np.asarray(ref.yaw, dtype=float)))
+    return Horizon(ref.stamp_ns, dt, along(ref.position), along(ref.velocity), along(ref.acceleration), yaw)
 
 
 class CascadeMPC:
@@ -197,7 +230,7 @@ class CascadeMPC:
         if state.shape != (12,) or not np.all(np.isfinite(state)):
             return self._fail(state, "non-finite state", info, start)
         try:
-            solved = self._solve(state, _pad_reference(reference, self.config.horizon + 1), info)
+            solved = self._solve(state, _reference_on_grid(reference, self.config.dt, self.config.horizon + 1), info)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return self._fail(state, f"error: {exc}", info, start)
         status, plan, positions = solved

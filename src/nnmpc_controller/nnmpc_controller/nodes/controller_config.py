@@ -1,0 +1,320 @@
+"""The controller node's configuration: every ROS parameter, its default, meaning and range, validated once (no rclpy).
+
+Why a module of its own: the node declares these parameters in a loop from
+:data:`NODE_PARAMETERS`; ``--help`` lists them without starting ROS; and the
+rules for changing them while running (:func:`apply_changes`: which
+parameters may change, which ones the chosen controller reads at all) are
+plain functions tested without rclpy. A change is applied to the whole
+configuration at once, so related settings (both horizons) can change in one
+atomic set, and a refusal names the parameter that failed
+(:class:`ParameterRejected`), never the first one of the batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Mapping
+
+from quad_common import QuadParams
+from quad_common.errors import InvalidParameterError, NnmpcError
+from quad_common.params import PHYSICAL_PARAM_SPECS
+
+from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, ControllerOptions, make_controller
+from nnmpc_controller.controllers.cascade_mpc import MPCConfig, MPCConfigError
+from nnmpc_controller.controllers.fallback import HOLD_DECELERATION
+from nnmpc_controller.learning.artifact import ModelArtifactError
+
+__all__ = [
+    "CONTROLLER_SETTINGS",
+    "ControllerNodeConfig",
+    "MPC_PARAMETERS",
+    "NODE_PARAMETERS",
+    "ParameterRejected",
+    "ParameterSpec",
+    "apply_changes",
+    "build_controller",
+    "config_from_values",
+    "help_text",
+    "needs_rebuild",
+    "parameter_defaults",
+    "reconfigure",
+]
+
+
+_NO_VALUE: Any = object()
+
+
+class ParameterRejected(NnmpcError, ValueError):
+    """A node parameter that cannot be used (at start-up or changed while running); ``name`` is the ROS parameter."""
+
+    def __init__(self, name: str, reason: str, value: Any = _NO_VALUE) -> None:
+        super().__init__(f"parameter '{name}'{'' if value is _NO_VALUE else f' = {value!r}'}: {reason}")
+        self.name = name
+        self.reason = reason
+        self.value = value
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One ROS parameter: where it lives in :class:`ControllerNodeConfig`, its meaning, range and mutability."""
+
+    name: str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = True
+
+
+# mpc.<field>: (description, low, high); ranges are checked by rclpy, the rest by MPCConfig.
+MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
+    "horizon": ("prediction steps N of the position stage", 2, 200),
+    "control_horizon": ("free input moves Nu (held afterwards)", 1, 50),
+    "move_blocking": ("where the moves act: none (the first Nu steps), triangular (steps 0, 1, 3, 6, 10, ...) or quadratic (0, 1, 2, 5, 10, ...)", None, None),
+    "attitude_horizon": ("prediction steps of the attitude stage", 2, 200),
+    "q_position": ("Q on x, y, z (the paper's 1.5, 5, 5)", None, None),
+    "q_attitude": ("Q on phi, theta, psi (the paper's 1, 1, 1)", None, None),
+    "q_velocity": ("Q on the velocity error (the paper's 0)", 0.0, 1e6),
+    "r_input": ("R on each rotor's input increment (the paper's 0.1)", 1e-9, 1e6),
+    "q_attitude_track": ("attitude stage: weight on the position stage's attitude plan", 0.0, 1e6),
+    "q_collective_track": ("attitude stage: weight on the planned collective", 0.0, 1e6),
+    "q_rate_track": ("attitude stage: weight on the position stage's planned roll and pitch rates", 0.0, 1e6),
+    "disturbance_gain": ("filter gain of the estimated model residual (0 = off)", 0.0, 1.0),
+    "disturbance_tau_s": ("time constant over which the residual estimate fades along the horizon [s]", 1e-3, 1e3),
+    "disturbance_max": ("bound on each estimated residual acceleration", 1e-6, 1e3),
+    "du_max": ("limit on each rotor's input change per tick", 1e-3, 100.0),
+    "max_tilt_rad": ("limit on the planned roll and pitch [rad]", 1e-3, 1.5),
+    "linearisation": ("ltv (along the last prediction) or current (about the measured state)", None, None),
+    "qp_max_iter": ("OSQP iteration limit per QP", 1, 1_000_000),
+    "qp_eps": ("OSQP absolute and relative tolerance", 1e-10, 1.0),
+    "time_budget_ms": ("a tick computing longer than this is a failure (fallback ladder)", 0.1, 1e5),
+    "max_shift": ("ticks the last plan may be shifted before hover-hold", 0, 50),
+}
+
+_TOPIC = "topic ({})"
+
+# In declaration order (a bad controller name is reported before anything else is read).
+NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("controller", f"controller: {', '.join(CONTROLLERS)}"),
+    ParameterSpec("dt", "control period Ts [s]", 1e-3, 10.0),
+    *(ParameterSpec(s.name, f"vehicle: {s.description}", s.low, s.high) for s in PHYSICAL_PARAM_SPECS),
+    ParameterSpec("reference_wait_s", "wall s to wait for the tick's reference before using the last one", 0.0, 60.0),
+    ParameterSpec(
+        "first_reference_wait_s",
+        "wall s to wait for the very first reference (DDS matching under load) before holding position", 0.0, 600.0,
+    ),
+    ParameterSpec("input_dither_std", "data collection: std of Gaussian dither added to each rotor input (0 = off)", 0.0, 3.0),
+    ParameterSpec("input_dither_seed", "seed of the input dither", 0, 2**62),
+    ParameterSpec(
+        "odom_timeout_s",
+        "simulated s of odometry age that gives the safe command (0.2: two lost 10 Hz ticks; checked every 25 ms and on every /clock step)",
+        0.01, 60.0, read_only=False,
+    ),
+    ParameterSpec("reference_timeout_s", "simulated s after which the last reference is stale: hold position", 0.0, 3600.0, read_only=False),
+    ParameterSpec("hold_deceleration", "m/s^2: without a usable reference, brake to rest at this rate, then hold there", 0.1, 20.0),
+    ParameterSpec("recover_ticks", "consecutive good odometry messages before leaving the safe command", 1, 1000, read_only=False),
+    ParameterSpec("model_path", "model artifact folder ('' = the shipped default model)", read_only=False),
+    *(ParameterSpec(f"mpc.{key}", f"MPC: {d}", low, high, read_only=False) for key, (d, low, high) in MPC_PARAMETERS.items()),
+    *(ParameterSpec(t, _TOPIC.format(t)) for t in ("cmd_topic", "diagnostics_topic", "predicted_path_topic", "odom_topic", "reference_topic")),
+)
+_SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
+
+# What each controller of the registry reads beyond the vehicle and dt (controllers/__init__.py):
+# the cascade MPCs read MPCConfig; only the NNMPC and the NMPC on the neural ODE load the model;
+# the oracle flies the true physics, nmpc-nominal its own NMPCConfig, geometric its own gains.
+CONTROLLER_SETTINGS: dict[str, frozenset[str]] = {
+    "nnmpc": frozenset({"mpc", "model_path"}),
+    "mpc-oracle": frozenset({"mpc"}),
+    "nmpc-node": frozenset({"model_path"}),
+    "nmpc-nominal": frozenset(),
+    "geometric": frozenset(),
+}
+
+
+@dataclass(frozen=True)
+class ControllerNodeConfig:
+    """Every parameter of the controller node; validated once, on construction.
+
+    ``mpc.dt`` is always the node's ``dt``: the MPC ticks with the node.
+    """
+
+    controller: str = DEFAULT_CONTROLLER
+    dt: float = 0.1
+    vehicle: QuadParams = field(default_factory=QuadParams)
+    reference_wait_s: float = 0.5
+    first_reference_wait_s: float = 5.0
+    input_dither_std: float = 0.0
+    input_dither_seed: int = 0
+    odom_timeout_s: float = 0.2
+    reference_timeout_s: float = 1.0
+    hold_deceleration: float = HOLD_DECELERATION
+    recover_ticks: int = 3
+    model_path: str = ""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    cmd_topic: str = "/quad/rotor_cmd"
+    diagnostics_topic: str = "/nnmpc/diagnostics"
+    predicted_path_topic: str = "/nnmpc/predicted_path"
+    odom_topic: str = "/quad/odom"
+    reference_topic: str = "/quad/reference"
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ParameterRejected("controller", f"unknown; known: {', '.join(CONTROLLERS)}", self.controller)
+        for f in fields(self):
+            spec = _SPECS.get(f.name)
+            value = getattr(self, f.name)
+            if spec is None or spec.low is None or spec.high is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterRejected(f.name, "must be a finite number", value)
+            if not spec.low <= value <= spec.high:
+                raise ParameterRejected(f.name, f"must lie in [{spec.low}, {spec.high}]", value)
+        if self.mpc.dt != self.dt:
+            raise ParameterRejected("dt", f"must be the MPC's dt {self.mpc.dt}", self.dt)
+
+    @property
+    def options(self) -> ControllerOptions:
+        """What :func:`make_controller` is told beyond the vehicle and dt."""
+        return ControllerOptions(model=self.model_path or None, mpc=self.mpc)
+
+    @property
+    def reference_points(self) -> int:
+        """Points of a horizon the node makes itself (the hold): the configured horizon's N + 1."""
+        return self.mpc.horizon + 1
+
+
+def parameter_defaults() -> dict[str, Any]:
+    """Every ROS parameter's default, as ROS declares it (tuples as lists of floats)."""
+    base = ControllerNodeConfig()
+    vehicle, mpc = asdict(base.vehicle), base.mpc
+    values: dict[str, Any] = {}
+    for spec in NODE_PARAMETERS:
+        if spec.name.startswith("mpc."):
+            value = getattr(mpc, spec.name[4:])
+            values[spec.name] = [float(v) for v in value] if isinstance(value, tuple) else value
+        else:
+            values[spec.name] = float(vehicle[spec.name]) if spec.name in vehicle else getattr(base, spec.name)
+    return values
+
+
+def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
+    """The configuration from ROS parameter values (names of :data:`NODE_PARAMETERS`; missing ones: defaults).
+
+    Raises:
+        ParameterRejected: naming the parameter whose value cannot be used.
+    """
+    merged = {**parameter_defaults(), **values}
+    vehicle_names = {s.name for s in PHYSICAL_PARAM_SPECS}
+    try:
+        vehicle = QuadParams.from_mapping({k: merged[k] for k in vehicle_names})
+    except InvalidParameterError as exc:
+        raise ParameterRejected(exc.name, exc.reason, exc.value) from exc
+    defaults = parameter_defaults()
+    given = {k[4:]: v for k, v in merged.items() if k.startswith("mpc.")}
+    mpc = _mpc_config(MPCConfig(dt=float(merged["dt"])), given, {k for k, v in given.items() if v != defaults[f"mpc.{k}"]})
+    own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "mpc"}
+    return ControllerNodeConfig(vehicle=vehicle, mpc=mpc, **{k: merged[k] for k in own})
+
+
+def apply_changes(config: ControllerNodeConfig, changes: Mapping[str, Any]) -> ControllerNodeConfig:
+    """The configuration with ``changes`` (ROS name -> value) applied together, or the reason they cannot be.
+
+    Only parameters declared writable may change (rclpy refuses the read-only
+    ones first; names not in :data:`NODE_PARAMETERS` are rclpy's own and
+    ignored here); a setting the node's controller does not read is refused
+    rather than accepted to no effect. The controller itself is rebuilt by the
+    caller when :func:`needs_rebuild` says so.
+
+    Raises:
+        ParameterRejected: naming the parameter that failed.
+    """
+    reads = CONTROLLER_SETTINGS.get(config.controller, frozenset({"mpc", "model_path"}))
+    mpc_changes: dict[str, Any] = {}
+    own: dict[str, Any] = {}
+    for name, value in changes.items():
+        spec = _SPECS.get(name)
+        if spec is None:  # rclpy's own (use_sim_time, ...): not this configuration's
+            continue
+        if spec.read_only:
+            raise ParameterRejected(name, "is read-only: set it at start-up")
+        setting = "mpc" if name.startswith("mpc.") else name
+        if setting in ("mpc", "model_path") and setting not in reads:
+            what = "MPC settings" if setting == "mpc" else "learned model"
+            raise ParameterRejected(name, f"controller '{config.controller}' has no {what}")
+        if setting == "mpc":
+            mpc_changes[name[4:]] = value
+        else:
+            own[name] = value
+    mpc = _mpc_config(config.mpc, mpc_changes, set(mpc_changes)) if mpc_changes else config.mpc
+    return replace(config, mpc=mpc, **own)
+
+
+def needs_rebuild(old: ControllerNodeConfig, new: ControllerNodeConfig) -> bool:
+    """Whether the controller must be built again for ``new`` (what it reads changed)."""
+    return old.mpc != new.mpc or old.model_path != new.model_path
+
+
+def build_controller(config: ControllerNodeConfig) -> Controller:
+    """The configured controller. Raises ParameterRejected naming ``model_path`` if its model cannot be loaded."""
+    try:
+        return make_controller(config.controller, config.vehicle, config.dt, config.options)
+    except ModelArtifactError as exc:
+        raise ParameterRejected("model_path", str(exc)) from exc
+
+
+def reconfigure(config: ControllerNodeConfig, controller: Controller, changes: Mapping[str, Any]) -> tuple[ControllerNodeConfig, Controller]:
+    """``changes`` applied (:func:`apply_changes`) and the controller rebuilt once if what it reads changed.
+
+    Returns the new configuration and controller (``controller`` itself when
+    nothing it reads changed). Raises ParameterRejected naming the parameter
+    that failed; a combination the controller itself refuses names the batch.
+    """
+    new = apply_changes(config, changes)
+    if not needs_rebuild(config, new):
+        return new, controller
+    try:
+        return new, build_controller(new)
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, ParameterRejected):
+            raise
+        raise ParameterRejected(", ".join(changes), f"the controller refused them: {exc}") from exc
+
+
+def _mpc_config(base: MPCConfig, values: Mapping[str, Any], changed: set[str]) -> MPCConfig:
+    """``base`` with ``values`` (MPCConfig field -> ROS value); a refusal names the changed field its rule involves."""
+    converted: dict[str, Any] = {}
+    for key, value in values.items():
+        try:
+            converted[key] = _mpc_value(key, value)
+        except (TypeError, ValueError) as exc:
+            raise ParameterRejected(f"mpc.{key}", f"not a value for this setting ({exc})", value) from exc
+    try:
+        return replace(base, **converted)
+    except MPCConfigError as exc:
+        involved = [name for name in exc.fields if name in changed] or [exc.name]
+        raise ParameterRejected(f"mpc.{involved[0]}", str(exc)) from exc
+
+
+def _mpc_value(key: str, value: Any) -> Any:
+    """A ROS parameter value as MPCConfig wants it (arrays as tuples of floats)."""
+    if key in ("q_position", "q_attitude"):
+        return tuple(float(v) for v in value)
+    return value
+
+
+def help_text(prog: str = "node") -> str:
+    """Usage and every parameter with its default and meaning, for ``--help`` (no ROS needed)."""
+    defaults = parameter_defaults()
+    lines = [
+        f"usage: {prog} [-h] [--ros-args -p NAME:=VALUE ...]",
+        "",
+        "The nnmpc_controller node: odometry + reference horizon -> rotor command, once per odometry tick.",
+        "",
+        "parameters (default; range; 'rw' = may be changed while running):",
+    ]
+    for spec in NODE_PARAMETERS:
+        limits = f"; [{spec.low:g}, {spec.high:g}]" if spec.low is not None and spec.high is not None else ""
+        rw = "; rw" if not spec.read_only else ""
+        lines.append(f"  {spec.name} = {defaults[spec.name]!r}{limits}{rw}")
+        lines.append(f"      {spec.description}")
+    return "\n".join(lines) + "\n"
