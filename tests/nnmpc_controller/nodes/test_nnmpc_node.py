@@ -219,9 +219,9 @@ def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_
 
 def test_watchdog_settings_can_be_changed_while_running(nnmpc_node):
     node = nnmpc_node
-    assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful and node.odom_timeout_s == 0.5
-    assert not node.set_parameters([Parameter("odom_timeout_s", value=-1.0)])[0].successful and node.odom_timeout_s == 0.5
-    assert node.set_parameters([Parameter("recover_ticks", value=5)])[0].successful and node.recover_ticks == 5
+    assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful and node.config.odom_timeout_s == 0.5
+    assert not node.set_parameters([Parameter("odom_timeout_s", value=-1.0)])[0].successful and node.config.odom_timeout_s == 0.5
+    assert node.set_parameters([Parameter("recover_ticks", value=5)])[0].successful and node.config.recover_ticks == 5
 
 
 def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rclpy_context):

@@ -46,15 +46,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import Horizon, QuadParams
-from quad_common.errors import NnmpcError
-
 from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, prediction_matrices
 from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
+from quad_common import Horizon, QuadParams
+from quad_common.errors import NnmpcError
 
-__all__ = ["MPCConfig", "MPCConfigError", "CascadeMPC", "move_steps", "POSITION_STATES", "ATTITUDE_STATES", "VIRTUAL_INPUT_MAP"]
+__all__ = [
+    "ATTITUDE_STATES",
+    "POSITION_STATES",
+    "VIRTUAL_INPUT_MAP",
+    "CascadeMPC",
+    "MPCConfig",
+    "MPCConfigError",
+    "move_steps",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -89,7 +96,9 @@ class MPCConfig:
     horizon: int = 20  # N, prediction steps of the position stage
     control_horizon: int = 5  # Nu, free input moves (held afterwards)
     move_blocking: str = "triangular"  # where the Nu moves act: "none" the first Nu steps; "triangular" 0 1 3 6 10 ...; "quadratic" 0 1 2 5 10 ...
-    attitude_horizon: int = 20  # prediction steps of the attitude stage (shorter lets the rates build up: rd1 diverged at 10)
+    attitude_horizon: int = (
+        20  # prediction steps of the attitude stage (shorter lets the rates build up: rd1 diverged at 10)
+    )
     dt: float = 0.1
     q_position: tuple[float, float, float] = (1.5, 5.0, 5.0)  # the paper's Q on x, y, z
     q_attitude: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the paper's Q on phi, theta, psi
@@ -116,14 +125,16 @@ class MPCConfig:
                 raise MPCConfigError(name, value, f"must be an integer >= {low}")
         if self.control_horizon > min(self.horizon, self.attitude_horizon):
             raise MPCConfigError(
-                "control_horizon", self.control_horizon,
+                "control_horizon",
+                self.control_horizon,
                 f"must not exceed 'horizon' = {self.horizon} or 'attitude_horizon' = {self.attitude_horizon}",
                 involves=("horizon", "attitude_horizon"),
             )
         if self.attitude_horizon > self.horizon:
             # The attitude stage follows the position stage's plan, which is only `horizon` steps long.
             raise MPCConfigError(
-                "attitude_horizon", self.attitude_horizon,
+                "attitude_horizon",
+                self.attitude_horizon,
                 f"must not exceed 'horizon' = {self.horizon} (the attitude stage tracks the position stage's plan)",
                 involves=("horizon",),
             )
@@ -138,7 +149,16 @@ class MPCConfig:
                 raise MPCConfigError(name, getattr(self, name), "must be finite and >= 0")
         if not (math.isfinite(self.disturbance_gain) and 0.0 <= self.disturbance_gain <= 1.0):
             raise MPCConfigError("disturbance_gain", self.disturbance_gain, "must lie in [0, 1]")
-        for name in ("dt", "r_input", "du_max", "max_tilt_rad", "qp_eps", "time_budget_ms", "disturbance_tau_s", "disturbance_max"):
+        for name in (
+            "dt",
+            "r_input",
+            "du_max",
+            "max_tilt_rad",
+            "qp_eps",
+            "time_budget_ms",
+            "disturbance_tau_s",
+            "disturbance_max",
+        ):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise MPCConfigError(name, getattr(self, name), "must be finite and > 0")
         if self.max_tilt_rad >= math.pi / 2:
@@ -168,7 +188,9 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
         return Horizon(ref.stamp_ns, ref.dt, pad(ref.position), pad(ref.velocity), pad(ref.acceleration), pad(ref.yaw))
     if ref.dt <= 0:
         first = np.zeros(n_points, dtype=int)
-        return Horizon(ref.stamp_ns, dt, ref.position[first], ref.velocity[first], ref.acceleration[first], ref.yaw[first])
+        return Horizon(
+            ref.stamp_ns, dt, ref.position[first], ref.velocity[first], ref.acceleration[first], ref.yaw[first]
+        )
     t_need, t_have = dt * np.arange(n_points), ref.dt * np.arange(len(ref))
     along = lambda a: np.stack([np.interp(t_need, t_have, col) for col in np.asarray(a, dtype=float).T], axis=1)  # noqa: E731
     yaw = np.interp(t_need, t_have, np.unwrap(np.asarray(ref.yaw, dtype=float)))
@@ -195,13 +217,41 @@ class CascadeMPC:
         self._pos_c = np.eye(len(POSITION_STATES))
         q_pos = np.array([*cfg.q_position, cfg.q_attitude[0], cfg.q_attitude[1], *([cfg.q_velocity] * 3), 0.0, 0.0])
         r_w = cfg.r_input * np.diag(self._t.T @ self._t)
-        self._pos_qp = CondensedQP(n * 10, nu, 3, np.tile(q_pos, n), np.tile(r_w, nu), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False, move_steps=self._moves)
+        self._pos_qp = CondensedQP(
+            n * 10,
+            nu,
+            3,
+            np.tile(q_pos, n),
+            np.tile(r_w, nu),
+            max_iter=cfg.qp_max_iter,
+            eps=cfg.qp_eps,
+            polish=False,
+            move_steps=self._moves,
+        )
         # Attitude stage: augmented state (a, U_k) with U_{k+1} = mean(u_k); outputs phi theta psi U p q.
         self._att_c = np.zeros((6, len(ATTITUDE_STATES) + 1))
         self._att_c[[0, 1, 2, 3, 4, 5], [0, 1, 2, 6, 3, 4]] = 1.0
-        q_att = np.array([cfg.q_attitude_track, cfg.q_attitude_track, cfg.q_attitude[2] * cfg.q_attitude_track, cfg.q_collective_track,
-                          cfg.q_rate_track, cfg.q_rate_track])
-        self._att_qp = CondensedQP(na * 6, nu, 4, np.tile(q_att, na), np.full(nu * 4, cfg.r_input), max_iter=cfg.qp_max_iter, eps=cfg.qp_eps, polish=False, move_steps=self._moves)
+        q_att = np.array(
+            [
+                cfg.q_attitude_track,
+                cfg.q_attitude_track,
+                cfg.q_attitude[2] * cfg.q_attitude_track,
+                cfg.q_collective_track,
+                cfg.q_rate_track,
+                cfg.q_rate_track,
+            ]
+        )
+        self._att_qp = CondensedQP(
+            na * 6,
+            nu,
+            4,
+            np.tile(q_att, na),
+            np.full(nu * 4, cfg.r_input),
+            max_iter=cfg.qp_max_iter,
+            eps=cfg.qp_eps,
+            polish=False,
+            move_steps=self._moves,
+        )
         self._ladder = FallbackLadder(params, cfg.dt, cfg.max_shift)
         self.reset()
 
@@ -276,7 +326,9 @@ class CascadeMPC:
             return affine_jacobians(self.model, xs[:1], us[:1])
         return affine_jacobians(self.model, xs, us)
 
-    def _solve(self, state: FloatArray, ref: Horizon, info: dict[str, float]) -> tuple[str, FloatArray | None, FloatArray | None]:
+    def _solve(
+        self, state: FloatArray, ref: Horizon, info: dict[str, float]
+    ) -> tuple[str, FloatArray | None, FloatArray | None]:
         cfg, p = self.config, self.params
         n, na = cfg.horizon, cfg.attitude_horizon
         t0 = time.perf_counter()
@@ -310,7 +362,9 @@ class CascadeMPC:
         span = p.u_max - p.u_min
         w_min = np.array([p.u_min + 0.05 * span, -0.5 * span, -0.5 * span])
         w_max = np.array([p.u_max - 0.05 * span, 0.5 * span, 0.5 * span])
-        pos = self._pos_qp.solve(m, y0, r.reshape(-1), w_prev, w_min, w_max, np.array([cfg.du_max, 2 * cfg.du_max, 2 * cfg.du_max]))
+        pos = self._pos_qp.solve(
+            m, y0, r.reshape(-1), w_prev, w_min, w_max, np.array([cfg.du_max, 2 * cfg.du_max, 2 * cfg.du_max])
+        )
         info.update(pos_qp_ms=pos.solve_ms, pos_qp_iterations=float(pos.iterations))
         if not pos.ok:
             info["qp_ms"] = (time.perf_counter() - t1) * 1e3
@@ -320,7 +374,14 @@ class CascadeMPC:
         att_plan = np.clip(z_pred[:, 3:5], -tilt, tilt)
 
         # Attitude stage: follow the attitude plan, the reference yaw and the collective plan.
-        y0a, ma = prediction_matrices(att_dyn, np.append(state[at], np.mean(self._u_prev)), self._u_prev, self._att_c, cfg.control_horizon, self._moves)
+        y0a, ma = prediction_matrices(
+            att_dyn,
+            np.append(state[at], np.mean(self._u_prev)),
+            self._u_prev,
+            self._att_c,
+            cfg.control_horizon,
+            self._moves,
+        )
         ra = np.zeros((na, 6))
         ra[:, 0:2] = att_plan[:na]
         ra[:, 4:6] = z_pred[:na, 8:10]
@@ -335,12 +396,18 @@ class CascadeMPC:
         if not att.ok:
             return f"attitude QP: {att.status}", None, positions
         # OSQP meets its bounds to its tolerance only: make the limits exact before anything is applied.
-        u_plan = np.clip(_plan(self._u_prev, np.clip(att.du, -cfg.du_max, cfg.du_max), na, self._moves), p.u_min, p.u_max)
+        u_plan = np.clip(
+            _plan(self._u_prev, np.clip(att.du, -cfg.du_max, cfg.du_max), na, self._moves), p.u_min, p.u_max
+        )
         if cfg.linearisation == "ltv":
-            self._trajectory = self._predicted_trajectory(state, z_pred, (y0a + ma @ att.du.reshape(-1)).reshape(na, 6), u_plan)
+            self._trajectory = self._predicted_trajectory(
+                state, z_pred, (y0a + ma @ att.du.reshape(-1)).reshape(na, 6), u_plan
+            )
         return "solved", u_plan, positions
 
-    def _update_disturbance(self, state: FloatArray, x0: FloatArray, u0: FloatArray, a0: FloatArray, b0: FloatArray, c: FloatArray) -> FloatArray:
+    def _update_disturbance(
+        self, state: FloatArray, x0: FloatArray, u0: FloatArray, a0: FloatArray, b0: FloatArray, c: FloatArray
+    ) -> FloatArray:
         """Offset-free prediction: the model's residual on the accelerations, estimated from the last tick, added to c.
 
         f(x̄_0, ū_0) is recovered from the affine term (c = f − A x̄ − B ū). The
@@ -366,7 +433,9 @@ class CascadeMPC:
         c[:, 6:12] += fade[:, None] * self._disturbance
         return c
 
-    def _predicted_trajectory(self, state: FloatArray, z_pred: FloatArray, att_pred: FloatArray, u_plan: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _predicted_trajectory(
+        self, state: FloatArray, z_pred: FloatArray, att_pred: FloatArray, u_plan: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         """The full-state prediction (N, 12) from both stages, for next tick's LTV operating points."""
         n, na = self.config.horizon, self.config.attitude_horizon
         xs = np.repeat(state[None], n, 0)
@@ -426,4 +495,3 @@ def _unwrap_near(yaw: FloatArray, current: float) -> FloatArray:
     """Reference yaw shifted by whole turns to lie near the current yaw."""
     yaw = np.unwrap(np.asarray(yaw, dtype=float))
     return yaw - 2 * math.pi * round((yaw[0] - current) / (2 * math.pi))
-

@@ -17,8 +17,7 @@ import time
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -27,22 +26,18 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common import Horizon, HorizonError, msg_to_horizon
-from quad_common.conversions import command_to_msg, ns_to_stamp, odometry_to_state, stamp_to_ns
-from quad_common.ros_support import StartupError, declare, graph_qos, run_node
-
 from nnmpc_controller.controllers import guard_command
-from nnmpc_controller.nodes import controller_config as config_rules
-from nnmpc_controller.nodes.controller_policy import (
-    REFERENCE_CASES, OdometryWatch, PositionHold, diagnostic_values, path_points, reference_case, run_controller, tick_horizon,
-)
+from nnmpc_controller.nodes import controller_config as rules
+from nnmpc_controller.nodes import controller_policy as policy
+from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_msg
+from quad_common import Horizon, HorizonError, msg_to_horizon
+from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
+from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 
 __all__ = ["ControllerNode", "main"]
 
 REFERENCE_POLL_S = 0.02  # wall s between checks for a reference that is late
-WATCHDOG_PERIOD_S = 0.025  # s of the node's clock between odometry-age checks
-COUNTS = ("ticks", "bad_odometry", "bad_reference", "late_reference", "no_reference", "stale_reference", "odom_timeout",
-          "safe_commands", "fallbacks", "guarded", "period_mismatch")
+WATCHDOG_PERIOD_S = 0.025  # s of the node's clock between odometry-age checks (simulated time under use_sim_time)
 
 
 class ControllerNode(Node):
@@ -50,13 +45,14 @@ class ControllerNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("nnmpc_controller", **node_kwargs)
-        defaults = config_rules.parameter_defaults()
-        values = {s.name: declare(self, s.name, defaults[s.name], s.description, low=s.low, high=s.high, read_only=s.read_only)
-                  for s in config_rules.NODE_PARAMETERS}
+        defaults = rules.parameter_defaults()
+        values = {
+            s.name: declare(self, s.name, defaults[s.name], s.description, **s.limits) for s in rules.NODE_PARAMETERS
+        }
         try:
-            self.config = config_rules.config_from_values(values)
-            self.controller = config_rules.build_controller(self.config)
-        except config_rules.ParameterRejected as exc:
+            self.config = rules.config_from_values(values)
+            self.controller = rules.build_controller(self.config)
+        except rules.ParameterRejected as exc:
             raise StartupError(str(exc)) from exc
         self.params, self.dt = self.config.vehicle, self.config.dt  # read-only: fixed for the node's life
         self.add_on_set_parameters_callback(self._on_set_parameters)  # after declaring: declaration goes through it
@@ -65,25 +61,27 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, reliable)
         self._path_pub = self.create_publisher(Path, cfg.predicted_path_topic, reliable)
         self.create_subscription(Odometry, cfg.odom_topic, self._on_odom, reliable)
-        self.create_subscription(MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True))
+        self.create_subscription(
+            MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True)
+        )
         self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)  # on the node's clock: simulated time under use_sim_time
+        self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)
         self._reference: Horizon | None = None
         self._pending: tuple[int, np.ndarray, float] | None = None  # (stamp ns, state, wall time received)
-        self._odom = OdometryWatch(cfg.dt)
-        self._hold = PositionHold(cfg.dt, cfg.hold_deceleration)
-        self.counts = dict.fromkeys(COUNTS, 0)
+        self._odom = policy.OdometryWatch(cfg.dt)
+        self._hold = policy.PositionHold(cfg.dt, cfg.hold_deceleration)
+        self.counts = dict.fromkeys(policy.COUNTERS, 0)
 
     # For the fault tests, which read and reset these by their names of before the split.
     hold_deceleration = property(lambda self: self.config.hold_deceleration)
     _hold_state = property(lambda self: self._hold.state, lambda self, value: setattr(self._hold, "state", value))
-    _recovering = property(lambda self: self._odom.recovering, lambda self, value: setattr(self._odom, "recovering", value))
+    _recovering = property(lambda self: self._odom.recovering, lambda self, n: setattr(self._odom, "recovering", n))
 
     def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:
         """Apply the batch to the whole configuration; rebuild the controller once if what it reads changed."""
         try:
-            config, controller = config_rules.reconfigure(self.config, self.controller, {c.name: c.value for c in changes})
-        except config_rules.ParameterRejected as exc:
+            config, controller = rules.reconfigure(self.config, self.controller, {c.name: c.value for c in changes})
+        except rules.ParameterRejected as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         if controller is not self.controller:
             self.get_logger().info(f"controller '{config.controller}' rebuilt with the new parameters")
@@ -108,9 +106,10 @@ class ControllerNode(Node):
             self.get_logger().info("odometry healthy again: control resumed")
         elif verdict == "period_mismatch":
             self.counts["period_mismatch"] += 1
+            why = "the sim's rate_hz and this node's dt disagree (or ticks were lost)"
+            gap_s = 1e-9 * (gap_ns or 0)
             self.get_logger().warning(
-                f"odometry {1e-9 * (gap_ns or 0):.3f} s after the last one, but dt = {self.dt} s: "
-                "the sim's rate_hz and this node's dt disagree (or ticks were lost)", throttle_duration_sec=5.0,
+                f"odometry {gap_s:.3f} s after the last one, but dt = {self.dt} s: {why}", throttle_duration_sec=5.0
             )
         self._pending = (t_ns, state, time.monotonic())
         self._maybe_tick()
@@ -131,8 +130,8 @@ class ControllerNode(Node):
         if age_ns is None or age_ns < round(timeout_s * 1e9):
             return
         self.counts["odom_timeout"] += 1
-        self.get_logger().error(f"no odometry for {1e-9 * age_ns:.2f} s (>= odom_timeout_s = {timeout_s} s): commanding hover",
-                                throttle_duration_sec=1.0)
+        why = f"no odometry for {1e-9 * age_ns:.2f} s (>= odom_timeout_s = {timeout_s} s)"
+        self.get_logger().error(f"{why}: commanding hover", throttle_duration_sec=1.0)
         self._safe_command(now_ns, "odometry timeout")
         self._pending = None
 
@@ -144,10 +143,8 @@ class ControllerNode(Node):
         self._publish(t_ns, np.full(4, self.params.hover_input), {"safe_command": 1.0}, DiagnosticStatus.ERROR, message)
 
     def _on_wall_timer(self) -> None:
-        # Before the first reference there is none to use: wait longer. The reference topic is
-        # latched, so one that went out before this subscription matched traj_gen still arrives.
-        cfg = self.config
-        wait = cfg.reference_wait_s if self._reference is not None else max(cfg.reference_wait_s, cfg.first_reference_wait_s)
+        # The reference topic is latched: one sent before this subscription matched traj_gen still arrives.
+        wait = self.config.reference_wait(have_reference=self._reference is not None)
         if self._pending is not None and time.monotonic() - self._pending[2] > wait:
             self._maybe_tick(force=True)
 
@@ -155,50 +152,34 @@ class ControllerNode(Node):
         if self._pending is None:
             return
         (t_ns, state, _), ref, cfg = self._pending, self._reference, self.config
-        case = reference_case(t_ns, ref, cfg.reference_timeout_s, force)
+        case = policy.reference_case(t_ns, ref, cfg.reference_timeout_s, force)
         if case is None:
             return
-        counter, level, message = REFERENCE_CASES[case]
+        counter, level, message = policy.REFERENCE_CASES[case]
         if counter is not None:
             self.counts[counter] += 1
         if ref is not None and case == "stale" and self._hold.state is None:
-            self.get_logger().warning(
-                f"reference {1e-9 * (t_ns - ref.stamp_ns):.2f} s old (> reference_timeout_s = {cfg.reference_timeout_s} s): "
-                f"braking to rest from {np.round(state[0:3], 2).tolist()} at {cfg.hold_deceleration} m/s^2 and holding there"
-            )
-        horizon = tick_horizon(case, ref, t_ns, state, self._hold, cfg.reference_points)
+            age = f"reference {1e-9 * (t_ns - ref.stamp_ns):.2f} s old (> reference_timeout_s = {cfg.reference_timeout_s} s)"
+            where = f"from {np.round(state[0:3], 2).tolist()} at {cfg.hold_deceleration} m/s^2"
+            self.get_logger().warning(f"{age}: braking to rest {where} and holding there")
+        horizon = policy.tick_horizon(case, ref, t_ns, state, self._hold, cfg.reference_points)
         self._tick(t_ns, state, horizon, getattr(DiagnosticStatus, level), message)
 
     def _tick(self, t_ns: int, state: np.ndarray, ref: Horizon, level: bytes, message: str) -> None:
         self._pending = None
-        cfg = self.config
-        out = run_controller(self.controller, state, ref, tick=round(t_ns / (self.dt * 1e9)),
-                             dither_std=cfg.input_dither_std, dither_seed=cfg.input_dither_seed)
+        cfg, tick = self.config, round(t_ns / (self.dt * 1e9))
+        out = policy.run_controller(
+            self.controller, state, ref, tick=tick, dither_std=cfg.input_dither_std, dither_seed=cfg.input_dither_seed
+        )
         if out.info.get("fallback_level", 0.0) > 0:
             self.counts["fallbacks"] += 1
         if out.level is not None:
             level, message = max(level, getattr(DiagnosticStatus, out.level)), out.message or message
-        if out.predicted_positions is not None:
-            self._publish_path(t_ns, out.predicted_positions)
+        path = None if out.predicted_positions is None else path_msg(t_ns, out.predicted_positions, self.dt)
+        if path is not None:
+            self._path_pub.publish(path)
         self.counts["ticks"] += 1
         self._publish(t_ns, out.u, out.info, level, message)
-
-    def _publish_path(self, t_ns: int, positions: np.ndarray) -> None:
-        """The controller's predicted positions, one per tick of ``dt`` from now, for viewers."""
-        points = path_points(t_ns, positions, self.dt)
-        if points is None:
-            return
-        path = Path()
-        ns_to_stamp(t_ns, path.header.stamp)
-        path.header.frame_id = "world"
-        for stamp_ns, (x, y, z) in points:
-            pose = PoseStamped()
-            ns_to_stamp(stamp_ns, pose.header.stamp)
-            pose.header.frame_id = "world"
-            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
-            pose.pose.orientation.w = 1.0
-            path.poses.append(pose)
-        self._path_pub.publish(path)
 
     def _publish(self, t_ns: int, u_raw: np.ndarray, info: dict[str, Any], level: bytes, message: str) -> None:
         u, guard = guard_command(u_raw, self.params)
@@ -207,13 +188,8 @@ class ControllerNode(Node):
             if guard == "non-finite":
                 level, message = DiagnosticStatus.ERROR, f"{message}; non-finite command replaced by hover"
         self._cmd_pub.publish(command_to_msg(u, t_ns))
-        diag = DiagnosticArray()
-        ns_to_stamp(t_ns, diag.header.stamp)
-        status = DiagnosticStatus(level=level, name="nnmpc_controller", message=message, hardware_id=self.controller.name)
-        values = diagnostic_values(t_ns, guard, getattr(self.controller, "model_id", ""), info, u)
-        status.values = [KeyValue(key=k, value=v) for k, v in values]
-        diag.status = [status]
-        self._diag_pub.publish(diag)
+        values = policy.diagnostic_values(t_ns, guard, getattr(self.controller, "model_id", ""), info, u)
+        self._diag_pub.publish(diagnostic_msg(t_ns, level, message, self.controller.name, values))
 
     def close(self) -> None:
         summary = ", ".join(f"{k}={v}" for k, v in self.counts.items())
@@ -221,11 +197,9 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the node; ``-h``/``--help`` (before any ``--ros-args``) lists its parameters and exits."""
-    argv = sys.argv[1:] if args is None else list(args)
-    own = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
-    if "-h" in own or "--help" in own:
-        print(config_rules.help_text(), end="")
+    """Run the node; ``-h``/``--help`` (before any ``--ros-args``) lists its parameters and exits 0."""
+    if rules.help_requested(sys.argv[1:] if args is None else args):
+        print(rules.help_text(), end="")
         sys.exit(0)
     sys.exit(run_node(ControllerNode, args=args))
 

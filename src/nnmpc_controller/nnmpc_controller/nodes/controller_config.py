@@ -13,28 +13,29 @@ atomic set, and a refusal names the parameter that failed
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any, Mapping
-
-from quad_common import QuadParams
-from quad_common.errors import InvalidParameterError, NnmpcError
-from quad_common.params import PHYSICAL_PARAM_SPECS
+from typing import Any
 
 from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, ControllerOptions, make_controller
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig, MPCConfigError
 from nnmpc_controller.controllers.fallback import HOLD_DECELERATION
 from nnmpc_controller.learning.artifact import ModelArtifactError
+from quad_common import QuadParams
+from quad_common.errors import InvalidParameterError, NnmpcError
+from quad_common.params import PHYSICAL_PARAM_SPECS
 
 __all__ = [
     "CONTROLLER_SETTINGS",
-    "ControllerNodeConfig",
     "MPC_PARAMETERS",
     "NODE_PARAMETERS",
+    "ControllerNodeConfig",
     "ParameterRejected",
     "ParameterSpec",
     "apply_changes",
     "build_controller",
     "config_from_values",
+    "help_requested",
     "help_text",
     "needs_rebuild",
     "parameter_defaults",
@@ -65,12 +66,21 @@ class ParameterSpec:
     high: float | None = None
     read_only: bool = True
 
+    @property
+    def limits(self) -> dict[str, Any]:
+        """The keyword arguments of ``quad_common.ros_support.declare`` besides name, default and description."""
+        return {"low": self.low, "high": self.high, "read_only": self.read_only}
+
 
 # mpc.<field>: (description, low, high); ranges are checked by rclpy, the rest by MPCConfig.
 MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "horizon": ("prediction steps N of the position stage", 2, 200),
     "control_horizon": ("free input moves Nu (held afterwards)", 1, 50),
-    "move_blocking": ("where the moves act: none (the first Nu steps), triangular (steps 0, 1, 3, 6, 10, ...) or quadratic (0, 1, 2, 5, 10, ...)", None, None),
+    "move_blocking": (
+        "where the moves act: none (the first Nu steps), triangular (steps 0, 1, 3, 6, 10, ...) or quadratic (0, 1, 2, 5, 10, ...)",
+        None,
+        None,
+    ),
     "attitude_horizon": ("prediction steps of the attitude stage", 2, 200),
     "q_position": ("Q on x, y, z (the paper's 1.5, 5, 5)", None, None),
     "q_attitude": ("Q on phi, theta, psi (the paper's 1, 1, 1)", None, None),
@@ -101,21 +111,43 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("reference_wait_s", "wall s to wait for the tick's reference before using the last one", 0.0, 60.0),
     ParameterSpec(
         "first_reference_wait_s",
-        "wall s to wait for the very first reference (DDS matching under load) before holding position", 0.0, 600.0,
+        "wall s to wait for the very first reference (DDS matching under load) before holding position",
+        0.0,
+        600.0,
     ),
-    ParameterSpec("input_dither_std", "data collection: std of Gaussian dither added to each rotor input (0 = off)", 0.0, 3.0),
+    ParameterSpec(
+        "input_dither_std", "data collection: std of Gaussian dither added to each rotor input (0 = off)", 0.0, 3.0
+    ),
     ParameterSpec("input_dither_seed", "seed of the input dither", 0, 2**62),
     ParameterSpec(
         "odom_timeout_s",
         "simulated s of odometry age that gives the safe command (0.2: two lost 10 Hz ticks; checked every 25 ms and on every /clock step)",
-        0.01, 60.0, read_only=False,
+        0.01,
+        60.0,
+        read_only=False,
     ),
-    ParameterSpec("reference_timeout_s", "simulated s after which the last reference is stale: hold position", 0.0, 3600.0, read_only=False),
-    ParameterSpec("hold_deceleration", "m/s^2: without a usable reference, brake to rest at this rate, then hold there", 0.1, 20.0),
-    ParameterSpec("recover_ticks", "consecutive good odometry messages before leaving the safe command", 1, 1000, read_only=False),
+    ParameterSpec(
+        "reference_timeout_s",
+        "simulated s after which the last reference is stale: hold position",
+        0.0,
+        3600.0,
+        read_only=False,
+    ),
+    ParameterSpec(
+        "hold_deceleration", "m/s^2: without a usable reference, brake to rest at this rate, then hold there", 0.1, 20.0
+    ),
+    ParameterSpec(
+        "recover_ticks", "consecutive good odometry messages before leaving the safe command", 1, 1000, read_only=False
+    ),
     ParameterSpec("model_path", "model artifact folder ('' = the shipped default model)", read_only=False),
-    *(ParameterSpec(f"mpc.{key}", f"MPC: {d}", low, high, read_only=False) for key, (d, low, high) in MPC_PARAMETERS.items()),
-    *(ParameterSpec(t, _TOPIC.format(t)) for t in ("cmd_topic", "diagnostics_topic", "predicted_path_topic", "odom_topic", "reference_topic")),
+    *(
+        ParameterSpec(f"mpc.{key}", f"MPC: {d}", low, high, read_only=False)
+        for key, (d, low, high) in MPC_PARAMETERS.items()
+    ),
+    *(
+        ParameterSpec(t, _TOPIC.format(t))
+        for t in ("cmd_topic", "diagnostics_topic", "predicted_path_topic", "odom_topic", "reference_topic")
+    ),
 )
 _SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
 
@@ -177,6 +209,10 @@ class ControllerNodeConfig:
         """What :func:`make_controller` is told beyond the vehicle and dt."""
         return ControllerOptions(model=self.model_path or None, mpc=self.mpc)
 
+    def reference_wait(self, have_reference: bool) -> float:
+        """Wall s to wait for a tick's own reference: longer for the very first (DDS matching under load)."""
+        return self.reference_wait_s if have_reference else max(self.reference_wait_s, self.first_reference_wait_s)
+
     @property
     def reference_points(self) -> int:
         """Points of a horizon the node makes itself (the hold): the configured horizon's N + 1."""
@@ -211,7 +247,9 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
         raise ParameterRejected(exc.name, exc.reason, exc.value) from exc
     defaults = parameter_defaults()
     given = {k[4:]: v for k, v in merged.items() if k.startswith("mpc.")}
-    mpc = _mpc_config(MPCConfig(dt=float(merged["dt"])), given, {k for k, v in given.items() if v != defaults[f"mpc.{k}"]})
+    mpc = _mpc_config(
+        MPCConfig(dt=float(merged["dt"])), given, {k for k, v in given.items() if v != defaults[f"mpc.{k}"]}
+    )
     own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "mpc"}
     return ControllerNodeConfig(vehicle=vehicle, mpc=mpc, **{k: merged[k] for k in own})
 
@@ -262,7 +300,9 @@ def build_controller(config: ControllerNodeConfig) -> Controller:
         raise ParameterRejected("model_path", str(exc)) from exc
 
 
-def reconfigure(config: ControllerNodeConfig, controller: Controller, changes: Mapping[str, Any]) -> tuple[ControllerNodeConfig, Controller]:
+def reconfigure(
+    config: ControllerNodeConfig, controller: Controller, changes: Mapping[str, Any]
+) -> tuple[ControllerNodeConfig, Controller]:
     """``changes`` applied (:func:`apply_changes`) and the controller rebuilt once if what it reads changed.
 
     Returns the new configuration and controller (``controller`` itself when
@@ -300,6 +340,12 @@ def _mpc_value(key: str, value: Any) -> Any:
     if key in ("q_position", "q_attitude"):
         return tuple(float(v) for v in value)
     return value
+
+
+def help_requested(argv: Sequence[str]) -> bool:
+    """Whether the command line asks for ``-h``/``--help`` (before any ``--ros-args``, which are ROS's)."""
+    own = list(argv)[: list(argv).index("--ros-args")] if "--ros-args" in argv else list(argv)
+    return "-h" in own or "--help" in own
 
 
 def help_text(prog: str = "node") -> str:

@@ -18,20 +18,21 @@ every tick are here so they can be tested without rclpy:
 from __future__ import annotations
 
 import time
-from typing import Any, Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from nnmpc_controller.controllers import Controller, braking_horizon, dither
 from quad_common import Horizon
 
-from nnmpc_controller.controllers import Controller, braking_horizon, dither
-
 __all__ = [
+    "COUNTERS",
     "HOLD_REST_SPEED",
     "HOLD_SETTLE_S",
-    "OdometryWatch",
     "REFERENCE_CASES",
+    "OdometryWatch",
     "PositionHold",
     "ReferenceCase",
     "TickOutcome",
@@ -42,6 +43,20 @@ __all__ = [
     "tick_horizon",
 ]
 
+# What the node counts, reported when it stops.
+COUNTERS = (
+    "ticks",
+    "bad_odometry",
+    "bad_reference",
+    "late_reference",
+    "no_reference",
+    "stale_reference",
+    "odom_timeout",
+    "safe_commands",
+    "fallbacks",
+    "guarded",
+    "period_mismatch",
+)
 HOLD_REST_SPEED = 0.1  # m/s: holding latches the position once the vehicle is this slow ...
 HOLD_SETTLE_S = 10.0  # ... or this long after the hold began
 
@@ -109,7 +124,9 @@ class PositionHold:
         return braking_horizon(self.state, self._stamp_ns, t_ns, self.dt, n_points, self.deceleration)
 
 
-def tick_horizon(case: str, reference: Horizon | None, t_ns: int, state: NDArray[np.float64], hold: PositionHold, n_points: int) -> Horizon:
+def tick_horizon(
+    case: str, reference: Horizon | None, t_ns: int, state: NDArray[np.float64], hold: PositionHold, n_points: int
+) -> Horizon:
     """The horizon a tick of ``case`` (:func:`reference_case`) flies.
 
     Its own reference (which ends a hold), the last one shifted to now, or the
@@ -155,11 +172,16 @@ class OdometryWatch:
         return None if self.last_ns is None else now_ns - self.last_ns
 
 
-def diagnostic_values(t_ns: int, guard: str, model_id: str, info: Mapping[str, Any], u: NDArray[np.float64]) -> list[tuple[str, str]]:
+def diagnostic_values(
+    t_ns: int, guard: str, model_id: str, info: Mapping[str, Any], u: NDArray[np.float64]
+) -> list[tuple[str, str]]:
     """The tick diagnostic's key/values, in order: stamp, guard, model, the controller's info, the published inputs."""
     values: dict[str, Any] = {
-        "tick_stamp_ns": t_ns, "guard": guard or "none", **({"model_id": model_id} if model_id else {}),
-        **info, **{f"u{i + 1}": v for i, v in enumerate(u)},
+        "tick_stamp_ns": t_ns,
+        "guard": guard or "none",
+        **({"model_id": model_id} if model_id else {}),
+        **info,
+        **{f"u{i + 1}": v for i, v in enumerate(u)},
     }
     return [(k, f"{v:.9g}" if isinstance(v, float) else str(v)) for k, v in values.items()]
 
@@ -187,7 +209,13 @@ class TickOutcome(NamedTuple):
 
 
 def run_controller(
-    controller: Controller, state: NDArray[np.float64], reference: Horizon, *, tick: int, dither_std: float, dither_seed: int
+    controller: Controller,
+    state: NDArray[np.float64],
+    reference: Horizon,
+    *,
+    tick: int,
+    dither_std: float,
+    dither_seed: int,
 ) -> TickOutcome:
     """``controller.compute`` for tick number ``tick``, timed (``compute_ms``), any exception of it caught.
 
@@ -205,7 +233,7 @@ def run_controller(
         if info.get("fallback_level", 0.0) > 0:
             level, message = "WARN", f"fallback level {int(info['fallback_level'])}: {out.status}"
         positions = out.predicted_positions
-    except Exception as exc:  # noqa: BLE001 - a controller bug must cost one tick, not the node
+    except Exception as exc:
         u, info, level, message = np.full(4, np.nan), {}, "ERROR", f"controller failed: {exc}"
     info["compute_ms"] = (time.perf_counter() - start) * 1e3
     if dither_std > 0.0:
