@@ -15,7 +15,7 @@ from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
 from nnmpc_controller.controllers.fallback import hold_position_horizon
 from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory, tracking_rmse
-from quad_common import QuadParams, hover_state
+from quad_common import Horizon, QuadParams, hover_state
 from traj_gen import make_trajectory
 
 P = QuadParams()
@@ -210,3 +210,40 @@ def test_one_second_of_solver_failure_at_speed_does_not_lose_the_vehicle(shipped
     # The log records the ladder tick by tick: the shifted plans (1, 2, 3), then hover-hold, and fresh solutions before.
     assert log.fallback_levels[fault_tick : fault_tick + 10].tolist() == [1, 2, 3, 4, 4, 4, 4, 4, 4, 4]
     assert not log.fallback_levels[:fault_tick].any() and log.fallback_ticks >= 10
+
+
+def _first_commands(reference, ticks=3):
+    """The oracle MPC's commands over a few ticks from the same state, with the same reference each tick."""
+    mpc = CascadeMPC(PhysicsModel(P), P, MPCConfig(time_budget_ms=1e5))
+    state = hover_state((0.2, -0.1, 2.9))
+    outs = [mpc.compute(state, reference) for _ in range(ticks)]
+    assert all(out.status == "solved" for out in outs)
+    return np.array([out.u for out in outs]), outs[-1].predicted_positions
+
+
+def test_a_reference_at_half_the_tick_gives_the_same_command_as_at_the_tick():
+    """The horizon's dt is read, as the NMPC reads it: 41 points 0.05 s apart are the 21 points 0.1 s apart."""
+    traj = make_trajectory("rd1")
+    at_tick = horizon_from_trajectory(traj, 1.0, 21, 0.1)
+    at_half = horizon_from_trajectory(traj, 1.0, 41, 0.05)
+    u_tick, path_tick = _first_commands(at_tick)
+    u_half, path_half = _first_commands(at_half)
+    np.testing.assert_allclose(u_half, u_tick, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(path_half, path_tick, rtol=0, atol=1e-9)
+
+
+def _ramp(dt, n, v=(1.0, -0.5, 0.2), stamp_ns=0):
+    """Constant-velocity motion from (0, 0, 3), sampled n times dt apart (linear: resampling it is exact)."""
+    t = dt * np.arange(n)[:, None]
+    return Horizon(stamp_ns, dt, np.array([0.0, 0.0, 3.0]) + t * v, np.tile(v, (n, 1)), np.zeros((n, 3)), np.zeros(n))
+
+
+def test_a_reference_at_another_dt_is_not_read_as_one_tick_apart():
+    coarse = _ramp(0.2, 11)  # 2 s at 0.2 s spacing
+    u_coarse, _ = _first_commands(coarse)
+    u_tick, _ = _first_commands(_ramp(0.1, 21))  # the same 2 s at the tick
+    np.testing.assert_allclose(u_coarse, u_tick, rtol=0, atol=1e-9)
+    as_if_tick = _ramp(0.1, 11, v=(2.0, -1.0, 0.4))  # the same points read as 0.1 s apart: twice as fast
+    np.testing.assert_array_equal(as_if_tick.position, coarse.position)
+    misread, _ = _first_commands(as_if_tick)
+    assert np.max(np.abs(misread - u_tick)) > 1e-2

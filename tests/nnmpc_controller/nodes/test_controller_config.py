@@ -60,7 +60,9 @@ def test_mpc_settings_on_a_controller_without_them_are_refused_naming_the_parame
 
 @pytest.mark.parametrize("controller", ["mpc-oracle", "nmpc-nominal", "geometric"])
 def test_a_model_path_on_a_controller_without_a_learned_model_is_refused(controller):
-    with pytest.raises(ParameterRejected, match=f"^parameter 'model_path': controller '{controller}' has no learned model$"):
+    with pytest.raises(
+        ParameterRejected, match=f"^parameter 'model_path': controller '{controller}' has no learned model$"
+    ):
         apply_changes(_config(controller), {"model_path": "/some/model"})
 
 
@@ -102,14 +104,21 @@ def test_a_batch_that_changes_both_horizons_at_once_is_accepted():
 def test_mpc_config_errors_carry_the_field_names():
     with pytest.raises(MPCConfigError) as error:
         MPCConfig(horizon=10)
-    assert (error.value.name, error.value.value, error.value.fields) == ("attitude_horizon", 20, ("attitude_horizon", "horizon"))
+    assert (error.value.name, error.value.value, error.value.fields) == (
+        "attitude_horizon",
+        20,
+        ("attitude_horizon", "horizon"),
+    )
     assert isinstance(error.value, NnmpcError) and isinstance(error.value, ValueError)
     with pytest.raises(MPCConfigError) as error:
         MPCConfig(control_horizon=30)
     assert error.value.fields == ("control_horizon", "horizon", "attitude_horizon")
     with pytest.raises(MPCConfigError) as error:
         MPCConfig(linearisation="exact")
-    assert str(error.value) == "MPC parameter 'linearisation' = 'exact': one of current, ltv" and error.value.name == "linearisation"
+    assert (
+        str(error.value) == "MPC parameter 'linearisation' = 'exact': one of current, ltv"
+        and error.value.name == "linearisation"
+    )
 
 
 def test_start_up_values_are_validated_once_naming_the_parameter():
@@ -122,7 +131,7 @@ def test_start_up_values_are_validated_once_naming_the_parameter():
     with pytest.raises(ParameterRejected) as error:
         config_from_values({"m": 20.0})  # hover would need u > u_max
     assert error.value.name == "m"
-    with pytest.raises(ParameterRejected, match="^parameter 'recover_ticks' = 0: must lie in"):
+    with pytest.raises(ParameterRejected, match=r"^parameter 'recover_ticks' = 0: must lie in"):
         ControllerNodeConfig(recover_ticks=0)
     assert config_from_values({"dt": 0.05}).mpc.dt == 0.05  # the MPC ticks with the node
 
@@ -131,7 +140,7 @@ def test_watchdog_settings_change_and_rclpy_s_own_parameters_are_left_alone():
     old = _config("geometric")
     new = apply_changes(old, {"odom_timeout_s": 0.5, "recover_ticks": 5, "use_sim_time": True})
     assert (new.odom_timeout_s, new.recover_ticks) == (0.5, 5) and not needs_rebuild(old, new)
-    with pytest.raises(ParameterRejected, match="^parameter 'dt': is read-only"):
+    with pytest.raises(ParameterRejected, match=r"^parameter 'dt': is read-only"):
         apply_changes(old, {"dt": 0.2})
 
 

@@ -29,7 +29,8 @@ from quad_common.ros_support import StartupError, graph_qos
 from quad_common import horizon_to_msg
 from traj_gen import make_trajectory, sample_horizon
 
-HOVER = QuadParams().hover_input
+P = QuadParams()
+HOVER = P.hover_input
 ERROR, WARN = b"\x02", b"\x01"
 
 
@@ -58,7 +59,7 @@ def test_nnmpc_tick_publishes_every_diagnostic_and_the_predicted_path(nnmpc_node
     node._on_reference(_hold_reference(0.0))
     node._on_odom(state_to_odometry(hover_state((0, 0, 3.0)), 0))
     cmd = node._cmd_pub.publish.messages[-1]
-    assert all(math.isfinite(v) and 0.0 <= v <= 9.0 for v in cmd.data)
+    assert all(math.isfinite(v) and P.u_min <= v <= P.u_max for v in cmd.data)
     values = _values(node._diag_pub.publish.messages[-1])
     for key in ("lin_ms", "qp_ms", "total_ms", "qp_status", "qp_iterations", "fallback_level", "model_id", "compute_ms"):
         assert key in values, key
@@ -210,7 +211,7 @@ def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_
         _spin_until(executor, lambda: any(s == 13 * 100_000_000 for s, _, _ in driver.diags))
         level13 = [(lvl, msg) for s, lvl, msg in driver.diags if s == 13 * 100_000_000][-1]
         assert level13[0] != ERROR and "recovering" not in level13[1], level13
-        assert all(math.isfinite(v) and 0.0 <= v <= 9.0 for _, u in driver.commands for v in u)
+        assert all(math.isfinite(v) and P.u_min <= v <= P.u_max for _, u in driver.commands for v in u)
     finally:
         executor.shutdown()
         controller.destroy_node()
@@ -255,3 +256,31 @@ def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rcl
         executor.shutdown()
         controller.destroy_node()
         driver.node.destroy_node()
+
+
+@pytest.mark.parametrize("controller", ["geometric", "nmpc-nominal"])
+def test_mpc_settings_are_refused_on_a_controller_that_does_not_read_them(rclpy_context, controller):
+    """They were accepted and logged "rebuilt" before, with no effect. Declared they still are (params files set them)."""
+    node = ControllerNode(parameter_overrides=[Parameter("controller", value=controller), Parameter("mpc.horizon", value=25)])
+    try:
+        before = node.controller
+        assert node.get_parameter("mpc.horizon").value == 25
+        result = node.set_parameters([Parameter("mpc.q_velocity", value=1.0)])[0]
+        assert not result.successful
+        assert result.reason == f"parameter 'mpc.q_velocity': controller '{controller}' has no MPC settings"
+        assert node.get_parameter("mpc.q_velocity").value == 3.0 and node.controller is before
+        assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful  # what it does read still changes
+    finally:
+        node.destroy_node()
+
+
+def test_a_failing_batch_names_the_parameter_that_failed_not_the_first(nnmpc_node):
+    node = nnmpc_node
+    before = node.controller
+    result = node.set_parameters_atomically(
+        [Parameter("mpc.q_velocity", value=1.0), Parameter("mpc.r_input", value=0.2), Parameter("mpc.linearisation", value="exact")]
+    )
+    assert not result.successful and result.reason.startswith("parameter 'mpc.linearisation': "), result.reason
+    result = node.set_parameters_atomically([Parameter("mpc.q_velocity", value=1.0), Parameter("mpc.horizon", value=10)])
+    assert not result.successful and result.reason.startswith("parameter 'mpc.horizon': "), result.reason
+    assert node.controller is before and node.get_parameter("mpc.q_velocity").value == 3.0
