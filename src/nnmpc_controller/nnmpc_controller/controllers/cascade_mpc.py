@@ -184,7 +184,10 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
         if len(ref) >= n_points:
             return ref
         extra = n_points - len(ref)
-        pad = lambda a: np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])  # noqa: E731
+
+        def pad(a: FloatArray) -> FloatArray:
+            return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])
+
         return Horizon(ref.stamp_ns, ref.dt, pad(ref.position), pad(ref.velocity), pad(ref.acceleration), pad(ref.yaw))
     if ref.dt <= 0:
         first = np.zeros(n_points, dtype=int)
@@ -192,7 +195,10 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
             ref.stamp_ns, dt, ref.position[first], ref.velocity[first], ref.acceleration[first], ref.yaw[first]
         )
     t_need, t_have = dt * np.arange(n_points), ref.dt * np.arange(len(ref))
-    along = lambda a: np.stack([np.interp(t_need, t_have, col) for col in np.asarray(a, dtype=float).T], axis=1)  # noqa: E731
+
+    def along(a: FloatArray) -> FloatArray:
+        return np.stack([np.interp(t_need, t_have, col) for col in np.asarray(a, dtype=float).T], axis=1)
+
     yaw = np.interp(t_need, t_have, np.unwrap(np.asarray(ref.yaw, dtype=float)))
     return Horizon(ref.stamp_ns, dt, along(ref.position), along(ref.velocity), along(ref.acceleration), yaw)
 

@@ -1,13 +1,10 @@
 """nnmpc_controller node: odometry + reference horizon -> rotor command, once per odometry tick.
 
-The controller is chosen by name (parameter ``controller``) from the registry
-in :mod:`nnmpc_controller.controllers`. This node only adapts messages and
-keeps the vehicle safe around it; what it decides is rclpy-free:
-:mod:`.controller_config` (the parameters, their update rules) and
-:mod:`.controller_policy` (which reference a tick flies, the hold, the
-diagnostics). Non-finite odometry, or none for ``odom_timeout_s`` of simulated
-time, gives the safe command (every rotor at hover input) and an ERROR until
-``recover_ticks`` good messages; every command passes :func:`guard_command`.
+The controller is chosen by name (parameter ``controller``) from :mod:`nnmpc_controller.controllers`. This node only
+adapts messages and keeps the vehicle safe around it; what it decides is rclpy-free: :mod:`.controller_config` (the
+parameters and their update rules) and :mod:`.controller_policy` (which reference a tick flies, the hold, the odometry
+watchdog, the diagnostics). Bad or missing odometry gives the safe command (every rotor at hover input) and an ERROR
+until ``recover_ticks`` good messages; every command passes :func:`guard_command`.
 """
 
 from __future__ import annotations
@@ -20,7 +17,8 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
@@ -106,10 +104,9 @@ class ControllerNode(Node):
             self.get_logger().info("odometry healthy again: control resumed")
         elif verdict == "period_mismatch":
             self.counts["period_mismatch"] += 1
-            why = "the sim's rate_hz and this node's dt disagree (or ticks were lost)"
-            gap_s = 1e-9 * (gap_ns or 0)
+            why = f"but dt = {self.dt} s: the sim's rate_hz and this node's dt disagree (or ticks were lost)"
             self.get_logger().warning(
-                f"odometry {gap_s:.3f} s after the last one, but dt = {self.dt} s: {why}", throttle_duration_sec=5.0
+                f"odometry {1e-9 * (gap_ns or 0):.3f} s after the last one, {why}", throttle_duration_sec=5.0
             )
         self._pending = (t_ns, state, time.monotonic())
         self._maybe_tick()

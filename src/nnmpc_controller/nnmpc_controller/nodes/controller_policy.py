@@ -117,11 +117,12 @@ class PositionHold:
         """The hold's reference horizon for a tick at ``t_ns`` with the vehicle at ``state``."""
         if self.state is None:
             self._began_ns, self._latched = t_ns, False
-        if not self._latched:
+        if not self._latched or self.state is None:
             self.state, self._stamp_ns = np.array(state, dtype=float), t_ns
             slow = np.linalg.norm(state[6:9]) <= HOLD_REST_SPEED
             self._latched = bool(slow or t_ns - self._began_ns >= HOLD_SETTLE_S * 1e9)
-        return braking_horizon(self.state, self._stamp_ns, t_ns, self.dt, n_points, self.deceleration)
+        held: NDArray[np.float64] = self.state
+        return braking_horizon(held, self._stamp_ns, t_ns, self.dt, n_points, self.deceleration)
 
 
 def tick_horizon(
@@ -227,6 +228,7 @@ def run_controller(
     level: str | None = None
     message: str | None = None
     positions: NDArray[np.float64] | None = None
+    info: dict[str, Any]
     try:
         out = controller.compute(state, reference)
         u, info = out.u, {**out.info, **({"qp_status": out.status} if out.status else {})}
