@@ -50,7 +50,7 @@ from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, pred
 from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
-from quad_common import Horizon, QuadParams
+from quad_common import HORIZON_STEPS, TICK_S, Horizon, QuadParams
 from quad_common.errors import NnmpcError
 
 __all__ = [
@@ -93,13 +93,13 @@ class MPCConfigError(NnmpcError, ValueError):
 class MPCConfig:
     """Weights, horizons and limits of the cascade. Defaults: DESIGN.md §7 where it speaks."""
 
-    horizon: int = 20  # N, prediction steps of the position stage
+    horizon: int = HORIZON_STEPS  # N, prediction steps of the position stage
     control_horizon: int = 5  # Nu, free input moves (held afterwards)
     move_blocking: str = "triangular"  # where the Nu moves act: "none" the first Nu steps; "triangular" 0 1 3 6 10 ...; "quadratic" 0 1 2 5 10 ...
     attitude_horizon: int = (
         20  # prediction steps of the attitude stage (shorter lets the rates build up: rd1 diverged at 10)
     )
-    dt: float = 0.1
+    dt: float = TICK_S
     q_position: tuple[float, float, float] = (1.5, 5.0, 5.0)  # the paper's Q on x, y, z
     q_attitude: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the paper's Q on phi, theta, psi
     q_velocity: float = 3.0  # on the reference velocity; the paper's Q has 0 (R_d3 diverged without it)

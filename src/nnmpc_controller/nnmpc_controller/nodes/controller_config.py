@@ -20,8 +20,8 @@ from typing import Any
 from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, ControllerOptions, make_controller
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig, MPCConfigError
 from nnmpc_controller.controllers.fallback import HOLD_DECELERATION
-from nnmpc_controller.learning.artifact import ModelArtifactError
-from quad_common import QuadParams
+from nnmpc_controller.errors import ModelArtifactError
+from quad_common import TICK_S, QuadParams
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import PHYSICAL_PARAM_SPECS
 
@@ -171,7 +171,7 @@ class ControllerNodeConfig:
     """
 
     controller: str = DEFAULT_CONTROLLER
-    dt: float = 0.1
+    dt: float = TICK_S  # the paper's Ts; the simulator's rate_hz and traj_gen's dt must agree
     vehicle: QuadParams = field(default_factory=QuadParams)
     reference_wait_s: float = 0.5
     first_reference_wait_s: float = 5.0
