@@ -10,6 +10,7 @@ The modules that raise them import them from here.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
 
@@ -20,6 +21,7 @@ __all__ = [
     "HorizonError",
     "InvalidParameterError",
     "LookupFailure",
+    "MPCConfigError",
     "ModelArtifactError",
     "NnmpcError",
     "RecorderError",
@@ -51,3 +53,19 @@ class FlightError(NnmpcError, RuntimeError):
 
 class LookupFailure(NnmpcError, RuntimeError):
     """Package or executable not found (``ros2 run``); the message says which."""
+
+
+class MPCConfigError(NnmpcError, ValueError):
+    """An MPC setting out of range, or inconsistent with others.
+
+    ``name`` is the field at fault and ``value`` its value; ``fields`` is
+    ``name`` first, then every other field the rule involves (a caller that
+    changed only ``horizon`` can say so when ``attitude_horizon`` no longer fits).
+    """
+
+    def __init__(self, name: str, value: Any, reason: str, *, involves: tuple[str, ...] = (), sep: str = " ") -> None:
+        super().__init__(f"MPC parameter '{name}' = {value!r}{sep}{reason}")
+        self.name = name
+        self.value = value
+        self.reason = reason
+        self.fields = (name, *involves)

@@ -50,8 +50,8 @@ from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, pred
 from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
+from nnmpc_controller.errors import MPCConfigError
 from quad_common import HORIZON_STEPS, TICK_S, Horizon, QuadParams
-from quad_common.errors import NnmpcError
 
 __all__ = [
     "ATTITUDE_STATES",
@@ -71,22 +71,6 @@ ATTITUDE_STATES = (3, 4, 5, 9, 10, 11)  # phi theta psi p q r
 VIRTUAL_INPUT_MAP = np.array([[1.0, 0.0, -0.5], [1.0, -0.5, 0.0], [1.0, 0.0, 0.5], [1.0, 0.5, 0.0]])
 LINEARISATIONS = ("current", "ltv")
 MOVE_BLOCKINGS = ("none", "quadratic", "triangular")
-
-
-class MPCConfigError(NnmpcError, ValueError):
-    """An MPC setting out of range, or inconsistent with others.
-
-    ``name`` is the field at fault and ``value`` its value; ``fields`` is
-    ``name`` first, then every other field the rule involves (a caller that
-    changed only ``horizon`` can say so when ``attitude_horizon`` no longer fits).
-    """
-
-    def __init__(self, name: str, value: Any, reason: str, *, involves: tuple[str, ...] = (), sep: str = " ") -> None:
-        super().__init__(f"MPC parameter '{name}' = {value!r}{sep}{reason}")
-        self.name = name
-        self.value = value
-        self.reason = reason
-        self.fields = (name, *involves)
 
 
 @dataclass(frozen=True)
