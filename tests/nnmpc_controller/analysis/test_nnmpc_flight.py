@@ -14,7 +14,8 @@ from rosbags.highlevel import AnyReader
 
 from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.controllers import make_controller
-from nnmpc_controller.analysis.harness import fly_closed_loop, tracking_rmse
+from nnmpc_controller.analysis.harness import fly_closed_loop
+from nnmpc_controller.analysis.metrics import tracking_rmse
 from quad_common import QuadParams
 from traj_gen import make_trajectory
 

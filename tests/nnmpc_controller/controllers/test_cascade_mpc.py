@@ -14,7 +14,8 @@ from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_cont
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
 from nnmpc_controller.controllers.fallback import hold_position_horizon
 from nnmpc_controller.control.models import PhysicsModel
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory, tracking_rmse
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import tracking_rmse
 from quad_common import QuadParams, hover_state
 from traj_gen import make_trajectory
 

@@ -13,7 +13,8 @@ from nnmpc_controller.controllers import (
     guard_command,
     make_controller,
 )
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory, tracking_rmse
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import tracking_rmse
 from quad_common import QuadParams, hover_state, mix
 from traj_gen import make_trajectory
 

@@ -19,7 +19,8 @@ from nnmpc_controller.controllers.nmpc import (
     make_nmpc_node,
     make_nmpc_nominal,
 )
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory, tracking_rmse
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import tracking_rmse
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation
 from quad_common import QuadParams, hover_state, rk4_step, state_derivative
 from quad_common import Horizon

@@ -20,7 +20,7 @@ from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.bags.reader import read_flight
 from nnmpc_controller.learning.collect import CollectSpec, excitation_trajectory, flight_settings
 from nnmpc_controller.controllers import make_controller
-from nnmpc_controller.learning.dataset import load_flights
+from nnmpc_controller.learning.dataset import load_flights, segments
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from quad_common import QuadParams
 
@@ -75,8 +75,8 @@ def test_dataset_from_bags_has_every_transition(pipeline) -> None:
     flights = load_flights([pipeline["data"]])
     assert len(flights) == 3
     for fl in flights:
-        assert len(fl.segments) == 1
-        t, states, inputs = fl.segments[0]
+        assert len(segments(fl)) == 1
+        t, states, inputs = segments(fl)[0]
         assert len(states) == round(DURATION / 0.1) and inputs.shape == (len(states) - 1, 4)
         assert np.allclose(np.diff(t), 0.1)
 

@@ -15,10 +15,11 @@ from nnmpc_controller.learning.dataset import (
     DatasetError,
     cut_windows,
     fingerprint,
-    flight_from_arrays,
     makima_derivatives,
+    segments,
     split_by_flight,
 )
+from nnmpc_controller.flight import Flight
 from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 from nnmpc_controller.learning.training import TrainConfig, train
@@ -101,7 +102,7 @@ def synthetic_flight(name: str, n: int = 40, dt: float = 0.1) -> tuple:
 
 
 def test_windows_are_consecutive_ticks_with_the_inputs_between_them() -> None:
-    fl = flight_from_arrays("a", *synthetic_flight("a", 40))
+    fl = Flight(*synthetic_flight("a", 40), name="a")
     w = cut_windows([fl], 11, stride=3)
     assert w.states.shape == (10, 11, 12) and w.inputs.shape == (10, 10, 4)  # starts 0, 3, ..., 27
     assert np.array_equal(w.states[2, :, 0], np.arange(6, 17))
@@ -113,8 +114,8 @@ def test_a_window_never_crosses_a_gap_nan_or_ground_contact() -> None:
     states[10, 5] = np.nan  # non-finite state at tick 10
     cmds[25] = np.nan  # no command at tick 25
     states[33:, 2] = 0.05  # on the ground from tick 33
-    fl = flight_from_arrays("a", t, states, cmds)
-    spans = [(int(s[1][0, 0]), int(s[1][-1, 0])) for s in fl.segments]
+    fl = Flight(t, states, cmds, name="a")
+    spans = [(int(s[1][0, 0]), int(s[1][-1, 0])) for s in segments(fl)]
     assert spans == [(0, 9), (11, 25), (26, 32)]
     w = cut_windows([fl], 5)
     for win in w.states[:, :, 0]:
@@ -126,7 +127,7 @@ def test_a_window_never_crosses_a_gap_nan_or_ground_contact() -> None:
 
 
 def test_split_is_by_flight_deterministic_and_disjoint() -> None:
-    flights = [flight_from_arrays(f"f{i}", *synthetic_flight(f"f{i}")) for i in range(10)]
+    flights = [Flight(*synthetic_flight(f"f{i}"), name=f"f{i}") for i in range(10)]
     split = split_by_flight(flights, seed=4)
     names = split.names()
     assert sorted(sum(names.values(), [])) == sorted(f.name for f in flights)
@@ -139,11 +140,11 @@ def test_split_is_by_flight_deterministic_and_disjoint() -> None:
 
 def test_fingerprint_changes_with_any_value() -> None:
     t, s, c = synthetic_flight("a")
-    base = fingerprint([flight_from_arrays("a", t, s, c)])
+    base = fingerprint([Flight(t, s, c, name="a")])
     s2 = s.copy()
     s2[7, 8] += 1e-12
-    assert fingerprint([flight_from_arrays("a", t, s2, c)]) != base
-    assert fingerprint([flight_from_arrays("a", t, s, c)]) == base
+    assert fingerprint([Flight(t, s2, c, name="a")]) != base
+    assert fingerprint([Flight(t, s, c, name="a")]) == base
 
 
 def test_makima_warm_start_targets_pair_each_input_with_its_own_tick() -> None:
@@ -151,7 +152,7 @@ def test_makima_warm_start_targets_pair_each_input_with_its_own_tick() -> None:
     states = np.zeros((len(t), 12))
     states[:, 2] = 3 + np.sin(t)
     states[:, 8] = np.cos(t)
-    fl = flight_from_arrays("s", t, states, np.ones((len(t), 4)))
+    fl = Flight(t, states, np.ones((len(t), 4)), name="s")
     xs, us, ds = makima_derivatives(fl)
     assert len(xs) == len(t) - 1 and us.shape == (len(t) - 1, 4)
     mid = t[:-1] + 0.05
@@ -162,7 +163,7 @@ def test_makima_warm_start_targets_pair_each_input_with_its_own_tick() -> None:
     # with piecewise-constant inputs it is exactly what u_k did: a ramp whose slope jumps every tick
     slopes = np.random.default_rng(0).normal(0, 1, len(t) - 1)
     states[:, 6] = np.concatenate([[0.0], np.cumsum(slopes * 0.1)])
-    _, _, ds = makima_derivatives(flight_from_arrays("r", t, states, np.ones((len(t), 4))))
+    _, _, ds = makima_derivatives(Flight(t, states, np.ones((len(t), 4)), name="r"))
     assert np.abs(ds[:, 6] - slopes).max() < 1e-12
 
 
@@ -199,7 +200,7 @@ def linear_flights(n_flights: int, n: int = 200, dt: float = 0.1) -> list:
             xs.append(x)
             us.append(u)
             x = phi[:12, :12] @ x + phi[:12, 12:16] @ u + phi[:12, 16]
-        flights.append(flight_from_arrays(f"lin{f}", np.arange(n) * dt, np.array(xs), np.array(us)))
+        flights.append(Flight(np.arange(n) * dt, np.array(xs), np.array(us), name=f"lin{f}"))
     return flights
 
 
@@ -325,7 +326,7 @@ def test_open_loop_errors_count_blown_up_predictions_instead_of_averaging_them()
             out[::2, 5:] = np.inf  # every other start blows up after half a second
             return out
 
-    flights = [flight_from_arrays("a", *synthetic_flight("a", 60))]
+    flights = [Flight(*synthetic_flight("a", 60), name="a")]
     stats = open_loop_errors(Exploding(), flights, (0.5, 1.0))
     assert stats["n_starts"] == 50  # 60 ticks, 10 of them needed after each start
     assert stats["position"]["1"]["n_nonfinite"] == 25 and stats["position"]["1"]["mean"] == 10.0  # the rest stood still while x moved 10 m

@@ -9,7 +9,6 @@ from numdiff import central_differences
 from nnmpc_controller.learning.artifact import default_model_path, load_artifact, shipped_models
 from nnmpc_controller.learning.collect import CollectSpec, excitation_trajectory, flight_settings
 from nnmpc_controller.controllers import make_controller
-from nnmpc_controller.learning.dataset import flight_from_arrays
 from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.learning.evaluation import open_loop_errors
@@ -71,7 +70,7 @@ def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shi
         traj = excitation_trajectory(spec, seed, s["v_max"], s["a_max"])
         log = fly_closed_loop(make_controller("geometric", params), traj, 30.0, params, initial_state=np.array(s["initial_state"]),
                               dither_std=spec.dither_std, dither_seed=seed)
-        flights.append(flight_from_arrays(f"new{seed}", log.t, log.states, log.commands))
+        flights.append(log)  # the harness's flight is the record training and evaluation read
     neural = open_loop_errors(shipped.model, flights, (1.0,), substeps=shipped.substeps, stride=2)
     nominal = open_loop_errors(PhysicsModel(params.aero_off), flights, (1.0,), substeps=20, stride=2)
     ratio = nominal["position"]["1"]["mean"] / neural["position"]["1"]["mean"]

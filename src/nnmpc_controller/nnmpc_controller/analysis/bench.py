@@ -8,8 +8,6 @@ flight through DDS against the same flight in-process (the graph's overhead).
 from __future__ import annotations
 
 import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -20,15 +18,11 @@ from quad_common import QuadParams, hover_state, state_derivative
 from quad_sim import Simulator
 from traj_gen import make_trajectory
 
-from nnmpc_controller.controllers import make_controller
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import machine_description, percentiles
+from nnmpc_controller.controllers import make_controller
 
 __all__ = ["run_bench"]
-
-
-def _percentiles(samples: list[float], scale: float) -> dict[str, float]:
-    arr = np.asarray(samples) * scale
-    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max()), "n": int(arr.size)}
 
 
 def _time_calls(fn, n: int) -> list[float]:  # noqa: ANN001
@@ -48,17 +42,6 @@ def _odometry_send_times(bag: Path) -> list[float]:
         return [m.publish_time * 1e-9 for _, _, m in make_reader(f).iter_messages(topics=["/quad/odom"])]
 
 
-def machine_description() -> str:
-    """CPU model, core count and Python version: the figures mean nothing without them."""
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{model}, {os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}"
-
-
 def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     from nnmpc_controller.tools.launcher import FlightSpec, fly
 
@@ -68,14 +51,14 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     u = np.full(4, params.hover_input)
     n = 2000 if quick else 20000
     results: dict[str, object] = {"machine": machine_description()}
-    results["dynamics_call_us"] = _percentiles(_time_calls(lambda: state_derivative(s, u, params), n), 1e6)
+    results["dynamics_call_us"] = percentiles(_time_calls(lambda: state_derivative(s, u, params), n), 1e6)
     sim = Simulator(params, state=hover_state((0, 0, 3)))
-    results["sim_tick_ms"] = _percentiles(_time_calls(lambda: sim.step(u, 0.1), 100 if quick else 600), 1e3)
+    results["sim_tick_ms"] = percentiles(_time_calls(lambda: sim.step(u, 0.1), 100 if quick else 600), 1e3)
 
     traj = make_trajectory("rd1")
     ctrl = make_controller("geometric", params)
     ref = horizon_from_trajectory(traj, 1.0, 21, 0.1)
-    results["geometric_tick_ms"] = _percentiles(_time_calls(lambda: ctrl.compute(s, ref), n // 4), 1e3)
+    results["geometric_tick_ms"] = percentiles(_time_calls(lambda: ctrl.compute(s, ref), n // 4), 1e3)
 
     duration = 10.0 if quick else 30.0
     t0 = time.perf_counter()

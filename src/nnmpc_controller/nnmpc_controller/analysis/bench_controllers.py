@@ -29,13 +29,19 @@ import numpy as np
 from quad_common import QuadParams
 from traj_gen import make_trajectory
 
-from nnmpc_controller.analysis.bench import _percentiles, machine_description
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import (
+    CRASH_DISTANCE_M,
+    SETTLE_S,
+    fallback_ticks,
+    machine_description,
+    percentiles,
+    position_error,
+    tracking_rmse,
+)
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory, tracking_rmse
 
 __all__ = ["ControllerBenchSpec", "run_controller_bench"]
-
-CRASH_DISTANCE_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,8 @@ class ControllerBenchSpec:
             raise ValueError(f"unknown controller(s) {unknown}; known: {', '.join(CONTROLLERS)}")
         if "nnmpc" not in self.controllers:
             raise ValueError("the benchmark reports ratios to 'nnmpc': include it")
-        if not (self.duration > 5.0):
-            raise ValueError(f"duration {self.duration} must exceed 5 s (RMSE is reported after the first 5 s)")
+        if not (self.duration > SETTLE_S):
+            raise ValueError(f"duration {self.duration} must exceed {SETTLE_S:g} s (RMSE is reported after the first {SETTLE_S:g} s)")
         if self.timing_ticks < 10:
             raise ValueError(f"timing_ticks {self.timing_ticks} must be >= 10")
 
@@ -79,13 +85,13 @@ def _time_controller(ctrl: Any, sequence: list[tuple[np.ndarray, Any]]) -> list[
 def _track(name: str, traj_name: str, params: QuadParams, duration: float, options: ControllerOptions) -> dict[str, Any]:
     ctrl = make_controller(name, params, 0.1, options)
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), duration, params)
-    err = log.position_error
+    err = position_error(log)
     crashed = bool(not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
     return {
         "rmse_m": tracking_rmse(log),
-        "rmse_after_5s_m": tracking_rmse(log, after=5.0),
+        "rmse_after_5s_m": tracking_rmse(log, after=SETTLE_S),
         "max_error_m": float(np.nanmax(err)),
-        "fallback_ticks": log.fallback_ticks,
+        "fallback_ticks": fallback_ticks(log),
         "crashed": crashed,
     }
 
@@ -129,7 +135,7 @@ def run_controller_bench(spec: ControllerBenchSpec, *, out: Path | None = None, 
         for name in spec.controllers:
             say(f"bench controllers: timing {name}")
             ctrl = make_controller(name, params, 0.1, options)
-            results["timing_ms"][name] = _percentiles(_time_controller(ctrl, sequence), 1e3)
+            results["timing_ms"][name] = percentiles(_time_controller(ctrl, sequence), 1e3)
         nn_p50 = results["timing_ms"]["nnmpc"]["p50"]
         for row in results["timing_ms"].values():
             row["p50_over_nnmpc"] = row["p50"] / nn_p50

@@ -41,14 +41,22 @@ import numpy as np
 
 from quad_common import QuadParams
 from quad_sim import SimConfig
-from traj_gen import make_trajectory, sample_horizon
+from traj_gen import make_trajectory
 
-from nnmpc_controller.bags.reader import Flight
-from nnmpc_controller.analysis.bench import _percentiles, machine_description
-from nnmpc_controller.analysis.bench_controllers import CRASH_DISTANCE_M  # farther than this from the reference (or non-finite): lost
+from nnmpc_controller.analysis.harness import fly_closed_loop
+from nnmpc_controller.analysis.metrics import (
+    CRASH_DISTANCE_M,
+    SETTLE_S,
+    fallback_ticks,
+    machine_description,
+    percentiles,
+    position_error,
+    tracking_rmse,
+)
+from nnmpc_controller.analysis.report import save_figure, write_figures
 from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
-from nnmpc_controller.analysis.harness import FlightLog, fly_closed_loop, tracking_rmse
-from nnmpc_controller.analysis.report import SETTLE_S, save_figure, write_figures
+from nnmpc_controller.flight import Flight
+from nnmpc_controller.tools.progress import Progress
 
 __all__ = [
     "PAPER",
@@ -128,28 +136,6 @@ class PaperExperimentSpec:
         return ("rd1", "rd3") if self.quick else TRAJECTORIES
 
 
-class _Progress:
-    """One line on stderr: [####....] done/total, what runs, elapsed."""
-
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total, self.done, self.enabled, self.t0 = total, 0, enabled, time.monotonic()
-
-    def start(self, what: str) -> None:
-        if self.enabled:
-            n = 30
-            filled = int(round(n * self.done / max(self.total, 1)))
-            sys.stderr.write(f"\r[{'#' * filled}{'.' * (n - filled)}] {self.done}/{self.total} {what:<44.44} {time.monotonic() - self.t0:6.0f} s")
-            sys.stderr.flush()
-
-    def step(self) -> None:
-        self.done += 1
-
-    def close(self) -> None:
-        if self.enabled:
-            self.start("done")
-            sys.stderr.write("\n")
-
-
 # --- one flight -------------------------------------------------------------------------------
 
 
@@ -159,8 +145,8 @@ def _disturbance(sigma: float, params: QuadParams, seed: int) -> SimConfig:
 
 
 def _fly(controller: str, traj_name: str, spec: PaperExperimentSpec, params: QuadParams, *, model: Any = None,
-         mpc: MPCConfig | None = None, sim_config: SimConfig | None = None) -> tuple[dict[str, Any], FlightLog]:
-    """Fly one controller on one trajectory; its metrics and log."""
+         mpc: MPCConfig | None = None, sim_config: SimConfig | None = None) -> tuple[dict[str, Any], Flight]:
+    """Fly one controller on one trajectory; its metrics and the flight."""
     mpc = mpc or MPCConfig()
     options = ControllerOptions(model=model if model is not None else spec.model, mpc=mpc)
     ctrl = make_controller(controller, params, DT, options)
@@ -171,11 +157,13 @@ def _fly(controller: str, traj_name: str, spec: PaperExperimentSpec, params: Qua
     return _metrics(log, spec.duration, getattr(ctrl, "model_id", None)), log
 
 
-def _metrics(log: FlightLog, duration: float, model_id: str | None) -> dict[str, Any]:
-    err = log.position_error
+def _metrics(log: Flight, duration: float, model_id: str | None) -> dict[str, Any]:
+    err = position_error(log)
     n_planned = round(duration / DT)
     crashed = bool(len(log.t) < n_planned or not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
     late = log.t >= SETTLE_S
+    tick_seconds = log.tick_seconds
+    assert tick_seconds is not None  # the harness measures every tick
     out: dict[str, Any] = {
         "crashed": crashed,
         "crash_time_s": float(log.t[-1]) if crashed else None,
@@ -184,19 +172,19 @@ def _metrics(log: FlightLog, duration: float, model_id: str | None) -> dict[str,
         "rmse_after_5s_m": tracking_rmse(log, after=SETTLE_S) if late.any() else None,
         "max_error_m": float(np.nanmax(err)),
         "max_error_after_5s_m": float(np.nanmax(err[late])) if late.any() else None,
-        "fallback_ticks": log.fallback_ticks,
+        "fallback_ticks": fallback_ticks(log),
         "ticks": int(len(log.t)),
-        "compute_ms": {**_percentiles(list(log.tick_seconds), 1e3), "mean": float(log.tick_seconds.mean() * 1e3)},
-        "compute_total_s": float(log.tick_seconds.sum()),
+        "compute_ms": {**percentiles(list(tick_seconds), 1e3), "mean": float(tick_seconds.mean() * 1e3)},
+        "compute_total_s": float(tick_seconds.sum()),
     }
     if model_id:
         out["model_id"] = model_id
     return out
 
 
-def _initial_response(log: FlightLog) -> dict[str, Any]:
+def _initial_response(log: Flight) -> dict[str, Any]:
     """Figure 19's first 5 s: the peak error, its mean, and when the error settles below SETTLED_M for 1 s."""
-    err = log.position_error
+    err = position_error(log)
     first = log.t < SETTLE_S
     window = round(1.0 / DT)
     settle = None
@@ -206,14 +194,6 @@ def _initial_response(log: FlightLog) -> dict[str, Any]:
             break
     return {"peak_error_first_5s_m": float(err[first].max()), "mean_error_first_5s_m": float(err[first].mean()),
             "settle_time_s": settle}
-
-
-def _as_flight(log: FlightLog, traj_name: str) -> Flight:
-    """A harness log in the report code's :class:`Flight` form (for its figures)."""
-    traj = make_trajectory(traj_name)
-    yaw = np.unwrap([sample_horizon(traj, float(t), 1, DT)[0].yaw for t in log.t])
-    return Flight(t=log.t, states=log.states, commands=log.commands, reference=log.reference, reference_yaw=np.asarray(yaw),
-                  diagnostics={"compute_ms": log.tick_seconds * 1e3}, counts={})
 
 
 # --- the experiments ----------------------------------------------------------------------------
@@ -259,118 +239,21 @@ def run_paper_experiments(spec: PaperExperimentSpec, out: Path, *, progress: boo
     params = QuadParams()
     models = _models(spec, out, progress)
     out.mkdir(parents=True, exist_ok=True)
-    n_flights = (len(MATRIX_CONTROLLERS) * len(TRAJECTORIES) + len(CASE2_MODELS)
-                 + len(ROBUSTNESS_CONTROLLERS) * len(spec.robustness_trajectories) * len(spec.sigmas) * spec.seeds
-                 + len(spec.ablation_trajectories) * (1 + 2 + len(spec.horizons)))
-    bar = _Progress(n_flights, progress)
-    results: dict[str, Any] = {
-        "machine": machine_description(),
-        "date": time.strftime("%Y-%m-%d"),
-        "command": _command(spec),
-        "spec": {**asdict(spec), "robustness_trajectories": list(spec.robustness_trajectories),
-                 "ablation_trajectories": list(spec.ablation_trajectories), "success_bound_m": SUCCESS_BOUND_M,
-                 "settle_s": SETTLE_S, "crash_distance_m": CRASH_DISTANCE_M},
-        "paper": PAPER,
-        "models": {},
-    }
+    n_flights = _flight_count(spec)
+    results = _header(spec)
     figures: list[Path] = []
-
-    def fly(label: str, *args: Any, **kwargs: Any) -> tuple[dict[str, Any], FlightLog]:
-        bar.start(label)
-        row, flight_log = _fly(*args, spec=spec, params=params, **kwargs)
-        bar.step()
-        return row, flight_log
-
-    with threadpool_limits(limits=1, user_api="blas"):
-        # 1. Tracking matrix: Case 1, Case 3, Table 3.
-        matrix: dict[str, dict[str, Any]] = {}
-        logs: dict[tuple[str, str], FlightLog] = {}
-        for traj in TRAJECTORIES:
-            matrix[traj] = {}
-            for name in MATRIX_CONTROLLERS:
-                row, flight_log = fly(f"{name} on {traj}", name, traj)
-                matrix[traj][name] = row
-                logs[(name, traj)] = flight_log
+    with Progress(n_flights, enabled=progress) as bar, threadpool_limits(limits=1, user_api="blas"):
+        fly = _Flyer(spec, params, bar)
+        matrix, logs = _tracking_matrix(fly)
         results["tracking"] = matrix
-        results["models"]["default"] = matrix["rd1"]["nnmpc"].get("model_id")
-        results["case1"] = {k: matrix["rd1"]["nnmpc"][k] for k in ("rmse_m", "rmse_after_5s_m", "max_error_after_5s_m", "crashed")}
-        figures += write_figures({"Case 1: NNMPC on R_d1": _as_flight(logs[("nnmpc", "rd1")], "rd1")}, out / "case1",
-                                 error_norms=None)
-        results["case3"] = {name: {**_initial_response(logs[(name, "rd3")]),
-                                   **{k: matrix["rd3"][name][k] for k in ("rmse_m", "rmse_after_5s_m", "crashed")}}
-                            for name in ("nnmpc", "nmpc-nominal", "mpc-oracle")}
-        figures += write_figures(
-            {"NNMPC on R_d3": _as_flight(logs[("nnmpc", "rd3")], "rd3"),
-             "NMPC (nominal model) on R_d3": _as_flight(logs[("nmpc-nominal", "rd3")], "rd3")},
-            out / "case3", per_flight=("states",), error_norms="case3_error_norms.png",
-            error_title="R_d3: error norms of the NNMPC and the traditional NMPC (cf. the paper's Figure 19)")
-        results["table3"] = {}
-        for traj in TRAJECTORIES:
-            with_s = matrix[traj]["nnmpc"]["compute_total_s"]
-            without_s = matrix[traj]["nmpc-node"]["compute_total_s"]
-            p_with, p_without = PAPER["table3_s"][traj]
-            results["table3"][traj] = {
-                "with_linearisation_s": with_s, "without_linearisation_s": without_s, "ratio": with_s / without_s,
-                "without_crashed": matrix[traj]["nmpc-node"]["crashed"], "ticks": matrix[traj]["nnmpc"]["ticks"],
-                "ticks_without": matrix[traj]["nmpc-node"]["ticks"],
-                "paper_with_s": p_with, "paper_without_s": p_without, "paper_ratio": p_with / p_without,
-            }
-
-        # 2. Case 2: sample length.
-        case2: dict[str, Any] = {}
-        case2_logs = {}
-        for name in CASE2_MODELS:
-            row, flight_log = fly(f"nnmpc ({name}) on rd2", "nnmpc", "rd2", model=models[name])
-            case2[name] = {**row, "window": int(name.split("-l")[1])}
-            results["models"][name] = row.get("model_id")
-            case2_logs[f"NNMPC on R_d2, model trained with l = {name.split('-l')[1]}"] = _as_flight(flight_log, "rd2")
-        case2["default"] = {**matrix["rd2"]["nnmpc"], "window": 51}
-        results["case2"] = case2
-        figures += write_figures(case2_logs, out / "case2", per_flight=("states",), error_norms="case2_error_norms.png",
-                                 error_title="R_d2: error norms with the models of sample length 51 and 151 (cf. Figures 15, 16)")
-
-        # 3. Robustness sweep.
-        rob: dict[str, Any] = {}
-        for traj in spec.robustness_trajectories:
-            rob[traj] = {}
-            for name in ROBUSTNESS_CONTROLLERS:
-                rob[traj][name] = {}
-                for sigma in spec.sigmas:
-                    flights = []
-                    for i in range(spec.seeds):
-                        seed = spec.seed + 1000 * i + 1
-                        row, _ = fly(f"{name} on {traj}, sigma {sigma:g}, seed {seed}", name, traj,
-                                     sim_config=_disturbance(sigma, params, seed))
-                        ok = (not row["crashed"]) and row["max_error_after_5s_m"] <= SUCCESS_BOUND_M
-                        flights.append({"seed": seed, "success": ok, "crashed": row["crashed"], "fallback_ticks": row["fallback_ticks"],
-                                        "rmse_after_5s_m": row["rmse_after_5s_m"], "max_error_after_5s_m": row["max_error_after_5s_m"]})
-                    good = [f["rmse_after_5s_m"] for f in flights if f["success"]]
-                    rob[traj][name][f"{sigma:g}"] = {
-                        "sigma": sigma, "flights": len(flights), "successes": len(good), "success_share": len(good) / len(flights),
-                        "crashes": sum(f["crashed"] for f in flights),
-                        "rmse_of_successes_m": float(np.mean(good)) if good else None, "per_flight": flights,
-                    }
-        results["robustness"] = rob
-        figures.append(_robustness_figure(rob, spec, out / "robustness.png"))
-
-        # 4. Ablations.
-        abl: dict[str, Any] = {"linearisation": {}, "structure": {}, "horizon": {}}
-        for traj in spec.ablation_trajectories:
-            row, _ = fly(f"nnmpc, linearised about the current state, {traj}", "nnmpc", traj,
-                         mpc=MPCConfig(linearisation="current"))
-            abl["linearisation"].setdefault("current", {})[traj] = row
-            abl["linearisation"].setdefault("ltv", {})[traj] = matrix[traj]["nnmpc"]
-            for name in ("graybox-l51", "blackbox-l51"):
-                row, _ = fly(f"nnmpc ({name}) on {traj}", "nnmpc", traj, model=models[name])
-                abl["structure"].setdefault(name, {})[traj] = row
-                results["models"][name] = row.get("model_id")
-            for n in spec.horizons:
-                mpc = MPCConfig(horizon=n, attitude_horizon=n)
-                row, _ = fly(f"nnmpc, horizon {n}, {traj}", "nnmpc", traj, mpc=mpc)
-                abl["horizon"].setdefault(str(n), {})[traj] = row
-        results["ablations"] = abl
-        figures.append(_horizon_figure(abl["horizon"], spec, out / "horizon.png"))
-    bar.close()
+        figures += _cases_1_and_3(results, logs, out)
+        results["table3"] = _table3(matrix)
+        figures += _case2(results, fly, models, out)
+        results["robustness"] = _robustness(fly, spec, params)
+        figures.append(_robustness_figure(results["robustness"], spec, out / "robustness.png"))
+        results["ablations"] = _ablations(results, fly, spec, models)
+        figures.append(_horizon_figure(results["ablations"]["horizon"], spec, out / "horizon.png"))
+        bar.update(n_flights, "done")
 
     results["agreement"] = _agreement(results)
     results["wall_s"] = time.monotonic() - t_start
@@ -380,6 +263,148 @@ def run_paper_experiments(spec: PaperExperimentSpec, out: Path, *, progress: boo
     say(f"nnmpc experiment paper: {n_flights} flights in {results['wall_s'] / 60:.1f} min -> {out}/results.md, results.json, "
         f"{len(figures)} figures")
     return results
+
+
+def _flight_count(spec: PaperExperimentSpec) -> int:
+    """How many flights the run makes (the progress bar's total)."""
+    return (len(MATRIX_CONTROLLERS) * len(TRAJECTORIES) + len(CASE2_MODELS)
+            + len(ROBUSTNESS_CONTROLLERS) * len(spec.robustness_trajectories) * len(spec.sigmas) * spec.seeds
+            + len(spec.ablation_trajectories) * (1 + 2 + len(spec.horizons)))
+
+
+def _header(spec: PaperExperimentSpec) -> dict[str, Any]:
+    """What the results say about themselves: machine, date, the command, the spec, the paper's numbers."""
+    return {
+        "machine": machine_description(),
+        "date": time.strftime("%Y-%m-%d"),
+        "command": _command(spec),
+        "spec": {**asdict(spec), "robustness_trajectories": list(spec.robustness_trajectories),
+                 "ablation_trajectories": list(spec.ablation_trajectories), "success_bound_m": SUCCESS_BOUND_M,
+                 "settle_s": SETTLE_S, "crash_distance_m": CRASH_DISTANCE_M},
+        "paper": PAPER,
+        "models": {},
+    }
+
+
+@dataclass(frozen=True)
+class _Flyer:
+    """Flies one labelled flight of the run (:func:`_fly`) and moves the progress bar."""
+
+    spec: PaperExperimentSpec
+    params: QuadParams
+    bar: Progress
+
+    def __call__(self, label: str, controller: str, traj_name: str, **kwargs: Any) -> tuple[dict[str, Any], Flight]:
+        self.bar.update(self.bar.done, label)
+        row, flight = _fly(controller, traj_name, self.spec, self.params, **kwargs)
+        self.bar.advance()
+        return row, flight
+
+
+def _tracking_matrix(fly: _Flyer) -> tuple[dict[str, dict[str, Any]], dict[tuple[str, str], Flight]]:
+    """1. Every controller on every trajectory: the rows (trajectory -> controller) and the flights."""
+    matrix: dict[str, dict[str, Any]] = {}
+    logs: dict[tuple[str, str], Flight] = {}
+    for traj in TRAJECTORIES:
+        matrix[traj] = {}
+        for name in MATRIX_CONTROLLERS:
+            row, flight = fly(f"{name} on {traj}", name, traj)
+            matrix[traj][name] = row
+            logs[(name, traj)] = flight
+    return matrix, logs
+
+
+def _cases_1_and_3(results: dict[str, Any], logs: dict[tuple[str, str], Flight], out: Path) -> list[Path]:
+    """Case 1 (the NNMPC on R_d1) and Case 3 (its initial response on R_d3 against the NMPC's), from the matrix."""
+    matrix = results["tracking"]
+    results["models"]["default"] = matrix["rd1"]["nnmpc"].get("model_id")
+    results["case1"] = {k: matrix["rd1"]["nnmpc"][k] for k in ("rmse_m", "rmse_after_5s_m", "max_error_after_5s_m", "crashed")}
+    figures = write_figures({"Case 1: NNMPC on R_d1": logs[("nnmpc", "rd1")]}, out / "case1", error_norms=None)
+    results["case3"] = {name: {**_initial_response(logs[(name, "rd3")]),
+                               **{k: matrix["rd3"][name][k] for k in ("rmse_m", "rmse_after_5s_m", "crashed")}}
+                        for name in ("nnmpc", "nmpc-nominal", "mpc-oracle")}
+    figures += write_figures(
+        {"NNMPC on R_d3": logs[("nnmpc", "rd3")], "NMPC (nominal model) on R_d3": logs[("nmpc-nominal", "rd3")]},
+        out / "case3", per_flight=("states",), error_norms="case3_error_norms.png",
+        error_title="R_d3: error norms of the NNMPC and the traditional NMPC (cf. the paper's Figure 19)")
+    return figures
+
+
+def _table3(matrix: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Table 3: the compute time over each flight with (``nnmpc``) and without (``nmpc-node``) linearisation."""
+    table: dict[str, Any] = {}
+    for traj in TRAJECTORIES:
+        with_s = matrix[traj]["nnmpc"]["compute_total_s"]
+        without_s = matrix[traj]["nmpc-node"]["compute_total_s"]
+        p_with, p_without = PAPER["table3_s"][traj]
+        table[traj] = {
+            "with_linearisation_s": with_s, "without_linearisation_s": without_s, "ratio": with_s / without_s,
+            "without_crashed": matrix[traj]["nmpc-node"]["crashed"], "ticks": matrix[traj]["nnmpc"]["ticks"],
+            "ticks_without": matrix[traj]["nmpc-node"]["ticks"],
+            "paper_with_s": p_with, "paper_without_s": p_without, "paper_ratio": p_with / p_without,
+        }
+    return table
+
+
+def _case2(results: dict[str, Any], fly: _Flyer, models: dict[str, str], out: Path) -> list[Path]:
+    """2. Case 2: the NNMPC on R_d2 with the models of sample length 51 and 151."""
+    case2: dict[str, Any] = {}
+    case2_logs = {}
+    for name in CASE2_MODELS:
+        row, flight = fly(f"nnmpc ({name}) on rd2", "nnmpc", "rd2", model=models[name])
+        case2[name] = {**row, "window": int(name.split("-l")[1])}
+        results["models"][name] = row.get("model_id")
+        case2_logs[f"NNMPC on R_d2, model trained with l = {name.split('-l')[1]}"] = flight
+    case2["default"] = {**results["tracking"]["rd2"]["nnmpc"], "window": 51}
+    results["case2"] = case2
+    return write_figures(case2_logs, out / "case2", per_flight=("states",), error_norms="case2_error_norms.png",
+                         error_title="R_d2: error norms with the models of sample length 51 and 151 (cf. Figures 15, 16)")
+
+
+def _robustness(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams) -> dict[str, Any]:
+    """3. The robustness sweep: trajectory -> controller -> σ -> the share of flights within SUCCESS_BOUND_M."""
+    rob: dict[str, Any] = {}
+    for traj in spec.robustness_trajectories:
+        rob[traj] = {}
+        for name in ROBUSTNESS_CONTROLLERS:
+            rob[traj][name] = {f"{sigma:g}": _robustness_level(fly, spec, params, name, traj, sigma) for sigma in spec.sigmas}
+    return rob
+
+
+def _robustness_level(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams, name: str, traj: str,
+                      sigma: float) -> dict[str, Any]:
+    """One controller on one trajectory at one disturbance level, ``spec.seeds`` seeded flights."""
+    flights = []
+    for i in range(spec.seeds):
+        seed = spec.seed + 1000 * i + 1
+        row, _ = fly(f"{name} on {traj}, sigma {sigma:g}, seed {seed}", name, traj, sim_config=_disturbance(sigma, params, seed))
+        ok = (not row["crashed"]) and row["max_error_after_5s_m"] <= SUCCESS_BOUND_M
+        flights.append({"seed": seed, "success": ok, "crashed": row["crashed"], "fallback_ticks": row["fallback_ticks"],
+                        "rmse_after_5s_m": row["rmse_after_5s_m"], "max_error_after_5s_m": row["max_error_after_5s_m"]})
+    good = [f["rmse_after_5s_m"] for f in flights if f["success"]]
+    return {
+        "sigma": sigma, "flights": len(flights), "successes": len(good), "success_share": len(good) / len(flights),
+        "crashes": sum(f["crashed"] for f in flights),
+        "rmse_of_successes_m": float(np.mean(good)) if good else None, "per_flight": flights,
+    }
+
+
+def _ablations(results: dict[str, Any], fly: _Flyer, spec: PaperExperimentSpec, models: dict[str, str]) -> dict[str, Any]:
+    """4. Linearisation point, model structure and prediction horizon, each against the matrix's NNMPC."""
+    matrix = results["tracking"]
+    abl: dict[str, Any] = {"linearisation": {}, "structure": {}, "horizon": {}}
+    for traj in spec.ablation_trajectories:
+        row, _ = fly(f"nnmpc, linearised about the current state, {traj}", "nnmpc", traj, mpc=MPCConfig(linearisation="current"))
+        abl["linearisation"].setdefault("current", {})[traj] = row
+        abl["linearisation"].setdefault("ltv", {})[traj] = matrix[traj]["nnmpc"]
+        for name in ("graybox-l51", "blackbox-l51"):
+            row, _ = fly(f"nnmpc ({name}) on {traj}", "nnmpc", traj, model=models[name])
+            abl["structure"].setdefault(name, {})[traj] = row
+            results["models"][name] = row.get("model_id")
+        for n in spec.horizons:
+            row, _ = fly(f"nnmpc, horizon {n}, {traj}", "nnmpc", traj, mpc=MPCConfig(horizon=n, attitude_horizon=n))
+            abl["horizon"].setdefault(str(n), {})[traj] = row
+    return abl
 
 
 def _command(spec: PaperExperimentSpec) -> str:
@@ -518,15 +543,23 @@ def _m(row: dict[str, Any], key: str = "rmse_after_5s_m", digits: int = 3) -> st
 
 def format_markdown(results: dict[str, Any], figure_prefix: str = "") -> str:
     """The results as markdown tables; figures are linked as ``figure_prefix`` + their path in the results folder."""
-    spec = results["spec"]
-    L: list[str] = []
-    L += [f"Generated by `{results['command']}` on {results['date']}: {results['machine']}; "
-          f"{results['wall_s'] / 60:.1f} min of wall time. Flights of {spec['duration']:g} s in process, aerodynamics on, "
-          f"starting 1 m below the reference at rest; errors after the first {spec['settle_s']:g} s unless said; "
-          f"a flight farther than {spec['crash_distance_m']:g} m from the reference is lost (\"crashed\") and ends. "
-          f"Models: " + ", ".join(f"{k} `{v}`" for k, v in results["models"].items()) + ".", ""]
+    sections = (_md_header, _md_tracking, _md_table3, _md_case2, _md_case3, _md_robustness, _md_ablations, _md_agreement)
+    lines = [line for section in sections for line in section(results)]
+    lines += [f"![{Path(fig).stem}]({figure_prefix}{fig})" for fig in results["figures"]]
+    return "\n".join(lines) + "\n"
 
-    L += ["**Tracking** (Case 1 is the NNMPC on R_d1, Case 3 the NNMPC against the NMPC on R_d3): RMSE after 5 s / largest error after 5 s.", ""]
+
+def _md_header(results: dict[str, Any]) -> list[str]:
+    spec = results["spec"]
+    return [f"Generated by `{results['command']}` on {results['date']}: {results['machine']}; "
+            f"{results['wall_s'] / 60:.1f} min of wall time. Flights of {spec['duration']:g} s in process, aerodynamics on, "
+            f"starting 1 m below the reference at rest; errors after the first {spec['settle_s']:g} s unless said; "
+            f"a flight farther than {spec['crash_distance_m']:g} m from the reference is lost (\"crashed\") and ends. "
+            f"Models: " + ", ".join(f"{k} `{v}`" for k, v in results["models"].items()) + ".", ""]
+
+
+def _md_tracking(results: dict[str, Any]) -> list[str]:
+    L = ["**Tracking** (Case 1 is the NNMPC on R_d1, Case 3 the NNMPC against the NMPC on R_d3): RMSE after 5 s / largest error after 5 s.", ""]
     trajs = list(results["tracking"])
     L += ["| controller | " + " | ".join(trajs) + " | tick p50 / p99 (R_d1) |", "|---|" + "---|" * (len(trajs) + 1)]
     for name in results["tracking"][trajs[0]]:
@@ -536,37 +569,45 @@ def format_markdown(results: dict[str, Any], figure_prefix: str = "") -> str:
             cells.append(_m(r) if r["crashed"] else f"{r['rmse_after_5s_m']:.3f} / {r['max_error_after_5s_m']:.2f} m")
         c = results["tracking"]["rd1"][name]["compute_ms"]
         L.append(f"| {name} | " + " | ".join(cells) + f" | {c['p50']:.2f} / {c['p99']:.2f} ms |")
-    L += [""]
+    return L + [""]
 
-    L += ["**Table 3**: the controller's computing time over one flight, with Jacobian linearisation (`nnmpc`) and "
-          "without (`nmpc-node`: IPOPT on the same network), against the paper's (MATLAB, its flight length not given; "
-          "compare the ratios).", ""]
+
+def _md_table3(results: dict[str, Any]) -> list[str]:
+    L = ["**Table 3**: the controller's computing time over one flight, with Jacobian linearisation (`nnmpc`) and "
+         "without (`nmpc-node`: IPOPT on the same network), against the paper's (MATLAB, its flight length not given; "
+         "compare the ratios).", ""]
     L += ["| trajectory | ours with | ours without | ours with / without | paper with | paper without | paper with / without |",
           "|---|---|---|---|---|---|---|"]
     for traj, r in results["table3"].items():
         without = f"{r['without_linearisation_s']:.2f} s" + (f" (lost at tick {r['ticks_without']})" if r["without_crashed"] else "")
         L.append(f"| {traj} | {r['with_linearisation_s']:.2f} s | {without} | {r['ratio']:.3f} | {r['paper_with_s']:.3f} s | "
                  f"{r['paper_without_s']:.3f} s | {r['paper_ratio']:.3f} |")
-    L += [""]
+    return L + [""]
 
-    L += ["**Case 2** (the NNMPC on R_d2 with models trained on sample lengths 51 and 151, same 24 excitation flights; "
-          "the shipped default for reference):", ""]
+
+def _md_case2(results: dict[str, Any]) -> list[str]:
+    L = ["**Case 2** (the NNMPC on R_d2 with models trained on sample lengths 51 and 151, same 24 excitation flights; "
+         "the shipped default for reference):", ""]
     L += ["| model | l | RMSE after 5 s | largest error after 5 s | largest error | tick p50 |", "|---|---|---|---|---|---|"]
     for name, r in results["case2"].items():
         L.append(f"| {name} | {r['window']} | {_m(r)} | {_m(r, 'max_error_after_5s_m', 2)} | {r['max_error_m']:.2f} m | "
                  f"{r['compute_ms']['p50']:.2f} ms |")
-    L += ["", f"The paper: {PAPER['case2']}.", ""]
+    return L + ["", f"The paper: {PAPER['case2']}.", ""]
 
-    L += [f"**Case 3, initial response** (Figure 19): R_d3's first {spec['settle_s']:g} s.", ""]
+
+def _md_case3(results: dict[str, Any]) -> list[str]:
+    L = [f"**Case 3, initial response** (Figure 19): R_d3's first {results['spec']['settle_s']:g} s.", ""]
     L += [f"| controller | peak error, first 5 s | mean error, first 5 s | settled below {SETTLED_M:g} m (for 1 s) at | RMSE after 5 s |",
           "|---|---|---|---|---|"]
     for name, r in results["case3"].items():
         L.append(f"| {name} | {r['peak_error_first_5s_m']:.2f} m | {r['mean_error_first_5s_m']:.2f} m | {_s(r['settle_time_s'])} | {_m(r)} |")
-    L += ["", f"The paper: {PAPER['case3']}.", ""]
+    return L + ["", f"The paper: {PAPER['case3']}.", ""]
 
-    L += [f"**Robustness** to the Gaussian disturbance d (σ on the linear accelerations, σ·m·l/I_xx on the angular ones, "
-          f"resampled every tick), {spec['seeds']} seeds per level: flights whose error after 5 s stays within "
-          f"{SUCCESS_BOUND_M:g} m, and the mean RMSE after 5 s of those.", ""]
+
+def _md_robustness(results: dict[str, Any]) -> list[str]:
+    L = [f"**Robustness** to the Gaussian disturbance d (σ on the linear accelerations, σ·m·l/I_xx on the angular ones, "
+         f"resampled every tick), {results['spec']['seeds']} seeds per level: flights whose error after 5 s stays within "
+         f"{SUCCESS_BOUND_M:g} m, and the mean RMSE after 5 s of those.", ""]
     for traj, rows in results["robustness"].items():
         sigmas = list(next(iter(rows.values())))
         L += [f"| {traj}: controller | " + " | ".join(f"σ = {s} m/s²" for s in sigmas) + " |", "|---|" + "---|" * len(sigmas)]
@@ -577,10 +618,13 @@ def format_markdown(results: dict[str, Any], figure_prefix: str = "") -> str:
                 cells.append(f"{r['successes']}/{r['flights']}, {rm}" + (f", {r['crashes']} lost" if r["crashes"] else ""))
             L.append(f"| {name} | " + " | ".join(cells) + " |")
         L += [""]
+    return L
 
+
+def _md_ablations(results: dict[str, Any]) -> list[str]:
     abl = results["ablations"]
-    atrajs = spec["ablation_trajectories"]
-    L += ["**Ablations** (the NNMPC; RMSE after 5 s, tick p50 / p99 over the flight):", ""]
+    atrajs = results["spec"]["ablation_trajectories"]
+    L = ["**Ablations** (the NNMPC; RMSE after 5 s, tick p50 / p99 over the flight):", ""]
     L += ["| variant | " + " | ".join(atrajs) + " | tick p50 / p99 (" + atrajs[0] + ") |", "|---|" + "---|" * (len(atrajs) + 1)]
 
     def row(label: str, by_traj: dict[str, Any]) -> str:
@@ -593,15 +637,14 @@ def format_markdown(results: dict[str, Any], figure_prefix: str = "") -> str:
     L.append(row("black-box model, l = 51, the same flights", abl["structure"]["blackbox-l51"]))
     for n, by_traj in abl["horizon"].items():
         L.append(row(f"horizon N = {n} (both stages)", by_traj))
-    L += [""]
+    return L + [""]
 
-    L += ["**Against the paper's claims** (decided by the numbers above):", "", "| claim | agrees | ours | paper |", "|---|---|---|---|"]
+
+def _md_agreement(results: dict[str, Any]) -> list[str]:
+    L = ["**Against the paper's claims** (decided by the numbers above):", "", "| claim | agrees | ours | paper |", "|---|---|---|---|"]
     for a in results["agreement"]:
         L.append(f"| {a['claim']} | {'yes' if a['agrees'] else '**no**'} | {a['ours']} | {a['paper']} |")
-    L += [""]
-    for fig in results["figures"]:
-        L.append(f"![{Path(fig).stem}]({figure_prefix}{fig})")
-    return "\n".join(L) + "\n"
+    return L + [""]
 
 
 # --- README ---------------------------------------------------------------------------------------

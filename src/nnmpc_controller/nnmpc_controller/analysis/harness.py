@@ -9,7 +9,6 @@ flight through DDS reproduces it.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,31 +19,9 @@ from quad_common import Horizon
 from traj_gen import Trajectory, sample_horizon
 
 from nnmpc_controller.controllers import Controller, dither, guard_command
+from nnmpc_controller.flight import Flight
 
-__all__ = ["FlightLog", "fly_closed_loop", "horizon_from_trajectory", "tracking_rmse"]
-
-
-@dataclass(frozen=True)
-class FlightLog:
-    """Per-tick arrays of one flight: times (K,), states (K, 12), commands (K, 4), references (K, 3),
-    compute seconds (K,) and the fallback level the controller reported (K,; 0 when it reports none)."""
-
-    t: NDArray[np.float64]
-    states: NDArray[np.float64]
-    commands: NDArray[np.float64]
-    reference: NDArray[np.float64]
-    tick_seconds: NDArray[np.float64]
-    fallback_levels: NDArray[np.float64]
-
-    @property
-    def position_error(self) -> NDArray[np.float64]:
-        """|X_d − X| per tick (m)."""
-        return np.linalg.norm(self.states[:, 0:3] - self.reference, axis=1)
-
-    @property
-    def fallback_ticks(self) -> int:
-        """Ticks on which the controller's fallback ladder answered instead of a fresh solution."""
-        return int(np.count_nonzero(self.fallback_levels > 0))
+__all__ = ["fly_closed_loop", "horizon_from_trajectory"]
 
 
 def horizon_from_trajectory(trajectory: Trajectory, t: float, n_points: int, dt: float) -> Horizon:
@@ -73,8 +50,8 @@ def fly_closed_loop(
     dither_std: float = 0.0,
     dither_seed: int = 0,
     stop_error_m: float | None = None,
-) -> FlightLog:
-    """Fly ``duration`` s; the flight starts 1 m below the reference's first point unless told.
+) -> Flight:
+    """Fly ``duration`` s and return the flight (with the measured tick compute times and fallback levels); the flight starts 1 m below the reference's first point unless told.
 
     ``dither_std`` adds the seeded input dither of data collection (see
     :func:`~nnmpc_controller.controllers.dither`) before the guard, as the node does.
@@ -85,7 +62,7 @@ def fly_closed_loop(
     start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
     sim = Simulator(params, sim_config or SimConfig(), state=start)
     n = round(duration / dt)
-    ts, states, cmds, refs, secs, levels = [], [], [], [], [], []
+    ts, states, cmds, refs, yaws, secs, levels = [], [], [], [], [], [], []
     controller.reset()
     for k in range(n):
         t = k * dt
@@ -100,14 +77,18 @@ def fly_closed_loop(
         states.append(sim.state.copy())
         cmds.append(u)
         refs.append(ref.position[0])
+        yaws.append(ref.yaw[0])
         if stop_error_m is not None:
             error = float(np.linalg.norm(sim.state[0:3] - ref.position[0]))
             if not (np.all(np.isfinite(sim.state)) and error <= stop_error_m):
                 break
         sim.step(u, dt)
-    return FlightLog(np.array(ts), np.array(states), np.array(cmds), np.array(refs), np.array(secs), np.array(levels))
-
-
-def tracking_rmse(log: FlightLog, after: float = 0.0) -> float:
-    """Position RMSE (m) over ticks with t >= after."""
-    return float(np.sqrt(np.mean(log.position_error[log.t >= after] ** 2)))
+    return Flight(
+        t=np.array(ts),
+        states=np.array(states).reshape(-1, 12),
+        commands=np.array(cmds).reshape(-1, 4),
+        reference=np.array(refs).reshape(-1, 3),
+        reference_yaw=np.unwrap(np.array(yaws)),  # as a bag's: continuous across the ±π seam
+        tick_seconds=np.array(secs),
+        fallback_levels=np.array(levels),
+    )

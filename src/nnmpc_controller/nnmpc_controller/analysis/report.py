@@ -17,34 +17,17 @@ from numpy.typing import NDArray
 
 from quad_common import QuadParams
 
-from nnmpc_controller.bags.reader import Flight, read_flight
+from nnmpc_controller.analysis.metrics import SETTLE_S, attitude_error, fallback_ticks, position_error
+from nnmpc_controller.bags.reader import read_flight
+from nnmpc_controller.flight import Flight
+from nnmpc_controller.tools.progress import Progress
 
 __all__ = ["flight_metrics", "save_figure", "write_figures", "write_report", "ReportResult"]
-
-SETTLE_S = 5.0  # the paper's initial phase: Case 1 starts 1 m below the reference
 
 
 def _rms(x: NDArray[np.float64]) -> float:
     x = x[np.isfinite(x)]
     return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
-
-
-def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def position_error(flight: Flight) -> NDArray[np.float64]:
-    """|X_d - X| per tick (m), the paper's E_x."""
-    return np.linalg.norm(flight.states[:, 0:3] - flight.reference, axis=1)
-
-
-def attitude_error(flight: Flight) -> NDArray[np.float64]:
-    """|eta_d - eta| per tick (rad), the paper's E_eta, with eta_d = (0, 0, reference yaw).
-
-    The reference fixes only the heading; roll and pitch count as error from level.
-    """
-    yaw_err = _wrap(flight.states[:, 5] - flight.reference_yaw)
-    return np.sqrt(flight.states[:, 3] ** 2 + flight.states[:, 4] ** 2 + yaw_err**2)
 
 
 def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: float = SETTLE_S) -> dict[str, float]:
@@ -78,9 +61,8 @@ def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: f
     level = flight.diagnostics.get("level")
     if level is not None:
         metrics.update(warn_ticks=int(np.count_nonzero(level == 1)), error_ticks=int(np.count_nonzero(level == 2)))
-    fallback = flight.diagnostics.get("fallback_level")  # the NNMPC's ladder, when its diagnostics carry it
-    if fallback is not None:
-        metrics["fallback_ticks"] = int(np.count_nonzero(np.nan_to_num(fallback) > 0))
+    if flight.fallback_levels is not None:  # the NNMPC's ladder, when its diagnostics carry it
+        metrics["fallback_ticks"] = fallback_ticks(flight)
     return metrics
 
 
@@ -101,10 +83,11 @@ def write_report(bags: list[Path], out: Path, *, progress: bool = False) -> Repo
     """Read every bag, write metrics.json, the figures and report.md into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     flights: dict[str, Flight] = {}
-    for i, bag in enumerate(bags):
-        if progress:
-            print(f"  reading {bag} ({i + 1}/{len(bags)})", flush=True)
-        flights[_label(bag, bags)] = read_flight(bag)
+    with Progress(max(len(bags), 1), enabled=progress) as bar:
+        for i, bag in enumerate(bags):
+            bar.update(i, f"reading {bag.name}")
+            flights[_label(bag, bags)] = read_flight(bag)
+        bar.update(len(bags), "read")
     metrics = {name: flight_metrics(f) for name, f in flights.items()}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=True))
     figures = write_figures(flights, out)

@@ -1,4 +1,4 @@
-"""The project's bag reader: an MCAP flight recording -> typed, time-aligned arrays.
+"""The project's bag reader: an MCAP flight recording -> the one :class:`~nnmpc_controller.flight.Flight` record.
 
 Odometry becomes the DESIGN.md 12-state (world-frame velocity, unwrapped
 yaw); the reference is the first point of each horizon; rotor commands are
@@ -9,43 +9,18 @@ No rclpy here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BagReadError", "Flight", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
+from nnmpc_controller.flight import Flight
+
+__all__ = ["BagReadError", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
 
 
 class BagReadError(RuntimeError):
     """A bag that cannot be read; the message names the file and the problem."""
-
-
-@dataclass(frozen=True)
-class Flight:
-    """Per-tick arrays; row k of every array belongs to odometry tick k.
-
-    Attributes:
-        t: tick times, s (K,).
-        states: 12-states from odometry (K, 12).
-        commands: rotor inputs answering each tick (K, 4); NaN where none was recorded.
-        reference: reference position at each tick (K, 3); NaN where none was recorded.
-        reference_yaw: reference yaw (K,).
-        diagnostics: numeric controller diagnostics per tick, name -> (K,), NaN where absent
-            (``compute_ms``, ``level`` as 0 OK / 1 WARN / 2 ERROR, and what the controller reports).
-        counts: messages per topic in the bag.
-        unusable: messages skipped because they could not be decoded into the arrays (e.g. NaN odometry).
-    """
-
-    t: NDArray[np.float64]
-    states: NDArray[np.float64]
-    commands: NDArray[np.float64]
-    reference: NDArray[np.float64]
-    reference_yaw: NDArray[np.float64]
-    diagnostics: dict[str, NDArray[np.float64]]
-    counts: dict[str, int]
-    unusable: int = 0
 
 
 def read_messages(path: Path | str, topics: set[str] | None = None):
@@ -110,7 +85,11 @@ def _starts_with_magic(path: Path) -> bool:
 
 
 def read_flight(path: Path | str) -> Flight:
-    """Read one flight bag into per-tick arrays."""
+    """Read one flight bag into per-tick arrays, named by its path.
+
+    ``fallback_levels`` is the NNMPC's ``fallback_level`` diagnostic where the
+    diagnostics carry it (NaN on the ticks they do not), else None.
+    """
     from quad_common.conversions import command_stamp_ns, odometry_to_state, stamp_to_ns
     from quad_common import msg_to_horizon
 
@@ -143,15 +122,18 @@ def read_flight(path: Path | str) -> Flight:
     states[:, 5] = np.unwrap(states[:, 5])
     nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
     names = sorted({k for d in diags.values() for k in d})
+    diagnostics = {k: np.array([diags.get(t, {}).get(k, np.nan) for t in ticks]) for k in names}
     return Flight(
         t=np.array(ticks) * 1e-9,
         states=states,
         commands=np.array([cmds.get(t, nan4) for t in ticks]),
         reference=np.array([refs.get(t, (nan3, np.nan))[0] for t in ticks]),
         reference_yaw=np.array([refs.get(t, (nan3, np.nan))[1] for t in ticks]),
-        diagnostics={k: np.array([diags.get(t, {}).get(k, np.nan) for t in ticks]) for k in names},
+        fallback_levels=diagnostics.get("fallback_level"),
+        diagnostics=diagnostics,
         counts=counts,
         unusable=unusable,
+        name=str(path),
     )
 
 

@@ -25,6 +25,9 @@ import numpy as np
 
 from traj_gen import Trajectory, make_trajectory
 
+from nnmpc_controller.flight import Flight
+from nnmpc_controller.tools.progress import Progress
+
 __all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
 
 
@@ -94,38 +97,49 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
     spec.out.mkdir(parents=True, exist_ok=True)
     summaries = []
     t0 = time.monotonic()
-    for i in range(spec.flights):
-        seed = spec.seed + i
-        s = flight_settings(spec, seed)
-        bag = spec.out / f"excite_{seed:04d}.mcap"
-        params: dict[str, dict[str, Any]] = {
-            "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
-                         "xy_span": spec.xy_span, "z_center": spec.z_center, "z_amplitude": spec.z_amplitude},
-            "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed,
-                                 **({"model_path": str(spec.model)} if spec.model else {})},
-            "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
-        }
-        if progress:
-            print(f"nnmpc collect: flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
-                  f"a_max {s['a_max']:.1f} m/s^2) -> {bag}", file=sys.stderr)
-        fly(FlightSpec(trajectory="random", controller=spec.controller, duration=spec.duration, bag=bag, params=params), progress=progress)
-        fl = read_flight(bag)
-        speed = np.linalg.norm(fl.states[:, 6:9], axis=1)
-        tilt = np.degrees(np.max(np.abs(fl.states[:, 3:5]), axis=1))
-        left = np.flatnonzero(tilt > 60.0)
-        summary = {
-            **s,
-            "bag": str(bag),
-            "ticks": int(len(fl.t)),
-            "peak_speed_mps": float(speed.max()),
-            "peak_tilt_deg": float(tilt.max()),
-            "saturated_share": float(np.mean(np.any((fl.commands <= 0.0) | (fl.commands >= 9.0), axis=1))),
-            "left_envelope_at_s": float(fl.t[left[0]]) if len(left) else None,
-        }
-        if progress and len(left):
-            print(f"nnmpc collect: flight {seed} left the envelope at t = {fl.t[left[0]]:.1f} s; only its ticks before are used",
-                  file=sys.stderr)
-        summaries.append(summary)
+    with Progress(spec.flights, enabled=progress) as bar:
+        for i in range(spec.flights):
+            seed = spec.seed + i
+            s = flight_settings(spec, seed)
+            bag = spec.out / f"excite_{seed:04d}.mcap"
+            bar.update(i, f"flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
+                          f"a_max {s['a_max']:.1f} m/s^2) -> {bag.name}")
+            fly(FlightSpec(trajectory="random", controller=spec.controller, duration=spec.duration, bag=bag,
+                           params=_node_parameters(spec, s)), progress=False)
+            summaries.append(_summary(s, bag, read_flight(bag)))
+        bar.update(spec.flights, f"{spec.flights} flights -> {spec.out}")
+    for summary in summaries:
+        if progress and summary["left_envelope_at_s"] is not None:
+            print(f"nnmpc collect: flight {summary['seed']} left the envelope at t = {summary['left_envelope_at_s']:.1f} s; "
+                  "only its ticks before are used", file=sys.stderr)
     record = {"spec": {**asdict(spec), "out": str(spec.out)}, "flights": summaries, "wall_s": time.monotonic() - t0}
     (spec.out / "collect.json").write_text(json.dumps(record, indent=1))
     return summaries
+
+
+def _node_parameters(spec: CollectSpec, s: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The parameters of each node for the flight drawn as ``s`` (:func:`flight_settings`)."""
+    seed = s["seed"]
+    return {
+        "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
+                     "xy_span": spec.xy_span, "z_center": spec.z_center, "z_amplitude": spec.z_amplitude},
+        "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed,
+                             **({"model_path": str(spec.model)} if spec.model else {})},
+        "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
+    }
+
+
+def _summary(s: dict[str, Any], bag: Path, fl: Flight) -> dict[str, Any]:
+    """What ``collect.json`` says about one recorded flight: its settings, peaks and when it left the envelope."""
+    speed = np.linalg.norm(fl.states[:, 6:9], axis=1)
+    tilt = np.degrees(np.max(np.abs(fl.states[:, 3:5]), axis=1))
+    left = np.flatnonzero(tilt > 60.0)
+    return {
+        **s,
+        "bag": str(bag),
+        "ticks": int(len(fl.t)),
+        "peak_speed_mps": float(speed.max()),
+        "peak_tilt_deg": float(tilt.max()),
+        "saturated_share": float(np.mean(np.any((fl.commands <= 0.0) | (fl.commands >= 9.0), axis=1))),
+        "left_envelope_at_s": float(fl.t[left[0]]) if len(left) else None,
+    }

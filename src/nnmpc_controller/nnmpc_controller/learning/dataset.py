@@ -1,8 +1,10 @@
 """Training data for the neural ODE: recorded flights -> aligned arrays -> windows (the paper's Figure 6).
 
-A flight is the tick-aligned state x_k (odometry of tick k) and input u_k
-(the command of tick k, held over [t_k, t_k+1]), read through the one bag
-reader (:func:`nnmpc_controller.bags.reader.read_flight`). Ticks without a
+A flight is the one :class:`~nnmpc_controller.flight.Flight` record: the
+tick-aligned state x_k (odometry of tick k) and input u_k (the command of
+tick k, held over [t_k, t_k+1]), read through the one bag reader
+(:func:`nnmpc_controller.bags.reader.read_flight`) or flown in process by the
+harness. Its usable runs (:func:`segments`) are derived here. Ticks without a
 finite state and command, irregular steps and ticks near the ground (where
 contact makes the dynamics non-smooth) or beyond 60° of tilt split a flight into segments; a
 window never crosses a split. A window of length l holds l consecutive
@@ -17,25 +19,26 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE
+from nnmpc_controller.flight import Flight
 
 __all__ = [
     "DatasetError",
-    "FlightData",
+    "Segment",
     "Split",
     "Windows",
     "bag_paths",
     "cut_windows",
     "fingerprint",
-    "flight_from_arrays",
     "load_flights",
     "makima_derivatives",
+    "segments",
     "split_by_flight",
+    "usable_ticks",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -47,17 +50,12 @@ class DatasetError(ValueError):
     """Training data that cannot be used; the message names the file or flight and why."""
 
 
-@dataclass(frozen=True)
-class FlightData:
-    """One flight's usable segments: each (t (K,), states (K, 12), inputs (K - 1, 4))."""
+class Segment(NamedTuple):
+    """One run of usable ticks: t (K,), states (K, 12), and the inputs between them (K - 1, 4)."""
 
-    name: str
-    segments: tuple[tuple[FloatArray, FloatArray, FloatArray], ...]
-    dt: float
-
-    @property
-    def n_ticks(self) -> int:
-        return sum(len(seg[0]) for seg in self.segments)
+    t: FloatArray
+    states: FloatArray
+    inputs: FloatArray
 
 
 @dataclass(frozen=True)
@@ -79,27 +77,22 @@ class Windows:
 
 @dataclass(frozen=True)
 class Split:
-    train: tuple[FlightData, ...]
-    validation: tuple[FlightData, ...]
-    test: tuple[FlightData, ...]
+    train: tuple[Flight, ...]
+    validation: tuple[Flight, ...]
+    test: tuple[Flight, ...]
 
     def names(self) -> dict[str, list[str]]:
         return {k: [f.name for f in getattr(self, k)] for k in ("train", "validation", "test")}
 
 
-def flight_from_arrays(name: str, t: FloatArray, states: FloatArray, commands: FloatArray, dt: float | None = None) -> FlightData:
-    """Segment per-tick arrays (command k applied after state k) into usable runs."""
-    t = np.asarray(t, dtype=float)
-    states = np.asarray(states, dtype=float)
-    commands = np.asarray(commands, dtype=float)
-    if states.ndim != 2 or states.shape[1] != N_STATE or commands.shape != (len(states), N_INPUT) or t.shape != (len(states),):
-        raise DatasetError(f"{name}: need t (K,), states (K, {N_STATE}), commands (K, {N_INPUT}); got {t.shape}, {states.shape}, {commands.shape}")
+def segments(flight: Flight) -> tuple[Segment, ...]:
+    """The flight's usable runs of ticks (command k applied after state k); a window never crosses their ends."""
+    t, states, commands = flight.t, flight.states, flight.commands
     if len(t) < 2:
-        raise DatasetError(f"{name}: fewer than 2 ticks")
-    if dt is None:
-        dt = float(np.median(np.diff(t)))
+        raise DatasetError(f"{flight.name}: fewer than 2 ticks")
+    dt = flight.dt
     if not (math.isfinite(dt) and dt > 0):
-        raise DatasetError(f"{name}: tick period {dt!r} is not positive")
+        raise DatasetError(f"{flight.name}: tick period {dt!r} is not positive")
     good_state = (
         np.all(np.isfinite(states), axis=1)
         & (states[:, 2] > GROUND_MARGIN_M)
@@ -109,7 +102,7 @@ def flight_from_arrays(name: str, t: FloatArray, states: FloatArray, commands: F
     steps_ok = np.abs(np.diff(t) - dt) < 1e-6 * max(dt, 1.0)
     # transition k -> k+1 is usable if both states are good, the command of k is, and the step is regular
     usable = good_state[:-1] & good_state[1:] & good_cmd[:-1] & steps_ok
-    segments = []
+    runs = []
     k = 0
     n = len(usable)
     while k < n:
@@ -120,11 +113,16 @@ def flight_from_arrays(name: str, t: FloatArray, states: FloatArray, commands: F
         while j < n and usable[j]:
             j += 1
         # transitions k..j-1 -> states k..j, inputs k..j-1
-        segments.append((t[k : j + 1].copy(), states[k : j + 1].copy(), commands[k:j].copy()))
+        runs.append(Segment(t[k : j + 1].copy(), states[k : j + 1].copy(), commands[k:j].copy()))
         k = j
-    if not segments:
-        raise DatasetError(f"{name}: no usable transitions (non-finite values, no commands or all near the ground)")
-    return FlightData(name, tuple(segments), dt)
+    if not runs:
+        raise DatasetError(f"{flight.name}: no usable transitions (non-finite values, no commands or all near the ground)")
+    return tuple(runs)
+
+
+def usable_ticks(flight: Flight) -> int:
+    """Ticks inside the flight's usable segments."""
+    return sum(len(seg.t) for seg in segments(flight))
 
 
 def bag_paths(sources: Iterable[Path | str]) -> list[Path]:
@@ -146,15 +144,15 @@ def bag_paths(sources: Iterable[Path | str]) -> list[Path]:
     return out
 
 
-def load_flights(sources: Iterable[Path | str]) -> list[FlightData]:
-    """Every bag of ``sources`` as a flight (through the one bag reader)."""
+def load_flights(sources: Iterable[Path | str]) -> list[Flight]:
+    """Every bag of ``sources`` as a flight (through the one bag reader), each with usable segments."""
     from nnmpc_controller.bags.reader import read_flight
 
     flights = []
     seen: dict[object, str] = {}
     for path in bag_paths(sources):
-        fl = read_flight(path)
-        flight = flight_from_arrays(str(path), fl.t, fl.states, fl.commands)
+        flight = read_flight(path)
+        segments(flight)  # a flight with nothing to train on fails here, by name
         # the same flight twice (two paths to one file, or a copy) would leak across the split
         for key in (path.resolve(), fingerprint([flight], names=False)):
             if key in seen:
@@ -164,7 +162,7 @@ def load_flights(sources: Iterable[Path | str]) -> list[FlightData]:
     return flights
 
 
-def split_by_flight(flights: Sequence[FlightData], fractions: tuple[float, float] = (0.15, 0.15), seed: int = 0) -> Split:
+def split_by_flight(flights: Sequence[Flight], fractions: tuple[float, float] = (0.15, 0.15), seed: int = 0) -> Split:
     """Shuffle flights (seeded, by name) into train / validation / test; at least one flight each.
 
     ``fractions`` are the validation and test shares; needs 3 or more flights.
@@ -181,7 +179,7 @@ def split_by_flight(flights: Sequence[FlightData], fractions: tuple[float, float
     return Split(tuple(picked[n_val + n_test :]), tuple(picked[:n_val]), tuple(picked[n_val : n_val + n_test]))
 
 
-def cut_windows(flights: Sequence[FlightData], length: int, stride: int = 1) -> Windows:
+def cut_windows(flights: Sequence[Flight], length: int, stride: int = 1) -> Windows:
     """Every window of ``length`` consecutive states (start every ``stride`` ticks) inside a segment."""
     if length < 2:
         raise DatasetError(f"window length {length}: must be >= 2")
@@ -192,18 +190,18 @@ def cut_windows(flights: Sequence[FlightData], length: int, stride: int = 1) -> 
         raise DatasetError(f"flights have different tick periods {sorted(dts)}")
     states, inputs, index = [], [], []
     for i, fl in enumerate(flights):
-        for _, xs, us in fl.segments:
+        for _, xs, us in segments(fl):
             for k in range(0, len(xs) - length + 1, stride):
                 states.append(xs[k : k + length])
                 inputs.append(us[k : k + length - 1])
                 index.append(i)
     if not states:
-        longest = max((len(s[0]) for f in flights for s in f.segments), default=0)
+        longest = max((len(s.t) for f in flights for s in segments(f)), default=0)
         raise DatasetError(f"no window of {length} ticks fits (longest usable segment: {longest} ticks)")
     return Windows(np.array(states), np.array(inputs), np.array(index, dtype=np.int64), float(flights[0].dt))
 
 
-def makima_derivatives(flight: FlightData) -> tuple[FloatArray, FloatArray, FloatArray]:
+def makima_derivatives(flight: Flight) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Derivative targets for the warm start, one per transition: (states, inputs, x_dot).
 
     Input u_k acts over [t_k, t_k+1] only, so the target paired with it is
@@ -217,7 +215,7 @@ def makima_derivatives(flight: FlightData) -> tuple[FloatArray, FloatArray, Floa
     from scipy.interpolate import Akima1DInterpolator
 
     xs_all, us_all, ds_all = [], [], []
-    for t, xs, us in flight.segments:
+    for t, xs, us in segments(flight):
         if len(t) < 3:
             continue
         spline = Akima1DInterpolator(t, xs, axis=0, method="makima")
@@ -229,7 +227,7 @@ def makima_derivatives(flight: FlightData) -> tuple[FloatArray, FloatArray, Floa
     return np.concatenate(xs_all), np.concatenate(us_all), np.concatenate(ds_all)
 
 
-def fingerprint(flights: Sequence[FlightData], names: bool = True) -> str:
+def fingerprint(flights: Sequence[Flight], names: bool = True) -> str:
     """sha256 of the flights' file names and arrays, in name order: which data a model was trained on.
 
     ``names=False`` hashes the arrays only (the same flight under another name).
@@ -238,7 +236,7 @@ def fingerprint(flights: Sequence[FlightData], names: bool = True) -> str:
     for fl in sorted(flights, key=lambda f: f.name):
         if names:
             h.update(Path(fl.name).name.encode())
-        for t, xs, us in fl.segments:
+        for t, xs, us in segments(fl):
             for arr in (t, xs, us):
                 h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
     return h.hexdigest()

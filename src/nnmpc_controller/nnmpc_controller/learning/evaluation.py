@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 
 from quad_common import STATE_NAMES, QuadParams
 
-from nnmpc_controller.learning.dataset import DatasetError, FlightData, fingerprint, load_flights
+from nnmpc_controller.flight import Flight
+from nnmpc_controller.learning.dataset import DatasetError, fingerprint, load_flights, segments
 from nnmpc_controller.control.models import DynamicsModel, PhysicsModel
 
 __all__ = ["GROUPS", "HORIZONS_S", "EvalResult", "open_loop_errors", "evaluate_models", "eval_model"]
@@ -46,10 +47,10 @@ class _Starts:
     truth: FloatArray  # (n, K + 1, 12)
 
 
-def _starts(flights: Sequence[FlightData], ticks: int, stride: int) -> _Starts:
+def _starts(flights: Sequence[Flight], ticks: int, stride: int) -> _Starts:
     x0, us, xs = [], [], []
     for fl in flights:
-        for _, states, inputs in fl.segments:
+        for _, states, inputs in segments(fl):
             for k in range(0, len(states) - ticks, stride):
                 x0.append(states[k])
                 us.append(inputs[k : k + ticks])
@@ -60,7 +61,7 @@ def _starts(flights: Sequence[FlightData], ticks: int, stride: int) -> _Starts:
 
 
 def open_loop_errors(
-    model: DynamicsModel, flights: Sequence[FlightData], horizons: Sequence[float] = HORIZONS_S, *, substeps: int = 1, stride: int = 1
+    model: DynamicsModel, flights: Sequence[Flight], horizons: Sequence[float] = HORIZONS_S, *, substeps: int = 1, stride: int = 1
 ) -> dict[str, Any]:
     """Error statistics per state group and horizon: ``{group: {"1.0": {"mean", "median", "p90", "max"}}}``."""
     dt = flights[0].dt
@@ -82,7 +83,7 @@ def open_loop_errors(
 
 
 def evaluate_models(
-    models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[FlightData], horizons: Sequence[float] = HORIZONS_S, stride: int = 1
+    models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[Flight], horizons: Sequence[float] = HORIZONS_S, stride: int = 1
 ) -> dict[str, Any]:
     """``open_loop_errors`` of every ``name -> (model, substeps)`` on the same start states."""
     return {name: open_loop_errors(m, flights, horizons, substeps=s, stride=stride) for name, (m, s) in models.items()}
@@ -152,7 +153,7 @@ def eval_model(
     return EvalResult(metrics, json_path, figs)
 
 
-def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[FlightData], errors: dict[str, Any], horizons: Sequence[float], out: Path) -> list[Path]:
+def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[Flight], errors: dict[str, Any], horizons: Sequence[float], out: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -160,7 +161,7 @@ def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights:
 
     paths: list[Path] = []
     # Figures 7-10 and 12: one test segment, open-loop predictions restarted every second.
-    t, xs, us = max((seg for f in flights for seg in f.segments), key=lambda s: len(s[0]))
+    t, xs, us = max((seg for f in flights for seg in segments(f)), key=lambda s: len(s.t))
     span = min(len(t) - 1, 300)
     every = max(1, round(1.0 / flights[0].dt))
     t, xs, us = t[: span + 1], xs[: span + 1], us[:span]

@@ -26,12 +26,14 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from nnmpc_controller.learning.dataset import DatasetError, FlightData, Windows, cut_windows, makima_derivatives
+from nnmpc_controller.flight import Flight
+from nnmpc_controller.learning.dataset import DatasetError, Windows, cut_windows, makima_derivatives
 from nnmpc_controller.learning.neural_ode import PAPER_HIDDEN, FEATURE_STATES, ModelConfig, Normalisation, build_network, rollout
+from nnmpc_controller.tools.progress import Progress
 
 __all__ = ["TrainConfig", "TrainResult", "train", "state_loss_scale"]
 
@@ -104,27 +106,12 @@ class TrainResult:
     loss_scale: tuple[float, ...] = ()
 
 
+_REDRAW_S = 0.25  # the progress line is redrawn at most this often
+
+
 def state_loss_scale(windows: Windows, floor: float = 0.05) -> np.ndarray:
     """Per-state spread (std) of the training states, floored: the divisor of the window loss."""
     return np.maximum(windows.states.reshape(-1, windows.states.shape[-1]).std(0), floor)
-
-
-class _Progress:
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.t0 = time.monotonic()
-
-    def line(self, fraction: float, text: str) -> None:
-        if not self.enabled:
-            return
-        n = 24
-        filled = int(round(n * min(max(fraction, 0.0), 1.0)))
-        sys.stderr.write(f"\r[{'#' * filled}{'.' * (n - filled)}] {text} {time.monotonic() - self.t0:6.0f}s ")
-        sys.stderr.flush()
-
-    def done(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -140,8 +127,8 @@ def _window_loss(net: Any, states: Any, inputs: Any, dt: float, substeps: int, s
 
 
 def train(
-    train_flights: Sequence[FlightData],
-    validation_flights: Sequence[FlightData],
+    train_flights: Sequence[Flight],
+    validation_flights: Sequence[Flight],
     config: TrainConfig = TrainConfig(),
     *,
     checkpoint_dir: Path | None = None,
@@ -172,160 +159,199 @@ def train(
         features = np.concatenate([xs[:, list(FEATURE_STATES)], us], 1)
         norm = Normalisation.fit(features, ds[:, out_rows])
         net = build_network(model_config, norm)
-    bar = _Progress(progress)
     result = TrainResult(net=net)
     start = time.monotonic()
     budget_s = 60.0 * config.max_minutes
-
-    x_t = torch.tensor(xs, dtype=torch.float32)
-    u_t = torch.tensor(us, dtype=torch.float32)
-    d_t = torch.tensor(ds[:, out_rows], dtype=torch.float32)
-    out_std = torch.tensor(norm.out_std, dtype=torch.float32)
-    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
-    warm_steps = 0 if config.init else config.warm_start_steps
-    for step in range(warm_steps):
-        idx = torch.from_numpy(rng.integers(0, len(x_t), min(config.warm_start_batch, len(x_t))))
-        pred = net(x_t[idx], u_t[idx])[:, out_rows]
-        loss = torch.mean(((pred - d_t[idx]) / out_std) ** 2)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if step % 100 == 0 or step == warm_steps - 1:
-            bar.line((step + 1) / warm_steps, f"warm start {step + 1}/{warm_steps} derivative MSE {loss.item():.4f}")
-    bar.done()
-    result.history.append({"phase": "warm_start", "epoch": -1, "train": _finite_or_none(float(loss.item())) if warm_steps else None,
-                           **({"init": config.init} if config.init else {})})
+    warm_loss = _warm_start(net, (xs, us, ds[:, out_rows]), norm, out_rows, config, rng, progress)
+    result.history.append({"phase": "warm_start", "epoch": -1, "train": warm_loss, **({"init": config.init} if config.init else {})})
 
     # Phase 2: windows, the curriculum's short ones first, then the window of eq. (32).
-    phases = [n for n in config.curriculum if n < config.window] + [config.window]
+    lengths = [n for n in config.curriculum if n < config.window] + [config.window]
     scale_np = state_loss_scale(tr_final)
     result.loss_scale = tuple(float(v) for v in scale_np)
-    scale = torch.tensor(scale_np, dtype=torch.float32)
+    run = _Run(tuple(train_flights), tuple(validation_flights), config, torch.tensor(scale_np, dtype=torch.float32),
+               checkpoint_dir, progress)
     deadline = start + budget_s
-    for i, length in enumerate(phases):
-        final = i == len(phases) - 1
+    for i, length in enumerate(lengths):
+        final = i == len(lengths) - 1
         # the curriculum's phases share the first curriculum_share of the budget, the final one the rest
-        phase_deadline = deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(phases) - 1)
-        stride = config.stride if final else 1
+        phase_deadline = deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(lengths) - 1)
         # multi-tick windows diverge at the one-tick phase's rate: they run at the reduced one
         lr = config.learning_rate * (config.final_lr_factor if length > 2 else 1.0)
-        _fit_windows(
-            net, train_flights, validation_flights, length, stride, lr, config, scale, phase_deadline, bar, result, final,
-            checkpoint_dir,
-        )
+        phase = _Phase(length=length, stride=config.stride if final else 1, lr=lr, deadline=phase_deadline, final=final)
+        _fit_windows(net, run, phase, result)
     result.seconds = time.monotonic() - start
     return result
 
 
-def _fit_windows(
-    net: Any,
-    train_flights: Sequence[FlightData],
-    validation_flights: Sequence[FlightData],
-    length: int,
-    stride: int,
-    lr: float,
-    config: TrainConfig,
-    scale: Any,
-    deadline: float,
-    bar: _Progress,
-    result: TrainResult,
-    final: bool,
-    checkpoint_dir: Path | None,
-) -> None:
+def _warm_start(net: Any, data: tuple[np.ndarray, np.ndarray, np.ndarray], norm: Normalisation, out_rows: slice,
+                config: TrainConfig, rng: np.random.Generator, progress: bool) -> float | None:
+    """Regress the network's outputs onto the makima derivative targets; the last batch's loss (None: no steps)."""
+    import torch
+
+    steps = 0 if config.init else config.warm_start_steps
+    if steps == 0:
+        return None
+    x_t, u_t, d_t = (torch.tensor(a, dtype=torch.float32) for a in data)
+    out_std = torch.tensor(norm.out_std, dtype=torch.float32)
+    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    with Progress(steps, enabled=progress, min_interval_s=_REDRAW_S) as bar:
+        for step in range(steps):
+            idx = torch.from_numpy(rng.integers(0, len(x_t), min(config.warm_start_batch, len(x_t))))
+            pred = net(x_t[idx], u_t[idx])[:, out_rows]
+            loss = torch.mean(((pred - d_t[idx]) / out_std) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            bar.update(step + 1, f"warm start {step + 1}/{steps} derivative MSE {loss.item():.4f}")
+    return _finite_or_none(float(loss.item()))
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What every phase of window training shares."""
+
+    train_flights: tuple[Flight, ...]
+    validation_flights: tuple[Flight, ...]
+    config: TrainConfig
+    scale: Any  # the per-state loss divisor, a torch tensor (12,)
+    checkpoint_dir: Path | None
+    progress: bool
+
+
+@dataclass(frozen=True)
+class _Phase:
+    """One phase of window training: windows of ``length`` ticks every ``stride``, at rate ``lr``, until ``deadline``."""
+
+    length: int
+    stride: int
+    lr: float
+    deadline: float  # time.monotonic() value
+    final: bool  # the last phase, whose best validation loss is the result's
+
+    @property
+    def label(self) -> str:
+        return f"l={self.length}"
+
+
+@dataclass
+class _Best:
+    """The best weights of a phase so far, and the counters that decide when it stops."""
+
+    state: dict[str, Any]
+    loss: float
+    epoch: int = 0
+    stale: int = 0
+    backtracks: int = 0
+
+
+def _fit_windows(net: Any, run: _Run, phase: _Phase, result: TrainResult) -> None:
     """One phase of window training; leaves the phase's best weights in ``net``."""
     import torch
 
-    rng = np.random.default_rng([config.seed, length])
-    tr = cut_windows(train_flights, length, stride)
-    va = cut_windows(validation_flights, length, max(stride, length // 4))
-    tr_x = torch.tensor(tr.states, dtype=torch.float32)
-    tr_u = torch.tensor(tr.inputs, dtype=torch.float32)
-    va_x = torch.tensor(va.states, dtype=torch.float32)
-    va_u = torch.tensor(va.inputs, dtype=torch.float32)
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    config = run.config
+    rng = np.random.default_rng([config.seed, phase.length])
+    tr = cut_windows(run.train_flights, phase.length, phase.stride)
+    va = cut_windows(run.validation_flights, phase.length, max(phase.stride, phase.length // 4))
+    train_data = (torch.tensor(tr.states, dtype=torch.float32), torch.tensor(tr.inputs, dtype=torch.float32))
+    val_data = (torch.tensor(va.states, dtype=torch.float32), torch.tensor(va.inputs, dtype=torch.float32))
+    opt = torch.optim.Adam(net.parameters(), lr=phase.lr)
     plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, config.patience // 3))
 
     def validate() -> float:
         with torch.no_grad():
-            return float(_window_loss(net, va_x, va_u, tr.dt, config.substeps, scale))
+            return float(_window_loss(net, *val_data, tr.dt, config.substeps, run.scale))
 
-    best_state = copy.deepcopy(net.state_dict())
-    best = validate()
-    if not math.isfinite(best):
-        best = math.inf  # the starting weights diverge on these windows: any finite epoch is better
-    result.history.append({"phase": f"l={length}", "epoch": 0, "validation": _finite_or_none(best), "lr": lr})
-    best_epoch, stale, backtracks = 0, 0, 0
+    best = _Best(copy.deepcopy(net.state_dict()), validate())
+    if not math.isfinite(best.loss):
+        best.loss = math.inf  # the starting weights diverge on these windows: any finite epoch is better
+    result.history.append({"phase": phase.label, "epoch": 0, "validation": _finite_or_none(best.loss), "lr": phase.lr})
     stopped = "max_epochs"
-    label = f"l={length}"
-    batch_size = config.batch_size if final else max(config.batch_size, 256)
-    n_batches = max(1, math.ceil(len(tr) / batch_size))
-    for epoch in range(1, config.max_epochs + 1):
-        perm = torch.from_numpy(rng.permutation(len(tr)))
-        total = 0.0
-        b = 0
-        for b in range(n_batches):
-            idx = perm[b * batch_size : (b + 1) * batch_size]
-            loss = _window_loss(net, tr_x[idx], tr_u[idx], tr.dt, config.substeps, scale)
-            reg = sum(torch.sum(p * p) for p in net.parameters())
-            opt.zero_grad()
-            (loss + config.weight_decay * reg).backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
-            opt.step()
-            total += float(loss.detach())
-            if b % 5 == 0 or b == n_batches - 1:
-                bar.line(
-                    (epoch - 1 + (b + 1) / n_batches) / config.max_epochs,
-                    f"{label} epoch {epoch} batch {b + 1}/{n_batches} loss {total / (b + 1):.5f} val(best) {best:.5f}",
-                )
-            if time.monotonic() > deadline:
+    with Progress(max(config.max_epochs, 1), enabled=run.progress, min_interval_s=_REDRAW_S) as bar:
+        for epoch in range(1, config.max_epochs + 1):
+            train_loss = _train_epoch(net, opt, train_data, tr.dt, run, phase, rng, lambda done, text: bar.update(
+                epoch - 1 + done, f"{phase.label} epoch {epoch} {text} val(best) {best.loss:.5f}"))
+            val = validate()
+            plateau.step(val)
+            result.history.append({"phase": phase.label, "epoch": epoch, "train": _finite_or_none(train_loss),
+                                   "validation": _finite_or_none(val), "lr": opt.param_groups[0]["lr"]})
+            stop = _after_epoch(net, opt, run, phase, result, best, epoch, val)
+            if stop:
+                stopped = stop
                 break
-        val = validate()
-        plateau.step(val)
-        result.history.append(
-            {"phase": label, "epoch": epoch, "train": _finite_or_none(total / (b + 1)), "validation": _finite_or_none(val),
-             "lr": opt.param_groups[0]["lr"]}
-        )
-        if not math.isfinite(val) or val > config.backtrack_factor * best:
-            # A diverging epoch (long rollouts are sharp): undo it and halve the rate, rather than
-            # keep training from a blown-up network. Stops when the rate has been halved too often.
-            net.load_state_dict(best_state)
-            for group in opt.param_groups:
-                group["lr"] *= 0.5
-            opt.state.clear()
-            backtracks += 1
-            result.history[-1]["backtracked"] = True
-            if backtracks > config.max_backtracks:
-                stopped = f"diverged {backtracks} times; kept the best weights"
-                break
-            stale += 1
-            if time.monotonic() > deadline:
-                stopped = "time budget"
-                break
-            continue
-        if val < best * (1 - 1e-3):
-            best, best_epoch, stale = val, epoch, 0
-            best_state = copy.deepcopy(net.state_dict())
-        else:
-            stale += 1
-        if checkpoint_dir is not None:
-            checkpoint_dir.mkdir(parents=True, exist_ok=True)
-            torch.save(
-                {"phase": label, "epoch": epoch, "model": net.state_dict(), "best_model": best_state,
-                 "optimizer": opt.state_dict(), "history": result.history, "config": config.to_json()},
-                checkpoint_dir / "checkpoint.pt",
-            )
-        if stale >= config.patience:
-            stopped = f"early stop: no validation improvement in {config.patience} epochs"
+    net.load_state_dict(best.state)
+    if phase.final:
+        result.best_validation, result.best_epoch, result.stopped = best.loss, best.epoch, stopped
+    result.history.append({"phase": phase.label, "epoch": -1, "best_validation": _finite_or_none(best.loss),
+                           "best_epoch": best.epoch, "stopped": stopped})
+
+
+def _train_epoch(net: Any, opt: Any, data: tuple[Any, Any], dt: float, run: _Run, phase: _Phase, rng: np.random.Generator,
+                 show: Callable[[float, str], None]) -> float:
+    """One pass over the training windows in a seeded order (stopped early at the deadline); the mean batch loss."""
+    import torch
+
+    config = run.config
+    states, inputs = data
+    batch_size = config.batch_size if phase.final else max(config.batch_size, 256)
+    n_batches = max(1, math.ceil(len(states) / batch_size))
+    perm = torch.from_numpy(rng.permutation(len(states)))
+    total = 0.0
+    b = 0
+    for b in range(n_batches):
+        idx = perm[b * batch_size : (b + 1) * batch_size]
+        loss = _window_loss(net, states[idx], inputs[idx], dt, config.substeps, run.scale)
+        reg = sum(torch.sum(p * p) for p in net.parameters())
+        opt.zero_grad()
+        (loss + config.weight_decay * reg).backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
+        opt.step()
+        total += float(loss.detach())
+        show((b + 1) / n_batches, f"batch {b + 1}/{n_batches} loss {total / (b + 1):.5f}")
+        if time.monotonic() > phase.deadline:
             break
-        if time.monotonic() > deadline:
-            stopped = "time budget"
-            break
-    bar.done()
-    net.load_state_dict(best_state)
-    if final:
-        result.best_validation, result.best_epoch, result.stopped = best, best_epoch, stopped
-    result.history.append(
-        {"phase": label, "epoch": -1, "best_validation": _finite_or_none(best), "best_epoch": best_epoch, "stopped": stopped}
+    return total / (b + 1)
+
+
+def _after_epoch(net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResult, best: _Best, epoch: int,
+                 val: float) -> str | None:
+    """Keep, undo or checkpoint the epoch just trained; why the phase stops now, or None to go on."""
+    config = run.config
+    if not math.isfinite(val) or val > config.backtrack_factor * best.loss:
+        # A diverging epoch (long rollouts are sharp): undo it and halve the rate, rather than
+        # keep training from a blown-up network. Stops when the rate has been halved too often.
+        net.load_state_dict(best.state)
+        for group in opt.param_groups:
+            group["lr"] *= 0.5
+        opt.state.clear()
+        best.backtracks += 1
+        result.history[-1]["backtracked"] = True
+        if best.backtracks > config.max_backtracks:
+            return f"diverged {best.backtracks} times; kept the best weights"
+        best.stale += 1
+        return "time budget" if time.monotonic() > phase.deadline else None
+    if val < best.loss * (1 - 1e-3):
+        best.loss, best.epoch, best.stale = val, epoch, 0
+        best.state = copy.deepcopy(net.state_dict())
+    else:
+        best.stale += 1
+    if run.checkpoint_dir is not None:
+        _save_checkpoint(net, opt, run, phase, result, best, epoch)
+    if best.stale >= config.patience:
+        return f"early stop: no validation improvement in {config.patience} epochs"
+    return "time budget" if time.monotonic() > phase.deadline else None
+
+
+def _save_checkpoint(net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResult, best: _Best, epoch: int) -> None:
+    """The phase's current and best weights, the optimiser and the history, overwritten after every epoch."""
+    import torch
+
+    assert run.checkpoint_dir is not None
+    run.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    torch.save(
+        {"phase": phase.label, "epoch": epoch, "model": net.state_dict(), "best_model": best.state,
+         "optimizer": opt.state_dict(), "history": result.history, "config": run.config.to_json()},
+        run.checkpoint_dir / "checkpoint.pt",
     )
 
 
@@ -356,7 +382,7 @@ def train_artifact(
     artifact's metrics; checkpoints go to ``out/checkpoints``.
     """
     from nnmpc_controller.learning.artifact import save_artifact, update_metrics
-    from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight
+    from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight, usable_ticks
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -366,7 +392,7 @@ def train_artifact(
     split = split_by_flight(flights, seed=split_seed)
     if progress:
         print(
-            f"nnmpc train: {len(flights)} flights ({sum(f.n_ticks for f in flights)} ticks): "
+            f"nnmpc train: {len(flights)} flights ({sum(usable_ticks(f) for f in flights)} ticks): "
             f"{len(split.train)} train, {len(split.validation)} validation, {len(split.test)} test; "
             f"{config.structure}, window l = {config.window}",
             file=sys.stderr,
@@ -375,7 +401,7 @@ def train_artifact(
     data = {
         "fingerprint_sha256": fingerprint(flights),
         "n_flights": len(flights),
-        "n_ticks": int(sum(f.n_ticks for f in flights)),
+        "n_ticks": int(sum(usable_ticks(f) for f in flights)),
         "split": split.names(),
         "split_seed": split_seed,
         "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
