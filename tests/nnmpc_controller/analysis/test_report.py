@@ -29,8 +29,9 @@ TOPICS = {
 }
 
 
-def synthetic_bag(path: Path, offset: tuple[float, float, float], saturated_ticks: int = 10) -> Path:
-    """rd1 flown with a constant position offset; rotor 1 at its 9.0 limit for ``saturated_ticks``."""
+def synthetic_bag(path: Path, offset: tuple[float, float, float], saturated_ticks: int = 10, fallback: bool = False) -> Path:
+    """rd1 flown with a constant position offset; rotor 1 at its 9.0 limit for ``saturated_ticks``;
+    with ``fallback``, the diagnostics report fallback level k % 3 at tick k."""
     traj = make_trajectory("rd1")
     hover = QuadParams().hover_input
     with McapRecorder(path) as rec:
@@ -45,7 +46,10 @@ def synthetic_bag(path: Path, offset: tuple[float, float, float], saturated_tick
             u = [9.0 if k < saturated_ticks else hover, hover, hover, hover]
             diag = DiagnosticArray()
             ns_to_stamp(t_ns, diag.header.stamp)
-            diag.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name="c", values=[KeyValue(key="compute_ms", value=str(float(k)))])]
+            values = [KeyValue(key="compute_ms", value=str(float(k)))]
+            if fallback:
+                values.append(KeyValue(key="fallback_level", value=str(float(k % 3))))
+            diag.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name="c", values=values)]
             for topic, msg in (
                 ("/quad/odom", state_to_odometry(state, t_ns)),
                 ("/quad/reference", horizon_to_msg(sample_horizon(traj, k * 0.1, 21, 0.1), t_ns, 0.1)),
@@ -68,6 +72,15 @@ def test_metrics_are_exact_on_a_known_offset(tmp_path):
     assert m["tick_ms_p50"] == pytest.approx(np.percentile(np.arange(TICKS), 50))
     assert m["tick_ms_max"] == pytest.approx(TICKS - 1)
     assert m["ticks_without_command"] == 0 and m["error_ticks"] == 0
+
+
+def test_the_bag_flight_is_named_by_its_path_and_carries_the_fallback_levels(tmp_path):
+    plain = read_flight(synthetic_bag(tmp_path / "plain.mcap", (0.0, 0.0, 0.0)))
+    assert plain.name == str(tmp_path / "plain.mcap")
+    assert plain.fallback_levels is None and plain.tick_seconds is None and "fallback_ticks" not in flight_metrics(plain)
+    fl = read_flight(synthetic_bag(tmp_path / "fallback.mcap", (0.0, 0.0, 0.0), fallback=True))
+    assert np.array_equal(fl.fallback_levels, np.arange(TICKS) % 3)
+    assert flight_metrics(fl)["fallback_ticks"] == np.count_nonzero(np.arange(TICKS) % 3)  # 66
 
 
 def test_report_compares_several_bags_and_writes_non_empty_figures(tmp_path):

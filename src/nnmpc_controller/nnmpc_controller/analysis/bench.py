@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,7 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     s = hover_state((0, 0, 3)) + rng.normal(0, 0.1, 12)
     u = np.full(4, params.hover_input)
     n = 2000 if quick else 20000
-    results: dict[str, object] = {"machine": machine_description()}
+    results: dict[str, Any] = {"machine": machine_description()}
     results["dynamics_call_us"] = percentiles(_time_calls(lambda: state_derivative(s, u, params), n), 1e6)
     sim = Simulator(params, state=hover_state((0, 0, 3)))
     results["sim_tick_ms"] = percentiles(_time_calls(lambda: sim.step(u, 0.1), 100 if quick else 600), 1e3)

@@ -126,7 +126,7 @@ def run_controller_bench(spec: ControllerBenchSpec, *, out: Path | None = None, 
     results: dict[str, Any] = {"machine": machine_description(), "spec": {
         "controllers": list(spec.controllers), "trajectories": list(spec.trajectories),
         "duration_s": spec.duration, "timing_ticks": spec.timing_ticks,
-        "model_id": make_controller("nnmpc", params, 0.1, options).model_id,
+        "model_id": getattr(make_controller("nnmpc", params, 0.1, options), "model_id", None),
     }}
     with threadpool_limits(limits=1, user_api="blas"):
         say(f"bench controllers: state sequence of {spec.timing_ticks} NNMPC rd1 ticks")

@@ -39,7 +39,8 @@ def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def position_error(flight: Flight) -> NDArray[np.float64]:
     """|X_d − X| per tick (m), the paper's E_x; NaN where no reference was recorded."""
-    return np.linalg.norm(flight.states[:, 0:3] - flight.reference, axis=1)
+    error: NDArray[np.float64] = np.linalg.norm(flight.states[:, 0:3] - flight.reference, axis=1)
+    return error
 
 
 def attitude_error(flight: Flight) -> NDArray[np.float64]:

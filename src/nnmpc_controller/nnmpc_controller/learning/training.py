@@ -98,7 +98,7 @@ class TrainConfig:
 @dataclass
 class TrainResult:
     net: Any
-    history: list[dict[str, float]] = field(default_factory=list)
+    history: list[dict[str, Any]] = field(default_factory=list)
     best_validation: float = math.inf
     best_epoch: int = 0
     seconds: float = 0.0
@@ -381,7 +381,7 @@ def train_artifact(
     The test flights' open-loop errors (``model_eval``) are stored in the
     artifact's metrics; checkpoints go to ``out/checkpoints``.
     """
-    from nnmpc_controller.learning.artifact import save_artifact, update_metrics
+    from nnmpc_controller.learning.artifact import save_artifact
     from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight, usable_ticks
 
     out = Path(out)
