@@ -8,7 +8,7 @@ import pytest
 
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.controllers import make_controller
-from nnmpc_controller.flight import Flight, FlightError
+from nnmpc_controller.flight import Flight, FlightRecordError
 from quad_common import QuadParams
 from quad_common.errors import NnmpcError
 from traj_gen import make_trajectory
@@ -46,14 +46,14 @@ def test_tick_period_is_the_median_step() -> None:
 def test_a_wrong_shape_is_refused_by_field_name(field: str, value: np.ndarray) -> None:
     t, states, commands = arrays(5)
     kwargs = {"t": t, "states": states, "commands": commands, field: value}
-    with pytest.raises(FlightError) as info:
+    with pytest.raises(FlightRecordError) as info:
         Flight(**kwargs)
     assert info.value.field == field
     assert isinstance(info.value, NnmpcError) and isinstance(info.value, ValueError)
 
 
 def test_a_wrong_diagnostics_length_is_refused_by_name() -> None:
-    with pytest.raises(FlightError) as info:
+    with pytest.raises(FlightRecordError) as info:
         Flight(*arrays(5), diagnostics={"compute_ms": np.zeros(3)})
     assert info.value.field == "diagnostics['compute_ms']"
 

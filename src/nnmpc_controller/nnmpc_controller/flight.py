@@ -23,12 +23,12 @@ from numpy.typing import NDArray
 from quad_common import N_INPUT, N_STATE
 from quad_common.errors import NnmpcError
 
-__all__ = ["Flight", "FlightError"]
+__all__ = ["Flight", "FlightRecordError"]
 
 FloatArray = NDArray[np.float64]
 
 
-class FlightError(NnmpcError, ValueError):
+class FlightRecordError(NnmpcError, ValueError):
     """Arrays that do not form a flight; ``field`` names the offending one."""
 
     def __init__(self, field_name: str, reason: str) -> None:
@@ -72,7 +72,7 @@ class Flight:
 
     def __post_init__(self) -> None:
         if np.ndim(self.t) != 1:
-            raise FlightError("t", f"shape {np.shape(self.t)}, need (K,)")
+            raise FlightRecordError("t", f"shape {np.shape(self.t)}, need (K,)")
         k = len(self.t)
         shapes: dict[str, tuple[int, ...]] = {
             "t": (k,),
@@ -92,12 +92,12 @@ class Flight:
                 self._set_checked(name, getattr(self, name), (k,))
         for name, values in self.diagnostics.items():
             if np.shape(values) != (k,):
-                raise FlightError(f"diagnostics[{name!r}]", f"shape {np.shape(values)}, need ({k},)")
+                raise FlightRecordError(f"diagnostics[{name!r}]", f"shape {np.shape(values)}, need ({k},)")
 
     def _set_checked(self, name: str, value: object, shape: tuple[int, ...]) -> None:
         array = np.array(value, dtype=float)  # a copy, read-only: the record is frozen, its arrays too
         if array.shape != shape:
-            raise FlightError(name, f"shape {array.shape}, need {shape} for {shape[0]} ticks")
+            raise FlightRecordError(name, f"shape {array.shape}, need {shape} for {shape[0]} ticks")
         array.flags.writeable = False
         object.__setattr__(self, name, array)
 
