@@ -15,7 +15,7 @@ from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
 from nnmpc_controller.controllers.fallback import hold_position_horizon
 from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
-from nnmpc_controller.analysis.metrics import tracking_rmse
+from nnmpc_controller.analysis.metrics import fallback_ticks, tracking_rmse
 from quad_common import QuadParams, hover_state
 from traj_gen import make_trajectory
 
@@ -210,4 +210,4 @@ def test_one_second_of_solver_failure_at_speed_does_not_lose_the_vehicle(shipped
     assert error < 0.3, error
     # The log records the ladder tick by tick: the shifted plans (1, 2, 3), then hover-hold, and fresh solutions before.
     assert log.fallback_levels[fault_tick : fault_tick + 10].tolist() == [1, 2, 3, 4, 4, 4, 4, 4, 4, 4]
-    assert not log.fallback_levels[:fault_tick].any() and log.fallback_ticks >= 10
+    assert not log.fallback_levels[:fault_tick].any() and fallback_ticks(log) >= 10
