@@ -30,6 +30,14 @@ __all__ = [
 ]
 
 
+class BagReadError(NnmpcError, RuntimeError):
+    """A bag that cannot be read; the message names the file and the problem."""
+
+
+class DatasetError(NnmpcError, ValueError):
+    """Training data that cannot be used; the message names the file or flight and why."""
+
+
 class UnknownControllerError(NnmpcError, ValueError):
     """No controller of that name."""
 

@@ -15,12 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nnmpc_controller.flight import Flight
+from nnmpc_controller.errors import BagReadError
 
 __all__ = ["BagReadError", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
-
-
-class BagReadError(RuntimeError):
-    """A bag that cannot be read; the message names the file and the problem."""
 
 
 def read_messages(path: Path | str, topics: set[str] | None = None):

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nnmpc_controller.flight import Flight
+from nnmpc_controller.errors import DatasetError
 
 __all__ = [
     "DatasetError",
@@ -44,10 +45,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 GROUND_MARGIN_M = 0.2
 MAX_TILT_RAD = np.radians(60.0)  # beyond it a flight has left the envelope (and Euler angles near their singularity)
-
-
-class DatasetError(ValueError):
-    """Training data that cannot be used; the message names the file or flight and why."""
 
 
 class Segment(NamedTuple):
