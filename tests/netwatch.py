@@ -55,7 +55,7 @@ class RtpsWatch:
     outgoing_only: bool = False
     counts: dict[str, int] = field(default_factory=dict)
 
-    def __enter__(self) -> "RtpsWatch":
+    def __enter__(self) -> RtpsWatch:
         self._stop = threading.Event()
         self._socks = {}
         for name in self.names:

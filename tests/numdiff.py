@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 
-def central_differences(f: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray, u: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def central_differences(
+    f: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray, u: np.ndarray, h: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
     """(∂f/∂x, ∂f/∂u) at one state (12,) and input (4,), one column per perturbed coordinate."""
     z = np.concatenate([x, u])
     cols = []

@@ -58,8 +58,11 @@ def test_every_module_declares_its_public_names(name):
 @pytest.mark.parametrize("name", [name for name, _ in MODULES])
 def test_every_exception_of_the_project_derives_from_the_one_base(name):
     module = importlib.import_module(name)
-    own = [obj for _, obj in inspect.getmembers(module, inspect.isclass)
-           if obj.__module__ == name and issubclass(obj, BaseException)]
+    own = [
+        obj
+        for _, obj in inspect.getmembers(module, inspect.isclass)
+        if obj.__module__ == name and issubclass(obj, BaseException)
+    ]
     strays = [cls.__name__ for cls in own if not issubclass(cls, NnmpcError)]
     assert not strays, f"{name}: {strays} do not derive from quad_common.errors.NnmpcError"
 

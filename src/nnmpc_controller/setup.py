@@ -7,29 +7,29 @@ setup.cfg) and pip (which ignores it and would put console scripts in bin/).
 
 from setuptools import find_packages, setup
 
-package_name = 'nnmpc_controller'
+package_name = "nnmpc_controller"
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     # the shipped neural ODE models (weights.pt + model.json per folder; a few hundred kB each)
-    package_data={package_name: ['models/*/model.json', 'models/*/weights.pt']},
+    package_data={package_name: ["models/*/model.json", "models/*/weights.pt"]},
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('lib/' + package_name, ['bin/node', 'bin/recorder']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("lib/" + package_name, ["bin/node", "bin/recorder"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=False,
-    maintainer='nnmpc maintainers',
-    maintainer_email='maintainers@nnmpc.invalid',
-    description='Neural-ODE MPC and baseline controllers for the quadrotor, MCAP recorder and the nnmpc launcher.',
-    license='Apache-2.0',
+    maintainer="nnmpc maintainers",
+    maintainer_email="maintainers@nnmpc.invalid",
+    description="Neural-ODE MPC and baseline controllers for the quadrotor, MCAP recorder and the nnmpc launcher.",
+    license="Apache-2.0",
     entry_points={
-        'console_scripts': [
-            'nnmpc = nnmpc_controller.tools.cli:main',
-            'ros2 = nnmpc_controller.tools.ros2_run:main',
+        "console_scripts": [
+            "nnmpc = nnmpc_controller.tools.cli:main",
+            "ros2 = nnmpc_controller.tools.ros2_run:main",
         ],
     },
 )

@@ -2,22 +2,22 @@
 
 from setuptools import find_packages, setup
 
-package_name = 'quad_common'
+package_name = "quad_common"
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
-    package_data={'quad_common': ['vehicles/*.yaml']},
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={"quad_common": ["vehicles/*.yaml"]},
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=False,
-    maintainer='nnmpc maintainers',
-    maintainer_email='maintainers@nnmpc.invalid',
-    description='Shared by the simulator, trajectory generator and controller: the quadrotor dynamics function, '
-                'vehicle parameters, state and horizon message conversions, rclpy helpers.',
-    license='Apache-2.0',
+    maintainer="nnmpc maintainers",
+    maintainer_email="maintainers@nnmpc.invalid",
+    description="Shared by the simulator, trajectory generator and controller: the quadrotor dynamics function, "
+    "vehicle parameters, state and horizon message conversions, rclpy helpers.",
+    license="Apache-2.0",
 )

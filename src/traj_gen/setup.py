@@ -7,21 +7,21 @@ setup.cfg) and pip (which ignores it and would put console scripts in bin/).
 
 from setuptools import find_packages, setup
 
-package_name = 'traj_gen'
+package_name = "traj_gen"
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('lib/' + package_name, ['bin/node']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("lib/" + package_name, ["bin/node"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=False,
-    maintainer='nnmpc maintainers',
-    maintainer_email='maintainers@nnmpc.invalid',
-    description='Reference trajectories (R_d1..R_d3, hover, step, random excitation) published as a horizon.',
-    license='Apache-2.0',
+    maintainer="nnmpc maintainers",
+    maintainer_email="maintainers@nnmpc.invalid",
+    description="Reference trajectories (R_d1..R_d3, hover, step, random excitation) published as a horizon.",
+    license="Apache-2.0",
 )

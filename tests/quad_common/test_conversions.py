@@ -47,13 +47,19 @@ def test_non_finite_odometry_is_rejected():
         odometry_to_state(msg)
 
 
-@pytest.mark.parametrize("field, value, word", [
-    ("position", 2e6, "position 2e\\+06 m is beyond"), ("velocity", -5e3, "velocity 5e\\+03 m/s is beyond"),
-    ("rate", 1e154, "body rate 1e\\+154 rad/s is beyond"),
-])
+@pytest.mark.parametrize(
+    "field, value, word",
+    [
+        ("position", 2e6, "position 2e\\+06 m is beyond"),
+        ("velocity", -5e3, "velocity 5e\\+03 m/s is beyond"),
+        ("rate", 1e154, "body rate 1e\\+154 rad/s is beyond"),
+    ],
+)
 def test_odometry_beyond_any_flight_is_rejected_naming_the_field(field, value, word):
     msg = state_to_odometry(np.r_[0.0, 0.0, 3.0, np.zeros(9)], 0)
-    target = {"position": msg.pose.pose.position, "velocity": msg.twist.twist.linear, "rate": msg.twist.twist.angular}[field]
+    target = {"position": msg.pose.pose.position, "velocity": msg.twist.twist.linear, "rate": msg.twist.twist.angular}[
+        field
+    ]
     target.y = value
     with pytest.raises(ValueError, match=word):
         odometry_to_state(msg)

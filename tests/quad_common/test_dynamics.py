@@ -18,8 +18,8 @@ from quad_common import (
     state_derivative,
     unmix,
 )
-from quad_sim import SimConfig, Simulator
 from quad_common.params import InvalidParameterError
+from quad_sim import SimConfig, Simulator
 
 P = QuadParams()
 
@@ -75,7 +75,9 @@ def test_pure_yaw_torque_gives_quadratic_yaw():
         t = 0.1 * k
         assert sim.state[5] == pytest.approx(0.5 * yaw_accel * t * t, rel=1e-9)
         assert sim.state[11] == pytest.approx(yaw_accel * t, rel=1e-9)
-        np.testing.assert_allclose(sim.state[[0, 1, 2, 3, 4, 6, 7, 8, 9, 10]], [0, 0, 3, 0, 0, 0, 0, 0, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(
+            sim.state[[0, 1, 2, 3, 4, 6, 7, 8, 9, 10]], [0, 0, 3, 0, 0, 0, 0, 0, 0, 0], atol=1e-12
+        )
 
 
 def test_rk4_converges_at_fourth_order():
@@ -114,7 +116,14 @@ def test_rotation_matrix_is_eq3_and_orthonormal():
         r = rotation_matrix(phi, theta, psi)
         np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(r) == pytest.approx(1.0)
-        cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+        cf, sf, ct, st, cp, sp = (
+            math.cos(phi),
+            math.sin(phi),
+            math.cos(theta),
+            math.sin(theta),
+            math.cos(psi),
+            math.sin(psi),
+        )
         np.testing.assert_allclose(r[:, 2], [cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], atol=1e-12)
 
 
@@ -157,13 +166,22 @@ def test_batch_and_single_evaluation_agree():
 def test_disturbance_adds_to_accelerations_only():
     d = np.array([0.1, -0.2, 0.3, 0.01, 0.02, -0.03])
     s, u = hover_state((0, 0, 3)), np.full(4, P.hover_input)
-    np.testing.assert_allclose(state_derivative(s, u, P, d) - state_derivative(s, u, P), np.r_[np.zeros(6), d], atol=1e-15)
+    np.testing.assert_allclose(
+        state_derivative(s, u, P, d) - state_derivative(s, u, P), np.r_[np.zeros(6), d], atol=1e-15
+    )
 
 
 @pytest.mark.parametrize(
     "field, value, named",
-    [("m", -1.0, "m"), ("m", float("nan"), "m"), ("Ixx", 0.0, "Ixx"), ("u_max", -1.0, "u_max"),
-     ("k", float("inf"), "k"), ("m", 10.0, "m"), ("u_max", 4.0, "m")],  # the last two: hover out of reach
+    [
+        ("m", -1.0, "m"),
+        ("m", float("nan"), "m"),
+        ("Ixx", 0.0, "Ixx"),
+        ("u_max", -1.0, "u_max"),
+        ("k", float("inf"), "k"),
+        ("m", 10.0, "m"),
+        ("u_max", 4.0, "m"),
+    ],  # the last two: hover out of reach
 )
 def test_invalid_parameters_name_the_parameter(field, value, named):
     with pytest.raises(InvalidParameterError) as info:

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from numdiff import central_differences
 from quad_common import (
     QuadParams,
     euler_rate_matrix,
@@ -18,7 +19,6 @@ from quad_common import (
     euler_rates_of,
     state_derivative,
 )
-from numdiff import central_differences
 
 
 def _points(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +44,9 @@ def test_exact_values_at_a_pitched_attitude():
     # phi = 0, theta = pi/4: tan = 1, 1/cos = sqrt(2); eta_dot = (p + r, q, sqrt(2) r).
     w = euler_rate_matrix(0.0, math.pi / 4)
     np.testing.assert_allclose(w, [[1, 0, 1], [0, 1, 0], [0, 0, math.sqrt(2)]], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(euler_rates_of(0.0, math.pi / 4, 1.0, 2.0, 3.0, math), (4.0, 2.0, 3.0 * math.sqrt(2)), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(
+        euler_rates_of(0.0, math.pi / 4, 1.0, 2.0, 3.0, math), (4.0, 2.0, 3.0 * math.sqrt(2)), rtol=0, atol=1e-14
+    )
 
 
 def test_every_form_is_the_same_function():
@@ -132,6 +134,13 @@ def test_hessian_exact_values_at_level_attitude():
     a0, a1, a2, q, r = 0.5, -1.5, 2.0, 0.7, -0.3
     hess = euler_rates_hessian(np.zeros(3), np.array([0.4, q, r]), np.array([a0, a1, a2]))
     want = np.zeros((6, 6))
-    for (i, j), v in {(0, 0): -a1 * q - a2 * r, (0, 1): a0 * q, (1, 1): a2 * r, (0, 4): a2, (0, 5): -a1, (1, 5): a0}.items():
+    for (i, j), v in {
+        (0, 0): -a1 * q - a2 * r,
+        (0, 1): a0 * q,
+        (1, 1): a2 * r,
+        (0, 4): a2,
+        (0, 5): -a1,
+        (1, 5): a0,
+    }.items():
         want[i, j] = want[j, i] = v
     np.testing.assert_allclose(hess, want, rtol=0, atol=1e-15)

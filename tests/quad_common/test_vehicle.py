@@ -84,11 +84,33 @@ def test_hummingbird_rotorpy_params_are_rotorpys():
     # rotorpy.vehicles.hummingbird_params.quad_params of rotorpy==3.0.0, less rotor_radius (unused by its dynamics)
     d, c = 0.17, 0.70710678118
     expected = {
-        "mass": 0.500, "Ixx": 3.65e-3, "Iyy": 3.68e-3, "Izz": 7.03e-3, "Ixy": 0.0, "Iyz": 0.0, "Ixz": 0.0,
-        "num_rotors": 4, "rotor_directions": [1, -1, 1, -1], "rI": [0, 0, 0],
-        "c_Dx": 0.5e-2, "c_Dy": 0.5e-2, "c_Dz": 1e-2, "k_eta": 5.57e-06, "k_m": 1.36e-07, "k_d": 1.19e-04,
-        "k_z": 2.32e-04, "k_h": 3.39e-3, "k_flap": 0.0, "tau_m": 0.005, "rotor_speed_min": 0,
-        "rotor_speed_max": 1500, "motor_noise_std": 0.0, "k_w": 1, "k_v": 10, "kp_att": 544, "kd_att": 46.64,
+        "mass": 0.500,
+        "Ixx": 3.65e-3,
+        "Iyy": 3.68e-3,
+        "Izz": 7.03e-3,
+        "Ixy": 0.0,
+        "Iyz": 0.0,
+        "Ixz": 0.0,
+        "num_rotors": 4,
+        "rotor_directions": [1, -1, 1, -1],
+        "rI": [0, 0, 0],
+        "c_Dx": 0.5e-2,
+        "c_Dy": 0.5e-2,
+        "c_Dz": 1e-2,
+        "k_eta": 5.57e-06,
+        "k_m": 1.36e-07,
+        "k_d": 1.19e-04,
+        "k_z": 2.32e-04,
+        "k_h": 3.39e-3,
+        "k_flap": 0.0,
+        "tau_m": 0.005,
+        "rotor_speed_min": 0,
+        "rotor_speed_max": 1500,
+        "motor_noise_std": 0.0,
+        "k_w": 1,
+        "k_v": 10,
+        "kp_att": 544,
+        "kd_att": 46.64,
     }
     ours = load_vehicle("hummingbird").to_rotorpy_params()
     positions = ours.pop("rotor_pos")
@@ -106,7 +128,9 @@ def test_crazyflie_numbers_are_rotorpys():
     assert (v.u_min, v.u_max, v.motor_time_constant) == (0.0, 2500.0, 0.072)
     assert {(r.thrust_coefficient, r.yaw_moment_coefficient) for r in v.rotors} == {(2.3e-08, 7.8e-10)}
     assert v.aerodynamics.rotorpy is not None and (v.aerodynamics.rotorpy.k_d, v.aerodynamics.rotorpy.k_z) == (
-        10.2506e-07, 7.553e-07)
+        10.2506e-07,
+        7.553e-07,
+    )
     np.testing.assert_allclose([math.hypot(*r.position[:2]) for r in v.rotors], 0.043, rtol=1e-10)
     np.testing.assert_allclose(v.hover_input(), math.sqrt(0.03 * 9.81 / (4 * 2.3e-08)), rtol=1e-14)
 
@@ -118,7 +142,8 @@ def test_rotorpy_yaw_moment_is_minus_spin():
     np.testing.assert_array_equal(v.mixer()[3], directions * 1.36e-07)
     omega = np.array([400.0, 450.0, 500.0, 550.0])
     assert v.mixer()[3] @ v.input_to_allocation(omega) == pytest.approx(
-        1.36e-07 * (400.0**2 - 450.0**2 + 500.0**2 - 550.0**2), rel=1e-14)
+        1.36e-07 * (400.0**2 - 450.0**2 + 500.0**2 - 550.0**2), rel=1e-14
+    )
 
 
 def test_omega_inputs_allocate_in_omega_squared():
@@ -335,8 +360,12 @@ def test_thrust_inputs_hover_at_a_quarter_of_the_weight(tmp_path):
 def test_six_rotors_hover_by_least_norm():
     data = _paper_dict()
     data["rotors"] = [
-        {"position": [0.25 * math.cos(a), 0.25 * math.sin(a), 0.0], "spin": (-1) ** i, "thrust_coefficient": 1.0,
-         "yaw_moment_coefficient": 0.2}
+        {
+            "position": [0.25 * math.cos(a), 0.25 * math.sin(a), 0.0],
+            "spin": (-1) ** i,
+            "thrust_coefficient": 1.0,
+            "yaw_moment_coefficient": 0.2,
+        }
         for i, a in enumerate(np.arange(6) * math.pi / 3)
     ]
     v = vehicle_from_mapping(data)
@@ -359,12 +388,22 @@ def _paper_with(**changes) -> Vehicle:
         (lambda: load_vehicle("hummingbird"), "input_quantity"),
         (lambda: _paper_with(motor_time_constant=0.01), "motor_time_constant"),
         (lambda: _paper_with(inertia=[[1.2, 0.1, 0.0], [0.1, 1.2, 0.0], [0.0, 0.0, 2.3]]), "inertia"),
-        (lambda: _paper_with(rotors=[dict(r, position=[p * 0.7 for p in r["position"]]) if i == 2 else r
-                                     for i, r in enumerate(_paper_dict()["rotors"])]), "rotors[2].position"),
+        (
+            lambda: _paper_with(
+                rotors=[
+                    dict(r, position=[p * 0.7 for p in r["position"]]) if i == 2 else r
+                    for i, r in enumerate(_paper_dict()["rotors"])
+                ]
+            ),
+            "rotors[2].position",
+        ),
         (lambda: _paper_with(rotors=[dict(r, spin=-r["spin"]) for r in _paper_dict()["rotors"]]), "rotors[0].spin"),
-        (lambda: _paper_with(rotors=[dict(r, thrust_coefficient=1.1) if i == 3 else r
-                                     for i, r in enumerate(_paper_dict()["rotors"])]),
-         "rotors[3].thrust_coefficient"),
+        (
+            lambda: _paper_with(
+                rotors=[dict(r, thrust_coefficient=1.1) if i == 3 else r for i, r in enumerate(_paper_dict()["rotors"])]
+            ),
+            "rotors[3].thrust_coefficient",
+        ),
         (lambda: _paper_with(mass=150.0, u_max=1000.0), "mass"),  # beyond QuadParams' range for m
     ],
 )

@@ -26,9 +26,9 @@ from std_msgs.msg import Float64MultiArray
 
 from nnmpc_controller.nodes.controller import ControllerNode
 from quad_common import QuadParams
-from quad_sim import SimConfig, Simulator
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from quad_common.ros_support import graph_qos
+from quad_sim import SimConfig, Simulator
 from traj_gen import make_trajectory
 from traj_gen.node import TrajGenNode
 
@@ -61,8 +61,16 @@ class Plant:
 class LockstepGraph:
     """Controller + traj_gen + a lockstep plant, spun by one executor in this thread."""
 
-    def __init__(self, rclpy, *, controller: str = "nnmpc", trajectory: str = "hover", initial_state=None,
-                 controller_params: dict | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        rclpy,
+        *,
+        controller: str = "nnmpc",
+        trajectory: str = "hover",
+        initial_state=None,
+        controller_params: dict | None = None,
+        seed: int = 0,
+    ) -> None:
         params = QuadParams()
         traj = make_trajectory(trajectory)
         start = np.array(initial_state if initial_state is not None else traj.start_state(), dtype=float)
@@ -97,9 +105,14 @@ class LockstepGraph:
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         s = msg.status[0]
-        self.plant.diagnostics.append(Diagnostic(
-            msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, s.level, s.message, {kv.key: kv.value for kv in s.values},
-        ))
+        self.plant.diagnostics.append(
+            Diagnostic(
+                msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                s.level,
+                s.message,
+                {kv.key: kv.value for kv in s.values},
+            )
+        )
 
     def spin_until(self, condition, timeout: float = 20.0) -> bool:
         end = time.monotonic() + timeout
@@ -110,9 +123,15 @@ class LockstepGraph:
     def _wait_until_matched(self) -> None:
         """Every writer matched to its readers, so no tick-0 message is lost (not just seen in the graph)."""
         c, t = self.controller, self.traj_gen
-        ok = self.spin_until(lambda: self._odom_pub.get_subscription_count() >= 1 and self._clock_pub.get_subscription_count() >= 2
-                             and c._cmd_pub.get_subscription_count() >= 1 and c._diag_pub.get_subscription_count() >= 1
-                             and t._pub.get_subscription_count() >= 1)
+        ok = self.spin_until(
+            lambda: (
+                self._odom_pub.get_subscription_count() >= 1
+                and self._clock_pub.get_subscription_count() >= 2
+                and c._cmd_pub.get_subscription_count() >= 1
+                and c._diag_pub.get_subscription_count() >= 1
+                and t._pub.get_subscription_count() >= 1
+            )
+        )
         assert ok, "the in-process graph did not connect"
 
     # -- faults ----------------------------------------------------------------
@@ -153,7 +172,9 @@ class LockstepGraph:
                 self.corrupt_next_odometry = None
             self._odom_pub.publish(odom)
         wait = command_timeout if self.odometry_on else lost_odometry_wait
-        command = self.plant.commands[t_ns] if self.spin_until(lambda: t_ns in self.plant.commands, timeout=wait) else None
+        command = (
+            self.plant.commands[t_ns] if self.spin_until(lambda: t_ns in self.plant.commands, timeout=wait) else None
+        )
         if command is not None:
             self.u = np.array(command)
         self.plant.sim.step(self.u, TICK_NS * 1e-9)
@@ -173,4 +194,3 @@ class LockstepGraph:
         for n in (self.controller, self.traj_gen, self.plant.node):
             if n is not None:
                 n.destroy_node()
-

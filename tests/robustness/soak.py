@@ -55,10 +55,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--minutes must be > 0 and --fault-every >= 10 s")
 
     import rclpy
+    from lockstep_graph import LockstepGraph
     from rclpy.parameter import Parameter
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    from lockstep_graph import LockstepGraph
     from nnmpc_controller.controllers import MPCConfig
     from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
     from nnmpc_controller.nodes.recorder import RecorderNode
@@ -71,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     args.bag.unlink(missing_ok=True)
     rclpy.init(args=[])
     g = LockstepGraph(rclpy, trajectory="rd1")
-    recorder = RecorderNode(parameter_overrides=[Parameter("bag_path", value=str(args.bag)), Parameter("use_sim_time", value=True)])
+    recorder = RecorderNode(
+        parameter_overrides=[Parameter("bag_path", value=str(args.bag)), Parameter("use_sim_time", value=True)]
+    )
     g.executor.add_node(recorder)
     topics = ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")
     if not g.spin_until(lambda: all(t in recorder._recorded for t in topics), timeout=30.0):
@@ -134,9 +136,13 @@ def main(argv: list[str] | None = None) -> int:
             if g.odometry_on and tick.command is None:
                 crashes += 1
             if k % 600 == 0:
-                print(f"\rsoak: {k * TICK_S / 60:5.1f}/{args.minutes:g} min simulated, {time.monotonic() - wall0:6.0f} s wall",
-                      end="", file=sys.stderr, flush=True)
-    except Exception as exc:  # noqa: BLE001 - a crash is a result to report, not a traceback to hide behind
+                print(
+                    f"\rsoak: {k * TICK_S / 60:5.1f}/{args.minutes:g} min simulated, {time.monotonic() - wall0:6.0f} s wall",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    except Exception as exc:
         crashes += 1
         print(f"\nsoak: crashed at tick {g.tick_index}: {exc!r}", file=sys.stderr)
     rss_end = rss_kib()
@@ -162,13 +168,19 @@ def main(argv: list[str] | None = None) -> int:
             times = np.array(sorted(set(times.tolist()) | lost), dtype=np.int64)
         gaps[topic] = float(np.diff(times).max() * 1e-9) if times.size > 1 else math.inf
     print()
-    print(f"soak: {ticks_run} ticks ({ticks_run * TICK_S / 60:.1f} min simulated) in {wall:.0f} s wall, {crashes} crashes")
+    print(
+        f"soak: {ticks_run} ticks ({ticks_run * TICK_S / 60:.1f} min simulated) in {wall:.0f} s wall, {crashes} crashes"
+    )
     print("| fault | at (s) | recovered after (s) |")
     print("|---|---|---|")
     for f in faults:
-        print(f"| {f['kind']} | {f['start_tick'] * TICK_S:.0f} | {'NOT RECOVERED' if f['recovery_s'] is None else f['recovery_s']} |")
+        print(
+            f"| {f['kind']} | {f['start_tick'] * TICK_S:.0f} | {'NOT RECOVERED' if f['recovery_s'] is None else f['recovery_s']} |"
+        )
     growth = (rss_end - rss_start) / rss_start if rss_start else math.nan
-    print(f"memory (RSS): {rss_start} KiB at {baseline_tick * TICK_S:.0f} s, {rss_end} KiB at the end: {100 * growth:+.2f} %")
+    print(
+        f"memory (RSS): {rss_start} KiB at {baseline_tick * TICK_S:.0f} s, {rss_end} KiB at the end: {100 * growth:+.2f} %"
+    )
     print("largest gap in the bag: " + ", ".join(f"{t} {v:.2f} s" for t, v in gaps.items()))
     print(f"controller counts: {counts}")
     failed = []
@@ -189,14 +201,18 @@ def _evaluate(fault: dict, g, traj) -> None:
     end_ns = fault["end_tick"] * round(TICK_S * 1e9)
     level = {d.stamp_ns: d.level for d in g.plant.diagnostics if d.stamp_ns >= end_ns}
     good = [
-        (t.t_ns, level.get(t.t_ns) == b"\x00" and float(np.linalg.norm(t.state[0:3] - traj(t.t_ns * 1e-9).position)) < 0.3)
-        for t in g.ticks if end_ns <= t.t_ns <= end_ns + (RECOVERY_S + STEADY_S) * 1e9
+        (
+            t.t_ns,
+            level.get(t.t_ns) == b"\x00" and float(np.linalg.norm(t.state[0:3] - traj(t.t_ns * 1e-9).position)) < 0.3,
+        )
+        for t in g.ticks
+        if end_ns <= t.t_ns <= end_ns + (RECOVERY_S + STEADY_S) * 1e9
     ]
     steady = round(STEADY_S / TICK_S)
     for i, (t_ns, _ok) in enumerate(good):
         if t_ns > end_ns + RECOVERY_S * 1e9:
             break
-        window = good[i:i + steady]
+        window = good[i : i + steady]
         if len(window) == steady and all(ok for _, ok in window):
             fault["recovery_s"] = round((t_ns - end_ns) * 1e-9, 1)
             return

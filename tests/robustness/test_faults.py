@@ -14,17 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lockstep_graph import TICK_NS, LockstepGraph
+from rclpy.parameter import Parameter
 
 from capture import Capture
-from lockstep_graph import TICK_NS, LockstepGraph
 from nnmpc_controller.controllers import MPCConfig
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
 from nnmpc_controller.nodes.controller import ControllerNode
-from quad_common import QuadParams, hover_state
+from quad_common import QuadParams, horizon_to_msg, hover_state
 from quad_common.conversions import state_to_odometry
-from quad_common import horizon_to_msg
 from traj_gen import make_trajectory, sample_horizon
-from rclpy.parameter import Parameter
 
 P = QuadParams()
 HOVER = [P.hover_input] * 4
@@ -52,7 +51,9 @@ def test_odometry_loss_mid_flight_gives_the_safe_command_and_control_returns_aft
     lost = g.run(0.5)
     safe = [t for t in lost if t.command == HOVER]
     assert safe, [t.command for t in lost]
-    assert safe[0].t_ns - last_odom_ns <= 250_000_000, f"safe command {1e-9 * (safe[0].t_ns - last_odom_ns):.2f} s after the last odometry"
+    assert safe[0].t_ns - last_odom_ns <= 250_000_000, (
+        f"safe command {1e-9 * (safe[0].t_ns - last_odom_ns):.2f} s after the last odometry"
+    )
     errors = [d for d in g.diagnostics_between(last_odom_ns + 1, g.t_ns) if d.level == ERROR]
     assert errors and "odometry timeout" in errors[0].message
     g.odometry_on = True
@@ -105,7 +106,9 @@ def test_all_solver_failures_go_down_the_ladder_and_never_publish_the_solver_vec
         node._on_odom(state_to_odometry(state, k * TICK_NS))
         k += 1
         diag = node._diag_pub.publish.messages[-1].status[0]
-        return list(node._cmd_pub.publish.messages[-1].data), {kv.key: kv.value for kv in diag.values} | {"_msg": diag.message}
+        return list(node._cmd_pub.publish.messages[-1].data), {kv.key: kv.value for kv in diag.values} | {
+            "_msg": diag.message
+        }
 
     try:
         mpc: CascadeMPC = node.controller

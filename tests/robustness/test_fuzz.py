@@ -29,18 +29,22 @@ from capture import Capture
 from nnmpc_controller.analysis.harness import horizon_from_trajectory
 from nnmpc_controller.nodes.controller import ControllerNode
 from nnmpc_controller.nodes.recorder import RecorderNode
-from quad_common import QuadParams, hover_state
+from quad_common import QuadParams, horizon_to_msg, hover_state, msg_to_horizon
 from quad_common.conversions import state_to_odometry
-from quad_sim.node import QuadSimNode
-from quad_common import horizon_to_msg, msg_to_horizon
-from traj_gen import make_trajectory, sample_horizon
 from quad_common.horizon import Horizon
+from quad_sim.node import QuadSimNode
+from traj_gen import make_trajectory, sample_horizon
 from traj_gen.node import TrajGenNode
 
 P = QuadParams()
 EXAMPLES = int(os.environ.get("NNMPC_FUZZ_EXAMPLES", "1500"))
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 HOSTILE = st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 1e154, 3e38, -0.0, 5e-324])
 # Mostly plausible numbers (so the controller's solve path is reached), with hostile ones mixed in.
@@ -71,10 +75,18 @@ def odometry(draw) -> tuple[Odometry, bool]:
     state = hover_state((0.0, 0.0, 3.0)) + np.array(draw(st.lists(st.floats(-0.5, 0.5), min_size=12, max_size=12)))
     msg = state_to_odometry(state, draw(st.integers(0, 10**12)))
     fields = [
-        (msg.pose.pose.position, "x"), (msg.pose.pose.position, "y"), (msg.pose.pose.position, "z"),
-        (msg.pose.pose.orientation, "x"), (msg.pose.pose.orientation, "y"), (msg.pose.pose.orientation, "z"),
-        (msg.pose.pose.orientation, "w"), (msg.twist.twist.linear, "x"), (msg.twist.twist.linear, "y"),
-        (msg.twist.twist.linear, "z"), (msg.twist.twist.angular, "x"), (msg.twist.twist.angular, "y"),
+        (msg.pose.pose.position, "x"),
+        (msg.pose.pose.position, "y"),
+        (msg.pose.pose.position, "z"),
+        (msg.pose.pose.orientation, "x"),
+        (msg.pose.pose.orientation, "y"),
+        (msg.pose.pose.orientation, "z"),
+        (msg.pose.pose.orientation, "w"),
+        (msg.twist.twist.linear, "x"),
+        (msg.twist.twist.linear, "y"),
+        (msg.twist.twist.linear, "z"),
+        (msg.twist.twist.angular, "x"),
+        (msg.twist.twist.angular, "y"),
         (msg.twist.twist.angular, "z"),
     ]
     for i in draw(st.lists(st.integers(0, len(fields) - 1), max_size=4, unique=True)):
@@ -84,8 +96,11 @@ def odometry(draw) -> tuple[Odometry, bool]:
     values = [getattr(o, n) for o, n in fields]
     # Surely rejected: anything non-finite, a position beyond 1e6 m, or a twist component beyond 2e3 (whose
     # world-frame rotation then exceeds the 1e3 bound of odometry_to_state). A finite quaternion is normalised.
-    bad = (not all(math.isfinite(v) for v in values) or max(abs(v) for v in values[0:3]) > 1e6
-           or max(abs(v) for v in values[7:]) > 2e3)
+    bad = (
+        not all(math.isfinite(v) for v in values)
+        or max(abs(v) for v in values[0:3]) > 1e6
+        or max(abs(v) for v in values[7:]) > 2e3
+    )
     return msg, not bad
 
 
@@ -120,7 +135,7 @@ def reference(draw) -> MultiDOFJointTrajectory:
         msg.header.stamp.sec = draw(st.sampled_from([msg.header.stamp.sec, 0, 2**31 - 1, -(2**31)]))
         return msg
     msg = MultiDOFJointTrajectory()
-    for k in range(draw(st.integers(0, 25))):
+    for _k in range(draw(st.integers(0, 25))):
         p = MultiDOFJointTrajectoryPoint()
         p.transforms = [Transform() for _ in range(draw(st.integers(0, 2)))]
         for tf in p.transforms:
@@ -192,7 +207,12 @@ def rotor_command(draw) -> Float64MultiArray:
     msg.data = draw(st.lists(NUMBER, max_size=8))
     for _ in range(draw(st.integers(0, 2))):
         dim = MultiArrayDimension()
-        dim.label = draw(st.one_of(st.text(max_size=30), st.sampled_from(["stamp_ns=0", "stamp_ns=-5", "stamp_ns=99999999999999999999", "stamp_ns="])))
+        dim.label = draw(
+            st.one_of(
+                st.text(max_size=30),
+                st.sampled_from(["stamp_ns=0", "stamp_ns=-5", "stamp_ns=99999999999999999999", "stamp_ns="]),
+            )
+        )
         msg.layout.dim.append(dim)
     return msg
 
@@ -244,8 +264,7 @@ def recorder(rclpy_context, tmp_path_factory):
 
 
 @FUZZ
-@given(st.one_of(odometry().map(lambda c: serialize_message(c[0])), st.binary(max_size=400)),
-       st.integers(0, 2**63 - 1))
+@given(st.one_of(odometry().map(lambda c: serialize_message(c[0])), st.binary(max_size=400)), st.integers(0, 2**63 - 1))
 def test_fuzzed_bytes_on_a_recorded_topic_are_written_or_counted(recorder, data, source_ns):
     written = recorder._recorder.counts.get("/quad/odom", 0)
     bad = recorder.counts["unreadable"]
@@ -255,9 +274,12 @@ def test_fuzzed_bytes_on_a_recorded_topic_are_written_or_counted(recorder, data,
 
 # -- output invariant: every controller, random finite states across the flight envelope ---------------
 ENVELOPE_STATE = st.tuples(
-    *[st.floats(-50, 50)] * 2, st.floats(0.0, 60.0),  # position
-    *[st.floats(-1.2, 1.2)] * 2, st.floats(-math.pi, math.pi),  # roll, pitch, yaw
-    *[st.floats(-10, 10)] * 3, *[st.floats(-5, 5)] * 3,  # velocity, body rates
+    *[st.floats(-50, 50)] * 2,
+    st.floats(0.0, 60.0),  # position
+    *[st.floats(-1.2, 1.2)] * 2,
+    st.floats(-math.pi, math.pi),  # roll, pitch, yaw
+    *[st.floats(-10, 10)] * 3,
+    *[st.floats(-5, 5)] * 3,  # velocity, body rates
 )
 
 
@@ -268,8 +290,13 @@ def controllers():
     return {name: make_controller(name, P) for name in ("nnmpc", "mpc-oracle", "geometric")}
 
 
-@settings(max_examples=max(50, EXAMPLES // 5), deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=max(50, EXAMPLES // 5),
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(ENVELOPE_STATE, st.sampled_from(["rd1", "rd2", "rd3", "hover"]), st.floats(0.0, 60.0), st.booleans())
 def test_every_controller_commands_finite_in_limit_inputs_anywhere_in_the_envelope(controllers, state, name, t, reset):
     x = np.array(state)

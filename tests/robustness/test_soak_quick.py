@@ -15,7 +15,10 @@ def test_a_short_soak_recovers_from_every_kind_of_fault(tmp_path):
     env = dict(os.environ, NNMPC_SOAK_DOMAIN_ID=str(int(os.environ["ROS_DOMAIN_ID"]) + 1))
     proc = subprocess.run(
         [sys.executable, str(HERE / "soak.py"), "--minutes", "1.5", "--fault-every", "15", "--bag", str(bag)],
-        capture_output=True, text=True, timeout=600, env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
     out = proc.stdout
     assert proc.returncode == 0, out + proc.stderr[-3000:]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from quad_common import horizon_to_msg, msg_to_horizon
-from traj_gen import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 from quad_common.horizon import HorizonError
+from traj_gen import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
 W = 0.2 * math.pi
 TIMES = np.linspace(0.0, 12.0, 37)
@@ -95,12 +95,19 @@ def test_offset_scale_and_start_state():
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"name": "nope"}, "unknown trajectory 'nope'"), ({"name": "rd1", "scale": -1.0}, "scale"),
-     ({"name": "rd1", "time_scale": float("nan")}, "time_scale"), ({"name": "rd1", "offset": (0.0, 1.0)}, "offset"),
-     ({"name": "step", "step_size": (float("nan"), 0.0, 0.0)}, "step_size"), ({"name": "step", "step_time": float("inf")}, "step_time"),
-     ({"name": "random", "v_max": float("nan")}, "v_max"), ({"name": "random", "time_scale": 2.0}, "not scale or time_scale"),
-     ({"name": "random", "yaw_amplitude": 4.0}, "yaw_amplitude"), ({"name": "random", "f_max": 0.01}, "f_min < f_max"),
-     ({"name": "random", "xy_span": -1.0}, "xy_span")],
+    [
+        ({"name": "nope"}, "unknown trajectory 'nope'"),
+        ({"name": "rd1", "scale": -1.0}, "scale"),
+        ({"name": "rd1", "time_scale": float("nan")}, "time_scale"),
+        ({"name": "rd1", "offset": (0.0, 1.0)}, "offset"),
+        ({"name": "step", "step_size": (float("nan"), 0.0, 0.0)}, "step_size"),
+        ({"name": "step", "step_time": float("inf")}, "step_time"),
+        ({"name": "random", "v_max": float("nan")}, "v_max"),
+        ({"name": "random", "time_scale": 2.0}, "not scale or time_scale"),
+        ({"name": "random", "yaw_amplitude": 4.0}, "yaw_amplitude"),
+        ({"name": "random", "f_max": 0.01}, "f_min < f_max"),
+        ({"name": "random", "xy_span": -1.0}, "xy_span"),
+    ],
 )
 def test_bad_options_are_named(kwargs, match):
     name = kwargs.pop("name")
@@ -199,7 +206,9 @@ def test_sweep_starts_at_rest_and_its_acceleration_is_continuous(name, first):
     assert not np.any(start[3:])
 
 
-@pytest.mark.parametrize("options", [{}, {"speed": 2.0}, {"speed": 12.0}, {"radius": 2.5, "height": 1.5, "speed": 8.0, "ramp_s": 2.0}])
+@pytest.mark.parametrize(
+    "options", [{}, {"speed": 2.0}, {"speed": 12.0}, {"radius": 2.5, "height": 1.5, "speed": 8.0, "ramp_s": 2.0}]
+)
 def test_circle_after_the_ramp_flies_at_speed_on_the_exact_circle(options):
     traj = make_trajectory("circle", **options)
     speed, radius, height = options.get("speed", 4.0), options.get("radius", 5.0), options.get("height", 3.0)
@@ -209,7 +218,9 @@ def test_circle_after_the_ramp_flies_at_speed_on_the_exact_circle(options):
         assert np.linalg.norm(p.velocity) == pytest.approx(speed, abs=1e-12)
         assert math.hypot(p.position[0], p.position[1]) == pytest.approx(radius, abs=1e-12)
         assert p.position[2] == height and p.velocity[2] == 0.0 and p.acceleration[2] == 0.0
-        np.testing.assert_allclose(p.acceleration[:2], -p.position[:2] * speed**2 / radius**2, atol=1e-12)  # centripetal only
+        np.testing.assert_allclose(
+            p.acceleration[:2], -p.position[:2] * speed**2 / radius**2, atol=1e-12
+        )  # centripetal only
 
 
 def test_circle_is_rd1_delayed_by_half_its_ramp():
@@ -243,7 +254,9 @@ def test_circle_flies_the_sweeps_top_speed():
     assert np.linalg.norm(p.acceleration) == pytest.approx(144.0 / 5.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("options", [{}, {"speed": 2.0}, {"speed": 12.0}, {"size": 3.0, "height": 2.0, "speed": 6.0, "ramp_s": 1.0}])
+@pytest.mark.parametrize(
+    "options", [{}, {"speed": 2.0}, {"speed": 12.0}, {"size": 3.0, "height": 2.0, "speed": 6.0, "ramp_s": 1.0}]
+)
 def test_lemniscate_is_gerono_with_peak_speed_speed(options):
     traj = make_trajectory("lemniscate", **options)
     speed, a, height = options.get("speed", 4.0), options.get("size", 5.0), options.get("height", 3.0)
@@ -252,7 +265,9 @@ def test_lemniscate_is_gerono_with_peak_speed_speed(options):
     period = 2 * math.pi / rate
     for t in np.linspace(ramp, ramp + period, 23):
         phi = rate * (t - ramp / 2)
-        np.testing.assert_allclose(traj(t).position, [a * math.sin(phi), a * math.sin(phi) * math.cos(phi), height], atol=1e-12)
+        np.testing.assert_allclose(
+            traj(t).position, [a * math.sin(phi), a * math.sin(phi) * math.cos(phi), height], atol=1e-12
+        )
     dense = np.linspace(ramp, ramp + period, 40001)
     speeds = np.array([np.linalg.norm(traj(t).velocity) for t in dense])
     assert speeds.max() <= speed + 1e-12 and speeds.max() == pytest.approx(speed, abs=1e-6)
@@ -260,7 +275,9 @@ def test_lemniscate_is_gerono_with_peak_speed_speed(options):
     assert speeds.min() == pytest.approx(speed * math.sqrt(7.0 / 32.0), abs=1e-6)
     in_ramp = [np.linalg.norm(traj(t).velocity) for t in np.linspace(0.0, ramp, 2001)]
     assert max(in_ramp) <= speed + 1e-12
-    phi_c = math.pi * math.ceil(rate * ramp / (2 * math.pi))  # the first phi = k pi at or after the ramp (phi = rate ramp / 2)
+    phi_c = math.pi * math.ceil(
+        rate * ramp / (2 * math.pi)
+    )  # the first phi = k pi at or after the ramp (phi = rate ramp / 2)
     crossing = ramp / 2 + phi_c / rate  # the centre, where the peak is
     np.testing.assert_allclose(traj(crossing).position, [0.0, 0.0, height], atol=1e-12)
     assert np.linalg.norm(traj(crossing).velocity) == pytest.approx(speed, abs=1e-12)
@@ -275,30 +292,42 @@ def test_lemniscate_period_is_two_pi_over_its_phase_rate(speed, size):
         np.testing.assert_allclose(later.position, now.position, atol=1e-9)
         np.testing.assert_allclose(later.velocity, now.velocity, atol=1e-9)
         np.testing.assert_allclose(later.acceleration, now.acceleration, atol=1e-9)
-        np.testing.assert_allclose(half.position, [-now.position[0], now.position[1], now.position[2]], atol=1e-9)  # mirrored
+        np.testing.assert_allclose(
+            half.position, [-now.position[0], now.position[1], now.position[2]], atol=1e-9
+        )  # mirrored
 
 
 def test_sweeps_take_an_offset_and_are_listed():
     assert {"circle", "lemniscate"} <= set(TRAJECTORIES)
     base, moved = make_trajectory("circle", height=1.5), make_trajectory("circle", height=1.5, offset=(1.0, 2.0, 3.0))
     for t in (0.0, 1.3, 7.9):
-        np.testing.assert_array_equal(moved(t).position, base(t).position + [1.0, 2.0, 3.0])
+        np.testing.assert_array_equal(moved(t).position, [*base(t).position, 1.0, 2.0, 3.0])
         np.testing.assert_array_equal(moved(t).velocity, base(t).velocity)
     np.testing.assert_allclose(moved.start_state()[:3], [1.0, 7.0, 3.5])
 
 
 @pytest.mark.parametrize(
     "name, kwargs, field_, match",
-    [("circle", {"radius": 0.0}, "radius", "radius"), ("circle", {"radius": -2.0}, "radius", "radius"),
-     ("lemniscate", {"size": 0.0}, "size", "size"), ("lemniscate", {"size": float("inf")}, "size", "size"),
-     ("circle", {"speed": 0.0}, "speed", "speed"), ("lemniscate", {"speed": -4.0}, "speed", "speed"),
-     ("circle", {"speed": float("nan")}, "speed", "speed"), ("circle", {"ramp_s": 0.0}, "ramp_s", "ramp_s"),
-     ("lemniscate", {"ramp_s": -1.0}, "ramp_s", "ramp_s"), ("circle", {"height": 0.0}, "height", "height"),
-     ("lemniscate", {"height": -1.0}, "height", "height"), ("circle", {"offset": (0.0, 0.0, -3.0)}, "offset", "ground"),
-     ("lemniscate", {"radius": 2.0}, "radius", "does not take option 'radius'"),
-     ("circle", {"size": 2.0}, "size", "does not take option 'size'"), ("rd1", {"speed": 8.0}, "speed", "'rd1' does not take"),
-     ("random", {"height": 2.0}, "height", "height"), ("circle", {"time_scale": 2.0}, "time_scale", "not scale or time_scale"),
-     ("lemniscate", {"scale": 2.0}, "scale", "not scale or time_scale")],
+    [
+        ("circle", {"radius": 0.0}, "radius", "radius"),
+        ("circle", {"radius": -2.0}, "radius", "radius"),
+        ("lemniscate", {"size": 0.0}, "size", "size"),
+        ("lemniscate", {"size": float("inf")}, "size", "size"),
+        ("circle", {"speed": 0.0}, "speed", "speed"),
+        ("lemniscate", {"speed": -4.0}, "speed", "speed"),
+        ("circle", {"speed": float("nan")}, "speed", "speed"),
+        ("circle", {"ramp_s": 0.0}, "ramp_s", "ramp_s"),
+        ("lemniscate", {"ramp_s": -1.0}, "ramp_s", "ramp_s"),
+        ("circle", {"height": 0.0}, "height", "height"),
+        ("lemniscate", {"height": -1.0}, "height", "height"),
+        ("circle", {"offset": (0.0, 0.0, -3.0)}, "offset", "ground"),
+        ("lemniscate", {"radius": 2.0}, "radius", "does not take option 'radius'"),
+        ("circle", {"size": 2.0}, "size", "does not take option 'size'"),
+        ("rd1", {"speed": 8.0}, "speed", "'rd1' does not take"),
+        ("random", {"height": 2.0}, "height", "height"),
+        ("circle", {"time_scale": 2.0}, "time_scale", "not scale or time_scale"),
+        ("lemniscate", {"scale": 2.0}, "scale", "not scale or time_scale"),
+    ],
 )
 def test_sweep_bad_options_are_refused_by_name(name, kwargs, field_, match):
     with pytest.raises(TrajectoryError, match=match) as info:

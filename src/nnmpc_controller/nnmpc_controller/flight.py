@@ -14,8 +14,8 @@ and :mod:`nnmpc_controller.learning.dataset`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 from numpy.typing import NDArray

@@ -22,6 +22,8 @@ from quad_common.dynamics import (
     state_derivative,
     unmix,
 )
+from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError, VehicleError
+from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
 from quad_common.kinematics import (
     euler_rate_matrix,
     euler_rates,
@@ -31,8 +33,6 @@ from quad_common.kinematics import (
     euler_rates_jacobian,
     euler_rates_of,
 )
-from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError, VehicleError
-from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
 from quad_common.params import HORIZON_STEPS, PHYSICAL_PARAM_SPECS, TICK_S, ParamSpec, QuadParams
 from quad_common.vehicle import VEHICLES, Rotor, Vehicle, load_vehicle
 

@@ -16,16 +16,16 @@ from numpy.typing import ArrayLike, NDArray
 from quad_common.dynamics import N_STATE, rotation_matrix
 
 __all__ = [
-    "quaternion_from_euler",
-    "euler_from_quaternion",
-    "state_to_odometry",
-    "odometry_to_state",
-    "stamp_to_ns",
-    "ns_to_stamp",
     "COMMAND_LABEL",
-    "command_to_msg",
     "command_stamp_ns",
+    "command_to_msg",
+    "euler_from_quaternion",
     "flight_bound_violation",
+    "ns_to_stamp",
+    "odometry_to_state",
+    "quaternion_from_euler",
+    "stamp_to_ns",
+    "state_to_odometry",
 ]
 
 # /quad/rotor_cmd is a std_msgs/Float64MultiArray, which has no header: the tick
@@ -72,7 +72,7 @@ def ns_to_stamp(t_ns: int, stamp: object) -> object:
 
 def state_to_odometry(
     state: ArrayLike, t_ns: int, *, frame_id: str = "world", child_frame_id: str = "base_link"
-) -> "Odometry":  # noqa: F821
+) -> Odometry:  # noqa: F821
     """12-state -> nav_msgs/Odometry (twist in the body frame, REP 105)."""
     from nav_msgs.msg import Odometry
 
@@ -126,14 +126,19 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     s[9:12] = (twist.angular.x, twist.angular.y, twist.angular.z)
     if not np.all(np.isfinite(s)):
         raise ValueError("odometry contains non-finite values")
-    why = flight_bound_violation((("position", s[0:3], MAX_POSITION, "m"), ("velocity", s[6:9], MAX_VELOCITY, "m/s"),
-                                  ("body rate", s[9:12], MAX_RATE, "rad/s")))
+    why = flight_bound_violation(
+        (
+            ("position", s[0:3], MAX_POSITION, "m"),
+            ("velocity", s[6:9], MAX_VELOCITY, "m/s"),
+            ("body rate", s[9:12], MAX_RATE, "rad/s"),
+        )
+    )
     if why:
         raise ValueError(f"odometry {why}")
     return s
 
 
-def command_to_msg(u: ArrayLike, t_ns: int) -> "Float64MultiArray":  # noqa: F821
+def command_to_msg(u: ArrayLike, t_ns: int) -> Float64MultiArray:  # noqa: F821
     """Rotor inputs (4,) answering the odometry stamped ``t_ns`` -> std_msgs/Float64MultiArray."""
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 

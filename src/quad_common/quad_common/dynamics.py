@@ -14,7 +14,8 @@ body rates (rad/s). Input ``u = [u1, u2, u3, u4]``, ``u_i = omega_i^2``
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,18 +24,18 @@ from quad_common.kinematics import euler_rates_from_trig
 from quad_common.params import QuadParams
 
 __all__ = [
-    "STATE_NAMES",
     "INPUT_NAMES",
-    "N_STATE",
     "N_INPUT",
-    "state_derivative",
+    "N_STATE",
+    "STATE_NAMES",
     "dynamics_equations",
+    "hover_state",
+    "mix",
+    "mixer_matrix",
     "rk4_step",
     "rotation_matrix",
-    "mixer_matrix",
-    "mix",
+    "state_derivative",
     "unmix",
-    "hover_state",
 ]
 
 STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "p", "q", "r")

@@ -55,19 +55,27 @@ class Horizon(NamedTuple):
     def __len__(self) -> int:  # type: ignore[override]
         return int(self.position.shape[0])
 
-    def shifted(self, t_ns: int) -> "Horizon":
+    def shifted(self, t_ns: int) -> Horizon:
         """The horizon as seen from a later time: drop the points already in the past (keeps >= 1)."""
-        steps = int(round((t_ns - self.stamp_ns) * 1e-9 / self.dt)) if self.dt > 0 else 0
+        steps = round((t_ns - self.stamp_ns) * 1e-9 / self.dt) if self.dt > 0 else 0
         steps = max(0, min(steps, len(self) - 1))
         if steps == 0:
             return self
         cut = slice(steps, None)
         pad = lambda a: np.concatenate([a[cut], np.repeat(a[-1:], steps, axis=0)])  # noqa: E731
-        return Horizon(self.stamp_ns + round(steps * self.dt * 1e9), self.dt, pad(self.position),
-                       pad(self.velocity), pad(self.acceleration), pad(self.yaw))
+        return Horizon(
+            self.stamp_ns + round(steps * self.dt * 1e9),
+            self.dt,
+            pad(self.position),
+            pad(self.velocity),
+            pad(self.acceleration),
+            pad(self.yaw),
+        )
 
 
-def horizon_to_msg(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_id: str = "world") -> MultiDOFJointTrajectory:
+def horizon_to_msg(
+    points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_id: str = "world"
+) -> MultiDOFJointTrajectory:
     """Build the message for ``points`` sampled ``dt`` apart from ``t_ns``."""
     from geometry_msgs.msg import Transform, Twist
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
@@ -116,10 +124,17 @@ def msg_to_horizon(msg: object) -> Horizon:
             a = p.accelerations[0].linear
             acc[j] = (a.x, a.y, a.z)
         t_from[j] = p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
-    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(acc)) and np.all(np.isfinite(yaw))):
+    if not (
+        np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(acc)) and np.all(np.isfinite(yaw))
+    ):
         raise HorizonError("reference horizon contains non-finite values")
-    why = flight_bound_violation((("position", pos, MAX_POSITION, "m"), ("velocity", vel, MAX_VELOCITY, "m/s"),
-                                  ("acceleration", acc, MAX_ACCELERATION, "m/s^2")))
+    why = flight_bound_violation(
+        (
+            ("position", pos, MAX_POSITION, "m"),
+            ("velocity", vel, MAX_VELOCITY, "m/s"),
+            ("acceleration", acc, MAX_ACCELERATION, "m/s^2"),
+        )
+    )
     if why:
         raise HorizonError(f"reference {why}")
     dt = float(t_from[1] - t_from[0]) if n > 1 else 0.0

@@ -8,8 +8,9 @@ of the vehicle's numbers: the nodes declare their parameters from them, and
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Any, Mapping
+from typing import Any
 
 from quad_common.errors import InvalidParameterError
 
@@ -54,7 +55,7 @@ class QuadParams:
 
     g: float = 9.81
     m: float = 2.0
-    l: float = 0.25  # noqa: E741 - the paper's symbol
+    l: float = 0.25
     k: float = 1.0
     b: float = 0.2
     A_k: float = 0.2
@@ -87,12 +88,12 @@ class QuadParams:
         return self.m * self.g / (4.0 * self.k)
 
     @property
-    def aero_off(self) -> "QuadParams":
+    def aero_off(self) -> QuadParams:
         """The same vehicle without the aerodynamic terms (the nominal model)."""
         return replace(self, A_k=0.0)
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "QuadParams":
+    def from_mapping(cls, values: Mapping[str, Any]) -> QuadParams:
         """Build from a mapping, ignoring keys that are not physical constants."""
         names = {f.name for f in fields(cls)}
         return cls(**{key: float(val) for key, val in values.items() if key in names})

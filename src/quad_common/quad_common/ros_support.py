@@ -12,11 +12,12 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from quad_common.errors import StartupError
 
-__all__ = ["apply_ros_env_defaults", "declare", "graph_qos", "run_node", "single_threaded_blas", "StartupError"]
+__all__ = ["StartupError", "apply_ros_env_defaults", "declare", "graph_qos", "run_node", "single_threaded_blas"]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
 # 2-core machine, with lockstep running faster than real time) loses nothing.
@@ -104,7 +105,9 @@ def single_threaded_blas() -> None:
     threadpool_limits(limits=1, user_api="blas")
 
 
-def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
+def run_node(
+    make_node: Callable[[], Any], *, args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None
+) -> int:
     """Init rclpy, build the node, spin it, shut down cleanly. Returns the exit status.
 
     SIGINT and SIGTERM end the spin normally (exit 0). A start-up error (bad
@@ -135,7 +138,7 @@ def run_node(make_node: Callable[[], Any], *, args: Sequence[str] | None = None,
         (spin or _spin_interruptibly)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # noqa: BLE001 - report any failure with its cause and a non-zero exit
+    except Exception as exc:
         print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
         status = 1
     finally:

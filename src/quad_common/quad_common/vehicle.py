@@ -154,7 +154,8 @@ class Vehicle:
         rank = int(np.linalg.matrix_rank(self.mixer()))
         if rank < 4:
             raise VehicleError(
-                IN_MEMORY, "rotors",
+                IN_MEMORY,
+                "rotors",
                 f"the mixer has rank {rank} < 4: these positions and spins cannot produce collective thrust "
                 "with independent roll, pitch and yaw moments",
             )
@@ -170,8 +171,12 @@ class Vehicle:
         Allocation variables are the inputs for ``omega_squared`` and ``thrust`` and their squares for ``omega``.
         """
         columns = [
-            (r.thrust_coefficient, r.thrust_coefficient * r.position[1], -r.thrust_coefficient * r.position[0],
-             -r.spin * r.yaw_moment_coefficient)
+            (
+                r.thrust_coefficient,
+                r.thrust_coefficient * r.position[1],
+                -r.thrust_coefficient * r.position[0],
+                -r.spin * r.yaw_moment_coefficient,
+            )
             for r in self.rotors
         ]
         return np.array(columns, dtype=float).T
@@ -219,9 +224,17 @@ class Vehicle:
         rotor = self.rotors[0]
         inertia = self.inertia
         values = {
-            "g": self.gravity, "m": self.mass, "l": rotor.position[0], "k": rotor.thrust_coefficient,
-            "b": rotor.yaw_moment_coefficient, "A_k": self.aerodynamics.A_k, "Ixx": inertia[0][0],
-            "Iyy": inertia[1][1], "Izz": inertia[2][2], "u_min": self.u_min, "u_max": self.u_max,
+            "g": self.gravity,
+            "m": self.mass,
+            "l": rotor.position[0],
+            "k": rotor.thrust_coefficient,
+            "b": rotor.yaw_moment_coefficient,
+            "A_k": self.aerodynamics.A_k,
+            "Ixx": inertia[0][0],
+            "Iyy": inertia[1][1],
+            "Izz": inertia[2][2],
+            "u_min": self.u_min,
+            "u_max": self.u_max,
         }
         try:
             return QuadParams(**values)
@@ -264,7 +277,8 @@ def _check_scalars(vehicle: Vehicle) -> None:
     _finite(vehicle.motor_time_constant, "motor_time_constant", low=0.0)
     if vehicle.input_quantity not in INPUT_QUANTITIES:
         raise VehicleError(
-            IN_MEMORY, "input_quantity",
+            IN_MEMORY,
+            "input_quantity",
             f"unknown input quantity {vehicle.input_quantity!r}; known: {', '.join(INPUT_QUANTITIES)}",
         )
     aero = vehicle.aerodynamics
@@ -287,7 +301,8 @@ def _check_inertia(inertia: Matrix3) -> None:
     for i, j in ((0, 1), (0, 2), (1, 2)):
         if inertia[i][j] != inertia[j][i]:
             raise VehicleError(
-                IN_MEMORY, "inertia",
+                IN_MEMORY,
+                "inertia",
                 f"must be symmetric: inertia[{i}][{j}] = {inertia[i][j]!r} but inertia[{j}][{i}] = {inertia[j][i]!r}",
             )
     eigenvalues = np.linalg.eigvalsh(np.array(inertia, dtype=float))
@@ -313,7 +328,8 @@ def _check_rotors(rotors: tuple[Rotor, ...], input_quantity: str) -> None:
         _finite(rotor.yaw_moment_coefficient, f"{where}.yaw_moment_coefficient", low=0.0)
         if input_quantity == "thrust" and rotor.thrust_coefficient != 1.0:
             raise VehicleError(
-                IN_MEMORY, f"{where}.thrust_coefficient",
+                IN_MEMORY,
+                f"{where}.thrust_coefficient",
                 f"must be 1 for thrust inputs (u is the rotor force in N), got {rotor.thrust_coefficient!r}",
             )
 
@@ -335,27 +351,35 @@ def _check_hover(vehicle: Vehicle) -> None:
     allocation = vehicle.hover_allocation()
     if allocation.min() < 0.0:
         raise VehicleError(
-            IN_MEMORY, "rotors",
+            IN_MEMORY,
+            "rotors",
             f"hovering needs a negative allocation {allocation.tolist()}: the rotors cannot balance the weight",
         )
     hover = vehicle.hover_input()
     if hover.max() > vehicle.u_max:
-        raise VehicleError(
-            IN_MEMORY, "u_max", f"hover needs u = {hover.tolist()}, above u_max = {vehicle.u_max!r}"
-        )
+        raise VehicleError(IN_MEMORY, "u_max", f"hover needs u = {hover.tolist()}, above u_max = {vehicle.u_max!r}")
     if hover.min() < vehicle.u_min:
-        raise VehicleError(
-            IN_MEMORY, "u_min", f"hover needs u = {hover.tolist()}, below u_min = {vehicle.u_min!r}"
-        )
+        raise VehicleError(IN_MEMORY, "u_min", f"hover needs u = {hover.tolist()}, below u_min = {vehicle.u_min!r}")
 
 
 _QUAD_PARAMS_FIELD: Final[dict[str, str]] = {
-    "g": "gravity", "m": "mass", "l": "rotors[0].position", "k": "rotors[0].thrust_coefficient",
-    "b": "rotors[0].yaw_moment_coefficient", "A_k": "aerodynamics.A_k", "Ixx": "inertia", "Iyy": "inertia",
-    "Izz": "inertia", "u_min": "u_min", "u_max": "u_max",
+    "g": "gravity",
+    "m": "mass",
+    "l": "rotors[0].position",
+    "k": "rotors[0].thrust_coefficient",
+    "b": "rotors[0].yaw_moment_coefficient",
+    "A_k": "aerodynamics.A_k",
+    "Ixx": "inertia",
+    "Iyy": "inertia",
+    "Izz": "inertia",
+    "u_min": "u_min",
+    "u_max": "u_max",
 }
 _PLUS_LAYOUT: Final[tuple[tuple[tuple[float, float], int], ...]] = (
-    ((1.0, 0.0), 1), ((0.0, -1.0), -1), ((-1.0, 0.0), 1), ((0.0, 1.0), -1)
+    ((1.0, 0.0), 1),
+    ((0.0, -1.0), -1),
+    ((-1.0, 0.0), 1),
+    ((0.0, 1.0), -1),
 )
 
 
@@ -375,12 +399,15 @@ def _require_paper_structure(vehicle: Vehicle) -> None:
     for i, (rotor, ((cx, cy), spin)) in enumerate(zip(vehicle.rotors, _PLUS_LAYOUT)):
         if rotor.position != (cx * arm, cy * arm, 0.0):
             raise VehicleError(
-                IN_MEMORY, f"rotors[{i}].position",
+                IN_MEMORY,
+                f"rotors[{i}].position",
                 f"QuadParams needs the '+' layout at arm {arm!r}: ({cx * arm!r}, {cy * arm!r}, 0.0), "
                 f"got {rotor.position!r}",
             )
         if rotor.spin != spin:
-            raise VehicleError(IN_MEMORY, f"rotors[{i}].spin", f"QuadParams needs spins (+1, -1, +1, -1), got {rotor.spin}")
+            raise VehicleError(
+                IN_MEMORY, f"rotors[{i}].spin", f"QuadParams needs spins (+1, -1, +1, -1), got {rotor.spin}"
+            )
         for name in ("thrust_coefficient", "yaw_moment_coefficient"):
             if getattr(rotor, name) != getattr(first, name):
                 raise VehicleError(IN_MEMORY, f"rotors[{i}].{name}", f"QuadParams needs one {name} for all rotors")
@@ -401,13 +428,19 @@ def _rotorpy_params(vehicle: Vehicle) -> dict[str, Any]:
     inertia = vehicle.inertia
     aero = vehicle.aerodynamics.rotorpy or RotorPyAero(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     params: dict[str, Any] = {
-        "mass": vehicle.mass, "Ixx": inertia[0][0], "Iyy": inertia[1][1], "Izz": inertia[2][2],
-        "Ixy": inertia[0][1], "Iyz": inertia[1][2], "Ixz": inertia[0][2],
+        "mass": vehicle.mass,
+        "Ixx": inertia[0][0],
+        "Iyy": inertia[1][1],
+        "Izz": inertia[2][2],
+        "Ixy": inertia[0][1],
+        "Iyz": inertia[1][2],
+        "Ixz": inertia[0][2],
         "num_rotors": len(vehicle.rotors),
         "rotor_pos": {f"r{i + 1}": np.array(r.position, dtype=float) for i, r in enumerate(vehicle.rotors)},
         "rotor_directions": np.array([-r.spin for r in vehicle.rotors]),
         "rI": np.zeros(3),
-        "k_eta": first.thrust_coefficient, "k_m": first.yaw_moment_coefficient,
+        "k_eta": first.thrust_coefficient,
+        "k_m": first.yaw_moment_coefficient,
         "tau_m": vehicle.motor_time_constant,
         "rotor_speed_min": math.sqrt(vehicle.u_min) if squared else vehicle.u_min,
         "rotor_speed_max": math.sqrt(vehicle.u_max) if squared else vehicle.u_max,
@@ -450,9 +483,7 @@ def _mapping(value: Any, field: str, names: tuple[str, ...], optional: frozenset
     prefix = f"{field}." if field else ""
     for key in value:
         if key not in names:
-            raise VehicleError(
-                IN_MEMORY, f"{prefix}{key}", f"unknown field; expected {', '.join(names)}"
-            )
+            raise VehicleError(IN_MEMORY, f"{prefix}{key}", f"unknown field; expected {', '.join(names)}")
     for key in names:
         if key not in value and key not in optional:
             raise VehicleError(IN_MEMORY, f"{prefix}{key}", "missing field")
@@ -576,7 +607,9 @@ def load_vehicle(name_or_path: str | os.PathLike[str] = DEFAULT_VEHICLE) -> Vehi
     """
     text_arg = os.fspath(name_or_path)
     is_path = (
-        isinstance(name_or_path, os.PathLike) or "/" in text_arg or os.sep in text_arg
+        isinstance(name_or_path, os.PathLike)
+        or "/" in text_arg
+        or os.sep in text_arg
         or text_arg.endswith((".yaml", ".yml"))
     )
     if not is_path and text_arg not in VEHICLES:

@@ -14,14 +14,13 @@ import math
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
-from typing import Any
 
 import numpy as np
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
@@ -29,7 +28,6 @@ from quad_common.dynamics import N_STATE
 from quad_common.params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 from quad_sim.simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
-
 
 __all__ = ["QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
 
@@ -74,7 +72,9 @@ def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, str], ...]:
             topic, _, count = entry.rpartition(":")
             ok, want = count.isdigit(), count
         if not ok or not topic.startswith("/"):
-            raise StartupError(f"parameter 'start_when_subscribed': entry {entry!r} is not '/topic:count' or '/topic@node'")
+            raise StartupError(
+                f"parameter 'start_when_subscribed': entry {entry!r} is not '/topic:count' or '/topic@node'"
+            )
         gate.append((topic, want))
     return tuple(gate)
 
@@ -86,12 +86,16 @@ class QuadSimNode(Node):
         super().__init__("quad_sim")
         vehicle, sim, node = asdict(QuadParams()), SimConfig(), SimNodeConfig()
         physical = {
-            spec.name: declare(self, spec.name, float(vehicle[spec.name]), spec.description, low=spec.low, high=spec.high)
+            spec.name: declare(
+                self, spec.name, float(vehicle[spec.name]), spec.description, low=spec.low, high=spec.high
+            )
             for spec in PHYSICAL_PARAM_SPECS
         }
         params = QuadParams.from_mapping(physical)
         noise = {
-            name: declare(self, name, float(getattr(sim, name)), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0)
+            name: declare(
+                self, name, float(getattr(sim, name)), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0
+            )
             for name in NOISE_FIELDS
         }
         seed = declare(self, "seed", sim.seed, "seed of disturbance and noise", low=0, high=2**62, read_only=True)
@@ -127,16 +131,44 @@ class QuadSimNode(Node):
         return SimNodeConfig(
             mode=mode,
             rate_hz=declare(self, "rate_hz", d.rate_hz, "tick rate, simulated Hz", low=1.0, high=1000.0, **ro),
-            duration_s=declare(self, "duration_s", d.duration_s, "simulated s to run, 0 = until stopped", low=0.0, high=1e7, **ro),
-            lockstep_timeout_s=declare(self, "lockstep_timeout_s", d.lockstep_timeout_s, "wall s to wait for a command", low=0.001, high=3600.0, **ro),
-            max_missed_ticks=declare(self, "max_missed_ticks", d.max_missed_ticks, "lockstep: consecutive ticks without a command before the sim gives up", low=0, high=1_000_000, **ro),
-            start_timeout_s=declare(self, "start_timeout_s", d.start_timeout_s, "wall s to wait for the start gate", low=0.0, high=3600.0, **ro),
+            duration_s=declare(
+                self, "duration_s", d.duration_s, "simulated s to run, 0 = until stopped", low=0.0, high=1e7, **ro
+            ),
+            lockstep_timeout_s=declare(
+                self,
+                "lockstep_timeout_s",
+                d.lockstep_timeout_s,
+                "wall s to wait for a command",
+                low=0.001,
+                high=3600.0,
+                **ro,
+            ),
+            max_missed_ticks=declare(
+                self,
+                "max_missed_ticks",
+                d.max_missed_ticks,
+                "lockstep: consecutive ticks without a command before the sim gives up",
+                low=0,
+                high=1_000_000,
+                **ro,
+            ),
+            start_timeout_s=declare(
+                self,
+                "start_timeout_s",
+                d.start_timeout_s,
+                "wall s to wait for the start gate",
+                low=0.0,
+                high=3600.0,
+                **ro,
+            ),
             start_when_subscribed=parse_subscriber_gate(gate),
             odom_topic=declare(self, "odom_topic", d.odom_topic, "odometry topic", **ro),
             cmd_topic=declare(self, "cmd_topic", d.cmd_topic, "rotor command topic", **ro),
             frame_id=declare(self, "frame_id", d.frame_id, "world frame", **ro),
             child_frame_id=declare(self, "child_frame_id", d.child_frame_id, "body frame", **ro),
-            initial_state=tuple(declare(self, "initial_state", list(d.initial_state), "[x y z phi theta psi vx vy vz p q r]", **ro)),
+            initial_state=tuple(
+                declare(self, "initial_state", list(d.initial_state), "[x y z phi theta psi vx vy vz p q r]", **ro)
+            ),
         )
 
     # -- callbacks ---------------------------------------------------------
@@ -149,7 +181,9 @@ class QuadSimNode(Node):
         if stamp is not None and (
             stamp < self._last_applied_stamp or (self.config.mode == "lockstep" and stamp != self._tick_stamp)
         ):
-            self._count_and_warn("stale", f"ignored a rotor command for t={stamp * 1e-9:.2f} s at t={self._tick_stamp * 1e-9:.2f} s")
+            self._count_and_warn(
+                "stale", f"ignored a rotor command for t={stamp * 1e-9:.2f} s at t={self._tick_stamp * 1e-9:.2f} s"
+            )
             return
         self._fresh_command = True
         check = check_command(msg.data, self.sim.params)
@@ -157,7 +191,9 @@ class QuadSimNode(Node):
             self._count_and_warn("rejected", f"rejected rotor command ({check.reason}); holding the last valid one")
             return
         if check.clipped:
-            self._count_and_warn("clipped", f"rotor command outside [{self.sim.params.u_min}, {self.sim.params.u_max}] clipped")
+            self._count_and_warn(
+                "clipped", f"rotor command outside [{self.sim.params.u_min}, {self.sim.params.u_max}] clipped"
+            )
         self.u = check.u
         if stamp is not None:
             self._last_applied_stamp = stamp

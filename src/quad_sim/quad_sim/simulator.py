@@ -17,7 +17,7 @@ from quad_common.dynamics import N_INPUT, N_STATE, rk4_step
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import QuadParams
 
-__all__ = ["SimulationError", "NOISE_FIELDS", "SimConfig", "Simulator", "CommandCheck", "check_command"]
+__all__ = ["NOISE_FIELDS", "CommandCheck", "SimConfig", "SimulationError", "Simulator", "check_command"]
 
 # Standard deviations of SimConfig: the disturbance d, then the odometry noise.
 NOISE_FIELDS: tuple[str, ...] = (
@@ -121,9 +121,7 @@ class Simulator:
     def measure(self) -> NDArray[np.float64]:
         """The state as odometry reports it: true state plus seeded measurement noise."""
         c = self.config
-        std = np.repeat(
-            [c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], 3
-        )
+        std = np.repeat([c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], 3)
         if not np.any(std):
             return self.state.copy()
         return self.state + self._noise_rng.normal(0.0, 1.0, N_STATE) * std

@@ -26,8 +26,12 @@ class TrajGenNode(Node):
         name = declare(self, "trajectory", "rd1", f"trajectory name: {', '.join(TRAJECTORIES)}", **ro)
         if name not in TRAJECTORIES:
             raise StartupError(f"parameter 'trajectory' = {name!r}: unknown; known: {', '.join(TRAJECTORIES)}")
-        self.horizon = declare(self, "horizon", HORIZON_STEPS, "N: the horizon has N + 1 points", low=1, high=1000, **ro)
-        self.dt = declare(self, "dt", TICK_S, "spacing of horizon points [s] (the controller's Ts)", low=1e-3, high=10.0, **ro)
+        self.horizon = declare(
+            self, "horizon", HORIZON_STEPS, "N: the horizon has N + 1 points", low=1, high=1000, **ro
+        )
+        self.dt = declare(
+            self, "dt", TICK_S, "spacing of horizon points [s] (the controller's Ts)", low=1e-3, high=10.0, **ro
+        )
         default_offset = [float(v) for v in TRAJECTORIES[name][1]]
         offset = declare(self, "offset", default_offset, "world-frame offset [m] added to the shape", **ro)
         options = {
@@ -37,11 +41,17 @@ class TrajGenNode(Node):
             "seed": declare(self, "seed", 0, "seed of the random excitation", low=0, high=2**62, **ro),
             "v_max": declare(self, "v_max", 4.0, "random: speed bound [m/s]", low=1e-3, high=100.0, **ro),
             "a_max": declare(self, "a_max", 4.0, "random: acceleration bound [m/s^2]", low=1e-3, high=100.0, **ro),
-            "yaw_amplitude": declare(self, "yaw_amplitude", 1.0, "random: yaw bound [rad]", low=0.0, high=3.14159, **ro),
+            "yaw_amplitude": declare(
+                self, "yaw_amplitude", 1.0, "random: yaw bound [rad]", low=0.0, high=3.14159, **ro
+            ),
             "f_max": declare(self, "f_max", 0.3, "random: highest harmonic [Hz]", low=0.031, high=10.0, **ro),
-            "xy_span": declare(self, "xy_span", 8.0, "random: horizontal amplitude bound [m]", low=0.01, high=1000.0, **ro),
+            "xy_span": declare(
+                self, "xy_span", 8.0, "random: horizontal amplitude bound [m]", low=0.01, high=1000.0, **ro
+            ),
             "z_center": declare(self, "z_center", 6.0, "random: centre height [m]", low=0.5, high=1000.0, **ro),
-            "z_amplitude": declare(self, "z_amplitude", 4.0, "random: height amplitude bound [m]", low=0.01, high=1000.0, **ro),
+            "z_amplitude": declare(
+                self, "z_amplitude", 4.0, "random: height amplitude bound [m]", low=0.01, high=1000.0, **ro
+            ),
             "step_time": declare(self, "step_time", 1.0, "step: time of the step [s]", low=0.0, high=1e6, **ro),
             "step_size": tuple(declare(self, "step_size", [1.0, 0.0, 0.0], "step: jump [m]", **ro)),
         }

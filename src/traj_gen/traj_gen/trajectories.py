@@ -17,8 +17,9 @@ here.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,14 +27,14 @@ from numpy.typing import NDArray
 from quad_common.errors import NnmpcError
 
 __all__ = [
-    "TrajectoryPoint",
-    "Trajectory",
-    "TrajectoryError",
-    "TRAJECTORIES",
     "RAMP_ACCEL",
     "SWEEP_DEFAULTS",
     "SWEEP_OPTIONS",
+    "TRAJECTORIES",
     "SpeedSweep",
+    "Trajectory",
+    "TrajectoryError",
+    "TrajectoryPoint",
     "make_trajectory",
     "sample_horizon",
 ]
@@ -242,7 +243,11 @@ def _circle_curve(radius: float, height: float) -> Curve:
 
     def curve(phi: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         s, c = math.sin(phi), math.cos(phi)
-        return np.array([radius * s, radius * c, height]), np.array([radius * c, -radius * s, 0.0]), np.array([-radius * s, -radius * c, 0.0])
+        return (
+            np.array([radius * s, radius * c, height]),
+            np.array([radius * c, -radius * s, 0.0]),
+            np.array([-radius * s, -radius * c, 0.0]),
+        )
 
     return curve
 
@@ -256,8 +261,11 @@ def _gerono_curve(size: float, height: float) -> Curve:
 
     def curve(phi: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         s, c, s2, c2 = math.sin(phi), math.cos(phi), math.sin(2 * phi), math.cos(2 * phi)
-        return (np.array([size * s, 0.5 * size * s2, height]), np.array([size * c, size * c2, 0.0]),
-                np.array([-size * s, -2 * size * s2, 0.0]))
+        return (
+            np.array([size * s, 0.5 * size * s2, height]),
+            np.array([size * c, size * c2, 0.0]),
+            np.array([-size * s, -2 * size * s2, 0.0]),
+        )
 
     return curve
 
@@ -292,7 +300,12 @@ class SpeedSweep:
 
     def build(self) -> Shape:
         size_label = "radius" if self.kind == "circle" else "size"
-        for label, value in ((size_label, self.size), ("height", self.height), ("speed", self.speed), ("ramp_s", self.ramp)):
+        for label, value in (
+            (size_label, self.size),
+            ("height", self.height),
+            ("speed", self.speed),
+            ("ramp_s", self.ramp),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0", label)
         curve = _circle_curve if self.kind == "circle" else _gerono_curve
@@ -307,13 +320,21 @@ TRAJECTORIES: dict[str, tuple[str, tuple[float, float, float]]] = {
     "hover": ("hold (0, 0, 3) m", (0.0, 0.0, 0.0)),
     "step": ("hold (0, 0, 3) m, then step by step_size at step_time", (0.0, 0.0, 0.0)),
     "random": ("seeded smooth excitation, |v| <= v_max, |a| <= a_max (data collection)", (0.0, 0.0, 0.0)),
-    "circle": ("speed sweep: horizontal circle of radius at height, flown at speed after a smooth ramp from rest", (0.0, 0.0, 0.0)),
-    "lemniscate": ("speed sweep: horizontal figure-eight of half-width size at height, peak speed speed, ramped from rest",
-                   (0.0, 0.0, 0.0)),
+    "circle": (
+        "speed sweep: horizontal circle of radius at height, flown at speed after a smooth ramp from rest",
+        (0.0, 0.0, 0.0),
+    ),
+    "lemniscate": (
+        "speed sweep: horizontal figure-eight of half-width size at height, peak speed speed, ramped from rest",
+        (0.0, 0.0, 0.0),
+    ),
 }
 
 # The speed sweeps' own options and their defaults (ramp_s None: from RAMP_ACCEL, see SpeedSweep).
-SWEEP_OPTIONS: dict[str, tuple[str, ...]] = {"circle": ("radius", "height", "speed", "ramp_s"), "lemniscate": ("size", "height", "speed", "ramp_s")}
+SWEEP_OPTIONS: dict[str, tuple[str, ...]] = {
+    "circle": ("radius", "height", "speed", "ramp_s"),
+    "lemniscate": ("size", "height", "speed", "ramp_s"),
+}
 SWEEP_DEFAULTS: dict[str, float] = {"radius": 5.0, "size": 5.0, "height": 3.0, "speed": 4.0}
 
 
@@ -326,7 +347,11 @@ def _speed_sweep(name: str, options: dict[str, float | None]) -> SpeedSweep | No
             raise TrajectoryError(f"trajectory {name!r} does not take option '{label}'{known}", label)
     if not takes:
         return None
-    given = {label: SWEEP_DEFAULTS[label] if (v := options[label]) is None else float(v) for label in takes if label != "ramp_s"}
+    given = {
+        label: SWEEP_DEFAULTS[label] if (v := options[label]) is None else float(v)
+        for label in takes
+        if label != "ramp_s"
+    }
     ramp_s = options["ramp_s"]
     return SpeedSweep(name, given[takes[0]], given["height"], given["speed"], None if ramp_s is None else float(ramp_s))
 
@@ -363,7 +388,16 @@ def make_trajectory(
     for label, value in (("scale", scale), ("time_scale", time_scale)):
         if not (math.isfinite(value) and value > 0):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0", label)
-    for label, value in (("v_max", v_max), ("a_max", a_max), ("yaw_amplitude", yaw_amplitude), ("f_max", f_max), ("xy_span", xy_span), ("z_center", z_center), ("z_amplitude", z_amplitude), ("step_time", step_time)):
+    for label, value in (
+        ("v_max", v_max),
+        ("a_max", a_max),
+        ("yaw_amplitude", yaw_amplitude),
+        ("f_max", f_max),
+        ("xy_span", xy_span),
+        ("z_center", z_center),
+        ("z_amplitude", z_amplitude),
+        ("step_time", step_time),
+    ):
         if not math.isfinite(value):
             raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite", label)
     if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
@@ -371,7 +405,9 @@ def make_trajectory(
     if name in ("random", *SWEEP_OPTIONS) and (scale != 1.0 or time_scale != 1.0):
         # Their speed (and acceleration) bounds are built in; scaling would break them silently.
         takes = "v_max and a_max" if name == "random" else ", ".join(SWEEP_OPTIONS[name])
-        raise TrajectoryError(f"trajectory {name!r} takes {takes}, not scale or time_scale", "scale" if scale != 1.0 else "time_scale")
+        raise TrajectoryError(
+            f"trajectory {name!r} takes {takes}, not scale or time_scale", "scale" if scale != 1.0 else "time_scale"
+        )
     offset_t = TRAJECTORIES[name][1] if offset is None else tuple(float(v) for v in offset)
     if len(offset_t) != 3 or not all(math.isfinite(v) for v in offset_t):
         raise TrajectoryError(f"trajectory option 'offset' = {offset!r} must be 3 finite numbers", "offset")
@@ -385,13 +421,24 @@ def make_trajectory(
         "step": lambda: _step(step_time, step_size),
     }
     if name == "random":
-        shape, yaw = Excitation(seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=yaw_amplitude, f_max=f_max, xy_span=xy_span,
-                                z_center=z_center, z_amplitude=z_amplitude).build()
+        shape, yaw = Excitation(
+            seed=seed,
+            v_max=v_max,
+            a_max=a_max,
+            yaw_amplitude=yaw_amplitude,
+            f_max=f_max,
+            xy_span=xy_span,
+            z_center=z_center,
+            z_amplitude=z_amplitude,
+        ).build()
     elif sweep is not None:
         shape = sweep.build()
         if sweep.height + offset_t[2] <= 0:
-            raise TrajectoryError(f"trajectory option 'offset' = {offset!r} puts the {name} at z = "
-                                  f"{sweep.height + offset_t[2]!r} m, on or below the ground", "offset")
+            raise TrajectoryError(
+                f"trajectory option 'offset' = {offset!r} puts the {name} at z = "
+                f"{sweep.height + offset_t[2]!r} m, on or below the ground",
+                "offset",
+            )
     else:
         shape = shapes[name]()
     return Trajectory(name, shape, offset_t, scale, time_scale, yaw)  # type: ignore[arg-type]

@@ -16,9 +16,21 @@ from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec
 def test_controller_bench_writes_consistent_json(tmp_path):
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [str(Path(sys.executable).parent / "nnmpc"), "bench", "controllers", "--controllers", "nnmpc,mpc-oracle,geometric",
-         "--trajectories", "rd1", "--quick", "--out", str(out)],
-        capture_output=True, text=True, timeout=600,
+        [
+            str(Path(sys.executable).parent / "nnmpc"),
+            "bench",
+            "controllers",
+            "--controllers",
+            "nnmpc,mpc-oracle,geometric",
+            "--trajectories",
+            "rd1",
+            "--quick",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads(out.read_text())
@@ -41,8 +53,12 @@ def test_controller_bench_writes_consistent_json(tmp_path):
 
 @pytest.mark.parametrize(
     "kwargs,word",
-    [({"controllers": ("nope",)}, "unknown"), ({"controllers": ("geometric",)}, "nnmpc"), ({"duration": 3.0}, "duration"),
-     ({"timing_ticks": 2}, "timing_ticks")],
+    [
+        ({"controllers": ("nope",)}, "unknown"),
+        ({"controllers": ("geometric",)}, "nnmpc"),
+        ({"duration": 3.0}, "duration"),
+        ({"timing_ticks": 2}, "timing_ticks"),
+    ],
 )
 def test_controller_bench_refuses_bad_specs(kwargs, word):
     with pytest.raises(ValueError, match=word):

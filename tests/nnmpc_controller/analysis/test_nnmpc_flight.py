@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from nnmpc_controller.learning.artifact import load_artifact
-from nnmpc_controller.controllers import make_controller
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.analysis.metrics import tracking_rmse
+from nnmpc_controller.controllers import make_controller
+from nnmpc_controller.learning.artifact import load_artifact
 from quad_common import QuadParams
 from traj_gen import make_trajectory
 
@@ -27,9 +27,24 @@ def flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("nnmpc_flight")
     bag = out / "rd1_nnmpc.mcap"
     proc = subprocess.run(
-        [str(Path(sys.executable).parent / "nnmpc"), "fly", "--trajectory", "rd1", "--controller", "nnmpc",
-         "--duration", str(DURATION), "--bag", str(bag), "--metrics", str(out / "metrics.json"), "--quiet"],
-        capture_output=True, text=True, timeout=300,
+        [
+            str(Path(sys.executable).parent / "nnmpc"),
+            "fly",
+            "--trajectory",
+            "rd1",
+            "--controller",
+            "nnmpc",
+            "--duration",
+            str(DURATION),
+            "--bag",
+            str(bag),
+            "--metrics",
+            str(out / "metrics.json"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     topics: dict[str, list[object]] = {}
@@ -70,5 +85,7 @@ def test_every_tick_reports_the_solver_and_the_model(flight):
 def test_the_predicted_path_is_recorded(flight):
     paths = flight["topics"].get("/nnmpc/predicted_path", [])
     assert len(paths) >= 0.9 * round(DURATION / 0.1)  # the recorder may join the topic a few ticks late
-    ends = np.array([[p.poses[-1].pose.position.x, p.poses[-1].pose.position.y, p.poses[-1].pose.position.z] for p in paths])
+    ends = np.array(
+        [[p.poses[-1].pose.position.x, p.poses[-1].pose.position.y, p.poses[-1].pose.position.z] for p in paths]
+    )
     assert np.all(np.isfinite(ends)) and np.all(np.abs(ends[:, 2] - 3.0) < 1.0)  # rd1 flies at z = 3

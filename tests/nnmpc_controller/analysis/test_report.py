@@ -12,12 +12,11 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.serialization import serialize_message
 
+from nnmpc_controller.analysis.report import flight_metrics, write_report
 from nnmpc_controller.bags.reader import read_flight
 from nnmpc_controller.bags.recorder import McapRecorder
-from nnmpc_controller.analysis.report import flight_metrics, write_report
-from quad_common import QuadParams
+from quad_common import QuadParams, horizon_to_msg
 from quad_common.conversions import command_to_msg, ns_to_stamp, state_to_odometry
-from quad_common import horizon_to_msg
 from traj_gen import make_trajectory, sample_horizon
 
 TICKS = 100
@@ -29,7 +28,9 @@ TOPICS = {
 }
 
 
-def synthetic_bag(path: Path, offset: tuple[float, float, float], saturated_ticks: int = 10, fallback: bool = False) -> Path:
+def synthetic_bag(
+    path: Path, offset: tuple[float, float, float], saturated_ticks: int = 10, fallback: bool = False
+) -> Path:
     """rd1 flown with a constant position offset; rotor 1 at its 9.0 limit for ``saturated_ticks``;
     with ``fallback``, the diagnostics report fallback level k % 3 at tick k."""
     traj = make_trajectory("rd1")
@@ -77,18 +78,25 @@ def test_metrics_are_exact_on_a_known_offset(tmp_path):
 def test_the_bag_flight_is_named_by_its_path_and_carries_the_fallback_levels(tmp_path):
     plain = read_flight(synthetic_bag(tmp_path / "plain.mcap", (0.0, 0.0, 0.0)))
     assert plain.name == str(tmp_path / "plain.mcap")
-    assert plain.fallback_levels is None and plain.tick_seconds is None and "fallback_ticks" not in flight_metrics(plain)
+    assert (
+        plain.fallback_levels is None and plain.tick_seconds is None and "fallback_ticks" not in flight_metrics(plain)
+    )
     fl = read_flight(synthetic_bag(tmp_path / "fallback.mcap", (0.0, 0.0, 0.0), fallback=True))
     assert np.array_equal(fl.fallback_levels, np.arange(TICKS) % 3)
     assert flight_metrics(fl)["fallback_ticks"] == np.count_nonzero(np.arange(TICKS) % 3)  # 66
 
 
 def test_report_compares_several_bags_and_writes_non_empty_figures(tmp_path):
-    bags = [synthetic_bag(tmp_path / "small.mcap", (0.1, 0.0, 0.0)), synthetic_bag(tmp_path / "large.mcap", (0.0, 0.0, 0.2))]
+    bags = [
+        synthetic_bag(tmp_path / "small.mcap", (0.1, 0.0, 0.0)),
+        synthetic_bag(tmp_path / "large.mcap", (0.0, 0.0, 0.2)),
+    ]
     result = write_report(bags, tmp_path / "out")
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert set(metrics) == {"small", "large"}
-    assert metrics["small"]["position_rmse_m"] == pytest.approx(0.1) and metrics["large"]["position_rmse_m"] == pytest.approx(0.2)
+    assert metrics["small"]["position_rmse_m"] == pytest.approx(0.1) and metrics["large"][
+        "position_rmse_m"
+    ] == pytest.approx(0.2)
     names = {p.name for p in result.figures}
     assert {"error_norms.png", "small_path3d.png", "large_states.png", "large_inputs.png"} <= names
     for fig in result.figures:
@@ -102,6 +110,10 @@ def test_report_compares_several_bags_and_writes_non_empty_figures(tmp_path):
 def test_report_command_fails_clearly_on_bad_files(tmp_path):
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
-    out = subprocess.run([str(Path(sys.executable).parent / "nnmpc"), "report", str(empty), "--out", str(tmp_path / "o")],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [str(Path(sys.executable).parent / "nnmpc"), "report", str(empty), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 1 and "empty.mcap" in out.stderr and "FAILED" in out.stderr

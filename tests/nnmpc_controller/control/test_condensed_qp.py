@@ -102,9 +102,11 @@ def test_constrained_solution_meets_the_kkt_conditions() -> None:
     assert np.abs(a[active].T @ y_act + grad).max() < 1e-5 * max(1.0, np.abs(grad).max())  # stationarity
     at_upper = ax[active] >= hi[active] - 1e-6
     assert np.all(y_act[at_upper] >= -1e-6) and np.all(y_act[~at_upper] <= 1e-6)  # dual sign: complementarity
+
     # and it is optimal: no feasible random perturbation does better
     def cost(v):
         return 0.5 * v @ p @ v + qv @ v
+
     for _ in range(200):
         trial = x + RNG.normal(0, 0.05, x.size)
         if np.all(a @ trial >= lo) and np.all(a @ trial <= hi):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.control.linearise import discretise_zoh, linearise
+from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.learning.neural_ode import rollout
 from quad_common import QuadParams, hover_state
 

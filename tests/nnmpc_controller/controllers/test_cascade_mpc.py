@@ -9,13 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nnmpc_controller.learning.artifact import load_artifact
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import fallback_ticks, tracking_rmse
+from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC
 from nnmpc_controller.controllers.fallback import hold_position_horizon
-from nnmpc_controller.control.models import PhysicsModel
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
-from nnmpc_controller.analysis.metrics import fallback_ticks, tracking_rmse
+from nnmpc_controller.learning.artifact import load_artifact
 from quad_common import Horizon, QuadParams, hover_state
 from traj_gen import make_trajectory
 
@@ -61,7 +61,9 @@ def test_rd1_with_the_shipped_model_beats_the_nominal_linear_mpc(shipped):
     0.074 m, on the nominal model 0.44 m. Bound: 0.12 m, under a third of the nominal MPC's error."""
     log = fly_closed_loop(CascadeMPC(shipped, P), make_trajectory("rd1"), 30.0, P)
     rmse = tracking_rmse(log, after=5.0)
-    nominal = tracking_rmse(fly_closed_loop(CascadeMPC(PhysicsModel(P.aero_off), P), make_trajectory("rd1"), 30.0, P), after=5.0)
+    nominal = tracking_rmse(
+        fly_closed_loop(CascadeMPC(PhysicsModel(P.aero_off), P), make_trajectory("rd1"), 30.0, P), after=5.0
+    )
     assert rmse < 0.12 and rmse < nominal / 3, (rmse, nominal)
 
 
@@ -138,11 +140,20 @@ def test_a_short_reference_is_held_at_its_last_point(shipped):
 
 @pytest.mark.parametrize(
     "field,value,word",
-    [("horizon", 0, "horizon"), ("control_horizon", 30, "control_horizon"), ("q_position", (1.0, 2.0), "q_position"),
-     ("r_input", 0.0, "r_input"), ("du_max", float("nan"), "du_max"), ("linearisation", "exact", "linearisation"),
-     ("max_tilt_rad", 2.0, "max_tilt_rad"), ("horizon", 2.5, "horizon"), ("move_blocking", "sparse", "move_blocking"),
-     ("disturbance_gain", 1.5, "disturbance_gain"), ("q_rate_track", -1.0, "q_rate_track"),
-     ("horizon", 10, "attitude_horizon")],  # the default attitude horizon 20 would outrun the position plan
+    [
+        ("horizon", 0, "horizon"),
+        ("control_horizon", 30, "control_horizon"),
+        ("q_position", (1.0, 2.0), "q_position"),
+        ("r_input", 0.0, "r_input"),
+        ("du_max", float("nan"), "du_max"),
+        ("linearisation", "exact", "linearisation"),
+        ("max_tilt_rad", 2.0, "max_tilt_rad"),
+        ("horizon", 2.5, "horizon"),
+        ("move_blocking", "sparse", "move_blocking"),
+        ("disturbance_gain", 1.5, "disturbance_gain"),
+        ("q_rate_track", -1.0, "q_rate_track"),
+        ("horizon", 10, "attitude_horizon"),
+    ],  # the default attitude horizon 20 would outrun the position plan
 )
 def test_invalid_mpc_settings_are_refused_by_name(field, value, word):
     with pytest.raises(ValueError, match=word):
@@ -172,7 +183,9 @@ def test_braking_horizon_is_constant_deceleration_to_rest_then_holds():
     np.testing.assert_allclose(h.position[-1], state[0:3] + 6.25 * direction, atol=1e-12)  # v0|v0| / 2a
     np.testing.assert_allclose(h.acceleration[t < 2.4] @ direction, -2.0, atol=1e-12)
     assert np.all(h.acceleration[t > 2.6] == 0.0)
-    np.testing.assert_allclose(np.diff(h.position, axis=0), 0.05 * (h.velocity[1:] + h.velocity[:-1]), atol=1e-12)  # consistent
+    np.testing.assert_allclose(
+        np.diff(h.position, axis=0), 0.05 * (h.velocity[1:] + h.velocity[:-1]), atol=1e-12
+    )  # consistent
     assert np.all(h.yaw == 0.3)
     later = braking_horizon(state, 0, 1_000_000_000, 0.1, 11, 2.0)  # the same profile, seen 1 s later
     np.testing.assert_allclose(later.position, h.position[10:21], atol=1e-12)

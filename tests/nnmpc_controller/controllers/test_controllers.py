@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import tracking_rmse
 from nnmpc_controller.controllers import (
     CONTROLLERS,
     GeometricController,
@@ -13,8 +15,6 @@ from nnmpc_controller.controllers import (
     guard_command,
     make_controller,
 )
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
-from nnmpc_controller.analysis.metrics import tracking_rmse
 from quad_common import QuadParams, hover_state, mix
 from traj_gen import make_trajectory
 
@@ -64,8 +64,13 @@ def test_unknown_controller_is_named():
 
 
 def test_hover_holds_from_a_perturbed_start():
-    log = fly_closed_loop(make_controller("geometric", P), make_trajectory("hover"), 20.0, P,
-                          initial_state=hover_state((0.5, -0.5, 2.5), yaw=0.3))
+    log = fly_closed_loop(
+        make_controller("geometric", P),
+        make_trajectory("hover"),
+        20.0,
+        P,
+        initial_state=hover_state((0.5, -0.5, 2.5), yaw=0.3),
+    )
     assert np.linalg.norm(log.states[-1, 0:3] - [0, 0, 3]) < 0.02
     assert abs(log.states[-1, 5]) < 0.02
 
@@ -77,7 +82,7 @@ def test_rd1_tracking_with_aerodynamics_on():
     So in steady state (after 15 s) the RMSE lies in [0.2, 0.35] m (25 % margin for the 10 Hz
     attitude loop), and without aerodynamics, where the nominal model is exact, below 0.05 m
     once the integral of the climb has unwound (after 20 s)."""
-    assert GeometricGains().pos_wn**2 == pytest.approx(1.96)
+    assert GeometricGains().pos_wn ** 2 == pytest.approx(1.96)
     log = fly_closed_loop(make_controller("geometric", P), make_trajectory("rd1"), 30.0, P)
     assert 0.2 < tracking_rmse(log, after=15.0) < 0.35
     assert tracking_rmse(log, after=5.0) < 0.35  # the 1 m climb at the start is over by 5 s

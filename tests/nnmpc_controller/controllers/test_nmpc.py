@@ -8,24 +8,23 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nnmpc_controller.learning.artifact import load_artifact
+from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
+from nnmpc_controller.analysis.metrics import tracking_rmse
 from nnmpc_controller.controllers import MPCConfig
 from nnmpc_controller.controllers.nmpc import (
     SUCCESS_STATUSES,
-    NMPCConfig,
     NeuralTickMap,
+    NMPCConfig,
     NonlinearMPC,
-    rk4_function,
     casadi_neural_dynamics,
     casadi_physics_dynamics,
     make_nmpc_node,
     make_nmpc_nominal,
+    rk4_function,
 )
-from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
-from nnmpc_controller.analysis.metrics import tracking_rmse
+from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation
-from quad_common import QuadParams, hover_state, rk4_step, state_derivative
-from quad_common import Horizon
+from quad_common import Horizon, QuadParams, hover_state, rk4_step, state_derivative
 from traj_gen import make_trajectory
 
 P = QuadParams()
@@ -35,7 +34,13 @@ HOVER_REF = horizon_from_trajectory(make_trajectory("hover"), 0.0, 21, 0.1)  # h
 def _random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
     """States with attitudes well inside +-pi/2 and speeds/rates of a few units; inputs across the range."""
     x = np.concatenate(
-        [rng.uniform(-5, 5, (n, 3)), rng.uniform(-0.8, 0.8, (n, 3)), rng.uniform(-4, 4, (n, 3)), rng.uniform(-2, 2, (n, 3))], 1
+        [
+            rng.uniform(-5, 5, (n, 3)),
+            rng.uniform(-0.8, 0.8, (n, 3)),
+            rng.uniform(-4, 4, (n, 3)),
+            rng.uniform(-2, 2, (n, 3)),
+        ],
+        1,
     )
     return x, rng.uniform(0.0, 9.0, (n, 4))
 
@@ -45,9 +50,15 @@ def _random_network(structure: str, seed: int, hidden: tuple[int, ...] = (8, 8))
     config = ModelConfig(structure=structure, hidden=hidden)
     sizes, n_out = config.layer_sizes, config.n_outputs
     norm = Normalisation(
-        tuple(rng.normal(0, 1, 13)), tuple(rng.uniform(0.5, 2, 13)), tuple(rng.normal(0, 1, n_out)), tuple(rng.uniform(0.5, 2, n_out))
+        tuple(rng.normal(0, 1, 13)),
+        tuple(rng.uniform(0.5, 2, 13)),
+        tuple(rng.normal(0, 1, n_out)),
+        tuple(rng.uniform(0.5, 2, n_out)),
     )
-    layers = [(rng.normal(0, 1 / math.sqrt(sizes[i]), (sizes[i + 1], sizes[i])), rng.normal(0, 0.3, sizes[i + 1])) for i in range(len(sizes) - 1)]
+    layers = [
+        (rng.normal(0, 1 / math.sqrt(sizes[i]), (sizes[i + 1], sizes[i])), rng.normal(0, 0.3, sizes[i + 1]))
+        for i in range(len(sizes) - 1)
+    ]
     return NeuralModel(config, norm, layers, model_id=f"random-{structure}")
 
 
@@ -224,7 +235,9 @@ def test_non_finite_state_on_a_fresh_controller_is_finite(nominal: NonlinearMPC)
 def test_yaw_reference_is_taken_on_the_measured_turn(nominal: NonlinearMPC):
     state = hover_state((0, 0, 3), yaw=2 * math.pi + 0.1)
     h = HOVER_REF
-    ref = nominal.reference_states(state, Horizon(h.stamp_ns, h.dt, h.position, h.velocity, h.acceleration, np.full(21, 0.1)))
+    ref = nominal.reference_states(
+        state, Horizon(h.stamp_ns, h.dt, h.position, h.velocity, h.acceleration, np.full(21, 0.1))
+    )
     np.testing.assert_allclose(ref[:, 5], 2 * math.pi + 0.1)
     np.testing.assert_allclose(ref[:, 0:3], np.tile([0, 0, 3.0], (20, 1)))
 

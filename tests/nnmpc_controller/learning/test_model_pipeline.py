@@ -8,7 +8,9 @@ dynamics on the recorded states and inputs) and a finite one for the rest.
 
 from __future__ import annotations
 
+import functools
 import json
+import operator
 import subprocess
 import sys
 from pathlib import Path
@@ -16,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nnmpc_controller.learning.artifact import load_artifact
-from nnmpc_controller.bags.reader import read_flight
-from nnmpc_controller.learning.collect import CollectSpec, excitation_trajectory, flight_settings
-from nnmpc_controller.controllers import make_controller
-from nnmpc_controller.learning.dataset import load_flights, segments
 from nnmpc_controller.analysis.harness import fly_closed_loop
+from nnmpc_controller.bags.reader import read_flight
+from nnmpc_controller.controllers import make_controller
+from nnmpc_controller.learning.artifact import load_artifact
+from nnmpc_controller.learning.collect import CollectSpec, excitation_trajectory, flight_settings
+from nnmpc_controller.learning.dataset import load_flights, segments
 from quad_common import QuadParams
 
 NNMPC = str(Path(sys.executable).parent / "nnmpc")
@@ -38,8 +40,27 @@ def pipeline(tmp_path_factory):
     data, model, ev = root / "bags", root / "model", root / "eval"
     col = run("collect", "--out", str(data), "--flights", "3", "--seed", "5", "--duration", str(DURATION), "--quiet")
     assert col.returncode == 0, col.stderr
-    tr = run("train", "--data", str(data), "--out", str(model), "--hidden", "16", "16", "--window", "11",
-             "--warm-start-steps", "200", "--max-epochs", "4", "--max-minutes", "0.5", "--threads", "1", "--quiet")
+    tr = run(
+        "train",
+        "--data",
+        str(data),
+        "--out",
+        str(model),
+        "--hidden",
+        "16",
+        "16",
+        "--window",
+        "11",
+        "--warm-start-steps",
+        "200",
+        "--max-epochs",
+        "4",
+        "--max-minutes",
+        "0.5",
+        "--threads",
+        "1",
+        "--quiet",
+    )
     assert tr.returncode == 0, tr.stderr
     em = run("eval-model", "--model", str(model), "--data", str(data), "--out", str(ev))
     assert em.returncode == 0, em.stderr
@@ -62,12 +83,24 @@ def test_recorded_commands_are_the_seeded_dithered_baseline(pipeline) -> None:
     settings = flight_settings(spec, 6)
     params = QuadParams()
     trajectory = excitation_trajectory(spec, 6, settings["v_max"], settings["a_max"])
-    log = fly_closed_loop(make_controller("geometric", params), trajectory, DURATION, params,
-                          initial_state=np.array(settings["initial_state"]), dither_std=spec.dither_std, dither_seed=6)
+    log = fly_closed_loop(
+        make_controller("geometric", params),
+        trajectory,
+        DURATION,
+        params,
+        initial_state=np.array(settings["initial_state"]),
+        dither_std=spec.dither_std,
+        dither_seed=6,
+    )
     flight = read_flight(pipeline["data"] / "excite_0006.mcap")
     assert np.abs(flight.commands - log.commands).max() < 1e-6
-    undithered = fly_closed_loop(make_controller("geometric", params), trajectory, DURATION, params,
-                                 initial_state=np.array(settings["initial_state"]))
+    undithered = fly_closed_loop(
+        make_controller("geometric", params),
+        trajectory,
+        DURATION,
+        params,
+        initial_state=np.array(settings["initial_state"]),
+    )
     assert np.std(log.commands - undithered.commands) > 0.1  # the dither is really there
 
 
@@ -86,7 +119,9 @@ def test_model_folder_is_complete_and_loads(pipeline) -> None:
     meta = loaded.meta
     assert meta["architecture"]["hidden"] == [16, 16] and meta["training"]["window"] == 11
     split = meta["data"]["split"]
-    assert sorted(sum(split.values(), [])) == sorted(str(p) for p in sorted(pipeline["data"].glob("*.mcap")))
+    assert sorted(functools.reduce(operator.iadd, split.values(), [])) == sorted(
+        str(p) for p in sorted(pipeline["data"].glob("*.mcap"))
+    )
     assert len(meta["data"]["fingerprint_sha256"]) == 64
     assert meta["metrics"]["errors"]["true"]["position"]["1"]["mean"] < 1e-6  # stored by train's test evaluation
     assert (pipeline["model"] / "checkpoints" / "checkpoint.pt").is_file()
@@ -108,7 +143,14 @@ def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipelin
         Path(n).name for k in ("train", "validation") for n in load_artifact(pipeline["model"]).meta["data"]["split"][k]
     )
     assert "WARNING" in pipeline["eval_out"].stderr  # it was told about those bags
-    for name in ("prediction_position", "prediction_attitude", "prediction_velocity", "prediction_rates", "loss", "error_vs_horizon"):
+    for name in (
+        "prediction_position",
+        "prediction_attitude",
+        "prediction_velocity",
+        "prediction_rates",
+        "loss",
+        "error_vs_horizon",
+    ):
         png = pipeline["eval"] / f"{name}.png"
         assert png.is_file() and png.stat().st_size > 10_000, name
     assert "1 s position error, nominal / neural" in pipeline["eval_out"].stdout
@@ -129,7 +171,10 @@ def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipelin
         (("eval-model", "--model", "/nonexistent/model", "--data", "DATA", "--out", "OUT"), "no such folder"),
         (("eval-model", "--model", "DATA", "--data", "DATA", "--out", "OUT"), "model.json is missing"),
         (("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "OUT", "--stride", "0"), "--stride 0"),
-        (("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "DATA/collect.json"), "exists and is not a folder"),
+        (
+            ("eval-model", "--model", "MODEL", "--data", "DATA", "--out", "DATA/collect.json"),
+            "exists and is not a folder",
+        ),
         (("collect", "--out", "OUT", "--flights", "0"), "need at least 1"),
         (("collect", "--out", "OUT", "--controller", "nope"), "--controller 'nope': unknown"),
         (("collect", "--out", "OUT", "--z-center", "3", "--z-amplitude", "4"), "above the ground"),
@@ -139,7 +184,12 @@ def test_cli_errors_name_the_problem(pipeline, tmp_path, args, message) -> None:
     copy = tmp_path / "copy"
     copy.mkdir()
     (copy / "renamed.mcap").write_bytes((pipeline["data"] / "excite_0007.mcap").read_bytes())
-    subs = {"DATA": str(pipeline["data"]), "MODEL": str(pipeline["model"]), "OUT": str(tmp_path / "out"), "COPY": str(copy)}
+    subs = {
+        "DATA": str(pipeline["data"]),
+        "MODEL": str(pipeline["model"]),
+        "OUT": str(tmp_path / "out"),
+        "COPY": str(copy),
+    }
     args = tuple(subs.get(a, a) if a in subs else a.replace("DATA", subs["DATA"]) for a in args)
     proc = run(*args, *(("--quiet",) if args[0] in ("train", "collect") else ()))
     assert proc.returncode == 1 or (proc.returncode == 2 and "invalid choice" in proc.stderr), proc.stderr

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import operator
 import shutil
 
 import numpy as np
 import pytest
 import torch
 
-from numdiff import central_differences
+from nnmpc_controller.control.models import PhysicsModel
+from nnmpc_controller.flight import Flight
 from nnmpc_controller.learning.artifact import ModelArtifactError, load_artifact, load_network, save_artifact
 from nnmpc_controller.learning.dataset import (
     DatasetError,
@@ -19,10 +22,9 @@ from nnmpc_controller.learning.dataset import (
     segments,
     split_by_flight,
 )
-from nnmpc_controller.flight import Flight
-from nnmpc_controller.control.models import PhysicsModel
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 from nnmpc_controller.learning.training import TrainConfig, train
+from numdiff import central_differences
 from quad_common import QuadParams, hover_state, state_derivative
 
 RNG = np.random.default_rng(3)
@@ -32,8 +34,10 @@ def random_network(structure: str, hidden=(24, 32, 16), seed: int = 0):
     torch.manual_seed(seed)
     cfg = ModelConfig(structure, hidden)
     norm = Normalisation(
-        tuple(RNG.normal(0, 0.3, cfg.n_features)), tuple(RNG.uniform(0.5, 2, cfg.n_features)),
-        tuple(RNG.normal(0, 1, cfg.n_outputs)), tuple(RNG.uniform(0.5, 3, cfg.n_outputs)),
+        tuple(RNG.normal(0, 0.3, cfg.n_features)),
+        tuple(RNG.uniform(0.5, 2, cfg.n_features)),
+        tuple(RNG.normal(0, 1, cfg.n_outputs)),
+        tuple(RNG.uniform(0.5, 3, cfg.n_outputs)),
     )
     return build_network(cfg, norm)
 
@@ -114,7 +118,9 @@ def test_graybox_kinematics_are_exact() -> None:
 def test_physics_model_jacobians_match_the_analytic_hover_linearisation() -> None:
     p = QuadParams(A_k=0.0)
     a, b = PhysicsModel(p).jacobians(hover_state((0, 0, 3)), np.full(4, p.hover_input))
-    assert np.allclose(a[6, 4], p.g, atol=1e-6) and np.allclose(a[7, 3], -p.g, atol=1e-6)  # vx_dot = g theta, vy_dot = -g phi
+    assert np.allclose(a[6, 4], p.g, atol=1e-6) and np.allclose(
+        a[7, 3], -p.g, atol=1e-6
+    )  # vx_dot = g theta, vy_dot = -g phi
     assert np.allclose(a[0:3, 6:9], np.eye(3), atol=1e-9)
     assert np.allclose(b[8], p.k / p.m, atol=1e-6)  # vz_dot = k sum(u) / m
     assert np.allclose(b[9], [0, -p.l * p.k / p.Ixx, 0, p.l * p.k / p.Ixx], atol=1e-6)
@@ -161,7 +167,7 @@ def test_split_is_by_flight_deterministic_and_disjoint() -> None:
     flights = [Flight(*synthetic_flight(f"f{i}"), name=f"f{i}") for i in range(10)]
     split = split_by_flight(flights, seed=4)
     names = split.names()
-    assert sorted(sum(names.values(), [])) == sorted(f.name for f in flights)
+    assert sorted(functools.reduce(operator.iadd, names.values(), [])) == sorted(f.name for f in flights)
     assert len(names["validation"]) >= 1 and len(names["test"]) >= 1
     assert split_by_flight(list(reversed(flights)), seed=4).names() == names  # order of the input does not matter
     assert split_by_flight(flights, seed=5).names() != names
@@ -202,7 +208,24 @@ def test_makima_warm_start_targets_pair_each_input_with_its_own_tick() -> None:
 
 A_TRUE = np.zeros((12, 12))
 B_TRUE = np.zeros((12, 4))
-for i, j, v in ((3, 9, 1.0), (4, 10, 1.0), (5, 11, 1.0), (6, 6, -0.5), (7, 7, -0.5), (8, 8, -0.5), (9, 3, -2.0), (10, 4, -2.0), (11, 5, -1.0), (9, 9, -0.8), (10, 10, -0.8), (11, 11, -0.8), (0, 6, 1.0), (1, 7, 1.0), (2, 8, 1.0), (6, 4, 1.5)):
+for i, j, v in (
+    (3, 9, 1.0),
+    (4, 10, 1.0),
+    (5, 11, 1.0),
+    (6, 6, -0.5),
+    (7, 7, -0.5),
+    (8, 8, -0.5),
+    (9, 3, -2.0),
+    (10, 4, -2.0),
+    (11, 5, -1.0),
+    (9, 9, -0.8),
+    (10, 10, -0.8),
+    (11, 11, -0.8),
+    (0, 6, 1.0),
+    (1, 7, 1.0),
+    (2, 8, 1.0),
+    (6, 4, 1.5),
+):
     A_TRUE[i, j] = v
 B_TRUE[6] = [0.2, 0, -0.2, 0]
 B_TRUE[7] = [0, 0.2, 0, -0.2]
@@ -237,8 +260,18 @@ def linear_flights(n_flights: int, n: int = 200, dt: float = 0.1) -> list:
 
 def test_training_recovers_a_known_linear_ode() -> None:
     flights = linear_flights(4)
-    cfg = TrainConfig(structure="blackbox", hidden=(32, 32), window=11, curriculum=(2,), warm_start_steps=300,
-                      max_minutes=0.6, max_epochs=600, patience=40, learning_rate=3e-3, threads=1)
+    cfg = TrainConfig(
+        structure="blackbox",
+        hidden=(32, 32),
+        window=11,
+        curriculum=(2,),
+        warm_start_steps=300,
+        max_minutes=0.6,
+        max_epochs=600,
+        patience=40,
+        learning_rate=3e-3,
+        threads=1,
+    )
     res = train(flights[:3], flights[3:], cfg, progress=False)
     model = NeuralModel.from_network(res.net)
     x = np.zeros(12)
@@ -259,7 +292,9 @@ def test_makima_warm_start_alone_recovers_the_linear_system() -> None:
     derivative at the ticks with u_k instead gave an A error of 11.9.
     """
     flights = linear_flights(3)
-    cfg = TrainConfig(structure="blackbox", hidden=(32, 32), window=2, curriculum=(), warm_start_steps=1500, max_epochs=0, threads=1)
+    cfg = TrainConfig(
+        structure="blackbox", hidden=(32, 32), window=2, curriculum=(), warm_start_steps=1500, max_epochs=0, threads=1
+    )
     res = train(flights[:2], flights[2:], cfg, progress=False)
     x = np.zeros(12)
     x[2] = 5.0
@@ -273,7 +308,9 @@ def test_makima_warm_start_alone_recovers_the_linear_system() -> None:
 
 def saved(tmp_path, structure="graybox"):
     net = random_network(structure)
-    return save_artifact(tmp_path / "m", net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 51}), net
+    return save_artifact(
+        tmp_path / "m", net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 51}
+    ), net
 
 
 def test_artifact_round_trip(tmp_path) -> None:
@@ -294,7 +331,10 @@ def test_artifact_round_trip(tmp_path) -> None:
         (lambda p: (p / "model.json").unlink(), "model.json is missing"),
         (lambda p: (p / "model.json").write_text("{not json"), "not valid JSON"),
         (lambda p: (p / "weights.pt").unlink(), "weights.pt is missing"),
-        (lambda p: (p / "weights.pt").write_bytes((p / "weights.pt").read_bytes()[:-10] + b"0123456789"), "corrupt or swapped"),
+        (
+            lambda p: (p / "weights.pt").write_bytes((p / "weights.pt").read_bytes()[:-10] + b"0123456789"),
+            "corrupt or swapped",
+        ),
         (lambda p: _edit(p, state_names=["a"] * 12), "state names"),
         (lambda p: _edit(p, version=99), "version 99"),
         (lambda p: _edit(p, format="other"), "format"),
@@ -321,10 +361,12 @@ def test_artifact_errors_name_the_problem(tmp_path, damage, message) -> None:
 
 
 def test_a_failed_save_leaves_no_half_written_model(tmp_path) -> None:
-    path, net = saved(tmp_path)
+    path, _net = saved(tmp_path)
     before = {p.name: p.read_bytes() for p in path.iterdir()}
     with pytest.raises(ModelArtifactError, match="non-finite"):
-        save_artifact(path, random_network("graybox", seed=9), dt=0.1, substeps=1, data={}, training={"loss": float("nan")})
+        save_artifact(
+            path, random_network("graybox", seed=9), dt=0.1, substeps=1, data={}, training={"loss": float("nan")}
+        )
     assert {p.name: p.read_bytes() for p in path.iterdir()} == before  # the old model is intact and loads
     load_artifact(path)
 
@@ -360,7 +402,9 @@ def test_open_loop_errors_count_blown_up_predictions_instead_of_averaging_them()
     flights = [Flight(*synthetic_flight("a", 60), name="a")]
     stats = open_loop_errors(Exploding(), flights, (0.5, 1.0))
     assert stats["n_starts"] == 50  # 60 ticks, 10 of them needed after each start
-    assert stats["position"]["1"]["n_nonfinite"] == 25 and stats["position"]["1"]["mean"] == 10.0  # the rest stood still while x moved 10 m
+    assert (
+        stats["position"]["1"]["n_nonfinite"] == 25 and stats["position"]["1"]["mean"] == 10.0
+    )  # the rest stood still while x moved 10 m
     assert stats["position"]["0.5"]["n_nonfinite"] == 25
     json.dumps(stats, allow_nan=False)  # valid JSON
 
@@ -397,11 +441,24 @@ def _edit_norm(path, **changes) -> None:
 def test_a_diverging_phase_is_undone_not_kept() -> None:
     """At an absurd learning rate every epoch blows up: each is undone, the rate halved, and the result is never worse."""
     flights = linear_flights(3, n=60)
-    base = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(2,), warm_start_steps=200,
-                       max_epochs=20, patience=20, threads=1, max_minutes=0.3)
+    base = TrainConfig(
+        structure="blackbox",
+        hidden=(16,),
+        window=11,
+        curriculum=(2,),
+        warm_start_steps=200,
+        max_epochs=20,
+        patience=20,
+        threads=1,
+        max_minutes=0.3,
+    )
     calm = train(flights[:2], flights[2:], base, progress=False)
-    wild = train(flights[:2], flights[2:], TrainConfig(**{**base.__dict__, "final_lr_factor": 1.0, "learning_rate": 0.5,
-                                                           "max_backtracks": 3}), progress=False)
+    wild = train(
+        flights[:2],
+        flights[2:],
+        TrainConfig(**{**base.__dict__, "final_lr_factor": 1.0, "learning_rate": 0.5, "max_backtracks": 3}),
+        progress=False,
+    )
     final = [h for h in wild.history if h["phase"] == "l=11"]
     assert any(h.get("backtracked") for h in final)
     start = final[0]["validation"]  # epoch 0: where the phase began
@@ -414,10 +471,20 @@ def test_fine_tuning_starts_from_the_given_model_and_keeps_its_normalisation(tmp
     import torch
 
     flights = linear_flights(3, n=60)
-    base_cfg = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(2,), warm_start_steps=200,
-                           max_epochs=3, threads=1, max_minutes=0.3)
+    base_cfg = TrainConfig(
+        structure="blackbox",
+        hidden=(16,),
+        window=11,
+        curriculum=(2,),
+        warm_start_steps=200,
+        max_epochs=3,
+        threads=1,
+        max_minutes=0.3,
+    )
     base = train(flights[:2], flights[2:], base_cfg, progress=False)
-    path = save_artifact(tmp_path / "base", base.net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 11})
+    path = save_artifact(
+        tmp_path / "base", base.net, dt=0.1, substeps=1, data={"fingerprint_sha256": "x"}, training={"window": 11}
+    )
     same = TrainConfig(**{**base_cfg.__dict__, "init": str(path), "curriculum": (), "max_epochs": 0})
     untouched = train(flights[:2], flights[2:], same, progress=False)
     for name, value in base.net.state_dict().items():  # weights and normalisation buffers alike
@@ -425,7 +492,9 @@ def test_fine_tuning_starts_from_the_given_model_and_keeps_its_normalisation(tmp
     assert untouched.history[0] == {"phase": "warm_start", "epoch": -1, "train": None, "init": str(path)}
     tuned = train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "max_epochs": 5}), progress=False)
     phase = [h for h in tuned.history if h["phase"] == "l=11"]
-    assert phase[0]["validation"] == pytest.approx(base.best_validation, rel=1e-5)  # it starts where the base model ended
+    assert phase[0]["validation"] == pytest.approx(
+        base.best_validation, rel=1e-5
+    )  # it starts where the base model ended
     assert tuned.best_validation <= phase[0]["validation"]
-    with pytest.raises(ValueError, match="--init .*hidden \\[16\\].*hidden \\[8\\]"):
+    with pytest.raises(ValueError, match=r"--init .*hidden \[16\].*hidden \[8\]"):
         train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "hidden": (8,)}), progress=False)

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from numdiff import central_differences
+from nnmpc_controller.analysis.harness import fly_closed_loop
+from nnmpc_controller.control.models import PhysicsModel
+from nnmpc_controller.controllers import make_controller
 from nnmpc_controller.learning.artifact import default_model_path, load_artifact, shipped_models
 from nnmpc_controller.learning.collect import CollectSpec, excitation_trajectory, flight_settings
-from nnmpc_controller.controllers import make_controller
-from nnmpc_controller.control.models import PhysicsModel
-from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.learning.evaluation import open_loop_errors
 from nnmpc_controller.learning.neural_ode import PAPER_HIDDEN
+from numdiff import central_differences
 from quad_common import QuadParams, hover_state
 
 
@@ -68,8 +68,15 @@ def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shi
     for seed in (1000, 1001, 1002):
         s = flight_settings(spec, seed)
         traj = excitation_trajectory(spec, seed, s["v_max"], s["a_max"])
-        log = fly_closed_loop(make_controller("geometric", params), traj, 30.0, params, initial_state=np.array(s["initial_state"]),
-                              dither_std=spec.dither_std, dither_seed=seed)
+        log = fly_closed_loop(
+            make_controller("geometric", params),
+            traj,
+            30.0,
+            params,
+            initial_state=np.array(s["initial_state"]),
+            dither_std=spec.dither_std,
+            dither_seed=seed,
+        )
         flights.append(log)  # the harness's flight is the record training and evaluation read
     neural = open_loop_errors(shipped.model, flights, (1.0,), substeps=shipped.substeps, stride=2)
     nominal = open_loop_errors(PhysicsModel(params.aero_off), flights, (1.0,), substeps=20, stride=2)

@@ -23,10 +23,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from capture import Capture
 from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.nodes.controller import ControllerNode
-from quad_common import QuadParams, hover_state
+from quad_common import QuadParams, horizon_to_msg, hover_state
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from quad_common.ros_support import StartupError, graph_qos
-from quad_common import horizon_to_msg
 from traj_gen import make_trajectory, sample_horizon
 
 P = QuadParams()
@@ -61,7 +60,16 @@ def test_nnmpc_tick_publishes_every_diagnostic_and_the_predicted_path(nnmpc_node
     cmd = node._cmd_pub.publish.messages[-1]
     assert all(math.isfinite(v) and P.u_min <= v <= P.u_max for v in cmd.data)
     values = _values(node._diag_pub.publish.messages[-1])
-    for key in ("lin_ms", "qp_ms", "total_ms", "qp_status", "qp_iterations", "fallback_level", "model_id", "compute_ms"):
+    for key in (
+        "lin_ms",
+        "qp_ms",
+        "total_ms",
+        "qp_status",
+        "qp_iterations",
+        "fallback_level",
+        "model_id",
+        "compute_ms",
+    ):
         assert key in values, key
     assert values["qp_status"] == "solved" and float(values["fallback_level"]) == 0.0
     assert values["model_id"] == load_artifact().model_id
@@ -90,16 +98,22 @@ def test_invalid_parameter_updates_are_rejected_with_a_reason_and_the_old_value_
     assert not result.successful
     assert word in result.reason or (word == "read-only" and "read" in result.reason.lower()), result.reason
     after = node.get_parameter(name).value
-    assert (after == before_value) or (isinstance(before_value, float) and math.isnan(before_value) and math.isnan(after))
+    assert (after == before_value) or (
+        isinstance(before_value, float) and math.isnan(before_value) and math.isnan(after)
+    )
     assert node.controller is before_controller
 
 
 def test_a_valid_parameter_update_rebuilds_the_controller(nnmpc_node):
     node = nnmpc_node
     # Both horizons at once (one after the other, the horizon would first undercut the attitude horizon and be refused).
-    assert node.set_parameters_atomically([Parameter("mpc.horizon", value=15), Parameter("mpc.attitude_horizon", value=15)]).successful
+    assert node.set_parameters_atomically(
+        [Parameter("mpc.horizon", value=15), Parameter("mpc.attitude_horizon", value=15)]
+    ).successful
     assert node.controller.config.horizon == 15 and node.controller.config.attitude_horizon == 15
-    assert node.set_parameters([Parameter("mpc.horizon", value=25)])[0].successful  # longer than the attitude stage: fine
+    assert node.set_parameters([Parameter("mpc.horizon", value=25)])[
+        0
+    ].successful  # longer than the attitude stage: fine
     assert node.controller.config.horizon == 25
     assert node.set_parameters([Parameter("mpc.q_position", value=[1.0, 1.0, 1.0])])[0].successful
     assert node.controller.config.q_position == (1.0, 1.0, 1.0)
@@ -107,7 +121,12 @@ def test_a_valid_parameter_update_rebuilds_the_controller(nnmpc_node):
 
 @pytest.mark.parametrize(
     "name,value",
-    [("mpc.control_horizon", 50), ("model_path", "/nonexistent/model"), ("mpc.linearisation", "exact"), ("mpc.horizon", 1)],
+    [
+        ("mpc.control_horizon", 50),
+        ("model_path", "/nonexistent/model"),
+        ("mpc.linearisation", "exact"),
+        ("mpc.horizon", 1),
+    ],
 )
 def test_bad_values_at_start_up_stop_the_node_naming_the_parameter(rclpy_context, name, value):
     with pytest.raises(StartupError, match=name.replace(".", r"\.")):
@@ -143,10 +162,19 @@ class Driver:
         self.ref = self.node.create_publisher(MultiDOFJointTrajectory, "/quad/reference", graph_qos(latched=True))
         self.commands: list[tuple[int | None, list[float]]] = []
         self.diags: list[tuple[int, bytes, str]] = []
-        self.node.create_subscription(Float64MultiArray, "/quad/rotor_cmd", lambda m: self.commands.append((command_stamp_ns(m), list(m.data))), qos)
         self.node.create_subscription(
-            DiagnosticArray, "/nnmpc/diagnostics",
-            lambda m: self.diags.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.status[0].level, m.status[0].message)), qos,
+            Float64MultiArray,
+            "/quad/rotor_cmd",
+            lambda m: self.commands.append((command_stamp_ns(m), list(m.data))),
+            qos,
+        )
+        self.node.create_subscription(
+            DiagnosticArray,
+            "/nnmpc/diagnostics",
+            lambda m: self.diags.append(
+                (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.status[0].level, m.status[0].message)
+            ),
+            qos,
         )
 
     def publish_clock(self, t_ns: int) -> None:
@@ -169,7 +197,10 @@ def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_
     executor.add_node(controller)
     executor.add_node(driver.node)
     try:
-        assert _spin_until(executor, lambda: controller.count_publishers("/quad/odom") and driver.node.count_subscribers("/quad/rotor_cmd"))
+        assert _spin_until(
+            executor,
+            lambda: controller.count_publishers("/quad/odom") and driver.node.count_subscribers("/quad/rotor_cmd"),
+        )
         state = hover_state((0.0, 0.0, 3.0))
 
         def tick(k: int, odom: Odometry | None = None) -> None:
@@ -189,15 +220,19 @@ def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_
         for step in range(1, 41):
             now = last_odom_ns + step * 10_000_000
             driver.publish_clock(now)
-            _spin_until(executor, lambda: controller.get_clock().now().nanoseconds >= now, timeout=2.0)
+            _spin_until(executor, lambda now=now: controller.get_clock().now().nanoseconds >= now, timeout=2.0)
             executor.spin_once(timeout_sec=0.01)
             safe = [(s, u) for s, u in driver.commands[n_before:] if u == [HOVER] * 4]
             if safe:
                 safe_at = safe[0][0]
                 break
         assert safe_at is not None, "no safe command after 0.4 s without odometry"
-        assert safe_at - last_odom_ns <= 250_000_000, f"safe command {1e-9 * (safe_at - last_odom_ns):.3f} s after the last odometry"
-        assert _spin_until(executor, lambda: any(level == ERROR and "odometry timeout" in msg for _, level, msg in driver.diags))
+        assert safe_at - last_odom_ns <= 250_000_000, (
+            f"safe command {1e-9 * (safe_at - last_odom_ns):.3f} s after the last odometry"
+        )
+        assert _spin_until(
+            executor, lambda: any(level == ERROR and "odometry timeout" in msg for _, level, msg in driver.diags)
+        )
 
         # Odometry back, but non-finite: the safe command at once; then 3 good ones before control resumes.
         bad = state_to_odometry(state, 10 * 100_000_000)
@@ -220,8 +255,14 @@ def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_
 
 def test_watchdog_settings_can_be_changed_while_running(nnmpc_node):
     node = nnmpc_node
-    assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful and node.config.odom_timeout_s == 0.5
-    assert not node.set_parameters([Parameter("odom_timeout_s", value=-1.0)])[0].successful and node.config.odom_timeout_s == 0.5
+    assert (
+        node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful
+        and node.config.odom_timeout_s == 0.5
+    )
+    assert (
+        not node.set_parameters([Parameter("odom_timeout_s", value=-1.0)])[0].successful
+        and node.config.odom_timeout_s == 0.5
+    )
     assert node.set_parameters([Parameter("recover_ticks", value=5)])[0].successful and node.config.recover_ticks == 5
 
 
@@ -232,13 +273,22 @@ def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rcl
     driver = Driver(rclpy_context)
     driver.ref.publish(_hold_reference(0.0, position=(1.0, -2.0, 4.0)))  # nobody is subscribed yet
     # Simulated time (held at 0): on the wall clock the odometry watchdog would see odometry stamped 0 as stale.
-    controller = ControllerNode(parameter_overrides=[Parameter("controller", value="geometric"), Parameter("use_sim_time", value=True)])
+    controller = ControllerNode(
+        parameter_overrides=[Parameter("controller", value="geometric"), Parameter("use_sim_time", value=True)]
+    )
     executor = SingleThreadedExecutor()
     executor.add_node(controller)
     executor.add_node(driver.node)
     try:
         # Matched (not just seen in the graph): odometry and commands must not be lost themselves.
-        assert _spin_until(executor, lambda: driver.odom.get_subscription_count() and controller._cmd_pub.get_subscription_count() and controller._diag_pub.get_subscription_count())
+        assert _spin_until(
+            executor,
+            lambda: (
+                driver.odom.get_subscription_count()
+                and controller._cmd_pub.get_subscription_count()
+                and controller._diag_pub.get_subscription_count()
+            ),
+        )
         # Tick 0's odometry, sent again each second until answered: on a busy CI machine the first one
         # could still be lost to a match the counts above did not show (1 clean-clone run in 3). What is
         # under test is the reference, sent once, before the controller existed.
@@ -250,8 +300,12 @@ def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rcl
                 break
         assert answered()
         assert controller.counts["no_reference"] == 0
-        assert controller._reference is not None and list(controller._reference.position[0]) == pytest.approx([1.0, -2.0, 4.0])
-        assert [u for s, u in driver.commands if s == 0][0] != [HOVER] * 4  # flying towards (1, -2, 4), not holding (0, 0, 3)
+        assert controller._reference is not None and list(controller._reference.position[0]) == pytest.approx(
+            [1.0, -2.0, 4.0]
+        )
+        assert (
+            next(u for s, u in driver.commands if s == 0) != [HOVER] * 4
+        )  # flying towards (1, -2, 4), not holding (0, 0, 3)
     finally:
         executor.shutdown()
         controller.destroy_node()
@@ -261,7 +315,9 @@ def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rcl
 @pytest.mark.parametrize("controller", ["geometric", "nmpc-nominal"])
 def test_mpc_settings_are_refused_on_a_controller_that_does_not_read_them(rclpy_context, controller):
     """They were accepted and logged "rebuilt" before, with no effect. Declared they still are (params files set them)."""
-    node = ControllerNode(parameter_overrides=[Parameter("controller", value=controller), Parameter("mpc.horizon", value=25)])
+    node = ControllerNode(
+        parameter_overrides=[Parameter("controller", value=controller), Parameter("mpc.horizon", value=25)]
+    )
     try:
         before = node.controller
         assert node.get_parameter("mpc.horizon").value == 25
@@ -269,7 +325,9 @@ def test_mpc_settings_are_refused_on_a_controller_that_does_not_read_them(rclpy_
         assert not result.successful
         assert result.reason == f"parameter 'mpc.q_velocity': controller '{controller}' has no MPC settings"
         assert node.get_parameter("mpc.q_velocity").value == 3.0 and node.controller is before
-        assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[0].successful  # what it does read still changes
+        assert node.set_parameters([Parameter("odom_timeout_s", value=0.5)])[
+            0
+        ].successful  # what it does read still changes
     finally:
         node.destroy_node()
 
@@ -278,9 +336,15 @@ def test_a_failing_batch_names_the_parameter_that_failed_not_the_first(nnmpc_nod
     node = nnmpc_node
     before = node.controller
     result = node.set_parameters_atomically(
-        [Parameter("mpc.q_velocity", value=1.0), Parameter("mpc.r_input", value=0.2), Parameter("mpc.linearisation", value="exact")]
+        [
+            Parameter("mpc.q_velocity", value=1.0),
+            Parameter("mpc.r_input", value=0.2),
+            Parameter("mpc.linearisation", value="exact"),
+        ]
     )
     assert not result.successful and result.reason.startswith("parameter 'mpc.linearisation': "), result.reason
-    result = node.set_parameters_atomically([Parameter("mpc.q_velocity", value=1.0), Parameter("mpc.horizon", value=10)])
+    result = node.set_parameters_atomically(
+        [Parameter("mpc.q_velocity", value=1.0), Parameter("mpc.horizon", value=10)]
+    )
     assert not result.successful and result.reason.startswith("parameter 'mpc.horizon': "), result.reason
     assert node.controller is before and node.get_parameter("mpc.q_velocity").value == 3.0

@@ -12,10 +12,10 @@ from std_msgs.msg import Float64MultiArray
 
 from capture import Capture
 from nnmpc_controller.nodes.controller import ControllerNode
-from quad_common.conversions import command_stamp_ns, command_to_msg, state_to_odometry
-from quad_sim.node import QuadSimNode, parse_subscriber_gate
-from quad_common.ros_support import StartupError
 from quad_common import horizon_to_msg, msg_to_horizon
+from quad_common.conversions import command_stamp_ns, command_to_msg, state_to_odometry
+from quad_common.ros_support import StartupError
+from quad_sim.node import QuadSimNode, parse_subscriber_gate
 from traj_gen import make_trajectory, sample_horizon
 from traj_gen.node import TrajGenNode
 
@@ -173,8 +173,8 @@ def test_controller_uses_a_late_reference_shifted_to_now(controller_node):
     node._maybe_tick(force=True)
     assert node.counts["late_reference"] == 1 and len(node._cmd_pub.publish.messages) == 1
     # The command equals what the controller gives for the reference sampled at 0.3 s itself.
-    from nnmpc_controller.controllers import make_controller
     from nnmpc_controller.analysis.harness import horizon_from_trajectory
+    from nnmpc_controller.controllers import make_controller
 
     expected = make_controller("geometric", node.params).compute(state, horizon_from_trajectory(traj, 0.3, 21, 0.1)).u
     np.testing.assert_allclose(node._cmd_pub.publish.messages[0].data, expected, atol=1e-9)
@@ -191,7 +191,9 @@ def test_controller_publishes_the_predicted_path_when_it_has_one(controller_node
     node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
     path = capture.messages[-1]
     assert path.header.frame_id == "world" and len(path.poses) == 3
-    np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path.poses], predicted)
+    np.testing.assert_allclose(
+        [[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path.poses], predicted
+    )
     assert [p.header.stamp.nanosec for p in path.poses] == [0, 100_000_000, 200_000_000]
 
 

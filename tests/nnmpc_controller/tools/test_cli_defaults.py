@@ -55,15 +55,42 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("replay", "topics"): (ReplaySpec, "topics", as_tuple),
     ("replay", "loop"): (ReplaySpec, "loop", same),
     ("replay", "clock"): (ReplaySpec, "clock", same),
-    **{("collect", n): (CollectSpec, n, same) for n in (
-        "flights", "seed", "duration", "yaw_amplitude", "f_max", "xy_span", "z_center", "z_amplitude", "controller", "model")},
+    **{
+        ("collect", n): (CollectSpec, n, same)
+        for n in (
+            "flights",
+            "seed",
+            "duration",
+            "yaw_amplitude",
+            "f_max",
+            "xy_span",
+            "z_center",
+            "z_amplitude",
+            "controller",
+            "model",
+        )
+    },
     ("collect", "dither"): (CollectSpec, "dither_std", same),
     ("collect", "v_max"): (CollectSpec, "v_max", as_tuple),
     ("collect", "a_max"): (CollectSpec, "a_max", as_tuple),
     ("collect", "no_aero"): (CollectSpec, "aerodynamics", lambda v: not v),
-    **{("train", n): (TrainConfig, n, same) for n in (
-        "structure", "window", "stride", "substeps", "batch_size", "weight_decay", "warm_start_steps", "max_epochs",
-        "patience", "max_minutes", "seed", "threads")},
+    **{
+        ("train", n): (TrainConfig, n, same)
+        for n in (
+            "structure",
+            "window",
+            "stride",
+            "substeps",
+            "batch_size",
+            "weight_decay",
+            "warm_start_steps",
+            "max_epochs",
+            "patience",
+            "max_minutes",
+            "seed",
+            "threads",
+        )
+    },
     ("train", "hidden"): (TrainConfig, "hidden", as_tuple),
     ("train", "curriculum"): (TrainConfig, "curriculum", as_tuple),
     ("train", "lr"): (TrainConfig, "learning_rate", same),
@@ -76,20 +103,27 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("bench", "duration"): (ControllerBenchSpec, "duration", same),
     ("bench", "model"): (ControllerBenchSpec, "model", same),
     ("bench", "quick"): (run_bench, "quick", same),
-    **{("experiment", n): (PaperExperimentSpec, n, same) for n in ("quick", "seed", "retrain", "model", "train_minutes")},
+    **{
+        ("experiment", n): (PaperExperimentSpec, n, same)
+        for n in ("quick", "seed", "retrain", "model", "train_minutes")
+    },
     ("experiment", "data"): (PaperExperimentSpec, "data", as_tuple),
 }
 
 # options whose default belongs to the command line alone (no field fills them, or a flag like --quiet)
 CLI_ONLY = {
-    ("fly", "param"), ("fly", "metrics"), ("fly", "quiet"),
+    ("fly", "param"),
+    ("fly", "metrics"),
+    ("fly", "quiet"),
     ("report", "quiet"),
     ("replay", "quiet"),
     ("collect", "quiet"),
     ("train", "quiet"),
     ("eval-model", "model"),  # eval_model's model_dir is positional: None is the shipped model there too
-    ("bench", "what"), ("bench", "out"),
-    ("experiment", "readme"), ("experiment", "quiet"),
+    ("bench", "what"),
+    ("bench", "out"),
+    ("experiment", "readme"),
+    ("experiment", "quiet"),
 }
 
 
@@ -132,7 +166,12 @@ def test_help_texts_state_the_default_that_is_used() -> None:
     checked = 0
     for command, sub in _subparsers().items():
         for action in sub._actions:
-            if action.help and "default" in action.help and "(default:" not in action.help and "default: the shipped" not in action.help:
+            if (
+                action.help
+                and "default" in action.help
+                and "(default:" not in action.help
+                and "default: the shipped" not in action.help
+            ):
                 assert f"default {_shown(action.default)}" in action.help, (command, action.dest, action.help)
                 checked += 1
     assert checked >= 25  # the fly, replay, collect, train, eval-model, bench and experiment figures
@@ -146,13 +185,25 @@ def test_train_hidden_help_names_the_paper_sizes() -> None:
 def test_quick_help_is_read_from_the_quick_spec() -> None:
     quick = PaperExperimentSpec(quick=True)
     text = _subparsers()["experiment"]._option_string_actions["--quick"].help
-    assert text == (f"CI-sized: {number(quick.duration)} s flights, {len(quick.sigmas)} disturbance levels x {quick.seeds} seeds, "
-                    f"{len(quick.horizons)} horizons")
+    assert text == (
+        f"CI-sized: {number(quick.duration)} s flights, {len(quick.sigmas)} disturbance levels x {quick.seeds} seeds, "
+        f"{len(quick.horizons)} horizons"
+    )
 
 
 @pytest.mark.parametrize(
     "value, text",
-    [(30.0, "30"), (1.0, "1"), (0.15, "0.15"), (0.4, "0.4"), (12.0, "12"), (2e-3, "2e-3"), (1e-7, "1e-7"), (24, "24"), (0, "0")],
+    [
+        (30.0, "30"),
+        (1.0, "1"),
+        (0.15, "0.15"),
+        (0.4, "0.4"),
+        (12.0, "12"),
+        (2e-3, "2e-3"),
+        (1e-7, "1e-7"),
+        (24, "24"),
+        (0, "0"),
+    ],
 )
 def test_number_is_written_as_typed(value: float, text: str) -> None:
     assert number(value) == text
@@ -179,4 +230,8 @@ def test_choices_are_the_specs() -> None:
 
     subs = _subparsers()
     assert subs["fly"]._option_string_actions["--mode"].choices == MODES == ("lockstep", "realtime")
-    assert tuple(subs["train"]._option_string_actions["--structure"].choices) == tuple(STRUCTURES) == ("blackbox", "graybox")
+    assert (
+        tuple(subs["train"]._option_string_actions["--structure"].choices)
+        == tuple(STRUCTURES)
+        == ("blackbox", "graybox")
+    )

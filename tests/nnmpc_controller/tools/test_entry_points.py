@@ -29,7 +29,10 @@ def test_ros2_pkg_executables_lists_every_node():
 def test_ros2_run_resolves_through_the_ament_index_and_sets_loopback_discovery():
     env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
     # --prefix runs a shell instead of the node: it shows the environment the node would get.
-    out = run([str(BIN / "ros2"), "run", "--prefix", "sh -c 'echo $ROS_AUTOMATIC_DISCOVERY_RANGE $0' ", "quad_sim", "node"], env=env)
+    out = run(
+        [str(BIN / "ros2"), "run", "--prefix", "sh -c 'echo $ROS_AUTOMATIC_DISCOVERY_RANGE $0' ", "quad_sim", "node"],
+        env=env,
+    )
     assert out.returncode == 0, out.stderr
     discovery, path = out.stdout.split()
     assert discovery == "LOCALHOST"
@@ -38,7 +41,10 @@ def test_ros2_run_resolves_through_the_ament_index_and_sets_loopback_discovery()
 
 def test_user_choice_of_discovery_range_is_kept():
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")
-    out = run([str(BIN / "ros2"), "run", "--prefix", "sh -c 'echo $ROS_AUTOMATIC_DISCOVERY_RANGE' ", "quad_sim", "node"], env=env)
+    out = run(
+        [str(BIN / "ros2"), "run", "--prefix", "sh -c 'echo $ROS_AUTOMATIC_DISCOVERY_RANGE' ", "quad_sim", "node"],
+        env=env,
+    )
     assert out.stdout.strip() == "OFF"
 
 
@@ -80,8 +86,20 @@ def test_launcher_rejects_unknown_trajectory_and_controller():
 
 
 def test_launcher_names_the_node_that_failed(tmp_path):
-    out = run([str(BIN / "nnmpc"), "fly", "--duration", "2", "--bag", str(tmp_path / "x.mcap"), "--quiet",
-               "--param", "quad_sim:m:=-1.0"], timeout=120)
+    out = run(
+        [
+            str(BIN / "nnmpc"),
+            "fly",
+            "--duration",
+            "2",
+            "--bag",
+            str(tmp_path / "x.mcap"),
+            "--quiet",
+            "--param",
+            "quad_sim:m:=-1.0",
+        ],
+        timeout=120,
+    )
     assert out.returncode == 1
     assert "node 'quad_sim'" in out.stderr and "'m'" in out.stderr
 
@@ -89,10 +107,20 @@ def test_launcher_names_the_node_that_failed(tmp_path):
 def test_colcon_builds_the_workspace_with_ament_executables(tmp_path):
     ws = tmp_path / "ws"
     ws.mkdir()
-    out = subprocess.run([str(BIN / "colcon"), "build", "--base-paths", str(REPO / "src")], cwd=ws,
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [str(BIN / "colcon"), "build", "--base-paths", str(REPO / "src")],
+        cwd=ws,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
-    for pkg, exes in {"quad_common": [], "quad_sim": ["node"], "traj_gen": ["node"], "nnmpc_controller": ["node", "recorder"]}.items():
+    for pkg, exes in {
+        "quad_common": [],
+        "quad_sim": ["node"],
+        "traj_gen": ["node"],
+        "nnmpc_controller": ["node", "recorder"],
+    }.items():
         for exe in exes:
             path = ws / "install" / pkg / "lib" / pkg / exe
             assert path.is_file() and os.access(path, os.X_OK), path
@@ -100,8 +128,12 @@ def test_colcon_builds_the_workspace_with_ament_executables(tmp_path):
     # The colcon-built executable runs from its own install tree (bad value: exits 2 at once).
     site = next((ws / "install" / "quad_sim" / "lib").glob("python3*/site-packages"))
     common = next((ws / "install" / "quad_common" / "lib").glob("python3*/site-packages"))
-    env = dict(os.environ, PYTHONPATH=f"{site}:{common}", AMENT_PREFIX_PATH=str(ws / "install" / "quad_sim"),
-               PATH=f"{BIN}:{os.environ['PATH']}")
+    env = dict(
+        os.environ,
+        PYTHONPATH=f"{site}:{common}",
+        AMENT_PREFIX_PATH=str(ws / "install" / "quad_sim"),
+        PATH=f"{BIN}:{os.environ['PATH']}",
+    )
     out = run([str(ws / "install" / "quad_sim" / "lib" / "quad_sim" / "node"), "--ros-args", "-p", "m:=-1.0"], env=env)
     assert out.returncode == 2 and "'m'" in out.stderr
     assert str(site) in run([sys.executable, "-c", "import quad_sim; print(quad_sim.__file__)"], env=env).stdout
@@ -109,7 +141,20 @@ def test_colcon_builds_the_workspace_with_ament_executables(tmp_path):
 
 
 def test_lockstep_sim_without_a_controller_gives_up_naming_the_cause():
-    out = run([str(BIN / "ros2"), "run", "quad_sim", "node", "--ros-args", "-p", "lockstep_timeout_s:=0.05",
-               "-p", "max_missed_ticks:=2", "-p", "initial_state:=[0.0,0.0,3.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0]"])
+    out = run(
+        [
+            str(BIN / "ros2"),
+            "run",
+            "quad_sim",
+            "node",
+            "--ros-args",
+            "-p",
+            "lockstep_timeout_s:=0.05",
+            "-p",
+            "max_missed_ticks:=2",
+            "-p",
+            "initial_state:=[0.0,0.0,3.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0]",
+        ]
+    )
     assert out.returncode == 1
     assert "no rotor command for 3 ticks in a row" in out.stderr and "missed=3" in out.stderr

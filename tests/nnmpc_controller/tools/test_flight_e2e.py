@@ -16,8 +16,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from netwatch import RtpsWatch, interfaces, send_rtps_probe_on_loopback
-from nnmpc_controller.controllers import make_controller
 from nnmpc_controller.analysis.harness import fly_closed_loop
+from nnmpc_controller.controllers import make_controller
 from quad_common import QuadParams
 from quad_sim import Simulator
 from traj_gen import make_trajectory
@@ -34,9 +34,24 @@ def flight(tmp_path_factory):
     names = interfaces()
     with RtpsWatch(names, outgoing_only=True) as watch:
         proc = subprocess.run(
-            [str(Path(sys.executable).parent / "nnmpc"), "fly", "--trajectory", "rd1", "--controller", "geometric",
-             "--duration", str(DURATION), "--bag", str(bag), "--metrics", str(out / "metrics.json"), "--quiet"],
-            capture_output=True, text=True, timeout=240,
+            [
+                str(Path(sys.executable).parent / "nnmpc"),
+                "fly",
+                "--trajectory",
+                "rd1",
+                "--controller",
+                "geometric",
+                "--duration",
+                str(DURATION),
+                "--bag",
+                str(bag),
+                "--metrics",
+                str(out / "metrics.json"),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
         )
         send_rtps_probe_on_loopback()  # the positive control for the watcher
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -44,7 +59,12 @@ def flight(tmp_path_factory):
     with AnyReader([bag]) as reader:
         for conn, t_ns, raw in reader.messages():
             messages.setdefault(conn.topic, []).append((t_ns, reader.deserialize(raw, conn.msgtype)))
-    return {"bag": bag, "messages": messages, "watch": watch.counts, "metrics": json.loads((out / "metrics.json").read_text())}
+    return {
+        "bag": bag,
+        "messages": messages,
+        "watch": watch.counts,
+        "metrics": json.loads((out / "metrics.json").read_text()),
+    }
 
 
 def _states(flight) -> np.ndarray:
@@ -137,7 +157,9 @@ def test_bag_has_ros2_profile_and_schemas_with_dependencies(flight):
 
 
 def _nnmpc(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([str(Path(sys.executable).parent / "nnmpc"), *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [str(Path(sys.executable).parent / "nnmpc"), *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_realtime_mode_is_paced_by_the_wall_clock(tmp_path):
@@ -161,8 +183,20 @@ def _start_flight_and_wait(bag: Path, min_ticks: int = 20) -> subprocess.Popen:
     from nnmpc_controller.bags.reader import read_messages
 
     proc = subprocess.Popen(
-        [str(Path(sys.executable).parent / "nnmpc"), "fly", "--mode", "realtime", "--duration", "60", "--bag", str(bag), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            str(Path(sys.executable).parent / "nnmpc"),
+            "fly",
+            "--mode",
+            "realtime",
+            "--duration",
+            "60",
+            "--bag",
+            str(bag),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     deadline = time.monotonic() + 90
     flown = 0
@@ -212,10 +246,15 @@ def _alive(pid: int) -> bool:
         return False
 
 
-@pytest.mark.parametrize("node, pattern", [
-    ("nnmpc_controller", "nnmpc_controller.nodes.controller"), ("traj_gen", "traj_gen.node"),
-    ("quad_sim", "quad_sim.node"), ("recorder", "nnmpc_controller.nodes.recorder"),
-])
+@pytest.mark.parametrize(
+    "node, pattern",
+    [
+        ("nnmpc_controller", "nnmpc_controller.nodes.controller"),
+        ("traj_gen", "traj_gen.node"),
+        ("quad_sim", "quad_sim.node"),
+        ("recorder", "nnmpc_controller.nodes.recorder"),
+    ],
+)
 def test_killing_any_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path, node, pattern):
     import os
     import signal
@@ -223,7 +262,9 @@ def test_killing_any_node_mid_flight_stops_the_graph_and_keeps_the_bag(tmp_path,
     bag = tmp_path / "killed.mcap"
     proc = _start_flight_and_wait(bag)
     try:
-        out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", pattern], capture_output=True, text=True).stdout.split()
+        out = subprocess.run(
+            ["pgrep", "-P", str(proc.pid), "-f", pattern], capture_output=True, text=True
+        ).stdout.split()
         assert len(out) == 1, out
         others = [pid for pid in _children(proc.pid) if pid != int(out[0])]
         os.kill(int(out[0]), signal.SIGKILL)
@@ -248,7 +289,10 @@ def test_a_launcher_started_with_sigint_ignored_still_stops_its_nodes(tmp_path):
     bag = tmp_path / "bg.mcap"
     proc = subprocess.run(
         [str(Path(sys.executable).parent / "nnmpc"), "fly", "--duration", "2", "--bag", str(bag), "--quiet"],
-        capture_output=True, text=True, timeout=120, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     with AnyReader([bag]) as reader:
@@ -295,13 +339,17 @@ def test_a_recorder_killed_mid_flight_loses_at_most_two_seconds(tmp_path, rclpy_
 
     watcher = Node("kill_test_clock")
     sim_now = [0]
-    watcher.create_subscription(Clock, "/clock", lambda m: sim_now.__setitem__(0, m.clock.sec * 10**9 + m.clock.nanosec), 10)
+    watcher.create_subscription(
+        Clock, "/clock", lambda m: sim_now.__setitem__(0, m.clock.sec * 10**9 + m.clock.nanosec), 10
+    )
     bag = tmp_path / "crash.mcap"
     proc = _start_flight_and_wait(bag, min_ticks=30)
     try:
         for _ in range(20):
             rclpy_context.spin_once(watcher, timeout_sec=0.05)
-        out = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "nnmpc_controller.nodes.recorder"], capture_output=True, text=True).stdout.split()
+        out = subprocess.run(
+            ["pgrep", "-P", str(proc.pid), "-f", "nnmpc_controller.nodes.recorder"], capture_output=True, text=True
+        ).stdout.split()
         os.kill(int(out[0]), signal.SIGKILL)
         killed_at = sim_now[0]
         _, err = proc.communicate(timeout=60)
@@ -314,8 +362,12 @@ def test_a_recorder_killed_mid_flight_loses_at_most_two_seconds(tmp_path, rclpy_
     odom = [t for _, t, _ in read_messages(bag, topics={"/quad/odom"})]
     assert odom and odom[-1] >= killed_at - 2_000_000_000, (odom[-1], killed_at)
     fixed = tmp_path / "fixed.mcap"
-    out = subprocess.run([str(Path(sys.executable).parent / "nnmpc"), "recover", str(bag), "--out", str(fixed)],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [str(Path(sys.executable).parent / "nnmpc"), "recover", str(bag), "--out", str(fixed)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     with AnyReader([fixed]) as reader:
         recovered = [t for c, t, _ in reader.messages() if c.topic == "/quad/odom"]
@@ -334,6 +386,6 @@ def test_recover_refuses_a_corrupt_bag_and_leaves_no_file(flight, tmp_path):
     data[middle : middle + 64] = b"\xff" * 64
     corrupt, dst = tmp_path / "corrupt.mcap", tmp_path / "fixed.mcap"
     corrupt.write_bytes(bytes(data))
-    with pytest.raises(BagReadError, match="corrupt.mcap"):
+    with pytest.raises(BagReadError, match=r"corrupt\.mcap"):
         recover_bag(corrupt, dst)
     assert not dst.exists()

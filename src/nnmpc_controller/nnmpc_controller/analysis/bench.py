@@ -10,23 +10,22 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-
-from quad_common import QuadParams, hover_state, state_derivative
-from quad_sim import Simulator
-from traj_gen import make_trajectory
 
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
 from nnmpc_controller.analysis.metrics import machine_description, percentiles
 from nnmpc_controller.controllers import make_controller
+from quad_common import QuadParams, hover_state, state_derivative
+from quad_sim import Simulator
+from traj_gen import make_trajectory
 
 __all__ = ["run_bench"]
 
 
-def _time_calls(fn, n: int) -> list[float]:  # noqa: ANN001
+def _time_calls(fn, n: int) -> list[float]:
     out = []
     for _ in range(n):
         t0 = time.perf_counter()

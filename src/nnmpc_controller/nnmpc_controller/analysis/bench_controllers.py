@@ -20,14 +20,12 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
-
-from quad_common import QuadParams
-from traj_gen import make_trajectory
 
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
 from nnmpc_controller.analysis.metrics import (
@@ -40,6 +38,8 @@ from nnmpc_controller.analysis.metrics import (
     tracking_rmse,
 )
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
+from quad_common import QuadParams
+from traj_gen import make_trajectory
 
 __all__ = ["ControllerBenchSpec", "run_controller_bench"]
 
@@ -59,12 +59,16 @@ class ControllerBenchSpec:
         if "nnmpc" not in self.controllers:
             raise ValueError("the benchmark reports ratios to 'nnmpc': include it")
         if not (self.duration > SETTLE_S):
-            raise ValueError(f"duration {self.duration} must exceed {SETTLE_S:g} s (RMSE is reported after the first {SETTLE_S:g} s)")
+            raise ValueError(
+                f"duration {self.duration} must exceed {SETTLE_S:g} s (RMSE is reported after the first {SETTLE_S:g} s)"
+            )
         if self.timing_ticks < 10:
             raise ValueError(f"timing_ticks {self.timing_ticks} must be >= 10")
 
 
-def _sequence(params: QuadParams, spec: ControllerBenchSpec, options: ControllerOptions) -> list[tuple[np.ndarray, Any]]:
+def _sequence(
+    params: QuadParams, spec: ControllerBenchSpec, options: ControllerOptions
+) -> list[tuple[np.ndarray, Any]]:
     """(state, reference) pairs of a closed-loop NNMPC rd1 flight."""
     traj = make_trajectory("rd1")
     dt = 0.1
@@ -82,7 +86,9 @@ def _time_controller(ctrl: Any, sequence: list[tuple[np.ndarray, Any]]) -> list[
     return times
 
 
-def _track(name: str, traj_name: str, params: QuadParams, duration: float, options: ControllerOptions) -> dict[str, Any]:
+def _track(
+    name: str, traj_name: str, params: QuadParams, duration: float, options: ControllerOptions
+) -> dict[str, Any]:
     ctrl = make_controller(name, params, 0.1, options)
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), duration, params)
     err = position_error(log)
@@ -109,25 +115,44 @@ def _targets(results: dict[str, Any]) -> list[tuple[str, bool, str]]:
         nn_rmse = rows["nnmpc"]["rmse_after_5s_m"]
         if "mpc-oracle" in rows:
             oracle = rows["mpc-oracle"]["rmse_after_5s_m"]
-            out.append((f"{traj}: nnmpc within 25% of mpc-oracle", nn_rmse <= 1.25 * oracle, f"{nn_rmse:.3f} vs {oracle:.3f} m"))
+            out.append(
+                (
+                    f"{traj}: nnmpc within 25% of mpc-oracle",
+                    nn_rmse <= 1.25 * oracle,
+                    f"{nn_rmse:.3f} vs {oracle:.3f} m",
+                )
+            )
         if "nmpc-nominal" in rows:
             nominal = rows["nmpc-nominal"]["rmse_after_5s_m"]
-            out.append((f"{traj}: nnmpc >= 30% below nmpc-nominal", nn_rmse <= 0.7 * nominal, f"{nn_rmse:.3f} vs {nominal:.3f} m"))
+            out.append(
+                (
+                    f"{traj}: nnmpc >= 30% below nmpc-nominal",
+                    nn_rmse <= 0.7 * nominal,
+                    f"{nn_rmse:.3f} vs {nominal:.3f} m",
+                )
+            )
     return out
 
 
-def run_controller_bench(spec: ControllerBenchSpec, *, out: Path | None = None, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_controller_bench(
+    spec: ControllerBenchSpec, *, out: Path | None = None, log: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Run both parts, print the table and the targets, write JSON to ``out``; returns the results."""
     from threadpoolctl import threadpool_limits
 
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
     params = QuadParams()
     options = ControllerOptions(model=spec.model)
-    results: dict[str, Any] = {"machine": machine_description(), "spec": {
-        "controllers": list(spec.controllers), "trajectories": list(spec.trajectories),
-        "duration_s": spec.duration, "timing_ticks": spec.timing_ticks,
-        "model_id": getattr(make_controller("nnmpc", params, 0.1, options), "model_id", None),
-    }}
+    results: dict[str, Any] = {
+        "machine": machine_description(),
+        "spec": {
+            "controllers": list(spec.controllers),
+            "trajectories": list(spec.trajectories),
+            "duration_s": spec.duration,
+            "timing_ticks": spec.timing_ticks,
+            "model_id": getattr(make_controller("nnmpc", params, 0.1, options), "model_id", None),
+        },
+    }
     with threadpool_limits(limits=1, user_api="blas"):
         say(f"bench controllers: state sequence of {spec.timing_ticks} NNMPC rd1 ticks")
         sequence = _sequence(params, spec, options)

@@ -33,15 +33,12 @@ import math
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
-
-from quad_common import QuadParams
-from quad_sim import SimConfig
-from traj_gen import make_trajectory
 
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.analysis.metrics import (
@@ -57,11 +54,14 @@ from nnmpc_controller.analysis.report import save_figure, write_figures
 from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
+from quad_common import QuadParams
+from quad_sim import SimConfig
+from traj_gen import make_trajectory
 
 __all__ = [
     "PAPER",
-    "PaperExperimentSpec",
     "SUCCESS_BOUND_M",
+    "PaperExperimentSpec",
     "format_markdown",
     "run_paper_experiments",
     "update_readme",
@@ -115,7 +115,9 @@ class PaperExperimentSpec:
         if not self.horizons:
             object.__setattr__(self, "horizons", (10, 20) if self.quick else (5, 10, 15, 20, 30, 40))
         if not (math.isfinite(self.duration) and self.duration > SETTLE_S + 1.0):
-            raise ValueError(f"duration {self.duration} must exceed {SETTLE_S + 1.0:g} s (errors are taken after the first {SETTLE_S:g} s)")
+            raise ValueError(
+                f"duration {self.duration} must exceed {SETTLE_S + 1.0:g} s (errors are taken after the first {SETTLE_S:g} s)"
+            )
         if any(not (math.isfinite(s) and 0.0 <= s <= 50.0) for s in self.sigmas):
             raise ValueError(f"sigmas {self.sigmas}: each a disturbance std in [0, 50] m/s²")
         if self.seeds < 1:
@@ -141,19 +143,37 @@ class PaperExperimentSpec:
 
 def _disturbance(sigma: float, params: QuadParams, seed: int) -> SimConfig:
     # A force of m·σ at arm's length gives the angular acceleration σ·m·l/I.
-    return SimConfig(disturbance_std_linear=sigma, disturbance_std_angular=sigma * params.m * params.l / params.Ixx, seed=seed)
+    return SimConfig(
+        disturbance_std_linear=sigma, disturbance_std_angular=sigma * params.m * params.l / params.Ixx, seed=seed
+    )
 
 
-def _fly(controller: str, traj_name: str, spec: PaperExperimentSpec, params: QuadParams, *, model: Any = None,
-         mpc: MPCConfig | None = None, sim_config: SimConfig | None = None) -> tuple[dict[str, Any], Flight]:
+def _fly(
+    controller: str,
+    traj_name: str,
+    spec: PaperExperimentSpec,
+    params: QuadParams,
+    *,
+    model: Any = None,
+    mpc: MPCConfig | None = None,
+    sim_config: SimConfig | None = None,
+) -> tuple[dict[str, Any], Flight]:
     """Fly one controller on one trajectory; its metrics and the flight."""
     mpc = mpc or MPCConfig()
     options = ControllerOptions(model=model if model is not None else spec.model, mpc=mpc)
     ctrl = make_controller(controller, params, DT, options)
     horizon = mpc.horizon if controller in ("nnmpc", "mpc-oracle") else 20
     # The flight ends when the vehicle is lost (no point flying on for minutes of failing IPOPT solves).
-    log = fly_closed_loop(ctrl, make_trajectory(traj_name), spec.duration, params, sim_config=sim_config, dt=DT,
-                          horizon=max(horizon, 20), stop_error_m=CRASH_DISTANCE_M)
+    log = fly_closed_loop(
+        ctrl,
+        make_trajectory(traj_name),
+        spec.duration,
+        params,
+        sim_config=sim_config,
+        dt=DT,
+        horizon=max(horizon, 20),
+        stop_error_m=CRASH_DISTANCE_M,
+    )
     return _metrics(log, spec.duration, getattr(ctrl, "model_id", None)), log
 
 
@@ -173,7 +193,7 @@ def _metrics(log: Flight, duration: float, model_id: str | None) -> dict[str, An
         "max_error_m": float(np.nanmax(err)),
         "max_error_after_5s_m": float(np.nanmax(err[late])) if late.any() else None,
         "fallback_ticks": fallback_ticks(log),
-        "ticks": int(len(log.t)),
+        "ticks": len(log.t),
         "compute_ms": {**percentiles(list(tick_seconds), 1e3), "mean": float(tick_seconds.mean() * 1e3)},
         "compute_total_s": float(tick_seconds.sum()),
     }
@@ -192,8 +212,11 @@ def _initial_response(log: Flight) -> dict[str, Any]:
         if np.all(err[k : k + window] < SETTLED_M):
             settle = float(log.t[k])
             break
-    return {"peak_error_first_5s_m": float(err[first].max()), "mean_error_first_5s_m": float(err[first].mean()),
-            "settle_time_s": settle}
+    return {
+        "peak_error_first_5s_m": float(err[first].max()),
+        "mean_error_first_5s_m": float(err[first].mean()),
+        "settle_time_s": settle,
+    }
 
 
 # --- the experiments ----------------------------------------------------------------------------
@@ -216,8 +239,10 @@ def _models(spec: PaperExperimentSpec, out: Path, progress: bool) -> dict[str, s
     try:
         bag_paths(spec.data)
     except DatasetError as exc:
-        raise FileNotFoundError(f"--retrain needs the excitation flights in {', '.join(spec.data)} "
-                                f"(`make data`, or `nnmpc collect --out bags/train --flights 24 --seed 0`): {exc}") from exc
+        raise FileNotFoundError(
+            f"--retrain needs the excitation flights in {', '.join(spec.data)} "
+            f"(`make data`, or `nnmpc collect --out bags/train --flights 24 --seed 0`): {exc}"
+        ) from exc
     models = {}
     for name in names:
         structure, window = name.split("-l")
@@ -229,8 +254,9 @@ def _models(spec: PaperExperimentSpec, out: Path, progress: bool) -> dict[str, s
     return models
 
 
-def run_paper_experiments(spec: PaperExperimentSpec, out: Path, *, progress: bool = True,
-                          log: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_paper_experiments(
+    spec: PaperExperimentSpec, out: Path, *, progress: bool = True, log: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Run every experiment, write ``out``/results.json, results.md and the figures; returns the results."""
     from threadpoolctl import threadpool_limits
 
@@ -260,16 +286,21 @@ def run_paper_experiments(spec: PaperExperimentSpec, out: Path, *, progress: boo
     results["figures"] = [str(p.relative_to(out)) for p in figures]
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
     (out / "results.md").write_text(format_markdown(results))
-    say(f"nnmpc experiment paper: {n_flights} flights in {results['wall_s'] / 60:.1f} min -> {out}/results.md, results.json, "
-        f"{len(figures)} figures")
+    say(
+        f"nnmpc experiment paper: {n_flights} flights in {results['wall_s'] / 60:.1f} min -> {out}/results.md, results.json, "
+        f"{len(figures)} figures"
+    )
     return results
 
 
 def _flight_count(spec: PaperExperimentSpec) -> int:
     """How many flights the run makes (the progress bar's total)."""
-    return (len(MATRIX_CONTROLLERS) * len(TRAJECTORIES) + len(CASE2_MODELS)
-            + len(ROBUSTNESS_CONTROLLERS) * len(spec.robustness_trajectories) * len(spec.sigmas) * spec.seeds
-            + len(spec.ablation_trajectories) * (1 + 2 + len(spec.horizons)))
+    return (
+        len(MATRIX_CONTROLLERS) * len(TRAJECTORIES)
+        + len(CASE2_MODELS)
+        + len(ROBUSTNESS_CONTROLLERS) * len(spec.robustness_trajectories) * len(spec.sigmas) * spec.seeds
+        + len(spec.ablation_trajectories) * (1 + 2 + len(spec.horizons))
+    )
 
 
 def _header(spec: PaperExperimentSpec) -> dict[str, Any]:
@@ -278,9 +309,14 @@ def _header(spec: PaperExperimentSpec) -> dict[str, Any]:
         "machine": machine_description(),
         "date": time.strftime("%Y-%m-%d"),
         "command": _command(spec),
-        "spec": {**asdict(spec), "robustness_trajectories": list(spec.robustness_trajectories),
-                 "ablation_trajectories": list(spec.ablation_trajectories), "success_bound_m": SUCCESS_BOUND_M,
-                 "settle_s": SETTLE_S, "crash_distance_m": CRASH_DISTANCE_M},
+        "spec": {
+            **asdict(spec),
+            "robustness_trajectories": list(spec.robustness_trajectories),
+            "ablation_trajectories": list(spec.ablation_trajectories),
+            "success_bound_m": SUCCESS_BOUND_M,
+            "settle_s": SETTLE_S,
+            "crash_distance_m": CRASH_DISTANCE_M,
+        },
         "paper": PAPER,
         "models": {},
     }
@@ -318,15 +354,24 @@ def _cases_1_and_3(results: dict[str, Any], logs: dict[tuple[str, str], Flight],
     """Case 1 (the NNMPC on R_d1) and Case 3 (its initial response on R_d3 against the NMPC's), from the matrix."""
     matrix = results["tracking"]
     results["models"]["default"] = matrix["rd1"]["nnmpc"].get("model_id")
-    results["case1"] = {k: matrix["rd1"]["nnmpc"][k] for k in ("rmse_m", "rmse_after_5s_m", "max_error_after_5s_m", "crashed")}
+    results["case1"] = {
+        k: matrix["rd1"]["nnmpc"][k] for k in ("rmse_m", "rmse_after_5s_m", "max_error_after_5s_m", "crashed")
+    }
     figures = write_figures({"Case 1: NNMPC on R_d1": logs[("nnmpc", "rd1")]}, out / "case1", error_norms=None)
-    results["case3"] = {name: {**_initial_response(logs[(name, "rd3")]),
-                               **{k: matrix["rd3"][name][k] for k in ("rmse_m", "rmse_after_5s_m", "crashed")}}
-                        for name in ("nnmpc", "nmpc-nominal", "mpc-oracle")}
+    results["case3"] = {
+        name: {
+            **_initial_response(logs[(name, "rd3")]),
+            **{k: matrix["rd3"][name][k] for k in ("rmse_m", "rmse_after_5s_m", "crashed")},
+        }
+        for name in ("nnmpc", "nmpc-nominal", "mpc-oracle")
+    }
     figures += write_figures(
         {"NNMPC on R_d3": logs[("nnmpc", "rd3")], "NMPC (nominal model) on R_d3": logs[("nmpc-nominal", "rd3")]},
-        out / "case3", per_flight=("states",), error_norms="case3_error_norms.png",
-        error_title="R_d3: error norms of the NNMPC and the traditional NMPC (cf. the paper's Figure 19)")
+        out / "case3",
+        per_flight=("states",),
+        error_norms="case3_error_norms.png",
+        error_title="R_d3: error norms of the NNMPC and the traditional NMPC (cf. the paper's Figure 19)",
+    )
     return figures
 
 
@@ -338,10 +383,15 @@ def _table3(matrix: dict[str, dict[str, Any]]) -> dict[str, Any]:
         without_s = matrix[traj]["nmpc-node"]["compute_total_s"]
         p_with, p_without = PAPER["table3_s"][traj]
         table[traj] = {
-            "with_linearisation_s": with_s, "without_linearisation_s": without_s, "ratio": with_s / without_s,
-            "without_crashed": matrix[traj]["nmpc-node"]["crashed"], "ticks": matrix[traj]["nnmpc"]["ticks"],
+            "with_linearisation_s": with_s,
+            "without_linearisation_s": without_s,
+            "ratio": with_s / without_s,
+            "without_crashed": matrix[traj]["nmpc-node"]["crashed"],
+            "ticks": matrix[traj]["nnmpc"]["ticks"],
             "ticks_without": matrix[traj]["nmpc-node"]["ticks"],
-            "paper_with_s": p_with, "paper_without_s": p_without, "paper_ratio": p_with / p_without,
+            "paper_with_s": p_with,
+            "paper_without_s": p_without,
+            "paper_ratio": p_with / p_without,
         }
     return table
 
@@ -357,8 +407,13 @@ def _case2(results: dict[str, Any], fly: _Flyer, models: dict[str, str], out: Pa
         case2_logs[f"NNMPC on R_d2, model trained with l = {name.split('-l')[1]}"] = flight
     case2["default"] = {**results["tracking"]["rd2"]["nnmpc"], "window": 51}
     results["case2"] = case2
-    return write_figures(case2_logs, out / "case2", per_flight=("states",), error_norms="case2_error_norms.png",
-                         error_title="R_d2: error norms with the models of sample length 51 and 151 (cf. Figures 15, 16)")
+    return write_figures(
+        case2_logs,
+        out / "case2",
+        per_flight=("states",),
+        error_norms="case2_error_norms.png",
+        error_title="R_d2: error norms with the models of sample length 51 and 151 (cf. Figures 15, 16)",
+    )
 
 
 def _robustness(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams) -> dict[str, Any]:
@@ -367,34 +422,55 @@ def _robustness(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams) -> d
     for traj in spec.robustness_trajectories:
         rob[traj] = {}
         for name in ROBUSTNESS_CONTROLLERS:
-            rob[traj][name] = {f"{sigma:g}": _robustness_level(fly, spec, params, name, traj, sigma) for sigma in spec.sigmas}
+            rob[traj][name] = {
+                f"{sigma:g}": _robustness_level(fly, spec, params, name, traj, sigma) for sigma in spec.sigmas
+            }
     return rob
 
 
-def _robustness_level(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams, name: str, traj: str,
-                      sigma: float) -> dict[str, Any]:
+def _robustness_level(
+    fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams, name: str, traj: str, sigma: float
+) -> dict[str, Any]:
     """One controller on one trajectory at one disturbance level, ``spec.seeds`` seeded flights."""
     flights = []
     for i in range(spec.seeds):
         seed = spec.seed + 1000 * i + 1
-        row, _ = fly(f"{name} on {traj}, sigma {sigma:g}, seed {seed}", name, traj, sim_config=_disturbance(sigma, params, seed))
+        row, _ = fly(
+            f"{name} on {traj}, sigma {sigma:g}, seed {seed}", name, traj, sim_config=_disturbance(sigma, params, seed)
+        )
         ok = (not row["crashed"]) and row["max_error_after_5s_m"] <= SUCCESS_BOUND_M
-        flights.append({"seed": seed, "success": ok, "crashed": row["crashed"], "fallback_ticks": row["fallback_ticks"],
-                        "rmse_after_5s_m": row["rmse_after_5s_m"], "max_error_after_5s_m": row["max_error_after_5s_m"]})
+        flights.append(
+            {
+                "seed": seed,
+                "success": ok,
+                "crashed": row["crashed"],
+                "fallback_ticks": row["fallback_ticks"],
+                "rmse_after_5s_m": row["rmse_after_5s_m"],
+                "max_error_after_5s_m": row["max_error_after_5s_m"],
+            }
+        )
     good = [f["rmse_after_5s_m"] for f in flights if f["success"]]
     return {
-        "sigma": sigma, "flights": len(flights), "successes": len(good), "success_share": len(good) / len(flights),
+        "sigma": sigma,
+        "flights": len(flights),
+        "successes": len(good),
+        "success_share": len(good) / len(flights),
         "crashes": sum(f["crashed"] for f in flights),
-        "rmse_of_successes_m": float(np.mean(good)) if good else None, "per_flight": flights,
+        "rmse_of_successes_m": float(np.mean(good)) if good else None,
+        "per_flight": flights,
     }
 
 
-def _ablations(results: dict[str, Any], fly: _Flyer, spec: PaperExperimentSpec, models: dict[str, str]) -> dict[str, Any]:
+def _ablations(
+    results: dict[str, Any], fly: _Flyer, spec: PaperExperimentSpec, models: dict[str, str]
+) -> dict[str, Any]:
     """4. Linearisation point, model structure and prediction horizon, each against the matrix's NNMPC."""
     matrix = results["tracking"]
     abl: dict[str, Any] = {"linearisation": {}, "structure": {}, "horizon": {}}
     for traj in spec.ablation_trajectories:
-        row, _ = fly(f"nnmpc, linearised about the current state, {traj}", "nnmpc", traj, mpc=MPCConfig(linearisation="current"))
+        row, _ = fly(
+            f"nnmpc, linearised about the current state, {traj}", "nnmpc", traj, mpc=MPCConfig(linearisation="current")
+        )
         abl["linearisation"].setdefault("current", {})[traj] = row
         abl["linearisation"].setdefault("ltv", {})[traj] = matrix[traj]["nnmpc"]
         for name in ("graybox-l51", "blackbox-l51"):
@@ -435,8 +511,12 @@ def _robustness_figure(rob: dict[str, Any], spec: PaperExperimentSpec, path: Pat
         for name, rows in rob[traj].items():
             sig = [r["sigma"] for r in rows.values()]
             axes[0, j].plot(sig, [100 * r["success_share"] for r in rows.values()], "o-", label=name)
-            axes[1, j].plot(sig, [np.nan if r["rmse_of_successes_m"] is None else r["rmse_of_successes_m"] for r in rows.values()],
-                            "o-", label=name)
+            axes[1, j].plot(
+                sig,
+                [np.nan if r["rmse_of_successes_m"] is None else r["rmse_of_successes_m"] for r in rows.values()],
+                "o-",
+                label=name,
+            )
         axes[0, j].set_title(f"{traj}: {spec.seeds} seeds per level")
         axes[0, j].set_ylabel(f"flights within {SUCCESS_BOUND_M:g} m [%]")
         axes[1, j].set_ylabel("RMSE after 5 s of those [m]")
@@ -475,57 +555,74 @@ def _agreement(results: dict[str, Any]) -> list[dict[str, Any]]:
     t3 = results["table3"]
     reductions = {traj: 1.0 - row["ratio"] for traj, row in t3.items()}
     paper_red = {traj: 1.0 - row["paper_ratio"] for traj, row in t3.items()}
-    out.append({
-        "claim": "Table 3: Jacobian linearisation cuts the computing time (paper: by 36-56 %, 'by 40-50 percent')",
-        "agrees": all(r > 0 for r in reductions.values()),
-        "ours": ", ".join(f"{t} {100 * r:.0f} %" for t, r in reductions.items()),
-        "paper": ", ".join(f"{t} {100 * r:.0f} %" for t, r in paper_red.items()),
-    })
+    out.append(
+        {
+            "claim": "Table 3: Jacobian linearisation cuts the computing time (paper: by 36-56 %, 'by 40-50 percent')",
+            "agrees": all(r > 0 for r in reductions.values()),
+            "ours": ", ".join(f"{t} {100 * r:.0f} %" for t, r in reductions.items()),
+            "paper": ", ".join(f"{t} {100 * r:.0f} %" for t, r in paper_red.items()),
+        }
+    )
     c2 = results["case2"]
     l51, l151 = c2["graybox-l51"], c2["graybox-l151"]
-    out.append({
-        "claim": "Case 2: the model trained on l = 151 tracks R_d2 better than l = 51",
-        "agrees": (not l151["crashed"]) and (l51["crashed"] or l151["rmse_after_5s_m"] < l51["rmse_after_5s_m"]),
-        "ours": f"RMSE after 5 s: l = 51 {_m(l51)}, l = 151 {_m(l151)}",
-        "paper": "qualitative (Figures 15, 16)",
-    })
-    out.append({
-        "claim": "Case 2: with l = 51 the R_d2 error exceeds 1.5 m at the peaks",
-        "agrees": bool(l51["crashed"] or l51["max_error_after_5s_m"] > 1.5),
-        "ours": f"largest error after 5 s with l = 51: {_m(l51, 'max_error_after_5s_m', 2)}",
-        "paper": "> 1.5 m",
-    })
+    out.append(
+        {
+            "claim": "Case 2: the model trained on l = 151 tracks R_d2 better than l = 51",
+            "agrees": (not l151["crashed"]) and (l51["crashed"] or l151["rmse_after_5s_m"] < l51["rmse_after_5s_m"]),
+            "ours": f"RMSE after 5 s: l = 51 {_m(l51)}, l = 151 {_m(l151)}",
+            "paper": "qualitative (Figures 15, 16)",
+        }
+    )
+    out.append(
+        {
+            "claim": "Case 2: with l = 51 the R_d2 error exceeds 1.5 m at the peaks",
+            "agrees": bool(l51["crashed"] or l51["max_error_after_5s_m"] > 1.5),
+            "ours": f"largest error after 5 s with l = 51: {_m(l51, 'max_error_after_5s_m', 2)}",
+            "paper": "> 1.5 m",
+        }
+    )
     c3 = results["case3"]
     nn, nm = c3["nnmpc"], c3["nmpc-nominal"]
-    out.append({
-        "claim": "Case 3 / Figure 19: the NNMPC's initial response on R_d3 settles sooner than the NMPC's",
-        "agrees": _settle(nn) < _settle(nm),
-        "ours": f"settled below {SETTLED_M:g} m (for 1 s) at {_s(nn['settle_time_s'])} (NNMPC) vs {_s(nm['settle_time_s'])} (NMPC)",
-        "paper": "NMPC's initial error about 2 m, the NNMPC significantly faster",
-    })
-    out.append({
-        "claim": "Case 3 / Figure 19: the NNMPC's peak error in R_d3's first 5 s is below the NMPC's (paper: NMPC about 2 m)",
-        "agrees": nn["peak_error_first_5s_m"] < nm["peak_error_first_5s_m"],
-        "ours": f"{nn['peak_error_first_5s_m']:.2f} m (NNMPC) vs {nm['peak_error_first_5s_m']:.2f} m (NMPC)",
-        "paper": "NMPC about 2 m, the NNMPC less (Figure 19)",
-    })
-    out.append({
-        "claim": "Case 3: the NNMPC tracks R_d3 better than the traditional NMPC",
-        "agrees": (not nn["crashed"]) and (nm["crashed"] or nn["rmse_after_5s_m"] < nm["rmse_after_5s_m"]),
-        "ours": f"RMSE after 5 s {_m(nn)} vs {_m(nm)}",
-        "paper": "qualitative (Figures 17, 18)",
-    })
+    out.append(
+        {
+            "claim": "Case 3 / Figure 19: the NNMPC's initial response on R_d3 settles sooner than the NMPC's",
+            "agrees": _settle(nn) < _settle(nm),
+            "ours": f"settled below {SETTLED_M:g} m (for 1 s) at {_s(nn['settle_time_s'])} (NNMPC) vs {_s(nm['settle_time_s'])} (NMPC)",
+            "paper": "NMPC's initial error about 2 m, the NNMPC significantly faster",
+        }
+    )
+    out.append(
+        {
+            "claim": "Case 3 / Figure 19: the NNMPC's peak error in R_d3's first 5 s is below the NMPC's (paper: NMPC about 2 m)",
+            "agrees": nn["peak_error_first_5s_m"] < nm["peak_error_first_5s_m"],
+            "ours": f"{nn['peak_error_first_5s_m']:.2f} m (NNMPC) vs {nm['peak_error_first_5s_m']:.2f} m (NMPC)",
+            "paper": "NMPC about 2 m, the NNMPC less (Figure 19)",
+        }
+    )
+    out.append(
+        {
+            "claim": "Case 3: the NNMPC tracks R_d3 better than the traditional NMPC",
+            "agrees": (not nn["crashed"]) and (nm["crashed"] or nn["rmse_after_5s_m"] < nm["rmse_after_5s_m"]),
+            "ours": f"RMSE after 5 s {_m(nn)} vs {_m(nm)}",
+            "paper": "qualitative (Figures 17, 18)",
+        }
+    )
     rob = results["robustness"]
     levels = [f"{s:g}" for s in results["spec"]["sigmas"] if s > 0]
     wins = lambda traj, name: sum(rob[traj][name][lv]["successes"] for lv in levels)  # noqa: E731
-    out.append({
-        "claim": "Robustness: under disturbance the NNMPC completes tracking where NMPC fails (flights within "
-                 f"{SUCCESS_BOUND_M:g} m, all σ > 0)",
-        "agrees": bool(levels) and all(wins(t, "nnmpc") > wins(t, "nmpc-nominal") for t in rob),
-        "ours": "; ".join(f"{t}: NNMPC {wins(t, 'nnmpc')}, NMPC {wins(t, 'nmpc-nominal')} of "
-                          f"{sum(rob[t]['nnmpc'][lv]['flights'] for lv in levels)}" for t in rob),
-        "paper": "qualitative",
-    })
+    out.append(
+        {
+            "claim": "Robustness: under disturbance the NNMPC completes tracking where NMPC fails (flights within "
+            f"{SUCCESS_BOUND_M:g} m, all σ > 0)",
+            "agrees": bool(levels) and all(wins(t, "nnmpc") > wins(t, "nmpc-nominal") for t in rob),
+            "ours": "; ".join(
+                f"{t}: NNMPC {wins(t, 'nnmpc')}, NMPC {wins(t, 'nmpc-nominal')} of "
+                f"{sum(rob[t]['nnmpc'][lv]['flights'] for lv in levels)}"
+                for t in rob
+            ),
+            "paper": "qualitative",
+        }
+    )
     return out
 
 
@@ -543,7 +640,16 @@ def _m(row: dict[str, Any], key: str = "rmse_after_5s_m", digits: int = 3) -> st
 
 def format_markdown(results: dict[str, Any], figure_prefix: str = "") -> str:
     """The results as markdown tables; figures are linked as ``figure_prefix`` + their path in the results folder."""
-    sections = (_md_header, _md_tracking, _md_table3, _md_case2, _md_case3, _md_robustness, _md_ablations, _md_agreement)
+    sections = (
+        _md_header,
+        _md_tracking,
+        _md_table3,
+        _md_case2,
+        _md_case3,
+        _md_robustness,
+        _md_ablations,
+        _md_agreement,
+    )
     lines = [line for section in sections for line in section(results)]
     lines += [f"![{Path(fig).stem}]({figure_prefix}{fig})" for fig in results["figures"]]
     return "\n".join(lines) + "\n"
@@ -551,15 +657,21 @@ def format_markdown(results: dict[str, Any], figure_prefix: str = "") -> str:
 
 def _md_header(results: dict[str, Any]) -> list[str]:
     spec = results["spec"]
-    return [f"Generated by `{results['command']}` on {results['date']}: {results['machine']}; "
-            f"{results['wall_s'] / 60:.1f} min of wall time. Flights of {spec['duration']:g} s in process, aerodynamics on, "
-            f"starting 1 m below the reference at rest; errors after the first {spec['settle_s']:g} s unless said; "
-            f"a flight farther than {spec['crash_distance_m']:g} m from the reference is lost (\"crashed\") and ends. "
-            f"Models: " + ", ".join(f"{k} `{v}`" for k, v in results["models"].items()) + ".", ""]
+    return [
+        f"Generated by `{results['command']}` on {results['date']}: {results['machine']}; "
+        f"{results['wall_s'] / 60:.1f} min of wall time. Flights of {spec['duration']:g} s in process, aerodynamics on, "
+        f"starting 1 m below the reference at rest; errors after the first {spec['settle_s']:g} s unless said; "
+        f'a flight farther than {spec["crash_distance_m"]:g} m from the reference is lost ("crashed") and ends. '
+        f"Models: " + ", ".join(f"{k} `{v}`" for k, v in results["models"].items()) + ".",
+        "",
+    ]
 
 
 def _md_tracking(results: dict[str, Any]) -> list[str]:
-    L = ["**Tracking** (Case 1 is the NNMPC on R_d1, Case 3 the NNMPC against the NMPC on R_d3): RMSE after 5 s / largest error after 5 s.", ""]
+    L = [
+        "**Tracking** (Case 1 is the NNMPC on R_d1, Case 3 the NNMPC against the NMPC on R_d3): RMSE after 5 s / largest error after 5 s.",
+        "",
+    ]
     trajs = list(results["tracking"])
     L += ["| controller | " + " | ".join(trajs) + " | tick p50 / p99 (R_d1) |", "|---|" + "---|" * (len(trajs) + 1)]
     for name in results["tracking"][trajs[0]]:
@@ -569,53 +681,82 @@ def _md_tracking(results: dict[str, Any]) -> list[str]:
             cells.append(_m(r) if r["crashed"] else f"{r['rmse_after_5s_m']:.3f} / {r['max_error_after_5s_m']:.2f} m")
         c = results["tracking"]["rd1"][name]["compute_ms"]
         L.append(f"| {name} | " + " | ".join(cells) + f" | {c['p50']:.2f} / {c['p99']:.2f} ms |")
-    return L + [""]
+    return [*L, ""]
 
 
 def _md_table3(results: dict[str, Any]) -> list[str]:
-    L = ["**Table 3**: the controller's computing time over one flight, with Jacobian linearisation (`nnmpc`) and "
-         "without (`nmpc-node`: IPOPT on the same network), against the paper's (MATLAB, its flight length not given; "
-         "compare the ratios).", ""]
-    L += ["| trajectory | ours with | ours without | ours with / without | paper with | paper without | paper with / without |",
-          "|---|---|---|---|---|---|---|"]
+    L = [
+        "**Table 3**: the controller's computing time over one flight, with Jacobian linearisation (`nnmpc`) and "
+        "without (`nmpc-node`: IPOPT on the same network), against the paper's (MATLAB, its flight length not given; "
+        "compare the ratios).",
+        "",
+    ]
+    L += [
+        "| trajectory | ours with | ours without | ours with / without | paper with | paper without | paper with / without |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for traj, r in results["table3"].items():
-        without = f"{r['without_linearisation_s']:.2f} s" + (f" (lost at tick {r['ticks_without']})" if r["without_crashed"] else "")
-        L.append(f"| {traj} | {r['with_linearisation_s']:.2f} s | {without} | {r['ratio']:.3f} | {r['paper_with_s']:.3f} s | "
-                 f"{r['paper_without_s']:.3f} s | {r['paper_ratio']:.3f} |")
-    return L + [""]
+        without = f"{r['without_linearisation_s']:.2f} s" + (
+            f" (lost at tick {r['ticks_without']})" if r["without_crashed"] else ""
+        )
+        L.append(
+            f"| {traj} | {r['with_linearisation_s']:.2f} s | {without} | {r['ratio']:.3f} | {r['paper_with_s']:.3f} s | "
+            f"{r['paper_without_s']:.3f} s | {r['paper_ratio']:.3f} |"
+        )
+    return [*L, ""]
 
 
 def _md_case2(results: dict[str, Any]) -> list[str]:
-    L = ["**Case 2** (the NNMPC on R_d2 with models trained on sample lengths 51 and 151, same 24 excitation flights; "
-         "the shipped default for reference):", ""]
-    L += ["| model | l | RMSE after 5 s | largest error after 5 s | largest error | tick p50 |", "|---|---|---|---|---|---|"]
+    L = [
+        "**Case 2** (the NNMPC on R_d2 with models trained on sample lengths 51 and 151, same 24 excitation flights; "
+        "the shipped default for reference):",
+        "",
+    ]
+    L += [
+        "| model | l | RMSE after 5 s | largest error after 5 s | largest error | tick p50 |",
+        "|---|---|---|---|---|---|",
+    ]
     for name, r in results["case2"].items():
-        L.append(f"| {name} | {r['window']} | {_m(r)} | {_m(r, 'max_error_after_5s_m', 2)} | {r['max_error_m']:.2f} m | "
-                 f"{r['compute_ms']['p50']:.2f} ms |")
-    return L + ["", f"The paper: {PAPER['case2']}.", ""]
+        L.append(
+            f"| {name} | {r['window']} | {_m(r)} | {_m(r, 'max_error_after_5s_m', 2)} | {r['max_error_m']:.2f} m | "
+            f"{r['compute_ms']['p50']:.2f} ms |"
+        )
+    return [*L, "", f"The paper: {PAPER['case2']}.", ""]
 
 
 def _md_case3(results: dict[str, Any]) -> list[str]:
     L = [f"**Case 3, initial response** (Figure 19): R_d3's first {results['spec']['settle_s']:g} s.", ""]
-    L += [f"| controller | peak error, first 5 s | mean error, first 5 s | settled below {SETTLED_M:g} m (for 1 s) at | RMSE after 5 s |",
-          "|---|---|---|---|---|"]
+    L += [
+        f"| controller | peak error, first 5 s | mean error, first 5 s | settled below {SETTLED_M:g} m (for 1 s) at | RMSE after 5 s |",
+        "|---|---|---|---|---|",
+    ]
     for name, r in results["case3"].items():
-        L.append(f"| {name} | {r['peak_error_first_5s_m']:.2f} m | {r['mean_error_first_5s_m']:.2f} m | {_s(r['settle_time_s'])} | {_m(r)} |")
-    return L + ["", f"The paper: {PAPER['case3']}.", ""]
+        L.append(
+            f"| {name} | {r['peak_error_first_5s_m']:.2f} m | {r['mean_error_first_5s_m']:.2f} m | {_s(r['settle_time_s'])} | {_m(r)} |"
+        )
+    return [*L, "", f"The paper: {PAPER['case3']}.", ""]
 
 
 def _md_robustness(results: dict[str, Any]) -> list[str]:
-    L = [f"**Robustness** to the Gaussian disturbance d (σ on the linear accelerations, σ·m·l/I_xx on the angular ones, "
-         f"resampled every tick), {results['spec']['seeds']} seeds per level: flights whose error after 5 s stays within "
-         f"{SUCCESS_BOUND_M:g} m, and the mean RMSE after 5 s of those.", ""]
+    L = [
+        f"**Robustness** to the Gaussian disturbance d (σ on the linear accelerations, σ·m·l/I_xx on the angular ones, "
+        f"resampled every tick), {results['spec']['seeds']} seeds per level: flights whose error after 5 s stays within "
+        f"{SUCCESS_BOUND_M:g} m, and the mean RMSE after 5 s of those.",
+        "",
+    ]
     for traj, rows in results["robustness"].items():
         sigmas = list(next(iter(rows.values())))
-        L += [f"| {traj}: controller | " + " | ".join(f"σ = {s} m/s²" for s in sigmas) + " |", "|---|" + "---|" * len(sigmas)]
+        L += [
+            f"| {traj}: controller | " + " | ".join(f"σ = {s} m/s²" for s in sigmas) + " |",
+            "|---|" + "---|" * len(sigmas),
+        ]
         for name, by_sigma in rows.items():
             cells = []
             for r in by_sigma.values():
                 rm = "—" if r["rmse_of_successes_m"] is None else f"{r['rmse_of_successes_m']:.3f} m"
-                cells.append(f"{r['successes']}/{r['flights']}, {rm}" + (f", {r['crashes']} lost" if r["crashes"] else ""))
+                cells.append(
+                    f"{r['successes']}/{r['flights']}, {rm}" + (f", {r['crashes']} lost" if r["crashes"] else "")
+                )
             L.append(f"| {name} | " + " | ".join(cells) + " |")
         L += [""]
     return L
@@ -625,7 +766,10 @@ def _md_ablations(results: dict[str, Any]) -> list[str]:
     abl = results["ablations"]
     atrajs = results["spec"]["ablation_trajectories"]
     L = ["**Ablations** (the NNMPC; RMSE after 5 s, tick p50 / p99 over the flight):", ""]
-    L += ["| variant | " + " | ".join(atrajs) + " | tick p50 / p99 (" + atrajs[0] + ") |", "|---|" + "---|" * (len(atrajs) + 1)]
+    L += [
+        "| variant | " + " | ".join(atrajs) + " | tick p50 / p99 (" + atrajs[0] + ") |",
+        "|---|" + "---|" * (len(atrajs) + 1),
+    ]
 
     def row(label: str, by_traj: dict[str, Any]) -> str:
         c = by_traj[atrajs[0]]["compute_ms"]
@@ -637,14 +781,19 @@ def _md_ablations(results: dict[str, Any]) -> list[str]:
     L.append(row("black-box model, l = 51, the same flights", abl["structure"]["blackbox-l51"]))
     for n, by_traj in abl["horizon"].items():
         L.append(row(f"horizon N = {n} (both stages)", by_traj))
-    return L + [""]
+    return [*L, ""]
 
 
 def _md_agreement(results: dict[str, Any]) -> list[str]:
-    L = ["**Against the paper's claims** (decided by the numbers above):", "", "| claim | agrees | ours | paper |", "|---|---|---|---|"]
+    L = [
+        "**Against the paper's claims** (decided by the numbers above):",
+        "",
+        "| claim | agrees | ours | paper |",
+        "|---|---|---|---|",
+    ]
     for a in results["agreement"]:
         L.append(f"| {a['claim']} | {'yes' if a['agrees'] else '**no**'} | {a['ours']} | {a['paper']} |")
-    return L + [""]
+    return [*L, ""]
 
 
 # --- README ---------------------------------------------------------------------------------------

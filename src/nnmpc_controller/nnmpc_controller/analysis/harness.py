@@ -13,13 +13,11 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import QuadParams
-from quad_sim import SimConfig, Simulator
-from quad_common import Horizon
-from traj_gen import Trajectory, sample_horizon
-
 from nnmpc_controller.controllers import Controller, dither, guard_command
 from nnmpc_controller.flight import Flight
+from quad_common import Horizon, QuadParams
+from quad_sim import SimConfig, Simulator
+from traj_gen import Trajectory, sample_horizon
 
 __all__ = ["fly_closed_loop", "horizon_from_trajectory"]
 

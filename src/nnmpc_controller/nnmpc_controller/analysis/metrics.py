@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import platform
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,7 +67,12 @@ def fallback_ticks(flight: Flight) -> int:
 def percentiles(samples: Sequence[float], scale: float) -> dict[str, float]:
     """p50, p99, max (times ``scale``) and the count of timing samples."""
     arr = np.asarray(samples) * scale
-    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max()), "n": int(arr.size)}
+    return {
+        "p50": float(np.percentile(arr, 50)),
+        "p99": float(np.percentile(arr, 99)),
+        "max": float(arr.max()),
+        "n": int(arr.size),
+    }
 
 
 def machine_description() -> str:

@@ -15,14 +15,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import QuadParams
-
 from nnmpc_controller.analysis.metrics import SETTLE_S, attitude_error, fallback_ticks, position_error
 from nnmpc_controller.bags.reader import read_flight
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
+from quad_common import QuadParams
 
-__all__ = ["flight_metrics", "save_figure", "write_figures", "write_report", "ReportResult"]
+__all__ = ["ReportResult", "flight_metrics", "save_figure", "write_figures", "write_report"]
 
 
 def _rms(x: NDArray[np.float64]) -> float:
@@ -44,7 +43,9 @@ def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: f
         "position_rmse_m": _rms(e_pos),
         "position_max_error_m": float(np.nanmax(e_pos)) if np.isfinite(e_pos).any() else float("nan"),
         f"position_rmse_after_{settle_s:g}s_m": _rms(e_pos[late]),
-        f"position_max_error_after_{settle_s:g}s_m": float(np.nanmax(e_pos[late])) if np.isfinite(e_pos[late]).any() else float("nan"),
+        f"position_max_error_after_{settle_s:g}s_m": float(np.nanmax(e_pos[late]))
+        if np.isfinite(e_pos[late]).any()
+        else float("nan"),
         "attitude_rmse_rad": _rms(e_att),
         f"attitude_rmse_after_{settle_s:g}s_rad": _rms(e_att[late]),
         "control_effort_rms": _rms((u - params.hover_input).reshape(-1)),
@@ -102,7 +103,7 @@ def slug(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def save_figure(fig, path: Path) -> Path:  # noqa: ANN001 - a matplotlib Figure
+def save_figure(fig, path: Path) -> Path:
     """Lay out, write (PNG, 110 dpi) and close one figure; returns its path."""
     import matplotlib.pyplot as plt
 
@@ -139,7 +140,7 @@ def write_figures(
     params = QuadParams()
     figures: list[Path] = []
 
-    def save(fig, name: str) -> None:  # noqa: ANN001
+    def save(fig, name: str) -> None:
         figures.append(save_figure(fig, out / name))
 
     for name, f in flights.items():
@@ -200,7 +201,9 @@ def _markdown(metrics: dict[str, dict[str, float]], figures: list[Path], out: Pa
         cells = []
         for m in metrics.values():
             v = m.get(key, float("nan"))
-            cells.append("—" if isinstance(v, float) and math.isnan(v) else (f"{v:.4g}" if isinstance(v, float) else str(v)))
+            cells.append(
+                "—" if isinstance(v, float) and math.isnan(v) else (f"{v:.4g}" if isinstance(v, float) else str(v))
+            )
         lines.append(f"| {key} | " + " | ".join(cells) + " |")
     lines += ["", f"Errors are against the reference; 'after {SETTLE_S:g} s' leaves out the initial climb.", ""]
     lines += [f"![{p.stem}]({p.relative_to(out)})" for p in figures]

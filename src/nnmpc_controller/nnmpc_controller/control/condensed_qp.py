@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.control.linearise import DiscreteAffine
 
-__all__ = ["QPResult", "CondensedQP", "move_counts", "prediction_matrices", "shift_matrix"]
+__all__ = ["CondensedQP", "QPResult", "move_counts", "prediction_matrices", "shift_matrix"]
 
 FloatArray = NDArray[np.float64]
 
@@ -57,7 +57,12 @@ def shift_matrix(nu: int, move_steps: FloatArray | None = None) -> FloatArray:
 
 
 def prediction_matrices(
-    dyn: DiscreteAffine, x0: FloatArray, u_prev: FloatArray, c_out: FloatArray, nu: int, move_steps: FloatArray | None = None
+    dyn: DiscreteAffine,
+    x0: FloatArray,
+    u_prev: FloatArray,
+    c_out: FloatArray,
+    nu: int,
+    move_steps: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Free response Y0 (N p,) and sensitivity M (N p, Nu m) of the outputs y = C x over the N steps of ``dyn``.
 
@@ -125,8 +130,14 @@ class CondensedQP:
         self.q = np.asarray(q_weights, dtype=float).reshape(-1)
         self.r = np.asarray(r_weights, dtype=float).reshape(-1)
         if self.q.shape != (self.n_y,) or self.r.shape != (self.n_var,):
-            raise ValueError(f"weights: Q needs {self.n_y} values (got {self.q.size}), R needs {self.n_var} (got {self.r.size})")
-        if np.any(self.q < 0) or np.any(self.r <= 0) or not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.r))):
+            raise ValueError(
+                f"weights: Q needs {self.n_y} values (got {self.q.size}), R needs {self.n_var} (got {self.r.size})"
+            )
+        if (
+            np.any(self.q < 0)
+            or np.any(self.r <= 0)
+            or not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.r)))
+        ):
             raise ValueError("weights: Q must be >= 0 and R > 0, all finite")
         self.output_bounds = output_bounds
         self._h = np.kron(np.tril(np.ones((nu, nu))), np.eye(m))  # eq. (19)
@@ -141,8 +152,18 @@ class CondensedQP:
         self._solver = osqp.OSQP()
         limit = {"time_limit": time_limit_s} if time_limit_s > 0 else {}  # 0 = no limit
         self._solver.setup(
-            P=p_pattern, q=np.zeros(self.n_var), A=a_pattern, l=-np.ones(n_con), u=np.ones(n_con),
-            verbose=False, warm_starting=True, polishing=polish, max_iter=max_iter, eps_abs=eps, eps_rel=eps, **limit,
+            P=p_pattern,
+            q=np.zeros(self.n_var),
+            A=a_pattern,
+            l=-np.ones(n_con),
+            u=np.ones(n_con),
+            verbose=False,
+            warm_starting=True,
+            polishing=polish,
+            max_iter=max_iter,
+            eps_abs=eps,
+            eps_rel=eps,
+            **limit,
         )
         self._n_con = n_con
         self._shift = np.kron(shift_matrix(nu, move_steps), np.eye(m))
@@ -150,8 +171,16 @@ class CondensedQP:
         self.setups = 1
 
     def matrices(
-        self, m_mat: FloatArray, y0: FloatArray, ref: FloatArray, u_prev: FloatArray, u_min: FloatArray, u_max: FloatArray,
-        du_max: FloatArray, y_min: FloatArray | None = None, y_max: FloatArray | None = None,
+        self,
+        m_mat: FloatArray,
+        y0: FloatArray,
+        ref: FloatArray,
+        u_prev: FloatArray,
+        u_min: FloatArray,
+        u_max: FloatArray,
+        du_max: FloatArray,
+        y_min: FloatArray | None = None,
+        y_max: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """P (dense, symmetric), q, A, l, u of the tick's QP, in OSQP's form ½xᵀPx + qᵀx, l ≤ Ax ≤ u."""
         qm = self.q[:, None] * m_mat
@@ -171,8 +200,16 @@ class CondensedQP:
         return p, q, np.vstack(a_rows), np.concatenate(lo), np.concatenate(hi)
 
     def solve(
-        self, m_mat: FloatArray, y0: FloatArray, ref: FloatArray, u_prev: FloatArray, u_min: FloatArray, u_max: FloatArray,
-        du_max: FloatArray, y_min: FloatArray | None = None, y_max: FloatArray | None = None,
+        self,
+        m_mat: FloatArray,
+        y0: FloatArray,
+        ref: FloatArray,
+        u_prev: FloatArray,
+        u_min: FloatArray,
+        u_max: FloatArray,
+        du_max: FloatArray,
+        y_min: FloatArray | None = None,
+        y_max: FloatArray | None = None,
     ) -> QPResult:
         p, q, a, lo, hi = self.matrices(m_mat, y0, ref, u_prev, u_min, u_max, du_max, y_min, y_max)
         start = time.perf_counter()

@@ -16,9 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE, QuadParams, state_derivative
-
 from nnmpc_controller.learning.neural_ode import rollout
+from quad_common import N_INPUT, N_STATE, QuadParams, state_derivative
 
 __all__ = ["DynamicsModel", "PhysicsModel"]
 
@@ -54,7 +53,7 @@ class PhysicsModel:
         u = np.asarray(u, dtype=float)
         batch = x.shape[:-1]
         z = np.concatenate([x, np.broadcast_to(u, (*batch, N_INPUT))], -1).reshape(-1, N_STATE + N_INPUT)
-        n, m = z.shape
+        _n, m = z.shape
         h = self.fd_step * np.maximum(1.0, np.abs(z))  # (n, m)
         pert = np.repeat(z[:, None, :], 2 * m, 1)
         idx = np.arange(m)
@@ -63,8 +62,17 @@ class PhysicsModel:
         vals = state_derivative(pert[..., :N_STATE], pert[..., N_STATE:], self.params)  # (n, 2m, 12)
         jac = (vals[:, :m] - vals[:, m:]) / (2.0 * h[:, :, None])  # (n, m, 12)
         jac = np.swapaxes(jac, 1, 2)
-        return jac[:, :, :N_STATE].reshape(*batch, N_STATE, N_STATE), jac[:, :, N_STATE:].reshape(*batch, N_STATE, N_INPUT)
+        return jac[:, :, :N_STATE].reshape(*batch, N_STATE, N_STATE), jac[:, :, N_STATE:].reshape(
+            *batch, N_STATE, N_INPUT
+        )
 
     def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 100) -> FloatArray:
         """Open-loop states (B, K + 1, 12); 100 sub-steps per 0.1 s tick is the simulator's 1 kHz RK4."""
-        return rollout(self.f, np.asarray(x0, dtype=float), np.asarray(inputs, dtype=float), dt, substeps, lambda xs: np.stack(xs, 1))
+        return rollout(
+            self.f,
+            np.asarray(x0, dtype=float),
+            np.asarray(inputs, dtype=float),
+            dt,
+            substeps,
+            lambda xs: np.stack(xs, 1),
+        )

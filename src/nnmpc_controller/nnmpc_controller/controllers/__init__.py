@@ -14,33 +14,33 @@ geometric      SE(3) geometric tracking on the nominal model
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any
 
-from quad_common import QuadParams
-
-from nnmpc_controller.controllers.base import ControlOutput, Controller, dither, guard_command
+from nnmpc_controller.controllers.base import Controller, ControlOutput, dither, guard_command
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
 from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizon, hold_position_horizon
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from nnmpc_controller.errors import UnknownControllerError
+from quad_common import QuadParams
 
 __all__ = [
     "CONTROLLERS",
+    "DEFAULT_CONTROLLER",
     "CascadeMPC",
-    "ControllerOptions",
-    "FallbackLadder",
-    "MPCConfig",
-    "braking_horizon",
-    "hold_position_horizon",
     "ControlOutput",
     "Controller",
+    "ControllerOptions",
+    "FallbackLadder",
     "GeometricController",
     "GeometricGains",
-    "DEFAULT_CONTROLLER",
+    "MPCConfig",
     "UnknownControllerError",
+    "braking_horizon",
     "dither",
     "guard_command",
+    "hold_position_horizon",
     "make_controller",
 ]
 
@@ -90,7 +90,10 @@ def _nmpc_nominal(params: QuadParams, dt: float, options: ControllerOptions) -> 
 # name -> (factory, one-line description). The nominal model (no aerodynamics)
 # is what a controller may know unless it learns more; the oracle is told the truth.
 CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Controller], str]] = {
-    "nnmpc": (_nnmpc, "the NNMPC: neural ODE linearised every tick, cascade QP (position -> attitude -> rotors) on OSQP"),
+    "nnmpc": (
+        _nnmpc,
+        "the NNMPC: neural ODE linearised every tick, cascade QP (position -> attitude -> rotors) on OSQP",
+    ),
     "mpc-oracle": (_mpc_oracle, "the same cascade MPC on the true model (aerodynamics on): the bound"),
     "nmpc-node": (_nmpc_node, "nonlinear MPC (CasADi + IPOPT) on the same neural ODE, no linearisation"),
     "nmpc-nominal": (_nmpc_nominal, "nonlinear MPC (CasADi + IPOPT) on the Newton-Euler model without aerodynamics"),
@@ -103,7 +106,9 @@ CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Co
 DEFAULT_CONTROLLER = "nnmpc"
 
 
-def make_controller(name: str, params: QuadParams, dt: float = 0.1, options: ControllerOptions | None = None) -> Controller:
+def make_controller(
+    name: str, params: QuadParams, dt: float = 0.1, options: ControllerOptions | None = None
+) -> Controller:
     """Build the controller ``name`` for a vehicle with ``params``, ticking every ``dt`` s."""
     if name not in CONTROLLERS:
         raise UnknownControllerError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")

@@ -13,8 +13,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import QuadParams
-from quad_common import Horizon
+from quad_common import Horizon, QuadParams
 
 __all__ = ["ControlOutput", "Controller", "dither", "guard_command"]
 

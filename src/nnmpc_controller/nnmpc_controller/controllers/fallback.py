@@ -21,12 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import QuadParams
-from quad_common import Horizon
-
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
+from quad_common import Horizon, QuadParams
 
-__all__ = ["FallbackLadder", "HOVER_HOLD", "hold_position_horizon"]
+__all__ = ["HOVER_HOLD", "FallbackLadder", "hold_position_horizon"]
 
 FloatArray = NDArray[np.float64]
 
@@ -34,7 +32,14 @@ FloatArray = NDArray[np.float64]
 def hold_position_horizon(state: FloatArray, t_ns: int, dt: float, n_points: int = 2) -> Horizon:
     """A horizon that holds ``state``'s position and yaw at rest."""
     zeros = np.zeros((n_points, 3))
-    return Horizon(t_ns, dt, np.repeat(np.asarray(state, dtype=float)[None, 0:3], n_points, 0), zeros, zeros, np.full(n_points, float(state[5])))
+    return Horizon(
+        t_ns,
+        dt,
+        np.repeat(np.asarray(state, dtype=float)[None, 0:3], n_points, 0),
+        zeros,
+        zeros,
+        np.full(n_points, float(state[5])),
+    )
 
 
 def braking_horizon(state: FloatArray, start_ns: int, t_ns: int, dt: float, n_points: int, decel: float) -> Horizon:

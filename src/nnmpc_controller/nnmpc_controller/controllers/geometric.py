@@ -20,12 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import QuadParams, mixer_matrix, rotation_matrix
-from quad_common import Horizon
-
 from nnmpc_controller.controllers.base import ControlOutput
+from quad_common import Horizon, QuadParams, mixer_matrix, rotation_matrix
 
-__all__ = ["GeometricGains", "GeometricController"]
+__all__ = ["GeometricController", "GeometricGains"]
 
 E3 = np.array([0.0, 0.0, 1.0])
 
@@ -95,7 +93,7 @@ class GeometricController:
         return force
 
     def compute(self, state: NDArray[np.float64], reference: Horizon) -> ControlOutput:
-        p, g = self.params, self.gains
+        g = self.gains
         pos, eta, vel, omega = state[0:3], state[3:6], state[6:9], state[9:12]
         e_p = pos - reference.position[0]
         e_v = vel - reference.velocity[0]

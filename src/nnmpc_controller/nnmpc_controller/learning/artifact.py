@@ -25,10 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from quad_common import INPUT_NAMES, STATE_NAMES
-
-from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 from nnmpc_controller.errors import ModelArtifactError
+from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+from quad_common import INPUT_NAMES, STATE_NAMES
 
 __all__ = [
     "ARTIFACT_FORMAT",
@@ -39,15 +38,26 @@ __all__ = [
     "load_artifact",
     "load_network",
     "save_artifact",
-    "update_metrics",
     "shipped_models",
+    "update_metrics",
 ]
 
 ARTIFACT_FORMAT = "nnmpc-neural-ode"
 ARTIFACT_VERSION = 1
 WEIGHTS_FILE = "weights.pt"
 META_FILE = "model.json"
-REQUIRED_KEYS = ("format", "version", "model_id", "architecture", "normalisation", "state_names", "input_names", "dt", "substeps", "weights_sha256")
+REQUIRED_KEYS = (
+    "format",
+    "version",
+    "model_id",
+    "architecture",
+    "normalisation",
+    "state_names",
+    "input_names",
+    "dt",
+    "substeps",
+    "weights_sha256",
+)
 
 
 @dataclass(frozen=True)
@@ -182,7 +192,9 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
     if not (type(substeps) is int and substeps >= 1):
         raise ModelArtifactError(path, f"substeps {substeps!r} must be a positive integer")
     if meta.get("weights_file", WEIGHTS_FILE) != WEIGHTS_FILE:
-        raise ModelArtifactError(path, f"weights_file {meta.get('weights_file')!r}: must be {WEIGHTS_FILE!r}, inside the folder")
+        raise ModelArtifactError(
+            path, f"weights_file {meta.get('weights_file')!r}: must be {WEIGHTS_FILE!r}, inside the folder"
+        )
     arch = meta["architecture"]
     try:
         if not isinstance(arch, dict):
@@ -200,7 +212,7 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
         norm.check(config)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ModelArtifactError(path, f"architecture or normalisation is invalid: {exc}") from exc
-    except Exception as exc:  # noqa: BLE001 - any other shape of bad JSON still names the folder
+    except Exception as exc:
         raise ModelArtifactError(path, f"model.json is malformed: {exc!r}") from exc
     return config, norm
 
@@ -214,11 +226,12 @@ def _read_weights(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
     digest = _sha256(weights)
     if digest != meta["weights_sha256"]:
         raise ModelArtifactError(
-            path, f"{weights.name} has sha256 {digest[:12]}..., {META_FILE} records {str(meta['weights_sha256'])[:12]}... (corrupt or swapped)"
+            path,
+            f"{weights.name} has sha256 {digest[:12]}..., {META_FILE} records {str(meta['weights_sha256'])[:12]}... (corrupt or swapped)",
         )
     try:
         state = torch.load(weights, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - torch raises many kinds here
+    except Exception as exc:
         raise ModelArtifactError(path, f"{weights.name} cannot be read by torch ({exc})") from exc
     if not isinstance(state, dict):
         raise ModelArtifactError(path, f"{weights.name} is not a state_dict")
@@ -236,7 +249,9 @@ def load_network(path: Path | str) -> Any:
     got = {k: tuple(v.shape) for k, v in state.items()}
     if expected != got:
         diff = sorted(set(expected.items()) ^ set(got.items()))[:4]
-        raise ModelArtifactError(path, f"weights do not fit the architecture in {META_FILE} (first differences: {diff})")
+        raise ModelArtifactError(
+            path, f"weights do not fit the architecture in {META_FILE} (first differences: {diff})"
+        )
     net.load_state_dict(state)
     for name in Normalisation.FIELDS:
         if not np.allclose(getattr(net, name).numpy(), np.array(getattr(norm, name), dtype=np.float32)):

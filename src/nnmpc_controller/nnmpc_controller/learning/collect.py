@@ -23,10 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from traj_gen import Trajectory, make_trajectory
-
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
+from traj_gen import Trajectory, make_trajectory
 
 __all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
 
@@ -72,8 +71,15 @@ class CollectSpec:
 def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:
     """The random trajectory that flight ``seed`` of ``spec`` flies (what traj_gen builds from the same options)."""
     return make_trajectory(
-        "random", seed=seed, v_max=v_max, a_max=a_max, yaw_amplitude=spec.yaw_amplitude, f_max=spec.f_max, xy_span=spec.xy_span,
-        z_center=spec.z_center, z_amplitude=spec.z_amplitude,
+        "random",
+        seed=seed,
+        v_max=v_max,
+        a_max=a_max,
+        yaw_amplitude=spec.yaw_amplitude,
+        f_max=spec.f_max,
+        xy_span=spec.xy_span,
+        z_center=spec.z_center,
+        z_amplitude=spec.z_amplitude,
     )
 
 
@@ -102,16 +108,30 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
             seed = spec.seed + i
             s = flight_settings(spec, seed)
             bag = spec.out / f"excite_{seed:04d}.mcap"
-            bar.update(i, f"flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
-                          f"a_max {s['a_max']:.1f} m/s^2) -> {bag.name}")
-            fly(FlightSpec(trajectory="random", controller=spec.controller, duration=spec.duration, bag=bag,
-                           params=_node_parameters(spec, s)), progress=False)
+            bar.update(
+                i,
+                f"flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
+                f"a_max {s['a_max']:.1f} m/s^2) -> {bag.name}",
+            )
+            fly(
+                FlightSpec(
+                    trajectory="random",
+                    controller=spec.controller,
+                    duration=spec.duration,
+                    bag=bag,
+                    params=_node_parameters(spec, s),
+                ),
+                progress=False,
+            )
             summaries.append(_summary(s, bag, read_flight(bag)))
         bar.update(spec.flights, f"{spec.flights} flights -> {spec.out}")
     for summary in summaries:
         if progress and summary["left_envelope_at_s"] is not None:
-            print(f"nnmpc collect: flight {summary['seed']} left the envelope at t = {summary['left_envelope_at_s']:.1f} s; "
-                  "only its ticks before are used", file=sys.stderr)
+            print(
+                f"nnmpc collect: flight {summary['seed']} left the envelope at t = {summary['left_envelope_at_s']:.1f} s; "
+                "only its ticks before are used",
+                file=sys.stderr,
+            )
     record = {"spec": {**asdict(spec), "out": str(spec.out)}, "flights": summaries, "wall_s": time.monotonic() - t0}
     (spec.out / "collect.json").write_text(json.dumps(record, indent=1))
     return summaries
@@ -121,10 +141,21 @@ def _node_parameters(spec: CollectSpec, s: dict[str, Any]) -> dict[str, dict[str
     """The parameters of each node for the flight drawn as ``s`` (:func:`flight_settings`)."""
     seed = s["seed"]
     return {
-        "traj_gen": {"seed": seed, "v_max": s["v_max"], "a_max": s["a_max"], "yaw_amplitude": spec.yaw_amplitude, "f_max": spec.f_max,
-                     "xy_span": spec.xy_span, "z_center": spec.z_center, "z_amplitude": spec.z_amplitude},
-        "nnmpc_controller": {"input_dither_std": spec.dither_std, "input_dither_seed": seed,
-                             **({"model_path": str(spec.model)} if spec.model else {})},
+        "traj_gen": {
+            "seed": seed,
+            "v_max": s["v_max"],
+            "a_max": s["a_max"],
+            "yaw_amplitude": spec.yaw_amplitude,
+            "f_max": spec.f_max,
+            "xy_span": spec.xy_span,
+            "z_center": spec.z_center,
+            "z_amplitude": spec.z_amplitude,
+        },
+        "nnmpc_controller": {
+            "input_dither_std": spec.dither_std,
+            "input_dither_seed": seed,
+            **({"model_path": str(spec.model)} if spec.model else {}),
+        },
         "quad_sim": {"initial_state": s["initial_state"], **({} if spec.aerodynamics else {"A_k": 0.0})},
     }
 
@@ -137,7 +168,7 @@ def _summary(s: dict[str, Any], bag: Path, fl: Flight) -> dict[str, Any]:
     return {
         **s,
         "bag": str(bag),
-        "ticks": int(len(fl.t)),
+        "ticks": len(fl.t),
         "peak_speed_mps": float(speed.max()),
         "peak_tilt_deg": float(tilt.max()),
         "saturated_share": float(np.mean(np.any((fl.commands <= 0.0) | (fl.commands >= 9.0), axis=1))),

@@ -17,15 +17,16 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from nnmpc_controller.flight import Flight
 from nnmpc_controller.errors import DatasetError
+from nnmpc_controller.flight import Flight
 
 __all__ = [
     "DatasetError",
@@ -113,7 +114,9 @@ def segments(flight: Flight) -> tuple[Segment, ...]:
         runs.append(Segment(t[k : j + 1].copy(), states[k : j + 1].copy(), commands[k:j].copy()))
         k = j
     if not runs:
-        raise DatasetError(f"{flight.name}: no usable transitions (non-finite values, no commands or all near the ground)")
+        raise DatasetError(
+            f"{flight.name}: no usable transitions (non-finite values, no commands or all near the ground)"
+        )
     return tuple(runs)
 
 

@@ -14,21 +14,22 @@ horizon. No rclpy here.
 
 from __future__ import annotations
 
+import itertools
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import STATE_NAMES, QuadParams
-
+from nnmpc_controller.control.models import DynamicsModel, PhysicsModel
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.learning.dataset import DatasetError, fingerprint, load_flights, segments
-from nnmpc_controller.control.models import DynamicsModel, PhysicsModel
+from quad_common import STATE_NAMES, QuadParams
 
-__all__ = ["GROUPS", "HORIZONS_S", "EvalResult", "open_loop_errors", "evaluate_models", "eval_model"]
+__all__ = ["GROUPS", "HORIZONS_S", "EvalResult", "eval_model", "evaluate_models", "open_loop_errors"]
 
 FloatArray = NDArray[np.float64]
 HORIZONS_S: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
@@ -61,14 +62,19 @@ def _starts(flights: Sequence[Flight], ticks: int, stride: int) -> _Starts:
 
 
 def open_loop_errors(
-    model: DynamicsModel, flights: Sequence[Flight], horizons: Sequence[float] = HORIZONS_S, *, substeps: int = 1, stride: int = 1
+    model: DynamicsModel,
+    flights: Sequence[Flight],
+    horizons: Sequence[float] = HORIZONS_S,
+    *,
+    substeps: int = 1,
+    stride: int = 1,
 ) -> dict[str, Any]:
     """Error statistics per state group and horizon: ``{group: {"1.0": {"mean", "median", "p90", "max"}}}``."""
     dt = flights[0].dt
     steps = [round(h / dt) for h in horizons]
     data = _starts(flights, max(steps), stride)
     pred = model.predict(data.x0, data.inputs, dt, substeps)
-    out: dict[str, Any] = {"n_starts": int(len(data.x0))}
+    out: dict[str, Any] = {"n_starts": len(data.x0)}
     for group, (sl, unit) in GROUPS.items():
         out[group] = {"unit": unit}
         for h, k in zip(horizons, steps):
@@ -76,14 +82,22 @@ def open_loop_errors(
             finite = err[np.isfinite(err)]
             # a prediction that blew up is counted, not averaged (JSON has no inf); stats are over the rest
             stats: dict[str, Any] = {"n_nonfinite": int(err.size - finite.size)}
-            for name, fn in (("mean", np.mean), ("median", np.median), ("p90", lambda e: np.percentile(e, 90)), ("max", np.max)):
+            for name, fn in (
+                ("mean", np.mean),
+                ("median", np.median),
+                ("p90", lambda e: np.percentile(e, 90)),
+                ("max", np.max),
+            ):
                 stats[name] = float(fn(finite)) if finite.size else None
             out[group][f"{h:g}"] = stats
     return out
 
 
 def evaluate_models(
-    models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[Flight], horizons: Sequence[float] = HORIZONS_S, stride: int = 1
+    models: dict[str, tuple[DynamicsModel, int]],
+    flights: Sequence[Flight],
+    horizons: Sequence[float] = HORIZONS_S,
+    stride: int = 1,
 ) -> dict[str, Any]:
     """``open_loop_errors`` of every ``name -> (model, substeps)`` on the same start states."""
     return {name: open_loop_errors(m, flights, horizons, substeps=s, stride=stride) for name, (m, s) in models.items()}
@@ -153,7 +167,14 @@ def eval_model(
     return EvalResult(metrics, json_path, figs)
 
 
-def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[Flight], errors: dict[str, Any], horizons: Sequence[float], out: Path) -> list[Path]:
+def _figures(
+    loaded: Any,
+    models: dict[str, tuple[DynamicsModel, int]],
+    flights: Sequence[Flight],
+    errors: dict[str, Any],
+    horizons: Sequence[float],
+    out: Path,
+) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -174,15 +195,26 @@ def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights:
             p = model.predict(xs[k][None], us[k : k + n][None], flights[0].dt, sub)[0]
             pieces.append((t[k : k + n + 1], p))
         preds[name] = pieces
-    titles = {"position": "Position [x, y, z] (cf. Fig. 7, 12)", "attitude": "Angle [phi, theta, psi] (cf. Fig. 8)",
-              "velocity": "Linear velocity (cf. Fig. 9)", "rates": "Angular velocity [p, q, r] (cf. Fig. 10)"}
+    titles = {
+        "position": "Position [x, y, z] (cf. Fig. 7, 12)",
+        "attitude": "Angle [phi, theta, psi] (cf. Fig. 8)",
+        "velocity": "Linear velocity (cf. Fig. 9)",
+        "rates": "Angular velocity [p, q, r] (cf. Fig. 10)",
+    }
     for group, (sl, unit) in GROUPS.items():
         fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
         for ax, i in zip(axes, range(sl.start, sl.stop)):
             ax.plot(t, xs[:, i], color="tab:blue", lw=1.6, label="measured")
             for name, color, style in (("neural", "tab:orange", "--"), ("nominal", "tab:green", ":")):
                 for j, (tt, p) in enumerate(preds[name]):
-                    ax.plot(tt, p[:, i], color=color, ls=style, lw=1.2, label=f"{name} model, 1 s open loop" if j == 0 else None)
+                    ax.plot(
+                        tt,
+                        p[:, i],
+                        color=color,
+                        ls=style,
+                        lw=1.2,
+                        label=f"{name} model, 1 s open loop" if j == 0 else None,
+                    )
             ax.set_ylabel(f"{STATE_NAMES[i]} [{unit}]")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="upper right", fontsize=8)
@@ -201,7 +233,7 @@ def _figures(loaded: Any, models: dict[str, tuple[DynamicsModel, int]], flights:
         value = lambda h, k: np.nan if h.get(k) is None else h[k]  # noqa: E731 - a diverged epoch is null
         ax.semilogy(x, [value(h, "train") for h in history], label="training window loss")
         ax.semilogy(x, [value(h, "validation") for h in history], label="validation window loss")
-        for k, (a, b) in enumerate(zip(history, history[1:])):
+        for k, (a, b) in enumerate(itertools.pairwise(history)):
             if a["phase"] != b["phase"]:
                 ax.axvline(k + 1.5, color="grey", lw=0.8)
                 ax.text(k + 1.6, ax.get_ylim()[1] * 0.8, b["phase"], fontsize=8, color="grey")

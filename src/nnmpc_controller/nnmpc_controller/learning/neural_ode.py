@@ -28,8 +28,9 @@ here; torch is imported only by the training side (:func:`build_network`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,12 +38,12 @@ from numpy.typing import NDArray
 from quad_common import N_INPUT, N_STATE, euler_rates, euler_rates_factored, euler_rates_hessian, euler_rates_jacobian
 
 __all__ = [
-    "PAPER_HIDDEN",
     "FEATURE_STATES",
+    "PAPER_HIDDEN",
     "STRUCTURES",
     "ModelConfig",
-    "Normalisation",
     "NeuralModel",
+    "Normalisation",
     "TangentPass",
     "build_network",
     "rk4_held",
@@ -122,12 +123,14 @@ class Normalisation:
     FIELDS = ("in_mean", "in_std", "out_mean", "out_std")
 
     @staticmethod
-    def of_network(net: Any) -> "Normalisation":
+    def of_network(net: Any) -> Normalisation:
         """The normalisation stored as buffers in a module made by :func:`build_network`."""
         return Normalisation(*(tuple(float(v) for v in getattr(net, k).double().numpy()) for k in Normalisation.FIELDS))
 
     @staticmethod
-    def fit(features: FloatArray, targets: FloatArray, floor: float = 1e-3, feature_floor: float = 0.05) -> "Normalisation":
+    def fit(
+        features: FloatArray, targets: FloatArray, floor: float = 1e-3, feature_floor: float = 0.05
+    ) -> Normalisation:
         """From training features (n, n_features) and derivative targets (n, n_outputs).
 
         A feature that barely varies in the data gets a std of at least
@@ -156,7 +159,12 @@ def rk4_held(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, substeps: i
 
 
 def rollout(
-    f: Callable[[Any, Any], Any], x0: Any, inputs: Sequence[Any] | Any, dt: float, substeps: int, stack: Callable[[list[Any]], Any]
+    f: Callable[[Any, Any], Any],
+    x0: Any,
+    inputs: Sequence[Any] | Any,
+    dt: float,
+    substeps: int,
+    stack: Callable[[list[Any]], Any],
 ) -> Any:
     """Integrate x_dot = f(x, u) from ``x0`` (B, 12) under inputs (B, K, 4) held per tick: RK4, ``substeps`` per tick.
 
@@ -194,7 +202,7 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
             self.config = config
 
         def forward(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-            feat = torch.cat([x[..., FEATURE_STATES[0]:], u], -1)
+            feat = torch.cat([x[..., FEATURE_STATES[0] :], u], -1)
             y = self.out_mean + self.out_std * self.mlp((feat - self.in_mean) / self.in_std)
             if config.structure == "blackbox":
                 return y
@@ -212,7 +220,13 @@ class NeuralModel:
     no caller reads the normalisation arrays or re-implements the layers.
     """
 
-    def __init__(self, config: ModelConfig, norm: Normalisation, layers: Sequence[tuple[FloatArray, FloatArray]], model_id: str = "") -> None:
+    def __init__(
+        self,
+        config: ModelConfig,
+        norm: Normalisation,
+        layers: Sequence[tuple[FloatArray, FloatArray]],
+        model_id: str = "",
+    ) -> None:
         norm.check(config)
         sizes = config.layer_sizes
         if len(layers) != len(sizes) - 1:
@@ -222,7 +236,9 @@ class NeuralModel:
         for i, (w, b) in enumerate(layers):
             w, b = np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)
             if w.shape != (sizes[i + 1], sizes[i]) or b.shape != (sizes[i + 1],):
-                raise ValueError(f"layer {i}: weight {w.shape} / bias {b.shape}, expected {(sizes[i + 1], sizes[i])} / {(sizes[i + 1],)}")
+                raise ValueError(
+                    f"layer {i}: weight {w.shape} / bias {b.shape}, expected {(sizes[i + 1], sizes[i])} / {(sizes[i + 1],)}"
+                )
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
                 raise ValueError(f"layer {i}: non-finite weights")
             self.weights.append(w)
@@ -239,7 +255,7 @@ class NeuralModel:
         self._network_rows = slice(0, N_STATE) if config.structure == "blackbox" else slice(6, N_STATE)
 
     @classmethod
-    def from_network(cls, net: Any, model_id: str = "") -> "NeuralModel":
+    def from_network(cls, net: Any, model_id: str = "") -> NeuralModel:
         """From a torch module made by :func:`build_network`."""
         linears = [m for m in net.mlp if hasattr(m, "weight")]
         layers = [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in linears]
@@ -248,7 +264,12 @@ class NeuralModel:
     def _features(self, x: FloatArray, u: FloatArray) -> FloatArray:
         return self.normalise(np.concatenate([x[..., self._feat_idx], u], -1))
 
-    def network(self, z: Any, tanh: Callable[[Any], Any] = np.tanh, affine: Callable[[Any, FloatArray, FloatArray], Any] | None = None) -> Any:
+    def network(
+        self,
+        z: Any,
+        tanh: Callable[[Any], Any] = np.tanh,
+        affine: Callable[[Any, FloatArray, FloatArray], Any] | None = None,
+    ) -> Any:
         """The MLP on normalised features ``z``, de-normalised: the plain forward pass.
 
         ``affine(h, W, b)`` is one layer's pre-activation; the default,
@@ -273,7 +294,9 @@ class NeuralModel:
     def f(self, x: ArrayLikeF, u: ArrayLikeF) -> FloatArray:
         """x_dot for a state (12,) and input (4,), or batches (..., 12), (..., 4)."""
         x = np.asarray(x, dtype=np.float64)
-        u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))  # one input for a batch of states
+        u = np.broadcast_to(
+            np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT)
+        )  # one input for a batch of states
         y = self.network(self._features(x, u))
         if self.config.structure == "blackbox":
             return y
@@ -310,7 +333,7 @@ class NeuralModel:
         a = np.zeros((n, N_STATE, N_STATE))
         bmat = np.zeros((n, N_STATE, N_INPUT))
         rows = slice(0, N_STATE) if self.config.structure == "blackbox" else slice(6, N_STATE)
-        a[:, rows, FEATURE_STATES[0]:] = jac[:, :, :nf]
+        a[:, rows, FEATURE_STATES[0] :] = jac[:, :, :nf]
         bmat[:, rows, :] = jac[:, :, nf:]
         if self.config.structure == "blackbox":
             fx = y
@@ -321,7 +344,7 @@ class NeuralModel:
             a[:, 3:6, 3:6], a[:, 3:6, 9:12] = euler_rates_jacobian(eta, omega)
         return fx.reshape(*batch, N_STATE), a.reshape(*batch, N_STATE, N_STATE), bmat.reshape(*batch, N_STATE, N_INPUT)
 
-    def f_and_tangents(self, zeta: FloatArray) -> tuple[FloatArray, FloatArray, "TangentPass"]:
+    def f_and_tangents(self, zeta: FloatArray) -> tuple[FloatArray, FloatArray, TangentPass]:
         """f (n, 12), d f / d zeta (n, 12, 16) at zeta = (x, u) (n, 16), and what :meth:`weighted_hessian` needs.
 
         Forward mode: the tangents G_l = d s_l / d features (width, n, 13) of
@@ -355,7 +378,7 @@ class NeuralModel:
             fx[:, 3:6], df[:, 3:6, 3:6], df[:, 3:6, 9:12] = euler_rates_factored(eta, omega)
         return fx, df, TangentPass(zeta, layers)
 
-    def weighted_hessian(self, tangents: "TangentPass", alpha: FloatArray) -> FloatArray:
+    def weighted_hessian(self, tangents: TangentPass, alpha: FloatArray) -> FloatArray:
         """d2(alpha^T f) / d zeta^2 (n, 16, 16) at the points of ``tangents`` (from :meth:`f_and_tangents`), alpha (n, 12).
 
         Second-order adjoints: with hbar_l the adjoint of h_l = tanh(s_l),
@@ -385,7 +408,14 @@ class NeuralModel:
 
     def predict(self, x0: ArrayLikeF, inputs: ArrayLikeF, dt: float, substeps: int = 1) -> FloatArray:
         """Open-loop states (B, K + 1, 12) from x0 (B, 12) under inputs (B, K, 4) held per tick."""
-        return rollout(self.f, np.asarray(x0, dtype=float), np.asarray(inputs, dtype=float), dt, substeps, lambda xs: np.stack(xs, 1))
+        return rollout(
+            self.f,
+            np.asarray(x0, dtype=float),
+            np.asarray(inputs, dtype=float),
+            dt,
+            substeps,
+            lambda xs: np.stack(xs, 1),
+        )
 
     def parameter_count(self) -> int:
         return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases)))

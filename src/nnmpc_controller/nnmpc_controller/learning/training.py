@@ -24,18 +24,26 @@ import copy
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.learning.dataset import DatasetError, Windows, cut_windows, makima_derivatives
-from nnmpc_controller.learning.neural_ode import PAPER_HIDDEN, FEATURE_STATES, ModelConfig, Normalisation, build_network, rollout
+from nnmpc_controller.learning.neural_ode import (
+    FEATURE_STATES,
+    PAPER_HIDDEN,
+    ModelConfig,
+    Normalisation,
+    build_network,
+    rollout,
+)
 from nnmpc_controller.tools.progress import Progress
 
-__all__ = ["TrainConfig", "TrainResult", "train", "state_loss_scale"]
+__all__ = ["TrainConfig", "TrainResult", "state_loss_scale", "train"]
 
 
 @dataclass(frozen=True)
@@ -54,7 +62,9 @@ class TrainConfig:
     warm_start_batch: int = 512
     curriculum: tuple[int, ...] = (2, 11)  # shorter windows trained first (2 = one-tick prediction)
     curriculum_share: float = 0.6  # of the time budget, for the curriculum's windows
-    final_lr_factor: float = 0.05  # learning rate of the phases after the first, relative (long windows diverge at higher rates)
+    final_lr_factor: float = (
+        0.05  # learning rate of the phases after the first, relative (long windows diverge at higher rates)
+    )
     max_epochs: int = 400
     patience: int = 30
     backtrack_factor: float = 1.5  # an epoch whose validation loss exceeds this times the best is undone
@@ -163,19 +173,29 @@ def train(
     start = time.monotonic()
     budget_s = 60.0 * config.max_minutes
     warm_loss = _warm_start(net, (xs, us, ds[:, out_rows]), norm, out_rows, config, rng, progress)
-    result.history.append({"phase": "warm_start", "epoch": -1, "train": warm_loss, **({"init": config.init} if config.init else {})})
+    result.history.append(
+        {"phase": "warm_start", "epoch": -1, "train": warm_loss, **({"init": config.init} if config.init else {})}
+    )
 
     # Phase 2: windows, the curriculum's short ones first, then the window of eq. (32).
     lengths = [n for n in config.curriculum if n < config.window] + [config.window]
     scale_np = state_loss_scale(tr_final)
     result.loss_scale = tuple(float(v) for v in scale_np)
-    run = _Run(tuple(train_flights), tuple(validation_flights), config, torch.tensor(scale_np, dtype=torch.float32),
-               checkpoint_dir, progress)
+    run = _Run(
+        tuple(train_flights),
+        tuple(validation_flights),
+        config,
+        torch.tensor(scale_np, dtype=torch.float32),
+        checkpoint_dir,
+        progress,
+    )
     deadline = start + budget_s
     for i, length in enumerate(lengths):
         final = i == len(lengths) - 1
         # the curriculum's phases share the first curriculum_share of the budget, the final one the rest
-        phase_deadline = deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(lengths) - 1)
+        phase_deadline = (
+            deadline if final else start + budget_s * config.curriculum_share * (i + 1) / (len(lengths) - 1)
+        )
         # multi-tick windows diverge at the one-tick phase's rate: they run at the reduced one
         lr = config.learning_rate * (config.final_lr_factor if length > 2 else 1.0)
         phase = _Phase(length=length, stride=config.stride if final else 1, lr=lr, deadline=phase_deadline, final=final)
@@ -184,8 +204,15 @@ def train(
     return result
 
 
-def _warm_start(net: Any, data: tuple[np.ndarray, np.ndarray, np.ndarray], norm: Normalisation, out_rows: slice,
-                config: TrainConfig, rng: np.random.Generator, progress: bool) -> float | None:
+def _warm_start(
+    net: Any,
+    data: tuple[np.ndarray, np.ndarray, np.ndarray],
+    norm: Normalisation,
+    out_rows: slice,
+    config: TrainConfig,
+    rng: np.random.Generator,
+    progress: bool,
+) -> float | None:
     """Regress the network's outputs onto the makima derivative targets; the last batch's loss (None: no steps)."""
     import torch
 
@@ -269,12 +296,29 @@ def _fit_windows(net: Any, run: _Run, phase: _Phase, result: TrainResult) -> Non
     stopped = "max_epochs"
     with Progress(max(config.max_epochs, 1), enabled=run.progress, min_interval_s=_REDRAW_S) as bar:
         for epoch in range(1, config.max_epochs + 1):
-            train_loss = _train_epoch(net, opt, train_data, tr.dt, run, phase, rng, lambda done, text: bar.update(
-                epoch - 1 + done, f"{phase.label} epoch {epoch} {text} val(best) {best.loss:.5f}"))
+            train_loss = _train_epoch(
+                net,
+                opt,
+                train_data,
+                tr.dt,
+                run,
+                phase,
+                rng,
+                lambda done, text, epoch=epoch: bar.update(
+                    epoch - 1 + done, f"{phase.label} epoch {epoch} {text} val(best) {best.loss:.5f}"
+                ),
+            )
             val = validate()
             plateau.step(val)
-            result.history.append({"phase": phase.label, "epoch": epoch, "train": _finite_or_none(train_loss),
-                                   "validation": _finite_or_none(val), "lr": opt.param_groups[0]["lr"]})
+            result.history.append(
+                {
+                    "phase": phase.label,
+                    "epoch": epoch,
+                    "train": _finite_or_none(train_loss),
+                    "validation": _finite_or_none(val),
+                    "lr": opt.param_groups[0]["lr"],
+                }
+            )
             stop = _after_epoch(net, opt, run, phase, result, best, epoch, val)
             if stop:
                 stopped = stop
@@ -282,12 +326,27 @@ def _fit_windows(net: Any, run: _Run, phase: _Phase, result: TrainResult) -> Non
     net.load_state_dict(best.state)
     if phase.final:
         result.best_validation, result.best_epoch, result.stopped = best.loss, best.epoch, stopped
-    result.history.append({"phase": phase.label, "epoch": -1, "best_validation": _finite_or_none(best.loss),
-                           "best_epoch": best.epoch, "stopped": stopped})
+    result.history.append(
+        {
+            "phase": phase.label,
+            "epoch": -1,
+            "best_validation": _finite_or_none(best.loss),
+            "best_epoch": best.epoch,
+            "stopped": stopped,
+        }
+    )
 
 
-def _train_epoch(net: Any, opt: Any, data: tuple[Any, Any], dt: float, run: _Run, phase: _Phase, rng: np.random.Generator,
-                 show: Callable[[float, str], None]) -> float:
+def _train_epoch(
+    net: Any,
+    opt: Any,
+    data: tuple[Any, Any],
+    dt: float,
+    run: _Run,
+    phase: _Phase,
+    rng: np.random.Generator,
+    show: Callable[[float, str], None],
+) -> float:
     """One pass over the training windows in a seeded order (stopped early at the deadline); the mean batch loss."""
     import torch
 
@@ -313,8 +372,9 @@ def _train_epoch(net: Any, opt: Any, data: tuple[Any, Any], dt: float, run: _Run
     return total / (b + 1)
 
 
-def _after_epoch(net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResult, best: _Best, epoch: int,
-                 val: float) -> str | None:
+def _after_epoch(
+    net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResult, best: _Best, epoch: int, val: float
+) -> str | None:
     """Keep, undo or checkpoint the epoch just trained; why the phase stops now, or None to go on."""
     config = run.config
     if not math.isfinite(val) or val > config.backtrack_factor * best.loss:
@@ -342,15 +402,24 @@ def _after_epoch(net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResu
     return "time budget" if time.monotonic() > phase.deadline else None
 
 
-def _save_checkpoint(net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResult, best: _Best, epoch: int) -> None:
+def _save_checkpoint(
+    net: Any, opt: Any, run: _Run, phase: _Phase, result: TrainResult, best: _Best, epoch: int
+) -> None:
     """The phase's current and best weights, the optimiser and the history, overwritten after every epoch."""
     import torch
 
     assert run.checkpoint_dir is not None
     run.checkpoint_dir.mkdir(parents=True, exist_ok=True)
     torch.save(
-        {"phase": phase.label, "epoch": epoch, "model": net.state_dict(), "best_model": best.state,
-         "optimizer": opt.state_dict(), "history": result.history, "config": run.config.to_json()},
+        {
+            "phase": phase.label,
+            "epoch": epoch,
+            "model": net.state_dict(),
+            "best_model": best.state,
+            "optimizer": opt.state_dict(),
+            "history": result.history,
+            "config": run.config.to_json(),
+        },
         run.checkpoint_dir / "checkpoint.pt",
     )
 
@@ -362,8 +431,10 @@ def _initial_network(config: TrainConfig, model_config: ModelConfig) -> Any:
     net = load_network(config.init)
     got = (net.config.structure, tuple(net.config.hidden))
     if got != (model_config.structure, tuple(model_config.hidden)):
-        raise ValueError(f"--init {config.init}: a {got[0]} network with hidden {list(got[1])}, "
-                         f"but training {model_config.structure} with hidden {list(model_config.hidden)}")
+        raise ValueError(
+            f"--init {config.init}: a {got[0]} network with hidden {list(got[1])}, "
+            f"but training {model_config.structure} with hidden {list(model_config.hidden)}"
+        )
     return net
 
 
@@ -414,7 +485,15 @@ def train_artifact(
         "best_validation_loss": _finite_or_none(result.best_validation),
         "loss_scale": list(result.loss_scale),
     }
-    save_artifact(out, result.net, dt=split.train[0].dt, substeps=config.substeps, data=data, training=training, history=result.history)
+    save_artifact(
+        out,
+        result.net,
+        dt=split.train[0].dt,
+        substeps=config.substeps,
+        data=data,
+        training=training,
+        history=result.history,
+    )
     if evaluate:
         from nnmpc_controller.learning.evaluation import eval_model
 

@@ -30,7 +30,6 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -39,19 +38,19 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
-from quad_common.ros_support import apply_ros_env_defaults
-
 from nnmpc_controller.bags.recorder import (
     McapRecorder,
-    message_definition,
-    SimTimeMapper,
     OfferedQos,
     RecorderError,
+    SimTimeMapper,
+    message_definition,
     offered_qos_yaml,
 )
+from quad_common.ros_support import apply_ros_env_defaults
 
 __all__ = ["RecorderNode", "TfFromOdometry", "main"]
 
@@ -158,9 +157,7 @@ class RecorderNode(Node):
         ).value
         if not bag_path:
             raise RecorderError("parameter 'bag_path' is required (the MCAP file to write)")
-        self._recorder = McapRecorder(
-            Path(bag_path), chunk_flush_period_ns=round(chunk_flush_period_s * 1e9)
-        )
+        self._recorder = McapRecorder(Path(bag_path), chunk_flush_period_ns=round(chunk_flush_period_s * 1e9))
         self._excluded = frozenset(excluded or ())
         self._recorded: dict[str, Subscription] = {}
         self._unrecordable: set[str] = set()
@@ -208,9 +205,7 @@ class RecorderNode(Node):
                 # Wait for a publisher: its offered QoS decides what we can request.
                 continue
             if len(types) > 1:
-                self.get_logger().warning(
-                    f"topic {topic} has several types {types}; recording it as {types[0]}"
-                )
+                self.get_logger().warning(f"topic {topic} has several types {types}; recording it as {types[0]}")
             msg_type = types[0]
             try:
                 msg_class = _import_message(msg_type)
@@ -233,9 +228,7 @@ class RecorderNode(Node):
             added = True
         if added:
             topics = sorted(self._recorded)
-            print(
-                f"recorder: subscribed to {len(topics)} topics: {' '.join(topics)}", flush=True
-            )
+            print(f"recorder: subscribed to {len(topics)} topics: {' '.join(topics)}", flush=True)
 
     @staticmethod
     def _request_qos(publishers: list[TopicEndpointInfo]) -> QoSProfile:
@@ -251,9 +244,7 @@ class RecorderNode(Node):
             history=HistoryPolicy.KEEP_LAST,
             depth=_SUBSCRIPTION_DEPTH,
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-            durability=(
-                DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE
-            ),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE),
         )
 
     def _on_message(self, topic: str, has_stamp: bool, data: bytes, info: dict) -> None:
@@ -282,9 +273,11 @@ class RecorderNode(Node):
         if self._tf is not None and topic == self._tf_source:
             try:
                 tf = self._tf.from_odometry(data)
-            except Exception as exc:  # noqa: BLE001 - bytes that are not an Odometry: keep them, skip their /tf
+            except Exception as exc:
                 self.counts["unreadable"] += 1
-                self.get_logger().warning(f"{topic}: no /tf from a message that does not decode ({exc})", throttle_duration_sec=5.0)
+                self.get_logger().warning(
+                    f"{topic}: no /tf from a message that does not decode ({exc})", throttle_duration_sec=5.0
+                )
                 return
             self._recorder.write("/tf", sim_ns, tf, publish_time_ns=source_ns or sim_ns)
 

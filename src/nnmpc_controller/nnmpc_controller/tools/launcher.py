@@ -18,15 +18,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from nnmpc_controller.errors import FlightError
+from nnmpc_controller.tools.progress import Progress
+from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
 from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
 
-from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
-from nnmpc_controller.tools.progress import Progress
-from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
-from nnmpc_controller.errors import FlightError
-
-__all__ = ["MODES", "FlightSpec", "FlightError", "fly"]
+__all__ = ["MODES", "FlightError", "FlightSpec", "fly"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -81,7 +80,10 @@ def _fmt(value: object, *, quote: bool = False) -> str:
 def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     start = make_trajectory(spec.trajectory, time_scale=spec.time_scale).start_state()
     # Tick 0 waits until every node that must see it, the recorder above all, subscribes.
-    gate = [f"{topic}@recorder" for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")]
+    gate = [
+        f"{topic}@recorder"
+        for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")
+    ]
     gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
     base: dict[str, dict[str, object]] = {
         "recorder": {"bag_path": str(spec.bag)},
@@ -116,17 +118,21 @@ class _ClockFollower:
         self._last_draw = -1.0
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
 
-    def _on_clock(self, msg) -> None:  # noqa: ANN001
+    def _on_clock(self, msg) -> None:
         self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
 
     def poll(self, wall_elapsed: float) -> None:
         """Spin once; redraw after each simulated second and at the last tick (``duration`` - 0.1 s)."""
         self._rclpy.spin_once(self.node, timeout_sec=0.05)
-        if self.sim_time != self._last_draw and (self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11):
+        if self.sim_time != self._last_draw and (
+            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11
+        ):
             self._last_draw = self.sim_time
             rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
             # The clock of the last tick reads duration - 0.1 s: count the tick it starts as done.
-            self.bar.update(self.sim_time + 0.1, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time")
+            self.bar.update(
+                self.sim_time + 0.1, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time"
+            )
 
     def close(self) -> None:
         self.bar.close()

@@ -12,8 +12,8 @@ import os
 import shlex
 import sys
 
-from quad_common.ros_support import apply_ros_env_defaults
 from nnmpc_controller.errors import LookupFailure
+from quad_common.ros_support import apply_ros_env_defaults
 
 __all__ = ["find_executable", "list_executables", "main"]
 
@@ -33,7 +33,8 @@ def list_executables(package: str) -> list[str]:
     if not os.path.isdir(libexec):
         return []
     return sorted(
-        name for name in os.listdir(libexec)
+        name
+        for name in os.listdir(libexec)
         if os.path.isfile(os.path.join(libexec, name)) and os.access(os.path.join(libexec, name), os.X_OK)
     )
 

@@ -16,9 +16,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from quad_common import N_INPUT, N_STATE
-
 from nnmpc_controller.controllers.nmpc.tick_map import NeuralTickMap
+from quad_common import N_INPUT, N_STATE
 
 __all__ = ["DynamicsHessian", "StepCallback", "StepJacobian"]
 

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import math
 
-from quad_common import QuadParams
-
 from nnmpc_controller.controllers.nmpc.config import NODE_BACKENDS, NMPCConfig
 from nnmpc_controller.controllers.nmpc.solver import NonlinearMPC
 from nnmpc_controller.controllers.nmpc.symbolic import SymbolicDynamics, casadi_neural_dynamics, casadi_physics_dynamics
 from nnmpc_controller.learning.neural_ode import NeuralModel
+from quad_common import QuadParams
 
 __all__ = ["make_nmpc_node", "make_nmpc_nominal"]
 

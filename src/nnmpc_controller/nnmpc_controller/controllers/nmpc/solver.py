@@ -31,21 +31,21 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE, Horizon, QuadParams
-
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
 from nnmpc_controller.controllers.nmpc.callbacks import DynamicsHessian, StepCallback
-from nnmpc_controller.controllers.nmpc.config import NMPCConfig, SUCCESS_STATUSES
+from nnmpc_controller.controllers.nmpc.config import SUCCESS_STATUSES, NMPCConfig
 from nnmpc_controller.controllers.nmpc.symbolic import SymbolicDynamics, rk4_function
 from nnmpc_controller.controllers.nmpc.tick_map import NeuralTickMap
 from nnmpc_controller.learning.neural_ode import NeuralModel
+from quad_common import N_INPUT, N_STATE, Horizon, QuadParams
 
 __all__ = ["NonlinearMPC"]
 
@@ -100,7 +100,9 @@ class NonlinearMPC:
             self.expand = bool(expand)
             self._step_map = rk4_function(model, cfg.dt, cfg.rk4_substeps, ca.SX if self.expand else ca.MX).map(n)
         else:
-            raise ValueError(f"nmpc model: need a dynamics callable f(x, u) or a NeuralModel, got {type(model).__name__}")
+            raise ValueError(
+                f"nmpc model: need a dynamics callable f(x, u) or a NeuralModel, got {type(model).__name__}"
+            )
         self._blas_limit = _single_threaded_blas() if self._tick is not None else contextlib.nullcontext
         self._ipopt_extra = dict(ipopt_options or {})
         self._u_lo = np.full(N_INPUT, params.u_min)
@@ -151,7 +153,9 @@ class NonlinearMPC:
                 hess = hess + self._dyn_hess(starts, us, ca.reshape(lam_g[: N_STATE * n], N_STATE, n))
             else:
                 ipopt["hessian_constant"] = "yes"
-            opts["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+            opts["hess_lag"] = ca.Function(
+                "nlp_hess_l", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]
+            )
         ipopt.update(self._ipopt_extra)
         opts["ipopt"] = ipopt
         solver_name = "nmpc_" + "_".join(part for part in "".join(c if c.isalnum() else " " for c in self.name).split())
@@ -190,7 +194,7 @@ class NonlinearMPC:
             try:
                 ref = self.reference_states(state, reference)
                 status, iterations, solution = self._solve(state, ref)
-            except Exception as exc:  # noqa: BLE001 - any solver/evaluation error is a failed tick
+            except Exception as exc:
                 status, solution = f"exception: {type(exc).__name__}: {exc}", None
         self.last_status = status
         solve_ms = 1e3 * (time.perf_counter() - t0)
@@ -306,8 +310,12 @@ class NonlinearMPC:
         self._guess_u = np.vstack([us[1:], us[-1:]])
         if self._lam_x is not None and self._lam_g is not None:
             n = self._n
-            self._lam_x = np.concatenate([_shift_blocks(self._lam_x[: N_STATE * n], N_STATE), _shift_blocks(self._lam_x[N_STATE * n :], N_INPUT)])
-            self._lam_g = np.concatenate([_shift_blocks(self._lam_g[: N_STATE * n], N_STATE), _shift_blocks(self._lam_g[N_STATE * n :], N_INPUT)])
+            self._lam_x = np.concatenate(
+                [_shift_blocks(self._lam_x[: N_STATE * n], N_STATE), _shift_blocks(self._lam_x[N_STATE * n :], N_INPUT)]
+            )
+            self._lam_g = np.concatenate(
+                [_shift_blocks(self._lam_g[: N_STATE * n], N_STATE), _shift_blocks(self._lam_g[N_STATE * n :], N_INPUT)]
+            )
 
     def _age_guess(self) -> None:
         """After a failed tick: shift the last good primal-dual guess once more (the failed iterate is discarded)."""

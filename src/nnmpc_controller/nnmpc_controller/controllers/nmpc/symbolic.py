@@ -16,13 +16,13 @@ No rclpy here.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 
-from quad_common import N_INPUT, N_STATE, QuadParams, dynamics_equations, euler_rates_of
-
 from nnmpc_controller.learning.neural_ode import FEATURE_STATES, NeuralModel, rk4_held
+from quad_common import N_INPUT, N_STATE, QuadParams, dynamics_equations, euler_rates_of
 
 __all__ = ["SymbolicDynamics", "casadi_neural_dynamics", "casadi_physics_dynamics", "rk4_function"]
 
@@ -73,43 +73,43 @@ class _Scalar:
         return v.e if isinstance(v, _Scalar) else v
 
     @staticmethod
-    def lift(fn: Callable[[Any], Any]) -> Callable[[Any], "_Scalar"]:
+    def lift(fn: Callable[[Any], Any]) -> Callable[[Any], _Scalar]:
         return lambda v: _Scalar(fn(_Scalar.unwrap(v)))
 
-    def __add__(self, o: Any) -> "_Scalar":
+    def __add__(self, o: Any) -> _Scalar:
         return _Scalar(self.e + _Scalar.unwrap(o))
 
-    def __radd__(self, o: Any) -> "_Scalar":
+    def __radd__(self, o: Any) -> _Scalar:
         return _Scalar(_Scalar.unwrap(o) + self.e)
 
-    def __sub__(self, o: Any) -> "_Scalar":
+    def __sub__(self, o: Any) -> _Scalar:
         return _Scalar(self.e - _Scalar.unwrap(o))
 
-    def __rsub__(self, o: Any) -> "_Scalar":
+    def __rsub__(self, o: Any) -> _Scalar:
         return _Scalar(_Scalar.unwrap(o) - self.e)
 
-    def __mul__(self, o: Any) -> "_Scalar":
+    def __mul__(self, o: Any) -> _Scalar:
         return _Scalar(self.e * _Scalar.unwrap(o))
 
-    def __rmul__(self, o: Any) -> "_Scalar":
+    def __rmul__(self, o: Any) -> _Scalar:
         return _Scalar(_Scalar.unwrap(o) * self.e)
 
-    def __truediv__(self, o: Any) -> "_Scalar":
+    def __truediv__(self, o: Any) -> _Scalar:
         return _Scalar(self.e / _Scalar.unwrap(o))
 
-    def __rtruediv__(self, o: Any) -> "_Scalar":
+    def __rtruediv__(self, o: Any) -> _Scalar:
         return _Scalar(_Scalar.unwrap(o) / self.e)
 
-    def __pow__(self, o: Any) -> "_Scalar":
+    def __pow__(self, o: Any) -> _Scalar:
         return _Scalar(self.e ** _Scalar.unwrap(o))
 
-    def __neg__(self) -> "_Scalar":
+    def __neg__(self) -> _Scalar:
         return _Scalar(-self.e)
 
-    def __pos__(self) -> "_Scalar":
+    def __pos__(self) -> _Scalar:
         return self
 
-    def __abs__(self) -> "_Scalar":
+    def __abs__(self) -> _Scalar:
         return _Scalar(ca.fabs(self.e))
 
 

@@ -14,9 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE
-
 from nnmpc_controller.learning.neural_ode import NeuralModel
+from quad_common import N_INPUT, N_STATE
 
 __all__ = ["NeuralTickMap"]
 

@@ -40,4 +40,3 @@ def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: the command line) and run the subcommand; its exit status."""
     args = build_parser().parse_args(argv)
     return int(args.func(args))
-

@@ -38,16 +38,32 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     duration = field_default(ControllerBenchSpec, "duration")
-    p.add_argument("what", nargs="?", default="parts", choices=("parts", "controllers"), help="what to measure (default parts)")
-    p.add_argument("--controllers", default=",".join(field_default(ControllerBenchSpec, "controllers")),
-                   help="controllers: comma-separated names")
-    p.add_argument("--trajectories", default=",".join(field_default(ControllerBenchSpec, "trajectories")),
-                   help="controllers: comma-separated trajectories")
-    p.add_argument("--duration", type=float, default=duration, help=f"controllers: seconds per flight (default {number(duration)})")
-    p.add_argument("--model", default=field_default(ControllerBenchSpec, "model"),
-                   help="controllers: model folder for nnmpc / nmpc-node (default: shipped)")
-    p.add_argument("--quick", action="store_true",
-                   help=f"fewer repetitions (controllers: {number(QUICK_DURATION_S)} s flights, {QUICK_TIMING_TICKS} ticks)")
+    p.add_argument(
+        "what", nargs="?", default="parts", choices=("parts", "controllers"), help="what to measure (default parts)"
+    )
+    p.add_argument(
+        "--controllers",
+        default=",".join(field_default(ControllerBenchSpec, "controllers")),
+        help="controllers: comma-separated names",
+    )
+    p.add_argument(
+        "--trajectories",
+        default=",".join(field_default(ControllerBenchSpec, "trajectories")),
+        help="controllers: comma-separated trajectories",
+    )
+    p.add_argument(
+        "--duration", type=float, default=duration, help=f"controllers: seconds per flight (default {number(duration)})"
+    )
+    p.add_argument(
+        "--model",
+        default=field_default(ControllerBenchSpec, "model"),
+        help="controllers: model folder for nnmpc / nmpc-node (default: shipped)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"fewer repetitions (controllers: {number(QUICK_DURATION_S)} s flights, {QUICK_TIMING_TICKS} ticks)",
+    )
     p.add_argument("--out", help="also write the figures as JSON here")
     p.set_defaults(func=run)
     return p

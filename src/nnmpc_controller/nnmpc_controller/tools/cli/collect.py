@@ -44,18 +44,38 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     add_number("--seed", int, "first seed; flight i uses seed + i")
     add_number("--duration", float, "simulated seconds per flight")
     add_number("--dither", float, "std of the rotor-input dither")
-    p.add_argument("--v-max", type=float, nargs=2, default=d("v_max"), metavar=("LOW", "HIGH"),
-                   help=f"speed bound drawn per flight (default {numbers(d('v_max'))} m/s; flights peak at about half of it)")
-    p.add_argument("--a-max", type=float, nargs=2, default=d("a_max"), metavar=("LOW", "HIGH"),
-                   help=f"acceleration bound drawn per flight (default {numbers(d('a_max'))} m/s^2)")
+    p.add_argument(
+        "--v-max",
+        type=float,
+        nargs=2,
+        default=d("v_max"),
+        metavar=("LOW", "HIGH"),
+        help=f"speed bound drawn per flight (default {numbers(d('v_max'))} m/s; flights peak at about half of it)",
+    )
+    p.add_argument(
+        "--a-max",
+        type=float,
+        nargs=2,
+        default=d("a_max"),
+        metavar=("LOW", "HIGH"),
+        help=f"acceleration bound drawn per flight (default {numbers(d('a_max'))} m/s^2)",
+    )
     add_number("--yaw-amplitude", float, "yaw excitation bound [rad]")
     add_number("--f-max", float, "highest harmonic of the trajectories [Hz]")
     add_number("--xy-span", float, "horizontal amplitude bound [m]")
     add_number("--z-center", float, "centre height of the trajectories [m]")
     add_number("--z-amplitude", float, "height amplitude bound [m]")
-    p.add_argument("--controller", default=d("controller"), help=f"who flies the excitation (default {d('controller')}, the baseline)")
-    p.add_argument("--model", default=d("model"), help="model folder for --controller nnmpc (default: the shipped model)")
-    p.add_argument("--no-aero", action="store_true", default=not d("aerodynamics"), help="fly without the aerodynamic terms")
+    p.add_argument(
+        "--controller",
+        default=d("controller"),
+        help=f"who flies the excitation (default {d('controller')}, the baseline)",
+    )
+    p.add_argument(
+        "--model", default=d("model"), help="model folder for --controller nnmpc (default: the shipped model)"
+    )
+    p.add_argument(
+        "--no-aero", action="store_true", default=not d("aerodynamics"), help="fly without the aerodynamic terms"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -68,9 +88,19 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         spec = CollectSpec(
-            out=Path(args.out), flights=args.flights, seed=args.seed, duration=args.duration, dither_std=args.dither,
-            v_max=tuple(args.v_max), a_max=tuple(args.a_max), yaw_amplitude=args.yaw_amplitude, f_max=args.f_max,
-            xy_span=args.xy_span, z_center=args.z_center, z_amplitude=args.z_amplitude, controller=args.controller,
+            out=Path(args.out),
+            flights=args.flights,
+            seed=args.seed,
+            duration=args.duration,
+            dither_std=args.dither,
+            v_max=tuple(args.v_max),
+            a_max=tuple(args.a_max),
+            yaw_amplitude=args.yaw_amplitude,
+            f_max=args.f_max,
+            xy_span=args.xy_span,
+            z_center=args.z_center,
+            z_amplitude=args.z_amplitude,
+            controller=args.controller,
             model=args.model,
             aerodynamics=not args.no_aero,
         )
@@ -83,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         return 130
     ticks = sum(f["ticks"] for f in flights)
     peak = max(f["peak_speed_mps"] for f in flights)
-    print(f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks * 0.1 / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
-          file=sys.stderr)
+    print(
+        f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks * 0.1 / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
+        file=sys.stderr,
+    )
     return 0

@@ -31,9 +31,15 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument("--model", default=None, metavar="MODEL_DIR", help="model folder (default: the shipped model)")
     p.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--stride", type=int, default=stride, help=f"ticks between start states (default {stride}: every state)")
-    p.add_argument("--store", action="store_true", default=kwarg_default(eval_model, "store_in_artifact"),
-                   help="also store the metrics in the model's model.json")
+    p.add_argument(
+        "--stride", type=int, default=stride, help=f"ticks between start states (default {stride}: every state)"
+    )
+    p.add_argument(
+        "--store",
+        action="store_true",
+        default=kwarg_default(eval_model, "store_in_artifact"),
+        help="also store the metrics in the model's model.json",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -47,7 +53,11 @@ def _print_table(m: dict[str, Any]) -> None:
         for name in MODELS:
             row = m["errors"][name][group]
             cells = [row[f"{h:g}"]["mean"] for h in horizons]
-            print(f"{group:<10}{name:<9}" + "".join(f"{'n/a' if v is None else f'{v:.4g}':>11}" for v in cells) + f"  {row['unit']}")
+            print(
+                f"{group:<10}{name:<9}"
+                + "".join(f"{'n/a' if v is None else f'{v:.4g}':>11}" for v in cells)
+                + f"  {row['unit']}"
+            )
     ratio = m.get("position_error_1s_ratio_nominal_over_neural")
     if ratio is not None:
         print(f"1 s position error, nominal / neural: {ratio:.2f}x")
@@ -66,8 +76,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     m = result.metrics
     if m["bags_seen_in_training"]:
-        print(f"nnmpc eval-model: WARNING: {len(m['bags_seen_in_training'])} bag(s) were used in training: "
-              f"{', '.join(m['bags_seen_in_training'])}", file=sys.stderr)
+        print(
+            f"nnmpc eval-model: WARNING: {len(m['bags_seen_in_training'])} bag(s) were used in training: "
+            f"{', '.join(m['bags_seen_in_training'])}",
+            file=sys.stderr,
+        )
     _print_table(m)
     print(f"nnmpc eval-model: {result.json_path} and {len(result.figures)} figures", file=sys.stderr)
     return 0

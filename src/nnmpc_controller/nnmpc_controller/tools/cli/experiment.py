@@ -43,15 +43,37 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     seed, data, minutes = (field_default(PaperExperimentSpec, n) for n in ("seed", "data", "train_minutes"))
     p.add_argument("what", choices=("paper",), help="which experiments (paper: the paper's section 4.3)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder")
-    p.add_argument("--quick", action="store_true", default=field_default(PaperExperimentSpec, "quick"), help=_quick_help())
+    p.add_argument(
+        "--quick", action="store_true", default=field_default(PaperExperimentSpec, "quick"), help=_quick_help()
+    )
     p.add_argument("--seed", type=int, default=seed, help=f"base seed of the disturbance draws (default {seed})")
-    p.add_argument("--model", metavar="MODEL_DIR", default=field_default(PaperExperimentSpec, "model"),
-                   help="the NNMPC's model (default: the shipped one)")
-    p.add_argument("--retrain", action="store_true", default=field_default(PaperExperimentSpec, "retrain"),
-                   help="retrain the Case-2 and ablation models (graybox-l51, graybox-l151, blackbox-l51) from --data first")
-    p.add_argument("--data", nargs="+", default=list(data), metavar="BAG_OR_DIR", help=f"--retrain: the flights (default {' '.join(data)})")
-    p.add_argument("--train-minutes", type=float, default=minutes, help=f"--retrain: budget per model (default {number(minutes)})")
-    p.add_argument("--readme", metavar="README", help="also replace this README's generated Results block (figures to docs/results/)")
+    p.add_argument(
+        "--model",
+        metavar="MODEL_DIR",
+        default=field_default(PaperExperimentSpec, "model"),
+        help="the NNMPC's model (default: the shipped one)",
+    )
+    p.add_argument(
+        "--retrain",
+        action="store_true",
+        default=field_default(PaperExperimentSpec, "retrain"),
+        help="retrain the Case-2 and ablation models (graybox-l51, graybox-l151, blackbox-l51) from --data first",
+    )
+    p.add_argument(
+        "--data",
+        nargs="+",
+        default=list(data),
+        metavar="BAG_OR_DIR",
+        help=f"--retrain: the flights (default {' '.join(data)})",
+    )
+    p.add_argument(
+        "--train-minutes", type=float, default=minutes, help=f"--retrain: budget per model (default {number(minutes)})"
+    )
+    p.add_argument(
+        "--readme",
+        metavar="README",
+        help="also replace this README's generated Results block (figures to docs/results/)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -61,7 +83,11 @@ def run(args: argparse.Namespace) -> int:
     """Run the experiments. 0 done, 1 failed, 2 a bad option, 130 interrupted."""
     try:
         spec = PaperExperimentSpec(
-            quick=args.quick, seed=args.seed, retrain=args.retrain, data=tuple(args.data), train_minutes=args.train_minutes,
+            quick=args.quick,
+            seed=args.seed,
+            retrain=args.retrain,
+            data=tuple(args.data),
+            train_minutes=args.train_minutes,
             model=args.model,
         )
     except ValueError as exc:

@@ -7,11 +7,10 @@ import json
 import sys
 from pathlib import Path
 
-from traj_gen import TRAJECTORIES, TrajectoryError
-
 from nnmpc_controller.controllers import CONTROLLERS
 from nnmpc_controller.tools.cli.defaults import field_default, number
 from nnmpc_controller.tools.launcher import MODES, FlightError, FlightSpec, fly
+from traj_gen import TRAJECTORIES, TrajectoryError
 
 __all__ = ["add_parser", "flight_summary", "parse_params", "run"]
 
@@ -35,15 +34,31 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=_EPILOG,
     )
-    d = {name: field_default(FlightSpec, name) for name in ("trajectory", "controller", "duration", "mode", "bag", "time_scale", "model")}
-    p.add_argument("--trajectory", default=d["trajectory"], help=f"reference trajectory name (default {d['trajectory']})")
+    d = {
+        name: field_default(FlightSpec, name)
+        for name in ("trajectory", "controller", "duration", "mode", "bag", "time_scale", "model")
+    }
+    p.add_argument(
+        "--trajectory", default=d["trajectory"], help=f"reference trajectory name (default {d['trajectory']})"
+    )
     p.add_argument("--controller", default=d["controller"], help=f"controller name (default {d['controller']})")
-    p.add_argument("--model", default=d["model"], help="model artifact folder for nnmpc / nmpc-node (default: the shipped model)")
-    p.add_argument("--duration", type=float, default=d["duration"], help=f"simulated seconds (default {number(d['duration'])})")
+    p.add_argument(
+        "--model", default=d["model"], help="model artifact folder for nnmpc / nmpc-node (default: the shipped model)"
+    )
+    p.add_argument(
+        "--duration", type=float, default=d["duration"], help=f"simulated seconds (default {number(d['duration'])})"
+    )
     p.add_argument("--mode", default=d["mode"], choices=MODES, help=f"sim pacing (default {d['mode']})")
     p.add_argument("--bag", default=str(d["bag"]), help=f"output MCAP file (default {d['bag']})")
-    p.add_argument("--time-scale", type=float, default=d["time_scale"], help=f"trajectory time scale (default {number(d['time_scale'])})")
-    p.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE", help="extra ROS parameter for a node")
+    p.add_argument(
+        "--time-scale",
+        type=float,
+        default=d["time_scale"],
+        help=f"trajectory time scale (default {number(d['time_scale'])})",
+    )
+    p.add_argument(
+        "--param", action="append", default=[], metavar="NODE:NAME:=VALUE", help="extra ROS parameter for a node"
+    )
     p.add_argument("--metrics", help="also write the flight's metrics as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -83,7 +98,10 @@ def run(args: argparse.Namespace) -> int:
         params=parse_params(args.param),
         model=args.model,
     )
-    print(f"nnmpc fly: {spec.trajectory} with '{spec.controller}' for {spec.duration:g} s ({spec.mode}) -> {spec.bag}", file=sys.stderr)
+    print(
+        f"nnmpc fly: {spec.trajectory} with '{spec.controller}' for {spec.duration:g} s ({spec.mode}) -> {spec.bag}",
+        file=sys.stderr,
+    )
     try:
         result = fly(spec, progress=not args.quiet)
     except (FlightError, TrajectoryError) as exc:

@@ -28,11 +28,25 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     rate = field_default(ReplaySpec, "rate")
     p.add_argument("bag", metavar="BAG")
     p.add_argument("--rate", type=float, default=rate, help=f"playback speed factor (default {number(rate)})")
-    p.add_argument("--topics", nargs="+", default=list(field_default(ReplaySpec, "topics")), metavar="TOPIC", help="only these topics")
-    p.add_argument("--loop", action="store_true", default=field_default(ReplaySpec, "loop"),
-                   help="start again at the end, until interrupted")
-    p.add_argument("--clock", action="store_true", default=field_default(ReplaySpec, "clock"),
-                   help="publish /clock from the log times (the bag's own /clock is left out)")
+    p.add_argument(
+        "--topics",
+        nargs="+",
+        default=list(field_default(ReplaySpec, "topics")),
+        metavar="TOPIC",
+        help="only these topics",
+    )
+    p.add_argument(
+        "--loop",
+        action="store_true",
+        default=field_default(ReplaySpec, "loop"),
+        help="start again at the end, until interrupted",
+    )
+    p.add_argument(
+        "--clock",
+        action="store_true",
+        default=field_default(ReplaySpec, "clock"),
+        help="publish /clock from the log times (the bag's own /clock is left out)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
     return p

@@ -36,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"nnmpc report: FAILED: {exc}", file=sys.stderr)
         return 1
     for name, m in result.metrics.items():
-        print(f"  {name}: position RMSE {m['position_rmse_m']:.3f} m, after 5 s {m['position_rmse_after_5s_m']:.3f} m, "
-              f"max {m['position_max_error_m']:.3f} m")
+        print(
+            f"  {name}: position RMSE {m['position_rmse_m']:.3f} m, after 5 s {m['position_rmse_after_5s_m']:.3f} m, "
+            f"max {m['position_max_error_m']:.3f} m"
+        )
     print(f"nnmpc report: {result.report} ({len(result.figures)} figures, metrics.json)")
     return 0

@@ -37,19 +37,37 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     def add(flag: str, kind: type, help_text: str | None = None) -> None:
         """An option filling the TrainConfig field of its name; ``{}`` in the help is its default."""
         default = d(flag.removeprefix("--").replace("-", "_"))
-        p.add_argument(flag, type=kind, default=default, help=None if help_text is None else help_text.format(number(default)))
+        p.add_argument(
+            flag, type=kind, default=default, help=None if help_text is None else help_text.format(number(default))
+        )
 
     p.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR", help="bags, or folders of bags")
     p.add_argument("--out", required=True, metavar="MODEL_DIR")
-    p.add_argument("--structure", default=d("structure"), choices=tuple(STRUCTURES),
-                   help=f"model structure (default {d('structure')})")
-    p.add_argument("--hidden", type=int, nargs="+", default=list(d("hidden")), metavar="N",
-                   help=f"hidden layer sizes (default: the paper's {numbers(d('hidden'))})")
+    p.add_argument(
+        "--structure",
+        default=d("structure"),
+        choices=tuple(STRUCTURES),
+        help=f"model structure (default {d('structure')})",
+    )
+    p.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=list(d("hidden")),
+        metavar="N",
+        help=f"hidden layer sizes (default: the paper's {numbers(d('hidden'))})",
+    )
     add("--window", int, "sample length l in ticks (default {})")
     add("--stride", int, "ticks between window starts (default {})")
     add("--substeps", int, "RK4 steps per tick (default {})")
-    p.add_argument("--curriculum", type=int, nargs="*", default=list(d("curriculum")), metavar="L",
-                   help=f"shorter windows trained first (default {numbers(d('curriculum'))})")
+    p.add_argument(
+        "--curriculum",
+        type=int,
+        nargs="*",
+        default=list(d("curriculum")),
+        metavar="L",
+        help=f"shorter windows trained first (default {numbers(d('curriculum'))})",
+    )
     add("--batch-size", int)
     add("--lr", float, "Adam learning rate (default {})")
     add("--weight-decay", float, "lambda of eq. (32) (default {})")
@@ -58,11 +76,19 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     add("--patience", int, "epochs without validation improvement before stopping")
     add("--max-minutes", float, "time budget (default {})")
     add("--seed", int)
-    p.add_argument("--split-seed", type=int, default=kwarg_default(train_artifact, "split_seed"), help="seed of the split by flight")
+    p.add_argument(
+        "--split-seed",
+        type=int,
+        default=kwarg_default(train_artifact, "split_seed"),
+        help="seed of the split by flight",
+    )
     add("--threads", int, "torch CPU threads (default {})")
-    p.add_argument("--init", metavar="MODEL_DIR",
-                   help="fine-tune: start from this model's weights and normalisation "
-                   "(no warm start; use with --curriculum and no lengths to train only the final window)")
+    p.add_argument(
+        "--init",
+        metavar="MODEL_DIR",
+        help="fine-tune: start from this model's weights and normalisation "
+        "(no warm start; use with --curriculum and no lengths to train only the final window)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
     return p
@@ -76,19 +102,37 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         config = TrainConfig(
-            structure=args.structure, hidden=tuple(args.hidden), window=args.window, stride=args.stride, substeps=args.substeps,
-            batch_size=args.batch_size, learning_rate=args.lr, weight_decay=args.weight_decay,
-            warm_start_steps=args.warm_start_steps, curriculum=tuple(args.curriculum), max_epochs=args.max_epochs,
-            patience=args.patience, max_minutes=args.max_minutes, seed=args.seed, threads=args.threads,
+            structure=args.structure,
+            hidden=tuple(args.hidden),
+            window=args.window,
+            stride=args.stride,
+            substeps=args.substeps,
+            batch_size=args.batch_size,
+            learning_rate=args.lr,
+            weight_decay=args.weight_decay,
+            warm_start_steps=args.warm_start_steps,
+            curriculum=tuple(args.curriculum),
+            max_epochs=args.max_epochs,
+            patience=args.patience,
+            max_minutes=args.max_minutes,
+            seed=args.seed,
+            threads=args.threads,
             init=str(args.init) if args.init else "",
         )
-        out, result = train_artifact(args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet)
+        out, result = train_artifact(
+            args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet
+        )
     except (ValueError, DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
         print(f"nnmpc train: FAILED: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"\nnnmpc train: interrupted; the last checkpoint is in {Path(args.out) / 'checkpoints'}", file=sys.stderr)
+        print(
+            f"\nnnmpc train: interrupted; the last checkpoint is in {Path(args.out) / 'checkpoints'}", file=sys.stderr
+        )
         return 130
-    print(f"nnmpc train: {result.stopped}; best validation loss {result.best_validation:.5f} "
-          f"in {result.seconds / 60:.1f} min -> {out}", file=sys.stderr)
+    print(
+        f"nnmpc train: {result.stopped}; best validation loss {result.best_validation:.5f} "
+        f"in {result.seconds / 60:.1f} min -> {out}",
+        file=sys.stderr,
+    )
     return 0
