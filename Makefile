@@ -44,12 +44,13 @@ format: setup
 	$(VENV)/bin/ruff check --fix src tests
 	$(VENV)/bin/ruff format src tests
 
-# Everything, lint first (CI fails on a lint or type error). `make test-fast` leaves out the graph flights.
+# Everything, lint first (CI fails on a lint or type error). `make test-fast` leaves out the graph flights and
+# the slow in-process experiments (markers in pytest.ini).
 test: setup lint
 	$(PY) -m pytest tests
 
 test-fast: setup
-	$(PY) -m pytest tests -m "not graph"
+	$(PY) -m pytest tests -m "not graph and not slow"
 
 bench: setup
 	$(NNMPC) bench --out bags/bench.json

@@ -25,6 +25,8 @@ from quad_common import QuadParams, horizon_to_msg, hover_state
 from quad_common.conversions import state_to_odometry
 from traj_gen import make_trajectory, sample_horizon
 
+pytestmark = pytest.mark.graph  # flies through the ROS 2 graph (processes and DDS); `make test-fast` leaves it out
+
 P = QuadParams()
 HOVER = [P.hover_input] * 4
 ERROR, WARN, OK = b"\x02", b"\x01", b"\x00"

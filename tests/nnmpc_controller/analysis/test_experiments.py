@@ -33,6 +33,8 @@ from nnmpc_controller.analysis.experiments import (
     update_readme,
 )
 
+pytestmark = pytest.mark.slow  # minutes of in-process flights; `make test-fast` leaves it out
+
 REPO = Path(__file__).resolve().parents[3]
 
 

@@ -19,6 +19,8 @@ from nnmpc_controller.learning.artifact import load_artifact
 from quad_common import QuadParams
 from traj_gen import make_trajectory
 
+pytestmark = pytest.mark.graph  # flies through the ROS 2 graph (processes and DDS); `make test-fast` leaves it out
+
 DURATION = 30.0
 
 

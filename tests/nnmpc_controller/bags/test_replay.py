@@ -9,12 +9,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from nnmpc_controller.bags.recorder import McapRecorder
 from quad_common.conversions import command_to_msg, ns_to_stamp, state_to_odometry
+
+pytestmark = pytest.mark.graph  # flies through the ROS 2 graph (processes and DDS); `make test-fast` leaves it out
 
 BIN = Path(sys.executable).parent
 TICKS = 40

@@ -26,6 +26,8 @@ from nnmpc_controller.learning.collect import CollectSpec, excitation_trajectory
 from nnmpc_controller.learning.dataset import load_flights, segments
 from quad_common import QuadParams
 
+pytestmark = pytest.mark.graph  # flies through the ROS 2 graph (processes and DDS); `make test-fast` leaves it out
+
 NNMPC = str(Path(sys.executable).parent / "nnmpc")
 DURATION = 8.0
 

@@ -22,6 +22,8 @@ from quad_common import QuadParams
 from quad_sim import Simulator
 from traj_gen import make_trajectory
 
+pytestmark = pytest.mark.graph  # flies through the ROS 2 graph (processes and DDS); `make test-fast` leaves it out
+
 DURATION = 30.0
 TICKS = 300
 GRAPH_TOPICS = ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")
