@@ -9,11 +9,16 @@ No rclpy here: message classes only.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from quad_common.dynamics import N_STATE, rotation_matrix
+
+if TYPE_CHECKING:
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
 
 __all__ = [
     "COMMAND_LABEL",
@@ -72,7 +77,7 @@ def ns_to_stamp(t_ns: int, stamp: object) -> object:
 
 def state_to_odometry(
     state: ArrayLike, t_ns: int, *, frame_id: str = "world", child_frame_id: str = "base_link"
-) -> Odometry:  # noqa: F821
+) -> Odometry:
     """12-state -> nav_msgs/Odometry (twist in the body frame, REP 105)."""
     from nav_msgs.msg import Odometry
 
@@ -138,7 +143,7 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     return s
 
 
-def command_to_msg(u: ArrayLike, t_ns: int) -> Float64MultiArray:  # noqa: F821
+def command_to_msg(u: ArrayLike, t_ns: int) -> Float64MultiArray:
     """Rotor inputs (4,) answering the odometry stamped ``t_ns`` -> std_msgs/Float64MultiArray."""
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 

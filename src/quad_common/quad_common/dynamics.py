@@ -77,7 +77,7 @@ def mix(u: ArrayLike, params: QuadParams) -> FloatArray:
 
 def unmix(wrench: ArrayLike, params: QuadParams) -> FloatArray:
     """[thrust, tau_phi, tau_theta, tau_psi] (..., 4) -> rotor inputs (..., 4), unsaturated."""
-    return np.asarray(wrench, dtype=float) @ np.linalg.inv(mixer_matrix(params)).T
+    return np.asarray(wrench, dtype=np.float64) @ np.linalg.inv(mixer_matrix(params)).T
 
 
 def state_derivative(

@@ -9,7 +9,7 @@ is the yaw rate.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
@@ -31,11 +31,11 @@ class HorizonPoint(Protocol):
     """One sampled reference point (``traj_gen.TrajectoryPoint`` is one): world-frame p, v, a and yaw."""
 
     @property
-    def position(self) -> Sequence[float]: ...
+    def position(self) -> Iterable[float]: ...
     @property
-    def velocity(self) -> Sequence[float]: ...
+    def velocity(self) -> Iterable[float]: ...
     @property
-    def acceleration(self) -> Sequence[float]: ...
+    def acceleration(self) -> Iterable[float]: ...
     @property
     def yaw(self) -> float: ...
     @property
@@ -52,7 +52,7 @@ class Horizon(NamedTuple):
     acceleration: NDArray[np.float64]
     yaw: NDArray[np.float64]
 
-    def __len__(self) -> int:  # type: ignore[override]
+    def __len__(self) -> int:
         return int(self.position.shape[0])
 
     def shifted(self, t_ns: int) -> Horizon:
@@ -62,7 +62,10 @@ class Horizon(NamedTuple):
         if steps == 0:
             return self
         cut = slice(steps, None)
-        pad = lambda a: np.concatenate([a[cut], np.repeat(a[-1:], steps, axis=0)])  # noqa: E731
+
+        def pad(a: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.concatenate([a[cut], np.repeat(a[-1:], steps, axis=0)])
+
         return Horizon(
             self.stamp_ns + round(steps * self.dt * 1e9),
             self.dt,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 from quad_common.errors import StartupError
@@ -106,7 +106,7 @@ def single_threaded_blas() -> None:
 
 
 def run_node(
-    make_node: Callable[[], Any], *, args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None
+    make_node: Callable[[], Any], *, args: list[str] | None = None, spin: Callable[[Any], None] | None = None
 ) -> int:
     """Init rclpy, build the node, spin it, shut down cleanly. Returns the exit status.
 

@@ -17,9 +17,11 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
@@ -109,7 +111,7 @@ class QuadSimNode(Node):
             raise StartupError(f"parameter 'initial_state': z = {initial[2]} is below the ground plane")
 
         self.sim = Simulator(params, sim_config, state=np.array(initial))
-        self.u = np.full(4, params.hover_input)
+        self.u: NDArray[np.float64] = np.full(4, params.hover_input)
         self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "stale": 0, "missed": 0}
         self._fresh_command = False
         self._tick_stamp = 0
@@ -187,7 +189,7 @@ class QuadSimNode(Node):
             return
         self._fresh_command = True
         check = check_command(msg.data, self.sim.params)
-        if not check.accepted:
+        if not check.accepted or check.u is None:  # an accepted command always carries u
             self._count_and_warn("rejected", f"rejected rotor command ({check.reason}); holding the last valid one")
             return
         if check.clipped:
@@ -206,7 +208,7 @@ class QuadSimNode(Node):
             self._last_warned[key] = now
             self.get_logger().warning(f"{text} [{self.counts[key]} {key} so far]")
 
-    def _on_set_parameters(self, changes: list) -> SetParametersResult:
+    def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:
         physical = {spec.name for spec in PHYSICAL_PARAM_SPECS}
         new_params, new_config = self.sim.params, self.sim.config
         try:

@@ -103,17 +103,19 @@ class Simulator:
         """Advance ``duration`` seconds holding ``u`` (clipped to the limits); returns the state."""
         if not (math.isfinite(duration) and duration > 0):
             raise SimulationError(f"step duration {duration!r} must be finite and > 0 s")
-        u = np.clip(np.asarray(u, dtype=float), self.params.u_min, self.params.u_max)
+        u_held = np.clip(np.asarray(u, dtype=np.float64), self.params.u_min, self.params.u_max)
         n_sub = max(1, round(duration / self.config.dt_internal))
         h = duration / n_sub
         disturbance = self._draw_disturbance()
         s = self.state
         for _ in range(n_sub):
-            s = rk4_step(s, u, h, self.params, disturbance)
+            s = rk4_step(s, u_held, h, self.params, disturbance)
             if self.config.ground:
-                s = self._ground_contact(s, u)
+                s = self._ground_contact(s, u_held)
         if not np.all(np.isfinite(s)):
-            raise SimulationError(f"the state became non-finite at t = {self.time + duration:.3f} s (u = {u.tolist()})")
+            raise SimulationError(
+                f"the state became non-finite at t = {self.time + duration:.3f} s (u = {u_held.tolist()})"
+            )
         self.state = s
         self.time += duration
         return s.copy()
@@ -121,7 +123,12 @@ class Simulator:
     def measure(self) -> NDArray[np.float64]:
         """The state as odometry reports it: true state plus seeded measurement noise."""
         c = self.config
-        std = np.repeat([c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], 3)
+        std = np.repeat(
+            np.array(
+                [c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], dtype=np.float64
+            ),
+            3,
+        )
         if not np.any(std):
             return self.state.copy()
         return self.state + self._noise_rng.normal(0.0, 1.0, N_STATE) * std
@@ -130,7 +137,7 @@ class Simulator:
         c = self.config
         if c.disturbance_std_linear == 0.0 and c.disturbance_std_angular == 0.0:
             return None
-        std = np.repeat([c.disturbance_std_linear, c.disturbance_std_angular], 3)
+        std = np.repeat(np.array([c.disturbance_std_linear, c.disturbance_std_angular], dtype=np.float64), 3)
         return self._rng.normal(0.0, 1.0, 6) * std
 
     def _ground_contact(self, s: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:

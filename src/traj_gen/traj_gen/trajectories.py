@@ -441,7 +441,7 @@ def make_trajectory(
             )
     else:
         shape = shapes[name]()
-    return Trajectory(name, shape, offset_t, scale, time_scale, yaw)  # type: ignore[arg-type]
+    return Trajectory(name, shape, offset_t, scale, time_scale, yaw)
 
 
 def sample_horizon(trajectory: Trajectory, t0: float, n_points: int, dt: float) -> list[TrajectoryPoint]:
