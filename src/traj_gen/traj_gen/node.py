@@ -14,6 +14,14 @@ from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
+SWEEP_PARAMETERS = {
+    "radius": "circle radius [m]",
+    "size": "lemniscate half-width [m]",
+    "height": "flight height [m]",
+    "speed": "peak speed [m/s]",
+    "ramp_s": "speed ramp from rest [s]",
+}
+
 __all__ = ["TrajGenNode", "main"]
 
 
@@ -55,6 +63,12 @@ class TrajGenNode(Node):
             "step_time": declare(self, "step_time", 1.0, "step: time of the step [s]", low=0.0, high=1e6, **ro),
             "step_size": tuple(declare(self, "step_size", [1.0, 0.0, 0.0], "step: jump [m]", **ro)),
         }
+        # The speed-sweep shapes' options: 0 keeps the shape's default (SWEEP_DEFAULTS; ramp_s from the speed),
+        # and a value given to a trajectory that does not take it is refused by name at start.
+        for key, what in SWEEP_PARAMETERS.items():
+            value = declare(self, key, 0.0, f"circle/lemniscate: {what} (0 = the default)", low=0.0, high=1e4, **ro)
+            if value > 0.0:
+                options[key] = value
         try:
             self.trajectory = make_trajectory(name, **options)
         except TrajectoryError as exc:
