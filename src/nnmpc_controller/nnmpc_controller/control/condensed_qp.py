@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -32,9 +33,11 @@ from nnmpc_controller.control.linearise import DiscreteAffine
 __all__ = ["CondensedQP", "QPResult", "move_counts", "prediction_matrices", "shift_matrix"]
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+IndexArray = NDArray[np.integer[Any]]  # a sparse pattern's row or column indices (int32 or int64)
 
 
-def move_counts(n_steps: int, nu: int, move_steps: FloatArray | None = None) -> NDArray[np.int64]:
+def move_counts(n_steps: int, nu: int, move_steps: IntArray | None = None) -> NDArray[np.int64]:
     """How many of the Nu increments act on the input of each step k = 0..N-1.
 
     Increment i takes effect at step ``move_steps[i]`` (default: step i, the
@@ -44,7 +47,7 @@ def move_counts(n_steps: int, nu: int, move_steps: FloatArray | None = None) -> 
     return np.searchsorted(steps, np.arange(n_steps), side="right")
 
 
-def shift_matrix(nu: int, move_steps: FloatArray | None = None) -> FloatArray:
+def shift_matrix(nu: int, move_steps: IntArray | None = None) -> FloatArray:
     """S (Nu, Nu) with ΔU_next = S ΔU: a plan of increments shifted by one tick (the warm start).
 
     Move j of the shifted plan takes effect at step s_j, i.e. at the old plan's
@@ -52,7 +55,7 @@ def shift_matrix(nu: int, move_steps: FloatArray | None = None) -> FloatArray:
     move (now applied). Consecutive moves give the plain shift.
     """
     steps = np.arange(nu) if move_steps is None else np.asarray(move_steps)
-    cum = ((np.arange(nu)[None, :] >= 1) & (steps[None, :] <= steps[:, None] + 1)).astype(float)
+    cum = ((np.arange(nu)[None, :] >= 1) & (steps[None, :] <= steps[:, None] + 1)).astype(np.float64)
     return cum - np.vstack([np.zeros((1, nu)), cum[:-1]])
 
 
@@ -62,7 +65,7 @@ def prediction_matrices(
     u_prev: FloatArray,
     c_out: FloatArray,
     nu: int,
-    move_steps: FloatArray | None = None,
+    move_steps: IntArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Free response Y0 (N p,) and sensitivity M (N p, Nu m) of the outputs y = C x over the N steps of ``dyn``.
 
@@ -122,7 +125,7 @@ class CondensedQP:
         eps: float = 1e-5,
         time_limit_s: float = 0.0,
         polish: bool = True,
-        move_steps: FloatArray | None = None,
+        move_steps: IntArray | None = None,
     ) -> None:
         self.nu, self.m = nu, m
         self.n_var = nu * m
@@ -241,7 +244,7 @@ class CondensedQP:
         self._last = None
 
 
-def _csc_order(pattern: sp.csc_matrix) -> tuple[FloatArray, FloatArray]:
+def _csc_order(pattern: sp.csc_matrix) -> tuple[IndexArray, IndexArray]:
     """Row and column indices of a CSC pattern's entries, in storage order."""
     coo = pattern.tocoo()
     # csc storage is column-major with rows sorted within a column
@@ -249,5 +252,5 @@ def _csc_order(pattern: sp.csc_matrix) -> tuple[FloatArray, FloatArray]:
     return coo.row[order], coo.col[order]
 
 
-def _csc_values(dense: FloatArray, order: tuple[FloatArray, FloatArray]) -> FloatArray:
-    return dense[order[0], order[1]]
+def _csc_values(dense: FloatArray, order: tuple[IndexArray, IndexArray]) -> FloatArray:
+    return np.asarray(dense[order[0], order[1]], dtype=np.float64)

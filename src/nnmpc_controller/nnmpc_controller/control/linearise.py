@@ -36,7 +36,9 @@ class DiscreteAffine:
     cd: FloatArray  # (..., n)
 
     def step(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return np.einsum("...ij,...j->...i", self.ad, x) + np.einsum("...ij,...j->...i", self.bd, u) + self.cd
+        ax: FloatArray = np.einsum("...ij,...j->...i", self.ad, x)
+        bu: FloatArray = np.einsum("...ij,...j->...i", self.bd, u)
+        return ax + bu + self.cd
 
 
 def expm_batched(m: FloatArray, order: int = 12) -> FloatArray:

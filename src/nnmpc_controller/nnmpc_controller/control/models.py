@@ -49,10 +49,10 @@ class PhysicsModel:
 
     def jacobians(self, x: Any, u: Any) -> tuple[FloatArray, FloatArray]:
         """A (..., 12, 12), B (..., 12, 4): one batched call over all 2 x 16 perturbations."""
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
-        batch = x.shape[:-1]
-        z = np.concatenate([x, np.broadcast_to(u, (*batch, N_INPUT))], -1).reshape(-1, N_STATE + N_INPUT)
+        xs = np.asarray(x, dtype=np.float64)
+        us = np.asarray(u, dtype=np.float64)
+        batch = xs.shape[:-1]
+        z = np.concatenate([xs, np.broadcast_to(us, (*batch, N_INPUT))], -1).reshape(-1, N_STATE + N_INPUT)
         _n, m = z.shape
         h = self.fd_step * np.maximum(1.0, np.abs(z))  # (n, m)
         pert = np.repeat(z[:, None, :], 2 * m, 1)

@@ -475,13 +475,13 @@ def _augment_collective(dyn: DiscreteAffine) -> DiscreteAffine:
     return DiscreteAffine(ad, bd, cd)
 
 
-def _plan(u_prev: FloatArray, du: FloatArray, n: int, moves: FloatArray) -> FloatArray:
+def _plan(u_prev: FloatArray, du: FloatArray, n: int, moves: NDArray[np.int64]) -> FloatArray:
     """Absolute inputs for n steps from Nu increments, each from its move's step on (held after the last)."""
     u = u_prev + np.cumsum(du, axis=0)
-    return u[move_counts(n, len(u), moves) - 1]
+    return np.asarray(u[move_counts(n, len(u), moves) - 1], dtype=np.float64)
 
 
 def _unwrap_near(yaw: FloatArray, current: float) -> FloatArray:
     """Reference yaw shifted by whole turns to lie near the current yaw."""
-    yaw = np.unwrap(np.asarray(yaw, dtype=float))
-    return yaw - 2 * math.pi * round((yaw[0] - current) / (2 * math.pi))
+    yaw = np.unwrap(np.asarray(yaw, dtype=np.float64))
+    return yaw - 2 * math.pi * round((float(yaw[0]) - current) / (2 * math.pi))

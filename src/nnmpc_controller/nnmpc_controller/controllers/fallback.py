@@ -98,7 +98,7 @@ class FallbackLadder:
         if plan.ndim != 2 or plan.shape[1] != 4 or plan.shape[0] < 1 or not np.all(np.isfinite(plan)):
             raise ValueError(f"a plan must be a finite (n, 4) array, got shape {plan.shape}")
         self._plan, self._age, self._hold_state, self.level = plan, 0, None, 0
-        return plan[0]
+        return plan[0, :]
 
     def fail(self, state: FloatArray) -> tuple[FloatArray, int]:
         """No usable solution this tick: the command (always finite) and the ladder's level (1 .. max_shift + 1)."""

@@ -167,6 +167,11 @@ def eval_model(
     return EvalResult(metrics, json_path, figs)
 
 
+def _logged_loss(entry: dict[str, Any], key: str) -> float:
+    """One epoch's logged loss; a diverged epoch is recorded as null, plotted as NaN (a gap)."""
+    return np.nan if entry.get(key) is None else float(entry[key])
+
+
 def _figures(
     loaded: Any,
     models: dict[str, tuple[DynamicsModel, int]],
@@ -230,9 +235,8 @@ def _figures(
     if history:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         x = np.arange(1, len(history) + 1)
-        value = lambda h, k: np.nan if h.get(k) is None else h[k]  # noqa: E731 - a diverged epoch is null
-        ax.semilogy(x, [value(h, "train") for h in history], label="training window loss")
-        ax.semilogy(x, [value(h, "validation") for h in history], label="validation window loss")
+        ax.semilogy(x, [_logged_loss(h, "train") for h in history], label="training window loss")
+        ax.semilogy(x, [_logged_loss(h, "validation") for h in history], label="validation window loss")
         for k, (a, b) in enumerate(itertools.pairwise(history)):
             if a["phase"] != b["phase"]:
                 ax.axvline(k + 1.5, color="grey", lw=0.8)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,7 @@ __all__ = [
     "FEATURE_STATES",
     "PAPER_HIDDEN",
     "STRUCTURES",
+    "InputBatch",
     "ModelConfig",
     "NeuralModel",
     "Normalisation",
@@ -158,14 +159,25 @@ def rk4_held(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, substeps: i
     return x
 
 
+class InputBatch(Protocol):
+    """Inputs (B, K, 4) as :func:`rollout` reads them: a numpy array or a torch tensor."""
+
+    @property
+    def shape(self) -> Sequence[int]: ...
+    def __getitem__(self, key: tuple[slice, int], /) -> Any: ...
+
+
+_Stacked = TypeVar("_Stacked")
+
+
 def rollout(
     f: Callable[[Any, Any], Any],
     x0: Any,
-    inputs: Sequence[Any] | Any,
+    inputs: InputBatch,
     dt: float,
     substeps: int,
-    stack: Callable[[list[Any]], Any],
-) -> Any:
+    stack: Callable[[list[Any]], _Stacked],
+) -> _Stacked:
     """Integrate x_dot = f(x, u) from ``x0`` (B, 12) under inputs (B, K, 4) held per tick: RK4, ``substeps`` per tick.
 
     Works for numpy and torch alike; returns (B, K + 1, 12) including x0.
@@ -188,6 +200,11 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
     class NeuralODE(torch.nn.Module):
         """x_dot = f(x, u); forward takes (..., 12) and (..., 4)."""
 
+        in_mean: torch.Tensor  # the normalisation, registered as buffers below
+        in_std: torch.Tensor
+        out_mean: torch.Tensor
+        out_std: torch.Tensor
+
         def __init__(self) -> None:
             super().__init__()
             sizes = config.layer_sizes
@@ -203,7 +220,8 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
 
         def forward(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
             feat = torch.cat([x[..., FEATURE_STATES[0] :], u], -1)
-            y = self.out_mean + self.out_std * self.mlp((feat - self.in_mean) / self.in_std)
+            hidden: torch.Tensor = self.mlp((feat - self.in_mean) / self.in_std)  # Module.__call__ is untyped
+            y = self.out_mean + self.out_std * hidden
             if config.structure == "blackbox":
                 return y
             return torch.cat([x[..., 6:9], euler_rates(torch, x[..., 3:6], x[..., 9:12]), y], -1)
@@ -262,7 +280,7 @@ class NeuralModel:
         return cls(net.config, Normalisation.of_network(net), layers, model_id)
 
     def _features(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return self.normalise(np.concatenate([x[..., self._feat_idx], u], -1))
+        return np.asarray(self.normalise(np.concatenate([x[..., self._feat_idx], u], -1)), dtype=np.float64)
 
     def network(
         self,
@@ -297,7 +315,7 @@ class NeuralModel:
         u = np.broadcast_to(
             np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT)
         )  # one input for a batch of states
-        y = self.network(self._features(x, u))
+        y = np.asarray(self.network(self._features(x, u)), dtype=np.float64)
         if self.config.structure == "blackbox":
             return y
         return np.concatenate([x[..., 6:9], euler_rates(np, x[..., 3:6], x[..., 9:12]), y], -1)

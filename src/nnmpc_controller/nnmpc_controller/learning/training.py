@@ -121,7 +121,7 @@ _REDRAW_S = 0.25  # the progress line is redrawn at most this often
 
 def state_loss_scale(windows: Windows, floor: float = 0.05) -> np.ndarray:
     """Per-state spread (std) of the training states, floored: the divisor of the window loss."""
-    return np.maximum(windows.states.reshape(-1, windows.states.shape[-1]).std(0), floor)
+    return np.asarray(np.maximum(windows.states.reshape(-1, windows.states.shape[-1]).std(0), floor))
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -228,7 +228,7 @@ def _warm_start(
             pred = net(x_t[idx], u_t[idx])[:, out_rows]
             loss = torch.mean(((pred - d_t[idx]) / out_std) ** 2)
             opt.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]  # torch's Tensor.backward is unannotated
             opt.step()
             bar.update(step + 1, f"warm start {step + 1}/{steps} derivative MSE {loss.item():.4f}")
     return _finite_or_none(float(loss.item()))
@@ -296,18 +296,11 @@ def _fit_windows(net: Any, run: _Run, phase: _Phase, result: TrainResult) -> Non
     stopped = "max_epochs"
     with Progress(max(config.max_epochs, 1), enabled=run.progress, min_interval_s=_REDRAW_S) as bar:
         for epoch in range(1, config.max_epochs + 1):
-            train_loss = _train_epoch(
-                net,
-                opt,
-                train_data,
-                tr.dt,
-                run,
-                phase,
-                rng,
-                lambda done, text, epoch=epoch: bar.update(
-                    epoch - 1 + done, f"{phase.label} epoch {epoch} {text} val(best) {best.loss:.5f}"
-                ),
-            )
+
+            def show(done: float, text: str, epoch: int = epoch) -> None:
+                bar.update(epoch - 1 + done, f"{phase.label} epoch {epoch} {text} val(best) {best.loss:.5f}")
+
+            train_loss = _train_epoch(net, opt, train_data, tr.dt, run, phase, rng, show)
             val = validate()
             plateau.step(val)
             result.history.append(

@@ -24,7 +24,7 @@ __all__ = ["DynamicsHessian", "StepCallback", "StepJacobian"]
 _NZ = N_STATE + N_INPUT  # zeta = (x, u), the arguments of f
 
 
-class StepCallback(ca.Callback):
+class StepCallback(ca.Callback):  # type: ignore[misc]  # casadi ships no types: ca.Callback is Any
     """(X (12, N), U (4, N)) -> F column-wise (12, N), with a block-diagonal Jacobian (:class:`StepJacobian`)."""
 
     def __init__(self, tick: NeuralTickMap, horizon: int) -> None:
@@ -64,7 +64,7 @@ class StepCallback(ca.Callback):
         return self._jac
 
 
-class StepJacobian(ca.Callback):
+class StepJacobian(ca.Callback):  # type: ignore[misc]  # casadi ships no types: ca.Callback is Any
     """d vec(F) / d vec(X) and d vec(F) / d vec(U): block diagonal, one (12, 12) and (12, 4) block per interval."""
 
     def __init__(self, name: str, tick: NeuralTickMap, horizon: int, opts: dict[str, Any]) -> None:
@@ -94,7 +94,7 @@ class StepJacobian(ca.Callback):
         return [ca.DM(self._sp_x, jx), ca.DM(self._sp_u, ju)]
 
 
-class DynamicsHessian(ca.Callback):
+class DynamicsHessian(ca.Callback):  # type: ignore[misc]  # casadi ships no types: ca.Callback is Any
     """Upper triangle of sum_k lam_k^T d2 F(X_k, U_k) in the NLP's variable order w = [vec X, vec U].
 
     Inputs: the shooting starts (12, N) (x0, X_1..X_{N-1}), U (4, N), the

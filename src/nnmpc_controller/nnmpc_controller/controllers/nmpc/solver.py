@@ -234,13 +234,16 @@ class NonlinearMPC:
         npts = len(reference)
         if npts < 1:
             raise ValueError("reference horizon is empty")
-        t_need = cfg.dt * np.arange(1, n + 1)
+        t_need = cfg.dt * np.arange(1, n + 1, dtype=np.float64)
         if npts == 1 or reference.dt <= 0:
             idx_t = np.zeros(npts)
             t_need = np.zeros(n)
         else:
-            idx_t = reference.dt * np.arange(npts)
-        interp = lambda a: np.interp(t_need, idx_t, a)  # noqa: E731
+            idx_t = reference.dt * np.arange(npts, dtype=np.float64)
+
+        def interp(a: FloatArray) -> FloatArray:
+            return np.interp(t_need, idx_t, a)
+
         pos = np.asarray(reference.position, dtype=float)
         vel = np.asarray(reference.velocity, dtype=float)
         yaw = np.asarray(reference.yaw, dtype=float)

@@ -9,12 +9,11 @@ rclpy here.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from nnmpc_controller.learning.neural_ode import NeuralModel
+from nnmpc_controller.learning.neural_ode import NeuralModel, TangentPass
 from quad_common import N_INPUT, N_STATE
 
 __all__ = ["NeuralTickMap"]
@@ -22,6 +21,10 @@ __all__ = ["NeuralTickMap"]
 FloatArray = NDArray[np.float64]
 
 _RK4_STAGES: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.5, 2.0), (0.5, 2.0), (1.0, 1.0))  # (c_i, weight_i)
+# One RK4 stage as the Hessian pass reuses it: (d zeta / d(x0, u), d f / d zeta, the tangent pass, c_i, weight_i).
+_Stage = tuple[FloatArray, FloatArray, TangentPass, float, float]
+# One forward pass: F (n, 12), d F / d(x, u) (n, 12, 16) and its stages in order.
+_Forward = tuple[FloatArray, FloatArray, list[_Stage]]
 _NZ = N_STATE + N_INPUT  # zeta = (x, u), the arguments of f
 
 
@@ -60,7 +63,7 @@ class NeuralTickMap:
         self.h = float(dt) / substeps
         self.substeps = substeps
         self._cache_key: tuple[bytes, bytes] | None = None
-        self._cache: Any = None
+        self._cache: _Forward | None = None
 
     # -- f on a batch ------------------------------------------------------------------------------
 
@@ -82,17 +85,17 @@ class NeuralTickMap:
             x = x + (h / 6.0) * acc
         return x
 
-    def _forward(self, x: FloatArray, u: FloatArray) -> Any:
+    def _forward(self, x: FloatArray, u: FloatArray) -> _Forward:
         """Stage data and the tangent d F / d(x, u) (n, 12, 16), cached for the last (x, u)."""
         key = (x.tobytes(), u.tobytes())
-        if key == self._cache_key:
+        if key == self._cache_key and self._cache is not None:
             return self._cache
         n, h = x.shape[0], self.h
         tangent = np.zeros((n, N_STATE, _NZ))
         tangent[:, :, :N_STATE] = np.eye(N_STATE)
         u_tangent = np.zeros((n, N_INPUT, _NZ))
         u_tangent[:, :, N_STATE:] = np.eye(N_INPUT)
-        stages = []
+        stages: list[_Stage] = []
         for _ in range(self.substeps):
             acc, acc_t = np.zeros_like(x), np.zeros_like(tangent)
             k = dk = None
