@@ -9,7 +9,9 @@ No rclpy here.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +22,7 @@ from nnmpc_controller.errors import BagReadError
 __all__ = ["BagReadError", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
 
 
-def read_messages(path: Path | str, topics: set[str] | None = None):
+def read_messages(path: Path | str, topics: set[str] | None = None) -> Iterator[tuple[str, int, Any]]:
     """Yield (topic, log_time_ns, decoded message) in file order, tolerant of a truncated file.
 
     File order, not log-time order: sorting would need the whole file first,
@@ -32,12 +34,12 @@ def read_messages(path: Path | str, topics: set[str] | None = None):
         yield topic, log_time, decoded
 
 
-def read_raw_messages(path: Path | str, topics: set[str] | None = None):
+def read_raw_messages(path: Path | str, topics: set[str] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
     """Yield (topic, message type, log_time_ns, CDR bytes) in file order, as :func:`read_messages`."""
     yield from _records(Path(path), topics, decode=False)
 
 
-def _records(path: Path, topics: set[str] | None, *, decode: bool):
+def _records(path: Path, topics: set[str] | None, *, decode: bool) -> Iterator[tuple[str, str, int, Any]]:
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -185,5 +187,5 @@ def recover_bag(src: Path | str, dst: Path | str) -> dict[str, int]:
                 out.close()
                 dst.unlink()  # no half-copied file left behind for a corrupt source
                 raise
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish() is unannotated
     return counts

@@ -17,7 +17,7 @@ from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import BinaryIO, TypeVar
+from typing import BinaryIO, Generic, TypeVar
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from nnmpc_controller.errors import RecorderError
@@ -364,7 +364,7 @@ class McapRecorder:
         self._closed = True
         try:
             try:
-                self._writer.finish()
+                self._writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish() is unannotated
             finally:
                 self._stream.close()  # Flushes, so it can fail too (and still closes).
         except OSError as exc:
@@ -393,7 +393,7 @@ class McapRecorder:
             raise RecorderError(f"cannot write to {self._path}: {exc.strerror}") from exc
 
 
-class SimTimeMapper:
+class SimTimeMapper(Generic[_T]):
     """Gives each message the simulated time at which it was *published*.
 
     Marks are the (source timestamp, simulated time) of each ``/clock``
@@ -409,9 +409,9 @@ class SimTimeMapper:
     def __init__(self, keep: int = 10_000) -> None:
         self._marks: list[tuple[int, int]] = []
         self._keep = keep
-        self._waiting: list[tuple[int, object]] = []
+        self._waiting: list[tuple[int, _T]] = []
 
-    def mark(self, source_ns: int, sim_ns: int) -> list[tuple[int, object]]:
+    def mark(self, source_ns: int, sim_ns: int) -> list[tuple[int, _T]]:
         """Record a /clock; returns the (simulated time, item) pairs it settles."""
         bisect.insort(self._marks, (source_ns, sim_ns))
         if len(self._marks) > 2 * self._keep:
@@ -420,7 +420,7 @@ class SimTimeMapper:
         self._waiting = [(s, item) for s, item in self._waiting if s >= source_ns]
         return [(self.sim_time(s), item) for s, item in settled]
 
-    def place(self, source_ns: int, item: object) -> int | None:
+    def place(self, source_ns: int, item: _T) -> int | None:
         """Simulated time of a message published at ``source_ns``, or None while it must wait."""
         if self._marks and source_ns < self._marks[-1][0]:
             return self.sim_time(source_ns)
@@ -434,7 +434,7 @@ class SimTimeMapper:
         i = bisect.bisect_right(self._marks, (source_ns, 2**63))
         return self._marks[max(i - 1, 0)][1]
 
-    def flush(self) -> list[tuple[int, object]]:
+    def flush(self) -> list[tuple[int, _T]]:
         """Place every waiting item with the marks known now."""
         waiting, self._waiting = self._waiting, []
         return [(self.sim_time(s), item) for s, item in waiting]

@@ -22,7 +22,7 @@ import sys
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import rclpy
 import rclpy.logging
@@ -51,6 +51,9 @@ from nnmpc_controller.bags.recorder import (
     offered_qos_yaml,
 )
 from quad_common.ros_support import apply_ros_env_defaults
+
+if TYPE_CHECKING:
+    from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Odometry
 
 __all__ = ["RecorderNode", "TfFromOdometry", "main"]
 
@@ -166,7 +169,7 @@ class RecorderNode(Node):
             self._recorder.add_topic("/tf", TfFromOdometry.MSG_TYPE, definition=self._tf.definition)
             # One /tf stream in the bag: a graph that publishes /tf itself would interleave a second one.
             self._excluded = self._excluded | {"/tf"}
-        self._mapper = SimTimeMapper()
+        self._mapper: SimTimeMapper[tuple[str, bytes, int]] = SimTimeMapper()  # waiting: (topic, data, source_ns)
         self._latest_stamp_ns = 0
         self.taken = 0
         self.counts = {"unreadable": 0}  # odometry whose /tf could not be derived (the message itself is kept)
@@ -247,7 +250,7 @@ class RecorderNode(Node):
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE),
         )
 
-    def _on_message(self, topic: str, has_stamp: bool, data: bytes, info: dict) -> None:
+    def _on_message(self, topic: str, has_stamp: bool, data: bytes, info: dict[str, Any]) -> None:
         self.taken += 1
         source_ns = int(info.get("source_timestamp") or 0)
         stamp_ns = _leading_stamp_ns(data) if has_stamp else None
@@ -263,9 +266,9 @@ class RecorderNode(Node):
             # Nothing to map with: the latest simulated stamp seen stands in.
             self._write(topic, self._latest_stamp_ns, data, source_ns)
             return
-        sim_ns = self._mapper.place(source_ns, (topic, data, source_ns))
-        if sim_ns is not None:
-            self._write(topic, sim_ns, data, source_ns)
+        placed_ns = self._mapper.place(source_ns, (topic, data, source_ns))
+        if placed_ns is not None:
+            self._write(topic, placed_ns, data, source_ns)
 
     def _write(self, topic: str, sim_ns: int, data: bytes, source_ns: int) -> None:
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
@@ -311,7 +314,8 @@ class TfFromOdometry:
         self.definition = message_definition(self.MSG_TYPE, root_text="geometry_msgs/TransformStamped[] transforms\n")
 
     def from_odometry(self, data: bytes) -> bytes:
-        odom = self._store.deserialize_cdr(data, "nav_msgs/msg/Odometry")
+        # The store types its result as object; the type name fixes the class.
+        odom = cast("Odometry", self._store.deserialize_cdr(data, "nav_msgs/msg/Odometry"))
         types = self._store.types
         pose = odom.pose.pose
         transform = types["geometry_msgs/msg/Transform"](
