@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +26,8 @@ from traj_gen import make_trajectory
 __all__ = ["run_bench"]
 
 
-def _time_calls(fn, n: int) -> list[float]:
-    out = []
+def _time_calls(fn: Callable[[], object], n: int) -> list[float]:
+    out: list[float] = []
     for _ in range(n):
         t0 = time.perf_counter()
         fn()

@@ -35,6 +35,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -609,7 +610,7 @@ def _agreement(results: dict[str, Any]) -> list[dict[str, Any]]:
     )
     rob = results["robustness"]
     levels = [f"{s:g}" for s in results["spec"]["sigmas"] if s > 0]
-    wins = lambda traj, name: sum(rob[traj][name][lv]["successes"] for lv in levels)  # noqa: E731
+    wins = partial(_successes, rob, levels)
     out.append(
         {
             "claim": "Robustness: under disturbance the NNMPC completes tracking where NMPC fails (flights within "
@@ -624,6 +625,11 @@ def _agreement(results: dict[str, Any]) -> list[dict[str, Any]]:
         }
     )
     return out
+
+
+def _successes(robustness: dict[str, Any], levels: list[str], traj: str, name: str) -> int:
+    """Successful flights of controller ``name`` on trajectory ``traj``, summed over the disturbance ``levels``."""
+    return sum(robustness[traj][name][lv]["successes"] for lv in levels)
 
 
 def _settle(row: dict[str, Any]) -> float:

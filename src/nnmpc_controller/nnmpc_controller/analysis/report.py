@@ -11,6 +11,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +21,9 @@ from nnmpc_controller.bags.reader import read_flight
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["ReportResult", "flight_metrics", "save_figure", "write_figures", "write_report"]
 
@@ -103,7 +107,7 @@ def slug(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def save_figure(fig, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     """Lay out, write (PNG, 110 dpi) and close one figure; returns its path."""
     import matplotlib.pyplot as plt
 
@@ -140,7 +144,7 @@ def write_figures(
     params = QuadParams()
     figures: list[Path] = []
 
-    def save(fig, name: str) -> None:
+    def save(fig: Figure, name: str) -> None:
         figures.append(save_figure(fig, out / name))
 
     for name, f in flights.items():

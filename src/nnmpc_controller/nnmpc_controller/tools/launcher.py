@@ -17,13 +17,17 @@ import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
-from nnmpc_controller.errors import FlightError
+from nnmpc_controller.errors import FlightError, LookupFailure
 from nnmpc_controller.tools.progress import Progress
-from nnmpc_controller.tools.ros2_run import LookupFailure, find_executable
+from nnmpc_controller.tools.ros2_run import find_executable
 from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import make_trajectory
+
+if TYPE_CHECKING:
+    from rosgraph_msgs.msg import Clock
 
 __all__ = ["MODES", "FlightError", "FlightSpec", "fly"]
 
@@ -118,7 +122,7 @@ class _ClockFollower:
         self._last_draw = -1.0
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
 
-    def _on_clock(self, msg) -> None:
+    def _on_clock(self, msg: Clock) -> None:
         self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
 
     def poll(self, wall_elapsed: float) -> None:
@@ -158,7 +162,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     log_dir = log_dir or spec.bag.with_suffix(".logs")
     log_dir.mkdir(parents=True, exist_ok=True)
     params = _node_params(spec)
-    procs: dict[str, subprocess.Popen] = {}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
     logs = {}
     tracker: _ClockFollower | None = None
     wall_start = time.monotonic()
@@ -207,7 +211,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     if failure is None and bad:
         name, code = next(iter(bad.items()))
         failure = f"node '{name}' exited with status {code} when stopped"
-    if "recorder" in bad:
+    if "recorder" in bad and failure is not None:  # a failure is always set once a node exited badly
         failure += "; " + _finalise_unfinished_bag(spec.bag)
     if failure is not None:
         tails = []
@@ -245,7 +249,7 @@ def _die_with_parent() -> None:
         pass  # not Linux: the launcher's own handlers still stop the nodes
 
 
-def _stop_all(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dict[str, int]:
+def _stop_all(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 10.0) -> dict[str, int]:
     """SIGINT every node still running (the recorder last), escalate to SIGKILL; return exit codes.
 
     Further SIGINT/SIGTERM to the launcher are ignored meanwhile: a second
