@@ -301,7 +301,7 @@ def test_sweeps_take_an_offset_and_are_listed():
     assert {"circle", "lemniscate"} <= set(TRAJECTORIES)
     base, moved = make_trajectory("circle", height=1.5), make_trajectory("circle", height=1.5, offset=(1.0, 2.0, 3.0))
     for t in (0.0, 1.3, 7.9):
-        np.testing.assert_array_equal(moved(t).position, [*base(t).position, 1.0, 2.0, 3.0])
+        np.testing.assert_array_equal(moved(t).position, base(t).position + np.array([1.0, 2.0, 3.0]))
         np.testing.assert_array_equal(moved(t).velocity, base(t).velocity)
     np.testing.assert_allclose(moved.start_state()[:3], [1.0, 7.0, 3.5])
 

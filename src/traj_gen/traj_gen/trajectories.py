@@ -356,6 +356,35 @@ def _speed_sweep(name: str, options: dict[str, float | None]) -> SpeedSweep | No
     return SpeedSweep(name, given[takes[0]], given["height"], given["speed"], None if ramp_s is None else float(ramp_s))
 
 
+def _checked_options(
+    name: str,
+    scale: float,
+    time_scale: float,
+    finite: dict[str, float],
+    step_size: tuple[float, float, float],
+    offset: tuple[float, float, float] | None,
+) -> tuple[float, float, float]:
+    """Refuse a bad common option by name; returns the offset to use (the trajectory's default for None)."""
+    for label, value in (("scale", scale), ("time_scale", time_scale)):
+        if not (math.isfinite(value) and value > 0):
+            raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0", label)
+    for label, value in finite.items():
+        if not math.isfinite(value):
+            raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite", label)
+    if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
+        raise TrajectoryError(f"trajectory option 'step_size' = {step_size!r} must be 3 finite numbers", "step_size")
+    if name in ("random", *SWEEP_OPTIONS) and (scale != 1.0 or time_scale != 1.0):
+        # Their speed (and acceleration) bounds are built in; scaling would break them silently.
+        takes = "v_max and a_max" if name == "random" else ", ".join(SWEEP_OPTIONS[name])
+        raise TrajectoryError(
+            f"trajectory {name!r} takes {takes}, not scale or time_scale", "scale" if scale != 1.0 else "time_scale"
+        )
+    offset_t = TRAJECTORIES[name][1] if offset is None else tuple(float(v) for v in offset)
+    if len(offset_t) != 3 or not all(math.isfinite(v) for v in offset_t):
+        raise TrajectoryError(f"trajectory option 'offset' = {offset!r} must be 3 finite numbers", "offset")
+    return offset_t
+
+
 def make_trajectory(
     name: str,
     *,
@@ -385,32 +414,17 @@ def make_trajectory(
     """
     if name not in TRAJECTORIES:
         raise TrajectoryError(f"unknown trajectory {name!r}; known: {', '.join(TRAJECTORIES)}", "trajectory")
-    for label, value in (("scale", scale), ("time_scale", time_scale)):
-        if not (math.isfinite(value) and value > 0):
-            raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite and > 0", label)
-    for label, value in (
-        ("v_max", v_max),
-        ("a_max", a_max),
-        ("yaw_amplitude", yaw_amplitude),
-        ("f_max", f_max),
-        ("xy_span", xy_span),
-        ("z_center", z_center),
-        ("z_amplitude", z_amplitude),
-        ("step_time", step_time),
-    ):
-        if not math.isfinite(value):
-            raise TrajectoryError(f"trajectory option '{label}' = {value!r} must be finite", label)
-    if len(step_size) != 3 or not all(math.isfinite(v) for v in step_size):
-        raise TrajectoryError(f"trajectory option 'step_size' = {step_size!r} must be 3 finite numbers", "step_size")
-    if name in ("random", *SWEEP_OPTIONS) and (scale != 1.0 or time_scale != 1.0):
-        # Their speed (and acceleration) bounds are built in; scaling would break them silently.
-        takes = "v_max and a_max" if name == "random" else ", ".join(SWEEP_OPTIONS[name])
-        raise TrajectoryError(
-            f"trajectory {name!r} takes {takes}, not scale or time_scale", "scale" if scale != 1.0 else "time_scale"
-        )
-    offset_t = TRAJECTORIES[name][1] if offset is None else tuple(float(v) for v in offset)
-    if len(offset_t) != 3 or not all(math.isfinite(v) for v in offset_t):
-        raise TrajectoryError(f"trajectory option 'offset' = {offset!r} must be 3 finite numbers", "offset")
+    finite = {
+        "v_max": v_max,
+        "a_max": a_max,
+        "yaw_amplitude": yaw_amplitude,
+        "f_max": f_max,
+        "xy_span": xy_span,
+        "z_center": z_center,
+        "z_amplitude": z_amplitude,
+        "step_time": step_time,
+    }
+    offset_t = _checked_options(name, scale, time_scale, finite, step_size, offset)
     sweep = _speed_sweep(name, {"radius": radius, "size": size, "height": height, "speed": speed, "ramp_s": ramp_s})
     yaw: Callable[[float], tuple[float, float]] = lambda t: (0.0, 0.0)  # noqa: E731
     shapes: dict[str, Callable[[], Shape]] = {

@@ -34,15 +34,13 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
-
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from nnmpc_controller.bags.recorder import (
-    SimTimeMapper,
     DEFAULT_OFFERED_QOS,
     McapRecorder,
     RecorderError,
+    SimTimeMapper,
     message_definition,
 )
 
@@ -105,9 +103,7 @@ def recover(path: Path) -> list[tuple[str, int, bytes]]:
     messages = []
     with path.open("rb") as stream:
         try:
-            for _, channel, message in NonSeekingReader(stream).iter_messages(
-                log_time_order=False
-            ):
+            for _, channel, message in NonSeekingReader(stream).iter_messages(log_time_order=False):
                 messages.append((channel.topic, message.log_time, message.data))
         except (EndOfFile, struct.error):
             pass
@@ -119,9 +115,7 @@ def read_bag(path: Path) -> dict[str, list[tuple[int, Any]]]:
     result: dict[str, list[tuple[int, Any]]] = {}
     with AnyReader([path]) as reader:
         for connection, log_time, raw in reader.messages():
-            result.setdefault(connection.topic, []).append(
-                (log_time, reader.deserialize(raw, connection.msgtype))
-            )
+            result.setdefault(connection.topic, []).append((log_time, reader.deserialize(raw, connection.msgtype)))
     return result
 
 
@@ -149,9 +143,7 @@ def test_message_definition_of_odometry_is_rosbag2_format_and_decodes_with_rosba
 
     typestore = get_typestore(Stores.EMPTY)
     typestore.register(get_types_from_msg(definition, "nav_msgs/msg/Odometry"))
-    decoded = typestore.deserialize_cdr(
-        serialize_message(odom_msg(SIM_START_NS + 5, 1.5)), "nav_msgs/msg/Odometry"
-    )
+    decoded = typestore.deserialize_cdr(serialize_message(odom_msg(SIM_START_NS + 5, 1.5)), "nav_msgs/msg/Odometry")
     assert decoded.header.stamp.sec == 100
     assert decoded.header.stamp.nanosec == 5
     assert decoded.header.frame_id == "world"
@@ -252,16 +244,12 @@ def test_recorder_round_trip_read_by_rosbags(tmp_path: Path) -> None:
     schema_names = {"/clock": "rosgraph_msgs/msg/Clock", "/odom": "nav_msgs/msg/Odometry"}
     records: dict[str, list[tuple[int, int, int]]] = {}
     with path.open("rb") as stream:
-        for schema, channel, message in NonSeekingReader(stream).iter_messages(
-            log_time_order=False
-        ):
+        for schema, channel, message in NonSeekingReader(stream).iter_messages(log_time_order=False):
             assert schema is not None and schema.encoding == "ros2msg"
             assert schema.name == schema_names[channel.topic]
             assert channel.message_encoding == "cdr"
             assert channel.metadata == {"offered_qos_profiles": DEFAULT_OFFERED_QOS}
-            records.setdefault(channel.topic, []).append(
-                (message.sequence, message.log_time, message.publish_time)
-            )
+            records.setdefault(channel.topic, []).append((message.sequence, message.log_time, message.publish_time))
     assert records["/clock"] == [(i + 1, ns, ns) for i, ns in enumerate(stamps)]
     assert records["/odom"] == [(i + 1, ns, ns - 1) for i, ns in enumerate(stamps)]
 
@@ -298,7 +286,7 @@ def test_recorder_rejects_misuse(tmp_path: Path) -> None:
         with pytest.raises(RecorderError, match="/nowhere"):
             recorder.write("/nowhere", 0, b"")
         recorder.add_topic("/odom", "nav_msgs/msg/Odometry")
-        with pytest.raises(RecorderError, match="/odom.*nav_msgs/msg/Odometry"):
+        with pytest.raises(RecorderError, match=r"/odom.*nav_msgs/msg/Odometry"):
             recorder.add_topic("/odom", "rosgraph_msgs/msg/Clock")
         with pytest.raises(RecorderError, match="nav_msgs/msg/Missing"):
             recorder.add_topic("/missing", "nav_msgs/msg/Missing")
@@ -312,9 +300,7 @@ def test_recorder_rejects_misuse(tmp_path: Path) -> None:
         (".", "is a directory"),
     ],
 )
-def test_recorder_fails_at_open_on_unusable_path(
-    tmp_path: Path, relative: str, reason: str
-) -> None:
+def test_recorder_fails_at_open_on_unusable_path(tmp_path: Path, relative: str, reason: str) -> None:
     (tmp_path / "file.txt").write_text("not a directory")
     path = tmp_path / relative
     with pytest.raises(RecorderError, match=reason) as error:
@@ -323,14 +309,14 @@ def test_recorder_fails_at_open_on_unusable_path(
 
 
 def test_recorder_fails_at_open_when_path_is_unwritable() -> None:
-    with pytest.raises(RecorderError, match="/proc/nonexistent/x.mcap"):
+    with pytest.raises(RecorderError, match=r"/proc/nonexistent/x\.mcap"):
         McapRecorder(Path("/proc/nonexistent/x.mcap"))
 
 
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
 def test_recorder_fails_at_open_when_disk_is_full() -> None:
     # /dev/full accepts the open and fails every write with ENOSPC, like a full disk.
-    with pytest.raises(RecorderError, match="/dev/full.*No space left"):
+    with pytest.raises(RecorderError, match=r"/dev/full.*No space left"):
         McapRecorder(Path("/dev/full"))
 
 
@@ -444,9 +430,7 @@ def bag_topics(path: Path) -> set[str]:
         return set(reader.topics)
 
 
-def test_node_records_until_sigint(
-    tmp_path: Path, sim_publishers: tuple[Publisher, Publisher]
-) -> None:
+def test_node_records_until_sigint(tmp_path: Path, sim_publishers: tuple[Publisher, Publisher]) -> None:
     clock_pub, odom_pub = sim_publishers
     path = tmp_path / "run.mcap"
     recorder = RecorderProcess("-p", f"bag_path:={path}", "-p", "use_sim_time:=true")
@@ -475,24 +459,18 @@ def test_node_records_until_sigint(
     assert max(t for messages in bag.values() for t, _ in messages) == stamps[-1]
 
 
-def test_node_sigkill_keeps_flushed_chunks(
-    tmp_path: Path, sim_publishers: tuple[Publisher, Publisher]
-) -> None:
+def test_node_sigkill_keeps_flushed_chunks(tmp_path: Path, sim_publishers: tuple[Publisher, Publisher]) -> None:
     clock_pub, odom_pub = sim_publishers
     path = tmp_path / "killed.mcap"
     flush_period_ns = 1_000_000_000
-    recorder = RecorderProcess(
-        "-p", f"bag_path:={path}", "-p", "use_sim_time:=true", "-p", "chunk_flush_period_s:=1.0"
-    )
+    recorder = RecorderProcess("-p", f"bag_path:={path}", "-p", "use_sim_time:=true", "-p", "chunk_flush_period_s:=1.0")
     try:
         recorder.wait_for_topics("/clock", "/odom")
         wait_for_subscribers({clock_pub: 2, odom_pub: 1})
         stamps = publish_sim(clock_pub, odom_pub, 31)  # 3 s of simulated time.
         # Wait until more than 2 s of simulated time is on disk, then kill without warning.
         deadline = time.monotonic() + 10
-        while max((t for topic, t, _ in recover(path) if topic == "/odom"), default=0) < (
-            stamps[-1] - flush_period_ns
-        ):
+        while max((t for topic, t, _ in recover(path) if topic == "/odom"), default=0) < (stamps[-1] - flush_period_ns):
             assert time.monotonic() < deadline, "recorder never flushed"
             time.sleep(0.1)
         recorder.process.send_signal(signal.SIGKILL)
@@ -500,11 +478,7 @@ def test_node_sigkill_keeps_flushed_chunks(
     finally:
         recorder.kill()
 
-    odom = [
-        (t, deserialize_message(data, Odometry))
-        for topic, t, data in recover(path)
-        if topic == "/odom"
-    ]
+    odom = [(t, deserialize_message(data, Odometry)) for topic, t, data in recover(path) if topic == "/odom"]
     # A prefix of what was published, with nothing reordered or corrupted ...
     assert [t for t, _ in odom] == stamps[: len(odom)]
     assert [m.pose.pose.position.x for _, m in odom] == [float(i) for i in range(len(odom))]
@@ -512,14 +486,16 @@ def test_node_sigkill_keeps_flushed_chunks(
     assert odom[-1][0] >= stamps[-1] - flush_period_ns
 
 
-def test_node_discovers_with_paused_clock_and_finishes_on_sigterm(
-    tmp_path: Path, node: Node
-) -> None:
+def test_node_discovers_with_paused_clock_and_finishes_on_sigterm(tmp_path: Path, node: Node) -> None:
     path = tmp_path / "paused.mcap"
     chatter = node.create_publisher(String, "/chatter", PUBLISHER_DEPTH)
     recorder = RecorderProcess(
-        "-p", f"bag_path:={path}", "-p", "use_sim_time:=true",
-        "-p", "exclude_topics:=['/parameter_events']",
+        "-p",
+        f"bag_path:={path}",
+        "-p",
+        "use_sim_time:=true",
+        "-p",
+        "exclude_topics:=['/parameter_events']",
     )
     try:
         # No /clock is ever published: discovery must run on a steady timer.
@@ -544,9 +520,7 @@ def test_node_startup_errors_exit_2(tmp_path: Path) -> None:
     bad_path = tmp_path / "file.txt" / "x.mcap"
     missing = RecorderProcess("-p", "use_sim_time:=true")
     unwritable = RecorderProcess("-p", f"bag_path:={bad_path}")
-    out_of_range = RecorderProcess(
-        "-p", f"bag_path:={tmp_path / 'ok.mcap'}", "-p", "discovery_period_s:=100.0"
-    )
+    out_of_range = RecorderProcess("-p", f"bag_path:={tmp_path / 'ok.mcap'}", "-p", "discovery_period_s:=100.0")
     try:
         results = [p.wait(timeout_s=20) for p in (missing, unwritable, out_of_range)]
     finally:

@@ -52,9 +52,22 @@ def test_replay_round_trip_keeps_messages_and_timing(tmp_path):
     src = source_bag(tmp_path / "src.mcap")
     copy = tmp_path / "copy.mcap"
     recorder = subprocess.Popen(
-        [str(BIN / "ros2"), "run", "nnmpc_controller", "recorder", "--ros-args", "-p", f"bag_path:={copy}",
-         "-p", "use_sim_time:=true", "-p", "discovery_period_s:=0.05"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            str(BIN / "ros2"),
+            "run",
+            "nnmpc_controller",
+            "recorder",
+            "--ros-args",
+            "-p",
+            f"bag_path:={copy}",
+            "-p",
+            "use_sim_time:=true",
+            "-p",
+            "discovery_period_s:=0.05",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 60
@@ -62,8 +75,12 @@ def test_replay_round_trip_keeps_messages_and_timing(tmp_path):
             time.sleep(0.05)
         time.sleep(0.5)  # and is discovering; the replay itself waits for its subscriptions
         rate = 4.0
-        out = subprocess.run([str(BIN / "nnmpc"), "replay", str(src), "--rate", str(rate), "--quiet"],
-                             capture_output=True, text=True, timeout=60)
+        out = subprocess.run(
+            [str(BIN / "nnmpc"), "replay", str(src), "--rate", str(rate), "--quiet"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert out.returncode == 0, out.stderr
         assert f"sent {3 * TICKS} messages" in out.stderr
         time.sleep(0.5)
@@ -87,5 +104,7 @@ def test_replay_rejects_bad_input(tmp_path):
         ([str(src), "--topics", "/nope"], "/nope"),
         ([str(src), "--rate", "0"], "--rate"),
     ):
-        out = subprocess.run([str(BIN / "nnmpc"), "replay", *args, "--quiet"], capture_output=True, text=True, timeout=60)
+        out = subprocess.run(
+            [str(BIN / "nnmpc"), "replay", *args, "--quiet"], capture_output=True, text=True, timeout=60
+        )
         assert out.returncode == 1 and message in out.stderr, out.stderr

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from nnmpc_controller.flight import Flight
 from nnmpc_controller.errors import BagReadError
+from nnmpc_controller.flight import Flight
 
 __all__ = ["BagReadError", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
 
@@ -49,12 +49,14 @@ def _records(path: Path, topics: set[str] | None, *, decode: bool) -> Iterator[t
         reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
         try:
             if decode:
-                for schema, channel, message, decoded in reader.iter_decoded_messages(topics=selected, log_time_order=False):
+                for schema, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=selected, log_time_order=False
+                ):
                     yield channel.topic, schema.name if schema else "", message.log_time, decoded
             else:
                 for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
                     yield channel.topic, schema.name if schema else "", message.log_time, message.data
-        except Exception as exc:  # noqa: BLE001 - any reader failure (mcap, struct, zstd, lz4) ends the readable part
+        except Exception as exc:
             _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
 
 
@@ -89,8 +91,8 @@ def read_flight(path: Path | str) -> Flight:
     ``fallback_levels`` is the NNMPC's ``fallback_level`` diagnostic where the
     diagnostics carry it (NaN on the ticks they do not), else None.
     """
-    from quad_common.conversions import command_stamp_ns, odometry_to_state, stamp_to_ns
     from quad_common import msg_to_horizon
+    from quad_common.conversions import command_stamp_ns, odometry_to_state, stamp_to_ns
 
     path = Path(path)
     counts: dict[str, int] = {}
@@ -173,14 +175,16 @@ def recover_bag(src: Path | str, dst: Path | str) -> dict[str, int]:
                     schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
                 elif isinstance(record, Channel) and record.schema_id in schemas:
                     channels[record.id] = (
-                        writer.register_channel(record.topic, record.message_encoding, schemas[record.schema_id], record.metadata),
+                        writer.register_channel(
+                            record.topic, record.message_encoding, schemas[record.schema_id], record.metadata
+                        ),
                         record.topic,
                     )
                 elif isinstance(record, Message) and record.channel_id in channels:
                     new_id, topic = channels[record.channel_id]
                     writer.add_message(new_id, record.log_time, record.data, record.publish_time, record.sequence)
                     counts[topic] = counts.get(topic, 0) + 1
-        except Exception as exc:  # noqa: BLE001 - the truncated tail: keep what came before
+        except Exception as exc:
             try:
                 _raise_unless_truncated(src, stream.tell(), size_at_open, exc)
             except BagReadError:

@@ -20,6 +20,7 @@ from types import TracebackType
 from typing import BinaryIO, Generic, TypeVar
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
 from nnmpc_controller.errors import RecorderError
 
 __all__ = [
@@ -42,9 +43,21 @@ _DEFINITION_SEPARATOR = "=" * 80
 
 _BUILTIN_TYPES = frozenset(
     {
-        "bool", "byte", "char", "float32", "float64",
-        "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
-        "string", "wstring",
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+        "wstring",
     }
 )
 
@@ -226,26 +239,21 @@ class McapRecorder:
         """
         if chunk_flush_period_ns <= 0 or chunk_size <= 0:
             raise RecorderError(
-                f"chunk_flush_period_ns and chunk_size must be positive, got "
-                f"{chunk_flush_period_ns} and {chunk_size}"
+                f"chunk_flush_period_ns and chunk_size must be positive, got {chunk_flush_period_ns} and {chunk_size}"
             )
         self._path = Path(path)
         parent = self._path.parent
         if self._path.is_dir():
             raise RecorderError(f"cannot record to {self._path}: it is a directory")
         if not parent.is_dir():
-            raise RecorderError(
-                f"cannot record to {self._path}: {parent} does not exist or is not a directory"
-            )
+            raise RecorderError(f"cannot record to {self._path}: {parent} does not exist or is not a directory")
         if not os.access(parent, os.W_OK):
             raise RecorderError(f"cannot record to {self._path}: {parent} is not writable")
         try:
             self._stream: BinaryIO = open(self._path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise RecorderError(f"cannot create {self._path}: {exc.strerror}") from exc
-        self._writer = Writer(
-            self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD
-        )
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._flush_period_ns = chunk_flush_period_ns
         self._last_flush_ns: int | None = None
         self._schema_ids: dict[str, int] = {}
@@ -301,9 +309,7 @@ class McapRecorder:
         if topic in self._channels:
             known_type = self._channels[topic][1]
             if known_type != schema_name:
-                raise RecorderError(
-                    f"topic {topic!r} is already recorded as {known_type}, not {schema_name}"
-                )
+                raise RecorderError(f"topic {topic!r} is already recorded as {known_type}, not {schema_name}")
             return
         if schema_name not in self._schema_ids:
             definition = definition or message_definition(schema_name)
@@ -320,9 +326,7 @@ class McapRecorder:
         self._channels[topic] = (channel_id, schema_name)
         self._counts[topic] = 0
 
-    def write(
-        self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None
-    ) -> None:
+    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
         """Append one serialized message.
 
         Args:

@@ -14,10 +14,11 @@ import importlib
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
 from nnmpc_controller.bags.reader import BagReadError, read_raw_messages
 from nnmpc_controller.tools.progress import Progress
 
-__all__ = ["ReplaySpec", "replay", "recorded_messages"]
+__all__ = ["ReplaySpec", "recorded_messages", "replay"]
 
 NOT_REPLAYED_BY_DEFAULT = frozenset({"/rosout", "/parameter_events"})
 
@@ -60,7 +61,8 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
 
     wanted = set(spec.topics)
     rows = [
-        r for r in recorded_messages(spec.bag)
+        r
+        for r in recorded_messages(spec.bag)
         if (r[0] in wanted if wanted else r[0] not in NOT_REPLAYED_BY_DEFAULT) and not (spec.clock and r[0] == "/clock")
     ]
     if not rows:
@@ -74,7 +76,9 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
     sent = 0
     bar = Progress(len(rows), enabled=progress)
     try:
-        publishers = {topic: node.create_publisher(_message_class(t), topic, graph_qos(latched=True)) for topic, t, _, _ in rows}
+        publishers = {
+            topic: node.create_publisher(_message_class(t), topic, graph_qos(latched=True)) for topic, t, _, _ in rows
+        }
         clock_pub = node.create_publisher(Clock, "/clock", graph_qos()) if spec.clock else None
         # Give subscribers a moment to match before the first message goes out: until every topic
         # has one (a recorder discovers the new topics, then subscribes), for at most match_wait_s.

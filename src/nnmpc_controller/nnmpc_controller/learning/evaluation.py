@@ -180,13 +180,25 @@ def _figures(
     horizons: Sequence[float],
     out: Path,
 ) -> list[Path]:
+    """Figures 7-12 of the paper for this model, and the error against the horizon."""
     import matplotlib
 
     matplotlib.use("Agg")
+    paths = _prediction_figures(models, flights, out)
+    loss = _loss_figure(loaded, out)
+    if loss is not None:
+        paths.append(loss)
+    paths.append(_horizon_figure(errors, horizons, out))
+    return paths
+
+
+def _prediction_figures(
+    models: dict[str, tuple[DynamicsModel, int]], flights: Sequence[Flight], out: Path
+) -> list[Path]:
+    """Figures 7-10 and 12: one test segment, open-loop predictions restarted every second."""
     import matplotlib.pyplot as plt
 
     paths: list[Path] = []
-    # Figures 7-10 and 12: one test segment, open-loop predictions restarted every second.
     t, xs, us = max((seg for f in flights for seg in segments(f)), key=lambda s: len(s.t))
     span = min(len(t) - 1, 300)
     every = max(1, round(1.0 / flights[0].dt))
@@ -212,46 +224,44 @@ def _figures(
             ax.plot(t, xs[:, i], color="tab:blue", lw=1.6, label="measured")
             for name, color, style in (("neural", "tab:orange", "--"), ("nominal", "tab:green", ":")):
                 for j, (tt, p) in enumerate(preds[name]):
-                    ax.plot(
-                        tt,
-                        p[:, i],
-                        color=color,
-                        ls=style,
-                        lw=1.2,
-                        label=f"{name} model, 1 s open loop" if j == 0 else None,
-                    )
+                    label = f"{name} model, 1 s open loop" if j == 0 else None
+                    ax.plot(tt, p[:, i], color=color, ls=style, lw=1.2, label=label)
             ax.set_ylabel(f"{STATE_NAMES[i]} [{unit}]")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="upper right", fontsize=8)
         axes[-1].set_xlabel("t [s]")
         fig.suptitle(titles[group])
-        fig.tight_layout()
-        path = out / f"prediction_{group}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-    # Figure 11: the training loss.
+        paths.append(_save(fig, out / f"prediction_{group}.png"))
+    return paths
+
+
+def _loss_figure(loaded: Any, out: Path) -> Path | None:
+    """Figure 11: the training loss over every phase (None when the artifact has no history)."""
+    import matplotlib.pyplot as plt
+
     history = [h for h in loaded.meta.get("history", []) if h.get("epoch", -1) > 0]
-    if history:
-        fig, ax = plt.subplots(figsize=(7, 3.5))
-        x = np.arange(1, len(history) + 1)
-        ax.semilogy(x, [_logged_loss(h, "train") for h in history], label="training window loss")
-        ax.semilogy(x, [_logged_loss(h, "validation") for h in history], label="validation window loss")
-        for k, (a, b) in enumerate(itertools.pairwise(history)):
-            if a["phase"] != b["phase"]:
-                ax.axvline(k + 1.5, color="grey", lw=0.8)
-                ax.text(k + 1.6, ax.get_ylim()[1] * 0.8, b["phase"], fontsize=8, color="grey")
-        ax.set_xlabel("epoch (all phases)")
-        ax.set_ylabel("normalised MAE")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend()
-        ax.set_title("Trend of loss (cf. Fig. 11)")
-        fig.tight_layout()
-        path = out / "loss.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-    # Error against horizon, per group and model.
+    if not history:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    x = np.arange(1, len(history) + 1)
+    ax.semilogy(x, [_logged_loss(h, "train") for h in history], label="training window loss")
+    ax.semilogy(x, [_logged_loss(h, "validation") for h in history], label="validation window loss")
+    for k, (a, b) in enumerate(itertools.pairwise(history)):
+        if a["phase"] != b["phase"]:
+            ax.axvline(k + 1.5, color="grey", lw=0.8)
+            ax.text(k + 1.6, ax.get_ylim()[1] * 0.8, b["phase"], fontsize=8, color="grey")
+    ax.set_xlabel("epoch (all phases)")
+    ax.set_ylabel("normalised MAE")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    ax.set_title("Trend of loss (cf. Fig. 11)")
+    return _save(fig, out / "loss.png")
+
+
+def _horizon_figure(errors: dict[str, Any], horizons: Sequence[float], out: Path) -> Path:
+    """Mean open-loop error against the horizon, per state group and model."""
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
     for ax, (group, (_, unit)) in zip(axes, GROUPS.items()):
         for name in ("neural", "nominal"):
@@ -263,9 +273,14 @@ def _figures(
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
     axes[0].legend()
+    return _save(fig, out / "error_vs_horizon.png")
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write at 110 dpi and close one figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
-    path = out / "error_vs_horizon.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    paths.append(path)
-    return paths
+    return path
