@@ -26,3 +26,22 @@ def test_bad_spec_is_refused_naming_the_option(kwargs: dict[str, object], messag
 
 def test_default_spec_is_valid() -> None:
     FlightSpec().validate()
+
+
+def test_the_start_state_follows_the_shape_options_given_to_traj_gen() -> None:
+    from nnmpc_controller.tools.launcher import _node_params
+    from traj_gen import TrajectoryError, make_trajectory
+
+    spec = FlightSpec(trajectory="circle", params={"traj_gen": {"radius": "8.0", "height": "6", "speed": "0.0"}})
+    start = _node_params(spec)["quad_sim"]["initial_state"]
+    want = make_trajectory("circle", radius=8.0, height=6.0).start_state()  # speed 0: the default, as traj_gen reads it
+    assert start == [float(v) for v in want]
+    assert start[:3] == [0.0, 8.0, 5.0]  # 1 m below the circle's first point (0, r, h)
+    offset = FlightSpec(params={"traj_gen": {"offset": "[1.0, 2.0, 7.0]"}})
+    assert _node_params(offset)["quad_sim"]["initial_state"][:3] == [
+        1.0,
+        5.0,
+        9.0,
+    ]  # rd1 at t = 0 is (0, 3, 3), + offset, 1 m down
+    with pytest.raises(TrajectoryError, match="speed"):
+        FlightSpec(trajectory="rd1", params={"traj_gen": {"speed": "3.0"}}).validate()

@@ -17,14 +17,16 @@ import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import yaml
 
 from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from nnmpc_controller.errors import FlightError, LookupFailure
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import find_executable
 from quad_common.ros_support import apply_ros_env_defaults
-from traj_gen import make_trajectory
+from traj_gen import Trajectory, make_trajectory
 
 if TYPE_CHECKING:
     from rosgraph_msgs.msg import Clock
@@ -58,7 +60,7 @@ class FlightSpec:
     model: str | None = None  # the controller's model folder; None: the shipped default
 
     def validate(self) -> None:
-        make_trajectory(self.trajectory, time_scale=self.time_scale)  # raises TrajectoryError
+        _trajectory(self)  # raises TrajectoryError, naming the option
         if self.controller not in CONTROLLERS:
             raise FlightError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
         if self.mode not in MODES:
@@ -68,6 +70,47 @@ class FlightSpec:
         unknown = set(self.params) - set(NODE_ORDER)
         if unknown:
             raise FlightError(f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}")
+
+
+# traj_gen parameters that shape the trajectory: the start state (1 m below its first point) must see them.
+_SHAPE_OPTIONS = (
+    "offset",
+    "scale",
+    "seed",
+    "v_max",
+    "a_max",
+    "yaw_amplitude",
+    "f_max",
+    "xy_span",
+    "z_center",
+    "z_amplitude",
+    "step_time",
+    "step_size",
+    "radius",
+    "size",
+    "height",
+    "speed",
+    "ramp_s",
+)
+_SWEEP_ZERO_IS_DEFAULT = ("radius", "size", "height", "speed", "ramp_s")  # as the traj_gen node reads them
+
+
+def _trajectory(spec: FlightSpec) -> Trajectory:
+    """The trajectory traj_gen will fly: the name, --time-scale and the shape options among its --param values."""
+    options: dict[str, Any] = {}
+    for name, text in spec.params.get("traj_gen", {}).items():
+        if name not in _SHAPE_OPTIONS:
+            continue
+        value = yaml.safe_load(text)  # the -p name:=value syntax is YAML, as rclpy reads it
+        if isinstance(value, list):
+            value = tuple(value)
+        if name in _SWEEP_ZERO_IS_DEFAULT and value == 0:
+            continue
+        options[name] = value
+    try:
+        return make_trajectory(spec.trajectory, time_scale=spec.time_scale, **options)
+    except TypeError as exc:
+        raise FlightError(f"--param traj_gen: {exc}") from exc
 
 
 def _fmt(value: object, *, quote: bool = False) -> str:
@@ -82,7 +125,7 @@ def _fmt(value: object, *, quote: bool = False) -> str:
 
 
 def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
-    start = make_trajectory(spec.trajectory, time_scale=spec.time_scale).start_state()
+    start = _trajectory(spec).start_state()
     # Tick 0 waits until every node that must see it, the recorder above all, subscribes.
     gate = [
         f"{topic}@recorder"
