@@ -37,7 +37,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
 from quad_sim import SimConfig
 from traj_gen import make_trajectory
+
+if TYPE_CHECKING:
+    from nnmpc_controller.control.models import DynamicsModel
 
 __all__ = [
     "PAPER",
@@ -155,7 +158,7 @@ def _fly(
     spec: PaperExperimentSpec,
     params: QuadParams,
     *,
-    model: Any = None,
+    model: str | DynamicsModel | None = None,
     mpc: MPCConfig | None = None,
     sim_config: SimConfig | None = None,
 ) -> tuple[dict[str, Any], Flight]:

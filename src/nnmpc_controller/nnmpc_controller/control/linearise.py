@@ -17,10 +17,13 @@ for the LTV case, eq. 29). No rclpy here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from nnmpc_controller.control.models import DynamicsModel
 
 __all__ = ["DiscreteAffine", "affine_jacobians", "discretise_zoh", "expm_batched", "linearise"]
 
@@ -82,12 +85,15 @@ def discretise_zoh(a: FloatArray, b: FloatArray, c: FloatArray, dt: float) -> Di
     return DiscreteAffine(phi[..., :n, :n], phi[..., :n, n : n + m], phi[..., :n, n + m])
 
 
-def affine_jacobians(model: Any, x_bar: FloatArray, u_bar: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def affine_jacobians(
+    model: DynamicsModel, x_bar: FloatArray, u_bar: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """A, B and the affine term c = f(x̄, ū) − A x̄ − B ū of ``model`` at (x̄, ū), single or batched (continuous time)."""
     x_bar = np.asarray(x_bar, dtype=float)
     u_bar = np.asarray(u_bar, dtype=float)
-    if hasattr(model, "f_and_jacobians"):
-        f, a, b = model.f_and_jacobians(x_bar, u_bar)
+    fused = getattr(model, "f_and_jacobians", None)  # one pass when the model offers it (NeuralModel)
+    if fused is not None:
+        f, a, b = fused(x_bar, u_bar)
     else:
         f = model.f(x_bar, u_bar)
         a, b = model.jacobians(x_bar, u_bar)
@@ -95,6 +101,6 @@ def affine_jacobians(model: Any, x_bar: FloatArray, u_bar: FloatArray) -> tuple[
     return a, b, c
 
 
-def linearise(model: Any, x_bar: FloatArray, u_bar: FloatArray, dt: float) -> DiscreteAffine:
+def linearise(model: DynamicsModel, x_bar: FloatArray, u_bar: FloatArray, dt: float) -> DiscreteAffine:
     """Jacobians of ``model`` at (x̄, ū) (single or batched), the affine term, and the ZOH discretisation."""
     return discretise_zoh(*affine_jacobians(model, x_bar, u_bar), dt)

@@ -1,7 +1,7 @@
 """The models a controller or an evaluation can use, behind one interface.
 
 - :class:`~nnmpc_controller.learning.neural_ode.NeuralModel`: the learned neural ODE;
-- :class:`PhysicsModel`: the DESIGN.md dynamics (``quad_sim.state_derivative``)
+- :class:`PhysicsModel`: the DESIGN.md dynamics (``quad_common.state_derivative``)
   with given parameters: the *true* model (aerodynamics on, the simulator's)
   or the *nominal* one (``params.aero_off``, no aerodynamics).
 
@@ -11,7 +11,7 @@ Each has ``f(x, u)`` on single states or batches, ``jacobians(x, u)`` and
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +24,17 @@ __all__ = ["DynamicsModel", "PhysicsModel"]
 FloatArray = NDArray[np.float64]
 
 
+@runtime_checkable
 class DynamicsModel(Protocol):
+    """What a controller and an evaluation need of a model of x_dot = f(x, u) (12 states, 4 inputs).
+
+    ``f`` and ``jacobians`` (A = df/dx, B = df/du) take single states or batches (..., 12) and (..., 4);
+    ``predict`` integrates open loop with the inputs held per tick; ``name`` and ``model_id`` label it
+    in diagnostics and results. :class:`PhysicsModel` and ``NeuralModel`` are the two implementations. A
+    model may also offer ``f_and_jacobians(x, u) -> (f, A, B)`` in one pass (``NeuralModel`` does); the
+    linearisation uses it when present.
+    """
+
     name: str
     model_id: str
 

@@ -14,9 +14,11 @@ geometric      SE(3) geometric tracking on the nominal model
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from nnmpc_controller.controllers.base import Controller, ControlOutput, dither, guard_command
 from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
@@ -24,6 +26,9 @@ from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizo
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from nnmpc_controller.errors import UnknownControllerError
 from quad_common import QuadParams
+
+if TYPE_CHECKING:
+    from nnmpc_controller.control.models import DynamicsModel
 
 __all__ = [
     "CONTROLLERS",
@@ -50,19 +55,20 @@ class ControllerOptions:
     """What a controller may be told beyond the vehicle: the learned model and the MPC settings.
 
     ``model`` is a folder (``None``: the shipped default) or an already loaded
-    model object (anything with ``f`` and ``jacobians``).
+    :class:`~nnmpc_controller.control.models.DynamicsModel`.
     """
 
-    model: Any = None
+    model: str | os.PathLike[str] | DynamicsModel | None = None
     mpc: MPCConfig = field(default_factory=MPCConfig)
 
 
-def _learned_model(options: ControllerOptions) -> Any:
-    if options.model is None or isinstance(options.model, str) or hasattr(options.model, "__fspath__"):
+def _learned_model(options: ControllerOptions) -> DynamicsModel:
+    model = options.model
+    if model is None or isinstance(model, (str, os.PathLike)):
         from nnmpc_controller.learning.artifact import load_artifact
 
-        return load_artifact(options.model).model
-    return options.model
+        return load_artifact(model if model is None or isinstance(model, str) else Path(model)).model
+    return model
 
 
 def _nnmpc(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
@@ -77,8 +83,12 @@ def _mpc_oracle(params: QuadParams, dt: float, options: ControllerOptions) -> Co
 
 def _nmpc_node(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
     from nnmpc_controller.controllers.nmpc import make_nmpc_node  # CasADi is imported only when asked for
+    from nnmpc_controller.learning.neural_ode import NeuralModel
 
-    return make_nmpc_node(params, dt, _learned_model(options))
+    model = _learned_model(options)
+    if not isinstance(model, NeuralModel):
+        raise TypeError(f"nmpc-node needs a neural ODE model (NeuralModel), got {type(model).__name__}")
+    return make_nmpc_node(params, dt, model)
 
 
 def _nmpc_nominal(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:

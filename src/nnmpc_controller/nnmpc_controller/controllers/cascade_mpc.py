@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +52,9 @@ from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
 from nnmpc_controller.errors import MPCConfigError
 from quad_common import HORIZON_STEPS, TICK_S, Horizon, QuadParams
+
+if TYPE_CHECKING:
+    from nnmpc_controller.control.models import DynamicsModel
 
 __all__ = [
     "ATTITUDE_STATES",
@@ -190,7 +193,9 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
 class CascadeMPC:
     """Linearised cascade MPC on any model with ``f_and_jacobians`` (or ``f`` and ``jacobians``)."""
 
-    def __init__(self, model: Any, params: QuadParams, config: MPCConfig | None = None, name: str = "nnmpc") -> None:
+    def __init__(
+        self, model: DynamicsModel, params: QuadParams, config: MPCConfig | None = None, name: str = "nnmpc"
+    ) -> None:
         self.model = model
         self.params = params
         self.config = cfg = config or MPCConfig()
