@@ -27,7 +27,7 @@ from std_msgs.msg import Float64MultiArray
 
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from quad_common.dynamics import N_STATE
-from quad_common.params import PHYSICAL_PARAM_SPECS, InvalidParameterError, QuadParams
+from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, QuadParams
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 from quad_sim.simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
 
@@ -40,7 +40,7 @@ class SimNodeConfig:
     defaults; ``config/quad_sim.yaml`` is a parameter file tested to carry the same values."""
 
     mode: str = "lockstep"
-    rate_hz: float = 10.0
+    rate_hz: float = 1.0 / TICK_S  # 10 Hz, the paper's Ts
     duration_s: float = 0.0
     lockstep_timeout_s: float = 5.0
     max_missed_ticks: int = 3

@@ -179,6 +179,7 @@ def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipelin
         ),
         (("collect", "--out", "OUT", "--flights", "0"), "need at least 1"),
         (("collect", "--out", "OUT", "--controller", "nope"), "--controller 'nope': unknown"),
+        (("collect", "--out", "OUT", "--model", "models/mine"), "controller 'geometric' flies no learned model"),
         (("collect", "--out", "OUT", "--z-center", "3", "--z-amplitude", "4"), "above the ground"),
     ],
 )

@@ -14,11 +14,13 @@ from nnmpc_controller.nodes.controller_config import (
     ControllerNodeConfig,
     ParameterRejected,
     apply_changes,
+    build_controller,
     config_from_values,
     help_requested,
     help_text,
     needs_rebuild,
     parameter_defaults,
+    reconfigure,
 )
 from quad_common import QuadParams
 from quad_common.errors import NnmpcError
@@ -151,3 +153,32 @@ def test_help_lists_every_parameter_with_its_default():
         assert f"  {spec.name} = {parameter_defaults()[spec.name]!r}" in text and spec.description in text
     assert help_requested(["--help"]) and help_requested(["-h", "--ros-args"]) and not help_requested([])
     assert not help_requested(["--ros-args", "-p", "x:=1", "-h"])  # after --ros-args: ROS's arguments
+
+
+def test_setting_the_same_model_path_again_rebuilds_the_controller():
+    """A model retrained in place is reloaded by setting model_path to its folder again."""
+    old = _config("nnmpc")
+    controller = build_controller(old)
+    new, rebuilt = reconfigure(old, controller, {"model_path": old.model_path or ""})
+    assert new == old and rebuilt is not controller
+    same, kept = reconfigure(old, controller, {"odom_timeout_s": old.odom_timeout_s})
+    assert same == old and kept is controller  # a watchdog setting never rebuilds
+
+
+@pytest.mark.parametrize(
+    "controller, name, value, what",
+    [
+        ("geometric", "mpc.horizon", 30, "MPC settings"),
+        ("nmpc-nominal", "mpc.q_velocity", 1.0, "MPC settings"),
+        ("mpc-oracle", "model_path", "/some/model", "learned model"),
+        ("geometric", "model_path", "/some/model", "learned model"),
+    ],
+)
+def test_a_setting_the_controller_does_not_read_is_refused_at_start_up_too(controller, name, value, what):
+    with pytest.raises(ParameterRejected, match=f"^parameter '{name}': controller '{controller}' has no {what}$"):
+        config_from_values({"controller": controller, name: value})
+
+
+def test_defaults_of_unread_settings_are_accepted_at_start_up():
+    """Every node declares every parameter: their defaults (a launcher's model_path:='') are not a request."""
+    assert config_from_values({"controller": "geometric", "model_path": ""}).controller == "geometric"

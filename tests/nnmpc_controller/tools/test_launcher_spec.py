@@ -15,6 +15,7 @@ from quad_common.errors import NnmpcError
         ({"duration": 0.0}, "--duration 0.0: must be > 0 s"),
         ({"controller": "nope"}, "--controller 'nope': unknown"),
         ({"params": {"nobody": {"a": "1"}}}, "--param for unknown node(s) ['nobody']"),
+        ({"controller": "geometric", "model": "models/mine"}, "--model models/mine: controller 'geometric' flies no"),
     ],
 )
 def test_bad_spec_is_refused_naming_the_option(kwargs: dict[str, object], message: str) -> None:

@@ -20,6 +20,7 @@ from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_traj
 from nnmpc_controller.analysis.metrics import machine_description, percentiles
 from nnmpc_controller.controllers import make_controller
 from quad_common import QuadParams, hover_state, state_derivative
+from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_sim import Simulator
 from traj_gen import make_trajectory
 
@@ -54,11 +55,11 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     results: dict[str, Any] = {"machine": machine_description()}
     results["dynamics_call_us"] = percentiles(_time_calls(lambda: state_derivative(s, u, params), n), 1e6)
     sim = Simulator(params, state=hover_state((0, 0, 3)))
-    results["sim_tick_ms"] = percentiles(_time_calls(lambda: sim.step(u, 0.1), 100 if quick else 600), 1e3)
+    results["sim_tick_ms"] = percentiles(_time_calls(lambda: sim.step(u, TICK_S), 100 if quick else 600), 1e3)
 
     traj = make_trajectory("rd1")
     ctrl = make_controller("geometric", params)
-    ref = horizon_from_trajectory(traj, 1.0, 21, 0.1)
+    ref = horizon_from_trajectory(traj, 1.0, HORIZON_STEPS + 1, TICK_S)
     results["geometric_tick_ms"] = percentiles(_time_calls(lambda: ctrl.compute(s, ref), n // 4), 1e3)
 
     duration = 10.0 if quick else 30.0

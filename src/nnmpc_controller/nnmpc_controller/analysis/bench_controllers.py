@@ -39,6 +39,7 @@ from nnmpc_controller.analysis.metrics import (
 )
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
 from quad_common import QuadParams
+from quad_common.params import HORIZON_STEPS, TICK_S
 from traj_gen import make_trajectory
 
 __all__ = ["ControllerBenchSpec", "run_controller_bench"]
@@ -71,9 +72,9 @@ def _sequence(
 ) -> list[tuple[np.ndarray, Any]]:
     """(state, reference) pairs of a closed-loop NNMPC rd1 flight."""
     traj = make_trajectory("rd1")
-    dt = 0.1
+    dt = TICK_S
     log = fly_closed_loop(make_controller("nnmpc", params, dt, options), traj, spec.timing_ticks * dt, params)
-    return [(log.states[k], horizon_from_trajectory(traj, log.t[k], 21, dt)) for k in range(len(log.t))]
+    return [(log.states[k], horizon_from_trajectory(traj, log.t[k], HORIZON_STEPS + 1, dt)) for k in range(len(log.t))]
 
 
 def _time_controller(ctrl: Any, sequence: list[tuple[np.ndarray, Any]]) -> list[float]:
@@ -89,7 +90,7 @@ def _time_controller(ctrl: Any, sequence: list[tuple[np.ndarray, Any]]) -> list[
 def _track(
     name: str, traj_name: str, params: QuadParams, duration: float, options: ControllerOptions
 ) -> dict[str, Any]:
-    ctrl = make_controller(name, params, 0.1, options)
+    ctrl = make_controller(name, params, TICK_S, options)
     log = fly_closed_loop(ctrl, make_trajectory(traj_name), duration, params)
     err = position_error(log)
     crashed = bool(not np.all(np.isfinite(log.states)) or np.nanmax(err) > CRASH_DISTANCE_M)
@@ -150,7 +151,7 @@ def run_controller_bench(
             "trajectories": list(spec.trajectories),
             "duration_s": spec.duration,
             "timing_ticks": spec.timing_ticks,
-            "model_id": getattr(make_controller("nnmpc", params, 0.1, options), "model_id", None),
+            "model_id": getattr(make_controller("nnmpc", params, TICK_S, options), "model_id", None),
         },
     }
     with threadpool_limits(limits=1, user_api="blas"):
@@ -159,7 +160,7 @@ def run_controller_bench(
         results["timing_ms"] = {}
         for name in spec.controllers:
             say(f"bench controllers: timing {name}")
-            ctrl = make_controller(name, params, 0.1, options)
+            ctrl = make_controller(name, params, TICK_S, options)
             results["timing_ms"][name] = percentiles(_time_controller(ctrl, sequence), 1e3)
         nn_p50 = results["timing_ms"]["nnmpc"]["p50"]
         for row in results["timing_ms"].values():

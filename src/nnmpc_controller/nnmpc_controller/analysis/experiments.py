@@ -56,6 +56,7 @@ from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_cont
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
+from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_sim import SimConfig
 from traj_gen import make_trajectory
 
@@ -71,7 +72,7 @@ __all__ = [
     "update_readme",
 ]
 
-DT = 0.1
+DT = TICK_S  # the paper's Ts
 SUCCESS_BOUND_M = 1.0  # a disturbed flight succeeds when its error after SETTLE_S stays within this
 SETTLED_M = 0.3  # Case 3: the initial response has settled once the error stays below this for 1 s
 TRAJECTORIES = ("rd1", "rd2", "rd3")
@@ -166,7 +167,7 @@ def _fly(
     mpc = mpc or MPCConfig()
     options = ControllerOptions(model=model if model is not None else spec.model, mpc=mpc)
     ctrl = make_controller(controller, params, DT, options)
-    horizon = mpc.horizon if controller in ("nnmpc", "mpc-oracle") else 20
+    horizon = mpc.horizon if controller in ("nnmpc", "mpc-oracle") else HORIZON_STEPS
     # The flight ends when the vehicle is lost (no point flying on for minutes of failing IPOPT solves).
     log = fly_closed_loop(
         ctrl,
@@ -175,7 +176,7 @@ def _fly(
         params,
         sim_config=sim_config,
         dt=DT,
-        horizon=max(horizon, 20),
+        horizon=max(horizon, HORIZON_STEPS),
         stop_error_m=CRASH_DISTANCE_M,
     )
     return _metrics(log, spec.duration, getattr(ctrl, "model_id", None)), log

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from nnmpc_controller.controllers import Controller, dither, guard_command
 from nnmpc_controller.flight import Flight
 from quad_common import Horizon, QuadParams
+from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_sim import SimConfig, Simulator
 from traj_gen import Trajectory, sample_horizon
 
@@ -42,8 +43,8 @@ def fly_closed_loop(
     params: QuadParams,
     *,
     sim_config: SimConfig | None = None,
-    dt: float = 0.1,
-    horizon: int = 20,
+    dt: float = TICK_S,
+    horizon: int = HORIZON_STEPS,
     initial_state: NDArray[np.float64] | None = None,
     dither_std: float = 0.0,
     dither_seed: int = 0,

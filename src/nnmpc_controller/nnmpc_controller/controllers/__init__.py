@@ -25,13 +25,14 @@ from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
 from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizon, hold_position_horizon
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from nnmpc_controller.errors import UnknownControllerError
-from quad_common import QuadParams
+from quad_common import TICK_S, QuadParams
 
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
 
 __all__ = [
     "CONTROLLERS",
+    "CONTROLLER_SETTINGS",
     "DEFAULT_CONTROLLER",
     "CascadeMPC",
     "ControlOutput",
@@ -115,9 +116,20 @@ CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Co
 
 DEFAULT_CONTROLLER = "nnmpc"
 
+# What each controller of the registry reads beyond the vehicle and dt (above):
+# the cascade MPCs read MPCConfig; only the NNMPC and the NMPC on the neural ODE load the model;
+# the oracle flies the true physics, nmpc-nominal its own NMPCConfig, geometric its own gains.
+CONTROLLER_SETTINGS: dict[str, frozenset[str]] = {
+    "nnmpc": frozenset({"mpc", "model_path"}),
+    "mpc-oracle": frozenset({"mpc"}),
+    "nmpc-node": frozenset({"model_path"}),
+    "nmpc-nominal": frozenset(),
+    "geometric": frozenset(),
+}
+
 
 def make_controller(
-    name: str, params: QuadParams, dt: float = 0.1, options: ControllerOptions | None = None
+    name: str, params: QuadParams, dt: float = TICK_S, options: ControllerOptions | None = None
 ) -> Controller:
     """Build the controller ``name`` for a vehicle with ``params``, ticking every ``dt`` s."""
     if name not in CONTROLLERS:

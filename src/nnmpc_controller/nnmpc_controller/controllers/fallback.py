@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from quad_common import Horizon, QuadParams
+from quad_common.params import HORIZON_STEPS
 
 __all__ = ["HOVER_HOLD", "FallbackLadder", "hold_position_horizon"]
 
@@ -119,5 +120,7 @@ class FallbackLadder:
         t_ns = round(self._hold_ticks * self.dt * 1e9)
         self._hold_ticks += 1
         with np.errstate(invalid="ignore", over="ignore"):
-            u = self._hold.compute(state, braking_horizon(self._hold_state, 0, t_ns, self.dt, 21, HOLD_DECELERATION)).u
+            u = self._hold.compute(
+                state, braking_horizon(self._hold_state, 0, t_ns, self.dt, HORIZON_STEPS + 1, HOLD_DECELERATION)
+            ).u
         return (u if np.all(np.isfinite(u)) else hover), self.level

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.controllers.base import ControlOutput
 from quad_common import Horizon, QuadParams, mixer_matrix, rotation_matrix
+from quad_common.params import TICK_S
 
 __all__ = ["GeometricController", "GeometricGains"]
 
@@ -39,7 +40,7 @@ class GeometricGains:
     att_wn: float = 4.0
     att_zeta: float = 0.85
     max_tilt_rad: float = math.radians(30.0)
-    dt: float = 0.1
+    dt: float = TICK_S
 
     def __post_init__(self) -> None:
         for name in ("pos_wn", "pos_zeta", "att_wn", "att_zeta", "max_tilt_rad", "dt"):

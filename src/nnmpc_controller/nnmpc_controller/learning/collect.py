@@ -25,6 +25,7 @@ import numpy as np
 
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
+from quad_common import QuadParams
 from traj_gen import Trajectory, make_trajectory
 
 __all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
@@ -62,10 +63,12 @@ class CollectSpec:
                 raise ValueError(f"--{name} {lo} {hi}: need 0 < low <= high")
         if self.seed < 0:
             raise ValueError(f"--seed {self.seed}: must be >= 0")
-        from nnmpc_controller.controllers import CONTROLLERS
+        from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS
 
         if self.controller not in CONTROLLERS:
             raise ValueError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+        if self.model and "model_path" not in CONTROLLER_SETTINGS[self.controller]:
+            raise ValueError(f"--model {self.model}: controller {self.controller!r} flies no learned model")
 
 
 def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:
@@ -123,7 +126,7 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
                 ),
                 progress=False,
             )
-            summaries.append(_summary(s, bag, read_flight(bag)))
+            summaries.append(_summary(s, bag, read_flight(bag), QuadParams()))
         bar.update(spec.flights, f"{spec.flights} flights -> {spec.out}")
     for summary in summaries:
         if progress and summary["left_envelope_at_s"] is not None:
@@ -160,8 +163,9 @@ def _node_parameters(spec: CollectSpec, s: dict[str, Any]) -> dict[str, dict[str
     }
 
 
-def _summary(s: dict[str, Any], bag: Path, fl: Flight) -> dict[str, Any]:
-    """What ``collect.json`` says about one recorded flight: its settings, peaks and when it left the envelope."""
+def _summary(s: dict[str, Any], bag: Path, fl: Flight, params: QuadParams) -> dict[str, Any]:
+    """What ``collect.json`` says about one recorded flight: its settings, peaks and when it left the envelope
+    (saturation against the vehicle's input limits)."""
     speed = np.linalg.norm(fl.states[:, 6:9], axis=1)
     tilt = np.degrees(np.max(np.abs(fl.states[:, 3:5]), axis=1))
     left = np.flatnonzero(tilt > 60.0)
@@ -171,6 +175,8 @@ def _summary(s: dict[str, Any], bag: Path, fl: Flight) -> dict[str, Any]:
         "ticks": len(fl.t),
         "peak_speed_mps": float(speed.max()),
         "peak_tilt_deg": float(tilt.max()),
-        "saturated_share": float(np.mean(np.any((fl.commands <= 0.0) | (fl.commands >= 9.0), axis=1))),
+        "saturated_share": float(
+            np.mean(np.any((fl.commands <= params.u_min) | (fl.commands >= params.u_max), axis=1))
+        ),
         "left_envelope_at_s": float(fl.t[left[0]]) if len(left) else None,
     }

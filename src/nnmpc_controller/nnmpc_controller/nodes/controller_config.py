@@ -17,7 +17,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, ControllerOptions, make_controller
+from nnmpc_controller.controllers import (
+    CONTROLLER_SETTINGS,
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    Controller,
+    ControllerOptions,
+    make_controller,
+)
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig, MPCConfigError
 from nnmpc_controller.controllers.fallback import HOLD_DECELERATION
 from nnmpc_controller.errors import ModelArtifactError
@@ -103,7 +110,7 @@ MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
 
 _TOPIC = "topic ({})"
 
-# In declaration order (a bad controller name is reported before anything else is read).
+# In declaration order; every value is range-checked by rclpy as it is declared, then validated together.
 NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("controller", f"controller: {', '.join(CONTROLLERS)}"),
     ParameterSpec("dt", "control period Ts [s]", 1e-3, 10.0),
@@ -150,17 +157,6 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
 )
 _SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
-
-# What each controller of the registry reads beyond the vehicle and dt (controllers/__init__.py):
-# the cascade MPCs read MPCConfig; only the NNMPC and the NMPC on the neural ODE load the model;
-# the oracle flies the true physics, nmpc-nominal its own NMPCConfig, geometric its own gains.
-CONTROLLER_SETTINGS: dict[str, frozenset[str]] = {
-    "nnmpc": frozenset({"mpc", "model_path"}),
-    "mpc-oracle": frozenset({"mpc"}),
-    "nmpc-node": frozenset({"model_path"}),
-    "nmpc-nominal": frozenset(),
-    "geometric": frozenset(),
-}
 
 
 @dataclass(frozen=True)
@@ -246,12 +242,24 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
     except InvalidParameterError as exc:
         raise ParameterRejected(exc.name, exc.reason, exc.value) from exc
     defaults = parameter_defaults()
+    for name in values:  # a setting given at start-up that this controller does not read is refused as at runtime
+        if (name == "model_path" or name.startswith("mpc.")) and values[name] != defaults.get(name):
+            _refuse_unread(str(merged["controller"]), name)
     given = {k[4:]: v for k, v in merged.items() if k.startswith("mpc.")}
     mpc = _mpc_config(
         MPCConfig(dt=float(merged["dt"])), given, {k for k, v in given.items() if v != defaults[f"mpc.{k}"]}
     )
     own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "mpc"}
     return ControllerNodeConfig(vehicle=vehicle, mpc=mpc, **{k: merged[k] for k in own})
+
+
+def _refuse_unread(controller: str, name: str) -> None:
+    """Raise ParameterRejected when ``name`` (``mpc.*`` or ``model_path``) is not read by ``controller``."""
+    setting = "mpc" if name.startswith("mpc.") else name
+    reads = CONTROLLER_SETTINGS.get(controller, frozenset({"mpc", "model_path"}))
+    if setting in ("mpc", "model_path") and setting not in reads:
+        what = "MPC settings" if setting == "mpc" else "learned model"
+        raise ParameterRejected(name, f"controller '{controller}' has no {what}")
 
 
 def apply_changes(config: ControllerNodeConfig, changes: Mapping[str, Any]) -> ControllerNodeConfig:
@@ -266,7 +274,6 @@ def apply_changes(config: ControllerNodeConfig, changes: Mapping[str, Any]) -> C
     Raises:
         ParameterRejected: naming the parameter that failed.
     """
-    reads = CONTROLLER_SETTINGS.get(config.controller, frozenset({"mpc", "model_path"}))
     mpc_changes: dict[str, Any] = {}
     own: dict[str, Any] = {}
     for name, value in changes.items():
@@ -275,10 +282,8 @@ def apply_changes(config: ControllerNodeConfig, changes: Mapping[str, Any]) -> C
             continue
         if spec.read_only:
             raise ParameterRejected(name, "is read-only: set it at start-up")
+        _refuse_unread(config.controller, name)
         setting = "mpc" if name.startswith("mpc.") else name
-        if setting in ("mpc", "model_path") and setting not in reads:
-            what = "MPC settings" if setting == "mpc" else "learned model"
-            raise ParameterRejected(name, f"controller '{config.controller}' has no {what}")
         if setting == "mpc":
             mpc_changes[name[4:]] = value
         else:
@@ -310,7 +315,10 @@ def reconfigure(
     that failed; a combination the controller itself refuses names the batch.
     """
     new = apply_changes(config, changes)
-    if not needs_rebuild(config, new):
+    # Setting what the controller reads rebuilds it even when the value is the same: re-setting model_path
+    # to its folder reloads a model retrained in place (the node always did so).
+    touches = any(name == "model_path" or name.startswith("mpc.") for name in changes)
+    if not (touches or needs_rebuild(config, new)):
         return new, controller
     try:
         return new, build_controller(new)

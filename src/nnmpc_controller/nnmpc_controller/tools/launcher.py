@@ -21,10 +21,11 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from nnmpc_controller.controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS, DEFAULT_CONTROLLER
 from nnmpc_controller.errors import FlightError, LookupFailure
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import find_executable
+from quad_common.params import TICK_S
 from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import Trajectory, make_trajectory
 
@@ -63,6 +64,8 @@ class FlightSpec:
         _trajectory(self)  # raises TrajectoryError, naming the option
         if self.controller not in CONTROLLERS:
             raise FlightError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+        if self.model and "model_path" not in CONTROLLER_SETTINGS[self.controller]:
+            raise FlightError(f"--model {self.model}: controller {self.controller!r} flies no learned model")
         if self.mode not in MODES:
             raise FlightError(f"--mode {self.mode!r}: must be {' or '.join(MODES)}")
         if not (self.duration > 0):
@@ -113,6 +116,12 @@ def _trajectory(spec: FlightSpec) -> Trajectory:
         raise FlightError(f"--param traj_gen: {exc}") from exc
 
 
+def _tick_s(spec: FlightSpec) -> float:
+    """The sim's tick period: 1 / its ``rate_hz`` when the flight sets one, else the default Ts."""
+    rate = spec.params.get("quad_sim", {}).get("rate_hz")
+    return 1.0 / float(yaml.safe_load(rate)) if rate else TICK_S
+
+
 def _fmt(value: object, *, quote: bool = False) -> str:
     """A value as a ``-p name:=value`` override (YAML); strings in lists are quoted."""
     if isinstance(value, (list, tuple)):
@@ -151,7 +160,7 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
 class _ClockFollower:
     """Follows /clock from inside the launcher, to know the flight's time and draw its progress bar."""
 
-    def __init__(self, duration: float, enabled: bool) -> None:
+    def __init__(self, duration: float, enabled: bool, tick_s: float) -> None:
         import rclpy
         from rclpy.node import Node
         from rosgraph_msgs.msg import Clock
@@ -161,6 +170,7 @@ class _ClockFollower:
         self.node = Node("nnmpc_fly")
         self.sim_time = 0.0
         self.duration = duration
+        self.tick_s = tick_s
         self.bar = Progress(duration, enabled=enabled)
         self._last_draw = -1.0
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
@@ -169,16 +179,16 @@ class _ClockFollower:
         self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
 
     def poll(self, wall_elapsed: float) -> None:
-        """Spin once; redraw after each simulated second and at the last tick (``duration`` - 0.1 s)."""
+        """Spin once; redraw after each simulated second and at the last tick (``duration`` - one tick)."""
         self._rclpy.spin_once(self.node, timeout_sec=0.05)
         if self.sim_time != self._last_draw and (
-            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 0.11
+            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 1.1 * self.tick_s
         ):
             self._last_draw = self.sim_time
             rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
-            # The clock of the last tick reads duration - 0.1 s: count the tick it starts as done.
+            # The clock of the last tick reads duration - one tick: count the tick it starts as done.
             self.bar.update(
-                self.sim_time + 0.1, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time"
+                self.sim_time + self.tick_s, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time"
             )
 
     def close(self) -> None:
@@ -225,7 +235,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             procs[name] = subprocess.Popen(
                 args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent
             )
-        tracker = _ClockFollower(spec.duration, progress)
+        tracker = _ClockFollower(spec.duration, progress, _tick_s(spec))
         while True:
             tracker.poll(time.monotonic() - wall_start)
             sim_rc = procs["quad_sim"].poll()

@@ -9,6 +9,7 @@ from typing import Any
 
 from nnmpc_controller.learning.collect import CollectSpec, collect
 from nnmpc_controller.tools.cli.defaults import field_default, number, numbers
+from quad_common.params import TICK_S
 
 __all__ = ["add_parser", "run"]
 
@@ -114,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     ticks = sum(f["ticks"] for f in flights)
     peak = max(f["peak_speed_mps"] for f in flights)
     print(
-        f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks * 0.1 / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
+        f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks * TICK_S / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
         file=sys.stderr,
     )
     return 0
