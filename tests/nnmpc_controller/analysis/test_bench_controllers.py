@@ -13,6 +13,7 @@ import pytest
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec
 
 
+@pytest.mark.slow
 def test_controller_bench_writes_consistent_json(tmp_path):
     out = tmp_path / "bench.json"
     proc = subprocess.run(

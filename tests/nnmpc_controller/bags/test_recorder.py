@@ -430,6 +430,7 @@ def bag_topics(path: Path) -> set[str]:
         return set(reader.topics)
 
 
+@pytest.mark.graph
 def test_node_records_until_sigint(tmp_path: Path, sim_publishers: tuple[Publisher, Publisher]) -> None:
     clock_pub, odom_pub = sim_publishers
     path = tmp_path / "run.mcap"
@@ -459,6 +460,7 @@ def test_node_records_until_sigint(tmp_path: Path, sim_publishers: tuple[Publish
     assert max(t for messages in bag.values() for t, _ in messages) == stamps[-1]
 
 
+@pytest.mark.graph
 def test_node_sigkill_keeps_flushed_chunks(tmp_path: Path, sim_publishers: tuple[Publisher, Publisher]) -> None:
     clock_pub, odom_pub = sim_publishers
     path = tmp_path / "killed.mcap"
@@ -486,6 +488,7 @@ def test_node_sigkill_keeps_flushed_chunks(tmp_path: Path, sim_publishers: tuple
     assert odom[-1][0] >= stamps[-1] - flush_period_ns
 
 
+@pytest.mark.graph
 def test_node_discovers_with_paused_clock_and_finishes_on_sigterm(tmp_path: Path, node: Node) -> None:
     path = tmp_path / "paused.mcap"
     chatter = node.create_publisher(String, "/chatter", PUBLISHER_DEPTH)
@@ -549,6 +552,7 @@ def test_sim_time_mapper_places_by_publication_not_by_arrival() -> None:
     assert SimTimeMapper().flush() == []
 
 
+@pytest.mark.graph
 def test_node_logs_unstamped_messages_at_the_tick_they_were_published_in(tmp_path: Path, node: Node) -> None:
     """Bursts of /clock and an unstamped command, as fast as DDS goes: arrival order varies, log times do not."""
     clock_pub = node.create_publisher(Clock, "/clock", PUBLISHER_DEPTH)

@@ -190,6 +190,7 @@ def _spin_until(executor, condition, timeout=20.0) -> bool:
     return condition()
 
 
+@pytest.mark.graph
 def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_context):
     controller = ControllerNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
     driver = Driver(rclpy_context)
@@ -266,6 +267,7 @@ def test_watchdog_settings_can_be_changed_while_running(nnmpc_node):
     assert node.set_parameters([Parameter("recover_ticks", value=5)])[0].successful and node.config.recover_ticks == 5
 
 
+@pytest.mark.graph
 def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rclpy_context):
     """The start-up race: traj_gen's tick-0 reference goes out before the controller's subscription
     has matched. The reference topic is latched, so the controller still tracks it at tick 0

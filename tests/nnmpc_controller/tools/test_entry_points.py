@@ -85,6 +85,7 @@ def test_launcher_rejects_unknown_trajectory_and_controller():
         assert out.returncode == 1 and f"'{value}'" in out.stderr
 
 
+@pytest.mark.graph
 def test_launcher_names_the_node_that_failed(tmp_path):
     out = run(
         [
@@ -104,6 +105,7 @@ def test_launcher_names_the_node_that_failed(tmp_path):
     assert "node 'quad_sim'" in out.stderr and "'m'" in out.stderr
 
 
+@pytest.mark.slow
 def test_colcon_builds_the_workspace_with_ament_executables(tmp_path):
     ws = tmp_path / "ws"
     ws.mkdir()
@@ -140,6 +142,7 @@ def test_colcon_builds_the_workspace_with_ament_executables(tmp_path):
     shutil.rmtree(ws)
 
 
+@pytest.mark.graph
 def test_lockstep_sim_without_a_controller_gives_up_naming_the_cause():
     out = run(
         [

@@ -25,7 +25,7 @@ from nnmpc_controller.controllers.geometric import GeometricController, Geometri
 from quad_common import Horizon, QuadParams
 from quad_common.params import HORIZON_STEPS
 
-__all__ = ["HOVER_HOLD", "FallbackLadder", "hold_position_horizon"]
+__all__ = ["HOLD_DECELERATION", "HOVER_HOLD", "FallbackLadder", "braking_horizon", "hold_position_horizon"]
 
 FloatArray = NDArray[np.float64]
 

@@ -97,7 +97,8 @@ class ControllerNode(Node):
             return
         verdict, gap_ns = self._odom.good(t_ns)
         if verdict == "recovering":
-            self._safe_command(t_ns, f"recovering: {self._odom.recovering} more good odometry messages before control")
+            message = f"recovering: {self._odom.recovering} more good odometry messages before control"
+            self._safe_command(t_ns, message, fault=False)
             return
         if verdict == "resumed":
             self.controller.reset()  # its warm starts and last input are from before the fault
@@ -132,10 +133,10 @@ class ControllerNode(Node):
         self._safe_command(now_ns, "odometry timeout")
         self._pending = None
 
-    def _safe_command(self, t_ns: int, message: str) -> None:
-        """Every rotor at hover input, an ERROR diagnostic, and recovery needed before control resumes."""
+    def _safe_command(self, t_ns: int, message: str, *, fault: bool = True) -> None:
+        """Every rotor at hover input, an ERROR diagnostic; a new ``fault`` needs recovery before control resumes."""
         self.counts["safe_commands"] += 1
-        if not message.startswith("recovering"):
+        if fault:
             self._odom.fault(self.config.recover_ticks)
         self._publish(t_ns, np.full(4, self.params.hover_input), {"safe_command": 1.0}, DiagnosticStatus.ERROR, message)
 
