@@ -22,6 +22,6 @@ setup(
     zip_safe=False,
     maintainer="nnmpc maintainers",
     maintainer_email="maintainers@nnmpc.invalid",
-    description="Reference trajectories (R_d1..R_d3, hover, step, random excitation) published as a horizon.",
+    description="Reference trajectories (R_d1..R_d3, hover, step, random excitation, circle and lemniscate speed sweeps) published as a horizon.",
     license="Apache-2.0",
 )

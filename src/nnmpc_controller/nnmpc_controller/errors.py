@@ -12,10 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError
+from quad_common.errors import ConfigError, HorizonError, InvalidParameterError, NnmpcError, StartupError
 
 __all__ = [
     "BagReadError",
+    "ConfigError",
     "DatasetError",
     "FlightError",
     "HorizonError",

@@ -22,7 +22,7 @@ from quad_common.dynamics import (
     state_derivative,
     unmix,
 )
-from quad_common.errors import HorizonError, InvalidParameterError, NnmpcError, StartupError, VehicleError
+from quad_common.errors import ConfigError, HorizonError, InvalidParameterError, NnmpcError, StartupError, VehicleError
 from quad_common.horizon import Horizon, HorizonPoint, horizon_to_msg, msg_to_horizon
 from quad_common.kinematics import (
     euler_rate_matrix,
@@ -45,6 +45,7 @@ __all__ = [
     "STATE_NAMES",
     "TICK_S",
     "VEHICLES",
+    "ConfigError",
     "Horizon",
     "HorizonError",
     "HorizonPoint",

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from quad_common.dynamics import N_STATE, rotation_matrix
+from quad_common.errors import ConfigError
 
 if TYPE_CHECKING:
     from nav_msgs.msg import Odometry
@@ -56,7 +57,7 @@ def euler_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float
     """Quaternion (x, y, z, w), normalised here -> ZYX Euler angles (phi, theta, psi) in rad."""
     norm = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"quaternion ({x}, {y}, {z}, {w}) has no orientation (norm {norm})")
+        raise ConfigError(f"quaternion ({x}, {y}, {z}, {w}) has no orientation (norm {norm})")
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
     phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
@@ -130,7 +131,7 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     s[6:9] = rotation_matrix(phi, theta, psi) @ v_body
     s[9:12] = (twist.angular.x, twist.angular.y, twist.angular.z)
     if not np.all(np.isfinite(s)):
-        raise ValueError("odometry contains non-finite values")
+        raise ConfigError("odometry contains non-finite values")
     why = flight_bound_violation(
         (
             ("position", s[0:3], MAX_POSITION, "m"),
@@ -139,7 +140,7 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
         )
     )
     if why:
-        raise ValueError(f"odometry {why}")
+        raise ConfigError(f"odometry {why}")
     return s
 
 

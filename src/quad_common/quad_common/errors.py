@@ -10,11 +10,22 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["HorizonError", "InvalidParameterError", "NnmpcError", "StartupError", "VehicleError"]
+__all__ = ["ConfigError", "HorizonError", "InvalidParameterError", "NnmpcError", "StartupError", "VehicleError"]
 
 
 class NnmpcError(Exception):
     """Base of every error this project raises on purpose."""
+
+
+class ConfigError(NnmpcError, ValueError):
+    """A setting, option or input that cannot be used (a spec's field, a model's shape, a message's content).
+
+    The message names it; ``field`` carries the name where the raiser knows one (None otherwise).
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class InvalidParameterError(NnmpcError, ValueError):

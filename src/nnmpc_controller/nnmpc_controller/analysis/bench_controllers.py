@@ -39,6 +39,7 @@ from nnmpc_controller.analysis.metrics import (
 )
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
 from quad_common import QuadParams
+from quad_common.errors import ConfigError
 from quad_common.params import HORIZON_STEPS, TICK_S
 from traj_gen import make_trajectory
 
@@ -56,15 +57,15 @@ class ControllerBenchSpec:
     def __post_init__(self) -> None:
         unknown = [c for c in self.controllers if c not in CONTROLLERS]
         if unknown:
-            raise ValueError(f"unknown controller(s) {unknown}; known: {', '.join(CONTROLLERS)}")
+            raise ConfigError(f"unknown controller(s) {unknown}; known: {', '.join(CONTROLLERS)}")
         if "nnmpc" not in self.controllers:
-            raise ValueError("the benchmark reports ratios to 'nnmpc': include it")
+            raise ConfigError("the benchmark reports ratios to 'nnmpc': include it")
         if not (self.duration > SETTLE_S):
-            raise ValueError(
+            raise ConfigError(
                 f"duration {self.duration} must exceed {SETTLE_S:g} s (RMSE is reported after the first {SETTLE_S:g} s)"
             )
         if self.timing_ticks < 10:
-            raise ValueError(f"timing_ticks {self.timing_ticks} must be >= 10")
+            raise ConfigError(f"timing_ticks {self.timing_ticks} must be >= 10")
 
 
 def _sequence(

@@ -56,6 +56,7 @@ from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_cont
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
+from quad_common.errors import ConfigError
 from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_sim import SimConfig
 from traj_gen import make_trajectory
@@ -120,19 +121,19 @@ class PaperExperimentSpec:
         if not self.horizons:
             object.__setattr__(self, "horizons", (10, 20) if self.quick else (5, 10, 15, 20, 30, 40))
         if not (math.isfinite(self.duration) and self.duration > SETTLE_S + 1.0):
-            raise ValueError(
+            raise ConfigError(
                 f"duration {self.duration} must exceed {SETTLE_S + 1.0:g} s (errors are taken after the first {SETTLE_S:g} s)"
             )
         if any(not (math.isfinite(s) and 0.0 <= s <= 50.0) for s in self.sigmas):
-            raise ValueError(f"sigmas {self.sigmas}: each a disturbance std in [0, 50] m/s²")
+            raise ConfigError(f"sigmas {self.sigmas}: each a disturbance std in [0, 50] m/s²")
         if self.seeds < 1:
-            raise ValueError(f"seeds {self.seeds} must be >= 1")
+            raise ConfigError(f"seeds {self.seeds} must be >= 1")
         if any(not (isinstance(n, int) and 5 <= n <= 60) for n in self.horizons):
-            raise ValueError(f"horizons {self.horizons}: each an integer in [5, 60] (the control horizon is 5)")
+            raise ConfigError(f"horizons {self.horizons}: each an integer in [5, 60] (the control horizon is 5)")
         if not (math.isfinite(self.train_minutes) and self.train_minutes > 0):
-            raise ValueError(f"train_minutes {self.train_minutes} must be > 0")
+            raise ConfigError(f"train_minutes {self.train_minutes} must be > 0")
         if self.seed < 0:
-            raise ValueError(f"seed {self.seed} must be >= 0")
+            raise ConfigError(f"seed {self.seed} must be >= 0")
 
     @property
     def robustness_trajectories(self) -> tuple[str, ...]:
@@ -818,7 +819,7 @@ def update_readme(readme: Path, results_dir: Path, figures_dir: Path | None = No
     results = json.loads((results_dir / "results.json").read_text())
     text = readme.read_text()
     if README_BEGIN not in text or README_END not in text:
-        raise ValueError(f"{readme} has no generated block: add the lines\n{README_BEGIN}\n{README_END}")
+        raise ConfigError(f"{readme} has no generated block: add the lines\n{README_BEGIN}\n{README_END}")
     figures_dir = figures_dir or readme.parent / "docs" / "results"
     figures_dir.mkdir(parents=True, exist_ok=True)
     kept = []

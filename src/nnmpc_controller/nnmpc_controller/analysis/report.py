@@ -21,6 +21,7 @@ from nnmpc_controller.bags.reader import read_flight
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
+from quad_common.errors import ConfigError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -139,7 +140,7 @@ def write_figures(
 
     unknown = set(per_flight) - {"path3d", "states", "inputs"}
     if unknown:
-        raise ValueError(f"unknown per-flight figure(s) {sorted(unknown)}: choose from path3d, states, inputs")
+        raise ConfigError(f"unknown per-flight figure(s) {sorted(unknown)}: choose from path3d, states, inputs")
     out.mkdir(parents=True, exist_ok=True)
     params = QuadParams()
     figures: list[Path] = []

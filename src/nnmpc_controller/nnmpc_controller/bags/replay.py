@@ -17,6 +17,7 @@ from pathlib import Path
 
 from nnmpc_controller.bags.reader import BagReadError, read_raw_messages
 from nnmpc_controller.tools.progress import Progress
+from quad_common.errors import ConfigError
 
 __all__ = ["ReplaySpec", "recorded_messages", "replay"]
 
@@ -34,7 +35,7 @@ class ReplaySpec:
 
     def __post_init__(self) -> None:
         if not (self.rate > 0 and self.rate < 1e6):
-            raise ValueError(f"--rate {self.rate!r}: must be > 0")
+            raise ConfigError(f"--rate {self.rate!r}: must be > 0")
 
 
 def recorded_messages(bag: Path) -> list[tuple[str, str, int, bytes]]:

@@ -29,6 +29,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from nnmpc_controller.control.linearise import DiscreteAffine
+from quad_common.errors import ConfigError
 
 __all__ = ["CondensedQP", "QPResult", "move_counts", "prediction_matrices", "shift_matrix"]
 
@@ -75,7 +76,7 @@ def prediction_matrices(
     """
     ad, bd, cd = dyn.ad, dyn.bd, dyn.cd
     if ad.ndim == 2:
-        raise ValueError("prediction_matrices needs one model per step: stack N copies for the LTI case")
+        raise ConfigError("prediction_matrices needs one model per step: stack N copies for the LTI case")
     n_steps, n = ad.shape[0], ad.shape[1]
     m = bd.shape[-1]
     x = np.asarray(x0, dtype=float)
@@ -133,7 +134,7 @@ class CondensedQP:
         self.q = np.asarray(q_weights, dtype=float).reshape(-1)
         self.r = np.asarray(r_weights, dtype=float).reshape(-1)
         if self.q.shape != (self.n_y,) or self.r.shape != (self.n_var,):
-            raise ValueError(
+            raise ConfigError(
                 f"weights: Q needs {self.n_y} values (got {self.q.size}), R needs {self.n_var} (got {self.r.size})"
             )
         if (
@@ -141,7 +142,7 @@ class CondensedQP:
             or np.any(self.r <= 0)
             or not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.r)))
         ):
-            raise ValueError("weights: Q must be >= 0 and R > 0, all finite")
+            raise ConfigError("weights: Q must be >= 0 and R > 0, all finite")
         self.output_bounds = output_bounds
         self._h = np.kron(np.tril(np.ones((nu, nu))), np.eye(m))  # eq. (19)
         n_con = 2 * self.n_var + (self.n_y if output_bounds else 0)
@@ -196,7 +197,7 @@ class CondensedQP:
         lo, hi = [-du_max, lo_u], [du_max, hi_u]
         if self.output_bounds:
             if y_min is None or y_max is None:
-                raise ValueError("this QP was built with output bounds: give y_min and y_max")
+                raise ConfigError("this QP was built with output bounds: give y_min and y_max")
             a_rows.append(m_mat)
             lo.append(y_min - y0)
             hi.append(y_max - y0)

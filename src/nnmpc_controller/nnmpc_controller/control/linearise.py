@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_common.errors import ConfigError
+
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
 
@@ -75,7 +77,7 @@ def discretise_zoh(a: FloatArray, b: FloatArray, c: FloatArray, dt: float) -> Di
     a, b, c = (np.asarray(v, dtype=float) for v in (a, b, c))
     n, m = a.shape[-1], b.shape[-1]
     if a.shape[-2:] != (n, n) or b.shape[-2] != n or c.shape[-1] != n:
-        raise ValueError(f"shapes do not fit: A {a.shape}, B {b.shape}, c {c.shape}")
+        raise ConfigError(f"shapes do not fit: A {a.shape}, B {b.shape}, c {c.shape}")
     batch = np.broadcast_shapes(a.shape[:-2], b.shape[:-2], c.shape[:-1])
     aug = np.zeros((*batch, n + m + 1, n + m + 1))
     aug[..., :n, :n] = a

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from quad_common import Horizon, QuadParams
+from quad_common.errors import ConfigError
 from quad_common.params import HORIZON_STEPS
 
 __all__ = ["HOLD_DECELERATION", "HOVER_HOLD", "FallbackLadder", "braking_horizon", "hold_position_horizon"]
@@ -52,7 +53,7 @@ def braking_horizon(state: FloatArray, start_ns: int, t_ns: int, dt: float, n_po
     A vehicle at rest gets :func:`hold_position_horizon`'s horizon.
     """
     if not decel > 0:
-        raise ValueError(f"braking deceleration {decel!r} must be > 0 m/s^2")
+        raise ConfigError(f"braking deceleration {decel!r} must be > 0 m/s^2")
     state = np.asarray(state, dtype=float)
     p0, v0 = state[0:3], state[6:9]
     speed = float(np.linalg.norm(v0))
@@ -77,7 +78,7 @@ class FallbackLadder:
 
     def __init__(self, params: QuadParams, dt: float, max_shift: int = 3) -> None:
         if max_shift < 0:
-            raise ValueError(f"max_shift = {max_shift} must be >= 0")
+            raise ConfigError(f"max_shift = {max_shift} must be >= 0")
         self.max_shift = max_shift
         self.dt = dt
         self._hold = GeometricController(params.aero_off, GeometricGains(dt=dt))
@@ -97,7 +98,7 @@ class FallbackLadder:
         """A fresh solution: ``plan`` (n, 4) absolute inputs from now on. Returns its first input (level 0)."""
         plan = np.asarray(plan, dtype=float)
         if plan.ndim != 2 or plan.shape[1] != 4 or plan.shape[0] < 1 or not np.all(np.isfinite(plan)):
-            raise ValueError(f"a plan must be a finite (n, 4) array, got shape {plan.shape}")
+            raise ConfigError(f"a plan must be a finite (n, 4) array, got shape {plan.shape}")
         self._plan, self._age, self._hold_state, self.level = plan, 0, None, 0
         return plan[0, :]
 

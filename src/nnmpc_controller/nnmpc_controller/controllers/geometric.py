@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.controllers.base import ControlOutput
 from quad_common import Horizon, QuadParams, mixer_matrix, rotation_matrix
+from quad_common.errors import ConfigError
 from quad_common.params import TICK_S
 
 __all__ = ["GeometricController", "GeometricGains"]
@@ -46,9 +47,9 @@ class GeometricGains:
         for name in ("pos_wn", "pos_zeta", "att_wn", "att_zeta", "max_tilt_rad", "dt"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"geometric gain '{name}' = {value!r} must be finite and > 0")
+                raise ConfigError(f"geometric gain '{name}' = {value!r} must be finite and > 0")
         if self.max_tilt_rad >= math.pi / 2:
-            raise ValueError(f"geometric gain 'max_tilt_rad' = {self.max_tilt_rad} must be below pi/2")
+            raise ConfigError(f"geometric gain 'max_tilt_rad' = {self.max_tilt_rad} must be below pi/2")
 
 
 def _vee(m: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -28,6 +28,7 @@ import numpy as np
 from nnmpc_controller.errors import ModelArtifactError
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 from quad_common import INPUT_NAMES, STATE_NAMES
+from quad_common.errors import ConfigError
 
 __all__ = [
     "ARTIFACT_FORMAT",
@@ -198,16 +199,16 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
     arch = meta["architecture"]
     try:
         if not isinstance(arch, dict):
-            raise ValueError("architecture is not an object")
+            raise ConfigError("architecture is not an object")
         if arch.get("features") != list(range(3, 12)):
-            raise ValueError(f"features {arch.get('features')} are not this code's (state indices 3..11)")
+            raise ConfigError(f"features {arch.get('features')} are not this code's (state indices 3..11)")
         hidden = arch["hidden"]
         if not (isinstance(hidden, list) and all(type(h) is int for h in hidden)):
-            raise ValueError(f"hidden sizes {hidden!r} must be a list of integers")
+            raise ConfigError(f"hidden sizes {hidden!r} must be a list of integers")
         config = ModelConfig(str(arch["structure"]), tuple(hidden), str(arch["activation"]))
         n = meta["normalisation"]
         if not (isinstance(n, dict) and all(isinstance(n.get(k), list) for k in Normalisation.FIELDS)):
-            raise ValueError("normalisation needs lists in_mean, in_std, out_mean, out_std")
+            raise ConfigError("normalisation needs lists in_mean, in_std, out_mean, out_std")
         norm = Normalisation(*(tuple(float(v) for v in n[k]) for k in Normalisation.FIELDS))
         norm.check(config)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

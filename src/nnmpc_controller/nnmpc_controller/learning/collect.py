@@ -26,6 +26,7 @@ import numpy as np
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
+from quad_common.errors import ConfigError
 from traj_gen import Trajectory, make_trajectory
 
 __all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
@@ -53,22 +54,22 @@ class CollectSpec:
 
     def validate(self) -> None:
         if self.flights < 1:
-            raise ValueError(f"--flights {self.flights}: need at least 1")
+            raise ConfigError(f"--flights {self.flights}: need at least 1")
         if not (math.isfinite(self.duration) and self.duration >= 1.0):
-            raise ValueError(f"--duration {self.duration}: need at least 1 s")
+            raise ConfigError(f"--duration {self.duration}: need at least 1 s")
         if not (math.isfinite(self.dither_std) and 0.0 <= self.dither_std <= 3.0):
-            raise ValueError(f"--dither {self.dither_std}: need 0 <= dither <= 3")
+            raise ConfigError(f"--dither {self.dither_std}: need 0 <= dither <= 3")
         for name, (lo, hi) in (("v-max", self.v_max), ("a-max", self.a_max)):
             if not (0 < lo <= hi and math.isfinite(hi)):
-                raise ValueError(f"--{name} {lo} {hi}: need 0 < low <= high")
+                raise ConfigError(f"--{name} {lo} {hi}: need 0 < low <= high")
         if self.seed < 0:
-            raise ValueError(f"--seed {self.seed}: must be >= 0")
+            raise ConfigError(f"--seed {self.seed}: must be >= 0")
         from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS
 
         if self.controller not in CONTROLLERS:
-            raise ValueError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+            raise ConfigError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
         if self.model and "model_path" not in CONTROLLER_SETTINGS[self.controller]:
-            raise ValueError(f"--model {self.model}: controller {self.controller!r} flies no learned model")
+            raise ConfigError(f"--model {self.model}: controller {self.controller!r} flies no learned model")
 
 
 def excitation_trajectory(spec: CollectSpec, seed: int, v_max: float, a_max: float) -> Trajectory:

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quad_common import N_INPUT, N_STATE, euler_rates, euler_rates_factored, euler_rates_hessian, euler_rates_jacobian
+from quad_common.errors import ConfigError
 
 __all__ = [
     "FEATURE_STATES",
@@ -76,11 +77,11 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.structure not in STRUCTURES:
-            raise ValueError(f"model structure {self.structure!r}: unknown; known: {', '.join(STRUCTURES)}")
+            raise ConfigError(f"model structure {self.structure!r}: unknown; known: {', '.join(STRUCTURES)}")
         if self.activation not in ACTIVATIONS:
-            raise ValueError(f"model activation {self.activation!r}: unknown; known: {', '.join(ACTIVATIONS)}")
+            raise ConfigError(f"model activation {self.activation!r}: unknown; known: {', '.join(ACTIVATIONS)}")
         if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
-            raise ValueError(f"model hidden sizes {self.hidden!r}: need one or more positive integers")
+            raise ConfigError(f"model hidden sizes {self.hidden!r}: need one or more positive integers")
 
     @property
     def n_features(self) -> int:
@@ -115,11 +116,11 @@ class Normalisation:
             ("out_std", self.out_std, config.n_outputs),
         ):
             if len(values) != n:
-                raise ValueError(f"normalisation {name}: {len(values)} values, the {config.structure} model needs {n}")
+                raise ConfigError(f"normalisation {name}: {len(values)} values, the {config.structure} model needs {n}")
             if not all(math.isfinite(v) for v in values):
-                raise ValueError(f"normalisation {name}: non-finite value")
+                raise ConfigError(f"normalisation {name}: non-finite value")
         if not all(v > 0 for v in (*self.in_std, *self.out_std)):
-            raise ValueError("normalisation: every std must be > 0")
+            raise ConfigError("normalisation: every std must be > 0")
 
     FIELDS = ("in_mean", "in_std", "out_mean", "out_std")
 
@@ -248,17 +249,17 @@ class NeuralModel:
         norm.check(config)
         sizes = config.layer_sizes
         if len(layers) != len(sizes) - 1:
-            raise ValueError(f"{len(layers)} layers given, the architecture has {len(sizes) - 1}")
+            raise ConfigError(f"{len(layers)} layers given, the architecture has {len(sizes) - 1}")
         self.weights: list[FloatArray] = []
         self.biases: list[FloatArray] = []
         for i, (w, b) in enumerate(layers):
             w, b = np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)
             if w.shape != (sizes[i + 1], sizes[i]) or b.shape != (sizes[i + 1],):
-                raise ValueError(
+                raise ConfigError(
                     f"layer {i}: weight {w.shape} / bias {b.shape}, expected {(sizes[i + 1], sizes[i])} / {(sizes[i + 1],)}"
                 )
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
-                raise ValueError(f"layer {i}: non-finite weights")
+                raise ConfigError(f"layer {i}: non-finite weights")
             self.weights.append(w)
             self.biases.append(b)
         self.config = config

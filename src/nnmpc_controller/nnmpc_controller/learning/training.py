@@ -42,6 +42,7 @@ from nnmpc_controller.learning.neural_ode import (
     rollout,
 )
 from nnmpc_controller.tools.progress import Progress
+from quad_common.errors import ConfigError
 
 __all__ = ["TrainConfig", "TrainResult", "state_loss_scale", "train"]
 
@@ -99,7 +100,9 @@ class TrainConfig:
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
-            raise ValueError(f"training setting(s) out of range: {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}")
+            raise ConfigError(
+                f"training setting(s) out of range: {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}"
+            )
 
     def to_json(self) -> dict[str, Any]:
         return {**asdict(self), "hidden": list(self.hidden), "curriculum": list(self.curriculum)}
@@ -424,7 +427,7 @@ def _initial_network(config: TrainConfig, model_config: ModelConfig) -> Any:
     net = load_network(config.init)
     got = (net.config.structure, tuple(net.config.hidden))
     if got != (model_config.structure, tuple(model_config.hidden)):
-        raise ValueError(
+        raise ConfigError(
             f"--init {config.init}: a {got[0]} network with hidden {list(got[1])}, "
             f"but training {model_config.structure} with hidden {list(model_config.hidden)}"
         )

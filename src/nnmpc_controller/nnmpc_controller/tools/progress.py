@@ -23,6 +23,8 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import TextIO
 
+from quad_common.errors import ConfigError
+
 __all__ = ["Progress", "format_duration"]
 
 
@@ -57,7 +59,7 @@ class Progress:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not total > 0:
-            raise ValueError(f"Progress total {total!r}: must be > 0")
+            raise ConfigError(f"Progress total {total!r}: must be > 0")
         self.total = float(total)
         self.enabled = enabled
         self.width = width

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig
 from quad_common import N_INPUT, N_STATE
+from quad_common.errors import ConfigError
 
 __all__ = ["HESSIANS", "NODE_BACKENDS", "SUCCESS_STATUSES", "NMPCConfig"]
 
@@ -79,7 +80,7 @@ class NMPCConfig:
         for name in ("horizon", "rk4_substeps", "max_iter"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"nmpc '{name}' = {value!r} must be an integer >= 1")
+                raise ConfigError(f"nmpc '{name}' = {value!r} must be an integer >= 1")
         for name in ("dt", "du_max", "tol", "acceptable_tol", "max_cpu_time_s"):
             value = getattr(self, name)
             if (
@@ -87,18 +88,20 @@ class NMPCConfig:
                 or not isinstance(value, (int, float))
                 or not (math.isfinite(value) and value > 0)
             ):
-                raise ValueError(f"nmpc '{name}' = {value!r} must be a finite number > 0")
+                raise ConfigError(f"nmpc '{name}' = {value!r} must be a finite number > 0")
         for name, n in (("q_weights", N_STATE), ("r_weights", N_INPUT)):
             try:
                 values = tuple(getattr(self, name))
             except TypeError:
-                raise ValueError(f"nmpc '{name}' = {getattr(self, name)!r} must be a sequence of {n} weights") from None
+                raise ConfigError(
+                    f"nmpc '{name}' = {getattr(self, name)!r} must be a sequence of {n} weights"
+                ) from None
             if len(values) != n:
-                raise ValueError(f"nmpc '{name}' has {len(values)} values, needs {n}")
+                raise ConfigError(f"nmpc '{name}' has {len(values)} values, needs {n}")
             if not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in values
             ):
-                raise ValueError(f"nmpc '{name}' = {values!r}: every weight must be a finite number >= 0")
+                raise ConfigError(f"nmpc '{name}' = {values!r}: every weight must be a finite number >= 0")
             object.__setattr__(self, name, tuple(float(v) for v in values))
         if self.hessian not in HESSIANS:
-            raise ValueError(f"nmpc 'hessian' = {self.hessian!r}: unknown; known: {', '.join(HESSIANS)}")
+            raise ConfigError(f"nmpc 'hessian' = {self.hessian!r}: unknown; known: {', '.join(HESSIANS)}")

@@ -17,6 +17,7 @@ from nnmpc_controller.controllers.nmpc.solver import NonlinearMPC
 from nnmpc_controller.controllers.nmpc.symbolic import SymbolicDynamics, casadi_neural_dynamics, casadi_physics_dynamics
 from nnmpc_controller.learning.neural_ode import NeuralModel
 from quad_common import QuadParams
+from quad_common.errors import ConfigError
 
 __all__ = ["make_nmpc_node", "make_nmpc_nominal"]
 
@@ -26,7 +27,7 @@ def _config_for(dt: float, config: NMPCConfig | None) -> NMPCConfig:
     if config is None:
         return NMPCConfig(dt=dt)
     if not math.isclose(config.dt, dt, rel_tol=1e-9, abs_tol=1e-12):
-        raise ValueError(f"nmpc config dt = {config.dt} differs from the controller's tick dt = {dt}")
+        raise ConfigError(f"nmpc config dt = {config.dt} differs from the controller's tick dt = {dt}")
     return config
 
 
@@ -57,7 +58,7 @@ def make_nmpc_node(
     network and its derivatives are evaluated, not the optimisation problem.
     """
     if backend not in NODE_BACKENDS:
-        raise ValueError(f"nmpc-node backend {backend!r}: unknown; known: {', '.join(NODE_BACKENDS)}")
+        raise ConfigError(f"nmpc-node backend {backend!r}: unknown; known: {', '.join(NODE_BACKENDS)}")
     if model is None:
         from nnmpc_controller.learning.artifact import load_artifact
 

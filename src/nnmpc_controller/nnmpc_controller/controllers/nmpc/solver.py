@@ -46,6 +46,7 @@ from nnmpc_controller.controllers.nmpc.symbolic import SymbolicDynamics, rk4_fun
 from nnmpc_controller.controllers.nmpc.tick_map import NeuralTickMap
 from nnmpc_controller.learning.neural_ode import NeuralModel
 from quad_common import N_INPUT, N_STATE, Horizon, QuadParams
+from quad_common.errors import ConfigError
 
 __all__ = ["NonlinearMPC"]
 
@@ -100,7 +101,7 @@ class NonlinearMPC:
             self.expand = bool(expand)
             self._step_map = rk4_function(model, cfg.dt, cfg.rk4_substeps, ca.SX if self.expand else ca.MX).map(n)
         else:
-            raise ValueError(
+            raise ConfigError(
                 f"nmpc model: need a dynamics callable f(x, u) or a NeuralModel, got {type(model).__name__}"
             )
         self._blas_limit = _single_threaded_blas() if self._tick is not None else contextlib.nullcontext
@@ -233,7 +234,7 @@ class NonlinearMPC:
         cfg, n = self.config, self._n
         npts = len(reference)
         if npts < 1:
-            raise ValueError("reference horizon is empty")
+            raise ConfigError("reference horizon is empty")
         t_need = cfg.dt * np.arange(1, n + 1, dtype=np.float64)
         if npts == 1 or reference.dt <= 0:
             idx_t = np.zeros(npts)
@@ -254,7 +255,7 @@ class NonlinearMPC:
         yaw_r = interp(yaw)
         ref[:, 5] = yaw_r + 2.0 * math.pi * round((state[5] - yaw[0]) / (2.0 * math.pi))
         if not np.all(np.isfinite(ref)):
-            raise ValueError("reference horizon contains non-finite values")
+            raise ConfigError("reference horizon contains non-finite values")
         return ref
 
     def _solve(self, x0: FloatArray, ref: FloatArray) -> tuple[str, int, tuple[FloatArray, FloatArray] | None]:

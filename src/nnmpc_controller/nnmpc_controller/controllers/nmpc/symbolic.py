@@ -31,7 +31,7 @@ SymbolicDynamics = Callable[[Any, Any], Any]
 
 
 def casadi_physics_dynamics(params: QuadParams) -> SymbolicDynamics:
-    """The Newton-Euler right-hand side of ``quad_sim`` (DESIGN.md §3) as a CasADi expression builder.
+    """The Newton-Euler right-hand side of ``quad_common.dynamics`` (DESIGN.md §3) as a CasADi expression builder.
 
     It is the very function the simulator integrates, ``dynamics_equations``,
     evaluated on CasADi scalars with ``casadi.sin/cos/sqrt``. CasADi's ``SX``

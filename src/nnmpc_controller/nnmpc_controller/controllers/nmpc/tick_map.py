@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.learning.neural_ode import NeuralModel, TangentPass
 from quad_common import N_INPUT, N_STATE
+from quad_common.errors import ConfigError
 
 __all__ = ["NeuralTickMap"]
 
@@ -56,9 +57,9 @@ class NeuralTickMap:
 
     def __init__(self, model: NeuralModel, dt: float, substeps: int = 1) -> None:
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-            raise ValueError(f"neural tick map substeps = {substeps!r} must be an integer >= 1")
+            raise ConfigError(f"neural tick map substeps = {substeps!r} must be an integer >= 1")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"neural tick map dt = {dt!r} must be finite and > 0")
+            raise ConfigError(f"neural tick map dt = {dt!r} must be finite and > 0")
         self.model = model
         self.h = float(dt) / substeps
         self.substeps = substeps
