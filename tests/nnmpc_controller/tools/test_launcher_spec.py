@@ -46,3 +46,14 @@ def test_the_start_state_follows_the_shape_options_given_to_traj_gen() -> None:
     ]  # rd1 at t = 0 is (0, 3, 3), + offset, 1 m down
     with pytest.raises(TrajectoryError, match="speed"):
         FlightSpec(trajectory="rd1", params={"traj_gen": {"speed": "3.0"}}).validate()
+
+
+def test_shape_options_may_be_given_as_values_as_well_as_text() -> None:
+    """nnmpc collect passes numbers, nnmpc fly --param passes text: both give the same start."""
+    from nnmpc_controller.tools.launcher import _node_params
+
+    as_text = FlightSpec(trajectory="random", params={"traj_gen": {"seed": "3", "z_center": "8.0"}})
+    as_values = FlightSpec(trajectory="random", params={"traj_gen": {"seed": 3, "z_center": 8.0}})  # type: ignore[dict-item]
+    start = _node_params(as_text)["quad_sim"]["initial_state"]
+    assert start == _node_params(as_values)["quad_sim"]["initial_state"]
+    assert start != _node_params(FlightSpec(trajectory="random"))["quad_sim"]["initial_state"]  # the options count

@@ -104,7 +104,9 @@ def _trajectory(spec: FlightSpec) -> Trajectory:
     for name, text in spec.params.get("traj_gen", {}).items():
         if name not in _SHAPE_OPTIONS:
             continue
-        value = yaml.safe_load(text)  # the -p name:=value syntax is YAML, as rclpy reads it
+        # --param values are text in the -p name:=value syntax (YAML, as rclpy reads it); callers such as
+        # collect pass numbers and lists directly.
+        value = yaml.safe_load(text) if isinstance(text, str) else text
         if isinstance(value, list):
             value = tuple(value)
         if name in _SWEEP_ZERO_IS_DEFAULT and value == 0:
@@ -119,7 +121,9 @@ def _trajectory(spec: FlightSpec) -> Trajectory:
 def _tick_s(spec: FlightSpec) -> float:
     """The sim's tick period: 1 / its ``rate_hz`` when the flight sets one, else the default Ts."""
     rate = spec.params.get("quad_sim", {}).get("rate_hz")
-    return 1.0 / float(yaml.safe_load(rate)) if rate else TICK_S
+    if rate is None:
+        return TICK_S
+    return 1.0 / float(yaml.safe_load(rate) if isinstance(rate, str) else rate)
 
 
 def _fmt(value: object, *, quote: bool = False) -> str:
