@@ -316,13 +316,19 @@ def test_a_reference_sent_before_the_controller_matched_still_reaches_tick_0(rcl
 
 @pytest.mark.parametrize("controller", ["geometric", "nmpc-nominal"])
 def test_mpc_settings_are_refused_on_a_controller_that_does_not_read_them(rclpy_context, controller):
-    """They were accepted and logged "rebuilt" before, with no effect. Declared they still are (params files set them)."""
+    """They were accepted and logged "rebuilt" before, with no effect. Declared they still are, at their defaults
+    (a parameter file with every default works for every controller); a value other than the default is refused,
+    at start-up as at runtime."""
+    with pytest.raises(StartupError, match=f"'mpc.horizon': controller '{controller}' has no MPC settings"):
+        ControllerNode(
+            parameter_overrides=[Parameter("controller", value=controller), Parameter("mpc.horizon", value=25)]
+        )
     node = ControllerNode(
-        parameter_overrides=[Parameter("controller", value=controller), Parameter("mpc.horizon", value=25)]
+        parameter_overrides=[Parameter("controller", value=controller), Parameter("mpc.horizon", value=20)]
     )
     try:
         before = node.controller
-        assert node.get_parameter("mpc.horizon").value == 25
+        assert node.get_parameter("mpc.horizon").value == 20
         result = node.set_parameters([Parameter("mpc.q_velocity", value=1.0)])[0]
         assert not result.successful
         assert result.reason == f"parameter 'mpc.q_velocity': controller '{controller}' has no MPC settings"
