@@ -11,6 +11,7 @@ finalised and the launcher exits non-zero naming the node.
 from __future__ import annotations
 
 import ctypes
+import inspect
 import os
 import signal
 import subprocess
@@ -28,6 +29,7 @@ from nnmpc_controller.tools.ros2_run import find_executable
 from quad_common.params import TICK_S
 from quad_common.ros_support import apply_ros_env_defaults
 from traj_gen import Trajectory, make_trajectory
+from traj_gen.trajectories import SWEEP_OPTIONS
 
 if TYPE_CHECKING:
     from rosgraph_msgs.msg import Clock
@@ -75,27 +77,10 @@ class FlightSpec:
             raise FlightError(f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}")
 
 
-# traj_gen parameters that shape the trajectory: the start state (1 m below its first point) must see them.
-_SHAPE_OPTIONS = (
-    "offset",
-    "scale",
-    "seed",
-    "v_max",
-    "a_max",
-    "yaw_amplitude",
-    "f_max",
-    "xy_span",
-    "z_center",
-    "z_amplitude",
-    "step_time",
-    "step_size",
-    "radius",
-    "size",
-    "height",
-    "speed",
-    "ramp_s",
-)
-_SWEEP_ZERO_IS_DEFAULT = ("radius", "size", "height", "speed", "ramp_s")  # as the traj_gen node reads them
+# traj_gen parameters that shape the trajectory (make_trajectory's options): the start state, 1 m below the
+# first point, must see them. The speed-sweep ones read 0 as "the default", as the traj_gen node does.
+_SHAPE_OPTIONS = frozenset(inspect.signature(make_trajectory).parameters) - {"name", "time_scale"}
+_SWEEP_ZERO_IS_DEFAULT = frozenset().union(*SWEEP_OPTIONS.values())
 
 
 def _trajectory(spec: FlightSpec) -> Trajectory:
