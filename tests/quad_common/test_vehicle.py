@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
-from quad_common import VEHICLES, QuadParams, Vehicle, VehicleError, load_vehicle, mixer_matrix
+from quad_common import VEHICLES, QuadParams, Vehicle, VehicleError, load_vehicle, mixer_matrix, state_derivative
+from quad_common.errors import InvalidParameterError
 from quad_common.errors import NnmpcError
 from quad_common.vehicle import DOCUMENT, IN_MEMORY, vehicle_from_mapping
 
@@ -382,36 +383,74 @@ def _paper_with(**changes) -> Vehicle:
     return vehicle_from_mapping(data)
 
 
+_OTHER_STRUCTURES = {
+    "hummingbird": lambda: load_vehicle("hummingbird"),
+    "crazyflie": lambda: load_vehicle("crazyflie"),
+    "motor lag": lambda: _paper_with(motor_time_constant=0.01),
+    "products of inertia": lambda: _paper_with(inertia=[[1.2, 0.1, 0.0], [0.1, 1.2, 0.0], [0.0, 0.0, 2.3]]),
+    "a moved rotor": lambda: _paper_with(
+        rotors=[
+            dict(r, position=[p * 0.7 for p in r["position"]]) if i == 2 else r
+            for i, r in enumerate(_paper_dict()["rotors"])
+        ]
+    ),
+    "flipped spins": lambda: _paper_with(rotors=[dict(r, spin=-r["spin"]) for r in _paper_dict()["rotors"]]),
+    "one stronger rotor": lambda: _paper_with(
+        rotors=[dict(r, thrust_coefficient=1.1) if i == 3 else r for i, r in enumerate(_paper_dict()["rotors"])]
+    ),
+}
+
+
+@pytest.mark.parametrize("what", sorted(_OTHER_STRUCTURES))
+def test_any_four_rotor_vehicle_flies_on_its_own_mixer(what):
+    v = _OTHER_STRUCTURES[what]()
+    p = v.to_quad_params()
+    commanded = v.commanded()
+    assert p.vehicle == v.name and p.input_quantity == commanded.input_quantity
+    if what == "motor lag":  # motor lag is the plant's, not the nominal model's: still the paper's equations
+        assert p.mixer is None
+        return
+    np.testing.assert_array_equal(mixer_matrix(p), commanded.mixer())
+    np.testing.assert_allclose(p.inertia_matrix(), commanded.inertia_matrix(), rtol=0, atol=0)
+    # The hover input is an equilibrium of the one dynamics function: zero acceleration, zero angular acceleration.
+    s_dot = state_derivative(np.zeros(12), np.array(p.hover_u), p.aero_off)
+    np.testing.assert_allclose(s_dot, 0.0, atol=1e-12 * max(1.0, p.m * p.g))
+
+
+def test_rotor_speed_inputs_are_commanded_as_rotor_thrust():
+    v = load_vehicle("hummingbird")
+    assert v.input_quantity == "omega"
+    c = v.commanded()
+    k_eta, k_m = 5.57e-06, 1.36e-07
+    assert c.input_quantity == "thrust" and (c.u_min, c.u_max) == (0.0, k_eta * 1500.0**2)
+    assert all(r.thrust_coefficient == 1.0 and r.yaw_moment_coefficient == k_m / k_eta for r in c.rotors)
+    # The same wrench for the same rotor speeds: M_thrust f = M_omega omega^2 with f = k_eta omega^2.
+    omega = np.array([400.0, 450.0, 500.0, 550.0])
+    np.testing.assert_allclose(c.mixer() @ (k_eta * omega**2), v.mixer() @ omega**2, rtol=1e-13)
+    np.testing.assert_allclose(v.to_quad_params().hover_u, k_eta * 469.1**2, rtol=1e-3)  # DESIGN.md §9: ~1.23 N
+
+
 @pytest.mark.parametrize(
     ("vehicle", "field"),
     [
-        (lambda: load_vehicle("hummingbird"), "input_quantity"),
-        (lambda: _paper_with(motor_time_constant=0.01), "motor_time_constant"),
-        (lambda: _paper_with(inertia=[[1.2, 0.1, 0.0], [0.1, 1.2, 0.0], [0.0, 0.0, 2.3]]), "inertia"),
-        (
-            lambda: _paper_with(
-                rotors=[
-                    dict(r, position=[p * 0.7 for p in r["position"]]) if i == 2 else r
-                    for i, r in enumerate(_paper_dict()["rotors"])
-                ]
-            ),
-            "rotors[2].position",
-        ),
-        (lambda: _paper_with(rotors=[dict(r, spin=-r["spin"]) for r in _paper_dict()["rotors"]]), "rotors[0].spin"),
-        (
-            lambda: _paper_with(
-                rotors=[dict(r, thrust_coefficient=1.1) if i == 3 else r for i, r in enumerate(_paper_dict()["rotors"])]
-            ),
-            "rotors[3].thrust_coefficient",
-        ),
         (lambda: _paper_with(mass=150.0, u_max=1000.0), "mass"),  # beyond QuadParams' range for m
     ],
 )
-def test_to_quad_params_names_what_the_paper_structure_lacks(vehicle, field):
+def test_to_quad_params_names_what_cannot_be_flown(vehicle, field):
     v = vehicle()
     with pytest.raises(VehicleError) as info:
         v.to_quad_params()
     assert info.value.field == field
+
+
+def test_physical_overrides_of_a_mixer_vehicle_refuse_k_l_b():
+    p = load_vehicle("hummingbird").to_quad_params()
+    assert p.with_overrides({"m": 0.6}).m == 0.6
+    assert p.with_overrides({"k": p.k}) is p  # an equal value is no change
+    for name in ("k", "l", "b"):
+        with pytest.raises(InvalidParameterError) as info:
+            p.with_overrides({name: 2.0 * getattr(p, name)})
+        assert info.value.name == name and "hummingbird" in str(info.value)
 
 
 def test_to_rotorpy_params_needs_a_motor_lag():

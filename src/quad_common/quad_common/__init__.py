@@ -34,7 +34,7 @@ from quad_common.kinematics import (
     euler_rates_of,
 )
 from quad_common.params import HORIZON_STEPS, PHYSICAL_PARAM_SPECS, TICK_S, ParamSpec, QuadParams
-from quad_common.vehicle import VEHICLES, Rotor, Vehicle, load_vehicle
+from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, Rotor, Vehicle, load_vehicle, vehicle_params
 
 __all__ = [
     "HORIZON_STEPS",
@@ -44,6 +44,7 @@ __all__ = [
     "PHYSICAL_PARAM_SPECS",
     "STATE_NAMES",
     "TICK_S",
+    "DEFAULT_VEHICLE",
     "VEHICLES",
     "ConfigError",
     "Horizon",
@@ -68,6 +69,7 @@ __all__ = [
     "horizon_to_msg",
     "hover_state",
     "load_vehicle",
+    "vehicle_params",
     "mix",
     "mixer_matrix",
     "msg_to_horizon",

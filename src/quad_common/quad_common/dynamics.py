@@ -7,8 +7,11 @@ feed-forward and the tests use it. It is plain numpy, works on a single state
 
 State ``s = [x, y, z, phi, theta, psi, vx, vy, vz, p, q, r]``: position and
 velocity in the world frame (ENU, z up, m and m/s), ZYX Euler angles (rad),
-body rates (rad/s). Input ``u = [u1, u2, u3, u4]``, ``u_i = omega_i^2``
-((rad/s)^2); rotor layout "+": 1 at +x, 2 at -y, 3 at -x, 4 at +y.
+body rates (rad/s). Input ``u = [u1, u2, u3, u4]`` in the vehicle's input
+quantity: for the paper's vehicle ``u_i = omega_i^2`` ((rad/s)^2) in the "+"
+layout (1 at +x, 2 at -y, 3 at -x, 4 at +y); any other vehicle brings its own
+(4, 4) mixer and, possibly, products of inertia (``QuadParams.mixer``, from
+its vehicle file), with ``u_i`` the rotor thrust in N or omega^2.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ __all__ = [
     "N_INPUT",
     "N_STATE",
     "STATE_NAMES",
+    "collective_thrust",
     "dynamics_equations",
     "hover_state",
     "mix",
@@ -58,16 +62,16 @@ def rotation_matrix(phi: ArrayLike, theta: ArrayLike, psi: ArrayLike) -> FloatAr
 
 
 def mixer_matrix(params: QuadParams) -> FloatArray:
-    """M with [T, tau_phi, tau_theta, tau_psi] = M u (eqs. 1-2, "+" layout)."""
-    k, lk, b = params.k, params.l * params.k, params.b
-    return np.array(
-        [
-            [k, k, k, k],
-            [0.0, -lk, 0.0, lk],
-            [-lk, 0.0, lk, 0.0],
-            [-b, b, -b, b],
-        ]
-    )
+    """M with [T, tau_phi, tau_theta, tau_psi] = M u (eqs. 1-2 for the paper's "+" layout; any vehicle's mixer)."""
+    return params.mixer_array()
+
+
+def collective_thrust(u: ArrayLike, params: QuadParams) -> float:
+    """Total rotor thrust [N] of one input (4,): k * sum(u) for the paper's layout, the mixer's first row else."""
+    arr = np.asarray(u, dtype=float)
+    if params.mixer is None:
+        return params.k * float(np.sum(arr))
+    return float(np.dot(params.mixer[0], arr))
 
 
 def mix(u: ArrayLike, params: QuadParams) -> FloatArray:
@@ -140,10 +144,15 @@ def dynamics_equations(
     cp, sp = cos(psi), sin(psi)
     tt = st / ct
 
-    thrust = params.k * (u1 + u2 + u3 + u4)
-    tau_phi = params.l * params.k * (u4 - u2)
-    tau_theta = params.l * params.k * (u3 - u1)
-    tau_psi = params.b * (-u1 + u2 - u3 + u4)
+    if params.mixer is None:
+        thrust = params.k * (u1 + u2 + u3 + u4)
+        tau_phi = params.l * params.k * (u4 - u2)
+        tau_theta = params.l * params.k * (u3 - u1)
+        tau_psi = params.b * (-u1 + u2 - u3 + u4)
+    else:  # any layout: the vehicle's (4, 4) mixer, row by row
+        thrust, tau_phi, tau_theta, tau_psi = (
+            row[0] * u1 + row[1] * u2 + row[2] * u3 + row[3] * u4 for row in params.mixer
+        )
 
     # Euler-angle rates, eta_dot = W(eta) omega (quad_common.kinematics).
     phi_dot, theta_dot, psi_dot = euler_rates_from_trig(sf, cf, tt, ct, p, q, r)
@@ -156,9 +165,12 @@ def dynamics_equations(
 
     # Rotational: I^-1 (tau - omega x I omega).
     ixx, iyy, izz = params.Ixx, params.Iyy, params.Izz
-    p_dot = (tau_phi + (iyy - izz) * q * r) / ixx
-    q_dot = (tau_theta + (izz - ixx) * p * r) / iyy
-    r_dot = (tau_psi + (ixx - iyy) * p * q) / izz
+    if params.diagonal_inertia:
+        p_dot = (tau_phi + (iyy - izz) * q * r) / ixx
+        q_dot = (tau_theta + (izz - ixx) * p * r) / iyy
+        r_dot = (tau_psi + (ixx - iyy) * p * q) / izz
+    else:
+        p_dot, q_dot, r_dot = _euler_equations(params, (tau_phi, tau_theta, tau_psi), (p, q, r))
 
     if params.A_k != 0.0:
         # Eqs. (30)-(31) as decided in DESIGN.md §3: drag opposes motion, the
@@ -175,6 +187,16 @@ def dynamics_equations(
         r_dot = r_dot + c_ang * (vx + vy) / izz
 
     return [vx, vy, vz, phi_dot, theta_dot, psi_dot, ax, ay, az, p_dot, q_dot, r_dot]
+
+
+def _euler_equations(params: QuadParams, tau: Sequence[Any], omega: Sequence[Any]) -> list[Any]:
+    """I^-1 (tau - omega x I omega) for a full inertia, written with Python arithmetic (floats, arrays, symbols)."""
+    inertia = params.inertia_matrix().tolist()
+    inverse = np.linalg.inv(params.inertia_matrix()).tolist()
+    p, q, r = omega
+    ip, iq, ir = (row[0] * p + row[1] * q + row[2] * r for row in inertia)  # I omega
+    rhs = (tau[0] - (q * ir - r * iq), tau[1] - (r * ip - p * ir), tau[2] - (p * iq - q * ip))
+    return [row[0] * rhs[0] + row[1] * rhs[1] + row[2] * rhs[2] for row in inverse]
 
 
 def rk4_step(

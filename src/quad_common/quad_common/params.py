@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from quad_common.errors import InvalidParameterError
 
-__all__ = ["HORIZON_STEPS", "PHYSICAL_PARAM_SPECS", "TICK_S", "InvalidParameterError", "ParamSpec", "QuadParams"]
+__all__ = ["HORIZON_STEPS", "PHYSICAL_PARAM_SPECS", "TICK_S", "InvalidParameterError", "Mixer", "ParamSpec", "QuadParams"]
 
 # The paper's control period Ts and horizon N (DESIGN.md §7): the defaults of every node's ``dt``/``rate_hz`` and
 # ``horizon`` parameters and of the in-process tools. Code takes them from its parameters, never as literals.
@@ -38,20 +41,30 @@ PHYSICAL_PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("g", 0.1, 30.0, "gravitational acceleration [m/s^2], along -z (ENU)"),
     ParamSpec("m", 0.01, 100.0, "vehicle mass [kg]"),
     ParamSpec("l", 0.01, 5.0, "arm length, centre to rotor [m]"),
-    ParamSpec("k", 1e-4, 100.0, "lift constant: rotor force f_i = k u_i [N per (rad/s)^2]"),
-    ParamSpec("b", 0.0, 100.0, "rotor drag constant: yaw torque b u_i [N m per (rad/s)^2]"),
+    ParamSpec("k", 1e-9, 100.0, "lift constant: rotor force f_i = k u_i [N per input unit, (rad/s)^2 or N]"),
+    ParamSpec("b", 0.0, 100.0, "rotor drag constant: yaw torque b u_i [N m per input unit]"),
     ParamSpec("A_k", 0.0, 10.0, "aerodynamic coefficient of eqs. (30)-(31) [kg/s]; 0 turns aerodynamics off"),
-    ParamSpec("Ixx", 1e-4, 100.0, "roll inertia [kg m^2]"),
-    ParamSpec("Iyy", 1e-4, 100.0, "pitch inertia [kg m^2]"),
-    ParamSpec("Izz", 1e-4, 100.0, "yaw inertia [kg m^2]"),
-    ParamSpec("u_min", 0.0, 1e4, "lower input limit, u_i = omega_i^2 [(rad/s)^2]"),
-    ParamSpec("u_max", 0.0, 1e4, "upper input limit, u_i = omega_i^2 [(rad/s)^2]"),
+    ParamSpec("Ixx", 1e-6, 100.0, "roll inertia [kg m^2]"),
+    ParamSpec("Iyy", 1e-6, 100.0, "pitch inertia [kg m^2]"),
+    ParamSpec("Izz", 1e-6, 100.0, "yaw inertia [kg m^2]"),
+    ParamSpec("u_min", 0.0, 1e8, "lower input limit, in the vehicle's input quantity (omega^2 or N)"),
+    ParamSpec("u_max", 0.0, 1e8, "upper input limit, in the vehicle's input quantity (omega^2 or N)"),
 )
+
+
+Mixer = tuple[tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float]]
 
 
 @dataclass(frozen=True)
 class QuadParams:
-    """Quadrotor constants. Units as in :data:`PHYSICAL_PARAM_SPECS`."""
+    """Quadrotor constants. Units as in :data:`PHYSICAL_PARAM_SPECS`.
+
+    The defaults are the paper's vehicle. Any other vehicle comes from its vehicle file
+    (:meth:`quad_common.vehicle.Vehicle.to_quad_params`), which sets ``mixer`` (the (4, 4) map from the rotor
+    inputs to ``[T, tau_x, tau_y, tau_z]``, any layout), the products of inertia and its name. ``mixer = None``
+    is the paper's "+" layout built from ``k``, ``l`` and ``b``; with a mixer, ``k``, ``l`` and ``b`` are the
+    vehicle's mean thrust coefficient, hub distance and yaw coefficient (the paper's ``A_k`` terms use ``l``).
+    """
 
     g: float = 9.81
     m: float = 2.0
@@ -64,6 +77,12 @@ class QuadParams:
     Izz: float = 2.3
     u_min: float = 0.0
     u_max: float = 9.0
+    Ixy: float = 0.0
+    Ixz: float = 0.0
+    Iyz: float = 0.0
+    mixer: Mixer | None = None
+    vehicle: str = "paper"  # the vehicle file's name, for messages and artifacts
+    input_quantity: str = "omega_squared"  # what u_i is: "omega_squared" [(rad/s)^2] or "thrust" [N]
 
     def __post_init__(self) -> None:
         for spec in PHYSICAL_PARAM_SPECS:
@@ -76,16 +95,97 @@ class QuadParams:
                 raise InvalidParameterError(spec.name, value, f"must lie in [{spec.low}, {spec.high}]")
         if self.u_max <= self.u_min:
             raise InvalidParameterError("u_max", self.u_max, f"must exceed u_min = {self.u_min}")
-        hover = self.hover_input
-        if not self.u_min <= hover <= self.u_max:
+        if self.input_quantity not in ("omega_squared", "thrust"):
+            raise InvalidParameterError("input_quantity", self.input_quantity, "must be 'omega_squared' or 'thrust'")
+        self._check_inertia_and_mixer()
+        hover = self.hover_u
+        if not all(self.u_min <= h <= self.u_max for h in hover):
             raise InvalidParameterError(
-                "m", self.m, f"hover needs u_i = m g / (4 k) = {hover:.3f}, outside [{self.u_min}, {self.u_max}]"
+                "m", self.m, f"hover needs u = {[round(h, 6) for h in hover]}, outside [{self.u_min}, {self.u_max}]"
             )
+
+    def _check_inertia_and_mixer(self) -> None:
+        for name in ("Ixy", "Ixz", "Iyz"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InvalidParameterError(name, value, "must be a finite number")
+        if np.linalg.eigvalsh(self.inertia_matrix()).min() <= 0.0:
+            raise InvalidParameterError("Ixx", self.Ixx, "the inertia matrix must be positive definite")
+        if self.mixer is not None:
+            arr = np.asarray(self.mixer, dtype=float)
+            if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+                raise InvalidParameterError("mixer", self.mixer, "must be 4 rows of 4 finite numbers")
+            if np.linalg.matrix_rank(arr) < 4:
+                raise InvalidParameterError("mixer", self.mixer, "must have rank 4 (thrust and three moments)")
+
+    @property
+    def diagonal_inertia(self) -> bool:
+        """No products of inertia (the paper's case: the Euler equations decouple)."""
+        return self.Ixy == 0.0 and self.Ixz == 0.0 and self.Iyz == 0.0
+
+    def inertia_matrix(self) -> NDArray[np.float64]:
+        """The (3, 3) inertia [kg m^2]."""
+        return np.array(
+            [[self.Ixx, self.Ixy, self.Ixz], [self.Ixy, self.Iyy, self.Iyz], [self.Ixz, self.Iyz, self.Izz]],
+            dtype=float,
+        )
+
+    def mixer_array(self) -> NDArray[np.float64]:
+        """M with ``[T, tau_x, tau_y, tau_z] = M u``: the vehicle's, or the paper's "+" from k, l, b (eqs. 1-2)."""
+        if self.mixer is not None:
+            return np.array(self.mixer, dtype=float)
+        k, lk, b = self.k, self.l * self.k, self.b
+        return np.array([[k, k, k, k], [0.0, -lk, 0.0, lk], [-lk, 0.0, lk, 0.0], [-b, b, -b, b]])
+
+    @property
+    def hover_u(self) -> tuple[float, float, float, float]:
+        """Per-rotor inputs that balance gravity with no moment (least norm): m g / (4 k) each for the paper."""
+        if self.mixer is None:
+            h = self.hover_input
+            return (h, h, h, h)
+        mixer = self.mixer_array()
+        wrench = np.array([self.m * self.g, 0.0, 0.0, 0.0])
+        a, b_, c, d = (float(v) for v in mixer.T @ np.linalg.solve(mixer @ mixer.T, wrench))
+        return (a, b_, c, d)
 
     @property
     def hover_input(self) -> float:
-        """Per-rotor input that balances gravity: m g / (4 k)."""
-        return self.m * self.g / (4.0 * self.k)
+        """Per-rotor input that balances gravity: m g / (4 k) (the mean of :attr:`hover_u` for a general mixer)."""
+        if self.mixer is None:
+            return self.m * self.g / (4.0 * self.k)
+        return float(np.mean(self.hover_u))
+
+    @property
+    def thrust_range(self) -> tuple[float, float]:
+        """Collective thrust [N] with every rotor at u_min and at u_max."""
+        row = float(np.sum(self.mixer_array()[0]))
+        return (row * self.u_min, row * self.u_max)
+
+    def with_overrides(self, changes: Mapping[str, float]) -> QuadParams:
+        """The same vehicle with some of :data:`PHYSICAL_PARAM_SPECS` changed (a node's parameters).
+
+        Values equal to the current ones are no change. A vehicle with its own mixer refuses ``k``, ``l`` and
+        ``b``: they would change nothing its mixer says (edit the vehicle file instead).
+        """
+        names = {spec.name for spec in PHYSICAL_PARAM_SPECS}
+        wanted: dict[str, float] = {}
+        for name, value in changes.items():
+            if name not in names:
+                raise InvalidParameterError(name, value, "is not a physical parameter")
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InvalidParameterError(name, value, "must be a number")
+            if float(value) != getattr(self, name):
+                wanted[name] = float(value)
+        if self.mixer is not None:
+            for name in ("k", "l", "b"):
+                if name in wanted:
+                    raise InvalidParameterError(
+                        name,
+                        wanted[name],
+                        f"vehicle {self.vehicle!r} has its own mixer (any layout): {name} would change nothing; "
+                        "edit its vehicle file instead",
+                    )
+        return replace(self, **wanted) if wanted else self
 
     @property
     def aero_off(self) -> QuadParams:
@@ -95,5 +195,5 @@ class QuadParams:
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> QuadParams:
         """Build from a mapping, ignoring keys that are not physical constants."""
-        names = {f.name for f in fields(cls)}
+        names = {spec.name for spec in PHYSICAL_PARAM_SPECS}
         return cls(**{key: float(val) for key, val in values.items() if key in names})

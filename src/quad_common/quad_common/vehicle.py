@@ -4,7 +4,7 @@ Why a file and not :class:`~quad_common.params.QuadParams`: ``QuadParams`` can o
 (four rotors in "+" at one arm, one thrust and one drag coefficient, a diagonal inertia, ``u = omega^2``). A real
 vehicle ("x" layout, rotor speeds in rad/s, motor lag, RotorPy's drag terms) needs more, and every consumer
 (simulator, controllers, training, reports) must read the same numbers. This module holds the typed record,
-its validation and the loader; wiring it into the nodes is a later step.
+its validation and the loader. ``Vehicle.to_quad_params`` is what the simulator and the controllers read.
 
 Conventions (each one is a promise a plant adapter relies on):
 
@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any, Final
 
 import numpy as np
@@ -71,6 +72,7 @@ __all__ = [
     "VehicleError",
     "load_vehicle",
     "vehicle_from_mapping",
+    "vehicle_params",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -212,34 +214,74 @@ class Vehicle:
         text = json.dumps(_canonical(record), sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
-    def to_quad_params(self) -> QuadParams:
-        """Today's :class:`QuadParams` for a vehicle of the paper's structure; VehicleError names what differs.
+    def commanded(self) -> Vehicle:
+        """The vehicle as the stack commands it: a linear input quantity (``omega_squared`` or ``thrust``).
 
-        The paper's structure: 4 rotors in "+" at one arm (1 at +x, 2 at -y, 3 at -x, 4 at +y, in the body
-        plane), spins (+1, -1, +1, -1), one thrust and one yaw coefficient, diagonal inertia, ``u = omega^2``,
-        no motor lag. RotorPy's coefficients, if any, are not part of ``QuadParams`` (the builtin plant ignores
-        them).
+        An ``omega`` vehicle (RotorPy's rotor speeds) is commanded in rotor thrust [N]: ``f = k omega^2`` is
+        exact and monotone on ``omega >= 0``, so k becomes 1, c becomes c / k and the limits
+        ``k omega_min^2 .. k omega_max^2``; the plant turns thrust back into speed (RotorPy's
+        ``cmd_motor_thrusts``). Other vehicles are returned unchanged.
         """
-        _require_paper_structure(self)
-        rotor = self.rotors[0]
-        inertia = self.inertia
-        values = {
-            "g": self.gravity,
-            "m": self.mass,
-            "l": rotor.position[0],
-            "k": rotor.thrust_coefficient,
-            "b": rotor.yaw_moment_coefficient,
-            "A_k": self.aerodynamics.A_k,
+        if self.input_quantity != "omega":
+            return self
+        k = self.rotors[0].thrust_coefficient
+        for i, rotor in enumerate(self.rotors):
+            if rotor.thrust_coefficient != k:
+                raise VehicleError(
+                    IN_MEMORY,
+                    f"rotors[{i}].thrust_coefficient",
+                    "rotor-speed inputs are commanded as thrust, which needs one thrust coefficient for all rotors",
+                )
+        rotors = tuple(
+            dataclasses.replace(r, thrust_coefficient=1.0, yaw_moment_coefficient=r.yaw_moment_coefficient / k)
+            for r in self.rotors
+        )
+        return dataclasses.replace(
+            self, rotors=rotors, input_quantity="thrust", u_min=k * self.u_min**2, u_max=k * self.u_max**2
+        )
+
+    def to_quad_params(self) -> QuadParams:
+        """The stack's :class:`QuadParams` for this vehicle, as :meth:`commanded`; VehicleError names what cannot be.
+
+        A vehicle of the paper's structure (4 rotors in "+" at one arm, 1 at +x, 2 at -y, 3 at -x, 4 at +y,
+        spins (+1, -1, +1, -1), one thrust and one yaw coefficient, diagonal inertia, ``u = omega^2``) gives
+        ``mixer = None``, so the paper's equations run unchanged; any other 4-rotor vehicle carries its mixer and
+        full inertia. The controllers command exactly 4 rotors. Motor lag and RotorPy's coefficients are the
+        plant's, not the nominal model's, and are not part of ``QuadParams``.
+        """
+        v = self.commanded()
+        if len(v.rotors) != 4:
+            raise VehicleError(IN_MEMORY, "rotors", f"the controllers command exactly 4 rotors, got {len(v.rotors)}")
+        rotor, inertia = v.rotors[0], v.inertia
+        values: dict[str, Any] = {
+            "g": v.gravity,
+            "m": v.mass,
+            "A_k": v.aerodynamics.A_k,
             "Ixx": inertia[0][0],
             "Iyy": inertia[1][1],
             "Izz": inertia[2][2],
-            "u_min": self.u_min,
-            "u_max": self.u_max,
+            "u_min": v.u_min,
+            "u_max": v.u_max,
+            "vehicle": v.name,
+            "input_quantity": v.input_quantity,
         }
+        if _paper_structure(v):
+            values.update(l=rotor.position[0], k=rotor.thrust_coefficient, b=rotor.yaw_moment_coefficient)
+        else:
+            rows = v.mixer().tolist()
+            values.update(
+                l=float(np.mean([math.hypot(r.position[0], r.position[1]) for r in v.rotors])),
+                k=float(np.mean([r.thrust_coefficient for r in v.rotors])),
+                b=float(np.mean([r.yaw_moment_coefficient for r in v.rotors])),
+                Ixy=inertia[0][1],
+                Ixz=inertia[0][2],
+                Iyz=inertia[1][2],
+                mixer=tuple(tuple(row) for row in rows),
+            )
         try:
             return QuadParams(**values)
         except InvalidParameterError as err:
-            raise VehicleError(IN_MEMORY, _QUAD_PARAMS_FIELD[err.name], err.reason) from err
+            raise VehicleError(IN_MEMORY, _QUAD_PARAMS_FIELD.get(err.name, err.name), err.reason) from err
 
     def to_rotorpy_params(self) -> dict[str, Any]:
         """RotorPy 3.0.0's ``quad_params`` dict for this vehicle (``cmd_motor_speeds`` in rad/s).
@@ -365,13 +407,14 @@ def _check_hover(vehicle: Vehicle) -> None:
 _QUAD_PARAMS_FIELD: Final[dict[str, str]] = {
     "g": "gravity",
     "m": "mass",
-    "l": "rotors[0].position",
-    "k": "rotors[0].thrust_coefficient",
-    "b": "rotors[0].yaw_moment_coefficient",
+    "l": "rotors",
+    "k": "rotors",
+    "b": "rotors",
     "A_k": "aerodynamics.A_k",
     "Ixx": "inertia",
     "Iyy": "inertia",
     "Izz": "inertia",
+    "mixer": "rotors",
     "u_min": "u_min",
     "u_max": "u_max",
 }
@@ -383,34 +426,22 @@ _PLUS_LAYOUT: Final[tuple[tuple[tuple[float, float], int], ...]] = (
 )
 
 
-def _require_paper_structure(vehicle: Vehicle) -> None:
-    """Refuse, naming the field, a vehicle that QuadParams cannot express."""
-    if len(vehicle.rotors) != 4:
-        raise VehicleError(IN_MEMORY, "rotors", f"QuadParams needs exactly 4 rotors, got {len(vehicle.rotors)}")
-    if vehicle.input_quantity != "omega_squared":
-        raise VehicleError(IN_MEMORY, "input_quantity", "QuadParams needs u = omega^2 ('omega_squared')")
-    if vehicle.motor_time_constant != 0.0:
-        raise VehicleError(IN_MEMORY, "motor_time_constant", "QuadParams has no motor lag; needs 0")
+def _paper_structure(vehicle: Vehicle) -> bool:
+    """True for the paper's "+" structure, which QuadParams writes without a mixer (the paper's own equations)."""
     inertia = vehicle.inertia
-    if any(inertia[i][j] != 0.0 for i in range(3) for j in range(3) if i != j):
-        raise VehicleError(IN_MEMORY, "inertia", "QuadParams needs a diagonal inertia")
+    if vehicle.input_quantity != "omega_squared" or any(
+        inertia[i][j] != 0.0 for i in range(3) for j in range(3) if i != j
+    ):
+        return False
     first = vehicle.rotors[0]
     arm = first.position[0]
-    for i, (rotor, ((cx, cy), spin)) in enumerate(zip(vehicle.rotors, _PLUS_LAYOUT)):
-        if rotor.position != (cx * arm, cy * arm, 0.0):
-            raise VehicleError(
-                IN_MEMORY,
-                f"rotors[{i}].position",
-                f"QuadParams needs the '+' layout at arm {arm!r}: ({cx * arm!r}, {cy * arm!r}, 0.0), "
-                f"got {rotor.position!r}",
-            )
-        if rotor.spin != spin:
-            raise VehicleError(
-                IN_MEMORY, f"rotors[{i}].spin", f"QuadParams needs spins (+1, -1, +1, -1), got {rotor.spin}"
-            )
-        for name in ("thrust_coefficient", "yaw_moment_coefficient"):
-            if getattr(rotor, name) != getattr(first, name):
-                raise VehicleError(IN_MEMORY, f"rotors[{i}].{name}", f"QuadParams needs one {name} for all rotors")
+    return all(
+        rotor.position == (cx * arm, cy * arm, 0.0)
+        and rotor.spin == spin
+        and rotor.thrust_coefficient == first.thrust_coefficient
+        and rotor.yaw_moment_coefficient == first.yaw_moment_coefficient
+        for rotor, ((cx, cy), spin) in zip(vehicle.rotors, _PLUS_LAYOUT)
+    )
 
 
 def _rotorpy_params(vehicle: Vehicle) -> dict[str, Any]:
@@ -598,6 +629,22 @@ _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
 def _packaged(name: str) -> Traversable:
     """The installed file of a shipped vehicle (read through importlib.resources, so any install works)."""
     return resources.files("quad_common") / "vehicles" / f"{name}.yaml"
+
+
+def vehicle_params(
+    name_or_path: str | os.PathLike[str] = DEFAULT_VEHICLE, overrides: Mapping[str, float] | None = None
+) -> QuadParams:
+    """The stack's :class:`QuadParams` of a shipped or file vehicle, with a node's physical parameters applied.
+
+    Raises:
+        VehicleError: the vehicle cannot be loaded or flown, or an override is refused (naming the file and
+            the parameter).
+    """
+    base = load_vehicle(name_or_path).to_quad_params()
+    try:
+        return base.with_overrides(overrides or {})
+    except InvalidParameterError as err:
+        raise VehicleError(os.fspath(name_or_path), err.name, err.reason) from None
 
 
 def load_vehicle(name_or_path: str | os.PathLike[str] = DEFAULT_VEHICLE) -> Vehicle:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -27,9 +27,11 @@ from std_msgs.msg import Float64MultiArray
 
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from quad_common.dynamics import N_STATE
-from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, QuadParams
+from quad_common.errors import NnmpcError, VehicleError
+from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError
+from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
-from quad_sim.simulator import NOISE_FIELDS, SimConfig, Simulator, check_command
+from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
 
 __all__ = ["QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
 
@@ -86,14 +88,27 @@ class QuadSimNode(Node):
 
     def __init__(self) -> None:
         super().__init__("quad_sim")
-        vehicle, sim, node = asdict(QuadParams()), SimConfig(), SimNodeConfig()
+        sim, node = SimConfig(), SimNodeConfig()
+        vehicle_name = declare(
+            self, "vehicle", DEFAULT_VEHICLE, f"vehicle: {', '.join(VEHICLES)} or a vehicle file path", read_only=True
+        )
+        plant = declare(self, "plant", DEFAULT_PLANT, f"plant: {', '.join(PLANTS)}", read_only=True)
+        try:
+            base = vehicle_params(vehicle_name)
+        except VehicleError as err:
+            raise StartupError(f"parameter 'vehicle': {err}") from None
+        if plant not in PLANTS:
+            raise StartupError(f"parameter 'plant' = {plant!r}: unknown plant; known: {', '.join(PLANTS)}")
         physical = {
             spec.name: declare(
-                self, spec.name, float(vehicle[spec.name]), spec.description, low=spec.low, high=spec.high
+                self, spec.name, float(getattr(base, spec.name)), spec.description, low=spec.low, high=spec.high
             )
             for spec in PHYSICAL_PARAM_SPECS
         }
-        params = QuadParams.from_mapping(physical)
+        try:
+            params = base.with_overrides(physical)
+        except InvalidParameterError as err:
+            raise StartupError(str(err)) from None
         noise = {
             name: declare(
                 self, name, float(getattr(sim, name)), f"{name.replace('_', ' ')} (0 = off)", low=0.0, high=100.0
@@ -110,8 +125,11 @@ class QuadSimNode(Node):
         if initial[2] < 0.0:
             raise StartupError(f"parameter 'initial_state': z = {initial[2]} is below the ground plane")
 
-        self.sim = Simulator(params, sim_config, state=np.array(initial))
-        self.u: NDArray[np.float64] = np.full(4, params.hover_input)
+        try:
+            self.sim = make_plant(plant, vehicle_name, params, sim_config, np.array(initial))
+        except NnmpcError as err:
+            raise StartupError(f"parameter 'plant' = {plant!r}: {err}") from None
+        self.u: NDArray[np.float64] = np.array(params.hover_u)
         self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "stale": 0, "missed": 0}
         self._fresh_command = False
         self._tick_stamp = 0
@@ -214,7 +232,7 @@ class QuadSimNode(Node):
         try:
             for change in changes:
                 if change.name in physical:
-                    new_params = replace(new_params, **{change.name: float(change.value)})
+                    new_params = new_params.with_overrides({change.name: float(change.value)})
                 elif change.name in NOISE_FIELDS:
                     new_config = replace(new_config, **{change.name: change.value})
         except (InvalidParameterError, TypeError, ValueError) as exc:

@@ -9,15 +9,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quad_common.dynamics import N_INPUT, N_STATE, rk4_step
+from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import QuadParams
 
-__all__ = ["NOISE_FIELDS", "CommandCheck", "SimConfig", "SimulationError", "Simulator", "check_command"]
+__all__ = [
+    "DEFAULT_PLANT",
+    "NOISE_FIELDS",
+    "PLANTS",
+    "CommandCheck",
+    "Plant",
+    "SimConfig",
+    "SimulationError",
+    "Simulator",
+    "check_command",
+    "make_plant",
+]
+
+# The plants ``quad_sim`` can step: this project's equations, or RotorPy's Multirotor (quad_sim.rotorpy_plant).
+PLANTS: tuple[str, ...] = ("builtin", "rotorpy")
+DEFAULT_PLANT = "builtin"
 
 # Standard deviations of SimConfig: the disturbance d, then the odometry noise.
 NOISE_FIELDS: tuple[str, ...] = (
@@ -147,9 +163,42 @@ class Simulator:
         s = s.copy()
         s[2] = 0.0
         s[8] = max(s[8], 0.0)
-        lift = self.params.k * float(np.sum(u)) * math.cos(s[3]) * math.cos(s[4])
+        lift = collective_thrust(u, self.params) * math.cos(s[3]) * math.cos(s[4])
         if lift <= self.params.m * self.params.g:
             s[6:8] = 0.0
             s[8] = 0.0
             s[9:12] = 0.0
         return s
+
+
+class Plant(Protocol):
+    """What the node steps: the builtin :class:`Simulator` or the RotorPy adapter, interchangeably.
+
+    ``state`` is always this project's 12-vector (ENU world, FLU body, ZYX Euler angles, body rates).
+    """
+
+    params: QuadParams
+    config: SimConfig
+    state: NDArray[np.float64]
+    time: float
+
+    def step(self, u: ArrayLike, duration: float) -> NDArray[np.float64]: ...
+
+    def measure(self) -> NDArray[np.float64]: ...
+
+
+def make_plant(
+    plant: str, vehicle: str, params: QuadParams, config: SimConfig, state: ArrayLike
+) -> Plant:
+    """The plant ``plant`` for ``vehicle`` (a shipped name or a file path) with the stack's ``params``.
+
+    Raises:
+        InvalidParameterError: an unknown plant name.
+    """
+    if plant == "builtin":
+        return Simulator(params, config, state=np.asarray(state, dtype=float))
+    if plant == "rotorpy":
+        from quad_sim.rotorpy_plant import RotorPyPlant  # RotorPy is imported only when asked for
+
+        return RotorPyPlant.from_vehicle(vehicle, params, config, state)
+    raise InvalidParameterError("plant", plant, f"unknown plant; known: {', '.join(PLANTS)}")

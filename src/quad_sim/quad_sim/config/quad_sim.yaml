@@ -3,7 +3,9 @@
 # keeps this file equal to them. Physical constants are the paper's Table 1 (shared DESIGN.md §3).
 quad_sim:
   ros__parameters:
-    # vehicle (Table 1)
+    vehicle: paper  # paper | hummingbird | crazyflie | a vehicle file path; the physical constants below override it
+    plant: builtin  # builtin (this project's equations) | rotorpy (RotorPy's Multirotor)
+    # vehicle (Table 1): the paper vehicle's numbers; another vehicle's defaults are its own file's
     g: 9.81        # m/s^2
     m: 2.0         # kg
     l: 0.25        # m, arm length
