@@ -79,3 +79,18 @@ def test_the_harness_flight_carries_its_reference_yaw_compute_times_and_levels()
     assert fl.tick_seconds is not None and fl.tick_seconds.shape == (20,) and np.all(fl.tick_seconds > 0)
     assert fl.fallback_levels is not None and np.array_equal(fl.fallback_levels, np.zeros(20))
     assert dict(fl.counts) == {} and dict(fl.diagnostics) == {}
+
+
+def test_a_flight_s_vehicle_comes_from_its_metadata_with_the_hash_checked() -> None:
+    from nnmpc_controller.flight import flight_params
+    from quad_common import QuadParams, load_vehicle
+
+    t = np.arange(3) * 0.01
+    base = {"t": t, "states": np.zeros((3, 12)), "commands": np.zeros((3, 4))}
+    assert flight_params(Flight(**base)) == QuadParams()  # no record: the paper's (bags from before vehicles)
+    hb = load_vehicle("hummingbird")
+    meta = {"vehicle": "hummingbird", "vehicle_name": "hummingbird", "vehicle_hash": hb.content_hash()}
+    assert flight_params(Flight(**base, meta=meta)) == hb.to_quad_params()
+    with pytest.raises(FlightRecordError) as info:
+        flight_params(Flight(**base, meta={**meta, "vehicle_hash": "0" * 64}))
+    assert info.value.field == "vehicle"

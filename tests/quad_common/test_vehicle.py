@@ -14,8 +14,7 @@ import pytest
 import yaml
 
 from quad_common import VEHICLES, QuadParams, Vehicle, VehicleError, load_vehicle, mixer_matrix, state_derivative
-from quad_common.errors import InvalidParameterError
-from quad_common.errors import NnmpcError
+from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.vehicle import DOCUMENT, IN_MEMORY, vehicle_from_mapping
 
 PACKAGED = Path(str(resources.files("quad_common") / "vehicles"))

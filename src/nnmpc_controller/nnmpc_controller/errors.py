@@ -19,6 +19,7 @@ __all__ = [
     "ConfigError",
     "DatasetError",
     "FlightError",
+    "FlightSpecError",
     "HorizonError",
     "InvalidParameterError",
     "LookupFailure",
@@ -58,6 +59,15 @@ class RecorderError(NnmpcError, RuntimeError):
 
 class FlightError(NnmpcError, RuntimeError):
     """A flight that could not start or did not finish; the message names the node or option."""
+
+
+class FlightSpecError(FlightError, ValueError):
+    """A flight asked for something that cannot be (an unknown vehicle, plant or controller, a bad rate): nothing
+    is started, and the command exits with status 2. ``option`` names the command-line option."""
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(message if message.startswith(option) else f"{option}: {message}")
+        self.option = option
 
 
 class LookupFailure(NnmpcError, RuntimeError):

@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common import N_INPUT, N_STATE
+from quad_common import N_INPUT, N_STATE, QuadParams
 from quad_common.errors import NnmpcError
 
-__all__ = ["Flight", "FlightRecordError"]
+__all__ = ["Flight", "FlightRecordError", "flight_params"]
 
 FloatArray = NDArray[np.float64]
 
@@ -56,6 +56,8 @@ class Flight:
         counts: messages per topic in the bag (empty for an in-process flight).
         unusable: bag messages skipped because they could not be decoded into the arrays (e.g. NaN odometry).
         name: where the flight came from (a bag's path); training splits and fingerprints flights by it.
+        meta: what was flown, from a bag's metadata record (``vehicle``, ``vehicle_hash``, ``plant``,
+            ``rate_hz``, ...); empty for an in-process flight or a bag recorded before it existed (the paper's).
     """
 
     t: FloatArray
@@ -69,6 +71,7 @@ class Flight:
     counts: Mapping[str, int] = field(default_factory=dict)
     unusable: int = 0
     name: str = ""
+    meta: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if np.ndim(self.t) != 1:
@@ -105,3 +108,34 @@ class Flight:
     def dt(self) -> float:
         """The tick period, s: the median step of ``t`` (NaN for fewer than 2 ticks)."""
         return float(np.median(np.diff(self.t))) if len(self.t) > 1 else float("nan")
+
+
+def flight_params(flight: Flight) -> QuadParams:
+    """The stack's parameters of the vehicle a flight flew (its bag's metadata; the paper's if it has none).
+
+    The vehicle is loaded from where the flight loaded it, else by its name, and must have the recorded
+    content hash: a report's saturation and effort figures are then the vehicle's own limits and hover.
+
+    Raises:
+        FlightRecordError: naming ``vehicle`` when no file of the recorded content is found.
+    """
+    from quad_common.errors import VehicleError
+    from quad_common.vehicle import load_vehicle
+
+    meta = flight.meta
+    if "vehicle_hash" not in meta:
+        return QuadParams()
+    for where in dict.fromkeys((meta.get("vehicle", ""), meta.get("vehicle_name", ""))):
+        if not where:
+            continue
+        try:
+            vehicle = load_vehicle(where)
+        except VehicleError:
+            continue
+        if vehicle.content_hash() == meta["vehicle_hash"]:
+            return vehicle.to_quad_params()
+    raise FlightRecordError(
+        "vehicle",
+        f"{flight.name or 'the flight'} flew vehicle {meta.get('vehicle_name')!r} (hash {meta['vehicle_hash'][:12]}) "
+        f"from {meta.get('vehicle')!r}, and no vehicle file of that content is found there or by that name",
+    )

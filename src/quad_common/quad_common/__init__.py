@@ -37,6 +37,7 @@ from quad_common.params import HORIZON_STEPS, PHYSICAL_PARAM_SPECS, TICK_S, Para
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, Rotor, Vehicle, load_vehicle, vehicle_params
 
 __all__ = [
+    "DEFAULT_VEHICLE",
     "HORIZON_STEPS",
     "INPUT_NAMES",
     "N_INPUT",
@@ -44,7 +45,6 @@ __all__ = [
     "PHYSICAL_PARAM_SPECS",
     "STATE_NAMES",
     "TICK_S",
-    "DEFAULT_VEHICLE",
     "VEHICLES",
     "ConfigError",
     "Horizon",
@@ -69,7 +69,6 @@ __all__ = [
     "horizon_to_msg",
     "hover_state",
     "load_vehicle",
-    "vehicle_params",
     "mix",
     "mixer_matrix",
     "msg_to_horizon",
@@ -77,4 +76,5 @@ __all__ = [
     "rotation_matrix",
     "state_derivative",
     "unmix",
+    "vehicle_params",
 ]

@@ -17,12 +17,50 @@ from numpy.typing import NDArray
 
 from quad_common.errors import InvalidParameterError
 
-__all__ = ["HORIZON_STEPS", "PHYSICAL_PARAM_SPECS", "TICK_S", "InvalidParameterError", "Mixer", "ParamSpec", "QuadParams"]
+__all__ = [
+    "DT_INTERNAL_S",
+    "HORIZON_STEPS",
+    "PHYSICAL_PARAM_SPECS",
+    "TICK_S",
+    "InvalidParameterError",
+    "Mixer",
+    "ParamSpec",
+    "QuadParams",
+    "check_rate",
+]
 
 # The paper's control period Ts and horizon N (DESIGN.md §7): the defaults of every node's ``dt``/``rate_hz`` and
 # ``horizon`` parameters and of the in-process tools. Code takes them from its parameters, never as literals.
 TICK_S = 0.1
 HORIZON_STEPS = 20  # a reference horizon carries HORIZON_STEPS + 1 points
+
+
+DT_INTERNAL_S = 0.001  # the builtin plant's RK4 step (quad_sim.SimConfig.dt_internal's default)
+
+
+def check_rate(rate_hz: float, dt_internal: float = DT_INTERNAL_S) -> float:
+    """The loop's tick period [s] for ``rate_hz``, or InvalidParameterError naming ``rate_hz``.
+
+    One rate drives sim, traj_gen, controller and recorder. It must lie in [1, 1000] Hz, give a whole number
+    of nanoseconds per tick (stamps are integers) and a whole number of the plant's integration steps
+    ``dt_internal`` (a tick that is not a multiple of the step would be integrated with another step).
+    """
+    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not math.isfinite(rate_hz):
+        raise InvalidParameterError("rate_hz", rate_hz, "must be a finite number")
+    if not 1.0 <= rate_hz <= 1000.0:
+        raise InvalidParameterError("rate_hz", rate_hz, "must lie in [1, 1000] Hz")
+    period_ns = 1e9 / rate_hz
+    if abs(period_ns - round(period_ns)) > 1e-6:
+        raise InvalidParameterError("rate_hz", rate_hz, f"gives a tick of {period_ns} ns, not a whole number")
+    steps = (1.0 / rate_hz) / dt_internal
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise InvalidParameterError(
+            "rate_hz",
+            rate_hz,
+            f"its tick {1e3 / rate_hz:g} ms is not a whole number of the plant's integration step "
+            f"{dt_internal * 1e3:g} ms (dt_internal); e.g. 10, 20, 25, 50, 100, 200, 250, 500 or 1000 Hz",
+        )
+    return 1.0 / rate_hz
 
 
 @dataclass(frozen=True)
@@ -52,7 +90,12 @@ PHYSICAL_PARAM_SPECS: tuple[ParamSpec, ...] = (
 )
 
 
-Mixer = tuple[tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float]]
+Mixer = tuple[
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+]
 
 
 @dataclass(frozen=True)
@@ -168,7 +211,7 @@ class QuadParams:
         ``b``: they would change nothing its mixer says (edit the vehicle file instead).
         """
         names = {spec.name for spec in PHYSICAL_PARAM_SPECS}
-        wanted: dict[str, float] = {}
+        wanted: dict[str, Any] = {}
         for name, value in changes.items():
             if name not in names:
                 raise InvalidParameterError(name, value, "is not a physical parameter")
@@ -196,4 +239,5 @@ class QuadParams:
     def from_mapping(cls, values: Mapping[str, Any]) -> QuadParams:
         """Build from a mapping, ignoring keys that are not physical constants."""
         names = {spec.name for spec in PHYSICAL_PARAM_SPECS}
-        return cls(**{key: float(val) for key, val in values.items() if key in names})
+        numbers: dict[str, Any] = {key: float(val) for key, val in values.items() if key in names}
+        return cls(**numbers)

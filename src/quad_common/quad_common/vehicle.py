@@ -44,11 +44,11 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from collections.abc import Mapping
 from typing import Any, Final
 
 import numpy as np

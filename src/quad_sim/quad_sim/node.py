@@ -28,9 +28,9 @@ from std_msgs.msg import Float64MultiArray
 from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odometry
 from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
-from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError
-from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
+from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, check_rate
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
 
 __all__ = ["QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
@@ -119,6 +119,10 @@ class QuadSimNode(Node):
         dt_internal = declare(self, "dt_internal", sim.dt_internal, "RK4 step [s]", low=1e-5, high=0.1, read_only=True)
         sim_config = SimConfig(dt_internal=dt_internal, seed=seed, **noise)
         self.config = self._declare_node_config(node)
+        try:
+            check_rate(self.config.rate_hz, dt_internal)
+        except InvalidParameterError as err:
+            raise StartupError(str(err)) from None
         initial = list(self.config.initial_state)
         if len(initial) != N_STATE or not all(math.isfinite(v) for v in initial):
             raise StartupError(f"parameter 'initial_state': needs {N_STATE} finite numbers, got {initial}")

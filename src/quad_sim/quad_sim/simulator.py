@@ -187,9 +187,7 @@ class Plant(Protocol):
     def measure(self) -> NDArray[np.float64]: ...
 
 
-def make_plant(
-    plant: str, vehicle: str, params: QuadParams, config: SimConfig, state: ArrayLike
-) -> Plant:
+def make_plant(plant: str, vehicle: str, params: QuadParams, config: SimConfig, state: ArrayLike) -> Plant:
     """The plant ``plant`` for ``vehicle`` (a shipped name or a file path) with the stack's ``params``.
 
     Raises:
@@ -200,5 +198,6 @@ def make_plant(
     if plant == "rotorpy":
         from quad_sim.rotorpy_plant import RotorPyPlant  # RotorPy is imported only when asked for
 
-        return RotorPyPlant.from_vehicle(vehicle, params, config, state)
+        plant_: Plant = RotorPyPlant.from_vehicle(vehicle, params, config, state)
+        return plant_
     raise InvalidParameterError("plant", plant, f"unknown plant; known: {', '.join(PLANTS)}")

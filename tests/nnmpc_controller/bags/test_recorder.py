@@ -574,3 +574,37 @@ def test_node_logs_unstamped_messages_at_the_tick_they_were_published_in(tmp_pat
     assert code == 0, output
     bag = read_bag(path)
     assert [(t, m.data[0]) for t, m in bag["/cmd"]] == [(SIM_START_NS + i * TICK_NS, float(i)) for i in range(ticks)]
+
+
+def test_flight_metadata_is_written_after_the_header_and_read_back_by_three_readers(tmp_path: Path) -> None:
+    from nnmpc_controller.bags.reader import read_metadata
+    from nnmpc_controller.bags.recorder import FLIGHT_METADATA
+    from nnmpc_controller.nodes.recorder import parse_metadata
+
+    meta = parse_metadata(["vehicle=hummingbird", "vehicle_hash=abc123", "rate_hz=100.0", "note=a=b"])
+    assert meta == {"vehicle": "hummingbird", "vehicle_hash": "abc123", "rate_hz": "100.0", "note": "a=b"}
+    path = tmp_path / "bag.mcap"
+    with McapRecorder(path, metadata=meta) as recorder:
+        recorder.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+        for i in range(5):
+            recorder.write(
+                "/clock", SIM_START_NS + i * TICK_NS, serialize_message(clock_msg(SIM_START_NS + i * TICK_NS))
+            )
+    assert read_metadata(path) == meta  # ours: the records before the first chunk
+    with path.open("rb") as stream:  # mcap's own indexed reader
+        records = list(make_reader(stream).iter_metadata())
+    assert [(r.name, r.metadata) for r in records] == [(FLIGHT_METADATA, meta)]
+    with Reader(path) as reader:  # rosbags, the independent reader, still reads every message
+        assert reader.message_count == 5
+    plain = tmp_path / "plain.mcap"
+    with McapRecorder(plain) as recorder:
+        recorder.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+    assert read_metadata(plain) == {}
+
+
+def test_a_metadata_entry_without_key_and_value_is_refused_by_name() -> None:
+    from nnmpc_controller.nodes.recorder import parse_metadata
+
+    for bad in ("novalue", "=x"):
+        with pytest.raises(RecorderError, match="'metadata'"):
+            parse_metadata([bad])

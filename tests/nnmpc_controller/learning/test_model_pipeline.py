@@ -91,7 +91,7 @@ def test_recorded_commands_are_the_seeded_dithered_baseline(pipeline) -> None:
         DURATION,
         params,
         initial_state=np.array(settings["initial_state"]),
-        dither_std=spec.dither_std,
+        dither_std=spec.dither,
         dither_seed=6,
     )
     flight = read_flight(pipeline["data"] / "excite_0006.mcap")
@@ -128,6 +128,35 @@ def test_model_folder_is_complete_and_loads(pipeline) -> None:
     assert meta["metrics"]["errors"]["true"]["position"]["1"]["mean"] < 1e-6  # stored by train's test evaluation
     assert (pipeline["model"] / "checkpoints" / "checkpoint.pt").is_file()
     assert (pipeline["model"] / "eval" / "eval.json").is_file()
+
+
+def test_the_model_records_the_vehicle_its_bags_flew_and_refuses_another(pipeline) -> None:
+    from nnmpc_controller.controllers import ControllerOptions
+    from nnmpc_controller.errors import ModelArtifactError
+    from quad_common import load_vehicle
+
+    paper, hummingbird = load_vehicle("paper"), load_vehicle("hummingbird")
+    assert read_flight(pipeline["data"] / "excite_0005.mcap").meta["vehicle_hash"] == paper.content_hash()
+    loaded = load_artifact(pipeline["model"])
+    assert loaded.vehicle == {"name": "paper", "hash": paper.content_hash(), "source": "paper"}
+    assert loaded.meta["plant"] == "builtin"
+    options = ControllerOptions(model=str(pipeline["model"]), vehicle=hummingbird)
+    with pytest.raises(ModelArtifactError) as info:
+        make_controller("nnmpc", hummingbird.to_quad_params(), 0.01, options)
+    assert "'paper'" in str(info.value) and "'hummingbird'" in str(info.value)
+    out = run(
+        "train",
+        "--data",
+        str(pipeline["data"]),
+        "--out",
+        str(pipeline["model"].parent / "x"),
+        "--vehicle",
+        "hummingbird",
+        "--max-epochs",
+        "1",
+        "--quiet",
+    )
+    assert out.returncode == 1 and "--vehicle 'hummingbird'" in out.stderr and "'paper'" in out.stderr
 
 
 def test_eval_model_true_model_has_zero_error_and_outputs_are_consistent(pipeline) -> None:

@@ -74,7 +74,7 @@ def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shi
             30.0,
             params,
             initial_state=np.array(s["initial_state"]),
-            dither_std=spec.dither_std,
+            dither_std=spec.dither,
             dither_seed=seed,
         )
         flights.append(log)  # the harness's flight is the record training and evaluation read
@@ -82,3 +82,36 @@ def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shi
     nominal = open_loop_errors(PhysicsModel(params.aero_off), flights, (1.0,), substeps=20, stride=2)
     ratio = nominal["position"]["1"]["mean"] / neural["position"]["1"]["mean"]
     assert ratio >= 3.0, (neural["position"]["1"], nominal["position"]["1"])
+
+
+def test_every_shipped_model_was_trained_on_the_paper_vehicle_and_refuses_another():
+    from nnmpc_controller.controllers import ControllerOptions, make_controller
+    from nnmpc_controller.errors import ModelArtifactError
+    from nnmpc_controller.learning.artifact import load_artifact, shipped_models
+    from quad_common import load_vehicle
+
+    paper, crazyflie = load_vehicle("paper"), load_vehicle("crazyflie")
+    for name, path in shipped_models().items():
+        loaded = load_artifact(path, vehicle=paper)
+        assert loaded.vehicle["hash"] == paper.content_hash(), name
+        assert loaded.vehicle_record() == paper
+        with pytest.raises(ModelArtifactError) as info:
+            load_artifact(path, vehicle=crazyflie)
+        assert "'paper'" in str(info.value) and "'crazyflie'" in str(info.value), name
+    with pytest.raises(ModelArtifactError):
+        make_controller("nnmpc", crazyflie.to_quad_params(), 0.01, ControllerOptions(vehicle=crazyflie))
+
+
+def test_an_artifact_without_a_vehicle_entry_is_the_paper_s(tmp_path):
+    import json
+    import shutil
+
+    from nnmpc_controller.learning.artifact import default_model_path, load_artifact
+    from quad_common import load_vehicle
+
+    old = tmp_path / "old"
+    shutil.copytree(default_model_path(), old)
+    meta = json.loads((old / "model.json").read_text())
+    del meta["vehicle"]
+    (old / "model.json").write_text(json.dumps(meta))
+    assert load_artifact(old, vehicle=load_vehicle("paper")).vehicle["name"] == "paper"

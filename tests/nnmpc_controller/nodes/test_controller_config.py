@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import pytest
 
@@ -25,12 +25,32 @@ from nnmpc_controller.nodes.controller_config import (
 from quad_common import QuadParams
 from quad_common.errors import NnmpcError
 from quad_common.params import PHYSICAL_PARAM_SPECS
+from quad_common.vehicle import load_vehicle
 
 NO_MPC = ("nmpc-node", "nmpc-nominal", "geometric")
 
 
 def _config(controller: str) -> ControllerNodeConfig:
     return config_from_values({"controller": controller})
+
+
+def test_the_vehicle_parameter_gives_the_physical_defaults_and_the_mixer():
+    hummingbird = load_vehicle("hummingbird").to_quad_params()
+    defaults = parameter_defaults("hummingbird")
+    assert {s.name: defaults[s.name] for s in PHYSICAL_PARAM_SPECS} == {
+        s.name: getattr(hummingbird, s.name) for s in PHYSICAL_PARAM_SPECS
+    }
+    config = config_from_values({"vehicle": "hummingbird", "controller": "geometric"})
+    assert config.vehicle == hummingbird and config.vehicle_name == "hummingbird"
+    assert config.options.vehicle == load_vehicle("hummingbird")
+    # A physical parameter still overrides; k of a vehicle with its own mixer is refused by name.
+    assert config_from_values({"vehicle": "hummingbird", "controller": "geometric", "m": 0.6}).vehicle.m == 0.6
+    with pytest.raises(ParameterRejected) as info:
+        config_from_values({"vehicle": "hummingbird", "controller": "geometric", "k": 2.0})
+    assert info.value.name == "k"
+    with pytest.raises(ParameterRejected) as info:
+        config_from_values({"vehicle": "no-such-vehicle"})
+    assert info.value.name == "vehicle" and "hummingbird" in str(info.value)
 
 
 def test_the_defaults_are_the_dataclasses_defaults():
@@ -40,7 +60,10 @@ def test_the_defaults_are_the_dataclasses_defaults():
     assert config_from_values({}) == ControllerNodeConfig()
     assert ControllerNodeConfig().mpc == MPCConfig()
     assert defaults["mpc.q_position"] == [1.5, 5.0, 5.0] and defaults["mpc.horizon"] == MPCConfig().horizon
-    assert {s.name: defaults[s.name] for s in PHYSICAL_PARAM_SPECS} == asdict(QuadParams())
+    assert {s.name: defaults[s.name] for s in PHYSICAL_PARAM_SPECS} == {
+        s.name: getattr(QuadParams(), s.name) for s in PHYSICAL_PARAM_SPECS
+    }
+    assert defaults["vehicle"] == "paper"
     assert defaults["controller"] == "nnmpc" and defaults["dt"] == 0.1 and defaults["cmd_topic"] == "/quad/rotor_cmd"
     writable = {s.name for s in NODE_PARAMETERS if not s.read_only}
     assert writable == {"odom_timeout_s", "reference_timeout_s", "recover_ticks", "model_path"} | {

@@ -51,6 +51,12 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("fly", "mode"): (FlightSpec, "mode", same),
     ("fly", "bag"): (FlightSpec, "bag", Path),
     ("fly", "time_scale"): (FlightSpec, "time_scale", same),
+    ("fly", "vehicle"): (FlightSpec, "vehicle", same),
+    ("fly", "plant"): (FlightSpec, "plant", same),
+    ("fly", "rate_hz"): (FlightSpec, "rate_hz", same),
+    ("collect", "vehicle"): (CollectSpec, "vehicle", same),
+    ("collect", "plant"): (CollectSpec, "plant", same),
+    ("collect", "rate_hz"): (CollectSpec, "rate_hz", same),
     ("replay", "rate"): (ReplaySpec, "rate", same),
     ("replay", "topics"): (ReplaySpec, "topics", as_tuple),
     ("replay", "loop"): (ReplaySpec, "loop", same),
@@ -119,6 +125,8 @@ CLI_ONLY = {
     ("replay", "quiet"),
     ("collect", "quiet"),
     ("train", "quiet"),
+    ("train", "vehicle"),  # "" = the vehicle the bags record: checked in tests/nnmpc_controller/learning
+    ("eval-model", "vehicle"),  # "" = the vehicle the model records
     ("eval-model", "model"),  # eval_model's model_dir is positional: None is the shipped model there too
     ("bench", "what"),
     ("bench", "out"),

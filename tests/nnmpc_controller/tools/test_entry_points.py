@@ -82,7 +82,7 @@ def test_bad_parameters_stop_the_node_at_start_naming_the_parameter(pkg, params,
 def test_launcher_rejects_unknown_trajectory_and_controller():
     for flag, value in (("--trajectory", "nope"), ("--controller", "nope")):
         out = run([str(BIN / "nnmpc"), "fly", flag, value, "--duration", "1", "--quiet"])
-        assert out.returncode == 1 and f"'{value}'" in out.stderr
+        assert out.returncode == 2 and f"'{value}'" in out.stderr  # a bad option: usage error
 
 
 @pytest.mark.graph

@@ -57,3 +57,38 @@ def test_shape_options_may_be_given_as_values_as_well_as_text() -> None:
     start = _node_params(as_text)["quad_sim"]["initial_state"]
     assert start == _node_params(as_values)["quad_sim"]["initial_state"]
     assert start != _node_params(FlightSpec(trajectory="random"))["quad_sim"]["initial_state"]  # the options count
+
+
+@pytest.mark.parametrize(
+    "kwargs, option, words",
+    [
+        ({"vehicle": "nope"}, "--vehicle", "unknown vehicle 'nope'"),
+        ({"vehicle": "/no/such/vehicle.yaml"}, "--vehicle", "/no/such/vehicle.yaml"),
+        ({"plant": "gazebo"}, "--plant", "--plant 'gazebo': unknown plant; known: builtin, rotorpy"),
+        ({"plant": "rotorpy"}, "--vehicle", "motor_time_constant"),  # the paper vehicle has no motor lag
+        ({"rate_hz": 30.0}, "--rate-hz", "not a whole number"),
+        ({"rate_hz": 400.0}, "--rate-hz", "integration step"),
+        ({"rate_hz": 5000.0}, "--rate-hz", "[1, 1000]"),
+    ],
+)
+def test_a_vehicle_plant_or_rate_that_cannot_fly_is_refused_by_option(kwargs, option, words) -> None:
+    from nnmpc_controller.errors import FlightSpecError
+
+    with pytest.raises(FlightSpecError) as info:
+        FlightSpec(**kwargs).validate()
+    assert info.value.option == option and words in str(info.value)
+
+
+def test_one_rate_and_one_vehicle_reach_every_node_and_the_bag() -> None:
+    from nnmpc_controller.tools.launcher import _node_params
+    from quad_common import load_vehicle
+
+    spec = FlightSpec(trajectory="circle", controller="geometric", vehicle="hummingbird", rate_hz=100.0)
+    spec.validate()
+    nodes = _node_params(spec)
+    assert nodes["quad_sim"]["rate_hz"] == 100.0 and nodes["quad_sim"]["vehicle"] == "hummingbird"
+    assert nodes["nnmpc_controller"]["dt"] == 0.01 and nodes["nnmpc_controller"]["vehicle"] == "hummingbird"
+    assert nodes["traj_gen"]["dt"] == 0.01
+    meta = dict(entry.split("=", 1) for entry in nodes["recorder"]["metadata"])
+    assert meta["vehicle_hash"] == load_vehicle("hummingbird").content_hash() and meta["rate_hz"] == "100.0"
+    assert meta["plant"] == "builtin" and meta["controller"] == "geometric"

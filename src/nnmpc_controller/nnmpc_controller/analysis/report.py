@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from nnmpc_controller.analysis.metrics import SETTLE_S, attitude_error, fallback_ticks, position_error
 from nnmpc_controller.bags.reader import read_flight
-from nnmpc_controller.flight import Flight
+from nnmpc_controller.flight import Flight, flight_params
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
 from quad_common.errors import ConfigError
@@ -36,7 +36,7 @@ def _rms(x: NDArray[np.float64]) -> float:
 
 def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: float = SETTLE_S) -> dict[str, float]:
     """The numbers a user asks for after a flight; NaN where the bag lacks what they need."""
-    params = params or QuadParams()
+    params = params or flight_params(flight)
     e_pos, e_att = position_error(flight), attitude_error(flight)
     late = flight.t >= flight.t[0] + settle_s
     dt = float(np.median(np.diff(flight.t))) if flight.t.size > 1 else 0.0
@@ -53,7 +53,7 @@ def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: f
         else float("nan"),
         "attitude_rmse_rad": _rms(e_att),
         f"attitude_rmse_after_{settle_s:g}s_rad": _rms(e_att[late]),
-        "control_effort_rms": _rms((u - params.hover_input).reshape(-1)),
+        "control_effort_rms": _rms((u - np.array(params.hover_u)).reshape(-1)),
         "saturation_time_s": float(np.count_nonzero(at_limit) * dt),
         "ticks_without_command": int(np.count_nonzero(np.isnan(u).any(axis=1))),
         "unusable_messages": int(flight.unusable),
@@ -142,7 +142,6 @@ def write_figures(
     if unknown:
         raise ConfigError(f"unknown per-flight figure(s) {sorted(unknown)}: choose from path3d, states, inputs")
     out.mkdir(parents=True, exist_ok=True)
-    params = QuadParams()
     figures: list[Path] = []
 
     def save(fig: Figure, name: str) -> None:
@@ -178,9 +177,11 @@ def write_figures(
             fig, ax = plt.subplots(figsize=(8, 3.5))
             for i in range(4):
                 ax.step(f.t, f.commands[:, i], where="post", label=f"u{i + 1}")
+            params = flight_params(f)
             for limit in (params.u_min, params.u_max):
                 ax.axhline(limit, color="k", linestyle=":", linewidth=1)
-            ax.set_xlabel("t [s]"), ax.set_ylabel("u = ω² [(rad/s)²]")
+            unit = "u = ω² [(rad/s)²]" if params.input_quantity == "omega_squared" else "rotor thrust [N]"
+            ax.set_xlabel("t [s]"), ax.set_ylabel(unit)
             ax.set_title(f"{name}: rotor inputs and their limits")
             ax.legend(ncol=4)
             save(fig, f"{stem}_inputs.png")

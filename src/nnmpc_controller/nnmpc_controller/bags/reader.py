@@ -9,6 +9,7 @@ No rclpy here.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ from numpy.typing import NDArray
 from nnmpc_controller.errors import BagReadError
 from nnmpc_controller.flight import Flight
 
-__all__ = ["BagReadError", "read_flight", "read_messages", "read_raw_messages", "recover_bag"]
+__all__ = ["BagReadError", "read_flight", "read_messages", "read_metadata", "read_raw_messages", "recover_bag"]
 
 
 def read_messages(path: Path | str, topics: set[str] | None = None) -> Iterator[tuple[str, int, Any]]:
@@ -58,6 +59,30 @@ def _records(path: Path, topics: set[str] | None, *, decode: bool) -> Iterator[t
                     yield channel.topic, schema.name if schema else "", message.log_time, message.data
         except Exception as exc:
             _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
+
+
+def read_metadata(path: Path | str, name: str = "nnmpc_flight") -> dict[str, str]:
+    """The bag's metadata record ``name`` (what the flight flew: vehicle, its hash, plant, rate); {} if none.
+
+    The recorder writes it right after the header, so only the records before the first chunk are read
+    (cheap, and a truncated bag still has it).
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Chunk, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    _check_bag_file(path)
+    with path.open("rb") as stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Metadata) and record.name == name:
+                    return dict(record.metadata)
+                if isinstance(record, (Chunk, Message)):
+                    break
+        except (McapError, EOFError, ValueError, struct.error) as exc:
+            raise BagReadError(f"{path}: unreadable before its first chunk ({exc})") from exc
+    return {}
 
 
 def _check_bag_file(path: Path) -> int:
@@ -135,6 +160,7 @@ def read_flight(path: Path | str) -> Flight:
         counts=counts,
         unusable=unusable,
         name=str(path),
+        meta=read_metadata(path),
     )
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bisect
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +25,7 @@ from nnmpc_controller.errors import RecorderError
 
 __all__ = [
     "DEFAULT_OFFERED_QOS",
+    "FLIGHT_METADATA",
     "INFINITE_DURATION_NS",
     "McapRecorder",
     "OfferedQos",
@@ -33,6 +34,8 @@ __all__ = [
     "message_definition",
     "offered_qos_yaml",
 ]
+
+FLIGHT_METADATA = "nnmpc_flight"  # the MCAP metadata record naming what a flight flew (vehicle, plant, rate)
 
 _LIBRARY = f"nnmpc_controller.bags.recorder; {LIBRARY_IDENTIFIER}"
 
@@ -226,6 +229,7 @@ class McapRecorder:
         *,
         chunk_flush_period_ns: int = 1_000_000_000,
         chunk_size: int = 256 * 1024,
+        metadata: Mapping[str, str] | None = None,
     ) -> None:
         """Create the file and write its header, so that bad paths fail here.
 
@@ -233,6 +237,9 @@ class McapRecorder:
             path: The .mcap file to create (an existing file is overwritten).
             chunk_flush_period_ns: Log-time interval between forced chunk flushes.
             chunk_size: Uncompressed size at which a chunk is finalised anyway.
+            metadata: key/value text written as the MCAP metadata record :data:`FLIGHT_METADATA` right after
+                the header (what was flown: vehicle and its hash, plant, rate), read back by
+                ``bags.reader.read_metadata``.
 
         Raises:
             RecorderError: The path is unusable or the header cannot be written.
@@ -262,6 +269,8 @@ class McapRecorder:
         self._closed = False
         try:
             self._writer.start(profile="ros2", library=_LIBRARY)
+            if metadata:
+                self._writer.add_metadata(FLIGHT_METADATA, {str(k): str(v) for k, v in metadata.items()})
             # Flushing now makes a full disk or a broken filesystem fail at start-up.
             self._stream.flush()
         except OSError as exc:

@@ -26,9 +26,11 @@ from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizo
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from nnmpc_controller.errors import UnknownControllerError
 from quad_common import TICK_S, QuadParams
+from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
+    from quad_common.vehicle import Vehicle
 
 __all__ = [
     "CONTROLLERS",
@@ -61,6 +63,7 @@ class ControllerOptions:
 
     model: str | os.PathLike[str] | DynamicsModel | None = None
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    vehicle: Vehicle | None = None  # the vehicle file's record (None: the paper's); a model must be trained on it
 
 
 def _learned_model(options: ControllerOptions) -> DynamicsModel:
@@ -68,7 +71,8 @@ def _learned_model(options: ControllerOptions) -> DynamicsModel:
     if model is None or isinstance(model, (str, os.PathLike)):
         from nnmpc_controller.learning.artifact import load_artifact
 
-        return load_artifact(model if model is None or isinstance(model, str) else Path(model)).model
+        folder = model if model is None or isinstance(model, str) else Path(model)
+        return load_artifact(folder, vehicle=options.vehicle or load_vehicle(DEFAULT_VEHICLE)).model
     return model
 
 

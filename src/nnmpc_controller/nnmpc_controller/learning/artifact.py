@@ -28,19 +28,22 @@ import numpy as np
 from nnmpc_controller.errors import ModelArtifactError
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 from quad_common import INPUT_NAMES, STATE_NAMES
-from quad_common.errors import ConfigError
+from quad_common.errors import ConfigError, VehicleError
+from quad_common.vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 
 __all__ = [
     "ARTIFACT_FORMAT",
     "ARTIFACT_VERSION",
     "LoadedModel",
     "ModelArtifactError",
+    "artifact_vehicle",
     "default_model_path",
     "load_artifact",
     "load_network",
     "save_artifact",
     "shipped_models",
     "update_metrics",
+    "vehicle_identity",
 ]
 
 ARTIFACT_FORMAT = "nnmpc-neural-ode"
@@ -81,6 +84,52 @@ class LoadedModel:
     def substeps(self) -> int:
         return int(self.meta["substeps"])
 
+    @property
+    def vehicle(self) -> dict[str, str]:
+        """``{"name", "hash", "source"}`` of the vehicle it was trained on (an artifact from before vehicles
+        existed was trained on the paper's, and says so)."""
+        return artifact_vehicle(self.meta)
+
+    def vehicle_record(self) -> Vehicle:
+        """The vehicle file it was trained on, found by its recorded source, else by its name; hash checked."""
+        mine = self.vehicle
+        for where in dict.fromkeys((mine["source"], mine["name"])):
+            try:
+                vehicle = load_vehicle(where)
+            except VehicleError:
+                continue
+            if vehicle.content_hash() == mine["hash"]:
+                return vehicle
+        raise ModelArtifactError(
+            self.path,
+            f"trained on vehicle {mine['name']!r} (hash {mine['hash'][:12]}, from {mine['source']}), and no vehicle "
+            "file of that content is found there or by that name: give it with --vehicle PATH",
+        )
+
+    def check_vehicle(self, vehicle: Vehicle) -> None:
+        """Refuse flying this model on another vehicle than it learned, naming both (ModelArtifactError)."""
+        mine = self.vehicle
+        if mine["hash"] != vehicle.content_hash():
+            raise ModelArtifactError(
+                self.path,
+                f"trained on vehicle {mine['name']!r} (hash {mine['hash'][:12]}), but the vehicle flown is "
+                f"{vehicle.name!r} (hash {vehicle.content_hash()[:12]}): a model learns one vehicle; train one "
+                f"for {vehicle.name!r} (nnmpc collect --vehicle ... and nnmpc train)",
+            )
+
+
+def vehicle_identity(vehicle: Vehicle, source: str | None = None) -> dict[str, str]:
+    """What an artifact stores of its vehicle: name, content hash and where it was loaded from."""
+    return {"name": vehicle.name, "hash": vehicle.content_hash(), "source": source or vehicle.name}
+
+
+def artifact_vehicle(meta: dict[str, Any]) -> dict[str, str]:
+    """The ``vehicle`` entry of a model.json; the paper's for artifacts written before the entry existed."""
+    entry = meta.get("vehicle")
+    if entry is None:
+        return vehicle_identity(load_vehicle(DEFAULT_VEHICLE))
+    return {"name": str(entry["name"]), "hash": str(entry["hash"]), "source": str(entry.get("source", entry["name"]))}
+
 
 def default_model_path() -> Path:
     """The model shipped with the package (trained by the commands in the README)."""
@@ -107,6 +156,8 @@ def save_artifact(
     training: dict[str, Any],
     history: list[dict[str, Any]] | None = None,
     metrics: dict[str, Any] | None = None,
+    vehicle: dict[str, str] | None = None,
+    plant: str = "builtin",
 ) -> Path:
     """Write ``net`` (from :func:`~nnmpc_controller.learning.neural_ode.build_network`) and its metadata to ``out``."""
     import torch
@@ -131,6 +182,8 @@ def save_artifact(
         "input_names": list(INPUT_NAMES),
         "dt": float(dt),
         "substeps": int(substeps),
+        "vehicle": vehicle or vehicle_identity(load_vehicle(DEFAULT_VEHICLE)),
+        "plant": plant,
         "weights_file": WEIGHTS_FILE,
         "weights_sha256": digest,
         "parameter_count": int(sum(p.numel() for p in net.parameters())),
@@ -192,6 +245,11 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
         raise ModelArtifactError(path, f"dt {dt!r} must be a positive number")
     if not (type(substeps) is int and substeps >= 1):
         raise ModelArtifactError(path, f"substeps {substeps!r} must be a positive integer")
+    entry = meta.get("vehicle")
+    if entry is not None and not (
+        isinstance(entry, dict) and all(isinstance(entry.get(k), str) and entry[k] for k in ("name", "hash"))
+    ):
+        raise ModelArtifactError(path, f"vehicle {entry!r} must be an object with text 'name' and 'hash'")
     if meta.get("weights_file", WEIGHTS_FILE) != WEIGHTS_FILE:
         raise ModelArtifactError(
             path, f"weights_file {meta.get('weights_file')!r}: must be {WEIGHTS_FILE!r}, inside the folder"
@@ -260,8 +318,11 @@ def load_network(path: Path | str) -> Any:
     return net
 
 
-def load_artifact(path: Path | str | None = None) -> LoadedModel:
-    """Load and check a model folder (default: the shipped model) as a float64 :class:`NeuralModel`."""
+def load_artifact(path: Path | str | None = None, vehicle: Vehicle | None = None) -> LoadedModel:
+    """Load and check a model folder (default: the shipped model) as a float64 :class:`NeuralModel`.
+
+    With ``vehicle``, a model trained on another vehicle is refused (ModelArtifactError naming both).
+    """
     path = default_model_path() if path is None else Path(path)
     net = load_network(path)
     meta = _read_meta(path)
@@ -269,4 +330,7 @@ def load_artifact(path: Path | str | None = None) -> LoadedModel:
         model = NeuralModel.from_network(net, model_id=str(meta["model_id"]))
     except ValueError as exc:
         raise ModelArtifactError(path, str(exc)) from exc
-    return LoadedModel(path, model, meta)
+    loaded = LoadedModel(path, model, meta)
+    if vehicle is not None:
+        loaded.check_vehicle(vehicle)
+    return loaded

@@ -26,10 +26,15 @@ import numpy as np
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
-from quad_common.errors import ConfigError
+from quad_common.errors import ConfigError, VehicleError
+from quad_common.params import TICK_S
+from quad_common.vehicle import DEFAULT_VEHICLE, vehicle_params
+from quad_sim.simulator import DEFAULT_PLANT
 from traj_gen import Trajectory, make_trajectory
 
-__all__ = ["CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
+__all__ = ["DITHER_SHARE", "CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
+
+DITHER_SHARE = 0.4 / 9.0  # the default dither std as a share of the input span: the paper vehicle's 0.4 of 0..9
 
 
 @dataclass(frozen=True)
@@ -40,7 +45,7 @@ class CollectSpec:
     flights: int = 24
     seed: int = 0
     duration: float = 60.0
-    dither_std: float = 0.4
+    dither_std: float | None = None  # in the vehicle's input units; None: DITHER_SHARE of its input span (paper: 0.4)
     v_max: tuple[float, float] = (6.0, 10.0)  # the sum-of-sines bound: the peaks reached are about half of it
     a_max: tuple[float, float] = (3.0, 6.0)
     yaw_amplitude: float = 0.4
@@ -51,14 +56,35 @@ class CollectSpec:
     aerodynamics: bool = True
     controller: str = "geometric"  # who flies: the baseline needs no model; "nnmpc" collects where the model is used
     model: str | None = None  # the model folder the controller flies with (nnmpc, nmpc-node); None: the shipped default
+    vehicle: str = DEFAULT_VEHICLE
+    plant: str = DEFAULT_PLANT
+    rate_hz: float = 1.0 / TICK_S
+
+    @property
+    def params(self) -> QuadParams:
+        """The vehicle's stack parameters (its input limits bound the dither and judge saturation)."""
+        return vehicle_params(self.vehicle)
+
+    @property
+    def dither(self) -> float:
+        """The dither std in the vehicle's input units: as given, or DITHER_SHARE of its input span."""
+        p = self.params
+        return self.dither_std if self.dither_std is not None else DITHER_SHARE * (p.u_max - p.u_min)
 
     def validate(self) -> None:
         if self.flights < 1:
             raise ConfigError(f"--flights {self.flights}: need at least 1")
         if not (math.isfinite(self.duration) and self.duration >= 1.0):
             raise ConfigError(f"--duration {self.duration}: need at least 1 s")
-        if not (math.isfinite(self.dither_std) and 0.0 <= self.dither_std <= 3.0):
-            raise ConfigError(f"--dither {self.dither_std}: need 0 <= dither <= 3")
+        try:
+            span = self.params.u_max - self.params.u_min
+        except VehicleError as exc:
+            raise ConfigError(f"--vehicle: {exc}", field="vehicle") from exc
+        if not (math.isfinite(self.dither) and 0.0 <= self.dither <= span / 3.0):
+            raise ConfigError(
+                f"--dither {self.dither}: need 0 <= dither <= {span / 3.0:g} (a third of {self.vehicle}'s input span)",
+                field="dither_std",
+            )
         for name, (lo, hi) in (("v-max", self.v_max), ("a-max", self.a_max)):
             if not (0 < lo <= hi and math.isfinite(hi)):
                 raise ConfigError(f"--{name} {lo} {hi}: need 0 < low <= high")
@@ -124,10 +150,13 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
                     duration=spec.duration,
                     bag=bag,
                     params=_node_parameters(spec, s),
+                    vehicle=spec.vehicle,
+                    plant=spec.plant,
+                    rate_hz=spec.rate_hz,
                 ),
                 progress=False,
             )
-            summaries.append(_summary(s, bag, read_flight(bag), QuadParams()))
+            summaries.append(_summary(s, bag, read_flight(bag), spec.params))
         bar.update(spec.flights, f"{spec.flights} flights -> {spec.out}")
     for summary in summaries:
         if progress and summary["left_envelope_at_s"] is not None:
@@ -156,7 +185,7 @@ def _node_parameters(spec: CollectSpec, s: dict[str, Any]) -> dict[str, dict[str
             "z_amplitude": spec.z_amplitude,
         },
         "nnmpc_controller": {
-            "input_dither_std": spec.dither_std,
+            "input_dither_std": spec.dither,
             "input_dither_seed": seed,
             **({"model_path": str(spec.model)} if spec.model else {}),
         },

@@ -27,7 +27,9 @@ from numpy.typing import NDArray
 from nnmpc_controller.control.models import DynamicsModel, PhysicsModel
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.learning.dataset import DatasetError, fingerprint, load_flights, segments
+from nnmpc_controller.learning.training import flights_vehicle
 from quad_common import STATE_NAMES, QuadParams
+from quad_common.vehicle import Vehicle
 
 __all__ = ["GROUPS", "HORIZONS_S", "EvalResult", "eval_model", "evaluate_models", "open_loop_errors"]
 
@@ -120,6 +122,7 @@ def eval_model(
     stride: int = 1,
     store_in_artifact: bool = False,
     figures: bool = True,
+    vehicle: Vehicle | None = None,
 ) -> EvalResult:
     """Evaluate the artifact at ``model_dir`` (default: the shipped one) on ``bags``; write JSON and figures to ``out``."""
     from nnmpc_controller.learning.artifact import load_artifact, update_metrics
@@ -129,17 +132,20 @@ def eval_model(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out}: exists and is not a folder")
-    loaded = load_artifact(model_dir)
+    loaded = load_artifact(model_dir, vehicle=vehicle)
     flights = load_flights(bags)
+    record = vehicle or loaded.vehicle_record()
+    _, plant = flights_vehicle(flights, record)  # the bags must fly the model's vehicle
     dts = {round(f.dt, 9) for f in flights}
     if dts != {round(loaded.dt, 9)}:
         raise DatasetError(f"the bags tick every {sorted(dts)} s, the model was trained at dt = {loaded.dt} s")
-    params = params or QuadParams()
+    params = params or record.to_quad_params()
     models: dict[str, tuple[DynamicsModel, int]] = {
         "neural": (loaded.model, loaded.substeps),
         "nominal": (PhysicsModel(params.aero_off), 100),
-        "true": (PhysicsModel(params), 100),
     }
+    if plant == "builtin":  # the builtin plant's own equations are the truth; RotorPy's are not ours to run here
+        models["true"] = (PhysicsModel(params), 100)
     errors = evaluate_models(models, flights, horizons, stride)
     data_meta = loaded.meta.get("data", {})
     seen = data_meta.get("split", {})

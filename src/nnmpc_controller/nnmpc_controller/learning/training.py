@@ -43,8 +43,9 @@ from nnmpc_controller.learning.neural_ode import (
 )
 from nnmpc_controller.tools.progress import Progress
 from quad_common.errors import ConfigError
+from quad_common.vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 
-__all__ = ["TrainConfig", "TrainResult", "state_loss_scale", "train"]
+__all__ = ["TrainConfig", "TrainResult", "flights_vehicle", "state_loss_scale", "train", "train_artifact"]
 
 
 @dataclass(frozen=True)
@@ -434,6 +435,43 @@ def _initial_network(config: TrainConfig, model_config: ModelConfig) -> Any:
     return net
 
 
+def flights_vehicle(flights: Sequence[Flight], expected: Vehicle | None = None) -> tuple[dict[str, str], str]:
+    """The one vehicle (name, hash, source) and plant the flights were flown with, from their bags' metadata.
+
+    A bag without the record was flown before vehicles existed: the paper's vehicle on the builtin plant.
+
+    Raises:
+        DatasetError: flights of two vehicles or plants (naming a bag of each), or not ``expected``.
+    """
+    from nnmpc_controller.learning.artifact import vehicle_identity
+
+    paper = vehicle_identity(load_vehicle(DEFAULT_VEHICLE))
+    seen: dict[tuple[str, str], str] = {}
+    ident: dict[str, str] = paper
+    for f in flights:
+        meta = f.meta
+        entry = (
+            {"name": meta["vehicle_name"], "hash": meta["vehicle_hash"], "source": meta.get("vehicle", "")}
+            if "vehicle_hash" in meta
+            else paper
+        )
+        key = (entry["hash"], meta.get("plant", "builtin"))
+        seen.setdefault(key, f.name)
+        ident = entry
+    if len(seen) > 1:
+        (k1, b1), (k2, b2) = list(seen.items())[:2]
+        raise DatasetError(
+            f"the bags fly more than one vehicle or plant: {b1} (vehicle hash {k1[0][:12]}, plant {k1[1]}) and "
+            f"{b2} (vehicle hash {k2[0][:12]}, plant {k2[1]}); a model learns one"
+        )
+    if expected is not None and expected.content_hash() != ident["hash"]:
+        raise DatasetError(
+            f"--vehicle {expected.name!r} (hash {expected.content_hash()[:12]}): the bags were flown with vehicle "
+            f"{ident['name']!r} (hash {ident['hash'][:12]})"
+        )
+    return ident, next(iter(seen))[1]
+
+
 def train_artifact(
     sources: Sequence[Path | str],
     out: Path | str,
@@ -442,11 +480,13 @@ def train_artifact(
     split_seed: int = 0,
     progress: bool = True,
     evaluate: bool = True,
+    expected: Vehicle | None = None,
 ) -> tuple[Path, TrainResult]:
     """Bags -> split by flight -> :func:`train` -> artifact at ``out``, evaluated on the test flights.
 
     The test flights' open-loop errors (``model_eval``) are stored in the
-    artifact's metrics; checkpoints go to ``out/checkpoints``.
+    artifact's metrics; checkpoints go to ``out/checkpoints``. The artifact records the vehicle and plant the
+    bags were flown with (:func:`flights_vehicle`); ``expected`` (``--vehicle``) must be that vehicle.
     """
     from nnmpc_controller.learning.artifact import save_artifact
     from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight, usable_ticks
@@ -456,6 +496,7 @@ def train_artifact(
         raise DatasetError(f"--out {out}: exists and is not a folder")
     paths = bag_paths(sources)
     flights = load_flights(paths)
+    vehicle, plant = flights_vehicle(flights, expected)
     split = split_by_flight(flights, seed=split_seed)
     if progress:
         print(
@@ -489,6 +530,8 @@ def train_artifact(
         data=data,
         training=training,
         history=result.history,
+        vehicle=vehicle,
+        plant=plant,
     )
     if evaluate:
         from nnmpc_controller.learning.evaluation import eval_model

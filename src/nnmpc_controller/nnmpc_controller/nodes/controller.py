@@ -31,6 +31,7 @@ from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_msg
 from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["ControllerNode", "main"]
 
@@ -43,12 +44,17 @@ class ControllerNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("nnmpc_controller", **node_kwargs)
-        defaults = rules.parameter_defaults()
-        values = {
-            s.name: declare(self, s.name, defaults[s.name], s.description, **s.limits) for s in rules.NODE_PARAMETERS
-        }
+        specs = {s.name: s for s in rules.NODE_PARAMETERS}
+        # The vehicle first: the physical parameters' defaults are its numbers.
+        vehicle = declare(self, "vehicle", DEFAULT_VEHICLE, specs["vehicle"].description, **specs["vehicle"].limits)
         try:
-            self.config = rules.config_from_values(values)
+            defaults = rules.parameter_defaults(vehicle)
+            values = {
+                name: declare(self, name, defaults[name], s.description, **s.limits)
+                for name, s in specs.items()
+                if name != "vehicle"
+            }
+            self.config = rules.config_from_values({"vehicle": vehicle, **values})
             self.controller = rules.build_controller(self.config)
         except rules.ParameterRejected as exc:
             raise StartupError(str(exc)) from exc

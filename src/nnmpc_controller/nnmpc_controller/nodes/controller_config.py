@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from nnmpc_controller.controllers import (
@@ -29,8 +29,9 @@ from nnmpc_controller.controllers.cascade_mpc import MPCConfig, MPCConfigError
 from nnmpc_controller.controllers.fallback import HOLD_DECELERATION
 from nnmpc_controller.errors import ModelArtifactError
 from quad_common import TICK_S, QuadParams
-from quad_common.errors import InvalidParameterError, NnmpcError
+from quad_common.errors import InvalidParameterError, NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS
+from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, load_vehicle, vehicle_params
 
 __all__ = [
     "CONTROLLER_SETTINGS",
@@ -114,6 +115,10 @@ _TOPIC = "topic ({})"
 NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("controller", f"controller: {', '.join(CONTROLLERS)}"),
     ParameterSpec("dt", "control period Ts [s]", 1e-3, 10.0),
+    ParameterSpec(
+        "vehicle",
+        f"vehicle: {', '.join(VEHICLES)} or a vehicle file path (the physical parameters below override it)",
+    ),
     *(ParameterSpec(s.name, f"vehicle: {s.description}", s.low, s.high) for s in PHYSICAL_PARAM_SPECS),
     ParameterSpec("reference_wait_s", "wall s to wait for the tick's reference before using the last one", 0.0, 60.0),
     ParameterSpec(
@@ -157,6 +162,7 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
 )
 _SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
+_PHYSICAL = frozenset(s.name for s in PHYSICAL_PARAM_SPECS)
 
 
 @dataclass(frozen=True)
@@ -169,6 +175,7 @@ class ControllerNodeConfig:
     controller: str = DEFAULT_CONTROLLER
     dt: float = TICK_S  # the paper's Ts; the simulator's rate_hz and traj_gen's dt must agree
     vehicle: QuadParams = field(default_factory=QuadParams)
+    vehicle_name: str = DEFAULT_VEHICLE  # the ``vehicle`` parameter: a shipped name or a file path
     reference_wait_s: float = 0.5
     first_reference_wait_s: float = 5.0
     input_dither_std: float = 0.0
@@ -203,7 +210,7 @@ class ControllerNodeConfig:
     @property
     def options(self) -> ControllerOptions:
         """What :func:`make_controller` is told beyond the vehicle and dt."""
-        return ControllerOptions(model=self.model_path or None, mpc=self.mpc)
+        return ControllerOptions(model=self.model_path or None, mpc=self.mpc, vehicle=load_vehicle(self.vehicle_name))
 
     def reference_wait(self, have_reference: bool) -> float:
         """Wall s to wait for a tick's own reference: longer for the very first (DDS matching under load)."""
@@ -215,17 +222,32 @@ class ControllerNodeConfig:
         return self.mpc.horizon + 1
 
 
-def parameter_defaults() -> dict[str, Any]:
-    """Every ROS parameter's default, as ROS declares it (tuples as lists of floats)."""
+def parameter_defaults(vehicle: str = DEFAULT_VEHICLE) -> dict[str, Any]:
+    """Every ROS parameter's default, as ROS declares it (tuples as lists of floats), for ``vehicle``.
+
+    The physical parameters' defaults are the vehicle's own numbers (its file), so a node given only
+    ``vehicle:=hummingbird`` flies the Hummingbird; the rest do not depend on the vehicle.
+
+    Raises:
+        ParameterRejected: naming ``vehicle`` when it cannot be loaded or flown.
+    """
     base = ControllerNodeConfig()
-    vehicle, mpc = asdict(base.vehicle), base.mpc
+    try:
+        params = vehicle_params(vehicle)
+    except VehicleError as exc:
+        raise ParameterRejected("vehicle", str(exc), vehicle) from exc
+    mpc = base.mpc
     values: dict[str, Any] = {}
     for spec in NODE_PARAMETERS:
         if spec.name.startswith("mpc."):
             value = getattr(mpc, spec.name[4:])
             values[spec.name] = [float(v) for v in value] if isinstance(value, tuple) else value
+        elif spec.name in _PHYSICAL:
+            values[spec.name] = float(getattr(params, spec.name))
+        elif spec.name == "vehicle":
+            values[spec.name] = vehicle
         else:
-            values[spec.name] = float(vehicle[spec.name]) if spec.name in vehicle else getattr(base, spec.name)
+            values[spec.name] = getattr(base, spec.name)
     return values
 
 
@@ -235,13 +257,13 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
     Raises:
         ParameterRejected: naming the parameter whose value cannot be used.
     """
-    merged = {**parameter_defaults(), **values}
-    vehicle_names = {s.name for s in PHYSICAL_PARAM_SPECS}
+    vehicle_name = str(values.get("vehicle", DEFAULT_VEHICLE))
+    defaults = parameter_defaults(vehicle_name)
+    merged = {**defaults, **values}
     try:
-        vehicle = QuadParams.from_mapping({k: merged[k] for k in vehicle_names})
+        vehicle = vehicle_params(vehicle_name).with_overrides({k: merged[k] for k in _PHYSICAL})
     except InvalidParameterError as exc:
         raise ParameterRejected(exc.name, exc.reason, exc.value) from exc
-    defaults = parameter_defaults()
     for name in values:  # a setting given at start-up that this controller does not read is refused as at runtime
         if (name == "model_path" or name.startswith("mpc.")) and values[name] != defaults.get(name):
             _refuse_unread(str(merged["controller"]), name)
@@ -249,8 +271,8 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
     mpc = _mpc_config(
         MPCConfig(dt=float(merged["dt"])), given, {k for k, v in given.items() if v != defaults[f"mpc.{k}"]}
     )
-    own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "mpc"}
-    return ControllerNodeConfig(vehicle=vehicle, mpc=mpc, **{k: merged[k] for k in own})
+    own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "vehicle_name", "mpc"}
+    return ControllerNodeConfig(vehicle=vehicle, vehicle_name=vehicle_name, mpc=mpc, **{k: merged[k] for k in own})
 
 
 def _refuse_unread(controller: str, name: str) -> None:

@@ -20,6 +20,7 @@ import signal
 import struct
 import sys
 import time
+from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -55,7 +56,7 @@ from quad_common.ros_support import apply_ros_env_defaults
 if TYPE_CHECKING:
     from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Odometry
 
-__all__ = ["RecorderNode", "TfFromOdometry", "main"]
+__all__ = ["RecorderNode", "TfFromOdometry", "main", "parse_metadata"]
 
 _NODE_NAME = "recorder"
 _SUBSCRIPTION_DEPTH = 1000
@@ -116,6 +117,17 @@ def _offered_qos(profile: QoSProfile) -> OfferedQos:
     )
 
 
+def parse_metadata(entries: Sequence[str]) -> dict[str, str]:
+    """["key=value", ...] -> {key: value}; an entry without '=' or with an empty key is refused by name."""
+    out: dict[str, str] = {}
+    for entry in entries:
+        key, sep, value = entry.partition("=")
+        if not sep or not key.strip():
+            raise RecorderError(f"parameter 'metadata': entry {entry!r} is not 'key=value'")
+        out[key.strip()] = value
+    return out
+
+
 class RecorderNode(Node):
     """Subscribes to every topic as it appears and writes its messages to ``bag_path``."""
 
@@ -158,9 +170,18 @@ class RecorderNode(Node):
             Parameter.Type.STRING_ARRAY,
             ParameterDescriptor(description="Topics not to record (default: none)."),
         ).value
+        metadata_entries = self.declare_parameter(
+            "metadata",
+            Parameter.Type.STRING_ARRAY,
+            ParameterDescriptor(description="'key=value' entries written to the bag's nnmpc_flight metadata record."),
+        ).value
         if not bag_path:
             raise RecorderError("parameter 'bag_path' is required (the MCAP file to write)")
-        self._recorder = McapRecorder(Path(bag_path), chunk_flush_period_ns=round(chunk_flush_period_s * 1e9))
+        self._recorder = McapRecorder(
+            Path(bag_path),
+            chunk_flush_period_ns=round(chunk_flush_period_s * 1e9),
+            metadata=parse_metadata(metadata_entries or ()),
+        )
         self._excluded = frozenset(excluded or ())
         self._recorded: dict[str, Subscription] = {}
         self._unrecordable: set[str] = set()

@@ -23,11 +23,14 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS, DEFAULT_CONTROLLER
-from nnmpc_controller.errors import FlightError, LookupFailure
+from nnmpc_controller.errors import FlightError, FlightSpecError, LookupFailure
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import find_executable
-from quad_common.params import TICK_S
+from quad_common.errors import InvalidParameterError, VehicleError
+from quad_common.params import TICK_S, check_rate
 from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle, vehicle_params
+from quad_sim.simulator import DEFAULT_PLANT, PLANTS
 from traj_gen import Trajectory, make_trajectory
 from traj_gen.trajectories import SWEEP_OPTIONS
 
@@ -61,20 +64,59 @@ class FlightSpec:
     time_scale: float = 1.0
     params: dict[str, dict[str, str]] = field(default_factory=dict)
     model: str | None = None  # the controller's model folder; None: the shipped default
+    vehicle: str = DEFAULT_VEHICLE  # a shipped vehicle name or a vehicle file path, for the sim and the controller
+    plant: str = DEFAULT_PLANT  # quad_sim's plant: builtin or rotorpy
+    rate_hz: float = 1.0 / TICK_S  # the one loop rate of sim, traj_gen, controller (and so the recorder's ticks)
 
     def validate(self) -> None:
+        """Refuse, naming the option, anything that cannot be flown (FlightSpecError: exit status 2)."""
         _trajectory(self)  # raises TrajectoryError, naming the option
         if self.controller not in CONTROLLERS:
-            raise FlightError(f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}")
+            raise FlightSpecError(
+                "--controller", f"--controller {self.controller!r}: unknown; known: {', '.join(CONTROLLERS)}"
+            )
         if self.model and "model_path" not in CONTROLLER_SETTINGS[self.controller]:
-            raise FlightError(f"--model {self.model}: controller {self.controller!r} flies no learned model")
+            raise FlightSpecError(
+                "--model", f"--model {self.model}: controller {self.controller!r} flies no learned model"
+            )
         if self.mode not in MODES:
-            raise FlightError(f"--mode {self.mode!r}: must be {' or '.join(MODES)}")
+            raise FlightSpecError("--mode", f"--mode {self.mode!r}: must be {' or '.join(MODES)}")
         if not (self.duration > 0):
-            raise FlightError(f"--duration {self.duration!r}: must be > 0 s")
+            raise FlightSpecError("--duration", f"--duration {self.duration!r}: must be > 0 s")
         unknown = set(self.params) - set(NODE_ORDER)
         if unknown:
-            raise FlightError(f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}")
+            raise FlightSpecError(
+                "--param", f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}"
+            )
+        try:
+            vehicle_params(self.vehicle)
+        except VehicleError as exc:
+            raise FlightSpecError("--vehicle", str(exc)) from exc
+        if self.plant not in PLANTS:
+            raise FlightSpecError("--plant", f"--plant {self.plant!r}: unknown plant; known: {', '.join(PLANTS)}")
+        if self.plant == "rotorpy":
+            try:
+                load_vehicle(self.vehicle).to_rotorpy_params()
+            except VehicleError as exc:
+                raise FlightSpecError("--vehicle", f"plant rotorpy cannot fly it: {exc}") from exc
+        try:
+            check_rate(self.rate_hz)
+        except InvalidParameterError as exc:
+            raise FlightSpecError("--rate-hz", f"--rate-hz {self.rate_hz!r}: {exc.reason}") from exc
+
+    @property
+    def metadata(self) -> dict[str, str]:
+        """What the recorder writes into the bag's metadata record: what was flown."""
+        vehicle = load_vehicle(self.vehicle)
+        return {
+            "vehicle": self.vehicle,
+            "vehicle_name": vehicle.name,
+            "vehicle_hash": vehicle.content_hash(),
+            "plant": self.plant,
+            "rate_hz": repr(float(self.rate_hz)),
+            "controller": self.controller,
+            "trajectory": self.trajectory,
+        }
 
 
 # traj_gen parameters that shape the trajectory (make_trajectory's options): the start state, 1 m below the
@@ -100,14 +142,14 @@ def _trajectory(spec: FlightSpec) -> Trajectory:
     try:
         return make_trajectory(spec.trajectory, time_scale=spec.time_scale, **options)
     except TypeError as exc:
-        raise FlightError(f"--param traj_gen: {exc}") from exc
+        raise FlightSpecError("--param", f"--param traj_gen: {exc}") from exc
 
 
 def _tick_s(spec: FlightSpec) -> float:
     """The sim's tick period: 1 / its ``rate_hz`` when the flight sets one, else the default Ts."""
     rate = spec.params.get("quad_sim", {}).get("rate_hz")
     if rate is None:
-        return TICK_S
+        return 1.0 / spec.rate_hz
     return 1.0 / float(yaml.safe_load(rate) if isinstance(rate, str) else rate)
 
 
@@ -130,11 +172,20 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
         for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")
     ]
     gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
+    tick = 1.0 / float(spec.rate_hz)
     base: dict[str, dict[str, object]] = {
-        "recorder": {"bag_path": str(spec.bag)},
-        "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale)},
-        "nnmpc_controller": {"controller": spec.controller, **({"model_path": str(spec.model)} if spec.model else {})},
+        "recorder": {"bag_path": str(spec.bag), "metadata": [f"{k}={v}" for k, v in spec.metadata.items()]},
+        "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale), "dt": tick},
+        "nnmpc_controller": {
+            "controller": spec.controller,
+            "vehicle": spec.vehicle,
+            "dt": tick,
+            **({"model_path": str(spec.model)} if spec.model else {}),
+        },
         "quad_sim": {
+            "vehicle": spec.vehicle,
+            "plant": spec.plant,
+            "rate_hz": float(spec.rate_hz),
             "mode": spec.mode,
             "duration_s": float(spec.duration),
             "initial_state": [float(v) for v in start],

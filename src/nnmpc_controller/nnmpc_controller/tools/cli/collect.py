@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from nnmpc_controller.learning.collect import CollectSpec, collect
-from nnmpc_controller.tools.cli.defaults import field_default, number, numbers
-from quad_common.params import TICK_S
+from nnmpc_controller.learning.collect import DITHER_SHARE, CollectSpec, collect
+from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number, numbers
+from quad_common.errors import ConfigError
 
 __all__ = ["add_parser", "run"]
 
@@ -44,7 +44,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     add_number("--flights", int, "number of flights")
     add_number("--seed", int, "first seed; flight i uses seed + i")
     add_number("--duration", float, "simulated seconds per flight")
-    add_number("--dither", float, "std of the rotor-input dither")
+    p.add_argument(
+        "--dither",
+        type=float,
+        default=d("dither_std"),
+        help="std of the rotor-input dither, in the vehicle's input units (default: "
+        f"{number(DITHER_SHARE * 100)} %% of its input span, {number(DITHER_SHARE * 9.0)} for the paper's 0..9)",
+    )
     p.add_argument(
         "--v-max",
         type=float,
@@ -77,6 +83,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument(
         "--no-aero", action="store_true", default=not d("aerodynamics"), help="fly without the aerodynamic terms"
     )
+    add_vehicle_options(p, plant=d("plant"), rate_hz=d("rate_hz"))
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -85,6 +92,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def run(args: argparse.Namespace) -> int:
     """Collect; print the ticks and peak speed. 0 done, 1 failed, 130 interrupted."""
     from nnmpc_controller.bags.reader import BagReadError
+    from nnmpc_controller.errors import FlightSpecError
     from nnmpc_controller.tools.launcher import FlightError
 
     try:
@@ -104,8 +112,17 @@ def run(args: argparse.Namespace) -> int:
             controller=args.controller,
             model=args.model,
             aerodynamics=not args.no_aero,
+            vehicle=args.vehicle,
+            plant=args.plant,
+            rate_hz=args.rate_hz,
         )
         flights = collect(spec, progress=not args.quiet)
+    except ConfigError as exc:
+        print(f"nnmpc collect: {exc}", file=sys.stderr)
+        return 2
+    except FlightSpecError as exc:
+        print(f"nnmpc collect: {exc}", file=sys.stderr)
+        return 2
     except (ValueError, FlightError, BagReadError, OSError) as exc:
         print(f"nnmpc collect: FAILED: {exc}", file=sys.stderr)
         return 1
@@ -115,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     ticks = sum(f["ticks"] for f in flights)
     peak = max(f["peak_speed_mps"] for f in flights)
     print(
-        f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks * TICK_S / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
+        f"nnmpc collect: {len(flights)} flights, {ticks} ticks ({ticks / args.rate_hz / 60:.1f} min), peak speed {peak:.1f} m/s -> {args.out}",
         file=sys.stderr,
     )
     return 0

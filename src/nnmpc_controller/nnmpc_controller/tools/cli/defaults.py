@@ -9,12 +9,13 @@ fills, and formats the ``(default ...)`` of its help text from the same value.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import inspect
 from collections.abc import Callable, Iterable
 from typing import Any
 
-__all__ = ["field_default", "kwarg_default", "number", "numbers"]
+__all__ = ["add_vehicle_options", "field_default", "kwarg_default", "number", "numbers"]
 
 
 def field_default(cls: type, name: str) -> Any:
@@ -48,3 +49,29 @@ def number(value: float) -> str:
 def numbers(values: Iterable[float]) -> str:
     """Numbers separated by spaces, as ``nargs`` options take them: (6.0, 10.0) -> ``6 10``."""
     return " ".join(number(v) for v in values)
+
+
+def add_vehicle_options(
+    parser: argparse.ArgumentParser, *, plant: str | None = None, rate_hz: float | None = None
+) -> None:
+    """``--vehicle NAME|PATH`` (every command that flies, trains or reads a vehicle), and, when given their
+    defaults, ``--plant`` and ``--rate-hz`` (the commands that fly)."""
+    from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES
+
+    parser.add_argument(
+        "--vehicle",
+        default=DEFAULT_VEHICLE,
+        metavar="NAME|PATH",
+        help=f"vehicle: {', '.join(VEHICLES)} or a vehicle YAML file (default {DEFAULT_VEHICLE})",
+    )
+    if plant is not None:
+        from quad_sim.simulator import PLANTS
+
+        parser.add_argument("--plant", default=plant, help=f"plant: {', '.join(PLANTS)} (default {plant})")
+    if rate_hz is not None:
+        parser.add_argument(
+            "--rate-hz",
+            type=float,
+            default=rate_hz,
+            help=f"loop rate of sim, traj_gen and controller [Hz] (default {number(rate_hz)})",
+        )

@@ -9,6 +9,8 @@ from typing import Any
 
 from nnmpc_controller.learning.evaluation import eval_model
 from nnmpc_controller.tools.cli.defaults import kwarg_default
+from quad_common.errors import VehicleError
+from quad_common.vehicle import load_vehicle
 
 __all__ = ["add_parser", "run"]
 
@@ -40,6 +42,12 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=kwarg_default(eval_model, "store_in_artifact"),
         help="also store the metrics in the model's model.json",
     )
+    p.add_argument(
+        "--vehicle",
+        default="",
+        metavar="NAME|PATH",
+        help="the vehicle (default: the one the model records); its rigid body is the nominal model",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -50,7 +58,7 @@ def _print_table(m: dict[str, Any]) -> None:
     print(f"open-loop mean error on {m['errors']['neural']['n_starts']} start states, model {m['model_id']}")
     print(f"{'group':<10}{'model':<9}" + "".join(f"{f'{h:g} s':>11}" for h in horizons))
     for group in GROUPS:
-        for name in MODELS:
+        for name in (n for n in MODELS if n in m["errors"]):  # no "true" model on the RotorPy plant
             row = m["errors"][name][group]
             cells = [row[f"{h:g}"]["mean"] for h in horizons]
             print(
@@ -70,7 +78,14 @@ def run(args: argparse.Namespace) -> int:
     from nnmpc_controller.learning.dataset import DatasetError
 
     try:
-        result = eval_model(args.model, args.data, Path(args.out), stride=args.stride, store_in_artifact=args.store)
+        vehicle = load_vehicle(args.vehicle) if args.vehicle else None
+    except VehicleError as exc:
+        print(f"nnmpc eval-model: --vehicle: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = eval_model(
+            args.model, args.data, Path(args.out), stride=args.stride, store_in_artifact=args.store, vehicle=vehicle
+        )
     except (DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
         print(f"nnmpc eval-model: FAILED: {exc}", file=sys.stderr)
         return 1

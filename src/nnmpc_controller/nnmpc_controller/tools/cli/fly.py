@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 from nnmpc_controller.controllers import CONTROLLERS
-from nnmpc_controller.tools.cli.defaults import field_default, number
+from nnmpc_controller.errors import FlightSpecError
+from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number
 from nnmpc_controller.tools.launcher import MODES, FlightError, FlightSpec, fly
 from traj_gen import TRAJECTORIES, TrajectoryError
 
@@ -21,6 +22,7 @@ _EPILOG = (
     "  nnmpc fly --model path/to/my_model --param nnmpc_controller:mpc.horizon:=30\n"
     "  nnmpc fly --trajectory rd3 --time-scale 0.75 --mode realtime --duration 20\n"
     "  nnmpc fly --param quad_sim:A_k:=0.0          # aerodynamics off\n"
+    "  nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller rotorpy-se3 --trajectory circle\n"
     f"\ntrajectories: {', '.join(TRAJECTORIES)}\ncontrollers: {', '.join(CONTROLLERS)}"
 )
 
@@ -36,8 +38,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     d = {
         name: field_default(FlightSpec, name)
-        for name in ("trajectory", "controller", "duration", "mode", "bag", "time_scale", "model")
+        for name in ("trajectory", "controller", "duration", "mode", "bag", "time_scale", "model", "plant", "rate_hz")
     }
+    add_vehicle_options(p, plant=d["plant"], rate_hz=d["rate_hz"])
     p.add_argument(
         "--trajectory", default=d["trajectory"], help=f"reference trajectory name (default {d['trajectory']})"
     )
@@ -97,9 +100,18 @@ def run(args: argparse.Namespace) -> int:
         time_scale=args.time_scale,
         params=parse_params(args.param),
         model=args.model,
+        vehicle=args.vehicle,
+        plant=args.plant,
+        rate_hz=args.rate_hz,
     )
+    try:
+        spec.validate()
+    except (FlightSpecError, TrajectoryError) as exc:
+        print(f"nnmpc fly: {exc}", file=sys.stderr)
+        return 2
     print(
-        f"nnmpc fly: {spec.trajectory} with '{spec.controller}' for {spec.duration:g} s ({spec.mode}) -> {spec.bag}",
+        f"nnmpc fly: {spec.trajectory} with '{spec.controller}' on {spec.vehicle} ({spec.plant} plant, "
+        f"{spec.rate_hz:g} Hz) for {spec.duration:g} s ({spec.mode}) -> {spec.bag}",
         file=sys.stderr,
     )
     try:

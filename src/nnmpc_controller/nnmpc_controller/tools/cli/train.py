@@ -10,6 +10,8 @@ from typing import Any
 from nnmpc_controller.learning.neural_ode import STRUCTURES
 from nnmpc_controller.learning.training import TrainConfig, train_artifact
 from nnmpc_controller.tools.cli.defaults import field_default, kwarg_default, number, numbers
+from quad_common.errors import VehicleError
+from quad_common.vehicle import load_vehicle
 
 __all__ = ["add_parser", "run"]
 
@@ -89,6 +91,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="fine-tune: start from this model's weights and normalisation "
         "(no warm start; use with --curriculum and no lengths to train only the final window)",
     )
+    p.add_argument(
+        "--vehicle",
+        default="",
+        metavar="NAME|PATH",
+        help="the vehicle the bags must have flown (default: whatever their metadata records; the paper's for "
+        "older bags); the model records it",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
     return p
@@ -119,9 +128,13 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
             init=str(args.init) if args.init else "",
         )
+        expected = load_vehicle(args.vehicle) if args.vehicle else None
         out, result = train_artifact(
-            args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet
+            args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet, expected=expected
         )
+    except VehicleError as exc:
+        print(f"nnmpc train: --vehicle: {exc}", file=sys.stderr)
+        return 2
     except (ValueError, DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
         print(f"nnmpc train: FAILED: {exc}", file=sys.stderr)
         return 1
