@@ -117,3 +117,24 @@ def test_report_command_fails_clearly_on_bad_files(tmp_path):
         timeout=60,
     )
     assert out.returncode == 1 and "empty.mcap" in out.stderr and "FAILED" in out.stderr
+
+
+def test_saturation_and_effort_are_judged_by_the_flight_s_own_vehicle():
+    from nnmpc_controller.analysis.report import flight_metrics
+    from nnmpc_controller.flight import Flight
+    from quad_common import load_vehicle
+
+    hb = load_vehicle("hummingbird")
+    p = hb.to_quad_params()
+    n = 10
+    commands = np.tile(np.array(p.hover_u), (n, 1))
+    commands[2:5, 0] = p.u_max  # 3 ticks with one rotor at its 12.53 N limit
+    commands[7, 1] = 10.0  # above the paper's 9 but within the Hummingbird's range: not saturated
+    meta = {"vehicle": "hummingbird", "vehicle_name": "hummingbird", "vehicle_hash": hb.content_hash()}
+    flight = Flight(t=np.arange(n) * 0.01, states=np.zeros((n, 12)), commands=commands, meta=meta)
+    m = flight_metrics(flight)
+    assert m["saturation_time_s"] == pytest.approx(3 * 0.01, abs=1e-15)
+    deviations = (commands - np.array(p.hover_u)).reshape(-1)
+    assert m["control_effort_rms"] == pytest.approx(float(np.sqrt(np.mean(deviations**2))), rel=1e-14)
+    as_paper = flight_metrics(flight, QuadParams())  # the same commands judged by the paper's 0..9: 4 ticks
+    assert as_paper["saturation_time_s"] == pytest.approx(4 * 0.01, abs=1e-15)

@@ -85,8 +85,13 @@ def _label(bag: Path, others: list[Path]) -> str:
     return bag.stem if names.count(bag.stem) == 1 else str(bag)
 
 
-def write_report(bags: list[Path], out: Path, *, progress: bool = False) -> ReportResult:
-    """Read every bag, write metrics.json, the figures and report.md into ``out``."""
+def write_report(
+    bags: list[Path], out: Path, *, progress: bool = False, params: QuadParams | None = None
+) -> ReportResult:
+    """Read every bag, write metrics.json, the figures and report.md into ``out``.
+
+    ``params``: the vehicle to judge saturation and effort by (default: each bag's own, from its metadata).
+    """
     out.mkdir(parents=True, exist_ok=True)
     flights: dict[str, Flight] = {}
     with Progress(max(len(bags), 1), enabled=progress) as bar:
@@ -94,7 +99,7 @@ def write_report(bags: list[Path], out: Path, *, progress: bool = False) -> Repo
             bar.update(i, f"reading {bag.name}")
             flights[_label(bag, bags)] = read_flight(bag)
         bar.update(len(bags), "read")
-    metrics = {name: flight_metrics(f) for name, f in flights.items()}
+    metrics = {name: flight_metrics(f, params) for name, f in flights.items()}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=True))
     figures = write_figures(flights, out)
 

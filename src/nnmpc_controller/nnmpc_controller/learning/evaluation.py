@@ -137,11 +137,15 @@ def eval_model(
     record = vehicle or loaded.vehicle_record()
     _, plant = flights_vehicle(flights, record)  # the bags must fly the model's vehicle
     dts = {round(f.dt, 9) for f in flights}
-    if dts != {round(loaded.dt, 9)}:
-        raise DatasetError(f"the bags tick every {sorted(dts)} s, the model was trained at dt = {loaded.dt} s")
+    if len(dts) != 1:
+        raise DatasetError(f"the bags tick at different periods {sorted(dts)} s: evaluate one rate at a time")
+    # The neural ODE is continuous in time: at another rate than it was trained at it is integrated with the
+    # same RK4 step length (substeps per tick scaled), not refused.
+    (bag_dt,) = dts
+    substeps = max(1, round(loaded.substeps * bag_dt / loaded.dt))
     params = params or record.to_quad_params()
     models: dict[str, tuple[DynamicsModel, int]] = {
-        "neural": (loaded.model, loaded.substeps),
+        "neural": (loaded.model, substeps),
         "nominal": (PhysicsModel(params.aero_off), 100),
     }
     if plant == "builtin":  # the builtin plant's own equations are the truth; RotorPy's are not ours to run here

@@ -20,6 +20,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     p.add_argument("bags", nargs="+", metavar="BAG", help="MCAP flight bags")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--vehicle",
+        default="",
+        metavar="NAME|PATH",
+        help="the vehicle whose limits and hover judge saturation and effort (default: the one each bag records; "
+        "the paper's for bags without the record)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
     return p
@@ -29,10 +36,18 @@ def run(args: argparse.Namespace) -> int:
     """Write the report; print each flight's headline errors. 0 done, 1 unreadable bag."""
     from nnmpc_controller.analysis.report import write_report
     from nnmpc_controller.bags.reader import BagReadError
+    from nnmpc_controller.flight import FlightRecordError
+    from quad_common.errors import VehicleError
+    from quad_common.vehicle import vehicle_params
 
     try:
-        result = write_report([Path(b) for b in args.bags], Path(args.out), progress=not args.quiet)
-    except BagReadError as exc:
+        params = vehicle_params(args.vehicle) if args.vehicle else None
+    except VehicleError as exc:
+        print(f"nnmpc report: --vehicle: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = write_report([Path(b) for b in args.bags], Path(args.out), progress=not args.quiet, params=params)
+    except (BagReadError, FlightRecordError) as exc:
         print(f"nnmpc report: FAILED: {exc}", file=sys.stderr)
         return 1
     for name, m in result.metrics.items():
