@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "COMMAND_LABEL",
+    "COMMAND_LABELS",
     "command_stamp_ns",
     "command_to_msg",
     "euler_from_quaternion",
@@ -36,7 +37,8 @@ __all__ = [
 
 # /quad/rotor_cmd is a std_msgs/Float64MultiArray, which has no header: the tick
 # a command answers travels in its dimension label, "<COMMAND_LABEL>;tick_stamp_ns=<ns>".
-COMMAND_LABEL = "rotor_u_sq_rad2_s2"
+COMMAND_LABEL = "rotor_u_sq_rad2_s2"  # u = omega^2, the paper's
+COMMAND_LABELS = {"omega_squared": COMMAND_LABEL, "thrust": "rotor_thrust_n"}  # by QuadParams.input_quantity
 _STAMP_KEY = ";tick_stamp_ns="
 
 
@@ -144,12 +146,16 @@ def odometry_to_state(msg: object) -> NDArray[np.float64]:
     return s
 
 
-def command_to_msg(u: ArrayLike, t_ns: int) -> Float64MultiArray:
-    """Rotor inputs (4,) answering the odometry stamped ``t_ns`` -> std_msgs/Float64MultiArray."""
+def command_to_msg(u: ArrayLike, t_ns: int, input_quantity: str = "omega_squared") -> Float64MultiArray:
+    """Rotor inputs (4,) answering the odometry stamped ``t_ns`` -> std_msgs/Float64MultiArray.
+
+    The label names the input quantity (:data:`COMMAND_LABELS`: omega^2 or rotor thrust in N) and the tick.
+    """
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+    label = COMMAND_LABELS[input_quantity]
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=f"{COMMAND_LABEL}{_STAMP_KEY}{int(t_ns)}", size=4, stride=4)]
+    msg.layout.dim = [MultiArrayDimension(label=f"{label}{_STAMP_KEY}{int(t_ns)}", size=4, stride=4)]
     msg.data = [float(v) for v in np.asarray(u, dtype=float).reshape(-1)]
     return msg
 

@@ -191,7 +191,7 @@ class ControllerNode(Node):
             self.counts["guarded"] += 1
             if guard == "non-finite":
                 level, message = DiagnosticStatus.ERROR, f"{message}; non-finite command replaced by hover"
-        self._cmd_pub.publish(command_to_msg(u, t_ns))
+        self._cmd_pub.publish(command_to_msg(u, t_ns, self.params.input_quantity))
         values = policy.diagnostic_values(t_ns, guard, getattr(self.controller, "model_id", ""), info, u)
         self._diag_pub.publish(diagnostic_msg(t_ns, level, message, self.controller.name, values))
 
