@@ -129,6 +129,10 @@ CLI_ONLY = {
     ("eval-model", "vehicle"),  # "" = the vehicle the model records
     ("eval-model", "model"),  # eval_model's model_dir is positional: None is the shipped model there too
     ("bench", "what"),
+    ("bench", "vehicle"),  # a speed sweep's vehicle (the paper's: the paper-vehicle bench)
+    ("bench", "plant"),  # SweepSpec's; the paper-vehicle bench flies the builtin plant
+    ("bench", "rate_hz"),  # SweepSpec's
+    ("bench", "speeds"),  # None: no sweep (SweepSpec's speeds when one is chosen otherwise)
     ("bench", "out"),
     ("experiment", "readme"),
     ("experiment", "quiet"),

@@ -8,7 +8,9 @@ from pathlib import Path
 
 from nnmpc_controller.analysis.bench import run_bench
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec, run_controller_bench
-from nnmpc_controller.tools.cli.defaults import field_default, number
+from nnmpc_controller.analysis.speed_sweep import SweepSpec, run_speed_sweep
+from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number
+from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["QUICK_DURATION_S", "QUICK_TIMING_TICKS", "add_parser", "run"]
 
@@ -24,7 +26,8 @@ _DESCRIPTION = (
 _EPILOG = (
     "examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json\n"
     "  nnmpc bench controllers --out bags/bench_controllers.json\n"
-    "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20"
+    "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20\n"
+    "  nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8"
 )
 
 
@@ -64,6 +67,25 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         action="store_true",
         help=f"fewer repetitions (controllers: {number(QUICK_DURATION_S)} s flights, {QUICK_TIMING_TICKS} ticks)",
     )
+    add_vehicle_options(p)
+    p.add_argument(
+        "--plant", default=field_default(SweepSpec, "plant"), help="controllers sweep: the plant (builtin, rotorpy)"
+    )
+    p.add_argument(
+        "--rate-hz",
+        type=float,
+        default=field_default(SweepSpec, "rate_hz"),
+        help=f"controllers sweep: loop rate [Hz] (default {number(field_default(SweepSpec, 'rate_hz'))})",
+    )
+    p.add_argument(
+        "--speeds",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="V",
+        help="controllers: fly a speed sweep instead (circle/lemniscate at these peak speeds [m/s]); "
+        "also chosen by any --vehicle other than the paper's or --plant rotorpy",
+    )
     p.add_argument("--out", help="also write the figures as JSON here")
     p.set_defaults(func=run)
     return p
@@ -72,6 +94,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; its exit status (2: a bad ``controllers`` option)."""
     out = Path(args.out) if args.out else None
+    if args.what == "controllers" and (args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"):
+        return _sweep(args, out)
     if args.what == "controllers":
         try:
             spec = ControllerBenchSpec(
@@ -87,3 +111,28 @@ def run(args: argparse.Namespace) -> int:
         run_controller_bench(spec, out=out)
         return 0
     return run_bench(quick=args.quick, out=out)
+
+
+def _sweep(args: argparse.Namespace, out: Path | None) -> int:
+    """``bench controllers`` as a speed sweep on any vehicle and plant (:mod:`~nnmpc_controller.analysis.speed_sweep`)."""
+    given = args.controllers != ",".join(field_default(ControllerBenchSpec, "controllers"))
+    shapes = args.trajectories != ",".join(field_default(ControllerBenchSpec, "trajectories"))
+    sweep_s = field_default(SweepSpec, "duration")
+    try:
+        spec = SweepSpec(
+            vehicle=args.vehicle,
+            plant=args.plant,
+            rate_hz=args.rate_hz,
+            controllers=tuple(args.controllers.split(",")) if given else field_default(SweepSpec, "controllers"),
+            shapes=tuple(args.trajectories.split(",")) if shapes else field_default(SweepSpec, "shapes"),
+            speeds=tuple(args.speeds) if args.speeds else field_default(SweepSpec, "speeds"),
+            duration=QUICK_DURATION_S
+            if args.quick
+            else (args.duration if args.duration != field_default(ControllerBenchSpec, "duration") else sweep_s),
+            model=args.model,
+        )
+    except ValueError as exc:
+        print(f"nnmpc bench controllers: {exc}", file=sys.stderr)
+        return 2
+    run_speed_sweep(spec, out=out)
+    return 0
