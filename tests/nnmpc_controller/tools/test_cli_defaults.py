@@ -122,6 +122,7 @@ CLI_ONLY = {
     ("fly", "metrics"),
     ("fly", "quiet"),
     ("report", "quiet"),
+    ("report", "vehicle"),  # "" = each bag's own vehicle
     ("replay", "quiet"),
     ("collect", "quiet"),
     ("train", "quiet"),
