@@ -14,6 +14,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -29,8 +30,9 @@ from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odom
 from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError
-from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
+from quad_sim.rotorpy_plant import WIND_KINDS, RotorPyConfig
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
 
 __all__ = ["QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
@@ -86,8 +88,8 @@ def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, str], ...]:
 class QuadSimNode(Node):
     """Thin adapter between :class:`quad_sim.Simulator` and the ROS graph."""
 
-    def __init__(self) -> None:
-        super().__init__("quad_sim")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("quad_sim", **kwargs)
         sim, node = SimConfig(), SimNodeConfig()
         vehicle_name = declare(
             self, "vehicle", DEFAULT_VEHICLE, f"vehicle: {', '.join(VEHICLES)} or a vehicle file path", read_only=True
@@ -99,12 +101,22 @@ class QuadSimNode(Node):
             raise StartupError(f"parameter 'vehicle': {err}") from None
         if plant not in PLANTS:
             raise StartupError(f"parameter 'plant' = {plant!r}: unknown plant; known: {', '.join(PLANTS)}")
+        self.plant = plant
+        rotorpy_options = self._declare_rotorpy(plant)
         physical = {
             spec.name: declare(
                 self, spec.name, float(getattr(base, spec.name)), spec.description, low=spec.low, high=spec.high
             )
             for spec in PHYSICAL_PARAM_SPECS
         }
+        if plant == "rotorpy":
+            for name, value in physical.items():
+                if value != getattr(base, name):
+                    raise StartupError(
+                        f"parameter '{name}' = {value!r}: the rotorpy plant takes every physical constant from "
+                        f"vehicle {vehicle_name!r} ({name} = {getattr(base, name)!r}; RotorPy's Multirotor is built "
+                        "from the vehicle file): edit the vehicle file instead"
+                    )
         try:
             params = base.with_overrides(physical)
         except InvalidParameterError as err:
@@ -126,7 +138,7 @@ class QuadSimNode(Node):
             raise StartupError(f"parameter 'initial_state': z = {initial[2]} is below the ground plane")
 
         try:
-            self.sim = make_plant(plant, vehicle_name, params, sim_config, np.array(initial))
+            self.sim = make_plant(plant, vehicle_name, params, sim_config, np.array(initial), rotorpy_options)
         except NnmpcError as err:
             raise StartupError(f"parameter 'plant' = {plant!r}: {err}") from None
         self.u: NDArray[np.float64] = np.array(params.hover_u)
@@ -140,6 +152,61 @@ class QuadSimNode(Node):
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
         self._cmd_sub = self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _declare_rotorpy(self, plant: str) -> RotorPyConfig:
+        """Declare the read-only ``rotorpy.*`` options, defaults from ``RotorPyConfig``; refused on another plant."""
+        d = RotorPyConfig()
+        only = " (plant rotorpy only: another plant refuses a non-default value)"
+
+        def vector(name: str, text: str) -> tuple[float, ...]:
+            value = declare(self, f"rotorpy.{name}", list(getattr(d, name)), text + only, read_only=True)
+            return tuple(float(v) for v in value)
+
+        values: dict[str, Any] = {
+            "aero": declare(
+                self,
+                "rotorpy.aero",
+                d.aero,
+                "RotorPy's aerodynamics: parasitic drag, rotor drag, induced inflow, translational lift" + only,
+                read_only=True,
+            ),
+            "motor_lag": declare(
+                self,
+                "rotorpy.motor_lag",
+                d.motor_lag,
+                "RotorPy's motor dynamics (the vehicle's tau_m); false: rotor speeds follow the command at once" + only,
+                read_only=True,
+            ),
+            "wind": declare(
+                self, "rotorpy.wind", d.wind, f"RotorPy wind: {' | '.join(WIND_KINDS)}" + only, read_only=True
+            ),
+            "wind_velocity": vector("wind_velocity", "constant wind [m/s, world]"),
+            "wind_amplitude": vector("wind_amplitude", "sinusoid wind: amplitude per axis [m/s]"),
+            "wind_frequency": vector("wind_frequency", "sinusoid wind: frequency per axis [Hz]"),
+            "wind_phase": vector("wind_phase", "sinusoid wind: phase offset per axis [s]"),
+            "dryden_avg_wind": vector("dryden_avg_wind", "Dryden gusts: mean wind [m/s, world]"),
+            "dryden_sig_wind": vector("dryden_sig_wind", "Dryden gusts: turbulence intensity per axis [m/s]"),
+            "dryden_altitude": declare(
+                self,
+                "rotorpy.dryden_altitude",
+                d.dryden_altitude,
+                "Dryden gusts: altitude of the turbulence length scales [m]" + only,
+                low=1e-3,
+                high=1e4,
+                read_only=True,
+            ),
+        }
+        try:
+            options = RotorPyConfig(**values)
+        except InvalidParameterError as err:
+            raise StartupError(str(err)) from None
+        if plant != "rotorpy" and options.changed_fields():
+            name = options.changed_fields()[0]
+            raise StartupError(
+                f"parameter 'rotorpy.{name}' = {getattr(options, name)!r}: read by plant 'rotorpy' only; "
+                f"plant is {plant!r}"
+            )
+        return options
 
     def _declare_node_config(self, d: SimNodeConfig) -> SimNodeConfig:
         """Declare the read-only timing and wiring parameters, defaults from ``SimNodeConfig``."""
@@ -231,7 +298,15 @@ class QuadSimNode(Node):
         new_params, new_config = self.sim.params, self.sim.config
         try:
             for change in changes:
-                if change.name in physical:
+                if change.name in physical and self.plant == "rotorpy":
+                    if float(change.value) != getattr(new_params, change.name):
+                        return SetParametersResult(
+                            successful=False,
+                            reason=f"parameter '{change.name}': the rotorpy plant takes its physics from vehicle "
+                            f"{new_params.vehicle!r} (RotorPy's Multirotor is built from the vehicle file); "
+                            "it cannot change while flying",
+                        )
+                elif change.name in physical:
                     new_params = new_params.with_overrides({change.name: float(change.value)})
                 elif change.name in NOISE_FIELDS:
                     new_config = replace(new_config, **{change.name: change.value})

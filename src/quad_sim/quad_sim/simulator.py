@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,6 +17,9 @@ from numpy.typing import ArrayLike, NDArray
 from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import QuadParams
+
+if TYPE_CHECKING:
+    from quad_sim.rotorpy_plant import RotorPyConfig
 
 __all__ = [
     "DEFAULT_PLANT",
@@ -28,7 +31,9 @@ __all__ = [
     "SimulationError",
     "Simulator",
     "check_command",
+    "draw_disturbance",
     "make_plant",
+    "measured_state",
 ]
 
 # The plants ``quad_sim`` can step: this project's equations, or RotorPy's Multirotor (quad_sim.rotorpy_plant).
@@ -99,6 +104,36 @@ def check_command(values: ArrayLike, params: QuadParams) -> CommandCheck:
     return CommandCheck(True, clipped, int(np.count_nonzero(clipped != arr)))
 
 
+def measured_state(state: NDArray[np.float64], config: SimConfig, rng: np.random.Generator) -> NDArray[np.float64]:
+    """``state`` as odometry reports it: plus seeded Gaussian noise of ``config``'s odometry stds (a copy when off).
+
+    Every plant measures through this one function, with its own generator seeded ``[seed, 1]``.
+    """
+    c = config
+    std = np.repeat(
+        np.array(
+            [c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], dtype=np.float64
+        ),
+        3,
+    )
+    if not np.any(std):
+        return state.copy()
+    return state + rng.normal(0.0, 1.0, N_STATE) * std
+
+
+def draw_disturbance(config: SimConfig, rng: np.random.Generator) -> NDArray[np.float64] | None:
+    """One tick's disturbance d (6,): linear (world, m/s^2) then angular (body, rad/s^2); None when off.
+
+    Every plant draws it once per ``step`` from its own generator seeded ``seed``, so the same seed gives the
+    same sequence on any plant.
+    """
+    c = config
+    if c.disturbance_std_linear == 0.0 and c.disturbance_std_angular == 0.0:
+        return None
+    std = np.repeat(np.array([c.disturbance_std_linear, c.disturbance_std_angular], dtype=np.float64), 3)
+    return rng.normal(0.0, 1.0, 6) * std
+
+
 @dataclass
 class Simulator:
     """Deterministic quadrotor plant. ``step(u, duration)`` advances the true state."""
@@ -138,23 +173,10 @@ class Simulator:
 
     def measure(self) -> NDArray[np.float64]:
         """The state as odometry reports it: true state plus seeded measurement noise."""
-        c = self.config
-        std = np.repeat(
-            np.array(
-                [c.noise_std_position, c.noise_std_attitude, c.noise_std_velocity, c.noise_std_rates], dtype=np.float64
-            ),
-            3,
-        )
-        if not np.any(std):
-            return self.state.copy()
-        return self.state + self._noise_rng.normal(0.0, 1.0, N_STATE) * std
+        return measured_state(self.state, self.config, self._noise_rng)
 
     def _draw_disturbance(self) -> NDArray[np.float64] | None:
-        c = self.config
-        if c.disturbance_std_linear == 0.0 and c.disturbance_std_angular == 0.0:
-            return None
-        std = np.repeat(np.array([c.disturbance_std_linear, c.disturbance_std_angular], dtype=np.float64), 3)
-        return self._rng.normal(0.0, 1.0, 6) * std
+        return draw_disturbance(self.config, self._rng)
 
     def _ground_contact(self, s: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
         """Inelastic contact with z = 0; a vehicle resting on the ground does not slide or spin."""
@@ -188,17 +210,30 @@ class Plant(Protocol):
 
 
 def make_plant(
-    plant: str, vehicle: str, params: QuadParams, config: SimConfig, state: ArrayLike
+    plant: str,
+    vehicle: str,
+    params: QuadParams,
+    config: SimConfig,
+    state: ArrayLike,
+    rotorpy: RotorPyConfig | None = None,
 ) -> Plant:
     """The plant ``plant`` for ``vehicle`` (a shipped name or a file path) with the stack's ``params``.
 
+    ``rotorpy`` holds the RotorPy plant's options (aerodynamics, motor lag, wind, integrator); the builtin
+    plant reads none of them and refuses a non-default one.
+
     Raises:
-        InvalidParameterError: an unknown plant name.
+        InvalidParameterError: an unknown plant name, or RotorPy options given to the builtin plant.
     """
     if plant == "builtin":
+        if rotorpy is not None and rotorpy.changed_fields():
+            name = rotorpy.changed_fields()[0]
+            raise InvalidParameterError(
+                f"rotorpy.{name}", getattr(rotorpy, name), "is read by plant 'rotorpy' only; this plant is 'builtin'"
+            )
         return Simulator(params, config, state=np.asarray(state, dtype=float))
     if plant == "rotorpy":
         from quad_sim.rotorpy_plant import RotorPyPlant  # RotorPy is imported only when asked for
 
-        return RotorPyPlant.from_vehicle(vehicle, params, config, state)
+        return RotorPyPlant.from_vehicle(vehicle, params, config, state, rotorpy)
     raise InvalidParameterError("plant", plant, f"unknown plant; known: {', '.join(PLANTS)}")

@@ -18,6 +18,7 @@ from nnmpc_controller.flight import Flight
 from quad_common import Horizon, QuadParams
 from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_sim import SimConfig, Simulator
+from quad_sim.simulator import Plant
 from traj_gen import Trajectory, sample_horizon
 
 __all__ = ["fly_closed_loop", "horizon_from_trajectory"]
@@ -49,6 +50,7 @@ def fly_closed_loop(
     dither_std: float = 0.0,
     dither_seed: int = 0,
     stop_error_m: float | None = None,
+    plant: Plant | None = None,
 ) -> Flight:
     """Fly ``duration`` s and return the flight (with the measured tick compute times and fallback levels); the flight starts 1 m below the reference's first point unless told.
 
@@ -57,9 +59,11 @@ def fly_closed_loop(
     ``stop_error_m`` ends the flight early, after the tick whose state is
     non-finite or farther than that from the reference (a lost vehicle: the
     log is shorter than ``duration``).
+    ``plant`` flies a ready plant (the RotorPy one, say) from its own state and config; ``initial_state``
+    and ``sim_config`` are then not read. Default: the builtin :class:`~quad_sim.Simulator`.
     """
     start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
-    sim = Simulator(params, sim_config or SimConfig(), state=start)
+    sim: Plant = plant if plant is not None else Simulator(params, sim_config or SimConfig(), state=start)
     n = round(duration / dt)
     ts, states, cmds, refs, yaws, secs, levels = [], [], [], [], [], [], []
     controller.reset()

@@ -5,6 +5,17 @@ quad_sim:
   ros__parameters:
     vehicle: paper  # paper | hummingbird | crazyflie | a vehicle file path; the physical constants below override it
     plant: builtin  # builtin (this project's equations) | rotorpy (RotorPy's Multirotor)
+    # RotorPy plant (plant: rotorpy only; the builtin plant refuses a non-default value). Defaults: RotorPyConfig
+    rotorpy.aero: true                      # RotorPy's parasitic drag, rotor drag, induced inflow, translational lift
+    rotorpy.motor_lag: true                 # RotorPy's motor dynamics (tau_m); false: rotor speeds = command at once
+    rotorpy.wind: none                      # none | constant | sinusoid | dryden (needs rotorpy.aero: true)
+    rotorpy.wind_velocity: [0.0, 0.0, 0.0]  # constant: m/s, world
+    rotorpy.wind_amplitude: [1.0, 1.0, 1.0] # sinusoid: m/s per axis (RotorPy's SinusoidWind defaults)
+    rotorpy.wind_frequency: [1.0, 1.0, 1.0] # sinusoid: Hz
+    rotorpy.wind_phase: [0.0, 0.0, 0.0]     # sinusoid: s
+    rotorpy.dryden_avg_wind: [0.0, 0.0, 0.0]  # dryden: mean wind, m/s (RotorPy's DrydenGust avg_wind)
+    rotorpy.dryden_sig_wind: [1.0, 1.0, 1.0]  # dryden: turbulence intensity, m/s (sig_wind)
+    rotorpy.dryden_altitude: 2.0              # dryden: m (altitude)
     # vehicle (Table 1): the paper vehicle's numbers; another vehicle's defaults are its own file's
     g: 9.81        # m/s^2
     m: 2.0         # kg
