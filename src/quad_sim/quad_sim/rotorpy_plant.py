@@ -426,12 +426,16 @@ class RotorPyPlant:
         return measured_state(self._state, self.config, self._noise_rng)
 
     # -- beyond the protocol ---------------------------------------------------------------------------------
-    def accelerations(self, u: ArrayLike) -> FloatArray:
-        """RotorPy's ``[v_dot (world), w_dot (body)]`` (6,) now, the rotors at the speeds ``u`` commands, no d."""
+    def accelerations(self, u: ArrayLike, wind: ArrayLike | None = None) -> FloatArray:
+        """RotorPy's ``[v_dot (world), w_dot (body)]`` (6,) now, the rotors at the speeds ``u`` commands, no d.
+
+        ``wind`` [m/s, world]: the air's velocity to use; None = the last tick's (:attr:`wind_velocity`).
+        """
         u_held = np.clip(np.asarray(u, dtype=np.float64), self.params.u_min, self.params.u_max)
         control = self._control(u_held)
         rstate = dict(self._rstate)
         rstate["rotor_speeds"] = self._commanded_speeds(rstate, control)
+        rstate["wind"] = self.wind_velocity.copy() if wind is None else np.array(wind, dtype=float).reshape(3)
         out = self.multirotor.statedot(rstate, control, 0.0)
         return np.concatenate([np.asarray(out["vdot"], dtype=float), np.asarray(out["wdot"], dtype=float)])
 

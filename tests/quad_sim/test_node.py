@@ -1,0 +1,129 @@
+"""The sim node with plant:=rotorpy: odometry through the real graph equals the plant stepped in process, and
+bad plant, vehicle or wind parameters stop it at start-up naming the parameter (exit status 2)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+
+from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
+from quad_common.errors import StartupError
+from quad_common.ros_support import graph_qos
+from quad_common.vehicle import load_vehicle
+from quad_sim.node import QuadSimNode
+from quad_sim.rotorpy_plant import RotorPyPlant
+from quad_sim.simulator import SimConfig
+
+START = [0.0, 0.0, 1.0] + [0.0] * 9
+TICKS = 30
+PERIOD_NS = 10_000_000  # 100 Hz
+
+
+def _command(k: int, hover: tuple[float, ...]) -> list[float]:
+    """Tick k's command: hover with a different small perturbation on every rotor."""
+    return [h * (1.0 + 0.05 * math.sin(0.7 * k + i)) for i, h in enumerate(hover)]
+
+
+@pytest.mark.graph
+def test_plant_rotorpy_publishes_the_odometry_of_rotorpy_s_flight_through_the_graph(rclpy_context):
+    hover = load_vehicle("hummingbird").to_quad_params().hover_u
+    driver = rclpy_context.create_node("rotorpy_driver")
+    odometry: dict[int, Odometry] = {}
+
+    def on_odom(msg: Odometry) -> None:  # lockstep: answer each tick with its own command, tagged with its stamp
+        t_ns = stamp_to_ns(msg.header.stamp)
+        odometry[t_ns] = msg
+        commands.publish(command_to_msg(_command(t_ns // PERIOD_NS, hover), t_ns))
+
+    commands = driver.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
+    driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "quad_sim.node",
+            "--ros-args",
+            *("-p", "plant:=rotorpy", "-p", "vehicle:=hummingbird", "-p", "rate_hz:=100.0"),
+            *("-p", f"duration_s:={TICKS / 100}", "-p", f"initial_state:={START}"),
+            *("-p", "start_when_subscribed:=['/quad/odom@rotorpy_driver']"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    executor = SingleThreadedExecutor()
+    executor.add_node(driver)
+    try:
+        deadline = time.monotonic() + 120.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        driver.destroy_node()
+    assert proc.returncode == 0, stderr[-3000:]
+    assert sorted(odometry) == [k * PERIOD_NS for k in range(TICKS)]
+    params = load_vehicle("hummingbird").to_quad_params()
+    plant = RotorPyPlant.from_vehicle("hummingbird", params, SimConfig(), START)
+    for k in range(TICKS):
+        np.testing.assert_allclose(odometry_to_state(odometry[k * PERIOD_NS]), plant.state, atol=1e-9)
+        plant.step(_command(k, hover), PERIOD_NS * 1e-9)
+    assert np.abs(plant.state[0:3] - START[0:3]).max() > 1e-3  # the commands moved it
+
+
+@pytest.mark.parametrize(
+    "overrides, parameter",
+    [
+        ({"plant": "nope"}, "'plant'"),
+        ({"plant": "rotorpy", "rotorpy.wind": "gale"}, "'rotorpy.wind'"),
+        (
+            {"plant": "rotorpy", "rotorpy.wind": "constant", "rotorpy.wind_velocity": [500.0, 0.0, 0.0]},
+            "'rotorpy.wind_velocity'",
+        ),
+        ({"plant": "rotorpy", "rotorpy.wind": "dryden", "rotorpy.aero": False}, "'rotorpy.wind'"),
+        ({"plant": "rotorpy", "rotorpy.dryden_altitude": 10.0}, "'rotorpy.dryden_altitude'"),  # wind is none
+        ({"rotorpy.motor_lag": False}, "'rotorpy.motor_lag'"),  # plant builtin reads no rotorpy.* option
+        ({"plant": "rotorpy", "vehicle": "hummingbird", "m": 0.6}, "'m'"),
+        ({"plant": "rotorpy", "vehicle": "hummingbird", "A_k": 0.1}, "'A_k'"),
+        ({"plant": "rotorpy"}, "'motor_time_constant'"),  # the paper's vehicle has no motor lag to model
+    ],
+)
+def test_bad_plant_and_wind_parameters_stop_the_node_naming_the_parameter(rclpy_context, overrides, parameter):
+    with pytest.raises(StartupError, match=parameter):
+        QuadSimNode(parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+
+
+def test_the_rotorpy_plant_refuses_a_physical_change_while_flying(rclpy_context):
+    node = QuadSimNode(
+        parameter_overrides=[Parameter("plant", value="rotorpy"), Parameter("vehicle", value="hummingbird")]
+    )
+    try:
+        assert isinstance(node.sim, RotorPyPlant)
+        result = node.set_parameters([Parameter("m", value=0.6)])[0]
+        assert not result.successful and "'m'" in result.reason
+        assert node.sim.params.m == 0.5
+        assert node.set_parameters([Parameter("noise_std_position", value=0.01)])[0].successful
+        assert node.sim.config.noise_std_position == 0.01
+    finally:
+        node.destroy_node()
+
+
+def test_a_bad_wind_gives_exit_status_2_naming_it():
+    out = subprocess.run(
+        [sys.executable, "-m", "quad_sim.node", "--ros-args", "-p", "plant:=rotorpy", "-p", "rotorpy.wind:=gale"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2 and "'rotorpy.wind'" in out.stderr, out.stderr
