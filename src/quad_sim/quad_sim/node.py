@@ -86,7 +86,7 @@ def parse_subscriber_gate(entries: list[str]) -> tuple[tuple[str, str], ...]:
 
 
 class QuadSimNode(Node):
-    """Thin adapter between :class:`quad_sim.Simulator` and the ROS graph."""
+    """Thin adapter between the plant (:class:`quad_sim.Simulator` or the RotorPy one) and the ROS graph."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("quad_sim", **kwargs)
