@@ -14,8 +14,7 @@ import pytest
 import yaml
 
 from quad_common import VEHICLES, QuadParams, Vehicle, VehicleError, load_vehicle, mixer_matrix, state_derivative
-from quad_common.errors import InvalidParameterError
-from quad_common.errors import NnmpcError
+from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.vehicle import DOCUMENT, IN_MEMORY, vehicle_from_mapping
 
 PACKAGED = Path(str(resources.files("quad_common") / "vehicles"))
@@ -460,6 +459,23 @@ def test_to_rotorpy_params_needs_a_motor_lag():
     params = _paper_with(motor_time_constant=0.01).to_rotorpy_params()
     assert (params["rotor_speed_min"], params["rotor_speed_max"]) == (0.0, 3.0)  # sqrt of the omega^2 limits
     assert params["rotor_directions"].tolist() == [-1, 1, -1, 1]
+
+
+def test_to_rotorpy_params_for_a_controller_takes_a_vehicle_without_motor_lag():
+    """``motor_model=False`` (RotorPy's SE3Control never reads tau_m): the paper's dict, tau_m = 0, all else alike."""
+    lagless = load_vehicle("paper").to_rotorpy_params(motor_model=False)
+    lagged = _paper_with(motor_time_constant=0.01).to_rotorpy_params()
+    assert lagless["tau_m"] == 0.0 and lagged["tau_m"] == 0.01
+    assert lagless.keys() == lagged.keys()
+    for key in lagless.keys() - {"tau_m", "rotor_pos"}:
+        assert np.array_equal(lagless[key], lagged[key]), key
+    for key, position in lagged["rotor_pos"].items():
+        assert np.array_equal(lagless["rotor_pos"][key], position)
+    hummingbird = load_vehicle("hummingbird")
+    assert hummingbird.to_rotorpy_params(motor_model=False)["tau_m"] == hummingbird.to_rotorpy_params()["tau_m"]
+    with pytest.raises(VehicleError) as info:  # the other RotorPy requirements still hold
+        _paper_with(input_quantity="thrust", u_max=9.0).to_rotorpy_params(motor_model=False)
+    assert info.value.field == "input_quantity"
 
 
 def test_loading_never_mutates_the_parsed_document():

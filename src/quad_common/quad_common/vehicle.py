@@ -44,11 +44,11 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from collections.abc import Mapping
 from typing import Any, Final
 
 import numpy as np
@@ -283,14 +283,18 @@ class Vehicle:
         except InvalidParameterError as err:
             raise VehicleError(IN_MEMORY, _QUAD_PARAMS_FIELD.get(err.name, err.name), err.reason) from err
 
-    def to_rotorpy_params(self) -> dict[str, Any]:
+    def to_rotorpy_params(self, *, motor_model: bool = True) -> dict[str, Any]:
         """RotorPy 3.0.0's ``quad_params`` dict for this vehicle (``cmd_motor_speeds`` in rad/s).
 
         Needs one thrust and one yaw coefficient (RotorPy's ``k_eta``, ``k_m`` are scalars), rotor speeds as
         the input (``omega``, or ``omega_squared`` whose limits are square-rooted) and a motor time constant
         above 0 (RotorPy divides by ``tau_m``). Missing RotorPy coefficients are 0, gains RotorPy's defaults.
+
+        ``motor_model=False`` is for a consumer that never runs RotorPy's motor model, such as its
+        ``SE3Control`` (which stores ``tau_m`` and never reads it again): a vehicle without motor lag is then
+        accepted and its ``tau_m`` is 0. A plant must keep the default.
         """
-        return _rotorpy_params(self)
+        return _rotorpy_params(self, motor_model=motor_model)
 
 
 def _where(path: str, err: VehicleError) -> VehicleError:
@@ -444,7 +448,7 @@ def _paper_structure(vehicle: Vehicle) -> bool:
     )
 
 
-def _rotorpy_params(vehicle: Vehicle) -> dict[str, Any]:
+def _rotorpy_params(vehicle: Vehicle, *, motor_model: bool = True) -> dict[str, Any]:
     """The body of :meth:`Vehicle.to_rotorpy_params`."""
     first = vehicle.rotors[0]
     for i, rotor in enumerate(vehicle.rotors):
@@ -453,7 +457,7 @@ def _rotorpy_params(vehicle: Vehicle) -> dict[str, Any]:
                 raise VehicleError(IN_MEMORY, f"rotors[{i}].{name}", f"RotorPy needs one {name} for all rotors")
     if vehicle.input_quantity == "thrust":
         raise VehicleError(IN_MEMORY, "input_quantity", "RotorPy's motor model needs rotor speeds, not thrusts")
-    if vehicle.motor_time_constant <= 0.0:
+    if motor_model and vehicle.motor_time_constant <= 0.0:
         raise VehicleError(IN_MEMORY, "motor_time_constant", "RotorPy's motor model divides by tau_m; needs > 0")
     squared = vehicle.input_quantity == "omega_squared"
     inertia = vehicle.inertia

@@ -261,3 +261,12 @@ def test_a_reference_at_another_dt_is_not_read_as_one_tick_apart():
     np.testing.assert_array_equal(as_if_tick.position, coarse.position)
     misread, _ = _first_commands(as_if_tick)
     assert np.max(np.abs(misread - u_tick)) > 1e-2
+
+
+def test_oracle_starts_from_each_rotors_hover_input(offset):
+    """A vehicle whose hover is uneven: reset to hover_u, at its hover equilibrium Δu = 0 stays optimal."""
+    params = offset.to_quad_params()
+    mpc = make_controller("mpc-oracle", params, 0.02)
+    out = mpc.compute(hover_state((0.0, 0.0, 3.0)), hold_position_horizon(hover_state((0.0, 0.0, 3.0)), 0, 0.02, 21))
+    assert out.status == "solved"
+    np.testing.assert_allclose(out.u, params.hover_u, rtol=0.0, atol=1e-9)

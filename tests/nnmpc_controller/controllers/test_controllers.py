@@ -1,6 +1,9 @@
-"""The geometric baseline: exact hover, saturation-safe allocation, closed-loop tracking."""
+"""The geometric baseline: exact hover, saturation-safe allocation, closed-loop tracking; on any vehicle."""
 
 from __future__ import annotations
+
+import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -15,7 +18,9 @@ from nnmpc_controller.controllers import (
     guard_command,
     make_controller,
 )
-from quad_common import QuadParams, hover_state, mix
+from nnmpc_controller.controllers.fallback import FallbackLadder
+from nnmpc_controller.controllers.geometric import THRUST_SHARE_FOR_TILT, TILT_BOUNDS_RAD
+from quad_common import QuadParams, Vehicle, hover_state, load_vehicle, mix
 from traj_gen import make_trajectory
 
 P = QuadParams()
@@ -89,3 +94,93 @@ def test_rd1_tracking_with_aerodynamics_on():
     log_vac = fly_closed_loop(make_controller("geometric", P), make_trajectory("rd1"), 30.0, P.aero_off)
     assert tracking_rmse(log_vac, after=20.0) < 0.05  # once the integrator has unwound
     assert np.all(np.isfinite(log.commands)) and np.all((log.commands >= 0) & (log.commands <= 9))
+
+
+# --- any vehicle ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.05, 0.02])
+def test_the_paper_keeps_its_gains_at_any_rate(dt: float):
+    assert GeometricGains.for_vehicle(P, dt) == GeometricGains(dt=dt)
+    assert GeometricController(P).gains == GeometricGains()
+
+
+@pytest.mark.parametrize("dt", [0.02, 0.01])
+def test_another_vehicle_gets_the_paper_loop_shapes_per_tick_of_its_rate(hummingbird: QuadParams, dt: float):
+    gains, alpha = GeometricGains.for_vehicle(hummingbird, dt), 0.1 / dt
+    assert gains.att_wn == pytest.approx(0.4 / dt, rel=1e-15) and gains.pos_wn == pytest.approx(0.14 / dt, rel=1e-15)
+    assert (gains.att_zeta, gains.pos_zeta, gains.dt) == (0.85, 0.9, dt)
+    assert gains.pos_ki == pytest.approx(0.4 * alpha**3, rel=1e-15)
+    assert gains.pos_ki * gains.integral_limit == pytest.approx(0.8, rel=1e-15)  # the paper's integral authority
+    # 4.905 N of weight against 0.8 * 50.13 N: acos(0.1223) = 83 degrees, held at the upper bound of 60.
+    assert gains.max_tilt_rad == TILT_BOUNDS_RAD[1]
+
+
+def test_the_tilt_limit_comes_from_the_thrust():
+    crazyflie = load_vehicle("crazyflie").to_quad_params()  # 0.294 N of weight, 0.575 N of thrust
+    expected = math.acos(0.03 * 9.81 / (THRUST_SHARE_FOR_TILT * 4 * 2.3e-08 * 2500.0**2))
+    assert math.degrees(expected) == pytest.approx(50.3, abs=0.1)
+    assert GeometricGains.for_vehicle(crazyflie, 0.01).max_tilt_rad == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("dt", [0.02, 0.01])
+def test_hover_at_the_reference_is_exactly_the_vehicles_hover_input(hummingbird: QuadParams, dt: float, offset):
+    ref = horizon_from_trajectory(make_trajectory("hover"), 0.0, 21, dt)
+    for params in (hummingbird, offset.to_quad_params()):
+        out = make_controller("geometric", params, dt).compute(hover_state((0, 0, 3)), ref)
+        np.testing.assert_allclose(out.u, params.hover_u, rtol=0.0, atol=1e-12)
+
+
+def test_allocation_on_a_mixer_vehicle_respects_its_limits_and_keeps_thrust(hummingbird: QuadParams):
+    ctrl = GeometricController(hummingbird)
+    low, high = hummingbird.thrust_range
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        thrust, torque = rng.uniform(-5, 60), rng.normal(0, 0.3, 3)
+        u, _ = ctrl._allocate(thrust, torque)
+        assert np.all(u >= hummingbird.u_min) and np.all(u <= hummingbird.u_max)
+        assert mix(u, hummingbird)[0] == pytest.approx(min(max(thrust, low), high), rel=1e-9, abs=1e-12)
+
+
+def test_products_of_inertia_enter_the_attitude_law(hummingbird: QuadParams):
+    """Level at the reference, spinning at omega: the torque is -I K_w omega + omega x I omega with the full I."""
+    params = dataclasses.replace(hummingbird, Ixy=1e-4, Ixz=-2e-4, Iyz=3e-4)
+    ctrl = make_controller("geometric", params, 0.01)
+    omega = np.array([0.3, -0.2, 0.1])
+    state = hover_state((0, 0, 3))
+    state[9:12] = omega
+    out = ctrl.compute(state, horizon_from_trajectory(make_trajectory("hover"), 0.0, 21, 0.01))
+    inertia, gains = params.inertia_matrix(), ctrl.gains
+    torque = -inertia @ (2 * gains.att_zeta * gains.att_wn * omega) + np.cross(omega, inertia @ omega)
+    np.testing.assert_allclose(mix(out.u, params), [params.m * params.g, *torque], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("dt", [0.02, 0.01])
+def test_tracks_a_2_m_s_circle_on_the_hummingbird(hummingbird: QuadParams, dt: float):
+    """4 s from rest on the circle's start (1.5 s ramp to 2 m/s, 5 m radius), the builtin plant (the nominal model
+    exactly): measured RMSE 0.30 mm at 50 Hz, 0.026 mm at 100 Hz (worst 0.9 mm, 0.12 mm)."""
+    trajectory = make_trajectory("circle", speed=2.0)
+    log = fly_closed_loop(
+        make_controller("geometric", hummingbird, dt),
+        trajectory,
+        4.0,
+        hummingbird,
+        dt=dt,
+        initial_state=trajectory.start_state(drop=0.0),
+    )
+    assert len(log.t) == round(4.0 / dt) and np.all(np.isfinite(log.states))
+    assert tracking_rmse(log) < (6e-4 if dt == 0.02 else 6e-5)
+
+
+def test_guard_and_ladder_fall_back_to_each_rotors_hover_input(offset: Vehicle):
+    params = offset.to_quad_params()
+    hover = np.array(params.hover_u)
+    assert hover[2] - hover[0] > 0.4  # uneven: a scalar hover would tip it over
+    u, why = guard_command(np.array([np.nan, 1, 2, 3]), params)
+    assert why == "non-finite" and np.array_equal(u, hover)
+    ladder = FallbackLadder(params, 0.01)
+    u, level = ladder.fail(np.full(12, np.nan))
+    assert level == ladder.hover_level and np.array_equal(u, hover)
+    u, _ = ladder.fail(hover_state((0, 0, 3)))  # hover-hold at rest, level: the vehicle's own hover
+    np.testing.assert_allclose(u, hover, rtol=0.0, atol=1e-12)
+    assert ladder._hold.gains == GeometricGains.for_vehicle(params, 0.01)

@@ -324,3 +324,52 @@ def test_factories_check_their_arguments(shipped: NeuralModel):
     ctrl = make_nmpc_nominal(P, 0.1)
     assert ctrl.name == "nmpc-nominal" and ctrl.model_id == "physics-nominal-A_k=0"
     assert make_nmpc_node(P, 0.1).model_id == load_artifact().model_id  # None: the shipped default
+
+
+# -- any vehicle ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.05])
+def test_the_paper_keeps_its_nmpc_defaults_at_any_rate(dt: float):
+    assert NMPCConfig.for_vehicle(P, dt) == NMPCConfig(dt=dt)
+    assert NMPCConfig.for_vehicle(P, dt, horizon_s=1.0) == NMPCConfig(dt=dt, horizon=round(1.0 / dt))
+
+
+@pytest.mark.parametrize("dt", [0.02, 0.01])
+def test_another_vehicle_gets_a_horizon_in_seconds_and_its_input_range_per_second(hummingbird: QuadParams, dt: float):
+    cfg = NMPCConfig.for_vehicle(hummingbird, dt)
+    span = 5.57e-06 * 1500.0**2  # 12.5325 N per rotor, 0 to full thrust
+    scale = (0.1 / dt) * 9.0 / span
+    assert cfg.horizon == round(0.5 / dt) and cfg.dt == dt
+    assert cfg.du_max == pytest.approx(3.0 / scale, rel=1e-12)  # a third of the range per 0.1 s, as the paper's
+    assert cfg.du_max / dt == pytest.approx(3.0 / 0.1 * span / 9.0, rel=1e-12)
+    assert cfg.r_weights == pytest.approx((0.1 * scale**2,) * 4, rel=1e-12)
+    assert cfg.q_weights == (1.5, 5.0, 5.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # no pull towards level
+    assert NMPCConfig.for_vehicle(hummingbird, dt, horizon_s=1.0).horizon == round(1.0 / dt)
+    with pytest.raises(ValueError, match="horizon_s"):
+        NMPCConfig.for_vehicle(hummingbird, dt, horizon_s=0.0)
+
+
+def test_hover_of_another_vehicle_is_its_own_hover_input(hummingbird: QuadParams, offset):
+    """Warm from hover_u (not the mean) at the hover equilibrium, zero input change is optimal, per rotor."""
+    ref = horizon_from_trajectory(make_trajectory("hover"), 0.0, 26, 0.02)
+    for params in (hummingbird, offset.to_quad_params()):
+        ctrl = make_nmpc_nominal(params, 0.02)
+        assert ctrl.config == NMPCConfig.for_vehicle(params, 0.02)
+        out = ctrl.compute(hover_state((0, 0, 3)), ref)
+        assert out.status in SUCCESS_STATUSES
+        np.testing.assert_allclose(out.u, params.hover_u, rtol=0, atol=1e-8)
+
+
+def test_nominal_nmpc_tracks_a_2_m_s_circle_on_the_hummingbird(hummingbird: QuadParams):
+    """2 s at 50 Hz (0.5 s horizon) from rest on the circle's start, the builtin plant (its own model, exactly).
+    Measured: RMSE 9.3 mm, worst 15.5 mm, every tick solved (the paper's R, carried over per second of input
+    change, against the paper's Q with x weighted 1.5 and y, z 5: the error is along x)."""
+    ctrl = make_nmpc_nominal(hummingbird, 0.02)
+    trajectory = make_trajectory("circle", speed=2.0)
+    log = fly_closed_loop(
+        ctrl, trajectory, 2.0, hummingbird, dt=0.02, horizon=26, initial_state=trajectory.start_state(drop=0.0)
+    )
+    assert len(log.t) == 100 and not log.fallback_levels.any()
+    assert tracking_rmse(log) < 0.015
+    assert np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1).max() < 0.025

@@ -9,7 +9,12 @@ mpc-oracle     the same MPC on the true model (the simulator's, aerodynamics on)
 nmpc-node      nonlinear MPC (CasADi + IPOPT) on the same neural ODE, no linearisation
 nmpc-nominal   nonlinear MPC on the Newton-Euler model without aerodynamics ("traditional NMPC")
 geometric      SE(3) geometric tracking on the nominal model
+rotorpy-se3    RotorPy's own SE3Control (a controller no one here wrote), adapted
 =============  ==============================================================
+
+Every controller reads the vehicle (``QuadParams``: its mixer, inertia, hover
+input and limits); ``rotorpy-se3`` also reads the vehicle file
+(``ControllerOptions.vehicle``, None: the shipped one ``params.vehicle`` names).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from nnmpc_controller.controllers.fallback import FallbackLadder, braking_horizo
 from nnmpc_controller.controllers.geometric import GeometricController, GeometricGains
 from nnmpc_controller.errors import UnknownControllerError
 from quad_common import TICK_S, QuadParams
+from quad_common.vehicle import Vehicle
 
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
@@ -53,14 +59,18 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ControllerOptions:
-    """What a controller may be told beyond the vehicle: the learned model and the MPC settings.
+    """What a controller may be told beyond the vehicle's ``QuadParams``: the model, the MPC settings, the vehicle file.
 
     ``model`` is a folder (``None``: the shipped default) or an already loaded
-    :class:`~nnmpc_controller.control.models.DynamicsModel`.
+    :class:`~nnmpc_controller.control.models.DynamicsModel`. ``vehicle`` is the
+    vehicle record (:func:`quad_common.vehicle.load_vehicle`) for a controller
+    that needs more than ``QuadParams`` says (``rotorpy-se3``: RotorPy's
+    parameter set); ``None`` loads the shipped vehicle ``params.vehicle`` names.
     """
 
     model: str | os.PathLike[str] | DynamicsModel | None = None
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    vehicle: Vehicle | None = None
 
 
 def _learned_model(options: ControllerOptions) -> DynamicsModel:
@@ -98,6 +108,16 @@ def _nmpc_nominal(params: QuadParams, dt: float, options: ControllerOptions) -> 
     return make_nmpc_nominal(params, dt)
 
 
+def _geometric(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    return GeometricController(params.aero_off, GeometricGains.for_vehicle(params, dt))
+
+
+def _rotorpy_se3(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    from nnmpc_controller.controllers.rotorpy_se3 import RotorPySE3  # RotorPy (and torch) only when asked for
+
+    return RotorPySE3(params, options.vehicle)
+
+
 # name -> (factory, one-line description). The nominal model (no aerodynamics)
 # is what a controller may know unless it learns more; the oracle is told the truth.
 CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Controller], str]] = {
@@ -109,8 +129,12 @@ CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Co
     "nmpc-node": (_nmpc_node, "nonlinear MPC (CasADi + IPOPT) on the same neural ODE, no linearisation"),
     "nmpc-nominal": (_nmpc_nominal, "nonlinear MPC (CasADi + IPOPT) on the Newton-Euler model without aerodynamics"),
     "geometric": (
-        lambda params, dt, options: GeometricController(params.aero_off, GeometricGains(dt=dt)),
+        _geometric,
         "Lee et al. SE(3) geometric tracking with integral action on the nominal model (baseline)",
+    ),
+    "rotorpy-se3": (
+        _rotorpy_se3,
+        "RotorPy's own SE3Control (Lee et al., RotorPy's gains), adapted: a controller no one here wrote",
     ),
 }
 
@@ -118,13 +142,15 @@ DEFAULT_CONTROLLER = "nnmpc"
 
 # What each controller of the registry reads beyond the vehicle and dt (above):
 # the cascade MPCs read MPCConfig; only the NNMPC and the NMPC on the neural ODE load the model;
-# the oracle flies the true physics, nmpc-nominal its own NMPCConfig, geometric its own gains.
+# the oracle flies the true physics, nmpc-nominal its own NMPCConfig, geometric its own gains,
+# rotorpy-se3 RotorPy's gains from the vehicle file.
 CONTROLLER_SETTINGS: dict[str, frozenset[str]] = {
     "nnmpc": frozenset({"mpc", "model_path"}),
     "mpc-oracle": frozenset({"mpc"}),
     "nmpc-node": frozenset({"model_path"}),
     "nmpc-nominal": frozenset(),
     "geometric": frozenset(),
+    "rotorpy-se3": frozenset(),
 }
 
 

@@ -23,7 +23,8 @@ class ControlOutput:
     """One tick's decision.
 
     Attributes:
-        u: rotor inputs u_i = omega_i^2, shape (4,), before the guard.
+        u: rotor inputs in the vehicle's input quantity (``params.input_quantity``: omega_i^2 for the
+            paper's, rotor thrust in N for a rotor-speed vehicle), shape (4,), before the guard.
         info: scalar diagnostics (name -> value), published as key/values.
         predicted_positions: (n, 3) predicted path, when the controller has one.
         status: the optimiser's status by name this tick ("" for controllers without one).
@@ -49,13 +50,13 @@ class Controller(Protocol):
 
 
 def guard_command(u: NDArray[np.float64], params: QuadParams) -> tuple[NDArray[np.float64], str]:
-    """The last line before publishing: finite and within [u_min, u_max], else hover.
+    """The last line before publishing: finite and within [u_min, u_max], else the vehicle's hover input (``hover_u``).
 
     Returns the command and "" if it passed untouched, or a word saying what was done.
     """
     u = np.asarray(u, dtype=float).reshape(-1)
     if u.shape != (4,) or not np.all(np.isfinite(u)):
-        return np.full(4, params.hover_input), "non-finite"
+        return np.array(params.hover_u, dtype=float), "non-finite"
     clipped = np.clip(u, params.u_min, params.u_max)
     return clipped, ("clipped" if np.any(clipped != u) else "")
 

@@ -252,7 +252,7 @@ class CascadeMPC:
 
     # ------------------------------------------------------------------ public
     def reset(self) -> None:
-        self._u_prev = np.full(4, self.params.hover_input)
+        self._u_prev = np.array(self.params.hover_u, dtype=float)
         self._pos_qp.reset()
         self._att_qp.reset()
         self._ladder.reset()

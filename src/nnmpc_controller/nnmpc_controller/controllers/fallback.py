@@ -9,9 +9,10 @@ does not publish what the solver left behind. It steps down a ladder:
   the number of ticks since it was made (its input for *now*);
 - level ``max_shift + 1``: hover-hold, the geometric controller on the
   nominal model holding the position (and yaw) where the vehicle was when the
-  ladder reached that level. It needs no optimiser, so it cannot fail the
+  ladder reached that level (its gains the vehicle's,
+  :meth:`GeometricGains.for_vehicle`). It needs no optimiser, so it cannot fail the
   same way; it stays until a fresh solution is accepted. With a non-finite
-  state there is nothing to hold: every rotor at hover input.
+  state there is nothing to hold: every rotor at its hover input (``hover_u``).
 
 No rclpy here.
 """
@@ -81,7 +82,7 @@ class FallbackLadder:
             raise ConfigError(f"max_shift = {max_shift} must be >= 0")
         self.max_shift = max_shift
         self.dt = dt
-        self._hold = GeometricController(params.aero_off, GeometricGains(dt=dt))
+        self._hold = GeometricController(params.aero_off, GeometricGains.for_vehicle(params, dt))
         self.reset()
 
     @property
@@ -109,7 +110,7 @@ class FallbackLadder:
             self.level = self._age
             return self._plan[min(self._age, len(self._plan) - 1)], self.level
         self.level = self.hover_level
-        hover = np.full(4, self._hold.params.hover_input)
+        hover = np.array(self._hold.params.hover_u, dtype=float)
         state = np.asarray(state, dtype=float)
         if state.shape != (12,) or not np.all(np.isfinite(state)):
             return hover, self.level  # nothing to hold on to: the safe command

@@ -5,11 +5,18 @@ adds a bounded integral of the position error (so steady drag and lift are
 trimmed away), limits the tilt, and maps [thrust, torques] to rotor inputs
 through the inverse mixer with a saturation that gives up yaw authority first.
 
-It runs at the loop's 10 Hz with the command held in between, so the attitude
+It runs at the loop's rate with the command held in between, so the attitude
 loop is tuned well inside that bandwidth (natural frequency ``att_wn``
 rad/s), and the position loop a factor slower. Desired body rates come from
 the reference horizon: the attitude that its next point's acceleration needs,
 differenced over one tick.
+
+Any vehicle: the gains are shapes per unit mass and inertia (the force is
+``m`` times an acceleration, the torque the full inertia times an angular
+acceleration), the allocation is the vehicle's mixer and input range. The
+bandwidths and the tilt limit were tuned for the paper's vehicle at 10 Hz;
+:meth:`GeometricGains.for_vehicle` keeps exactly those for the paper and
+derives them from the rate and the thrust range for any other vehicle.
 """
 
 from __future__ import annotations
@@ -21,13 +28,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nnmpc_controller.controllers.base import ControlOutput
-from quad_common import Horizon, QuadParams, mixer_matrix, rotation_matrix
+from quad_common import Horizon, QuadParams, rotation_matrix
 from quad_common.errors import ConfigError
 from quad_common.params import TICK_S
+from quad_common.vehicle import DEFAULT_VEHICLE
 
-__all__ = ["GeometricController", "GeometricGains"]
+__all__ = ["THRUST_SHARE_FOR_TILT", "TILT_BOUNDS_RAD", "GeometricController", "GeometricGains"]
 
 E3 = np.array([0.0, 0.0, 1.0])
+# Another vehicle's tilt limit: the tilt at which holding altitude, m g / cos(tilt), takes this share of its
+# largest collective thrust (the rest is left for the roll and pitch torques), kept within TILT_BOUNDS_RAD.
+THRUST_SHARE_FOR_TILT = 0.8
+TILT_BOUNDS_RAD = (math.radians(10.0), math.radians(60.0))
 
 
 @dataclass(frozen=True)
@@ -51,6 +63,37 @@ class GeometricGains:
         if self.max_tilt_rad >= math.pi / 2:
             raise ConfigError(f"geometric gain 'max_tilt_rad' = {self.max_tilt_rad} must be below pi/2")
 
+    @classmethod
+    def for_vehicle(cls, params: QuadParams, dt: float) -> GeometricGains:
+        """The gains for ``params``'s vehicle at tick ``dt``: the paper's unchanged, any other's derived.
+
+        The paper's vehicle (``params.vehicle == "paper"``) gets the defaults at any ``dt``, as before.
+        Another vehicle gets the same loop shapes per tick of its own rate, s -> alpha s with
+        alpha = 0.1 s / dt: ``att_wn`` and ``pos_wn`` times alpha (0.4 and 0.14 rad per tick, the
+        paper's at 10 Hz), the dampings unchanged, ``pos_ki`` times alpha^3 (the same pole pattern) and
+        ``integral_limit`` so that the integral's authority stays the paper's ``pos_ki * integral_limit``
+        = 0.8 m/s^2. Its tilt limit comes from its thrust: ``acos(m g / (THRUST_SHARE_FOR_TILT * T_max))``
+        within :data:`TILT_BOUNDS_RAD` (the paper's 30 degrees is not this rule's: it stays as tuned).
+        """
+        if params.vehicle == DEFAULT_VEHICLE:
+            return cls(dt=dt)
+        paper = cls()
+        alpha = TICK_S / dt
+        pos_ki = paper.pos_ki * alpha**3
+        t_max = params.thrust_range[1]
+        cos_tilt = min(1.0, params.m * params.g / (THRUST_SHARE_FOR_TILT * t_max)) if t_max > 0 else 1.0
+        low, high = TILT_BOUNDS_RAD
+        return cls(
+            pos_wn=paper.pos_wn * alpha,
+            pos_zeta=paper.pos_zeta,
+            pos_ki=pos_ki,
+            integral_limit=paper.pos_ki * paper.integral_limit / pos_ki,
+            att_wn=paper.att_wn * alpha,
+            att_zeta=paper.att_zeta,
+            max_tilt_rad=min(max(math.acos(cos_tilt), low), high),
+            dt=dt,
+        )
+
 
 def _vee(m: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array([m[2, 1], m[0, 2], m[1, 0]])
@@ -70,14 +113,16 @@ class GeometricController:
 
     def __init__(self, params: QuadParams, gains: GeometricGains | None = None) -> None:
         self.params = params
-        self.gains = gains or GeometricGains()
+        self.gains = gains or GeometricGains.for_vehicle(params, TICK_S)
         g = self.gains
         self._kp = g.pos_wn**2
         self._kv = 2.0 * g.pos_zeta * g.pos_wn
-        self._inertia = np.array([params.Ixx, params.Iyy, params.Izz])
+        # Full inertia (diagonal for the paper: each row's off-diagonal products add exact zeros).
+        self._inertia = params.inertia_matrix()
         self._kr = self._inertia * g.att_wn**2
         self._kw = self._inertia * 2.0 * g.att_zeta * g.att_wn
-        self._mixer_inv = np.linalg.inv(mixer_matrix(params))
+        self._mixer_inv = np.linalg.inv(params.mixer_array())
+        self._thrust_min, self._thrust_max = params.thrust_range
         self.reset()
 
     def reset(self) -> None:
@@ -117,7 +162,7 @@ class GeometricController:
 
         e_r = 0.5 * _vee(rot_d.T @ rot - rot.T @ rot_d)
         e_w = omega - rot.T @ rot_d @ omega_d
-        torque = -self._kr * e_r - self._kw * e_w + np.cross(omega, self._inertia * omega)
+        torque = -(self._kr @ e_r) - self._kw @ e_w + np.cross(omega, self._inertia @ omega)
         u, yaw_scale = self._allocate(thrust, torque)
         info = {
             "thrust_n": thrust,
@@ -130,7 +175,7 @@ class GeometricController:
     def _allocate(self, thrust: float, torque: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
         """Inverse mixer with saturation: keep thrust, then roll/pitch, shed yaw torque first (never all of it: the aerodynamic yaw moment would spin the vehicle up)."""
         p = self.params
-        thrust = min(max(thrust, 4 * p.k * p.u_min), 4 * p.k * p.u_max)
+        thrust = min(max(thrust, self._thrust_min), self._thrust_max)
         yaw_scale = 1.0
         for yaw_scale in (1.0, 0.5, 0.25):
             u = self._mixer_inv @ np.array([thrust, torque[0], torque[1], yaw_scale * torque[2]])

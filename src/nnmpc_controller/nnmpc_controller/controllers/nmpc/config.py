@@ -5,7 +5,13 @@ The OCP's weights, horizon, tick and rate limit are the cascade MPC's
 from there so each default has one home; only the solver settings (IPOPT's
 limits, the Hessian) are this controller's own. The NMPC weights the paper's
 Q, position and attitude only: no velocity weight (the cascade's
-``q_velocity`` is its own addition). No rclpy here.
+``q_velocity`` is its own addition).
+
+Those defaults were tuned for the paper's vehicle at 10 Hz; another vehicle
+gets its own from :meth:`NMPCConfig.for_vehicle` (the horizon in seconds,
+the input weights and rate limit in shares of its input range per second,
+no pull of roll and pitch towards level).
+No rclpy here.
 """
 
 from __future__ import annotations
@@ -14,10 +20,11 @@ import math
 from dataclasses import dataclass
 
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig
-from quad_common import N_INPUT, N_STATE
+from quad_common import N_INPUT, N_STATE, TICK_S, QuadParams
 from quad_common.errors import ConfigError
+from quad_common.vehicle import DEFAULT_VEHICLE
 
-__all__ = ["HESSIANS", "NODE_BACKENDS", "SUCCESS_STATUSES", "NMPCConfig"]
+__all__ = ["HESSIANS", "NODE_BACKENDS", "SUCCESS_STATUSES", "VEHICLE_HORIZON_S", "NMPCConfig"]
 
 SUCCESS_STATUSES: frozenset[str] = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 """IPOPT return statuses whose solution is commanded; any other goes to the fallback ladder."""
@@ -34,6 +41,10 @@ NODE_BACKENDS: dict[str, str] = {
 }
 
 _SHARED = MPCConfig()  # the shared defaults: horizon, tick, the paper's Q and R, the rate limit
+_PAPER = QuadParams()  # the vehicle those defaults were tuned on
+
+VEHICLE_HORIZON_S = 0.5
+"""Prediction horizon [s] of another vehicle than the paper's (whose 20 ticks of 0.1 s stay)."""
 
 
 @dataclass(frozen=True)
@@ -105,3 +116,38 @@ class NMPCConfig:
             object.__setattr__(self, name, tuple(float(v) for v in values))
         if self.hessian not in HESSIANS:
             raise ConfigError(f"nmpc 'hessian' = {self.hessian!r}: unknown; known: {', '.join(HESSIANS)}")
+
+    @classmethod
+    def for_vehicle(cls, params: QuadParams, dt: float, horizon_s: float | None = None) -> NMPCConfig:
+        """The defaults for ``params``'s vehicle at tick ``dt``: the paper's unchanged, any other's derived.
+
+        The paper's vehicle (``params.vehicle == "paper"``) gets ``NMPCConfig(dt=dt)`` at any ``dt``, as before
+        (unless ``horizon_s`` is given). Another vehicle, with alpha = 0.1 s / dt and s = the paper's input
+        range (9) over the vehicle's (u_max - u_min):
+
+        - ``horizon``: ``horizon_s`` (default :data:`VEHICLE_HORIZON_S`) in ticks, at least 1;
+        - ``du_max``: the paper's share of the input range per second (a third of it per 0.1 s):
+          3 / (alpha s);
+        - ``r_weights``: the paper's 0.1 times (alpha s)^2, so that the cost of a rate of change of the
+          inputs, measured in shares of the range, weighs against the tracking error as the paper's does
+          (the sums over ticks are integrals over time: a tick's Delta u shrinks as 1 / alpha);
+        - ``q_weights``: the paper's on position and yaw; **none on roll and pitch**. The paper's reference
+          has no attitude, so its Q pulls roll and pitch towards level, against the tilt the reference's
+          own acceleration needs: on the Hummingbird at 50 Hz that weight alone cost 17 cm of RMSE on a
+          4 m/s circle of 5 m (18 degrees of tilt), 3 mm without it. The solver settings are as they are.
+        """
+        if not (math.isfinite(dt) and dt > 0):
+            raise ConfigError(f"nmpc 'dt' = {dt!r} must be a finite number > 0")
+        if horizon_s is not None and not (math.isfinite(horizon_s) and horizon_s > 0):
+            raise ConfigError(f"nmpc horizon_s = {horizon_s!r} must be a finite number > 0")
+        steps = None if horizon_s is None else max(1, round(horizon_s / dt))
+        if params.vehicle == DEFAULT_VEHICLE:
+            return cls(dt=dt) if steps is None else cls(dt=dt, horizon=steps)
+        scale = (TICK_S / dt) * (_PAPER.u_max - _PAPER.u_min) / (params.u_max - params.u_min)
+        return cls(
+            horizon=steps if steps is not None else max(1, round(VEHICLE_HORIZON_S / dt)),
+            dt=dt,
+            q_weights=(*_SHARED.q_position, 0.0, 0.0, _SHARED.q_attitude[2], *(0.0,) * (N_STATE - 6)),
+            r_weights=(_SHARED.r_input * scale**2,) * N_INPUT,
+            du_max=_SHARED.du_max / scale,
+        )

@@ -22,10 +22,10 @@ from quad_common.errors import ConfigError
 __all__ = ["make_nmpc_node", "make_nmpc_nominal"]
 
 
-def _config_for(dt: float, config: NMPCConfig | None) -> NMPCConfig:
-    """The default config at tick ``dt``, or ``config`` if its dt agrees."""
+def _config_for(params: QuadParams, dt: float, config: NMPCConfig | None) -> NMPCConfig:
+    """The vehicle's default config at tick ``dt`` (:meth:`NMPCConfig.for_vehicle`), or ``config`` if its dt agrees."""
     if config is None:
-        return NMPCConfig(dt=dt)
+        return NMPCConfig.for_vehicle(params, dt)
     if not math.isclose(config.dt, dt, rel_tol=1e-9, abs_tol=1e-12):
         raise ConfigError(f"nmpc config dt = {config.dt} differs from the controller's tick dt = {dt}")
     return config
@@ -38,7 +38,7 @@ def make_nmpc_nominal(params: QuadParams, dt: float, config: NMPCConfig | None =
         "nmpc-nominal",
         casadi_physics_dynamics(nominal),
         params,
-        _config_for(dt, config),
+        _config_for(params, dt, config),
         model_id=f"physics-nominal-A_k={nominal.A_k:g}",
         expand=True,
     )
@@ -63,6 +63,6 @@ def make_nmpc_node(
         from nnmpc_controller.learning.artifact import load_artifact
 
         model = load_artifact().model
-    cfg = _config_for(dt, config)
+    cfg = _config_for(params, dt, config)
     dynamics: SymbolicDynamics | NeuralModel = model if backend == "numpy" else casadi_neural_dynamics(model)
     return NonlinearMPC("nmpc-node", dynamics, params, cfg, model_id=model.model_id, expand=False)

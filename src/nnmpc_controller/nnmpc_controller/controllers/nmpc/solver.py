@@ -172,7 +172,7 @@ class NonlinearMPC:
     def reset(self) -> None:
         """Forget the warm start, the last input and the fallback ladder's plan."""
         self._ladder.reset()
-        self._u_prev = np.full(N_INPUT, float(np.clip(self.params.hover_input, self.params.u_min, self.params.u_max)))
+        self._u_prev = np.clip(np.array(self.params.hover_u, dtype=float), self._u_lo, self._u_hi)
         self._guess_x: FloatArray | None = None  # (N, 12)
         self._guess_u: FloatArray | None = None  # (N, 4)
         self._lam_x: FloatArray | None = None
