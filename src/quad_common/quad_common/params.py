@@ -18,9 +18,11 @@ from numpy.typing import NDArray
 from quad_common.errors import InvalidParameterError
 
 __all__ = [
+    "DEFAULT_PLANT",
     "DT_INTERNAL_S",
     "HORIZON_STEPS",
     "PHYSICAL_PARAM_SPECS",
+    "PLANTS",
     "TICK_S",
     "InvalidParameterError",
     "Mixer",
@@ -35,6 +37,9 @@ TICK_S = 0.1
 HORIZON_STEPS = 20  # a reference horizon carries HORIZON_STEPS + 1 points
 
 
+# The plants quad_sim can step (quad_sim.simulator.make_plant): this project's equations, or RotorPy's Multirotor.
+PLANTS: tuple[str, ...] = ("builtin", "rotorpy")
+DEFAULT_PLANT = "builtin"
 DT_INTERNAL_S = 0.001  # the builtin plant's RK4 step (quad_sim.SimConfig.dt_internal's default)
 
 

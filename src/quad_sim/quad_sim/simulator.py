@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step
 from quad_common.errors import InvalidParameterError, NnmpcError
-from quad_common.params import QuadParams
+from quad_common.params import DEFAULT_PLANT, PLANTS, QuadParams
 
 if TYPE_CHECKING:
     from quad_sim.rotorpy_plant import RotorPyConfig
@@ -36,9 +36,8 @@ __all__ = [
     "measured_state",
 ]
 
-# The plants ``quad_sim`` can step: this project's equations, or RotorPy's Multirotor (quad_sim.rotorpy_plant).
-PLANTS: tuple[str, ...] = ("builtin", "rotorpy")
-DEFAULT_PLANT = "builtin"
+# The plants ``quad_sim`` can step (named in quad_common, which the controller reads too): this project's
+# equations, or RotorPy's Multirotor (quad_sim.rotorpy_plant).
 
 # Standard deviations of SimConfig: the disturbance d, then the odometry noise.
 NOISE_FIELDS: tuple[str, ...] = (

@@ -106,11 +106,12 @@ def test_the_paper_keeps_its_gains_at_any_rate(dt: float):
 
 
 @pytest.mark.parametrize("dt", [0.02, 0.01])
-def test_another_vehicle_gets_the_paper_loop_shapes_per_tick_of_its_rate(hummingbird: QuadParams, dt: float):
-    gains, alpha = GeometricGains.for_vehicle(hummingbird, dt), 0.1 / dt
-    assert gains.att_wn == pytest.approx(0.4 / dt, rel=1e-15) and gains.pos_wn == pytest.approx(0.14 / dt, rel=1e-15)
+def test_another_vehicle_gets_loops_set_by_its_tick(hummingbird: QuadParams, dt: float):
+    gains = GeometricGains.for_vehicle(hummingbird, dt)
+    assert gains.att_wn == pytest.approx(0.2 / dt, rel=1e-15)  # 0.2 rad per tick: 20 rad/s at 100 Hz
+    assert gains.pos_wn == pytest.approx(0.2 / dt / 6.0, rel=1e-15)  # six times slower than the attitude loop
     assert (gains.att_zeta, gains.pos_zeta, gains.dt) == (0.85, 0.9, dt)
-    assert gains.pos_ki == pytest.approx(0.4 * alpha**3, rel=1e-15)
+    assert gains.pos_ki / gains.pos_wn**3 == pytest.approx(0.4 / 1.4**3, rel=1e-12)  # the paper's pole pattern
     assert gains.pos_ki * gains.integral_limit == pytest.approx(0.8, rel=1e-15)  # the paper's integral authority
     # 4.905 N of weight against 0.8 * 50.13 N: acos(0.1223) = 83 degrees, held at the upper bound of 60.
     assert gains.max_tilt_rad == TILT_BOUNDS_RAD[1]
@@ -131,15 +132,28 @@ def test_hover_at_the_reference_is_exactly_the_vehicles_hover_input(hummingbird:
         np.testing.assert_allclose(out.u, params.hover_u, rtol=0.0, atol=1e-12)
 
 
-def test_allocation_on_a_mixer_vehicle_respects_its_limits_and_keeps_thrust(hummingbird: QuadParams):
+def test_allocation_on_a_mixer_vehicle_gives_roll_and_pitch_priority_over_the_collective(hummingbird: QuadParams):
+    """Within the limits always; the collective exact when everything fits; else the roll/pitch moments exact at
+    the collective closest to the wanted one (one more step towards it would leave the limits)."""
     ctrl = GeometricController(hummingbird)
+    assert ctrl.gains.attitude_priority
     low, high = hummingbird.thrust_range
+    per_newton = np.linalg.inv(hummingbird.mixer_array())[:, 0]
     rng = np.random.default_rng(1)
+    moved = 0
     for _ in range(500):
         thrust, torque = rng.uniform(-5, 60), rng.normal(0, 0.3, 3)
-        u, _ = ctrl._allocate(thrust, torque)
-        assert np.all(u >= hummingbird.u_min) and np.all(u <= hummingbird.u_max)
-        assert mix(u, hummingbird)[0] == pytest.approx(min(max(thrust, low), high), rel=1e-9, abs=1e-12)
+        u, yaw_scale = ctrl._allocate(thrust, torque)
+        assert np.all(u >= hummingbird.u_min - 1e-12) and np.all(u <= hummingbird.u_max + 1e-12)
+        wrench, wanted = mix(u, hummingbird), min(max(thrust, low), high)
+        if wrench[0] == pytest.approx(wanted, rel=1e-9, abs=1e-12):
+            continue
+        if np.allclose(wrench[1:3], torque[0:2], rtol=1e-9, atol=1e-12):
+            moved += 1
+            step = 1e-6 * np.sign(wanted - wrench[0]) * per_newton
+            nudged = u + step
+            assert np.any(nudged < hummingbird.u_min) or np.any(nudged > hummingbird.u_max)
+    assert moved > 0  # the case happens in this sample
 
 
 def test_products_of_inertia_enter_the_attitude_law(hummingbird: QuadParams):
@@ -156,9 +170,22 @@ def test_products_of_inertia_enter_the_attitude_law(hummingbird: QuadParams):
 
 
 @pytest.mark.parametrize("dt", [0.02, 0.01])
+def test_recovers_from_a_1_m_start_below_and_tracks_on_the_hummingbird(hummingbird: QuadParams, dt: float):
+    """Every flight of the launcher starts 1 m below at rest: a full-throttle climb that must not cost the
+    attitude (roll/pitch get priority over the collective when the rotors saturate). Measured: 3 mm RMSE after
+    5 s at 100 Hz, 79 mm at 50 Hz, on a 4 m/s circle."""
+    trajectory = make_trajectory("circle", speed=4.0)
+    log = fly_closed_loop(make_controller("geometric", hummingbird, dt), trajectory, 10.0, hummingbird, dt=dt)
+    assert len(log.t) == round(10.0 / dt) and np.all(np.isfinite(log.states))
+    assert tracking_rmse(log, after=5.0) < (0.12 if dt == 0.02 else 0.01)
+    assert np.max(np.abs(log.states[:, 3:5])) < GeometricGains.for_vehicle(hummingbird, dt).max_tilt_rad + 0.2
+
+
+@pytest.mark.parametrize("dt", [0.02, 0.01])
 def test_tracks_a_2_m_s_circle_on_the_hummingbird(hummingbird: QuadParams, dt: float):
     """4 s from rest on the circle's start (1.5 s ramp to 2 m/s, 5 m radius), the builtin plant (the nominal model
-    exactly): measured RMSE 0.30 mm at 50 Hz, 0.026 mm at 100 Hz (worst 0.9 mm, 0.12 mm)."""
+    exactly): measured RMSE 6.4 mm at 50 Hz, 0.78 mm at 100 Hz (with the loops set per tick for robustness: the
+    paper-shaped, three times faster loops gave 0.30 and 0.026 mm here but tumbled from a 1 m start below)."""
     trajectory = make_trajectory("circle", speed=2.0)
     log = fly_closed_loop(
         make_controller("geometric", hummingbird, dt),
@@ -169,7 +196,7 @@ def test_tracks_a_2_m_s_circle_on_the_hummingbird(hummingbird: QuadParams, dt: f
         initial_state=trajectory.start_state(drop=0.0),
     )
     assert len(log.t) == round(4.0 / dt) and np.all(np.isfinite(log.states))
-    assert tracking_rmse(log) < (6e-4 if dt == 0.02 else 6e-5)
+    assert tracking_rmse(log) < (1e-2 if dt == 0.02 else 1.2e-3)
 
 
 def test_guard_and_ladder_fall_back_to_each_rotors_hover_input(offset: Vehicle):

@@ -100,5 +100,10 @@ class RotorPyModel:
     def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 10) -> FloatArray:
         """Open-loop states (B, K + 1, 12) under inputs (B, K, 4) held per tick, RK4 with ``substeps`` per tick."""
         return rollout(
-            self.f, np.asarray(x0, dtype=float), np.asarray(inputs, dtype=float), dt, substeps, lambda xs: np.stack(xs, 1)
+            self.f,
+            np.asarray(x0, dtype=float),
+            np.asarray(inputs, dtype=float),
+            dt,
+            substeps,
+            lambda xs: np.stack(xs, 1),
         )

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -40,6 +40,7 @@ __all__ = [
     "CONTROLLERS",
     "CONTROLLER_SETTINGS",
     "DEFAULT_CONTROLLER",
+    "ORACLE_BUDGET_MS",
     "CascadeMPC",
     "ControlOutput",
     "Controller",
@@ -69,8 +70,9 @@ class ControllerOptions:
     """
 
     model: str | os.PathLike[str] | DynamicsModel | None = None
-    mpc: MPCConfig = field(default_factory=MPCConfig)
+    mpc: MPCConfig | None = None  # None: the vehicle's defaults at the tick (MPCConfig.for_vehicle)
     vehicle: Vehicle | None = None  # the vehicle file's record (None: the paper's); a model must be trained on it
+    plant: str = "builtin"  # the plant flown: mpc-oracle's model is its dynamics (builtin or rotorpy)
 
 
 def _learned_model(options: ControllerOptions) -> DynamicsModel:
@@ -83,14 +85,31 @@ def _learned_model(options: ControllerOptions) -> DynamicsModel:
     return model
 
 
+def _mpc_config(params: QuadParams, dt: float, options: ControllerOptions) -> MPCConfig:
+    """The given MPC settings at tick ``dt``, or the vehicle's defaults (:meth:`MPCConfig.for_vehicle`)."""
+    return MPCConfig.for_vehicle(params, dt) if options.mpc is None else replace(options.mpc, dt=dt)
+
+
 def _nnmpc(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
-    return CascadeMPC(_learned_model(options), params, replace(options.mpc, dt=dt), name="nnmpc")
+    return CascadeMPC(_learned_model(options), params, _mpc_config(params, dt, options), name="nnmpc")
 
 
 def _mpc_oracle(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
+    """The cascade on the plant's own model: this project's equations, or RotorPy's (finite differences through it).
+
+    RotorPy's model costs tens of milliseconds a tick (hundreds of its ``statedot`` calls for the Jacobians):
+    the oracle is a bound on accuracy, not a contender on speed, so its time budget is lifted there.
+    """
+    config = _mpc_config(params, dt, options)
+    if options.plant == "rotorpy":
+        from nnmpc_controller.control.rotorpy_model import RotorPyModel
+
+        vehicle = options.vehicle or load_vehicle(params.vehicle)
+        model: DynamicsModel = RotorPyModel(vehicle, params)
+        return CascadeMPC(model, params, replace(config, time_budget_ms=ORACLE_BUDGET_MS), name="mpc-oracle")
     from nnmpc_controller.control.models import PhysicsModel
 
-    return CascadeMPC(PhysicsModel(params), params, replace(options.mpc, dt=dt), name="mpc-oracle")
+    return CascadeMPC(PhysicsModel(params), params, config, name="mpc-oracle")
 
 
 def _nmpc_node(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
@@ -140,6 +159,7 @@ CONTROLLERS: dict[str, tuple[Callable[[QuadParams, float, ControllerOptions], Co
 }
 
 DEFAULT_CONTROLLER = "nnmpc"
+ORACLE_BUDGET_MS = 1e5  # mpc-oracle's time budget on the RotorPy plant: no deadline for the bound
 
 # What each controller of the registry reads beyond the vehicle and dt (above):
 # the cascade MPCs read MPCConfig; only the NNMPC and the NMPC on the neural ODE load the model;

@@ -59,11 +59,13 @@ if TYPE_CHECKING:
 __all__ = [
     "ATTITUDE_STATES",
     "POSITION_STATES",
+    "VEHICLE_HORIZON_S",
     "VIRTUAL_INPUT_MAP",
     "CascadeMPC",
     "MPCConfig",
     "MPCConfigError",
     "move_steps",
+    "virtual_input_map",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -72,6 +74,33 @@ POSITION_STATES = (0, 1, 2, 3, 4, 6, 7, 8, 9, 10)  # x y z phi theta vx vy vz p 
 ATTITUDE_STATES = (3, 4, 5, 9, 10, 11)  # phi theta psi p q r
 # u - ū = T (w - w̄) for w = (U, u4 - u2, u3 - u1), yaw differential unchanged.
 VIRTUAL_INPUT_MAP = np.array([[1.0, 0.0, -0.5], [1.0, -0.5, 0.0], [1.0, 0.0, 0.5], [1.0, 0.5, 0.0]])
+VEHICLE_HORIZON_S = 0.5  # prediction horizon [s] of another vehicle than the paper's (whose 20 ticks of 0.1 s stay)
+_PAPER = QuadParams()  # the vehicle the defaults were tuned on
+
+
+def virtual_input_map(params: QuadParams) -> tuple[FloatArray, FloatArray]:
+    """(T (4, 3), G (3, 4)): u = ū + T (w − w̄) and w = G u for the position stage's virtual inputs w = (U, dφ, dθ).
+
+    The paper's "+" layout: :data:`VIRTUAL_INPUT_MAP` (U the mean input, dφ = u4 − u2, dθ = u3 − u1). Any other
+    mixer M: w = G u with G's rows M₀ / ΣM₀ (so U is the mean input for equal rotors) and √2 M₁ / ‖M₁‖,
+    √2 M₂ / ‖M₂‖ (the paper's differentials, whose rows have norm √2), and T the inputs that move w with the
+    yaw moment held: T = the first three columns of [G; M₃]⁻¹ (G T = I, M₃ T = 0), so every u splits into
+    T G u plus a pure yaw-moment part. For the paper's mixer this is :data:`VIRTUAL_INPUT_MAP` and its
+    pseudo-inverse up to rounding (kept exactly for the paper's equations).
+    """
+    if params.mixer is None:
+        return VIRTUAL_INPUT_MAP.copy(), np.linalg.pinv(VIRTUAL_INPUT_MAP)
+    m = params.mixer_array()
+    g = np.vstack(
+        [
+            m[0] / np.sum(m[0]),
+            math.sqrt(2.0) * m[1] / np.linalg.norm(m[1]),
+            math.sqrt(2.0) * m[2] / np.linalg.norm(m[2]),
+        ]
+    )
+    return np.asarray(np.linalg.inv(np.vstack([g, m[3]]))[:, :3], dtype=float), g
+
+
 LINEARISATIONS = ("current", "ltv")
 MOVE_BLOCKINGS = ("none", "quadratic", "triangular")
 
@@ -154,6 +183,40 @@ class MPCConfig:
             raise MPCConfigError("linearisation", self.linearisation, f"one of {', '.join(LINEARISATIONS)}", sep=": ")
 
     @classmethod
+    def for_vehicle(cls, params: QuadParams, dt: float) -> MPCConfig:
+        """The defaults for ``params``'s vehicle at tick ``dt``: the paper's unchanged, any other's derived.
+
+        The paper's vehicle keeps ``MPCConfig(dt=dt)`` exactly. Another vehicle, with alpha = 0.1 s / dt and
+        s = the paper's input range (9) over the vehicle's, as ``NMPCConfig.for_vehicle`` derives its own:
+
+        - both horizons: :data:`VEHICLE_HORIZON_S` in ticks (the paper's 20 ticks are 2 s of a slow vehicle);
+        - ``du_max``: the paper's share of the input range per second, 3 / (alpha s);
+        - ``r_input``: the paper's 0.1 (alpha s)^2 (a rate of change of the inputs in shares of the range weighs
+          against the tracking error as the paper's does);
+        - ``q_attitude``: none on roll and pitch (the reference carries no attitude; the paper's weight pulls
+          towards level against the tilt the reference's acceleration needs), the paper's on yaw;
+        - ``time_budget_ms``: the paper's 50 ms, not a share of the tick: it is the guard against a runaway
+          solve, and at 100 Hz the 50-step cascade takes about 10 ms on the project's 2-core machine (a
+          realtime flight then holds the last command for the late tick).
+        """
+        if not (math.isfinite(dt) and dt > 0):
+            raise MPCConfigError("dt", dt, "must be a finite number > 0")
+        if params.vehicle == _PAPER.vehicle and params.mixer is None:
+            return cls(dt=dt)
+        steps = max(2, round(VEHICLE_HORIZON_S / dt))
+        scale = (TICK_S / dt) * (_PAPER.u_max - _PAPER.u_min) / (params.u_max - params.u_min)
+        paper = cls()
+        return cls(
+            horizon=steps,
+            attitude_horizon=steps,
+            control_horizon=min(paper.control_horizon, steps),
+            dt=dt,
+            q_attitude=(0.0, 0.0, paper.q_attitude[2]),
+            r_input=paper.r_input * scale**2,
+            du_max=paper.du_max / scale,
+        )
+
+    @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
 
@@ -203,8 +266,7 @@ class CascadeMPC:
         self.model_id = str(getattr(model, "model_id", "")) or getattr(model, "name", "model")
         n, nu, na = cfg.horizon, cfg.control_horizon, cfg.attitude_horizon
         self._moves = move_steps(cfg)
-        self._t = VIRTUAL_INPUT_MAP
-        self._t_pinv = np.linalg.pinv(VIRTUAL_INPUT_MAP)
+        self._t, self._t_pinv = virtual_input_map(params)  # T and its left inverse G along the held yaw moment
         self._ps, self._at = np.array(POSITION_STATES), np.array(ATTITUDE_STATES)
         self._ps_held = np.setdiff1d(np.arange(12), self._ps)
         self._at_held = np.setdiff1d(np.arange(12), self._at)

@@ -33,7 +33,17 @@ from quad_common.errors import ConfigError
 from quad_common.params import TICK_S
 from quad_common.vehicle import DEFAULT_VEHICLE
 
-__all__ = ["THRUST_SHARE_FOR_TILT", "TILT_BOUNDS_RAD", "GeometricController", "GeometricGains"]
+__all__ = [
+    "ATTITUDE_RAD_PER_TICK",
+    "LOOP_SEPARATION",
+    "THRUST_SHARE_FOR_TILT",
+    "TILT_BOUNDS_RAD",
+    "GeometricController",
+    "GeometricGains",
+]
+
+ATTITUDE_RAD_PER_TICK = 0.2  # another vehicle's attitude loop: natural frequency times the tick
+LOOP_SEPARATION = 6.0  # another vehicle's attitude loop over its position loop (natural frequencies)
 
 E3 = np.array([0.0, 0.0, 1.0])
 # Another vehicle's tilt limit: the tilt at which holding altitude, m g / cos(tilt), takes this share of its
@@ -54,6 +64,10 @@ class GeometricGains:
     att_zeta: float = 0.85
     max_tilt_rad: float = math.radians(30.0)
     dt: float = TICK_S
+    # When the rotors saturate: False keeps the collective and shrinks roll/pitch (the paper's baseline, as it
+    # was tuned); True moves the collective to make room for roll/pitch first (every other vehicle: at full
+    # throttle a thrust-first allocation leaves no moment at all, and the Hummingbird tumbled).
+    attitude_priority: bool = False
 
     def __post_init__(self) -> None:
         for name in ("pos_wn", "pos_zeta", "att_wn", "att_zeta", "max_tilt_rad", "dt"):
@@ -68,28 +82,33 @@ class GeometricGains:
         """The gains for ``params``'s vehicle at tick ``dt``: the paper's unchanged, any other's derived.
 
         The paper's vehicle (``params.vehicle == "paper"``) gets the defaults at any ``dt``, as before.
-        Another vehicle gets the same loop shapes per tick of its own rate, s -> alpha s with
-        alpha = 0.1 s / dt: ``att_wn`` and ``pos_wn`` times alpha (0.4 and 0.14 rad per tick, the
-        paper's at 10 Hz), the dampings unchanged, ``pos_ki`` times alpha^3 (the same pole pattern) and
-        ``integral_limit`` so that the integral's authority stays the paper's ``pos_ki * integral_limit``
-        = 0.8 m/s^2. Its tilt limit comes from its thrust: ``acos(m g / (THRUST_SHARE_FOR_TILT * T_max))``
-        within :data:`TILT_BOUNDS_RAD` (the paper's 30 degrees is not this rule's: it stays as tuned).
+        Another vehicle's loops are set by its tick, not copied from the paper's 10 Hz: the attitude loop at
+        :data:`ATTITUDE_RAD_PER_TICK` rad per tick (20 rad/s at 100 Hz, beside RotorPy's own SE3Control on the
+        Hummingbird, sqrt(544) = 23 rad/s), the position loop :data:`LOOP_SEPARATION` times slower (cascaded loops
+        need their time scales apart: with the paper's ratio of 2.9 and per-tick scaling, a 1 m start below the
+        reference saturated the Hummingbird's thrust and tumbled it), the dampings unchanged, ``pos_ki`` the
+        paper's pole pattern (``pos_ki / pos_wn^3`` as the paper's) and ``integral_limit`` so that the integral's
+        authority stays the paper's ``pos_ki * integral_limit`` = 0.8 m/s^2. Its tilt limit comes from its
+        thrust: ``acos(m g / (THRUST_SHARE_FOR_TILT * T_max))`` within :data:`TILT_BOUNDS_RAD` (the paper's
+        30 degrees is not this rule's: it stays as tuned).
         """
         if params.vehicle == DEFAULT_VEHICLE:
             return cls(dt=dt)
         paper = cls()
-        alpha = TICK_S / dt
-        pos_ki = paper.pos_ki * alpha**3
+        att_wn = ATTITUDE_RAD_PER_TICK / dt
+        pos_wn = att_wn / LOOP_SEPARATION
+        pos_ki = paper.pos_ki * (pos_wn / paper.pos_wn) ** 3
         t_max = params.thrust_range[1]
         cos_tilt = min(1.0, params.m * params.g / (THRUST_SHARE_FOR_TILT * t_max)) if t_max > 0 else 1.0
         low, high = TILT_BOUNDS_RAD
         return cls(
-            pos_wn=paper.pos_wn * alpha,
+            pos_wn=pos_wn,
             pos_zeta=paper.pos_zeta,
             pos_ki=pos_ki,
             integral_limit=paper.pos_ki * paper.integral_limit / pos_ki,
-            att_wn=paper.att_wn * alpha,
+            att_wn=att_wn,
             att_zeta=paper.att_zeta,
+            attitude_priority=True,
             max_tilt_rad=min(max(math.acos(cos_tilt), low), high),
             dt=dt,
         )
@@ -173,7 +192,9 @@ class GeometricController:
         return ControlOutput(u=u, info=info)
 
     def _allocate(self, thrust: float, torque: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
-        """Inverse mixer with saturation: keep thrust, then roll/pitch, shed yaw torque first (never all of it: the aerodynamic yaw moment would spin the vehicle up)."""
+        """Inverse mixer with saturation: shed yaw torque first (never all of it: the aerodynamic yaw moment would
+        spin the vehicle up), then (``attitude_priority``) move the collective to make room for roll/pitch, then
+        shrink roll/pitch about the collective."""
         p = self.params
         thrust = min(max(thrust, self._thrust_min), self._thrust_max)
         yaw_scale = 1.0
@@ -181,10 +202,26 @@ class GeometricController:
             u = self._mixer_inv @ np.array([thrust, torque[0], torque[1], yaw_scale * torque[2]])
             if np.all(u >= p.u_min) and np.all(u <= p.u_max):
                 return u, yaw_scale
-        # Still saturated: shrink the roll/pitch torques about the collective until they fit.
-        base = self._mixer_inv @ np.array([thrust, 0.0, 0.0, 0.0])
-        delta = u - base
+        # Attitude before collective: the collective closest to the wanted one at which the moments fit
+        # (at full throttle there is no room left for any moment, and a vehicle that cannot turn is lost).
+        per_newton = self._mixer_inv[:, 0]  # inputs per newton of collective, > 0 for every rotor
+        delta = u - thrust * per_newton
+        if not self.gains.attitude_priority:
+            base = self._mixer_inv @ np.array([thrust, 0.0, 0.0, 0.0])
+            return self._shrink(base, u - base), yaw_scale
+        fits_from = float(np.max((p.u_min - delta) / per_newton))  # collectives at which every rotor is in range
+        fits_to = float(np.min((p.u_max - delta) / per_newton))
+        low, high = max(self._thrust_min, fits_from), min(self._thrust_max, fits_to)
+        if low <= high:
+            return min(max(thrust, low), high) * per_newton + delta, yaw_scale
+        # No collective fits them: shrink the moments about the collective with the most room.
+        middle = min(max(0.5 * (fits_from + fits_to), self._thrust_min), self._thrust_max)
+        return self._shrink(middle * per_newton, delta), yaw_scale
+
+    def _shrink(self, base: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``base + scale * delta`` with the largest scale in [0, 1] that keeps every rotor within its limits."""
+        p = self.params
         with np.errstate(divide="ignore", invalid="ignore"):
             room = np.where(delta > 0, (p.u_max - base) / delta, np.where(delta < 0, (p.u_min - base) / delta, np.inf))
         scale = float(np.clip(np.min(room), 0.0, 1.0))
-        return np.clip(base + scale * delta, p.u_min, p.u_max), yaw_scale
+        return np.clip(base + scale * delta, p.u_min, p.u_max)

@@ -30,6 +30,7 @@ from nnmpc_controller.nodes import controller_policy as policy
 from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_msg
 from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
+from quad_common.params import TICK_S
 from quad_common.ros_support import StartupError, declare, graph_qos, run_node
 from quad_common.vehicle import DEFAULT_VEHICLE
 
@@ -46,15 +47,19 @@ class ControllerNode(Node):
         super().__init__("nnmpc_controller", **node_kwargs)
         specs = {s.name: s for s in rules.NODE_PARAMETERS}
         # The vehicle first: the physical parameters' defaults are its numbers.
-        vehicle = declare(self, "vehicle", DEFAULT_VEHICLE, specs["vehicle"].description, **specs["vehicle"].limits)
+        # The vehicle and the tick first: the physical and MPC parameters' defaults are theirs.
+        first = {
+            name: declare(self, name, default, specs[name].description, **specs[name].limits)
+            for name, default in (("dt", TICK_S), ("vehicle", DEFAULT_VEHICLE))
+        }
         try:
-            defaults = rules.parameter_defaults(vehicle)
+            defaults = rules.parameter_defaults(first["vehicle"], first["dt"])
             values = {
                 name: declare(self, name, defaults[name], s.description, **s.limits)
                 for name, s in specs.items()
-                if name != "vehicle"
+                if name not in first
             }
-            self.config = rules.config_from_values({"vehicle": vehicle, **values})
+            self.config = rules.config_from_values({**first, **values})
             self.controller = rules.build_controller(self.config)
         except rules.ParameterRejected as exc:
             raise StartupError(str(exc)) from exc

@@ -30,7 +30,7 @@ from nnmpc_controller.controllers.fallback import HOLD_DECELERATION
 from nnmpc_controller.errors import ModelArtifactError
 from quad_common import TICK_S, QuadParams
 from quad_common.errors import InvalidParameterError, NnmpcError, VehicleError
-from quad_common.params import PHYSICAL_PARAM_SPECS
+from quad_common.params import PHYSICAL_PARAM_SPECS, PLANTS
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, load_vehicle, vehicle_params
 
 __all__ = [
@@ -119,6 +119,7 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         "vehicle",
         f"vehicle: {', '.join(VEHICLES)} or a vehicle file path (the physical parameters below override it)",
     ),
+    ParameterSpec("plant", "the plant flown (builtin, rotorpy): mpc-oracle's model is its dynamics"),
     *(ParameterSpec(s.name, f"vehicle: {s.description}", s.low, s.high) for s in PHYSICAL_PARAM_SPECS),
     ParameterSpec("reference_wait_s", "wall s to wait for the tick's reference before using the last one", 0.0, 60.0),
     ParameterSpec(
@@ -176,6 +177,7 @@ class ControllerNodeConfig:
     dt: float = TICK_S  # the paper's Ts; the simulator's rate_hz and traj_gen's dt must agree
     vehicle: QuadParams = field(default_factory=QuadParams)
     vehicle_name: str = DEFAULT_VEHICLE  # the ``vehicle`` parameter: a shipped name or a file path
+    plant: str = "builtin"
     reference_wait_s: float = 0.5
     first_reference_wait_s: float = 5.0
     input_dither_std: float = 0.0
@@ -204,13 +206,17 @@ class ControllerNodeConfig:
                 raise ParameterRejected(f.name, "must be a finite number", value)
             if not spec.low <= value <= spec.high:
                 raise ParameterRejected(f.name, f"must lie in [{spec.low}, {spec.high}]", value)
+        if self.plant not in PLANTS:
+            raise ParameterRejected("plant", f"unknown plant; known: {', '.join(PLANTS)}", self.plant)
         if self.mpc.dt != self.dt:
             raise ParameterRejected("dt", f"must be the MPC's dt {self.mpc.dt}", self.dt)
 
     @property
     def options(self) -> ControllerOptions:
         """What :func:`make_controller` is told beyond the vehicle and dt."""
-        return ControllerOptions(model=self.model_path or None, mpc=self.mpc, vehicle=load_vehicle(self.vehicle_name))
+        return ControllerOptions(
+            model=self.model_path or None, mpc=self.mpc, vehicle=load_vehicle(self.vehicle_name), plant=self.plant
+        )
 
     def reference_wait(self, have_reference: bool) -> float:
         """Wall s to wait for a tick's own reference: longer for the very first (DDS matching under load)."""
@@ -222,11 +228,12 @@ class ControllerNodeConfig:
         return self.mpc.horizon + 1
 
 
-def parameter_defaults(vehicle: str = DEFAULT_VEHICLE) -> dict[str, Any]:
-    """Every ROS parameter's default, as ROS declares it (tuples as lists of floats), for ``vehicle``.
+def parameter_defaults(vehicle: str = DEFAULT_VEHICLE, dt: float = TICK_S) -> dict[str, Any]:
+    """Every ROS parameter's default, as ROS declares it (tuples as lists of floats), for ``vehicle`` at ``dt``.
 
     The physical parameters' defaults are the vehicle's own numbers (its file), so a node given only
-    ``vehicle:=hummingbird`` flies the Hummingbird; the rest do not depend on the vehicle.
+    ``vehicle:=hummingbird`` flies the Hummingbird, and the ``mpc.*`` defaults are the vehicle's at that tick
+    (``MPCConfig.for_vehicle``: the paper's own for the paper); the rest do not depend on the vehicle.
 
     Raises:
         ParameterRejected: naming ``vehicle`` when it cannot be loaded or flown.
@@ -236,7 +243,7 @@ def parameter_defaults(vehicle: str = DEFAULT_VEHICLE) -> dict[str, Any]:
         params = vehicle_params(vehicle)
     except VehicleError as exc:
         raise ParameterRejected("vehicle", str(exc), vehicle) from exc
-    mpc = base.mpc
+    mpc = MPCConfig.for_vehicle(params, float(dt))
     values: dict[str, Any] = {}
     for spec in NODE_PARAMETERS:
         if spec.name.startswith("mpc."):
@@ -246,6 +253,8 @@ def parameter_defaults(vehicle: str = DEFAULT_VEHICLE) -> dict[str, Any]:
             values[spec.name] = float(getattr(params, spec.name))
         elif spec.name == "vehicle":
             values[spec.name] = vehicle
+        elif spec.name == "dt":
+            values[spec.name] = float(dt)
         else:
             values[spec.name] = getattr(base, spec.name)
     return values
@@ -258,7 +267,7 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
         ParameterRejected: naming the parameter whose value cannot be used.
     """
     vehicle_name = str(values.get("vehicle", DEFAULT_VEHICLE))
-    defaults = parameter_defaults(vehicle_name)
+    defaults = parameter_defaults(vehicle_name, float(values.get("dt", TICK_S)))
     merged = {**defaults, **values}
     try:
         vehicle = vehicle_params(vehicle_name).with_overrides({k: merged[k] for k in _PHYSICAL})
@@ -269,7 +278,9 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
             _refuse_unread(str(merged["controller"]), name)
     given = {k[4:]: v for k, v in merged.items() if k.startswith("mpc.")}
     mpc = _mpc_config(
-        MPCConfig(dt=float(merged["dt"])), given, {k for k, v in given.items() if v != defaults[f"mpc.{k}"]}
+        MPCConfig.for_vehicle(vehicle, float(merged["dt"])),
+        given,
+        {k for k, v in given.items() if v != defaults[f"mpc.{k}"]},
     )
     own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "vehicle_name", "mpc"}
     return ControllerNodeConfig(vehicle=vehicle, vehicle_name=vehicle_name, mpc=mpc, **{k: merged[k] for k in own})

@@ -179,6 +179,7 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
         "nnmpc_controller": {
             "controller": spec.controller,
             "vehicle": spec.vehicle,
+            "plant": spec.plant,
             "dt": tick,
             **({"model_path": str(spec.model)} if spec.model else {}),
         },
