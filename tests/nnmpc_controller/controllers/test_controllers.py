@@ -143,7 +143,7 @@ def test_allocation_on_a_mixer_vehicle_gives_roll_and_pitch_priority_over_the_co
     moved = 0
     for _ in range(500):
         thrust, torque = rng.uniform(-5, 60), rng.normal(0, 0.3, 3)
-        u, yaw_scale = ctrl._allocate(thrust, torque)
+        u, _ = ctrl._allocate(thrust, torque)
         assert np.all(u >= hummingbird.u_min - 1e-12) and np.all(u <= hummingbird.u_max + 1e-12)
         wrench, wanted = mix(u, hummingbird), min(max(thrust, low), high)
         if wrench[0] == pytest.approx(wanted, rel=1e-9, abs=1e-12):
