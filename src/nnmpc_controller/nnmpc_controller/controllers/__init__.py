@@ -97,8 +97,10 @@ def _nnmpc(params: QuadParams, dt: float, options: ControllerOptions) -> Control
 def _mpc_oracle(params: QuadParams, dt: float, options: ControllerOptions) -> Controller:
     """The cascade on the plant's own model: this project's equations, or RotorPy's (finite differences through it).
 
-    RotorPy's model costs tens of milliseconds a tick (hundreds of its ``statedot`` calls for the Jacobians):
-    the oracle is a bound on accuracy, not a contender on speed, so its time budget is lifted there.
+    RotorPy's ``statedot`` costs about 0.7 ms a call here: along the whole prediction (LTV, 50 points of 32
+    perturbations) a tick took 1.1 s, so on RotorPy the oracle linearises about the current point only
+    (``linearisation = "current"``, 32 calls, about 25 ms) and its time budget is lifted: it is a bound on
+    accuracy, not a contender on speed.
     """
     config = _mpc_config(params, dt, options)
     if options.plant == "rotorpy":
@@ -106,7 +108,8 @@ def _mpc_oracle(params: QuadParams, dt: float, options: ControllerOptions) -> Co
 
         vehicle = options.vehicle or load_vehicle(params.vehicle)
         model: DynamicsModel = RotorPyModel(vehicle, params)
-        return CascadeMPC(model, params, replace(config, time_budget_ms=ORACLE_BUDGET_MS), name="mpc-oracle")
+        config = replace(config, time_budget_ms=ORACLE_BUDGET_MS, linearisation="current")
+        return CascadeMPC(model, params, config, name="mpc-oracle")
     from nnmpc_controller.control.models import PhysicsModel
 
     return CascadeMPC(PhysicsModel(params), params, config, name="mpc-oracle")
