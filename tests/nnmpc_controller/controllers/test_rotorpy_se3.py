@@ -176,6 +176,15 @@ def test_an_omega_squared_vehicle_is_commanded_in_force_over_k():
     )
 
 
+def test_a_non_finite_state_gets_the_hover_input(offset):
+    params = offset.to_quad_params()
+    ctrl = make_controller("rotorpy-se3", params, 0.01, ControllerOptions(vehicle=offset))
+    ref = horizon_from_trajectory(make_trajectory("hover"), 0.0, 21, 0.01)
+    for state in (np.full(12, np.nan), np.zeros(11)):
+        out = ctrl.compute(state, ref)
+        assert out.status == "invalid_state" and np.array_equal(out.u, params.hover_u)
+
+
 def test_registered_with_no_node_settings():
     assert CONTROLLER_SETTINGS["rotorpy-se3"] == frozenset()
 

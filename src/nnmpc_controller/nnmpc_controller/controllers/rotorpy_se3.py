@@ -115,10 +115,14 @@ class RotorPySE3:
         """Nothing to forget: ``SE3Control`` keeps no state between calls."""
 
     def compute(self, state: FloatArray, reference: Horizon) -> ControlOutput:
+        """``SE3Control.update`` on this tick; a non-finite or misshapen state gets the hover input (status says so)."""
+        state = np.asarray(state, dtype=float).reshape(-1)
+        if state.shape != (12,) or not np.all(np.isfinite(state)):
+            return ControlOutput(u=np.array(self.params.hover_u, dtype=float), status="invalid_state")
         out = self.se3.update(reference.stamp_ns * 1e-9, rotorpy_state(state), flat_output(reference))
         thrusts = np.asarray(out["cmd_motor_thrusts"], dtype=float)
         info = {
             "thrust_n": float(out["cmd_thrust"]),
-            "position_error_m": float(np.linalg.norm(np.asarray(state[0:3]) - reference.position[0])),
+            "position_error_m": float(np.linalg.norm(state[0:3] - reference.position[0])),
         }
         return ControlOutput(u=thrusts / self._per_input, info=info)
