@@ -97,3 +97,11 @@ def test_hover_of_an_x_layout_vehicle_is_a_quarter_of_its_weight_per_rotor():
     np.testing.assert_allclose(p.hover_u, 0.5 * 9.81 / 4.0, rtol=1e-14)
     np.testing.assert_allclose(mixer_matrix(p) @ np.array(p.hover_u), [0.5 * 9.81, 0.0, 0.0, 0.0], atol=1e-15)
     assert p.thrust_range == pytest.approx((0.0, 4 * 5.57e-06 * 1500.0**2), rel=1e-14)
+
+
+@pytest.mark.parametrize(("dt", "steps"), [(0.1, 20), (0.05, 20), (0.025, 20), (0.02, 25), (0.01, 50), (0.004, 125)])
+def test_the_reference_covers_the_controllers_horizon_at_every_rate(dt, steps):
+    from quad_common.params import VEHICLE_HORIZON_S, reference_steps
+
+    assert reference_steps(dt) == steps
+    assert reference_steps(dt) * dt >= min(VEHICLE_HORIZON_S, 20 * dt) - 1e-12

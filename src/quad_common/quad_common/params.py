@@ -24,17 +24,31 @@ __all__ = [
     "PHYSICAL_PARAM_SPECS",
     "PLANTS",
     "TICK_S",
+    "VEHICLE_HORIZON_S",
     "InvalidParameterError",
     "Mixer",
     "ParamSpec",
     "QuadParams",
     "check_rate",
+    "reference_steps",
 ]
 
 # The paper's control period Ts and horizon N (DESIGN.md §7): the defaults of every node's ``dt``/``rate_hz`` and
 # ``horizon`` parameters and of the in-process tools. Code takes them from its parameters, never as literals.
 TICK_S = 0.1
 HORIZON_STEPS = 20  # a reference horizon carries HORIZON_STEPS + 1 points
+
+
+VEHICLE_HORIZON_S = 0.5  # prediction horizon [s] of every vehicle but the paper's (whose 20 ticks of 0.1 s stay)
+
+
+def reference_steps(dt: float) -> int:
+    """Steps N of the reference horizon traj_gen publishes at tick ``dt`` (N + 1 points): the paper's 20, or
+    :data:`VEHICLE_HORIZON_S` in ticks where that is longer (at 100 Hz: 50), so that the controllers' own
+    horizons (``MPCConfig.for_vehicle``, ``NMPCConfig.for_vehicle``) are covered by reference points."""
+    if not (math.isfinite(dt) and dt > 0):
+        raise InvalidParameterError("dt", dt, "must be a finite number > 0")
+    return max(HORIZON_STEPS, math.ceil(VEHICLE_HORIZON_S / dt - 1e-9))
 
 
 # The plants quad_sim can step (quad_sim.simulator.make_plant): this project's equations, or RotorPy's Multirotor.

@@ -88,7 +88,8 @@ def test_one_rate_and_one_vehicle_reach_every_node_and_the_bag() -> None:
     nodes = _node_params(spec)
     assert nodes["quad_sim"]["rate_hz"] == 100.0 and nodes["quad_sim"]["vehicle"] == "hummingbird"
     assert nodes["nnmpc_controller"]["dt"] == 0.01 and nodes["nnmpc_controller"]["vehicle"] == "hummingbird"
-    assert nodes["traj_gen"]["dt"] == 0.01
+    assert nodes["traj_gen"]["dt"] == 0.01 and nodes["traj_gen"]["horizon"] == 50  # 0.5 s of reference
+    assert _node_params(FlightSpec())["traj_gen"]["horizon"] == 20  # the paper's N at 10 Hz
     meta = dict(entry.split("=", 1) for entry in nodes["recorder"]["metadata"])
     assert meta["vehicle_hash"] == load_vehicle("hummingbird").content_hash() and meta["rate_hz"] == "100.0"
     assert meta["plant"] == "builtin" and meta["controller"] == "geometric"

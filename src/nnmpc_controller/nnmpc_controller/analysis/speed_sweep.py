@@ -33,7 +33,7 @@ from nnmpc_controller.analysis.metrics import (
 )
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
 from quad_common.errors import ConfigError, InvalidParameterError, VehicleError
-from quad_common.params import check_rate
+from quad_common.params import check_rate, reference_steps
 from quad_common.vehicle import load_vehicle
 from quad_sim.simulator import PLANTS, SimConfig, make_plant
 from traj_gen import make_trajectory
@@ -85,7 +85,15 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float) -> dict[str
     ctrl = make_controller(controller, params, dt, ControllerOptions(model=spec.model, vehicle=vehicle))
     plant = make_plant(spec.plant, spec.vehicle, params, SimConfig(), start)
     log = fly_closed_loop(
-        ctrl, trajectory, spec.duration, params, dt=dt, initial_state=start, plant=plant, stop_error_m=CRASH_DISTANCE_M
+        ctrl,
+        trajectory,
+        spec.duration,
+        params,
+        dt=dt,
+        horizon=reference_steps(dt),  # as traj_gen publishes it at this tick
+        initial_state=start,
+        plant=plant,
+        stop_error_m=CRASH_DISTANCE_M,
     )
     err = position_error(log)
     lost = bool(len(log.t) < round(spec.duration * spec.rate_hz) or not np.all(np.isfinite(log.states)))

@@ -52,6 +52,7 @@ from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
 from nnmpc_controller.errors import MPCConfigError
 from quad_common import HORIZON_STEPS, TICK_S, Horizon, QuadParams
+from quad_common.params import VEHICLE_HORIZON_S
 
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
@@ -74,7 +75,6 @@ POSITION_STATES = (0, 1, 2, 3, 4, 6, 7, 8, 9, 10)  # x y z phi theta vx vy vz p 
 ATTITUDE_STATES = (3, 4, 5, 9, 10, 11)  # phi theta psi p q r
 # u - ū = T (w - w̄) for w = (U, u4 - u2, u3 - u1), yaw differential unchanged.
 VIRTUAL_INPUT_MAP = np.array([[1.0, 0.0, -0.5], [1.0, -0.5, 0.0], [1.0, 0.0, 0.5], [1.0, 0.5, 0.0]])
-VEHICLE_HORIZON_S = 0.5  # prediction horizon [s] of another vehicle than the paper's (whose 20 ticks of 0.1 s stay)
 _PAPER = QuadParams()  # the vehicle the defaults were tuned on
 
 

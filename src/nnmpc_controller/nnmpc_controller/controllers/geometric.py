@@ -216,7 +216,7 @@ class GeometricController:
             return min(max(thrust, low), high) * per_newton + delta, yaw_scale
         # No collective fits them: shrink the moments about the collective with the most room.
         middle = min(max(0.5 * (fits_from + fits_to), self._thrust_min), self._thrust_max)
-        return self._shrink(middle * per_newton, delta), yaw_scale
+        return self._shrink(np.asarray(middle * per_newton, dtype=np.float64), delta), yaw_scale
 
     def _shrink(self, base: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``base + scale * delta`` with the largest scale in [0, 1] that keeps every rotor within its limits."""

@@ -27,7 +27,7 @@ from nnmpc_controller.errors import FlightError, FlightSpecError, LookupFailure
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2_run import find_executable
 from quad_common.errors import InvalidParameterError, VehicleError
-from quad_common.params import TICK_S, check_rate
+from quad_common.params import TICK_S, check_rate, reference_steps
 from quad_common.ros_support import apply_ros_env_defaults
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle, vehicle_params
 from quad_sim.simulator import DEFAULT_PLANT, PLANTS
@@ -175,7 +175,12 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     tick = 1.0 / float(spec.rate_hz)
     base: dict[str, dict[str, object]] = {
         "recorder": {"bag_path": str(spec.bag), "metadata": [f"{k}={v}" for k, v in spec.metadata.items()]},
-        "traj_gen": {"trajectory": spec.trajectory, "time_scale": float(spec.time_scale), "dt": tick},
+        "traj_gen": {
+            "trajectory": spec.trajectory,
+            "time_scale": float(spec.time_scale),
+            "dt": tick,
+            "horizon": reference_steps(tick),
+        },
         "nnmpc_controller": {
             "controller": spec.controller,
             "vehicle": spec.vehicle,

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from nnmpc_controller.controllers.cascade_mpc import MPCConfig
 from quad_common import N_INPUT, N_STATE, TICK_S, QuadParams
 from quad_common.errors import ConfigError
+from quad_common.params import VEHICLE_HORIZON_S
 from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["HESSIANS", "NODE_BACKENDS", "SUCCESS_STATUSES", "VEHICLE_HORIZON_S", "NMPCConfig"]
@@ -42,9 +43,6 @@ NODE_BACKENDS: dict[str, str] = {
 
 _SHARED = MPCConfig()  # the shared defaults: horizon, tick, the paper's Q and R, the rate limit
 _PAPER = QuadParams()  # the vehicle those defaults were tuned on
-
-VEHICLE_HORIZON_S = 0.5
-"""Prediction horizon [s] of another vehicle than the paper's (whose 20 ticks of 0.1 s stay)."""
 
 
 @dataclass(frozen=True)

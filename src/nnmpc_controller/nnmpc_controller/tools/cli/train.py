@@ -91,6 +91,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="fine-tune: start from this model's weights and normalisation "
         "(no warm start; use with --curriculum and no lengths to train only the final window)",
     )
+    _add_vehicle(p)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run)
+    return p
+
+
+def _add_vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--vehicle",
         default="",
@@ -98,9 +105,6 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="the vehicle the bags must have flown (default: whatever their metadata records; the paper's for "
         "older bags); the model records it",
     )
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=run)
-    return p
 
 
 def run(args: argparse.Namespace) -> int:
