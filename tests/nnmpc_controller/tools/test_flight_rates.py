@@ -118,3 +118,58 @@ def test_the_graph_reproduces_the_in_process_loop_at_that_rate(bags):
     # The commands answer the noisy odometry: equal commands mean the same measured states, tick by tick.
     np.testing.assert_allclose(flight.commands, log.commands, rtol=0, atol=1e-9)
     assert np.abs(flight.states[:, 0:3] - log.states[:, 0:3]).max() < 6 * NOISE  # measured = true + the noise
+
+
+# --- RotorPy's plant through the graph, flown by RotorPy's own controller -------------------------------------------
+
+WIND = {
+    "rotorpy.wind": "dryden",
+    "rotorpy.dryden_avg_wind": "[1.0,0.0,0.0]",
+    "rotorpy.dryden_sig_wind": "[0.5,0.5,0.2]",
+}
+
+
+@pytest.fixture(scope="module")
+def rotorpy_bag(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rotorpy")
+    bag = out / "se3.mcap"
+    args = [NNMPC, "fly", "--plant", "rotorpy", "--vehicle", "hummingbird", "--rate-hz", str(RATE_HZ)]
+    args += ["--controller", "rotorpy-se3", "--trajectory", "circle", "--duration", str(DURATION), "--bag", str(bag)]
+    args += ["--quiet", "--param", "quad_sim:seed:=3"]
+    for name, value in {**SHAPE, **{k: v for k, v in WIND.items()}}.items():
+        node = "traj_gen" if name in SHAPE else "quad_sim"
+        args += ["--param", f"{node}:{name}:={value}"]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = subprocess.run([NNMPC, "report", str(bag), "--out", str(out / "report")], capture_output=True, text=True)
+    assert report.returncode == 0, report.stderr[-3000:]
+    return bag, out / "report"
+
+
+def test_rotorpy_s_controller_flies_rotorpy_s_plant_through_the_graph_and_the_report_reads_it(rotorpy_bag):
+    import json
+
+    bag, report = rotorpy_bag
+    flight = read_flight(bag)
+    assert len(flight.t) == TICKS and flight.meta["plant"] == "rotorpy" and flight.meta["controller"] == "rotorpy-se3"
+    metrics = json.loads((report / "metrics.json").read_text())
+    (m,) = metrics.values()
+    assert m["ticks"] == TICKS and m["position_rmse_m"] < 1.0  # from 1 m below, 2 s: it climbs onto the circle
+    assert (report / "report.md").is_file()
+
+
+def test_the_rotorpy_graph_flight_with_dryden_wind_is_the_in_process_one(rotorpy_bag):
+    """Same seed, same wind, same commands: the graph adds nothing and loses nothing, wind included."""
+    from quad_sim.rotorpy_plant import RotorPyConfig
+    from quad_sim.simulator import make_plant
+
+    vehicle = load_vehicle("hummingbird")
+    params = vehicle.to_quad_params()
+    trajectory = make_trajectory("circle", **SHAPE)
+    wind = RotorPyConfig(wind="dryden", dryden_avg_wind=(1.0, 0.0, 0.0), dryden_sig_wind=(0.5, 0.5, 0.2))
+    plant = make_plant("rotorpy", "hummingbird", params, SimConfig(seed=3), trajectory.start_state(), wind)
+    controller = make_controller("rotorpy-se3", params, 1.0 / RATE_HZ, ControllerOptions(vehicle=vehicle))
+    log = fly_closed_loop(controller, trajectory, DURATION, params, dt=1.0 / RATE_HZ, plant=plant)
+    flight = read_flight(rotorpy_bag[0])
+    np.testing.assert_allclose(flight.commands, log.commands, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(flight.states, log.states, rtol=0, atol=1e-9)
