@@ -1,0 +1,79 @@
+"""The speed sweep: each cell is the flight it names (recomputed independently), and bad specs are refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nnmpc_controller.analysis.harness import fly_closed_loop
+from nnmpc_controller.analysis.metrics import tracking_rmse
+from nnmpc_controller.analysis.speed_sweep import SweepSpec, format_sweep_table, run_speed_sweep
+from nnmpc_controller.controllers import make_controller
+from quad_common import load_vehicle
+from quad_common.errors import ConfigError
+from quad_common.params import reference_steps
+from traj_gen import make_trajectory
+
+SPEC = SweepSpec(vehicle="hummingbird", rate_hz=50.0, controllers=("geometric",), speeds=(2.0, 6.0), duration=6.0)
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "sweep.json"
+    return run_speed_sweep(SPEC, out=out, log=lambda _text: None), out
+
+
+def test_each_cell_is_the_flight_it_names(sweep):
+    results, _ = sweep
+    params = load_vehicle("hummingbird").to_quad_params()
+    for speed in SPEC.speeds:
+        trajectory = make_trajectory("circle", speed=speed)
+        log = fly_closed_loop(
+            make_controller("geometric", params, 0.02), trajectory, 6.0, params, dt=0.02, horizon=reference_steps(0.02)
+        )
+        cell = results["flights"]["circle"]["geometric"][f"{speed:g}"]
+        assert cell["rmse_m"] == tracking_rmse(log) and cell["rmse_after_5s_m"] == tracking_rmse(log, after=5.0)
+        assert not cell["lost"] and cell["tick_ms"]["p50"] > 0.0
+        assert np.isfinite(cell["max_error_m"])
+
+
+def test_the_json_and_the_table_are_written_beside_each_other(sweep):
+    results, out = sweep
+    assert json.loads(out.read_text())["spec"]["vehicle"] == "hummingbird"
+    table = out.with_suffix(".md").read_text()
+    assert table.strip() == format_sweep_table(results)
+    assert "| circle | 2 m/s | 6 m/s |" in table and table.count("| geometric |") == 1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"controllers": ("nope",)}, "controllers"),
+        ({"shapes": ("rd1",)}, "shapes"),
+        ({"speeds": (0.0,)}, "speeds"),
+        ({"duration": 5.0}, "duration"),
+        ({"plant": "gazebo"}, "plant"),
+        ({"vehicle": "nope"}, "vehicle"),
+        ({"rate_hz": 400.0}, "rate_hz"),
+    ],
+)
+def test_a_sweep_that_cannot_fly_is_refused_by_field(kwargs, field):
+    with pytest.raises(ConfigError) as info:
+        SweepSpec(**kwargs)
+    assert info.value.field == field
+
+
+def test_the_command_refuses_a_bad_sweep_with_exit_2():
+    nnmpc = str(Path(sys.executable).parent / "nnmpc")
+    out = subprocess.run(
+        [nnmpc, "bench", "controllers", "--vehicle", "hummingbird", "--speeds", "-1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2 and "--speeds" in out.stderr
