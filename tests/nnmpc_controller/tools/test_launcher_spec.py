@@ -65,7 +65,7 @@ def test_shape_options_may_be_given_as_values_as_well_as_text() -> None:
         ({"vehicle": "nope"}, "--vehicle", "unknown vehicle 'nope'"),
         ({"vehicle": "/no/such/vehicle.yaml"}, "--vehicle", "/no/such/vehicle.yaml"),
         ({"plant": "gazebo"}, "--plant", "--plant 'gazebo': unknown plant; known: builtin, rotorpy"),
-        ({"plant": "rotorpy"}, "--vehicle", "motor_time_constant"),  # the paper vehicle has no motor lag
+        ({"plant": "rotorpy"}, "--vehicle", "rotorpy.motor_lag:=false"),  # the paper vehicle has no motor lag
         ({"rate_hz": 30.0}, "--rate-hz", "not a whole number"),
         ({"rate_hz": 400.0}, "--rate-hz", "integration step"),
         ({"rate_hz": 5000.0}, "--rate-hz", "[1, 1000]"),
@@ -77,6 +77,10 @@ def test_a_vehicle_plant_or_rate_that_cannot_fly_is_refused_by_option(kwargs, op
     with pytest.raises(FlightSpecError) as info:
         FlightSpec(**kwargs).validate()
     assert info.value.option == option and words in str(info.value)
+
+
+def test_the_paper_vehicle_flies_on_rotorpy_without_motor_lag() -> None:
+    FlightSpec(plant="rotorpy", params={"quad_sim": {"rotorpy.motor_lag": "false"}}).validate()
 
 
 def test_one_rate_and_one_vehicle_reach_every_node_and_the_bag() -> None:

@@ -95,14 +95,27 @@ class FlightSpec:
         if self.plant not in PLANTS:
             raise FlightSpecError("--plant", f"--plant {self.plant!r}: unknown plant; known: {', '.join(PLANTS)}")
         if self.plant == "rotorpy":
-            try:
-                load_vehicle(self.vehicle).to_rotorpy_params()
-            except VehicleError as exc:
-                raise FlightSpecError("--vehicle", f"plant rotorpy cannot fly it: {exc}") from exc
+            self._check_rotorpy()
         try:
             check_rate(self.rate_hz)
         except InvalidParameterError as exc:
             raise FlightSpecError("--rate-hz", f"--rate-hz {self.rate_hz!r}: {exc.reason}") from exc
+
+    def _check_rotorpy(self) -> None:
+        """The vehicle must be one RotorPy can take; one without motor lag only with ``rotorpy.motor_lag:=false``."""
+        vehicle = load_vehicle(self.vehicle)
+        try:
+            vehicle.to_rotorpy_params(motor_model=False)
+        except VehicleError as exc:
+            raise FlightSpecError("--vehicle", f"--vehicle {self.vehicle}: plant rotorpy cannot fly it: {exc}") from exc
+        lag = self.params.get("quad_sim", {}).get("rotorpy.motor_lag", True)
+        lag_on = yaml.safe_load(lag) if isinstance(lag, str) else bool(lag)
+        if vehicle.motor_time_constant <= 0.0 and lag_on:
+            raise FlightSpecError(
+                "--vehicle",
+                f"--vehicle {self.vehicle}: has no motor time constant, which RotorPy's motor model needs; fly it on "
+                "plant rotorpy with --param quad_sim:rotorpy.motor_lag:=false",
+            )
 
     @property
     def metadata(self) -> dict[str, str]:
