@@ -34,7 +34,13 @@ def test_each_cell_is_the_flight_it_names(sweep):
     for speed in SPEC.speeds:
         trajectory = make_trajectory("circle", speed=speed)
         log = fly_closed_loop(
-            make_controller("geometric", params, 0.02), trajectory, 6.0, params, dt=0.02, horizon=reference_steps(0.02)
+            make_controller("geometric", params, 0.02),
+            trajectory,
+            6.0,
+            params,
+            dt=0.02,
+            horizon=reference_steps(0.02),
+            initial_state=trajectory.start_state(drop=0.0),
         )
         cell = results["flights"]["circle"]["geometric"][f"{speed:g}"]
         assert cell["rmse_m"] == tracking_rmse(log) and cell["rmse_after_5s_m"] == tracking_rmse(log, after=5.0)
@@ -60,6 +66,7 @@ def test_the_json_and_the_table_are_written_beside_each_other(sweep):
         ({"plant": "gazebo"}, "plant"),
         ({"vehicle": "nope"}, "vehicle"),
         ({"rate_hz": 400.0}, "rate_hz"),
+        ({"drop": -1.0}, "drop"),
     ],
 )
 def test_a_sweep_that_cannot_fly_is_refused_by_field(kwargs, field):

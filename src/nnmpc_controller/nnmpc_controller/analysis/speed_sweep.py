@@ -3,8 +3,9 @@
 The speed sweeps of the learned-MPC literature (Salzmann et al., "Real-time Neural-MPC", RA-L 2023: circles and
 lemniscates at 2-12 m/s) on this stack: each controller flies each shape (traj_gen's ``circle`` and
 ``lemniscate``, parametrised by size, height and peak speed) at each speed, in process, at the vehicle's rate,
-on the chosen plant (``builtin`` or ``rotorpy``), starting 1 m below the first point at rest as every flight
-does. Per flight: position RMSE over the whole flight and after the first 5 s, the largest error, the
+on the chosen plant (``builtin`` or ``rotorpy``), starting at rest on the first point (``drop`` m below it when
+asked; the shapes ramp their speed up from rest, as the sweeps of the literature do; a graph flight starts 1 m
+below). Per flight: position RMSE over the whole flight and after the first 5 s, the largest error, the
 controller's compute time per tick (p50/p99), and whether the vehicle was lost (non-finite, or more than
 10 m off: the flight is then cut there and its RMSE is not a tracking figure). No rclpy here.
 """
@@ -53,6 +54,7 @@ class SweepSpec:
     speeds: tuple[float, ...] = (2.0, 4.0, 8.0)
     duration: float = 20.0
     model: str | None = None
+    drop: float = 0.0  # m below the first point at the start (the launcher's flights: 1.0)
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.controllers if c not in CONTROLLERS]
@@ -63,6 +65,8 @@ class SweepSpec:
             raise ConfigError(f"--trajectories: a speed sweep flies circle and lemniscate, not {bad_shapes}", "shapes")
         if not self.speeds or not all(math.isfinite(v) and v > 0 for v in self.speeds):
             raise ConfigError(f"--speeds {list(self.speeds)}: need positive peak speeds [m/s]", "speeds")
+        if not (math.isfinite(self.drop) and self.drop >= 0.0):
+            raise ConfigError(f"drop {self.drop}: need a finite height >= 0 m", "drop")
         if not (math.isfinite(self.duration) and self.duration > SETTLE_S):
             raise ConfigError(f"--duration {self.duration}: need more than {SETTLE_S:g} s", "duration")
         if self.plant not in PLANTS:
@@ -81,7 +85,7 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float) -> dict[str
     params = vehicle.to_quad_params()
     dt = 1.0 / spec.rate_hz
     trajectory = make_trajectory(shape, speed=speed)
-    start = trajectory.start_state()
+    start = trajectory.start_state(drop=spec.drop)
     ctrl = make_controller(controller, params, dt, ControllerOptions(model=spec.model, vehicle=vehicle))
     plant = make_plant(spec.plant, spec.vehicle, params, SimConfig(), start)
     log = fly_closed_loop(
@@ -139,6 +143,7 @@ def format_sweep_table(results: dict[str, Any]) -> str:
     speeds = [f"{v:g}" for v in spec["speeds"]]
     lines = [
         f"{spec['vehicle']} on the {spec['plant']} plant at {spec['rate_hz']:g} Hz, {spec['duration']:g} s flights "
+        f"from rest {spec['drop']:g} m below the first point "
         f"({results['machine']}). Cells: position RMSE after 5 s [m] / compute per tick p50, p99 [ms]; "
         "'lost at t' where the vehicle left 10 m or went non-finite."
     ]
