@@ -68,6 +68,12 @@ def test_ros2_run_reports_what_is_missing(args, message):
         ("traj_gen", ["horizon:=0"], "'horizon'"),
         ("nnmpc_controller", ["controller:=nope"], "'controller'"),
         ("nnmpc_controller", ["Ixx:=-3.0"], "'Ixx'"),
+        ("quad_sim", ["vehicle:=nope"], "unknown vehicle 'nope'"),
+        ("quad_sim", ["plant:=gazebo"], "'plant'"),
+        ("quad_sim", ["rate_hz:=400.0"], "'rate_hz'"),  # 2.5 ms: not a whole number of 1 ms steps
+        ("quad_sim", ["vehicle:=hummingbird", "k:=2.0"], "'k'"),  # its own mixer: k would change nothing
+        ("nnmpc_controller", ["vehicle:=nope"], "'vehicle'"),
+        ("nnmpc_controller", ["plant:=gazebo"], "'plant'"),
     ],
 )
 def test_bad_parameters_stop_the_node_at_start_naming_the_parameter(pkg, params, parameter):
@@ -83,6 +89,35 @@ def test_launcher_rejects_unknown_trajectory_and_controller():
     for flag, value in (("--trajectory", "nope"), ("--controller", "nope")):
         out = run([str(BIN / "nnmpc"), "fly", flag, value, "--duration", "1", "--quiet"])
         assert out.returncode == 2 and f"'{value}'" in out.stderr  # a bad option: usage error
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--vehicle", "nope"], "unknown vehicle 'nope'"),
+        (["--plant", "gazebo"], "--plant 'gazebo': unknown plant"),
+        (["--rate-hz", "30"], "--rate-hz 30.0"),
+        (["--plant", "rotorpy"], "rotorpy.motor_lag:=false"),
+    ],
+)
+def test_launcher_refuses_a_vehicle_plant_or_rate_it_cannot_fly_with_exit_2(args, words):
+    out = run([str(BIN / "nnmpc"), "fly", *args, "--duration", "1", "--quiet"])
+    assert out.returncode == 2 and words in out.stderr, out.stderr
+
+
+def test_a_bad_vehicle_file_is_named_with_its_field_and_exit_2(tmp_path):
+    from importlib import resources
+
+    import yaml
+
+    data = yaml.safe_load((resources.files("quad_common") / "vehicles" / "hummingbird.yaml").read_text())
+    data["mass"] = -0.5
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    for command in (["fly"], ["collect", "--out", str(tmp_path / "c")], ["report", str(bad), "--out", str(tmp_path)]):
+        out = run([str(BIN / "nnmpc"), *command, "--vehicle", str(bad), "--quiet"])
+        assert out.returncode == 2, (command, out.stderr)
+        assert str(bad) in out.stderr and "'mass'" in out.stderr, (command, out.stderr)
 
 
 @pytest.mark.graph
