@@ -270,3 +270,17 @@ def test_oracle_starts_from_each_rotors_hover_input(offset):
     out = mpc.compute(hover_state((0.0, 0.0, 3.0)), hold_position_horizon(hover_state((0.0, 0.0, 3.0)), 0, 0.02, 21))
     assert out.status == "solved"
     np.testing.assert_allclose(out.u, params.hover_u, rtol=0.0, atol=1e-9)
+
+
+def test_the_horizon_in_seconds_sets_both_step_counts_at_any_tick():
+    from nnmpc_controller.controllers.cascade_mpc import MPCConfig, MPCConfigError
+
+    at_100_hz = MPCConfig(dt=0.01, horizon_s=0.5)
+    assert (at_100_hz.horizon, at_100_hz.attitude_horizon, at_100_hz.control_horizon) == (50, 50, 5)
+    at_10_hz = MPCConfig(dt=0.1, horizon_s=2.0)
+    assert (at_10_hz.horizon, at_10_hz.attitude_horizon) == (20, 20)
+    assert MPCConfig(dt=0.1, horizon_s=0.1).control_horizon == 2  # two steps at least, the moves within them
+    assert MPCConfig().horizon_s == 0.0 and MPCConfig().horizon == 20  # 0: the step counts as given
+    with pytest.raises(MPCConfigError) as info:
+        MPCConfig(horizon_s=-1.0)
+    assert info.value.name == "horizon_s"

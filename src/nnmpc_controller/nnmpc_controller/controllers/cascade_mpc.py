@@ -133,8 +133,18 @@ class MPCConfig:
     qp_eps: float = 1e-4
     time_budget_ms: float = 50.0  # a tick's compute above this is a failure (fallback)
     max_shift: int = 3
+    horizon_s: float = 0.0  # > 0: both horizons in seconds (round(horizon_s / dt) steps), overriding the step counts
 
     def __post_init__(self) -> None:
+        if isinstance(self.horizon_s, bool) or not (
+            isinstance(self.horizon_s, (int, float)) and math.isfinite(self.horizon_s) and self.horizon_s >= 0.0
+        ):
+            raise MPCConfigError("horizon_s", self.horizon_s, "must be a finite number of seconds >= 0 (0: steps)")
+        if self.horizon_s > 0.0 and math.isfinite(self.dt) and self.dt > 0:
+            steps = max(2, round(self.horizon_s / self.dt))
+            object.__setattr__(self, "horizon", steps)
+            object.__setattr__(self, "attitude_horizon", steps)
+            object.__setattr__(self, "control_horizon", min(self.control_horizon, steps))
         for name in ("horizon", "control_horizon", "attitude_horizon", "qp_max_iter", "max_shift"):
             value, low = getattr(self, name), 0 if name == "max_shift" else 1
             if not isinstance(value, int) or isinstance(value, bool) or value < low:

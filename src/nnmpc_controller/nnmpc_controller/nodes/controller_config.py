@@ -83,6 +83,11 @@ class ParameterSpec:
 # mpc.<field>: (description, low, high); ranges are checked by rclpy, the rest by MPCConfig.
 MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "horizon": ("prediction steps N of the position stage", 2, 200),
+    "horizon_s": (
+        "both horizons in seconds, overriding the step counts (0 = use horizon, attitude_horizon)",
+        0.0,
+        20.0,
+    ),
     "control_horizon": ("free input moves Nu (held afterwards)", 1, 50),
     "move_blocking": (
         "where the moves act: none (the first Nu steps), triangular (steps 0, 1, 3, 6, 10, ...) or quadratic (0, 1, 2, 5, 10, ...)",
