@@ -84,3 +84,21 @@ def test_the_command_refuses_a_bad_sweep_with_exit_2():
         timeout=120,
     )
     assert out.returncode == 2 and "--speeds" in out.stderr
+
+
+def test_the_oracle_of_a_rotorpy_sweep_flies_rotorpy_s_model(monkeypatch):
+    from nnmpc_controller.analysis import speed_sweep
+    from nnmpc_controller.control.rotorpy_model import RotorPyModel
+
+    seen = []
+    real = speed_sweep.make_controller
+
+    def spy(name, params, dt, options):
+        ctrl = real(name, params, dt, options)
+        seen.append(type(ctrl.model))
+        raise StopIteration  # enough: the controller is built
+
+    monkeypatch.setattr(speed_sweep, "make_controller", spy)
+    with pytest.raises(StopIteration):
+        speed_sweep._fly(SweepSpec(plant="rotorpy", controllers=("mpc-oracle",)), "mpc-oracle", "circle", 2.0)
+    assert seen == [RotorPyModel]

@@ -86,7 +86,8 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float) -> dict[str
     dt = 1.0 / spec.rate_hz
     trajectory = make_trajectory(shape, speed=speed)
     start = trajectory.start_state(drop=spec.drop)
-    ctrl = make_controller(controller, params, dt, ControllerOptions(model=spec.model, vehicle=vehicle))
+    options = ControllerOptions(model=spec.model, vehicle=vehicle, plant=spec.plant)  # the oracle knows its plant
+    ctrl = make_controller(controller, params, dt, options)
     plant = make_plant(spec.plant, spec.vehicle, params, SimConfig(), start)
     log = fly_closed_loop(
         ctrl,
