@@ -50,6 +50,7 @@ from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, pred
 from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
+from nnmpc_controller.controllers.geometric import tilt_limit
 from nnmpc_controller.errors import MPCConfigError
 from quad_common import HORIZON_STEPS, TICK_S, Horizon, QuadParams
 from quad_common.params import VEHICLE_HORIZON_S
@@ -203,6 +204,8 @@ class MPCConfig:
         - ``du_max``: the paper's share of the input range per second, 3 / (alpha s);
         - ``r_input``: the paper's 0.1 (alpha s)^2 (a rate of change of the inputs in shares of the range weighs
           against the tracking error as the paper's does);
+        - ``max_tilt_rad``: from the thrust, as the geometric controller's (``geometric.tilt_limit``: 60 degrees
+          for the Hummingbird; the paper's 0.6 rad cannot turn a 5 m circle at 8 m/s, which needs 52);
         - ``q_attitude``: none on roll and pitch (the reference carries no attitude; the paper's weight pulls
           towards level against the tilt the reference's acceleration needs), the paper's on yaw;
         - ``time_budget_ms``: the paper's 50 ms, not a share of the tick: it is the guard against a runaway
@@ -224,6 +227,7 @@ class MPCConfig:
             q_attitude=(0.0, 0.0, paper.q_attitude[2]),
             r_input=paper.r_input * scale**2,
             du_max=paper.du_max / scale,
+            max_tilt_rad=tilt_limit(params),
         )
 
     @classmethod

@@ -40,6 +40,7 @@ __all__ = [
     "TILT_BOUNDS_RAD",
     "GeometricController",
     "GeometricGains",
+    "tilt_limit",
 ]
 
 ATTITUDE_RAD_PER_TICK = 0.2  # another vehicle's attitude loop: natural frequency times the tick
@@ -50,6 +51,14 @@ E3 = np.array([0.0, 0.0, 1.0])
 # largest collective thrust (the rest is left for the roll and pitch torques), kept within TILT_BOUNDS_RAD.
 THRUST_SHARE_FOR_TILT = 0.8
 TILT_BOUNDS_RAD = (math.radians(10.0), math.radians(60.0))
+
+
+def tilt_limit(params: QuadParams) -> float:
+    """The tilt [rad] at which holding altitude takes THRUST_SHARE_FOR_TILT of full thrust, within TILT_BOUNDS_RAD."""
+    t_max = params.thrust_range[1]
+    cos_tilt = min(1.0, params.m * params.g / (THRUST_SHARE_FOR_TILT * t_max)) if t_max > 0 else 1.0
+    low, high = TILT_BOUNDS_RAD
+    return min(max(math.acos(cos_tilt), low), high)
 
 
 @dataclass(frozen=True)
@@ -98,9 +107,6 @@ class GeometricGains:
         att_wn = ATTITUDE_RAD_PER_TICK / dt
         pos_wn = att_wn / LOOP_SEPARATION
         pos_ki = paper.pos_ki * (pos_wn / paper.pos_wn) ** 3
-        t_max = params.thrust_range[1]
-        cos_tilt = min(1.0, params.m * params.g / (THRUST_SHARE_FOR_TILT * t_max)) if t_max > 0 else 1.0
-        low, high = TILT_BOUNDS_RAD
         return cls(
             pos_wn=pos_wn,
             pos_zeta=paper.pos_zeta,
@@ -109,7 +115,7 @@ class GeometricGains:
             att_wn=att_wn,
             att_zeta=paper.att_zeta,
             attitude_priority=True,
-            max_tilt_rad=min(max(math.acos(cos_tilt), low), high),
+            max_tilt_rad=tilt_limit(params),
             dt=dt,
         )
 
