@@ -13,6 +13,8 @@ from quad_common.errors import ConfigError
 
 __all__ = ["add_parser", "run"]
 
+_USAGE = frozenset({"vehicle", "plant", "rate_hz"})  # settings whose refusal exits 2
+
 # option -> the CollectSpec field it fills (where the names differ; --no-aero negates aerodynamics)
 FIELDS = {"dither": "dither_std"}
 
@@ -118,8 +120,10 @@ def run(args: argparse.Namespace) -> int:
         )
         flights = collect(spec, progress=not args.quiet)
     except ConfigError as exc:
-        print(f"nnmpc collect: {exc}", file=sys.stderr)
-        return 2
+        # A vehicle, plant or rate that cannot be flown is a usage error (2), as for nnmpc fly; the other
+        # settings keep their status 1.
+        print(f"nnmpc collect: {'' if exc.field in _USAGE else 'FAILED: '}{exc}", file=sys.stderr)
+        return 2 if exc.field in _USAGE else 1
     except FlightSpecError as exc:
         print(f"nnmpc collect: {exc}", file=sys.stderr)
         return 2
