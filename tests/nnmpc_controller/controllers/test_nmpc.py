@@ -344,7 +344,7 @@ def test_another_vehicle_gets_a_horizon_in_seconds_and_its_input_range_per_secon
     assert cfg.du_max == pytest.approx(3.0 / scale, rel=1e-12)  # a third of the range per 0.1 s, as the paper's
     assert cfg.du_max / dt == pytest.approx(3.0 / 0.1 * span / 9.0, rel=1e-12)
     assert cfg.r_weights == pytest.approx((0.1 * scale**2,) * 4, rel=1e-12)
-    assert cfg.q_weights == (1.5, 5.0, 5.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # no pull towards level
+    assert cfg.q_weights == (1.5, 5.0, 5.0, 0.1, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # a tenth of the pull to level
     assert NMPCConfig.for_vehicle(hummingbird, dt, horizon_s=1.0).horizon == round(1.0 / dt)
     with pytest.raises(ValueError, match="horizon_s"):
         NMPCConfig.for_vehicle(hummingbird, dt, horizon_s=0.0)
@@ -373,3 +373,19 @@ def test_nominal_nmpc_tracks_a_2_m_s_circle_on_the_hummingbird(hummingbird: Quad
     assert len(log.t) == 100 and not log.fallback_levels.any()
     assert tracking_rmse(log) < 0.015
     assert np.linalg.norm(log.states[:, 0:3] - log.reference, axis=1).max() < 0.025
+
+
+def test_nmpc_nominal_s_cold_start_from_1_m_below_converges_on_the_hummingbird_at_100_hz():
+    """With no weight at all on roll and pitch the NLP was degenerate: 1000 IPOPT iterations from this start."""
+    from nnmpc_controller.analysis.harness import horizon_from_trajectory
+    from quad_common import load_vehicle
+    from quad_common.params import reference_steps
+    from traj_gen import make_trajectory
+
+    params = load_vehicle("hummingbird").to_quad_params()
+    ctrl = make_nmpc_nominal(params, 0.01)
+    trajectory = make_trajectory("circle", speed=4.0)
+    out = ctrl.compute(
+        trajectory.start_state(), horizon_from_trajectory(trajectory, 0.0, reference_steps(0.01) + 1, 0.01)
+    )
+    assert out.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and out.info["nlp_iterations"] <= 20

@@ -25,7 +25,7 @@ from quad_common.errors import ConfigError
 from quad_common.params import VEHICLE_HORIZON_S
 from quad_common.vehicle import DEFAULT_VEHICLE
 
-__all__ = ["HESSIANS", "NODE_BACKENDS", "SUCCESS_STATUSES", "VEHICLE_HORIZON_S", "NMPCConfig"]
+__all__ = ["HESSIANS", "LEVEL_WEIGHT", "NODE_BACKENDS", "SUCCESS_STATUSES", "VEHICLE_HORIZON_S", "NMPCConfig"]
 
 SUCCESS_STATUSES: frozenset[str] = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 """IPOPT return statuses whose solution is commanded; any other goes to the fallback ladder."""
@@ -43,6 +43,7 @@ NODE_BACKENDS: dict[str, str] = {
 
 _SHARED = MPCConfig()  # the shared defaults: horizon, tick, the paper's Q and R, the rate limit
 _PAPER = QuadParams()  # the vehicle those defaults were tuned on
+LEVEL_WEIGHT = 0.1  # another vehicle's weight on roll and pitch: a tenth of the paper's (see for_vehicle)
 
 
 @dataclass(frozen=True)
@@ -129,10 +130,13 @@ class NMPCConfig:
         - ``r_weights``: the paper's 0.1 times (alpha s)^2, so that the cost of a rate of change of the
           inputs, measured in shares of the range, weighs against the tracking error as the paper's does
           (the sums over ticks are integrals over time: a tick's Delta u shrinks as 1 / alpha);
-        - ``q_weights``: the paper's on position and yaw; **none on roll and pitch**. The paper's reference
-          has no attitude, so its Q pulls roll and pitch towards level, against the tilt the reference's
-          own acceleration needs: on the Hummingbird at 50 Hz that weight alone cost 17 cm of RMSE on a
-          4 m/s circle of 5 m (18 degrees of tilt), 3 mm without it. The solver settings are as they are.
+        - ``q_weights``: the paper's on position and yaw, and a tenth of the paper's on roll and pitch
+          (:data:`LEVEL_WEIGHT`). The paper's reference has no attitude, so its full weight pulls roll and pitch
+          towards level against the tilt the reference's acceleration needs (on the Hummingbird at 50 Hz it
+          cost 168 mm of RMSE on a 4 m/s circle of 5 m, 3.3 mm without it); with none at all the NLP is
+          degenerate and IPOPT's cold start from the launcher's 1 m start below never converged (1000
+          iterations at 100 Hz); with 0.1 it solves in 4 iterations (60 ms) and tracks to 12.7 mm after 5 s
+          from that start. The solver settings are as they are.
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"nmpc 'dt' = {dt!r} must be a finite number > 0")
@@ -145,7 +149,7 @@ class NMPCConfig:
         return cls(
             horizon=steps if steps is not None else max(1, round(VEHICLE_HORIZON_S / dt)),
             dt=dt,
-            q_weights=(*_SHARED.q_position, 0.0, 0.0, _SHARED.q_attitude[2], *(0.0,) * (N_STATE - 6)),
+            q_weights=(*_SHARED.q_position, LEVEL_WEIGHT, LEVEL_WEIGHT, _SHARED.q_attitude[2], *(0.0,) * (N_STATE - 6)),
             r_weights=(_SHARED.r_input * scale**2,) * N_INPUT,
             du_max=_SHARED.du_max / scale,
         )
