@@ -11,6 +11,7 @@ Each has ``f(x, u)`` on single states or batches, ``jacobians(x, u)`` and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -19,7 +20,7 @@ from numpy.typing import NDArray
 from nnmpc_controller.learning.neural_ode import rollout
 from quad_common import N_INPUT, N_STATE, QuadParams, state_derivative
 
-__all__ = ["DynamicsModel", "PhysicsModel"]
+__all__ = ["DynamicsModel", "PhysicsModel", "central_difference_jacobians"]
 
 FloatArray = NDArray[np.float64]
 
@@ -45,6 +46,31 @@ class DynamicsModel(Protocol):
     def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 1) -> FloatArray: ...
 
 
+def central_difference_jacobians(
+    f: Callable[[FloatArray, FloatArray], FloatArray], x: Any, u: Any, fd_step: float
+) -> tuple[FloatArray, FloatArray]:
+    """A = df/dx (..., 12, 12) and B = df/du (..., 12, 4) of a batched ``f`` by central differences.
+
+    One call of ``f`` on all 2 x 16 perturbations of every point; the step of each argument is ``fd_step``
+    times max(1, |value|).
+    """
+    xs = np.asarray(x, dtype=np.float64)
+    us = np.asarray(u, dtype=np.float64)
+    batch = np.broadcast_shapes(xs.shape[:-1], us.shape[:-1])
+    z = np.concatenate([np.broadcast_to(xs, (*batch, N_STATE)), np.broadcast_to(us, (*batch, N_INPUT))], -1).reshape(
+        -1, N_STATE + N_INPUT
+    )
+    m = N_STATE + N_INPUT
+    h = fd_step * np.maximum(1.0, np.abs(z))  # (n, m)
+    pert = np.repeat(z[:, None, :], 2 * m, 1)
+    idx = np.arange(m)
+    pert[:, idx, idx] += h
+    pert[:, m + idx, idx] -= h
+    vals = f(pert[..., :N_STATE], pert[..., N_STATE:])  # (n, 2m, 12)
+    jac = np.swapaxes((vals[:, :m] - vals[:, m:]) / (2.0 * h[:, :, None]), 1, 2)  # (n, 12, m)
+    return jac[:, :, :N_STATE].reshape(*batch, N_STATE, N_STATE), jac[:, :, N_STATE:].reshape(*batch, N_STATE, N_INPUT)
+
+
 class PhysicsModel:
     """The Newton-Euler model of DESIGN.md §3 with ``params``; Jacobians by central differences."""
 
@@ -59,22 +85,7 @@ class PhysicsModel:
 
     def jacobians(self, x: Any, u: Any) -> tuple[FloatArray, FloatArray]:
         """A (..., 12, 12), B (..., 12, 4): one batched call over all 2 x 16 perturbations."""
-        xs = np.asarray(x, dtype=np.float64)
-        us = np.asarray(u, dtype=np.float64)
-        batch = xs.shape[:-1]
-        z = np.concatenate([xs, np.broadcast_to(us, (*batch, N_INPUT))], -1).reshape(-1, N_STATE + N_INPUT)
-        _n, m = z.shape
-        h = self.fd_step * np.maximum(1.0, np.abs(z))  # (n, m)
-        pert = np.repeat(z[:, None, :], 2 * m, 1)
-        idx = np.arange(m)
-        pert[:, idx, idx] += h
-        pert[:, m + idx, idx] -= h
-        vals = state_derivative(pert[..., :N_STATE], pert[..., N_STATE:], self.params)  # (n, 2m, 12)
-        jac = (vals[:, :m] - vals[:, m:]) / (2.0 * h[:, :, None])  # (n, m, 12)
-        jac = np.swapaxes(jac, 1, 2)
-        return jac[:, :, :N_STATE].reshape(*batch, N_STATE, N_STATE), jac[:, :, N_STATE:].reshape(
-            *batch, N_STATE, N_INPUT
-        )
+        return central_difference_jacobians(self.f, x, u, self.fd_step)
 
     def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 100) -> FloatArray:
         """Open-loop states (B, K + 1, 12); 100 sub-steps per 0.1 s tick is the simulator's 1 kHz RK4."""

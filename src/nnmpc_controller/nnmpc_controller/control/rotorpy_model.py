@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from nnmpc_controller.control.models import central_difference_jacobians
 from nnmpc_controller.learning.neural_ode import rollout
 from quad_common import N_INPUT, N_STATE, QuadParams
 from quad_common.conversions import quaternion_from_euler
@@ -78,24 +79,7 @@ class RotorPyModel:
 
     def jacobians(self, x: Any, u: Any) -> tuple[FloatArray, FloatArray]:
         """A (..., 12, 12), B (..., 12, 4) by central differences of :meth:`f` (relative step ``fd_step``)."""
-        xs = np.asarray(x, dtype=float)
-        us = np.asarray(u, dtype=float)
-        batch = np.broadcast_shapes(xs.shape[:-1], us.shape[:-1])
-        z = np.concatenate(
-            [np.broadcast_to(xs, (*batch, N_STATE)), np.broadcast_to(us, (*batch, N_INPUT))], -1
-        ).reshape(-1, N_STATE + N_INPUT)
-        m = N_STATE + N_INPUT
-        h = self.fd_step * np.maximum(1.0, np.abs(z))
-        pert = np.repeat(z[:, None, :], 2 * m, 1)
-        idx = np.arange(m)
-        pert[:, idx, idx] += h
-        pert[:, m + idx, idx] -= h
-        vals = self.f(pert[..., :N_STATE], pert[..., N_STATE:])  # (n, 2m, 12)
-        jac = np.swapaxes((vals[:, :m] - vals[:, m:]) / (2.0 * h[:, :, None]), 1, 2)  # (n, 12, m)
-        return (
-            jac[:, :, :N_STATE].reshape(*batch, N_STATE, N_STATE),
-            jac[:, :, N_STATE:].reshape(*batch, N_STATE, N_INPUT),
-        )
+        return central_difference_jacobians(self.f, x, u, self.fd_step)
 
     def predict(self, x0: Any, inputs: Any, dt: float, substeps: int = 10) -> FloatArray:
         """Open-loop states (B, K + 1, 12) under inputs (B, K, 4) held per tick, RK4 with ``substeps`` per tick."""
