@@ -61,6 +61,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("replay", "topics"): (ReplaySpec, "topics", as_tuple),
     ("replay", "loop"): (ReplaySpec, "loop", same),
     ("replay", "clock"): (ReplaySpec, "clock", same),
+    ("replay", "strict"): (ReplaySpec, "strict", same),
     **{
         ("collect", n): (CollectSpec, n, same)
         for n in (

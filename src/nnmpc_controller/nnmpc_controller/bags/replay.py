@@ -6,11 +6,17 @@ the replay drives ``/clock`` itself from the log times (and leaves the bag's
 own ``/clock`` out), so nodes with ``use_sim_time`` follow the recording.
 ``/rosout`` and ``/parameter_events`` belong to the nodes that made them and
 are not replayed unless asked for by ``topics``.
+
+A topic whose message type is not installed here (``tf2_msgs/msg/TFMessage``, which
+the recorder derives for ``/tf`` but no PyPI wheel ships) cannot be published by
+rclpy. It is left out and named once on stderr; ``strict=True`` makes it an error.
+A topic named in ``topics`` with a missing type is always an error.
 """
 
 from __future__ import annotations
 
 import importlib
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +25,7 @@ from nnmpc_controller.bags.reader import BagReadError, read_raw_messages
 from nnmpc_controller.tools.progress import Progress
 from quad_common.errors import ConfigError
 
-__all__ = ["ReplaySpec", "recorded_messages", "replay"]
+__all__ = ["ReplaySpec", "recorded_messages", "replay", "split_publishable"]
 
 NOT_REPLAYED_BY_DEFAULT = frozenset({"/rosout", "/parameter_events"})
 
@@ -32,6 +38,7 @@ class ReplaySpec:
     loop: bool = False
     clock: bool = False
     match_wait_s: float = 3.0  # at most this long for every topic to have a subscriber before sending
+    strict: bool = False  # a topic whose type is not installed is an error, not left out
 
     def __post_init__(self) -> None:
         if not (self.rate > 0 and self.rate < 1e6):
@@ -49,6 +56,25 @@ def _message_class(msg_type: str) -> type:
         return getattr(importlib.import_module(package.replace("/", ".")), name)
     except (ImportError, AttributeError) as exc:
         raise BagReadError(f"message type {msg_type!r} is not installed here ({exc})") from exc
+
+
+def split_publishable(
+    rows: list[tuple[str, str, int, bytes]], *, strict: bool, named: frozenset[str] = frozenset()
+) -> tuple[list[tuple[str, str, int, bytes]], dict[str, type], dict[str, str]]:
+    """(rows to send, message class per topic, why each left-out topic is left out).
+
+    Raises BagReadError when a left-out topic was asked for by name or ``strict`` is set.
+    """
+    classes: dict[str, type] = {}
+    left_out: dict[str, str] = {}
+    for topic, msg_type in sorted({(r[0], r[1]) for r in rows}):
+        try:
+            classes[topic] = _message_class(msg_type)
+        except BagReadError as exc:
+            if strict or topic in named:
+                raise BagReadError(f"{topic}: {exc}") from exc
+            left_out[topic] = f"message type {msg_type!r} is not installed here"
+    return [r for r in rows if r[0] in classes], classes, left_out
 
 
 def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
@@ -71,6 +97,11 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
     missing = wanted - {r[0] for r in rows}
     if missing:
         raise BagReadError(f"{spec.bag}: no messages on {sorted(missing)}")
+    rows, classes, left_out = split_publishable(rows, strict=spec.strict, named=frozenset(wanted))
+    for topic, why in left_out.items():
+        print(f"nnmpc replay: leaving out {topic}: {why}", file=sys.stderr)
+    if not rows:
+        raise BagReadError(f"{spec.bag}: no topic with an installed message type to replay")
     apply_ros_env_defaults()
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = Node("nnmpc_replay")
@@ -78,7 +109,7 @@ def replay(spec: ReplaySpec, *, progress: bool = True) -> int:
     bar = Progress(len(rows), enabled=progress)
     try:
         publishers = {
-            topic: node.create_publisher(_message_class(t), topic, graph_qos(latched=True)) for topic, t, _, _ in rows
+            topic: node.create_publisher(cls, topic, graph_qos(latched=True)) for topic, cls in classes.items()
         }
         clock_pub = node.create_publisher(Clock, "/clock", graph_qos()) if spec.clock else None
         # Give subscribers a moment to match before the first message goes out: until every topic

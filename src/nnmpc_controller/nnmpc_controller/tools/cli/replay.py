@@ -22,7 +22,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
             "examples:\n  nnmpc replay bags/demo.mcap\n  nnmpc replay bags/demo.mcap --rate 5 --topics /quad/odom /quad/reference\n"
-            "  nnmpc replay bags/demo.mcap --clock --loop   # drive /clock from the bag, forever"
+            "  nnmpc replay bags/demo.mcap --clock --loop   # drive /clock from the bag, forever\n"
+            "  nnmpc replay bags/demo.mcap --strict        # fail if a topic's type is not installed (e.g. /tf)"
         ),
     )
     rate = field_default(ReplaySpec, "rate")
@@ -47,6 +48,12 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=field_default(ReplaySpec, "clock"),
         help="publish /clock from the log times (the bag's own /clock is left out)",
     )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        default=field_default(ReplaySpec, "strict"),
+        help="a topic whose message type is not installed here is an error (default: left out, named once)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
     return p
@@ -55,7 +62,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def run(args: argparse.Namespace) -> int:
     """Replay the bag. 0 done, 1 unreadable bag or bad option, 130 interrupted."""
     try:
-        spec = ReplaySpec(Path(args.bag), rate=args.rate, topics=tuple(args.topics), loop=args.loop, clock=args.clock)
+        spec = ReplaySpec(
+            Path(args.bag),
+            rate=args.rate,
+            topics=tuple(args.topics),
+            loop=args.loop,
+            clock=args.clock,
+            strict=args.strict,
+        )
         sent = replay(spec, progress=not args.quiet)
     except (BagReadError, ValueError) as exc:
         print(f"nnmpc replay: FAILED: {exc}", file=sys.stderr)
