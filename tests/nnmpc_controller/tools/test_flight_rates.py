@@ -25,8 +25,10 @@ pytestmark = pytest.mark.graph
 
 NNMPC = str(Path(sys.executable).parent / "nnmpc")
 RATE_HZ = 100.0
-DURATION = 2.0
-TICKS = 200
+DURATION = 1.0  # the geometric pair: 100 ticks
+TICKS = 100
+ROTORPY_DURATION = 2.0  # RotorPy's plant and controller: long enough to climb onto the circle
+ROTORPY_TICKS = 200
 NOISE = 0.002  # m of odometry position noise, seeded by the sim's seed
 SHAPE = {"radius": 2.0, "speed": 2.0}
 
@@ -134,7 +136,8 @@ def rotorpy_bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("rotorpy")
     bag = out / "se3.mcap"
     args = [NNMPC, "fly", "--plant", "rotorpy", "--vehicle", "hummingbird", "--rate-hz", str(RATE_HZ)]
-    args += ["--controller", "rotorpy-se3", "--trajectory", "circle", "--duration", str(DURATION), "--bag", str(bag)]
+    args += ["--controller", "rotorpy-se3", "--trajectory", "circle", "--duration", str(ROTORPY_DURATION)]
+    args += ["--bag", str(bag)]
     args += ["--quiet", "--param", "quad_sim:seed:=3"]
     for name, value in {**SHAPE, **{k: v for k, v in WIND.items()}}.items():
         node = "traj_gen" if name in SHAPE else "quad_sim"
@@ -151,10 +154,11 @@ def test_rotorpy_s_controller_flies_rotorpy_s_plant_through_the_graph_and_the_re
 
     bag, report = rotorpy_bag
     flight = read_flight(bag)
-    assert len(flight.t) == TICKS and flight.meta["plant"] == "rotorpy" and flight.meta["controller"] == "rotorpy-se3"
+    assert len(flight.t) == ROTORPY_TICKS and flight.meta["plant"] == "rotorpy"
+    assert flight.meta["controller"] == "rotorpy-se3"
     metrics = json.loads((report / "metrics.json").read_text())
     (m,) = metrics.values()
-    assert m["ticks"] == TICKS and m["position_rmse_m"] < 1.0  # from 1 m below, 2 s: it climbs onto the circle
+    assert m["ticks"] == ROTORPY_TICKS and m["position_rmse_m"] < 1.0  # from 1 m below, 2 s: it climbs onto the circle
     assert (report / "report.md").is_file()
 
 
@@ -169,7 +173,7 @@ def test_the_rotorpy_graph_flight_with_dryden_wind_is_the_in_process_one(rotorpy
     wind = RotorPyConfig(wind="dryden", dryden_avg_wind=(1.0, 0.0, 0.0), dryden_sig_wind=(0.5, 0.5, 0.2))
     plant = make_plant("rotorpy", "hummingbird", params, SimConfig(seed=3), trajectory.start_state(), wind)
     controller = make_controller("rotorpy-se3", params, 1.0 / RATE_HZ, ControllerOptions(vehicle=vehicle))
-    log = fly_closed_loop(controller, trajectory, DURATION, params, dt=1.0 / RATE_HZ, plant=plant)
+    log = fly_closed_loop(controller, trajectory, ROTORPY_DURATION, params, dt=1.0 / RATE_HZ, plant=plant)
     flight = read_flight(rotorpy_bag[0])
     np.testing.assert_allclose(flight.commands, log.commands, rtol=0, atol=1e-9)
     np.testing.assert_allclose(flight.states, log.states, rtol=0, atol=1e-9)
