@@ -29,7 +29,7 @@ setup(
     entry_points={
         "console_scripts": [
             "nnmpc = nnmpc_controller.tools.cli:main",
-            "ros2 = nnmpc_controller.tools.ros2_run:main",
+            "ros2 = nnmpc_controller.tools.ros2cli_compat:main",
         ],
     },
 )

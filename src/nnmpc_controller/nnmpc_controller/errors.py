@@ -27,6 +27,7 @@ __all__ = [
     "ModelArtifactError",
     "NnmpcError",
     "RecorderError",
+    "Ros2CliError",
     "StartupError",
     "UnknownControllerError",
 ]
@@ -72,6 +73,14 @@ class FlightSpecError(FlightError, ValueError):
 
 class LookupFailure(NnmpcError, RuntimeError):
     """Package or executable not found (``ros2 run``); the message says which."""
+
+
+class Ros2CliError(NnmpcError, RuntimeError):
+    """A ``ros2`` verb that cannot answer: an unknown node, topic or type, a refused value, an unreadable bag.
+
+    The message is what ros2cli prints in that case ("Node not found", "Unknown topic '/x'"); the command
+    prints it on stderr and exits 1.
+    """
 
 
 class MPCConfigError(NnmpcError, ValueError):

@@ -16,6 +16,7 @@ from nnmpc_controller.nodes.controller_config import (
     apply_changes,
     build_controller,
     config_from_values,
+    config_id,
     help_requested,
     help_text,
     needs_rebuild,
@@ -205,3 +206,14 @@ def test_a_setting_the_controller_does_not_read_is_refused_at_start_up_too(contr
 def test_defaults_of_unread_settings_are_accepted_at_start_up():
     """Every node declares every parameter: their defaults (a launcher's model_path:='') are not a request."""
     assert config_from_values({"controller": "geometric", "model_path": ""}).controller == "geometric"
+
+
+def test_the_config_id_names_what_the_controller_is_built_from():
+    base = config_from_values({})
+    assert config_id(base) == config_id(config_from_values({})) and config_id(base).startswith("nnmpc-")
+    changed = apply_changes(base, {"mpc.q_velocity": 1.0})
+    assert config_id(changed) != config_id(base)
+    assert config_id(apply_changes(changed, {"mpc.q_velocity": base.mpc.q_velocity})) == config_id(base)
+    assert config_id(apply_changes(base, {"odom_timeout_s": 0.5})) == config_id(base)  # a watchdog: not built from
+    with pytest.raises(ValueError):
+        float(config_id(base))  # never a number: the bag reader makes numeric diagnostics columns

@@ -20,7 +20,15 @@ from numpy.typing import NDArray
 from nnmpc_controller.errors import BagReadError
 from nnmpc_controller.flight import Flight
 
-__all__ = ["BagReadError", "read_flight", "read_messages", "read_metadata", "read_raw_messages", "recover_bag"]
+__all__ = [
+    "BagReadError",
+    "iter_records",
+    "read_flight",
+    "read_messages",
+    "read_metadata",
+    "read_raw_messages",
+    "recover_bag",
+]
 
 
 def read_messages(path: Path | str, topics: set[str] | None = None) -> Iterator[tuple[str, int, Any]]:
@@ -57,6 +65,24 @@ def _records(path: Path, topics: set[str] | None, *, decode: bool) -> Iterator[t
             else:
                 for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
                     yield channel.topic, schema.name if schema else "", message.log_time, message.data
+        except Exception as exc:
+            _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
+
+
+def iter_records(path: Path | str) -> Iterator[Any]:
+    """Every MCAP record of the file in file order, chunks opened (their messages yielded one by one).
+
+    As tolerant of a truncated file as :func:`read_messages`: a killed recorder's partial last record
+    ends the iteration; corruption before the end raises BagReadError. The summary section, where the
+    file has one, repeats its schemas and channels.
+    """
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    size_at_open = _check_bag_file(path)
+    with path.open("rb") as stream:
+        try:
+            yield from StreamReader(stream, validate_crcs=True).records
         except Exception as exc:
             _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
 

@@ -61,6 +61,7 @@ class ControllerNode(Node):
             }
             self.config = rules.config_from_values({**first, **values})
             self.controller = rules.build_controller(self.config)
+            self._config_id = rules.config_id(self.config)
         except rules.ParameterRejected as exc:
             raise StartupError(str(exc)) from exc
         self.params, self.dt = self.config.vehicle, self.config.dt  # read-only: fixed for the node's life
@@ -94,6 +95,7 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         if controller is not self.controller:
             self.get_logger().info(f"controller '{config.controller}' rebuilt with the new parameters")
+            self._config_id = rules.config_id(config)
         self.config, self.controller = config, controller
         return SetParametersResult(successful=True)
 
@@ -197,7 +199,8 @@ class ControllerNode(Node):
             if guard == "non-finite":
                 level, message = DiagnosticStatus.ERROR, f"{message}; non-finite command replaced by hover"
         self._cmd_pub.publish(command_to_msg(u, t_ns, self.params.input_quantity))
-        values = policy.diagnostic_values(t_ns, guard, getattr(self.controller, "model_id", ""), info, u)
+        model_id = getattr(self.controller, "model_id", "")
+        values = policy.diagnostic_values(t_ns, guard, model_id, {"config_id": self._config_id, **info}, u)
         self._diag_pub.publish(diagnostic_msg(t_ns, level, message, self.controller.name, values))
 
     def close(self) -> None:

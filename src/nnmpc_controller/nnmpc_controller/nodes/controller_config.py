@@ -12,6 +12,7 @@ atomic set, and a refusal names the parameter that failed
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -43,6 +44,7 @@ __all__ = [
     "apply_changes",
     "build_controller",
     "config_from_values",
+    "config_id",
     "help_requested",
     "help_text",
     "needs_rebuild",
@@ -341,6 +343,19 @@ def build_controller(config: ControllerNodeConfig) -> Controller:
         return make_controller(config.controller, config.vehicle, config.dt, config.options)
     except ModelArtifactError as exc:
         raise ParameterRejected("model_path", str(exc)) from exc
+
+
+def config_id(config: ControllerNodeConfig) -> str:
+    """``<controller>-<10 hex digits>``: what the controller is built from (its name, vehicle, dt, plant, MPC
+    settings, model folder), as a digest.
+
+    The node publishes it in every diagnostic (``config_id``), so a ``ros2 param set`` that rebuilt the
+    controller shows in the next diagnostic as the id of the new configuration. The digest is of the
+    frozen dataclasses' ``repr`` (floats written exactly), so equal configurations give equal ids; the
+    name in front keeps it from ever reading as a number (the bag reader turns numeric values into columns).
+    """
+    built_from = (config.controller, config.vehicle, config.dt, config.plant, config.mpc, config.model_path)
+    return f"{config.controller}-{hashlib.sha256(repr(built_from).encode()).hexdigest()[:10]}"
 
 
 def reconfigure(

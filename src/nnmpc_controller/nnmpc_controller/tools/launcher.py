@@ -25,7 +25,7 @@ import yaml
 from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS, DEFAULT_CONTROLLER
 from nnmpc_controller.errors import FlightError, FlightSpecError, LookupFailure
 from nnmpc_controller.tools.progress import Progress
-from nnmpc_controller.tools.ros2_run import find_executable
+from nnmpc_controller.tools.ros2cli_compat.run import find_executable
 from quad_common.errors import InvalidParameterError, VehicleError
 from quad_common.params import TICK_S, check_rate, reference_steps
 from quad_common.ros_support import apply_ros_env_defaults

@@ -1,0 +1,168 @@
+"""The ``ros2`` verbs' own place in the ROS graph: a hidden node that joins fresh and waits for discovery.
+
+ros2cli without its daemon (``DirectNode``) creates a node, spins a fixed 0.5 s and then asks the graph.
+A process that joins fresh on a loaded machine sees the other participants one by one: measured here with
+five nodes and two busy cores, the graph a fresh process saw kept changing for up to 3 s after
+``rclpy.init`` (gaps of up to 0.8 s between two changes), so a fixed 0.5 s lists half a graph. Here each
+verb waits for what it asks about instead: a parameter verb as soon as the node's service answers, an
+echo as soon as the topic and a publisher are seen; a listing (the graph's nodes or topics, a node's or a
+topic's endpoints) once nothing has changed for :data:`QUIET_S`; all give up after ``--spin-time``
+(:data:`DEFAULT_SPIN_TIME`, a longest wait, not a fixed one as in ros2cli).
+
+The node is named ``_ros2cli_<pid>`` like ros2cli's, hidden (a leading underscore), so the listings leave
+it out; it offers no parameter services and no ``/rosout``. ``ROS_DOMAIN_ID`` is read by rcl as usual;
+:func:`quad_common.ros_support.apply_ros_env_defaults` keeps discovery on loopback unless the user chose.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any, TypeVar
+
+from nnmpc_controller.errors import Ros2CliError
+from quad_common.ros_support import apply_ros_env_defaults
+
+__all__ = [
+    "DEFAULT_SPIN_TIME",
+    "HIDDEN_PREFIX",
+    "QUIET_S",
+    "Graph",
+    "absolute_name",
+    "is_hidden",
+    "split_node_name",
+]
+
+DEFAULT_SPIN_TIME = 5.0  # s: the longest a verb waits for discovery
+QUIET_S = 1.5  # s without a change after which a listing (the graph's nodes, a node's endpoints) is complete
+SETTLE_S = 0.5  # s without a change in a topic's publishers before a subscription picks its QoS
+POLL_S = 0.05
+HIDDEN_PREFIX = "_"
+
+_T = TypeVar("_T")
+
+
+def absolute_name(name: str) -> str:
+    """``name`` with a leading ``/`` (ros2cli accepts ``nnmpc_controller`` for ``/nnmpc_controller``)."""
+    return name if name.startswith("/") else "/" + name
+
+
+def split_node_name(full_name: str) -> tuple[str, str]:
+    """``/ns/name`` -> (``name``, ``/ns``); ``/name`` -> (``name``, ``/``)."""
+    namespace, _, name = absolute_name(full_name).rpartition("/")
+    return name, namespace or "/"
+
+
+def is_hidden(name: str) -> bool:
+    """A topic, service or node name any of whose tokens starts with ``_`` (ROS 2's hidden names)."""
+    return any(token.startswith(HIDDEN_PREFIX) for token in name.split("/") if token)
+
+
+class Graph:
+    """A context manager: rclpy initialised, a hidden node in the graph, and the waits around discovery."""
+
+    def __init__(self, spin_time: float = DEFAULT_SPIN_TIME) -> None:
+        import rclpy
+
+        apply_ros_env_defaults()
+        self.spin_time = spin_time
+        rclpy.init(args=[])
+        self.node: Any = rclpy.create_node(
+            f"{HIDDEN_PREFIX}ros2cli_{os.getpid()}", start_parameter_services=False, enable_rosout=False
+        )
+        self._started = time.monotonic()
+
+    def __enter__(self) -> Graph:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
+    ) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for ``seconds`` of wall time; Ctrl-C (rclpy's shutdown on SIGINT) is KeyboardInterrupt."""
+        import rclpy
+        from rclpy.executors import ExternalShutdownException
+
+        end = time.monotonic() + seconds
+        try:
+            while (left := end - time.monotonic()) > 0:
+                rclpy.spin_once(self.node, timeout_sec=min(POLL_S, left))
+        except ExternalShutdownException as exc:
+            raise KeyboardInterrupt from exc
+
+    def wait_for(self, probe: Callable[[], _T | None], timeout: float | None = None) -> _T | None:
+        """Spin until ``probe()`` returns something other than None (returned) or ``timeout`` (None)."""
+        end = time.monotonic() + (self.spin_time if timeout is None else timeout)
+        while True:
+            found = probe()
+            if found is not None or time.monotonic() >= end:
+                return found
+            self.spin(POLL_S)
+
+    def settle(self, snapshot: Callable[[], _T], quiet_s: float = SETTLE_S) -> _T:
+        """Spin until ``snapshot()`` has not changed for ``quiet_s`` (at most the spin time from the start)."""
+        deadline = self._started + self.spin_time
+        value = snapshot()
+        changed = time.monotonic()
+        while time.monotonic() - changed < quiet_s and time.monotonic() < deadline:
+            self.spin(POLL_S)
+            now = snapshot()
+            if now != value:
+                value, changed = now, time.monotonic()
+        return value
+
+    def node_names(self, include_hidden: bool = False) -> list[str]:
+        """Fully qualified names of the nodes seen now, sorted (duplicates kept, as ros2cli warns about them)."""
+        names = [
+            namespace + ("" if namespace.endswith("/") else "/") + name
+            for name, namespace in self.node.get_node_names_and_namespaces()
+        ]
+        return sorted(n for n in names if include_hidden or not split_node_name(n)[0].startswith(HIDDEN_PREFIX))
+
+    def all_node_names(self, include_hidden: bool = False) -> list[str]:
+        """The whole graph's nodes, once discovery has settled (:data:`QUIET_S` without a new one)."""
+        return self.settle(lambda: self.node_names(include_hidden), QUIET_S)
+
+    def require_node(self, name: str, include_hidden: bool = False) -> str:
+        """The absolute name of ``name`` once it is seen; Ros2CliError "Node not found" after the spin time."""
+        full = absolute_name(name)
+        if self.wait_for(lambda: full if full in self.node_names(include_hidden) else None) is None:
+            raise Ros2CliError("Node not found")
+        return full
+
+    def topic_names_and_types(self, include_hidden: bool = False) -> list[tuple[str, list[str]]]:
+        """(topic, types) seen now, sorted by name."""
+        return sorted(
+            (name, list(types))
+            for name, types in self.node.get_topic_names_and_types()
+            if include_hidden or not is_hidden(name)
+        )
+
+    def topic_types(self, topic: str) -> list[str] | None:
+        """The types of ``topic`` once it is seen (hidden topics too), or None after the spin time."""
+        return self.wait_for(lambda: dict(self.topic_names_and_types(include_hidden=True)).get(topic))
+
+    def call(self, service_type: Any, service: str, request: Any, timeout: float = 5.0) -> Any:
+        """Call ``service`` once it is available; its response. Ros2CliError when it never answers."""
+        client = self.node.create_client(service_type, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise Ros2CliError(f"Wait for service timed out waiting for {service}")
+            future = client.call_async(request)
+            end = time.monotonic() + timeout
+            while not future.done() and time.monotonic() < end:
+                self.spin(POLL_S)
+            if not future.done():
+                raise Ros2CliError(f"No answer from {service} within {timeout:g} s")
+            if future.result() is None:
+                raise Ros2CliError(f"Exception while calling service {service}: {future.exception()}")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
