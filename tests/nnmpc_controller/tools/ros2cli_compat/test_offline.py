@@ -247,3 +247,19 @@ def test_a_real_ros2cli_takes_over_the_whole_command_line(tmp_path):
         "real ros2cli ['param', 'set', '/nnmpc_controller', 'mpc.q_velocity', '1.0']\n",
     )
     assert ros2("run", "quad_sim", "node", env=env).stdout.startswith("real ros2cli ['run', 'quad_sim', 'node']")
+
+
+def test_a_missing_bag_is_named_by_both_bag_info_commands(tmp_path, capsys):
+    from nnmpc_controller.tools.cli import main as nnmpc_main
+
+    missing = tmp_path / "missing.mcap"
+    with pytest.raises(SystemExit) as usage:
+        main(["bag", "info", str(missing)])
+    assert usage.value.code == 2  # argparse's, as ros2 bag info reports a path that does not exist
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1] == f"ros2 bag info: error: argument bag_path: Bag path '{missing}' does not exist!"
+    assert nnmpc_main(["bag", "info", str(missing)]) == 1
+    assert capsys.readouterr().err == f"nnmpc bag info: {missing}: no such bag file\n"
+    (tmp_path / "text.mcap").write_text("not a bag")
+    result = ros2_here(capsys, "bag", "info", str(tmp_path / "text.mcap"))
+    assert (result.returncode, result.stderr) == (1, f"{tmp_path / 'text.mcap'}: not an MCAP file (bad magic)\n")

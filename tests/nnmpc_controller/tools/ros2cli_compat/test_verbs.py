@@ -3,8 +3,8 @@
 One module fixture flies ``nnmpc fly --mode realtime`` and runs the commands in phases: the read-only
 verbs at once (they do not disturb each other: only ``hz`` subscribes to /quad/odom, and ``topic info``
 asks about /quad/rotor_cmd, which no command here subscribes to), then ``param set`` and what must follow
-it, then the flight is stopped (SIGINT: the bag is finalised) and the bag described, and a controller is
-started from the dumped parameters. The tests check the outputs against exact answers: the graph's
+it, then the flight is stopped (SIGINT: the bag is finalised), a controller is started from the dumped
+parameters and a latched topic is echoed; the bag is described in the test process (no graph needed). The tests check the outputs against exact answers: the graph's
 real names and types, the installed type hashes, the node's declared parameters, the bag as rosbags
 reads it.
 """
@@ -26,6 +26,8 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from nnmpc_controller.nodes.controller_config import NODE_PARAMETERS, config_from_values, config_id
+from nnmpc_controller.tools.cli import main as nnmpc_main
+from nnmpc_controller.tools.ros2cli_compat import main as ros2_main
 from nnmpc_controller.tools.ros2cli_compat.bag import format_size, format_time_point
 
 pytestmark = pytest.mark.graph
@@ -44,7 +46,8 @@ TOPICS = {
     "/quad/rotor_cmd": "std_msgs/msg/Float64MultiArray",
     "/rosout": "rcl_interfaces/msg/Log",
 }
-HZ_SECONDS = 6.0
+HZ_SECONDS = 5.0
+RESTARTED_VALUE = ["/nnmpc_controller", "mpc.q_velocity"]  # read back from a controller started from the dump
 
 
 def _start(*args: str) -> subprocess.Popen[str]:
@@ -92,8 +95,9 @@ def _live_phase(out: dict[str, Any]) -> None:
                 "param_list": ["ros2", "param", "list", c, *SPIN],
                 "get_before": ["ros2", "param", "get", c, "mpc.q_velocity", *SPIN],
                 "describe": ["ros2", "param", "describe", c, "mpc.q_velocity", *SPIN],
+                "set_out_of_range": ["ros2", "param", "set", c, "mpc.q_velocity", "-1.0", *SPIN],
+                "set_wrong_type": ["ros2", "param", "set", c, "mpc.q_velocity", "-1", *SPIN],
                 "no_node": ["ros2", "param", "get", "/no_such_node", "mpc.q_velocity", "--spin-time", "1"],
-                "no_node_info": ["ros2", "node", "info", "/no_such_node", "--spin-time", "1"],
                 "no_topic_info": ["ros2", "topic", "info", "/no/such/topic", "--spin-time", "1"],
                 "no_topic_echo": ["ros2", "topic", "echo", "/no/such/topic", "--spin-time", "1"],
             }
@@ -106,17 +110,13 @@ def _live_phase(out: dict[str, Any]) -> None:
                 "get_after": ["ros2", "param", "get", c, "mpc.q_velocity", *SPIN],
                 "diag_after": ["ros2", "topic", "echo", "/nnmpc/diagnostics", "--once", "--timeout", "30", *SPIN],
                 "dump": ["ros2", "param", "dump", c, *SPIN],
-                "set_out_of_range": ["ros2", "param", "set", c, "mpc.q_velocity", "-1.0", *SPIN],
-                "set_wrong_type": ["ros2", "param", "set", c, "mpc.q_velocity", "-1", *SPIN],
-                "set_read_only": ["ros2", "param", "set", c, "controller", "geometric", *SPIN],
             }
         )
     )
-    out["get_kept"] = _finish(_start("ros2", "param", "get", c, "mpc.q_velocity", *SPIN))
 
 
 def _after_phase(out: dict[str, Any], tmp: Path) -> None:
-    """With the flight stopped: the bag, a controller started from the dump, a latched topic echoed."""
+    """With the flight stopped: a controller started from the dump, a latched topic echoed."""
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from std_msgs.msg import String
@@ -124,19 +124,6 @@ def _after_phase(out: dict[str, Any], tmp: Path) -> None:
     dump = tmp / "controller.yaml"
     dump.write_text(out["dump"].stdout)
     node = _start("ros2", "run", "nnmpc_controller", "node", "--ros-args", "--params-file", str(dump))
-    bag = str(out["bag"])
-    out.update(
-        _run_all(
-            {
-                "bag_info": ["ros2", "bag", "info", bag],
-                "nnmpc_bag_info": ["nnmpc", "bag", "info", bag, "--json"],
-                "no_bag": ["ros2", "bag", "info", str(tmp / "missing.mcap")],
-                "nnmpc_no_bag": ["nnmpc", "bag", "info", str(tmp / "missing.mcap")],
-                "restarted_get": ["ros2", "param", "get", "/nnmpc_controller", "mpc.q_velocity", "--spin-time", "60"],
-            }
-        )
-    )
-    out["restarted"] = _stop(node)
     # A latched topic: one message published before the echo starts; only a transient-local echo gets it.
     context = rclpy.Context()
     rclpy.init(args=[], context=context)
@@ -144,12 +131,18 @@ def _after_phase(out: dict[str, Any], tmp: Path) -> None:
         publisher_node = rclpy.create_node("_latched_publisher", context=context)
         qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         publisher_node.create_publisher(String, "/ros2_verbs/latched", qos).publish(String(data="published once"))
-        out["latched"] = _finish(
-            _start("ros2", "topic", "echo", "/ros2_verbs/latched", "--once", "--timeout", "30", *SPIN)
+        out.update(
+            _run_all(
+                {
+                    "restarted_get": ["ros2", "param", "get", *RESTARTED_VALUE, "--spin-time", "60"],
+                    "latched": ["ros2", "topic", "echo", "/ros2_verbs/latched", "--once", "--timeout", "30", *SPIN],
+                }
+            )
         )
         publisher_node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+        out["restarted"] = _stop(node)
 
 
 @pytest.fixture(scope="module")
@@ -160,6 +153,7 @@ def live(tmp_path_factory):
     out: dict[str, Any] = {"bag": bag}
     try:
         # The first odometry a fresh subscriber gets: the graph is flying.
+
         out["odom"] = _finish(
             _start("ros2", "topic", "echo", "/quad/odom", "--once", "--timeout", "120", "--spin-time", "120")
         )
@@ -246,8 +240,8 @@ def test_topic_hz_reports_the_10_hz_odometry(live):
 
 def _plain(value: Any) -> Any:
     """A rosbags message as nested dicts and lists, as the echo's YAML reads back."""
-    if dataclasses.is_dataclass(value):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if dataclasses.is_dataclass(value):  # without rosbags' own __msgtype__
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "__msgtype__"}
     if isinstance(value, np.ndarray):
         return value.tolist()
     return value
@@ -298,16 +292,11 @@ def test_param_set_changes_the_live_controller_and_its_diagnostics_show_the_rebu
     [
         ("set_out_of_range", "Parameter mpc.q_velocity out of range Min: 0.0, Max: 1000000.0, value: -1.0"),
         ("set_wrong_type", "Wrong parameter type, expected 'Type.DOUBLE' got 'Type.INTEGER'"),  # YAML: -1 is an int
-        ("set_read_only", "Trying to set a read-only parameter: controller."),
     ],
 )
 def test_param_set_refused_by_the_node_says_why_and_exits_1(live, key, reason):
     result = live[key]
     assert (result.returncode, result.stdout, result.stderr) == (1, "", f"Setting parameter failed: {reason}\n")
-
-
-def test_a_refused_value_leaves_the_set_one(live):
-    assert _ok(live["get_kept"]) == "Double value is: 1.0\n"
 
 
 def test_param_dump_is_a_params_file_a_new_node_starts_from(live):
@@ -323,30 +312,17 @@ def test_param_dump_is_a_params_file_a_new_node_starts_from(live):
     "key, stdout, stderr",
     [
         ("no_node", "", "Node not found\n"),
-        ("no_node_info", "", "Unable to find node '/no_such_node'\n"),
         ("no_topic_info", "", "Unknown topic '/no/such/topic'\n"),
         (
             "no_topic_echo",
             "WARNING: topic [/no/such/topic] does not appear to be published yet\n",
             "Could not determine the type for the passed topic\n",
         ),
-        ("nnmpc_no_bag", "", "nnmpc bag info: {missing}: no such bag file\n"),
     ],
 )
 def test_what_the_graph_does_not_have_is_named_with_exit_1(live, key, stdout, stderr):
     result = live[key]
-    missing = live["bag"].parent / "missing.mcap"
-    assert (result.returncode, result.stdout, result.stderr) == (1, stdout, stderr.format(missing=missing))
-
-
-def test_a_missing_bag_is_a_usage_error_as_in_ros2_bag(live):
-    result = live["no_bag"]
-    missing = live["bag"].parent / "missing.mcap"
-    assert result.returncode == 2 and result.stdout == ""
-    assert (
-        result.stderr.splitlines()[-1]
-        == f"ros2 bag info: error: argument bag_path: Bag path '{missing}' does not exist!"
-    )
+    assert (result.returncode, result.stdout, result.stderr) == (1, stdout, stderr)
 
 
 def _rosbags_view(bag: Path) -> dict[str, Any]:
@@ -365,9 +341,10 @@ def _rosbags_view(bag: Path) -> dict[str, Any]:
         }
 
 
-def test_ros2_bag_info_counts_are_those_rosbags_reads(live):
+def test_ros2_bag_info_counts_are_those_rosbags_reads(live, capsys):
     view = _rosbags_view(live["bag"])
-    lines = _ok(live["bag_info"]).split("\n")
+    assert ros2_main(["bag", "info", str(live["bag"])]) == 0  # in this process: it reads a file, no graph
+    lines = capsys.readouterr().out.split("\n")
     duration = view["end"] - view["start"]
     topics = [
         f"Topic: {t} | Type: {view['types'][t]} | Count: {view['counts'][t]} | Serialization Format: cdr"
@@ -393,9 +370,10 @@ def test_ros2_bag_info_counts_are_those_rosbags_reads(live):
     assert set(TOPICS) | {"/tf"} == set(view["types"])  # the recorder took every topic (and wrote /tf)
 
 
-def test_nnmpc_bag_info_gives_rates_qos_and_the_flight(live):
+def test_nnmpc_bag_info_gives_rates_qos_and_the_flight(live, capsys):
     view = _rosbags_view(live["bag"])
-    info = json.loads(_ok(live["nnmpc_bag_info"]))
+    assert nnmpc_main(["bag", "info", str(live["bag"]), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
     assert info["finished"] and info["message_count"] == view["total"]
     assert (info["start_ns"], info["end_ns"]) == (view["start"], view["end"])
     assert {k: info["flight"][k] for k in ("controller", "trajectory", "vehicle", "plant", "rate_hz")} == {

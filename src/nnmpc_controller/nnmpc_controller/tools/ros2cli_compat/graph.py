@@ -3,7 +3,7 @@
 ros2cli without its daemon (``DirectNode``) creates a node, spins a fixed 0.5 s and then asks the graph.
 A process that joins fresh on a loaded machine sees the other participants one by one: measured here with
 five nodes and two busy cores, the graph a fresh process saw kept changing for up to 3 s after
-``rclpy.init`` (gaps of up to 0.8 s between two changes), so a fixed 0.5 s lists half a graph. Here each
+``rclpy.init`` (gaps of up to 0.8 s between two changes, more with a dozen processes starting at once), so a fixed 0.5 s lists half a graph. Here each
 verb waits for what it asks about instead: a parameter verb as soon as the node's service answers, an
 echo as soon as the topic and a publisher are seen; a listing (the graph's nodes or topics, a node's or a
 topic's endpoints) once nothing has changed for :data:`QUIET_S`; all give up after ``--spin-time``
@@ -36,10 +36,11 @@ __all__ = [
 ]
 
 DEFAULT_SPIN_TIME = 5.0  # s: the longest a verb waits for discovery
-QUIET_S = 1.5  # s without a change after which a listing (the graph's nodes, a node's endpoints) is complete
+QUIET_S = 2.0  # s without a change after which a listing (the graph's nodes, a node's endpoints) is complete
 SETTLE_S = 0.5  # s without a change in a topic's publishers before a subscription picks its QoS
 POLL_S = 0.05
 HIDDEN_PREFIX = "_"
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for an endpoint whose node is not known yet
 
 _T = TypeVar("_T")
 
@@ -126,9 +127,24 @@ class Graph:
         ]
         return sorted(n for n in names if include_hidden or not split_node_name(n)[0].startswith(HIDDEN_PREFIX))
 
+    def unnamed_endpoints(self) -> int:
+        """Endpoints on ``/parameter_events`` (every node has one) whose node is not known yet.
+
+        DDS endpoint discovery and the participant's node list (``ros_discovery_info``) arrive separately;
+        an endpoint seen before its node is a node about to appear.
+        """
+        endpoints = self.node.get_publishers_info_by_topic("/parameter_events")
+        return sum(1 for e in endpoints if e.node_name == UNKNOWN_NODE_NAME)
+
     def all_node_names(self, include_hidden: bool = False) -> list[str]:
-        """The whole graph's nodes, once discovery has settled (:data:`QUIET_S` without a new one)."""
-        return self.settle(lambda: self.node_names(include_hidden), QUIET_S)
+        """The whole graph's nodes, once discovery has settled: :data:`QUIET_S` without a change, and no
+        endpoint of a node not named yet (at most the spin time)."""
+        deadline = self._started + self.spin_time
+        while True:
+            names = self.settle(lambda: self.node_names(include_hidden), QUIET_S)
+            if not self.unnamed_endpoints() or time.monotonic() >= deadline:
+                return names
+            self.spin(POLL_S)
 
     def require_node(self, name: str, include_hidden: bool = False) -> str:
         """The absolute name of ``name`` once it is seen; Ros2CliError "Node not found" after the spin time."""
