@@ -1,12 +1,12 @@
 """Every ``ros2`` verb against one live realtime flight (real processes, real DDS, this suite's domain).
 
 One module fixture flies ``nnmpc fly --mode realtime`` and runs the commands in phases: the read-only
-verbs at once (they do not disturb each other: only ``hz`` subscribes to /quad/odom, and ``topic info``
-asks about /quad/rotor_cmd, which no command here subscribes to), then ``param set`` and what must follow
-it, then the flight is stopped (SIGINT: the bag is finalised), a controller is started from the dumped
-parameters and a latched topic is echoed; the bag is described in the test process (no graph needed). The tests check the outputs against exact answers: the graph's
-real names and types, the installed type hashes, the node's declared parameters, the bag as rosbags
-reads it.
+verbs at once (they do not disturb each other: ``topic info`` asks about /quad/rotor_cmd, which no
+command here subscribes to), then ``param set`` and what must follow it, then the flight is stopped
+(SIGINT: the bag is finalised), a controller is started from the dumped parameters (the values it
+refuses are tried on it) and a latched topic is echoed; the bag is described in the test process (no graph needed).
+The tests check the outputs against exact answers: the graph's real names and types, the installed
+type hashes, the node's declared parameters, the bag as rosbags reads it.
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ TOPICS = {
     "/quad/rotor_cmd": "std_msgs/msg/Float64MultiArray",
     "/rosout": "rcl_interfaces/msg/Log",
 }
-HZ_SECONDS = 5.0
-RESTARTED_VALUE = ["/nnmpc_controller", "mpc.q_velocity"]  # read back from a controller started from the dump
+CONTROLLER = "/nnmpc_controller"
+WAIT = ["--spin-time", "60"]  # for the controller started from the dump: it loads its model first
 
 
 def _start(*args: str) -> subprocess.Popen[str]:
@@ -82,7 +82,7 @@ def _diagnostic_values(echo_text: str) -> dict[str, str]:
 
 def _live_phase(out: dict[str, Any]) -> None:
     """Against the flying graph: everything read-only at once, then the parameter changes."""
-    c = "/nnmpc_controller"
+    c = CONTROLLER
     out.update(
         _run_all(
             {
@@ -90,16 +90,12 @@ def _live_phase(out: dict[str, Any]) -> None:
                 "node_list": ["ros2", "node", "list", *SPIN],
                 "node_info": ["ros2", "node", "info", c, *SPIN],
                 "topic_info": ["ros2", "topic", "info", "/quad/rotor_cmd", "-v", *SPIN],
-                "hz": ["ros2", "topic", "hz", "/quad/odom", "--duration", str(HZ_SECONDS), *SPIN],
+                # the last 50 intervals of 7 s: the first receipts, which the CPU may delay while a dozen
+                # commands start, are out of the window (100 ms in 5 s would be 2 %)
+                "hz": ["ros2", "topic", "hz", "/quad/odom", "--window", "50", "--duration", "7", *SPIN],
                 "diag_before": ["ros2", "topic", "echo", "/nnmpc/diagnostics", "--once", "--timeout", "30", *SPIN],
                 "param_list": ["ros2", "param", "list", c, *SPIN],
                 "get_before": ["ros2", "param", "get", c, "mpc.q_velocity", *SPIN],
-                "describe": ["ros2", "param", "describe", c, "mpc.q_velocity", *SPIN],
-                "set_out_of_range": ["ros2", "param", "set", c, "mpc.q_velocity", "-1.0", *SPIN],
-                "set_wrong_type": ["ros2", "param", "set", c, "mpc.q_velocity", "-1", *SPIN],
-                "no_node": ["ros2", "param", "get", "/no_such_node", "mpc.q_velocity", "--spin-time", "1"],
-                "no_topic_info": ["ros2", "topic", "info", "/no/such/topic", "--spin-time", "1"],
-                "no_topic_echo": ["ros2", "topic", "echo", "/no/such/topic", "--spin-time", "1"],
             }
         )
     )
@@ -116,7 +112,8 @@ def _live_phase(out: dict[str, Any]) -> None:
 
 
 def _after_phase(out: dict[str, Any], tmp: Path) -> None:
-    """With the flight stopped: a controller started from the dump, a latched topic echoed."""
+    """With the flight stopped: a controller started from the dump (read back, described, refusing bad values),
+    a latched topic echoed, and what is not in the graph asked for."""
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from std_msgs.msg import String
@@ -134,7 +131,13 @@ def _after_phase(out: dict[str, Any], tmp: Path) -> None:
         out.update(
             _run_all(
                 {
-                    "restarted_get": ["ros2", "param", "get", *RESTARTED_VALUE, "--spin-time", "60"],
+                    "restarted_get": ["ros2", "param", "get", CONTROLLER, "mpc.q_velocity", *WAIT],
+                    "describe": ["ros2", "param", "describe", CONTROLLER, "mpc.q_velocity", *WAIT],
+                    "set_out_of_range": ["ros2", "param", "set", CONTROLLER, "mpc.q_velocity", "-1.0", *WAIT],
+                    "set_wrong_type": ["ros2", "param", "set", CONTROLLER, "mpc.q_velocity", "-1", *WAIT],
+                    "no_node": ["ros2", "param", "get", "/no_such_node", "mpc.q_velocity", "--spin-time", "1"],
+                    "no_topic_info": ["ros2", "topic", "info", "/no/such/topic", "--spin-time", "1"],
+                    "no_topic_echo": ["ros2", "topic", "echo", "/no/such/topic", "--spin-time", "1"],
                     "latched": ["ros2", "topic", "echo", "/ros2_verbs/latched", "--once", "--timeout", "30", *SPIN],
                 }
             )
@@ -153,7 +156,6 @@ def live(tmp_path_factory):
     out: dict[str, Any] = {"bag": bag}
     try:
         # The first odometry a fresh subscriber gets: the graph is flying.
-
         out["odom"] = _finish(
             _start("ros2", "topic", "echo", "/quad/odom", "--once", "--timeout", "120", "--spin-time", "120")
         )
@@ -235,7 +237,7 @@ def test_topic_hz_reports_the_10_hz_odometry(live):
     last = _ok(live["hz"]).strip().split("\n")[-2:]
     rate = float(last[0].removeprefix("average rate: "))
     assert abs(rate - 10.0) < 0.2, last  # within 2 %
-    assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: \d+", last[1]), last
+    assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: 50", last[1]), last
 
 
 def _plain(value: Any) -> Any:

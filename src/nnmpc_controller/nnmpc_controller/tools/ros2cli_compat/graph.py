@@ -39,6 +39,7 @@ DEFAULT_SPIN_TIME = 5.0  # s: the longest a verb waits for discovery
 QUIET_S = 2.0  # s without a change after which a listing (the graph's nodes, a node's endpoints) is complete
 SETTLE_S = 0.5  # s without a change in a topic's publishers before a subscription picks its QoS
 POLL_S = 0.05
+RESPONSE_TIMEOUT_S = 60.0  # s for a parameter service to answer once the request is sent
 HIDDEN_PREFIX = "_"
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for an endpoint whose node is not known yet
 
@@ -165,18 +166,22 @@ class Graph:
         """The types of ``topic`` once it is seen (hidden topics too), or None after the spin time."""
         return self.wait_for(lambda: dict(self.topic_names_and_types(include_hidden=True)).get(topic))
 
-    def call(self, service_type: Any, service: str, request: Any, timeout: float = 5.0) -> Any:
-        """Call ``service`` once it is available; its response. Ros2CliError when it never answers."""
+    def call(self, service_type: Any, service: str, request: Any, answer_timeout: float = RESPONSE_TIMEOUT_S) -> Any:
+        """Call ``service`` once it is available (within the spin time); its response.
+
+        Ros2CliError when the service never appears or never answers. The answer may take a while: a
+        controller rebuilds itself inside its ``set_parameters`` callback.
+        """
         client = self.node.create_client(service_type, service)
         try:
-            if not client.wait_for_service(timeout_sec=timeout):
+            if self.wait_for(lambda: True if client.service_is_ready() else None) is None:
                 raise Ros2CliError(f"Wait for service timed out waiting for {service}")
             future = client.call_async(request)
-            end = time.monotonic() + timeout
+            end = time.monotonic() + answer_timeout
             while not future.done() and time.monotonic() < end:
                 self.spin(POLL_S)
             if not future.done():
-                raise Ros2CliError(f"No answer from {service} within {timeout:g} s")
+                raise Ros2CliError(f"No answer from {service} within {answer_timeout:g} s")
             if future.result() is None:
                 raise Ros2CliError(f"Exception while calling service {service}: {future.exception()}")
             return future.result()

@@ -181,6 +181,15 @@ def _echo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _wait_for_publication(graph: Graph, topic: str, timeout: float) -> None:
+    """ros2cli's ``hz`` waits for a topic that is not there yet, saying so once (here: at most ``timeout``)."""
+    if graph.topic_types(topic) is not None:
+        return
+    print(f"WARNING: topic [{topic}] does not appear to be published yet", flush=True)
+    if graph.wait_for(lambda: dict(graph.topic_names_and_types(True)).get(topic), timeout=timeout) is None:
+        raise Ros2CliError(f"no messages on {topic} within {timeout:g} s")
+
+
 def _hz(args: argparse.Namespace) -> int:
     stats = HzStats(args.window_size)
     limit_ns = math.inf if args.duration is None else args.duration * 1e9
@@ -192,15 +201,7 @@ def _hz(args: argparse.Namespace) -> int:
         stats.add(now)
 
     with Graph(args.spin_time) as graph:
-        if graph.topic_types(args.topic_name) is None:
-            print(f"WARNING: topic [{args.topic_name}] does not appear to be published yet", flush=True)
-            if (
-                graph.wait_for(
-                    lambda: dict(graph.topic_names_and_types(True)).get(args.topic_name), timeout=limit_ns * 1e-9
-                )
-                is None
-            ):
-                raise Ros2CliError(f"no messages on {args.topic_name} within {args.duration:g} s")
+        _wait_for_publication(graph, args.topic_name, limit_ns * 1e-9)
         msg_type, qos = _subscribe_setup(graph, args.topic_name)
         graph.node.create_subscription(msg_type, args.topic_name, on_message, qos, raw=True)
         subscribed_ns = printed_ns = time.time_ns()
