@@ -14,9 +14,12 @@ import argparse
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from nnmpc_controller.bags.info import BagInfo, read_bag_info
 from nnmpc_controller.errors import BagReadError, Ros2CliError
+
+if TYPE_CHECKING:  # the reading (mcap and the bag modules) is imported by the verb, not by every ``ros2`` command
+    from nnmpc_controller.bags.info import BagInfo
 
 __all__ = ["add_parser", "format_bag_info", "format_size", "format_time_point"]
 
@@ -88,6 +91,8 @@ def _existing_path(value: str) -> str:
 
 
 def _info(args: argparse.Namespace) -> int:
+    from nnmpc_controller.bags.info import read_bag_info
+
     try:
         info = read_bag_info(_bag_file(args.bag_path))
     except BagReadError as exc:
