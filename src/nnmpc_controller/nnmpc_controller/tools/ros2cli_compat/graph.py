@@ -6,7 +6,8 @@ five nodes and two busy cores, the graph a fresh process saw kept changing for u
 ``rclpy.init`` (gaps of up to 0.8 s between two changes, more with a dozen processes starting at once), so a fixed 0.5 s lists half a graph. Here each
 verb waits for what it asks about instead: a parameter verb as soon as the node's service answers, an
 echo as soon as the topic and a publisher are seen; a listing (the graph's nodes or topics, a node's or a
-topic's endpoints) once nothing has changed for :data:`QUIET_S`; all give up after ``--spin-time``
+topic's endpoints) once nothing has changed for :data:`QUIET_S` and every participant seen is known with
+both its nodes and its endpoints (:meth:`Graph.discovered_in_full`); all give up after ``--spin-time``
 (:data:`DEFAULT_SPIN_TIME`, a longest wait, not a fixed one as in ros2cli).
 
 The node is named ``_ros2cli_<pid>`` like ros2cli's, hidden (a leading underscore), so the listings leave
@@ -120,6 +121,37 @@ class Graph:
                 value, changed = now, time.monotonic()
         return value
 
+    def discovered_in_full(self) -> bool:
+        """Whether every participant seen so far is known with both halves of what DDS tells about it.
+
+        A participant's nodes (``ros_discovery_info``), its publishers and its subscriptions (two streams
+        of DDS endpoint discovery) arrive separately, seconds apart on a loaded machine. Every rclpy and
+        rclcpp node has a ``/parameter_events`` publisher and, with its parameter services, request
+        readers: an endpoint whose node is not named yet, or a (not hidden) node seen without a publisher
+        or without a subscription or service, is a participant still being discovered.
+        """
+        if any(e.node_name == UNKNOWN_NODE_NAME for e in self.node.get_publishers_info_by_topic("/parameter_events")):
+            return False
+        for name, namespace in self.node.get_node_names_and_namespaces():
+            if name.startswith(HIDDEN_PREFIX):
+                continue  # another command line tool, like this one: nothing anyone asks about
+            if not self.node.get_publisher_names_and_types_by_node(name, namespace):
+                return False
+            readers = self.node.get_subscriber_names_and_types_by_node(name, namespace)
+            if not readers and not self.node.get_service_names_and_types_by_node(name, namespace):
+                return False
+        return True
+
+    def settle_graph(self, snapshot: Callable[[], _T]) -> _T:
+        """:meth:`settle` for a listing of the whole graph or of what one node or topic has: quiet for
+        :data:`QUIET_S` and :meth:`discovered_in_full` (at most the spin time from the start)."""
+        deadline = self._started + self.spin_time
+        while True:
+            value = self.settle(snapshot, QUIET_S)
+            if self.discovered_in_full() or time.monotonic() >= deadline:
+                return value
+            self.spin(POLL_S)
+
     def node_names(self, include_hidden: bool = False) -> list[str]:
         """Fully qualified names of the nodes seen now, sorted (duplicates kept, as ros2cli warns about them)."""
         names = [
@@ -128,24 +160,9 @@ class Graph:
         ]
         return sorted(n for n in names if include_hidden or not split_node_name(n)[0].startswith(HIDDEN_PREFIX))
 
-    def unnamed_endpoints(self) -> int:
-        """Endpoints on ``/parameter_events`` (every node has one) whose node is not known yet.
-
-        DDS endpoint discovery and the participant's node list (``ros_discovery_info``) arrive separately;
-        an endpoint seen before its node is a node about to appear.
-        """
-        endpoints = self.node.get_publishers_info_by_topic("/parameter_events")
-        return sum(1 for e in endpoints if e.node_name == UNKNOWN_NODE_NAME)
-
     def all_node_names(self, include_hidden: bool = False) -> list[str]:
-        """The whole graph's nodes, once discovery has settled: :data:`QUIET_S` without a change, and no
-        endpoint of a node not named yet (at most the spin time)."""
-        deadline = self._started + self.spin_time
-        while True:
-            names = self.settle(lambda: self.node_names(include_hidden), QUIET_S)
-            if not self.unnamed_endpoints() or time.monotonic() >= deadline:
-                return names
-            self.spin(POLL_S)
+        """The whole graph's nodes, once discovery has settled (:meth:`settle_graph`)."""
+        return self.settle_graph(lambda: self.node_names(include_hidden))
 
     def require_node(self, name: str, include_hidden: bool = False) -> str:
         """The absolute name of ``name`` once it is seen; Ros2CliError "Node not found" after the spin time."""

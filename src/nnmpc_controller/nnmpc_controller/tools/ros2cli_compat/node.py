@@ -13,7 +13,7 @@ import sys
 from typing import Any
 
 from nnmpc_controller.errors import Ros2CliError
-from nnmpc_controller.tools.ros2cli_compat.graph import QUIET_S, Graph, absolute_name, is_hidden, split_node_name
+from nnmpc_controller.tools.ros2cli_compat.graph import Graph, absolute_name, is_hidden, split_node_name
 
 __all__ = ["add_parser", "node_interfaces"]
 
@@ -67,7 +67,7 @@ def _info(args: argparse.Namespace) -> int:
                 "about only one of them.",
                 file=sys.stderr,
             )
-        sections = graph.settle(lambda: node_interfaces(graph, full, args.include_hidden), QUIET_S)
+        sections = graph.settle_graph(lambda: node_interfaces(graph, full, args.include_hidden))
     print(full)
     for title, entries in sections:
         print(f"  {title}:")

@@ -7,7 +7,9 @@
   follows the publishers as ros2cli's does: reliable if all of them are, transient local if all of them
   are (so a latched topic such as ``/quad/reference`` echoes its last sample), else best effort/volatile.
 - ``hz TOPIC [--window N] [--duration S]``: ros2cli's "average rate" block once a second, on the wall
-  clock; ``--duration`` (not in ros2cli) stops S s after the first message with a last block, for scripts.
+  clock, from each message's reception time as the middleware stamps it (ros2cli reads the clock in its
+  callback, which a busy CPU delays); ``--duration`` (not in ros2cli) stops S s after the first message
+  with a last block, for scripts.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from collections import deque
 from typing import Any
 
 from nnmpc_controller.errors import Ros2CliError
-from nnmpc_controller.tools.ros2cli_compat.graph import QUIET_S, Graph
+from nnmpc_controller.tools.ros2cli_compat.graph import Graph
 from nnmpc_controller.tools.ros2cli_compat.message_yaml import message_to_yaml
 
 __all__ = ["DEFAULT_TRUNCATE_LENGTH", "DEFAULT_WINDOW", "HzStats", "add_parser", "choose_qos", "message_class"]
@@ -115,7 +117,7 @@ def _subscribe_setup(graph: Graph, topic: str) -> tuple[Any, Any]:
 
 def _list(args: argparse.Namespace) -> int:
     with Graph(args.spin_time) as graph:
-        topics = graph.settle(lambda: graph.topic_names_and_types(args.include_hidden_topics), QUIET_S)
+        topics = graph.settle_graph(lambda: graph.topic_names_and_types(args.include_hidden_topics))
     if args.count_topics:
         print(len(topics))
         return 0
@@ -129,12 +131,11 @@ def _info(args: argparse.Namespace) -> int:
         types = graph.topic_types(args.topic_name)
         if types is None:
             raise Ros2CliError(f"Unknown topic '{args.topic_name}'")
-        pubs, subs = graph.settle(
+        pubs, subs = graph.settle_graph(
             lambda: (
                 graph.node.get_publishers_info_by_topic(args.topic_name),
                 graph.node.get_subscriptions_info_by_topic(args.topic_name),
-            ),
-            QUIET_S,
+            )
         )
     end = "\n\n" if args.verbose else "\n"
     print(f"Type: {types[0] if len(types) == 1 else types}", end=end)
@@ -195,9 +196,11 @@ def _hz(args: argparse.Namespace) -> int:
     limit_ns = math.inf if args.duration is None else args.duration * 1e9
     first_ns: list[int] = []
 
-    def on_message(_data: bytes) -> None:
-        now = time.time_ns()
-        first_ns[:] = first_ns or [now]
+    def on_message(_data: bytes, info: dict[str, Any]) -> None:
+        # When the middleware took the message (wall clock), not when this callback ran: a CPU that delays
+        # the callback does not move the rate. ros2cli's hz reads its clock in the callback.
+        now = int(info.get("received_timestamp") or 0) or time.time_ns()
+        first_ns[:] = first_ns or [time.time_ns()]
         stats.add(now)
 
     with Graph(args.spin_time) as graph:
