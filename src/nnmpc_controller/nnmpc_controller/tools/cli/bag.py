@@ -14,19 +14,25 @@ import json
 import sys
 
 from nnmpc_controller.bags.info import BagInfo, TopicInfo, read_bag_info
+from nnmpc_controller.bags.recorder import OfferedQos
 from nnmpc_controller.errors import BagReadError
 
 __all__ = ["add_parser", "format_info", "qos_text", "run"]
 
 
 def qos_text(topic: TopicInfo) -> str:
-    """``reliable transient_local keep_last 1000`` per publisher (``;`` between them), ``-`` when none was stored."""
+    """``reliable, transient_local, keep_last 1000`` per publisher (``;`` between them), ``-`` when none was stored.
+
+    DDS discovery does not tell a publisher's history and depth: a recorder that learnt the QoS from the
+    graph stores them as ``unknown``, printed ``history unknown``.
+    """
     if not topic.offered_qos:
         return "-"
-    return "; ".join(
-        f"{q.reliability} {q.durability} {q.history}" + (f" {q.depth}" if q.history == "keep_last" else "")
-        for q in topic.offered_qos
-    )
+
+    def history(q: OfferedQos) -> str:
+        return f"keep_last {q.depth}" if q.history == "keep_last" else f"history {q.history}"
+
+    return "; ".join(f"{q.reliability}, {q.durability}, {history(q)}" for q in topic.offered_qos)
 
 
 def format_info(info: BagInfo) -> str:

@@ -8,13 +8,15 @@ Docker image: the module ``ros2cli`` is importable), :func:`main` hands the whol
 ``ros2cli.cli:main`` first, so nothing here shadows it.
 
 Errors are ros2cli's kind: a message on stderr ("Node not found", "Unknown topic '/x'") and exit status
-1, never a traceback; a bad command line is argparse's (exit 2); Ctrl-C ends ``echo``/``hz`` with 130.
+1, never a traceback; a bad command line is argparse's (exit 2); Ctrl-C ends ``echo``/``hz`` with 130 (ros2cli:
+2), a closed pipe with 141.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -88,3 +90,6 @@ def main(argv: list[str] | None = None) -> int | str | None:
         return 1
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # ``ros2 topic echo /x | head``: the reader is gone; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
