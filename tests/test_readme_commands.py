@@ -8,11 +8,11 @@ what it promises (exit status, the files it writes, what it prints); the command
 a scratch folder standing in for the repository root (``bags/``, ``models/``, ``out/``
 there), in groups that run two at a time, each group on a ROS domain of its own.
 
-Three commands are run elsewhere and only checked for it here: ``make test`` (this run),
-``make lint`` (the test target's first step) and the paper experiments, whose ``--quick``
-run is ``tests/nnmpc_controller/analysis/test_experiments.py``; ``make soak`` is
-``tests/robustness/test_soak_quick.py`` at a minute's scale. Where the README says a
-command needs a real ros2cli or Docker, it is not run, and the entry says why.
+Some commands are run by another test with the same options, and only checked for it here
+(``Elsewhere``: the test's source must pass those options): the paper experiments'
+``--quick`` run, the soak at a minute's scale, collect/train/eval-model, colcon, the
+RotorPy graph flight and its report, the controller bench on a subset. ``make test`` and
+``make lint`` are this run and its first step. Docker is not run (no engine here).
 """
 
 from __future__ import annotations
@@ -129,7 +129,9 @@ def _set(argv: list[str], option: str, *values: str) -> list[str]:
 
 
 def _venv(argv: list[str]) -> list[str]:
-    return [str(BIN / a.removeprefix(".venv/bin/")) if a.startswith(".venv/bin/") else a for a in argv]
+    """The venv's tools by absolute path; a bare ``ros2`` is the venv's (as after ``source .venv/bin/activate``)."""
+    argv = [str(BIN / a.removeprefix(".venv/bin/")) if a.startswith(".venv/bin/") else a for a in argv]
+    return [str(BIN / "ros2"), *argv[1:]] if argv[:1] == ["ros2"] else argv
 
 
 def shortened(key: str) -> list[str]:
@@ -214,9 +216,9 @@ def _plain(group: str) -> Callable[[Sandbox], None]:
 
 
 def _shorter_bench(argv: list[str]) -> list[str]:
-    if "controllers" in argv:  # nmpc-node's IPOPT ticks are test_bench_controllers'
+    if "controllers" in argv:  # the other controllers' rows are test_bench_controllers'
         argv = _set(_set(argv, "--trajectories", "rd1"), "--duration", BENCH_S)
-        return [*_set(argv, "--controllers", "nnmpc,mpc-oracle,geometric"), "--quick"]
+        return [*_set(argv, "--controllers", "nnmpc"), "--quick"]
     return [*argv, "--quick"]
 
 
@@ -310,6 +312,9 @@ GROUPS: dict[str, list[str]] = {
         ".venv/bin/nnmpc recover bags/crashed.mcap --out bags/crashed.fixed.mcap",
         ".venv/bin/nnmpc fly --trajectory rd2 --duration 20 --bag bags/rd2.mcap",
         ".venv/bin/nnmpc report bags/rd1.mcap bags/rd2.mcap --out out/compare",
+        ".venv/bin/nnmpc bag info bags/demo.mcap --json",
+        "ros2 bag info bags/demo.mcap",
+        "ros2 interface show nav_msgs/msg/Odometry",
     ],
     "learning": [
         ".venv/bin/nnmpc fly --model models/mine --param nnmpc_controller:mpc.horizon:=30",
@@ -323,17 +328,13 @@ GROUPS: dict[str, list[str]] = {
     ],
     "vehicles": [
         ".venv/bin/nnmpc fly --vehicle path/to/my_quad.yaml --rate-hz 50 --controller geometric",
-        ".venv/bin/nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller rotorpy-se3 --trajectory circle",
         ".venv/bin/nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller geometric --trajectory circle",
         ".venv/bin/nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller nmpc-nominal --trajectory circle",
         ".venv/bin/nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller geometric --trajectory circle"
         " --param quad_sim:rotorpy.wind:=dryden --param quad_sim:seed:=3",
         ".venv/bin/nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8",
     ],
-    "bench": [
-        "make bench",
-        ".venv/bin/nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1",
-    ],
+    "bench": ["make bench"],
     "nodes": [
         "ros2 run quad_sim node --ros-args -p use_sim_time:=true -p mode:=realtime",
         "ros2 run traj_gen node --ros-args -p use_sim_time:=true -p trajectory:=rd1",
@@ -469,13 +470,6 @@ def check_help(box: Sandbox, key: str) -> None:
     assert "examples:" in ran.output and "--trajectory" in ran.output
 
 
-def check_bench_controllers(box: Sandbox, key: str) -> None:
-    ran = box.ran[key]
-    _ok(ran)
-    for name in _option(key, "--controllers", "").split(","):
-        assert name in ran.output
-
-
 def check_sweep(box: Sandbox, key: str) -> None:
     ran = box.ran[key]
     _ok(ran)
@@ -556,11 +550,17 @@ CHECKS: dict[str, Callable[[Sandbox, str], None] | Elsewhere] = {
         ROTORPY_BAG, ("fly", "--plant", "rotorpy", "--vehicle", "hummingbird", "rotorpy-se3", "circle", "--bag")
     ),
     ".venv/bin/nnmpc report bags/hb_se3.mcap --out bags/hb_se3_report": Elsewhere(ROTORPY_BAG, ("report", "--out")),
+    ".venv/bin/nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller rotorpy-se3 --trajectory circle": (
+        Elsewhere(ROTORPY_BAG, ("fly", "--plant", "rotorpy", "--vehicle", "hummingbird", "--rate-hz", "rotorpy-se3"))
+    ),
     ".venv/bin/nnmpc fly --help": check_help,
     ".venv/bin/nnmpc fly --param quad_sim:A_k:=0.0": check_a_k_off,
     ".venv/bin/nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8": check_sweep,
     "make bench": check_make_bench,
-    ".venv/bin/nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1": check_bench_controllers,
+    ".venv/bin/nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1": Elsewhere(
+        "tests/nnmpc_controller/analysis/test_bench_controllers.py::test_controller_bench_writes_consistent_json",
+        ("bench", "controllers", "--controllers", "nnmpc,mpc-oracle", "--trajectories", "rd1"),
+    ),
     "ros2 run nnmpc_controller recorder --ros-args -p use_sim_time:=true -p bag_path:=bags/manual.mcap": check_recorder,
     "ros2 run nnmpc_controller node --help": check_node_help,
     "ros2 pkg executables nnmpc_controller": check_executables,
@@ -601,6 +601,64 @@ def check_activate(box: Sandbox, key: str) -> None:
     assert ran.output.split() == [str(BIN / "ros2"), str(BIN / "nnmpc")]
 
 
+def _rosbags_counts(bag: Path) -> dict[str, int]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: 0 for c in reader.connections}
+        for c, _, _ in reader.messages():
+            counts[c.topic] += 1
+    return counts
+
+
+def check_bag_info_json(box: Sandbox, key: str) -> None:
+    """Per topic the count rosbags reads, and the flight's metadata."""
+    ran = box.ran[key]
+    _ok(ran)
+    info = json.loads(ran.output)
+    counts = _rosbags_counts(box.root / "bags" / "demo.mcap")
+    assert {t["name"]: t["count"] for t in info["topics"]} == counts
+    assert info["message_count"] == sum(counts.values()) and info["flight"]["controller"] == "nnmpc"
+    assert info["duration_s"] == pytest.approx(1.9)  # 20 ticks of 0.1 s: the first at 0, the last at 1.9 s
+
+
+def check_ros2_bag_info(box: Sandbox, key: str) -> None:
+    """rosbag2's layout, with the counts rosbags reads."""
+    ran = box.ran[key]
+    _ok(ran)
+    counts = _rosbags_counts(box.root / "bags" / "demo.mcap")
+    assert f"Messages:          {sum(counts.values())}" in ran.output
+    for topic, n in counts.items():
+        assert f"Topic: {topic} | " in ran.output and f" | Count: {n} | Serialization Format: cdr" in ran.output
+
+
+def check_interface_show(box: Sandbox, key: str) -> None:
+    """The installed .msg text, line by line."""
+    ran = box.ran[key]
+    _ok(ran)
+    msg = (Path(sys.prefix) / "share" / "nav_msgs" / "msg" / "Odometry.msg").read_text()
+    assert ran.output.startswith(msg.rstrip("\n").split("\n")[0])
+    lines = ran.output.splitlines()
+    for line in msg.splitlines():
+        assert line.rstrip() in lines, line
+
+
+VERBS = "tests/nnmpc_controller/tools/ros2cli_compat/test_verbs.py"
+for _cmd, _where, _needs in (
+    ("ros2 topic list -t", "_live_phase", ("topic", "list", "-t")),
+    ("ros2 topic echo /quad/odom --once", "live", ("topic", "echo", "/quad/odom", "--once")),
+    ("ros2 topic hz /quad/odom", "_live_phase", ("topic", "hz", "/quad/odom")),
+    ("ros2 topic info /quad/rotor_cmd -v", "_live_phase", ("topic", "info", "/quad/rotor_cmd", "-v")),
+    ("ros2 node list", "_live_phase", ("node", "list")),
+    ("ros2 node info /nnmpc_controller", "_live_phase", ("node", "info")),
+    ("ros2 param list /nnmpc_controller", "_live_phase", ("param", "list")),
+    ("ros2 param get /nnmpc_controller mpc.q_velocity", "_live_phase", ("param", "get", "mpc.q_velocity")),
+    ("ros2 param dump /nnmpc_controller", "_live_phase", ("param", "dump")),
+):
+    CHECKS[_cmd] = Elsewhere(f"{VERBS}::{_where}", _needs)
+CHECKS[".venv/bin/nnmpc bag info bags/demo.mcap --json"] = check_bag_info_json
+CHECKS["ros2 bag info bags/demo.mcap"] = check_ros2_bag_info
+CHECKS["ros2 interface show nav_msgs/msg/Odometry"] = check_interface_show
 CHECKS["ros2 param set /nnmpc_controller mpc.q_velocity 1.0"] = check_param_set
 CHECKS["source .venv/bin/activate"] = check_activate
 CHECKS[
