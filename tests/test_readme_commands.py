@@ -6,7 +6,7 @@ any rate". Each command must have an entry in ``COMMANDS`` and each entry must b
 README, so the two cannot drift apart. An entry says how the command is shortened and
 what it promises (exit status, the files it writes, what it prints); the commands run in
 a scratch folder standing in for the repository root (``bags/``, ``models/``, ``out/``
-there), in groups that run two at a time, each group on a ROS domain of its own.
+there), in groups that run three at a time, each group on a ROS domain of its own.
 
 Some commands are run by another test with the same options, and only checked for it here
 (``Elsewhere``: the test's source must pass those options): the paper experiments'
@@ -185,7 +185,11 @@ def _demo_chain(box: Sandbox) -> None:
     data = (bags / "demo.mcap").read_bytes()
     (bags / "crashed.mcap").write_bytes(data[: len(data) * 2 // 3])  # a recorder killed mid-file
     for key in GROUPS["demo"][1:]:
-        box.run(key, shortened(key))
+        step = f"make demo :: {key}"
+        if step in box.ran:  # the recipe's own report step is this command: its run counts
+            box.ran[key] = box.ran[step]
+        else:
+            box.run(key, shortened(key))
 
 
 def _learning_chain(box: Sandbox) -> None:
@@ -716,7 +720,7 @@ def boxes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Sandbox]:
     }
     for box in groups.values():
         (box.root / "bags").mkdir()
-    with ThreadPoolExecutor(max_workers=2) as pool:
+    with ThreadPoolExecutor(max_workers=3) as pool:  # lockstep flights wait on DDS more than they compute
         for future in [pool.submit(RUNNERS[name], box) for name, box in groups.items()]:
             future.result()
     for box in groups.values():  # where the time goes (`pytest -s` shows it)

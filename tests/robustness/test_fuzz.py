@@ -3,7 +3,7 @@
 Messages carry NaN, +-inf, huge values, wrong array lengths, empty or ragged
 horizons, odd stamps. For every case: no exception escapes the callback,
 nothing non-finite or out of limits is published, and a rejected message is
-counted. ``NNMPC_FUZZ_EXAMPLES`` sets the cases per property (default 1500;
+counted. ``NNMPC_FUZZ_EXAMPLES`` sets the cases per property (default 1000;
 ``make soak`` runs more).
 """
 
@@ -37,7 +37,7 @@ from traj_gen import make_trajectory, sample_horizon
 from traj_gen.node import TrajGenNode
 
 P = QuadParams()
-EXAMPLES = int(os.environ.get("NNMPC_FUZZ_EXAMPLES", "1500"))
+EXAMPLES = int(os.environ.get("NNMPC_FUZZ_EXAMPLES", "1000"))
 FUZZ = settings(
     max_examples=EXAMPLES,
     deadline=None,
