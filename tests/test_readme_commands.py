@@ -150,10 +150,20 @@ def shortened(key: str) -> list[str]:
 
 def make_recipe(target: str) -> list[str]:
     """The commands ``make TARGET`` runs after setup, as make prints them."""
+    # Under `make test` this is a sub-make: without --no-print-directory it prints "make[1]: Entering ...".
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     proc = subprocess.run(
-        ["make", "-n", "-o", "setup", target], cwd=REPO, capture_output=True, text=True, check=True, timeout=60
+        ["make", "-n", "--no-print-directory", "-o", "setup", target],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
     )
-    return [line for line in proc.stdout.splitlines() if line.strip()]
+    lines = [line for line in proc.stdout.splitlines() if line.strip()]
+    assert lines and not any(line.startswith("make") for line in lines), proc.stdout
+    return lines
 
 
 def run_make(box: Sandbox, key: str, target: str, extra: Callable[[list[str]], list[str]]) -> Ran:
