@@ -14,10 +14,14 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
     # the shipped neural ODE models (weights.pt + model.json per folder; a few hundred kB each)
-    package_data={package_name: ["models/*/model.json", "models/*/weights.pt"]},
+    package_data={package_name: ["models/*/model.json", "models/*/weights.pt", "config/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        (
+            "share/" + package_name + "/config",
+            ["nnmpc_controller/config/nnmpc_controller.yaml", "nnmpc_controller/config/recorder.yaml"],
+        ),
         ("lib/" + package_name, ["bin/node", "bin/recorder"]),
     ],
     install_requires=["setuptools"],

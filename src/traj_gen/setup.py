@@ -13,9 +13,11 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["config/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", ["traj_gen/config/traj_gen.yaml"]),
         ("lib/" + package_name, ["bin/node"]),
     ],
     install_requires=["setuptools"],

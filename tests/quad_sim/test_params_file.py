@@ -1,39 +1,17 @@
-"""The shipped parameter file and the node's declared defaults are one truth: same names, same values."""
+"""The shipped parameter file and the node's declared defaults are one truth: same names, same values.
+
+A node started with ``--ros-args --params-file`` on it (one value changed) takes the file's values.
+"""
 
 from __future__ import annotations
 
-from importlib import resources
-
-import pytest
-import yaml
-
+from params_file_check import assert_file_is_the_declarations, value_from_a_params_file
 from quad_sim.node import QuadSimNode
 
-ROS_BUILTIN = {"use_sim_time", "start_type_description_service"}  # declared by rclpy on every node
+
+def test_the_parameter_file_is_the_declared_parameters_and_defaults(rclpy_context):
+    assert_file_is_the_declarations("quad_sim", QuadSimNode)
 
 
-def _shipped() -> dict[str, object]:
-    text = resources.files("quad_sim").joinpath("config/quad_sim.yaml").read_text()
-    return dict(yaml.safe_load(text)["quad_sim"]["ros__parameters"])
-
-
-@pytest.fixture
-def declared(rclpy_context):
-    node = QuadSimNode()
-    try:
-        yield {name: p.value for name, p in node._parameters.items() if name not in ROS_BUILTIN}
-    finally:
-        node.destroy_node()
-
-
-def test_the_parameter_file_names_exactly_the_declared_parameters(declared):
-    assert set(_shipped()) == set(declared)
-
-
-def test_the_parameter_file_carries_the_declared_defaults(declared):
-    for name, value in _shipped().items():
-        got = declared[name]
-        if isinstance(value, list):
-            assert list(got) == value, name
-        else:
-            assert got == value and type(got) is type(value), name
+def test_a_node_started_with_params_file_takes_its_values(tmp_path):
+    assert value_from_a_params_file("quad_sim", QuadSimNode, tmp_path, {"A_k": 0.05}, "A_k") == 0.05

@@ -120,6 +120,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
 # options whose default belongs to the command line alone (no field fills them, or a flag like --quiet)
 CLI_ONLY = {
     ("fly", "param"),
+    ("fly", "params_file"),  # None: no file
     ("fly", "metrics"),
     ("fly", "quiet"),
     ("report", "quiet"),

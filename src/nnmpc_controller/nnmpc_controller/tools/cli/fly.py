@@ -11,6 +11,7 @@ from nnmpc_controller.controllers import CONTROLLERS
 from nnmpc_controller.errors import FlightSpecError
 from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number
 from nnmpc_controller.tools.launcher import MODES, FlightError, FlightSpec, fly
+from nnmpc_controller.tools.params_files import read_params_file
 from traj_gen import TRAJECTORIES, TrajectoryError
 
 __all__ = ["add_parser", "flight_summary", "parse_params", "run"]
@@ -22,6 +23,7 @@ _EPILOG = (
     "  nnmpc fly --model path/to/my_model --param nnmpc_controller:mpc.horizon:=30\n"
     "  nnmpc fly --trajectory rd3 --time-scale 0.75 --mode realtime --duration 20\n"
     "  nnmpc fly --param quad_sim:A_k:=0.0          # aerodynamics off\n"
+    "  nnmpc fly --params-file my_params.yaml       # a ROS 2 parameter file for the nodes (--param overrides it)\n"
     "  nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --controller rotorpy-se3 --trajectory circle\n"
     f"\ntrajectories: {', '.join(TRAJECTORIES)}\ncontrollers: {', '.join(CONTROLLERS)}"
 )
@@ -62,6 +64,11 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument(
         "--param", action="append", default=[], metavar="NODE:NAME:=VALUE", help="extra ROS parameter for a node"
     )
+    p.add_argument(
+        "--params-file",
+        metavar="FILE",
+        help="a ROS 2 parameter file for the graph's nodes (as --param entries; --param overrides it)",
+    )
     p.add_argument("--metrics", help="also write the flight's metrics as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -89,8 +96,21 @@ def parse_params(entries: list[str]) -> dict[str, dict[str, str]]:
     return params
 
 
+def _params(args: argparse.Namespace) -> dict[str, dict[str, str]]:
+    """The --params-file's entries, then --param's on top (FlightSpecError: a bad file)."""
+    params = read_params_file(Path(args.params_file)) if args.params_file else {}
+    for node, extra in parse_params(args.param).items():
+        params.setdefault(node, {}).update(extra)
+    return params
+
+
 def run(args: argparse.Namespace) -> int:
-    """Fly; print the metrics as JSON. 0 done, 1 failed, 130 interrupted."""
+    """Fly; print the metrics as JSON. 0 done, 1 failed, 2 refused before starting, 130 interrupted."""
+    try:
+        params = _params(args)
+    except FlightSpecError as exc:
+        print(f"nnmpc fly: {exc}", file=sys.stderr)
+        return 2
     spec = FlightSpec(
         trajectory=args.trajectory,
         controller=args.controller,
@@ -98,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         mode=args.mode,
         bag=Path(args.bag),
         time_scale=args.time_scale,
-        params=parse_params(args.param),
+        params=params,
         model=args.model,
         vehicle=args.vehicle,
         plant=args.plant,

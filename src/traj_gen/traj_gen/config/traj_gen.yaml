@@ -1,0 +1,27 @@
+# The traj_gen node's parameters with their defaults (a ROS 2 parameter file: --ros-args --params-file FILE).
+# Written from the node's declarations; tests/traj_gen/test_traj_gen_params_file.py keeps the two equal.
+traj_gen:
+  ros__parameters:
+    a_max: 4.0  # random: acceleration bound [m/s^2] (read-only)
+    dt: 0.1  # spacing of horizon points [s] (the controller's Ts) (read-only)
+    f_max: 0.3  # random: highest harmonic [Hz] (read-only)
+    frame_id: world  # frame of the reference (read-only)
+    height: 0.0  # circle/lemniscate: flight height [m] (0 = the default) (read-only)
+    horizon: 20  # N: the horizon has N + 1 points (read-only)
+    offset: [0.0, 0.0, 0.0]  # world-frame offset [m] added to the shape (read-only)
+    radius: 0.0  # circle/lemniscate: circle radius [m] (0 = the default) (read-only)
+    ramp_s: 0.0  # circle/lemniscate: speed ramp from rest [s] (0 = the default) (read-only)
+    reference_topic: /quad/reference  # output topic (read-only)
+    scale: 1.0  # spatial scale of the shape (read-only)
+    seed: 0  # seed of the random excitation (read-only)
+    size: 0.0  # circle/lemniscate: lemniscate half-width [m] (0 = the default) (read-only)
+    speed: 0.0  # circle/lemniscate: peak speed [m/s] (0 = the default) (read-only)
+    step_size: [1.0, 0.0, 0.0]  # step: jump [m] (read-only)
+    step_time: 1.0  # step: time of the step [s] (read-only)
+    time_scale: 1.0  # t -> time_scale * t (read-only)
+    trajectory: rd1  # trajectory name: rd1, rd2, rd3, hover, step, random, circle, lemniscate (read-only)
+    v_max: 4.0  # random: speed bound [m/s] (read-only)
+    xy_span: 8.0  # random: horizontal amplitude bound [m] (read-only)
+    yaw_amplitude: 1.0  # random: yaw bound [rad] (read-only)
+    z_amplitude: 4.0  # random: height amplitude bound [m] (read-only)
+    z_center: 6.0  # random: centre height [m] (read-only)
