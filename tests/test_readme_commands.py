@@ -383,12 +383,19 @@ def _option(key: str, option: str, default: str) -> str:
     return argv[argv.index(option) + 1] if option in argv else default
 
 
-def _odometry_count(bag: Path) -> int:
-    """Odometry messages in the bag, counted by rosbags (the independent reader)."""
+def _rosbags_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic (every recorded topic, empty ones too), counted by rosbags (the independent reader)."""
     from rosbags.highlevel import AnyReader
 
     with AnyReader([bag]) as reader:
-        return sum(1 for c, _, _ in reader.messages() if c.topic == "/quad/odom")
+        counts = {c.topic: 0 for c in reader.connections}
+        for c, _, _ in reader.messages():
+            counts[c.topic] += 1
+    return counts
+
+
+def _odometry_count(bag: Path) -> int:
+    return _rosbags_counts(bag).get("/quad/odom", 0)
 
 
 def check_flight(box: Sandbox, key: str) -> None:
@@ -416,23 +423,12 @@ def ran_bag(box: Sandbox, key: str) -> Path:
 def check_a_k_off(box: Sandbox, key: str) -> None:
     """The sim flew with A_k = 0: every recorded transition is the drag-free model's, and not the default's."""
     from quad_common.params import QuadParams
-    from quad_sim.simulator import Simulator
+    from resimulation import worst_transition_error
 
     check_flight(box, key)
     flight = read_flight(ran_bag(box, key))
-
-    def worst(params: QuadParams) -> float:
-        return max(
-            float(
-                abs(
-                    Simulator(params, state=flight.states[k]).step(flight.commands[k], 0.1) - flight.states[k + 1]
-                ).max()
-            )
-            for k in range(len(flight.t) - 1)
-        )
-
-    assert worst(QuadParams(A_k=0.0)) < 1e-9
-    assert worst(QuadParams()) > 1e-6
+    assert worst_transition_error(flight, QuadParams(A_k=0.0)) < 1e-9
+    assert worst_transition_error(flight, QuadParams()) > 1e-6
 
 
 def check_report(box: Sandbox, key: str) -> None:
@@ -463,12 +459,8 @@ def check_replay(box: Sandbox, key: str) -> None:
     ran = box.ran[key]
     _ok(ran)
     assert ran.output.count("leaving out /tf") == 1
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([box.root / "bags" / "demo.mcap"]) as reader:
-        sent = sum(
-            1 for c, _, _ in reader.messages() if c.topic not in ("/tf", "/clock", "/rosout", "/parameter_events")
-        )
+    counts = _rosbags_counts(box.root / "bags" / "demo.mcap")
+    sent = sum(n for topic, n in counts.items() if topic not in ("/tf", "/clock", "/rosout", "/parameter_events"))
     assert f"sent {sent} messages" in ran.output
 
 
@@ -508,10 +500,7 @@ def check_node(box: Sandbox, key: str) -> None:
 def check_recorder(box: Sandbox, key: str) -> None:
     """The hand-started graph flew: the recorder's bag holds odometry, references and commands."""
     check_node(box, key)
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([box.root / "bags" / "manual.mcap"]) as reader:
-        topics = {c.topic for c, _, _ in reader.messages()}
+    topics = {topic for topic, n in _rosbags_counts(box.root / "bags" / "manual.mcap").items() if n}
     assert {"/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics"} <= topics, topics
 
 
@@ -613,16 +602,6 @@ def check_activate(box: Sandbox, key: str) -> None:
     ran = box.ran[key]
     _ok(ran)
     assert ran.output.split() == [str(BIN / "ros2"), str(BIN / "nnmpc")]
-
-
-def _rosbags_counts(bag: Path) -> dict[str, int]:
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([bag]) as reader:
-        counts = {c.topic: 0 for c in reader.connections}
-        for c, _, _ in reader.messages():
-            counts[c.topic] += 1
-    return counts
 
 
 def check_bag_info_json(box: Sandbox, key: str) -> None:

@@ -6,7 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -14,7 +13,7 @@ from nnmpc_controller.bags.reader import read_flight
 from nnmpc_controller.errors import FlightSpecError
 from nnmpc_controller.tools.params_files import SHIPPED, read_params_file, shipped_names, yaml_value
 from quad_common.params import QuadParams
-from quad_sim.simulator import Simulator
+from resimulation import worst_transition_error
 
 NNMPC = str(Path(sys.executable).parent / "nnmpc")
 
@@ -103,14 +102,6 @@ def test_a_flight_flies_the_file_and_param_overrides_it(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     flight = read_flight(bag)
 
-    def worst(params: QuadParams) -> float:
-        return max(
-            float(
-                np.abs(
-                    Simulator(params, state=flight.states[k]).step(flight.commands[k], 0.1) - flight.states[k + 1]
-                ).max()
-            )
-            for k in range(len(flight.t) - 1)
-        )
-
-    assert len(flight.t) == 10 and worst(QuadParams(A_k=0.0)) < 1e-9 and worst(QuadParams()) > 1e-6
+    assert len(flight.t) == 10
+    assert worst_transition_error(flight, QuadParams(A_k=0.0)) < 1e-9
+    assert worst_transition_error(flight, QuadParams()) > 1e-6

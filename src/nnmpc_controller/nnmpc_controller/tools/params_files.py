@@ -15,6 +15,7 @@ overrides the file, and the file overrides the launcher's per-flight settings, a
 from __future__ import annotations
 
 import re
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ def shipped_file(node: str) -> Path:
     return Path(str(resources.files(package).joinpath("config", name)))
 
 
+@cache  # read once per node, not once per parameter of a user's file
 def shipped_names(node: str) -> frozenset[str]:
     """Every parameter ``node`` declares: the shipped file's keys and its commented-out ones."""
     text = shipped_file(node).read_text()
