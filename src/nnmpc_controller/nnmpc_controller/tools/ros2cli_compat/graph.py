@@ -6,8 +6,11 @@ five nodes and two busy cores, the graph a fresh process saw kept changing for u
 ``rclpy.init`` (gaps of up to 0.8 s between two changes, more with a dozen processes starting at once), so a fixed 0.5 s lists half a graph. Here each
 verb waits for what it asks about instead: a parameter verb as soon as the node's service answers, an
 echo as soon as the topic and a publisher are seen; a listing (the graph's nodes or topics, a node's or a
-topic's endpoints) once nothing has changed for :data:`QUIET_S` and every participant seen is known with
-both its nodes and its endpoints (:meth:`Graph.discovered_in_full`); all give up after ``--spin-time``
+topic's endpoints) once nothing has changed for :data:`QUIET_S`, every participant seen is known with
+both its nodes and its endpoints (:meth:`Graph.discovered_in_full`) and at least :data:`LISTEN_S` has passed
+since joining: Fast DDS re-announces each participant every 3 s (``leaseDuration_announcementperiod``), so a
+participant whose first announcements were lost (a dozen processes starting at once on two cores: a CI run
+listed one node of five after 2 quiet seconds) is seen within one period. All give up after ``--spin-time``
 (:data:`DEFAULT_SPIN_TIME`, a longest wait, not a fixed one as in ros2cli).
 
 The node is named ``_ros2cli_<pid>`` like ros2cli's, hidden (a leading underscore), so the listings leave
@@ -29,6 +32,7 @@ from quad_common.ros_support import apply_ros_env_defaults
 __all__ = [
     "DEFAULT_SPIN_TIME",
     "HIDDEN_PREFIX",
+    "LISTEN_S",
     "QUIET_S",
     "Graph",
     "absolute_name",
@@ -38,6 +42,7 @@ __all__ = [
 
 DEFAULT_SPIN_TIME = 5.0  # s: the longest a verb waits for discovery
 QUIET_S = 2.0  # s without a change after which a listing (the graph's nodes, a node's endpoints) is complete
+LISTEN_S = 3.5  # s since joining before a listing is complete: Fast DDS's 3 s participant announcement period, and margin
 SETTLE_S = 0.5  # s without a change in a topic's publishers before a subscription picks its QoS
 POLL_S = 0.05
 RESPONSE_TIMEOUT_S = 60.0  # s for a parameter service to answer once the request is sent
@@ -144,11 +149,14 @@ class Graph:
 
     def settle_graph(self, snapshot: Callable[[], _T]) -> _T:
         """:meth:`settle` for a listing of the whole graph or of what one node or topic has: quiet for
-        :data:`QUIET_S` and :meth:`discovered_in_full` (at most the spin time from the start)."""
+        :data:`QUIET_S`, :meth:`discovered_in_full` and :data:`LISTEN_S` since joining (at most the spin
+        time from the start)."""
         deadline = self._started + self.spin_time
+        listened = self._started + min(LISTEN_S, self.spin_time)
         while True:
             value = self.settle(snapshot, QUIET_S)
-            if self.discovered_in_full() or time.monotonic() >= deadline:
+            now = time.monotonic()
+            if (self.discovered_in_full() and now >= listened) or now >= deadline:
                 return value
             self.spin(POLL_S)
 
