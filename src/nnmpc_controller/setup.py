@@ -20,9 +20,13 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         (
             "share/" + package_name + "/config",
-            ["nnmpc_controller/config/nnmpc_controller.yaml", "nnmpc_controller/config/recorder.yaml"],
+            [
+                "nnmpc_controller/config/nnmpc_controller.yaml",
+                "nnmpc_controller/config/recorder.yaml",
+                "nnmpc_controller/config/viz.yaml",
+            ],
         ),
-        ("lib/" + package_name, ["bin/node", "bin/recorder"]),
+        ("lib/" + package_name, ["bin/node", "bin/recorder", "bin/viz"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -35,3 +35,16 @@ def test_a_recorder_started_with_params_file_takes_its_values(tmp_path):
     bag = str(tmp_path / "b.mcap")
     got = value_from_a_params_file("recorder", RecorderNode, tmp_path, {"bag_path": bag}, "bag_path")
     assert got == bag
+
+
+def _viz_on_any_port(**kwargs):
+    from nnmpc_controller.nodes.viz import VizNode
+
+    overrides = [*kwargs.pop("parameter_overrides", []), Parameter("port", value=0)]
+    node = VizNode(parameter_overrides=overrides, **kwargs)
+    node.server.stop()  # the declarations are what is checked; no viewer needed
+    return node
+
+
+def test_the_viz_file_is_its_declared_parameters_and_defaults(rclpy_context):
+    assert_file_is_the_declarations("viz", _viz_on_any_port, overridden=("port",))  # any free port here

@@ -107,6 +107,30 @@ def test_a_tf_stream_follows_the_odometry(flight):
         assert (ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z) == (p.x, p.y, p.z)
 
 
+def test_a_scene_follows_the_odometry(flight):
+    """/nnmpc/scene (visualization_msgs/MarkerArray, decoded by rosbags): one per odometry at its time, the
+    vehicle in base_link, the flown line ending at the odometry's position, the reference line the horizon's."""
+    scene = flight["messages"]["/nnmpc/scene"]
+    odom = flight["messages"]["/quad/odom"]
+    assert [t for t, _ in scene] == [t for t, _ in odom]
+    references = {t: m for t, m in flight["messages"]["/quad/reference"]}
+    for (t, m), (_, o) in zip(scene[::50], odom[::50]):
+        by_ns = {}
+        for marker in m.markers:
+            by_ns.setdefault(marker.ns, []).append(marker)
+        assert {mk.header.frame_id for mk in by_ns["vehicle"]} == {"base_link"} and len(by_ns["vehicle"]) == 9
+        p = o.pose.pose.position
+        last = by_ns["flown_path"][0].points[-1]
+        assert (last.x, last.y, last.z) == (p.x, p.y, p.z)
+        line = [(q.x, q.y, q.z) for q in by_ns["reference"][0].points]
+        # the latest reference when the odometry came: this tick's or the one before (arrival order)
+        candidates = [references.get(t), references.get(t - 100_000_000)]
+        horizons = [
+            [tuple(getattr(pt.transforms[0].translation, a) for a in "xyz") for pt in r.points] for r in candidates if r
+        ]
+        assert line in horizons
+
+
 def test_command_of_tick_k_carries_the_time_of_odometry_k(flight):
     cmd_times = [t for t, _ in flight["messages"]["/quad/rotor_cmd"]]
     np.testing.assert_array_equal(cmd_times, np.arange(TICKS) * 100_000_000)

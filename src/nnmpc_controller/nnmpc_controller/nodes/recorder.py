@@ -51,7 +51,10 @@ from nnmpc_controller.bags.recorder import (
     message_definition,
     offered_qos_yaml,
 )
+from nnmpc_controller.viz.scene import SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
+from quad_common.errors import VehicleError
 from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 if TYPE_CHECKING:
     from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Odometry
@@ -164,6 +167,19 @@ class RecorderNode(Node):
                 "so viewers show the vehicle; empty: none."
             ),
         ).value
+        scene = self.declare_parameter(
+            "scene",
+            True,
+            ParameterDescriptor(
+                description=f"Derive {SCENE_TOPIC} ({SCENE_TYPE}: the vehicle, its flown path, the reference "
+                "and the predicted path) at each message of tf_from_odometry, for viewers."
+            ),
+        ).value
+        vehicle = self.declare_parameter(
+            "vehicle",
+            DEFAULT_VEHICLE,
+            ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
+        ).value
         # Declared by type: rclpy would infer BYTE_ARRAY from an empty default list.
         excluded = self.declare_parameter(
             "exclude_topics",
@@ -190,6 +206,14 @@ class RecorderNode(Node):
             self._recorder.add_topic("/tf", TfFromOdometry.MSG_TYPE, definition=self._tf.definition)
             # One /tf stream in the bag: a graph that publishes /tf itself would interleave a second one.
             self._excluded = self._excluded | {"/tf"}
+        self._scene: ScenePainter | None = None
+        if scene and self._tf_source:
+            try:
+                self._scene = ScenePainter(load_vehicle(vehicle))
+            except VehicleError as exc:
+                raise RecorderError(f"parameter 'vehicle': {exc}") from exc
+            self._recorder.add_topic(SCENE_TOPIC, SCENE_TYPE)
+            self._excluded = self._excluded | {SCENE_TOPIC}
         self._mapper: SimTimeMapper[tuple[str, bytes, int]] = SimTimeMapper()  # waiting: (topic, data, source_ns)
         self._latest_stamp_ns = 0
         self.taken = 0
@@ -294,6 +318,20 @@ class RecorderNode(Node):
     def _write(self, topic: str, sim_ns: int, data: bytes, source_ns: int) -> None:
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
         self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
+        if self._scene is not None and (topic == self._tf_source or topic in SCENE_INPUTS):
+            try:
+                if topic == self._tf_source:
+                    scene = self._scene.on_odometry(data)
+                    self._recorder.write(SCENE_TOPIC, sim_ns, scene, publish_time_ns=source_ns or sim_ns)
+                else:
+                    getattr(self._scene, SCENE_INPUTS[topic])(data)
+            except RecorderError:
+                raise
+            except Exception as exc:
+                self.counts["unreadable"] += 1
+                self.get_logger().warning(
+                    f"{topic}: no scene from a message that does not decode ({exc})", throttle_duration_sec=5.0
+                )
         if self._tf is not None and topic == self._tf_source:
             try:
                 tf = self._tf.from_odometry(data)

@@ -44,7 +44,10 @@ _PR_SET_PDEATHSIG = 1
 MODES = ("lockstep", "realtime")  # the sim's pacing: wait for each command, or keep the wall clock
 
 NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
+VIZ = "viz"  # the live view (--viz): started after the graph, outside the start gate, stopped with the publishers
+VIZ_PORT = 8765
 EXECUTABLES = {
+    VIZ: ("nnmpc_controller", "viz"),
     "recorder": ("nnmpc_controller", "recorder"),
     "traj_gen": ("traj_gen", "node"),
     "nnmpc_controller": ("nnmpc_controller", "node"),
@@ -67,6 +70,13 @@ class FlightSpec:
     vehicle: str = DEFAULT_VEHICLE  # a shipped vehicle name or a vehicle file path, for the sim and the controller
     plant: str = DEFAULT_PLANT  # quad_sim's plant: builtin or rotorpy
     rate_hz: float = 1.0 / TICK_S  # the one loop rate of sim, traj_gen, controller (and so the recorder's ticks)
+    viz: bool = False  # also start the live view: a Foxglove WebSocket server on 127.0.0.1:viz_port
+    viz_port: int = VIZ_PORT
+
+    @property
+    def nodes(self) -> tuple[str, ...]:
+        """The processes this flight starts, in start order."""
+        return NODE_ORDER + ((VIZ,) if self.viz else ())
 
     def validate(self) -> None:
         """Refuse, naming the option, anything that cannot be flown (FlightSpecError: exit status 2)."""
@@ -83,11 +93,13 @@ class FlightSpec:
             raise FlightSpecError("--mode", f"--mode {self.mode!r}: must be {' or '.join(MODES)}")
         if not (self.duration > 0):
             raise FlightSpecError("--duration", f"--duration {self.duration!r}: must be > 0 s")
-        unknown = set(self.params) - set(NODE_ORDER)
+        unknown = set(self.params) - set(NODE_ORDER) - {VIZ}  # viz's are used with --viz, as a file's for it
         if unknown:
             raise FlightSpecError(
-                "--param", f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join(NODE_ORDER)}"
+                "--param", f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join((*NODE_ORDER, VIZ))}"
             )
+        if self.viz:
+            _check_port_free(self.viz_port)
         try:
             vehicle_params(self.vehicle)
         except VehicleError as exc:
@@ -130,6 +142,23 @@ class FlightSpec:
             "controller": self.controller,
             "trajectory": self.trajectory,
         }
+
+
+def _check_port_free(port: int) -> None:
+    """FlightSpecError unless 127.0.0.1:``port`` can be listened on (the viz node itself exits 2 on a race)."""
+    import socket
+
+    if not 1 <= port <= 65535:
+        raise FlightSpecError("--viz-port", f"--viz-port {port}: must be 1 to 65535")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise FlightSpecError(
+                "--viz-port",
+                f"--viz-port {port}: 127.0.0.1:{port} is in use ({exc.strerror}); is another bridge or viewer "
+                "server running? choose another port with --viz-port N",
+            ) from exc
 
 
 # traj_gen parameters that shape the trajectory (make_trajectory's options): the start state, 1 m below the
@@ -187,7 +216,11 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
     tick = 1.0 / float(spec.rate_hz)
     base: dict[str, dict[str, object]] = {
-        "recorder": {"bag_path": str(spec.bag), "metadata": [f"{k}={v}" for k, v in spec.metadata.items()]},
+        "recorder": {
+            "bag_path": str(spec.bag),
+            "vehicle": spec.vehicle,
+            "metadata": [f"{k}={v}" for k, v in spec.metadata.items()],
+        },
         "traj_gen": {
             "trajectory": spec.trajectory,
             "time_scale": float(spec.time_scale),
@@ -210,6 +243,7 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
             "initial_state": [float(v) for v in start],
             "start_when_subscribed": gate,
         },
+        VIZ: {"port": int(spec.viz_port), "vehicle": spec.vehicle},
     }
     for node, extra in spec.params.items():
         base[node].update(extra)
@@ -282,7 +316,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         # Nodes first, then the launcher's own DDS participant: fork before any DDS thread exists.
-        for name in NODE_ORDER:
+        for name in spec.nodes:
             try:
                 exe = find_executable(*EXECUTABLES[name])
             except LookupFailure as exc:
@@ -371,7 +405,7 @@ def _stop_all(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 10.0) 
     codes: dict[str, int] = {}
     try:
         # Every publisher first, all at once; the recorder last, once nothing new can come.
-        for group in ([n for n in NODE_ORDER if n != "recorder"], ["recorder"]):
+        for group in ([n for n in (*NODE_ORDER, VIZ) if n != "recorder"], ["recorder"]):
             running = [procs[n] for n in group if n in procs and procs[n].poll() is None]
             for proc in running:
                 proc.send_signal(signal.SIGINT)

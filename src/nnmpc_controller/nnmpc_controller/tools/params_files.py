@@ -1,7 +1,7 @@
 """ROS 2 parameter files for the graph: the shipped ones, and a user's file checked before anything starts.
 
 Each package ships one YAML per node with every parameter and its default (``quad_sim/config/quad_sim.yaml``,
-``traj_gen/config/traj_gen.yaml``, ``nnmpc_controller/config/{nnmpc_controller,recorder}.yaml``); the tests
+``traj_gen/config/traj_gen.yaml``, ``nnmpc_controller/config/{nnmpc_controller,recorder,viz}.yaml``); the tests
 keep each equal to what the node declares. Parameters without a default value are shown commented out
 (``# name: value``), and still count as known names here.
 
@@ -32,6 +32,7 @@ SHIPPED: dict[str, tuple[str, str]] = {
     "traj_gen": ("traj_gen", "traj_gen.yaml"),
     "nnmpc_controller": ("nnmpc_controller", "nnmpc_controller.yaml"),
     "quad_sim": ("quad_sim", "quad_sim.yaml"),
+    "viz": ("nnmpc_controller", "viz.yaml"),
 }
 WILDCARD = "/**"
 _COMMENTED = re.compile(r"^\s*#\s*([A-Za-z_][\w.]*):\s")

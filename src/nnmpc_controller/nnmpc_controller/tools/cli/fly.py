@@ -69,6 +69,18 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         metavar="FILE",
         help="a ROS 2 parameter file for the graph's nodes (as --param entries; --param overrides it)",
     )
+    p.add_argument(
+        "--viz",
+        action="store_true",
+        help="also serve the flight live to Foxglove (ws://127.0.0.1:PORT; layout docs/foxglove/nnmpc.json)",
+    )
+    p.add_argument(
+        "--viz-port",
+        type=int,
+        default=field_default(FlightSpec, "viz_port"),
+        metavar="PORT",
+        help=f"the live view's port (default {field_default(FlightSpec, 'viz_port')})",
+    )
     p.add_argument("--metrics", help="also write the flight's metrics as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -123,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
         vehicle=args.vehicle,
         plant=args.plant,
         rate_hz=args.rate_hz,
+        viz=args.viz,
+        viz_port=args.viz_port,
     )
     try:
         spec.validate()
@@ -131,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(
         f"nnmpc fly: {spec.trajectory} with '{spec.controller}' on {spec.vehicle} ({spec.plant} plant, "
-        f"{spec.rate_hz:g} Hz) for {spec.duration:g} s ({spec.mode}) -> {spec.bag}",
+        f"{spec.rate_hz:g} Hz) for {spec.duration:g} s ({spec.mode}) -> {spec.bag}"
+        + (f"; live view on ws://127.0.0.1:{spec.viz_port}" if spec.viz else ""),
         file=sys.stderr,
     )
     try:

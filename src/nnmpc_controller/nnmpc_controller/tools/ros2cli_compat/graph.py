@@ -42,7 +42,9 @@ __all__ = [
 
 DEFAULT_SPIN_TIME = 5.0  # s: the longest a verb waits for discovery
 QUIET_S = 2.0  # s without a change after which a listing (the graph's nodes, a node's endpoints) is complete
-LISTEN_S = 3.5  # s since joining before a listing is complete: Fast DDS's 3 s participant announcement period, and margin
+LISTEN_S = (
+    3.5  # s since joining before a listing is complete: Fast DDS's 3 s participant announcement period, and margin
+)
 SETTLE_S = 0.5  # s without a change in a topic's publishers before a subscription picks its QoS
 POLL_S = 0.05
 RESPONSE_TIMEOUT_S = 60.0  # s for a parameter service to answer once the request is sent

@@ -1,0 +1,221 @@
+"""ROS 2 node "viz": the live view, a Foxglove WebSocket server fed by the graph's topics.
+
+Foxglove's official SDK (``foxglove-sdk``) serves the Foxglove WebSocket protocol (subprotocol
+``foxglove.sdk.v1``) on ``host:port``, 127.0.0.1:8765 by default. Open it in Foxglove ("Open connection",
+Foxglove WebSocket, ``ws://127.0.0.1:8765``) with the shipped layout ``docs/foxglove/nnmpc.json``.
+
+Every topic of :data:`FORWARDED` goes out as the ROS 2 message it is (schema ``ros2msg``, the definition text
+the bags carry; message ``cdr``, the bytes DDS delivered, never decoded here), plus what the recorder
+derives for the bags: ``/tf`` (``world`` -> ``base_link`` from odometry) and ``/nnmpc/scene``
+(:mod:`nnmpc_controller.viz.scene`). A live flight and its bag therefore carry the same topics in the
+same types, and one layout serves both. Each message is logged at its simulated time (its header stamp;
+``/clock``'s clock; the rotor command, which has no header, at the latest stamp seen), as in the bags.
+
+It must never slow the loop:
+- it is its own process (``nnmpc fly --viz`` starts it beside the graph, outside the start gate, so a
+  lockstep flight never waits for it);
+- it subscribes best effort, so DDS keeps no sample and waits for no acknowledgement on its account;
+- with no viewer connected it only copies bytes, and builds no scene and no ``/tf``;
+- the SDK queues at most ``backlog`` messages per viewer and drops the oldest for a slow one (a viewer
+  that cannot even take control messages is disconnected); nothing here waits for a viewer.
+
+A port in use exits 2 naming it. SIGINT/SIGTERM stop the server and exit 0.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import signal
+import struct
+import sys
+from functools import partial
+from typing import Any
+
+import rclpy
+import rclpy.logging
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from nnmpc_controller.bags.recorder import message_definition
+from nnmpc_controller.errors import NnmpcError
+from nnmpc_controller.nodes.recorder import TfFromOdometry, _import_message, _leading_stamp_ns
+from nnmpc_controller.viz.scene import ODOMETRY_TOPIC, SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
+from quad_common.errors import VehicleError
+from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
+
+__all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "main"]
+
+_NODE_NAME = "viz"
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765
+SUBPROTOCOL = "foxglove.sdk.v1"
+# topic -> type: what the graph publishes and the viewer gets as it is
+FORWARDED: dict[str, str] = {
+    "/clock": "rosgraph_msgs/msg/Clock",
+    ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",
+    "/quad/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "/quad/rotor_cmd": "std_msgs/msg/Float64MultiArray",
+    "/nnmpc/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/nnmpc/predicted_path": "nav_msgs/msg/Path",
+}
+_STAMPED = frozenset(FORWARDED) - {"/clock", "/quad/rotor_cmd"}
+_CLOCK = struct.Struct("<iI")
+_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+
+class VizError(NnmpcError):
+    """The bridge cannot start (a port in use, a bad host, a bad vehicle)."""
+
+
+def _channel(topic: str, msg_type: str, definition: str | None = None) -> Any:
+    import foxglove
+
+    schema = foxglove.Schema(
+        name=msg_type, encoding="ros2msg", data=(definition or message_definition(msg_type)).encode()
+    )
+    return foxglove.Channel(topic, schema=schema, message_encoding="cdr")
+
+
+class VizNode(Node):
+    """Subscribes to :data:`FORWARDED` and logs each message to a Foxglove channel of the same name."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        """Declare parameters and start the server.
+
+        Raises:
+            VizError: the server cannot listen on ``host:port``, or the vehicle cannot be read.
+            ParameterException: A parameter override has a wrong type or range.
+        """
+        import foxglove
+
+        super().__init__(_NODE_NAME, **node_kwargs)
+        host = self.declare_parameter(
+            "host", DEFAULT_HOST, ParameterDescriptor(description="Address the WebSocket server binds to.")
+        ).value
+        port = self.declare_parameter(
+            "port",
+            DEFAULT_PORT,
+            ParameterDescriptor(
+                description="TCP port of the WebSocket server (0: any free port, logged).",
+                integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)],
+            ),
+        ).value
+        backlog = self.declare_parameter(
+            "backlog",
+            256,
+            ParameterDescriptor(
+                description="Messages queued per viewer; a slow viewer loses the oldest.",
+                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
+            ),
+        ).value
+        vehicle = self.declare_parameter(
+            "vehicle",
+            DEFAULT_VEHICLE,
+            ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
+        ).value
+        try:
+            ipaddress.ip_address(host)
+        except ValueError as exc:
+            raise VizError(f"parameter 'host': {host!r} is not an IP address") from exc
+        try:
+            self.painter = ScenePainter(load_vehicle(vehicle))
+        except VehicleError as exc:
+            raise VizError(f"parameter 'vehicle': {exc}") from exc
+        try:
+            self.server = foxglove.start_server(name="nnmpc", host=host, port=port, message_backlog_size=backlog)
+        except RuntimeError as exc:
+            raise VizError(
+                f"cannot serve on {host}:{port}: {exc} (is another bridge running? choose a port with "
+                "-p port:=N, or nnmpc fly --viz-port N)"
+            ) from exc
+        self.port = int(self.server.port)
+        self.channels = {topic: _channel(topic, msg_type) for topic, msg_type in FORWARDED.items()}
+        self._tf = TfFromOdometry()
+        self.tf_channel = _channel("/tf", TfFromOdometry.MSG_TYPE, self._tf.definition)
+        self.scene_channel = _channel(SCENE_TOPIC, SCENE_TYPE)
+        self._latest_ns = 0
+        self._pending: dict[str, bytes] = {}  # the scene's latest inputs, decoded only when a viewer wants it
+        self.counts: dict[str, int] = dict.fromkeys(FORWARDED, 0)
+        self.counts["unreadable"] = 0
+        for topic, msg_type in FORWARDED.items():
+            self.create_subscription(_import_message(msg_type), topic, partial(self._on_message, topic), _QOS, raw=True)
+        self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.port} ({SUBPROTOCOL})")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        self.counts[topic] += 1
+        stamp = self._stamp_ns(topic, data)
+        self.channels[topic].log(data, log_time=stamp)
+        if topic in SCENE_INPUTS:
+            self._pending[topic] = data
+        elif topic == ODOMETRY_TOPIC:
+            self._derive(data, stamp)
+
+    def _stamp_ns(self, topic: str, data: bytes) -> int:
+        """The message's simulated time (the latest seen for a message without one)."""
+        stamp: int | None = None
+        if topic in _STAMPED:
+            stamp = _leading_stamp_ns(data)
+        elif topic == "/clock" and len(data) >= 12:
+            sec, nanosec = _CLOCK.unpack_from(data, 4)
+            stamp = sec * 1_000_000_000 + nanosec
+        if stamp is not None and stamp >= 0:
+            self._latest_ns = stamp
+        return self._latest_ns
+
+    def _derive(self, odometry: bytes, stamp: int) -> None:
+        """/tf and the scene of this odometry, for the viewers that want them (none: nothing is built)."""
+        try:
+            if self.tf_channel.has_sinks():
+                self.tf_channel.log(self._tf.from_odometry(odometry), log_time=stamp)
+            if self.scene_channel.has_sinks():
+                for topic, data in self._pending.items():
+                    getattr(self.painter, SCENE_INPUTS[topic])(data)
+                self._pending.clear()
+                self.scene_channel.log(self.painter.on_odometry(odometry), log_time=stamp)
+        except Exception as exc:  # a message that does not decode: forwarded as it is, nothing derived
+            self.counts["unreadable"] += 1
+            self.get_logger().warning(f"no /tf or scene from this odometry ({exc})", throttle_duration_sec=5.0)
+
+    def close(self) -> None:
+        self.server.stop()
+        self.destroy_node()
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(args: list[str] | None = None) -> None:
+    """Serve until SIGINT/SIGTERM (exit 0); exit 2 when the server cannot start."""
+    apply_ros_env_defaults()
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    logger = rclpy.logging.get_logger(_NODE_NAME)
+    try:
+        node = VizNode()
+    except (VizError, ParameterException) as exc:
+        logger.error(f"cannot start: {exc}")
+        rclpy.try_shutdown()
+        sys.exit(2)
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
