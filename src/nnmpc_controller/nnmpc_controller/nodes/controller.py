@@ -184,6 +184,8 @@ class ControllerNode(Node):
         )
         if out.info.get("fallback_level", 0.0) > 0:
             self.counts["fallbacks"] += 1
+        # the distance from the reference now (the horizon's first point), for viewers: plotted by the layout
+        out.info["tracking_error_m"] = float(np.linalg.norm(state[0:3] - ref.position[0]))
         if out.level is not None:
             level, message = max(level, getattr(DiagnosticStatus, out.level)), out.message or message
         path = None if out.predicted_positions is None else path_msg(t_ns, out.predicted_positions, self.dt)
