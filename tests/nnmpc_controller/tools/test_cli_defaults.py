@@ -24,6 +24,7 @@ from nnmpc_controller.learning.training import TrainConfig, train_artifact
 from nnmpc_controller.tools.cli import build_parser
 from nnmpc_controller.tools.cli.defaults import field_default, kwarg_default, number, numbers
 from nnmpc_controller.tools.launcher import FlightSpec
+from nnmpc_controller.viz.layout import build_layout
 
 # the arguments each subcommand requires, so that everything else is at its default
 REQUIRED = {
@@ -36,6 +37,7 @@ REQUIRED = {
     "eval-model": ["--data", "d", "--out", "o"],
     "bench": [],
     "experiment": ["paper", "--out", "o"],
+    "layout": [],
 }
 
 same: Callable[[Any], Any] = lambda v: v  # noqa: E731
@@ -115,6 +117,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
         for n in ("quick", "seed", "retrain", "model", "train_minutes")
     },
     ("experiment", "data"): (PaperExperimentSpec, "data", as_tuple),
+    ("layout", "vehicle"): (build_layout, "vehicle", same),
 }
 
 # options whose default belongs to the command line alone (no field fills them, or a flag like --quiet)
@@ -139,6 +142,7 @@ CLI_ONLY = {
     ("bench", "out"),
     ("experiment", "readme"),
     ("experiment", "quiet"),
+    ("layout", "out"),  # "": print the layout
 }
 
 

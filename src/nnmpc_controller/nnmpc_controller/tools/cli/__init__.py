@@ -9,12 +9,24 @@ from __future__ import annotations
 
 import argparse
 
-from nnmpc_controller.tools.cli import bag, bench, collect, eval_model, experiment, fly, recover, replay, report, train
+from nnmpc_controller.tools.cli import (
+    bag,
+    bench,
+    collect,
+    eval_model,
+    experiment,
+    fly,
+    layout,
+    recover,
+    replay,
+    report,
+    train,
+)
 from nnmpc_controller.tools.cli.fly import flight_summary
 
 __all__ = ["SUBCOMMANDS", "build_parser", "flight_summary", "main"]
 
-SUBCOMMANDS = (fly, report, replay, recover, bag, collect, train, eval_model, bench, experiment)
+SUBCOMMANDS = (fly, report, replay, recover, bag, layout, collect, train, eval_model, bench, experiment)
 
 _EPILOG = (
     "examples:\n  nnmpc fly --trajectory rd1 --duration 30 --bag bags/rd1.mcap\n  nnmpc report bags/rd1.mcap --out bags/rd1_report\n"
