@@ -1,1 +1,3 @@
 """Live view and Foxglove layout."""
+
+__all__: list[str] = []
