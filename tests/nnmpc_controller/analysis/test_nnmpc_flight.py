@@ -50,11 +50,13 @@ def flight(tmp_path_factory):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     topics: dict[str, list[object]] = {}
+    kept = ("/nnmpc/diagnostics", "/quad/rotor_cmd", "/nnmpc/predicted_path", "/quad/odom", "/quad/reference")
     with AnyReader([bag]) as reader:
+        recorded = {conn.topic for conn in reader.connections}
         for conn, _, raw in reader.messages():
-            if conn.topic in ("/nnmpc/diagnostics", "/quad/rotor_cmd", "/nnmpc/predicted_path"):
+            if conn.topic in kept:
                 topics.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
-    return {"metrics": json.loads((out / "metrics.json").read_text()), "topics": topics}
+    return {"metrics": json.loads((out / "metrics.json").read_text()), "topics": topics, "recorded": recorded}
 
 
 def test_rd1_tracking_through_the_graph_meets_its_bound(flight):
@@ -91,3 +93,29 @@ def test_the_predicted_path_is_recorded(flight):
         [[p.poses[-1].pose.position.x, p.poses[-1].pose.position.y, p.poses[-1].pose.position.z] for p in paths]
     )
     assert np.all(np.isfinite(ends)) and np.all(np.abs(ends[:, 2] - 3.0) < 1.0)  # rd1 flies at z = 3
+
+
+def test_the_tracking_error_diagnostic_is_the_distance_from_the_reference_now(flight):
+    def stamp(msg):
+        return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+    odom = {stamp(m): m.pose.pose.position for m in flight["topics"]["/quad/odom"]}
+    refs = {stamp(m): m.points[0].transforms[0].translation for m in flight["topics"]["/quad/reference"]}
+    checked = 0
+    for diag in flight["topics"]["/nnmpc/diagnostics"]:
+        values = {kv.key: kv.value for kv in diag.status[0].values}
+        t, p = stamp(diag), odom[stamp(diag)]
+        r = refs.get(t)  # the horizon the tick flew: this tick's when it came in time (it does in lockstep)
+        if r is None:
+            continue
+        want = math.dist((p.x, p.y, p.z), (r.x, r.y, r.z))
+        assert float(values["tracking_error_m"]) == pytest.approx(want, rel=1e-8, abs=1e-12), t
+        checked += 1
+    assert checked >= 0.9 * round(DURATION / 0.1)
+
+
+def test_the_shipped_foxglove_layout_names_only_topics_this_bag_carries(flight):
+    from nnmpc_controller.viz.layout import layout_topics
+
+    layout = json.loads((Path(__file__).parents[3] / "docs" / "foxglove" / "nnmpc.json").read_text())
+    assert layout_topics(layout) <= flight["recorded"], layout_topics(layout) - flight["recorded"]

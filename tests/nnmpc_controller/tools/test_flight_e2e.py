@@ -128,7 +128,7 @@ def test_a_scene_follows_the_odometry(flight):
         horizons = [
             [tuple(getattr(pt.transforms[0].translation, a) for a in "xyz") for pt in r.points] for r in candidates if r
         ]
-        assert line in horizons
+        assert line in horizons or (t == 0 and line == []), t  # at tick 0 the first reference may come later
 
 
 def test_command_of_tick_k_carries_the_time_of_odometry_k(flight):
