@@ -21,13 +21,16 @@ QUICK_TIMING_TICKS = 60
 _DESCRIPTION = (
     "nnmpc bench: dynamics call, simulator tick, baseline tick and a lockstep graph flight.\n"
     "nnmpc bench controllers: every controller's compute time on one state sequence (single-threaded,\n"
-    "ratios to nnmpc) and its tracking RMSE on rd1, rd2, rd3 with aerodynamics on; checks the targets."
+    "ratios to nnmpc) and its tracking RMSE on rd1, rd2, rd3 with aerodynamics on; checks the targets.\n"
+    "nnmpc bench viz: the NNMPC's tick time in realtime flights without and with the live view and a\n"
+    "Foxglove viewer connected (p50/p99, ratio)."
 )
 _EPILOG = (
     "examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json\n"
     "  nnmpc bench controllers --out bags/bench_controllers.json\n"
     "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20\n"
-    "  nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8"
+    "  nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8\n"
+    "  nnmpc bench viz --out bags/bench_viz.json"
 )
 
 
@@ -42,7 +45,11 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     duration = field_default(ControllerBenchSpec, "duration")
     p.add_argument(
-        "what", nargs="?", default="parts", choices=("parts", "controllers"), help="what to measure (default parts)"
+        "what",
+        nargs="?",
+        default="parts",
+        choices=("parts", "controllers", "viz"),
+        help="what to measure (default parts)",
     )
     p.add_argument(
         "--controllers",
@@ -94,6 +101,10 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; its exit status (2: a bad ``controllers`` option)."""
     out = Path(args.out) if args.out else None
+    if args.what == "viz":
+        from nnmpc_controller.analysis.bench_viz import run_viz_bench
+
+        return run_viz_bench(quick=args.quick, out=out)
     if args.what == "controllers" and (args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"):
         return _sweep(args, out)
     if args.what == "controllers":

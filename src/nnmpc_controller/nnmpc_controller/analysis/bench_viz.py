@@ -1,0 +1,132 @@
+"""``nnmpc bench viz``: what the live view costs the loop, with a viewer connected.
+
+Realtime R_d1 flights with the NNMPC through the graph, in pairs: one without the live view, then one with
+``--viz`` and a real Foxglove WebSocket client (``tests/foxglove_client/client.mjs``, Foxglove's own
+``@foxglove/ws-protocol``) subscribed to every channel for the whole flight. The figure is the controller's
+tick time (``compute_ms`` of ``/nnmpc/diagnostics``, read back from each bag), p50/p99 of all the ticks of
+each kind, and their ratio in the same run; plus the ticks whose command came after the next odometry (the
+recorder's publish times, wall clock) and what the viewer received. The pairs alternate so that a drift of
+the machine's load falls on both kinds.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from nnmpc_controller.analysis.metrics import machine_description, percentiles
+
+__all__ = ["DEFAULT_VIEWER", "run_viz_bench"]
+
+DEFAULT_VIEWER = Path("tests/foxglove_client/client.mjs")  # relative to the repository root (make bench's folder)
+VIEWED = (
+    "/clock,/quad/odom,/quad/reference,/quad/rotor_cmd,/nnmpc/diagnostics,/nnmpc/predicted_path,/tf,/nnmpc/scene"
+)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _tick_times_ms(bag: Path) -> list[float]:
+    from nnmpc_controller.bags.reader import read_messages
+
+    out = []
+    for _, _, msg in read_messages(bag, {"/nnmpc/diagnostics"}):
+        values = {kv.key: kv.value for kv in msg.status[0].values}
+        if "compute_ms" in values:
+            out.append(float(values["compute_ms"]))
+    return out
+
+
+def _late_ticks(bag: Path) -> tuple[int, int]:
+    """(ticks whose command was published after the next odometry, ticks): by the recorder's publish times."""
+    from mcap.reader import make_reader
+
+    odom: list[int] = []
+    cmd: list[int] = []
+    with bag.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["/quad/odom", "/quad/rotor_cmd"]):
+            (odom if channel.topic == "/quad/odom" else cmd).append(message.publish_time)
+    late = sum(1 for k, sent in enumerate(cmd[: len(odom) - 1]) if sent > odom[k + 1])
+    return late, len(cmd)
+
+
+def run_viz_bench(
+    *, quick: bool = False, out: Path | None = None, viewer: Path = DEFAULT_VIEWER, pairs: int | None = None
+) -> int:
+    """Fly the pairs and print the figures; 2 when the viewer (``make setup`` installs it) is missing."""
+    from nnmpc_controller.tools.launcher import FlightSpec, fly
+
+    node = shutil.which("node")
+    if node is None or not viewer.is_file() or not (viewer.parent / "node_modules").is_dir():
+        print(f"nnmpc bench viz: the viewer {viewer} (Node, npm ci) is missing: run make setup", flush=True)
+        return 2
+    duration = 10.0 if quick else 30.0
+    pairs = pairs or (1 if quick else 3)
+    ticks: dict[str, list[float]] = {"without": [], "with": []}
+    late: dict[str, list[int]] = {"without": [0, 0], "with": [0, 0]}
+    received: Counter[str] = Counter()
+    with tempfile.TemporaryDirectory(prefix="nnmpc_bench_viz_") as tmp:
+        for i in range(pairs):
+            for kind in ("without", "with"):
+                port = _free_port()
+                spec = FlightSpec(
+                    trajectory="rd1",
+                    controller="nnmpc",
+                    duration=duration,
+                    mode="realtime",
+                    bag=Path(tmp) / f"{kind}_{i}.mcap",
+                    viz=kind == "with",
+                    viz_port=port,
+                )
+                client = None
+                if kind == "with":
+                    args = [node, str(viewer), "--url", f"ws://127.0.0.1:{port}", "--topics", VIEWED]
+                    args += ["--duration", str(duration + 60), "--connect-timeout", "60", "--summary"]
+                    client = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                try:
+                    fly(spec, progress=False)
+                finally:
+                    if client is not None:
+                        client.terminate()
+                        lines, _ = client.communicate(timeout=30)
+                        for line in lines.splitlines():
+                            if line.startswith('{"topic"'):
+                                received[json.loads(line)["topic"]] += 1
+                ticks[kind] += _tick_times_ms(spec.bag)
+                n_late, n = _late_ticks(spec.bag)
+                late[kind][0] += n_late
+                late[kind][1] += n
+    stats = {kind: percentiles([t * 1e-3 for t in values], 1e3) for kind, values in ticks.items()}
+    results: dict[str, Any] = {
+        "machine": machine_description(),
+        "flights": {"trajectory": "rd1", "controller": "nnmpc", "mode": "realtime", "duration_s": duration},
+        "pairs": pairs,
+        "tick_ms": stats,
+        "p50_ratio": stats["with"]["p50"] / stats["without"]["p50"],
+        "p99_ratio": stats["with"]["p99"] / stats["without"]["p99"],
+        "late_ticks": {kind: {"late": v[0], "ticks": v[1]} for kind, v in late.items()},
+        "viewer_received": dict(sorted(received.items())),
+    }
+    print(f"live view cost: {pairs} pair(s) of {duration:g} s realtime rd1 NNMPC flights, without / with --viz + a viewer")
+    print(f"{'tick compute [ms]':<24}{'p50':>9}{'p99':>9}{'max':>9}{'n':>7}")
+    for kind in ("without", "with"):
+        s = stats[kind]
+        print(f"{kind + ' the live view':<24}{s['p50']:>9.3f}{s['p99']:>9.3f}{s['max']:>9.3f}{s['n']:>7}")
+    print(f"with/without: p50 x{results['p50_ratio']:.3f}, p99 x{results['p99_ratio']:.3f} (target: p99 within 10 %)")
+    for kind, v in results["late_ticks"].items():
+        print(f"late ticks {kind}: {v['late']} of {v['ticks']} (command published after the next odometry)")
+    print("viewer received: " + ", ".join(f"{t} {n}" for t, n in results["viewer_received"].items()))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
