@@ -12,12 +12,13 @@ SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 
+FG_CLIENT := tests/foxglove_client
 MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
 .PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models
 
-setup: $(STAMPS)/packages
+setup: $(STAMPS)/packages $(FG_CLIENT)/node_modules/.package-lock.json
 
 $(STAMPS)/requirements: requirements.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -28,6 +29,11 @@ $(STAMPS)/packages: $(STAMPS)/requirements $(SRC_FILES)
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation --force-reinstall \
 		src/quad_common src/quad_sim src/traj_gen src/nnmpc_controller 2> >(grep -v 'is ignored: it is neither' >&2)
 	@rm -rf src/*/build src/*/*.egg-info
+	@touch $@
+
+# The Node client of the Foxglove WebSocket protocol (tests and benchmark), exactly as its lock file pins it.
+$(FG_CLIENT)/node_modules/.package-lock.json: $(FG_CLIENT)/package.json $(FG_CLIENT)/package-lock.json
+	npm ci --prefix $(FG_CLIENT) --no-audit --no-fund --loglevel=error
 	@touch $@
 
 demo: setup
@@ -125,4 +131,4 @@ colcon: setup
 	cd ros2_ws && ../$(VENV)/bin/colcon build --base-paths ../src
 
 clean:
-	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log .pytest_cache
+	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log .pytest_cache $(FG_CLIENT)/node_modules

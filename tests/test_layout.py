@@ -80,7 +80,8 @@ def test_no_function_in_src_is_longer_than_80_lines():
 
 def test_the_tests_mirror_the_source_tree():
     names = {name for name, _ in MODULES}
-    helpers = {"robustness"}  # cross-cutting: fault injection, fuzzing, the soak
+    # cross-cutting: fault injection, fuzzing, the soak; the Node client of the Foxglove WebSocket protocol
+    helpers = {"robustness", "foxglove_client"}
     for folder in sorted(p for p in (REPO / "tests").rglob("*") if p.is_dir() and p.name != "__pycache__"):
         rel = folder.relative_to(REPO / "tests")
         if rel.parts[0] in helpers:
