@@ -56,6 +56,8 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("fly", "vehicle"): (FlightSpec, "vehicle", same),
     ("fly", "plant"): (FlightSpec, "plant", same),
     ("fly", "rate_hz"): (FlightSpec, "rate_hz", same),
+    ("fly", "viz"): (FlightSpec, "viz", same),
+    ("fly", "viz_port"): (FlightSpec, "viz_port", same),
     ("collect", "vehicle"): (CollectSpec, "vehicle", same),
     ("collect", "plant"): (CollectSpec, "plant", same),
     ("collect", "rate_hz"): (CollectSpec, "rate_hz", same),

@@ -25,9 +25,7 @@ from nnmpc_controller.analysis.metrics import machine_description, percentiles
 __all__ = ["DEFAULT_VIEWER", "run_viz_bench"]
 
 DEFAULT_VIEWER = Path("tests/foxglove_client/client.mjs")  # relative to the repository root (make bench's folder)
-VIEWED = (
-    "/clock,/quad/odom,/quad/reference,/quad/rotor_cmd,/nnmpc/diagnostics,/nnmpc/predicted_path,/tf,/nnmpc/scene"
-)
+VIEWED = "/clock,/quad/odom,/quad/reference,/quad/rotor_cmd,/nnmpc/diagnostics,/nnmpc/predicted_path,/tf,/nnmpc/scene"
 
 
 def _free_port() -> int:
@@ -70,7 +68,7 @@ def run_viz_bench(
     if node is None or not viewer.is_file() or not (viewer.parent / "node_modules").is_dir():
         print(f"nnmpc bench viz: the viewer {viewer} (Node, npm ci) is missing: run make setup", flush=True)
         return 2
-    duration = 10.0 if quick else 30.0
+    duration = 3.0 if quick else 30.0
     pairs = pairs or (1 if quick else 3)
     ticks: dict[str, list[float]] = {"without": [], "with": []}
     late: dict[str, list[int]] = {"without": [0, 0], "with": [0, 0]}
@@ -117,7 +115,9 @@ def run_viz_bench(
         "late_ticks": {kind: {"late": v[0], "ticks": v[1]} for kind, v in late.items()},
         "viewer_received": dict(sorted(received.items())),
     }
-    print(f"live view cost: {pairs} pair(s) of {duration:g} s realtime rd1 NNMPC flights, without / with --viz + a viewer")
+    print(
+        f"live view cost: {pairs} pair(s) of {duration:g} s realtime rd1 NNMPC flights, without / with --viz + a viewer"
+    )
     print(f"{'tick compute [ms]':<24}{'p50':>9}{'p99':>9}{'max':>9}{'n':>7}")
     for kind in ("without", "with"):
         s = stats[kind]

@@ -167,19 +167,6 @@ class RecorderNode(Node):
                 "so viewers show the vehicle; empty: none."
             ),
         ).value
-        scene = self.declare_parameter(
-            "scene",
-            True,
-            ParameterDescriptor(
-                description=f"Derive {SCENE_TOPIC} ({SCENE_TYPE}: the vehicle, its flown path, the reference "
-                "and the predicted path) at each message of tf_from_odometry, for viewers."
-            ),
-        ).value
-        vehicle = self.declare_parameter(
-            "vehicle",
-            DEFAULT_VEHICLE,
-            ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
-        ).value
         # Declared by type: rclpy would infer BYTE_ARRAY from an empty default list.
         excluded = self.declare_parameter(
             "exclude_topics",
@@ -206,14 +193,7 @@ class RecorderNode(Node):
             self._recorder.add_topic("/tf", TfFromOdometry.MSG_TYPE, definition=self._tf.definition)
             # One /tf stream in the bag: a graph that publishes /tf itself would interleave a second one.
             self._excluded = self._excluded | {"/tf"}
-        self._scene: ScenePainter | None = None
-        if scene and self._tf_source:
-            try:
-                self._scene = ScenePainter(load_vehicle(vehicle))
-            except VehicleError as exc:
-                raise RecorderError(f"parameter 'vehicle': {exc}") from exc
-            self._recorder.add_topic(SCENE_TOPIC, SCENE_TYPE)
-            self._excluded = self._excluded | {SCENE_TOPIC}
+        self._scene = self._scene_painter()
         self._mapper: SimTimeMapper[tuple[str, bytes, int]] = SimTimeMapper()  # waiting: (topic, data, source_ns)
         self._latest_stamp_ns = 0
         self.taken = 0
@@ -223,6 +203,31 @@ class RecorderNode(Node):
             discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self.get_logger().info(f"recording to {self._recorder.path}")
+
+    def _scene_painter(self) -> ScenePainter | None:
+        """Declare ``scene`` and ``vehicle``; the painter of /nnmpc/scene, its topic added (None: no scene)."""
+        scene = self.declare_parameter(
+            "scene",
+            True,
+            ParameterDescriptor(
+                description=f"Derive {SCENE_TOPIC} ({SCENE_TYPE}: the vehicle, its flown path, the reference "
+                "and the predicted path) at each message of tf_from_odometry, for viewers."
+            ),
+        ).value
+        vehicle = self.declare_parameter(
+            "vehicle",
+            DEFAULT_VEHICLE,
+            ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
+        ).value
+        if not (scene and self._tf_source):
+            return None
+        try:
+            painter = ScenePainter(load_vehicle(vehicle))
+        except VehicleError as exc:
+            raise RecorderError(f"parameter 'vehicle': {exc}") from exc
+        self._recorder.add_topic(SCENE_TOPIC, SCENE_TYPE)
+        self._excluded = self._excluded | {SCENE_TOPIC}
+        return painter
 
     def close(self) -> None:
         """Finish the file, destroy the node and log a one-line summary.
