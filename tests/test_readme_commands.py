@@ -354,6 +354,7 @@ GROUPS: dict[str, list[str]] = {
         "ros2 run traj_gen node --ros-args -p use_sim_time:=true -p trajectory:=rd1",
         "ros2 run nnmpc_controller node --ros-args -p use_sim_time:=true",
         "ros2 run nnmpc_controller recorder --ros-args -p use_sim_time:=true -p bag_path:=bags/manual.mcap",
+        "ros2 run nnmpc_controller viz --ros-args -p use_sim_time:=true -p port:=8765",
         "ros2 run nnmpc_controller node --help",
         "ros2 run nnmpc_controller node --ros-args -p use_sim_time:=true -p controller:=geometric -p \"model_path:=''\"",
         "ros2 pkg executables nnmpc_controller",
@@ -504,6 +505,12 @@ def check_recorder(box: Sandbox, key: str) -> None:
     assert {"/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics"} <= topics, topics
 
 
+def check_viz(box: Sandbox, key: str) -> None:
+    """The live view served the hand-started graph on the README's port and stopped cleanly on Ctrl-C."""
+    check_node(box, key)
+    assert "Foxglove WebSocket server on ws://127.0.0.1:8765" in box.ran[key].output, box.ran[key].output[-2000:]
+
+
 def check_node_help(box: Sandbox, key: str) -> None:
     ran = box.ran[key]
     _ok(ran)
@@ -565,6 +572,14 @@ CHECKS: dict[str, Callable[[Sandbox, str], None] | Elsewhere] = {
         ("bench", "controllers", "--controllers", "nnmpc,mpc-oracle", "--trajectories", "rd1"),
     ),
     "ros2 run nnmpc_controller recorder --ros-args -p use_sim_time:=true -p bag_path:=bags/manual.mcap": check_recorder,
+    "ros2 run nnmpc_controller viz --ros-args -p use_sim_time:=true -p port:=8765": check_viz,
+    ".venv/bin/nnmpc fly --viz --mode realtime --duration 60": Elsewhere(
+        "tests/nnmpc_controller/viz/test_live_view.py::live", ("fly", "--viz", "--viz-port")
+    ),
+    ".venv/bin/nnmpc layout --vehicle hummingbird --out out/hummingbird_layout.json": Elsewhere(
+        "tests/nnmpc_controller/viz/test_layout_file.py::test_nnmpc_layout_prints_the_layout_and_writes_it",
+        ("layout", "--vehicle", "hummingbird", "--out"),
+    ),
     "ros2 run nnmpc_controller node --help": check_node_help,
     "ros2 pkg executables nnmpc_controller": check_executables,
     "make test": Elsewhere("Makefile::test", ("lint", "pytest tests")),

@@ -11,6 +11,7 @@ the machine's load falls on both kinds.
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import socket
@@ -46,16 +47,21 @@ def _tick_times_ms(bag: Path) -> list[float]:
 
 
 def _late_ticks(bag: Path) -> tuple[int, int]:
-    """(ticks whose command was published after the next odometry, ticks): by the recorder's publish times."""
+    """(ticks whose command was published after the next odometry, ticks with a command and a next odometry).
+
+    Paired by tick (the log time of both is the tick's simulated time), timed by the recorder's publish times
+    (the DDS source timestamps, wall clock).
+    """
     from mcap.reader import make_reader
 
-    odom: list[int] = []
-    cmd: list[int] = []
+    sent: dict[str, dict[int, int]] = {"/quad/odom": {}, "/quad/rotor_cmd": {}}
     with bag.open("rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(topics=["/quad/odom", "/quad/rotor_cmd"]):
-            (odom if channel.topic == "/quad/odom" else cmd).append(message.publish_time)
-    late = sum(1 for k, sent in enumerate(cmd[: len(odom) - 1]) if sent > odom[k + 1])
-    return late, len(cmd)
+        for _, channel, message in make_reader(f).iter_messages(topics=list(sent)):
+            sent[channel.topic][message.log_time] = message.publish_time
+    ticks = sorted(sent["/quad/odom"])
+    commands = sent["/quad/rotor_cmd"]
+    pairs = [(commands[t], sent["/quad/odom"][nxt]) for t, nxt in itertools.pairwise(ticks) if t in commands]
+    return sum(cmd > odom for cmd, odom in pairs), len(pairs)
 
 
 def run_viz_bench(
@@ -87,17 +93,19 @@ def run_viz_bench(
                     viz_port=port,
                 )
                 client = None
+                seen = Path(tmp) / f"viewer_{i}.jsonl"  # a file, not a pipe: a full pipe would stall the viewer
                 if kind == "with":
                     args = [node, str(viewer), "--url", f"ws://127.0.0.1:{port}", "--topics", VIEWED]
                     args += ["--duration", str(duration + 60), "--connect-timeout", "60", "--summary"]
-                    client = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                    with seen.open("w") as sink:
+                        client = subprocess.Popen(args, stdout=sink, stderr=subprocess.DEVNULL)
                 try:
                     fly(spec, progress=False)
                 finally:
                     if client is not None:
                         client.terminate()
-                        lines, _ = client.communicate(timeout=30)
-                        for line in lines.splitlines():
+                        client.wait(timeout=30)
+                        for line in seen.read_text().splitlines():
                             if line.startswith('{"topic"'):
                                 received[json.loads(line)["topic"]] += 1
                 ticks[kind] += _tick_times_ms(spec.bag)

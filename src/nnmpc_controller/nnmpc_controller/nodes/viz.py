@@ -13,7 +13,11 @@ same types, and one layout serves both. Each message is logged at its simulated 
 
 It must never slow the loop:
 - it is its own process (``nnmpc fly --viz`` starts it beside the graph, outside the start gate, so a
-  lockstep flight never waits for it);
+  lockstep flight never waits for it), at niceness :data:`NICE`, so that the loop's processes get the CPU
+  first on a busy machine;
+- it holds a tick's messages until that tick's command (``/quad/rotor_cmd``, the last message of a tick)
+  has come, at most :data:`HOLD_S`, and only then builds and sends: its work and the viewer's fall after
+  the controller's compute, not during it (a few ms of latency, invisible to a viewer);
 - it subscribes best effort, so DDS keeps no sample and waits for no acknowledgement on its account;
 - with no viewer connected it only copies bytes, and builds no scene and no ``/tf``;
 - the SDK queues at most ``backlog`` messages per viewer and drops the oldest for a slow one (a viewer
@@ -25,15 +29,18 @@ A port in use exits 2 naming it. SIGINT/SIGTERM stop the server and exit 0.
 from __future__ import annotations
 
 import ipaddress
+import os
 import signal
 import struct
 import sys
+import time
 from functools import partial
 from typing import Any
 
 import rclpy
 import rclpy.logging
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -53,16 +60,19 @@ _NODE_NAME = "viz"
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 SUBPROTOCOL = "foxglove.sdk.v1"
+COMMAND_TOPIC = "/quad/rotor_cmd"  # the last message of a tick: the bridge sends the tick's messages after it
+HOLD_S = 0.05  # s: the longest a message waits for its tick's command
+NICE = 10  # the bridge's scheduling niceness: on a busy machine the loop's processes get the CPU first
 # topic -> type: what the graph publishes and the viewer gets as it is
 FORWARDED: dict[str, str] = {
     "/clock": "rosgraph_msgs/msg/Clock",
     ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",
     "/quad/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
-    "/quad/rotor_cmd": "std_msgs/msg/Float64MultiArray",
+    COMMAND_TOPIC: "std_msgs/msg/Float64MultiArray",
     "/nnmpc/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/nnmpc/predicted_path": "nav_msgs/msg/Path",
 }
-_STAMPED = frozenset(FORWARDED) - {"/clock", "/quad/rotor_cmd"}
+_STAMPED = frozenset(FORWARDED) - {"/clock", COMMAND_TOPIC}
 _CLOCK = struct.Struct("<iI")
 _QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -144,20 +154,36 @@ class VizNode(Node):
         self.scene_channel = _channel(SCENE_TOPIC, SCENE_TYPE)
         self._latest_ns = 0
         self._pending: dict[str, bytes] = {}  # the scene's latest inputs, decoded only when a viewer wants it
+        self._held: list[tuple[str, bytes, int, float]] = []  # this tick's (topic, data, stamp ns, wall s received)
         self.counts: dict[str, int] = dict.fromkeys(FORWARDED, 0)
         self.counts["unreadable"] = 0
         for topic, msg_type in FORWARDED.items():
             self.create_subscription(_import_message(msg_type), topic, partial(self._on_message, topic), _QOS, raw=True)
+        self.create_timer(HOLD_S, self._flush_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.port} ({SUBPROTOCOL})")
 
     def _on_message(self, topic: str, data: bytes) -> None:
+        """Hold the tick's messages until its command has gone out (see the module's docstring), then send."""
         self.counts[topic] += 1
-        stamp = self._stamp_ns(topic, data)
-        self.channels[topic].log(data, log_time=stamp)
-        if topic in SCENE_INPUTS:
-            self._pending[topic] = data
-        elif topic == ODOMETRY_TOPIC:
-            self._derive(data, stamp)
+        if topic == ODOMETRY_TOPIC and self._held:
+            self._flush()  # a tick without a command (no controller, or it is late): send what it had
+        self._held.append((topic, data, self._stamp_ns(topic, data), time.monotonic()))
+        if topic == COMMAND_TOPIC:
+            self._flush()
+
+    def _flush_stale(self) -> None:
+        """Send what was held for longer than :data:`HOLD_S` (a graph without a controller, or a stalled one)."""
+        if self._held and time.monotonic() - self._held[0][3] > HOLD_S:
+            self._flush()
+
+    def _flush(self) -> None:
+        held, self._held = self._held, []
+        for topic, data, stamp, _ in held:
+            self.channels[topic].log(data, log_time=stamp)
+            if topic in SCENE_INPUTS:
+                self._pending[topic] = data
+            elif topic == ODOMETRY_TOPIC:
+                self._derive(data, stamp)
 
     def _stamp_ns(self, topic: str, data: bytes) -> int:
         """The message's simulated time (the latest seen for a message without one)."""
@@ -197,6 +223,7 @@ def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
 def main(args: list[str] | None = None) -> None:
     """Serve until SIGINT/SIGTERM (exit 0); exit 2 when the server cannot start."""
     apply_ros_env_defaults()
+    os.nice(NICE)  # before any thread exists, so that every thread of the process (DDS, the server) has it
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)

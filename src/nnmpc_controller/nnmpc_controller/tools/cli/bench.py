@@ -93,6 +93,12 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="controllers: fly a speed sweep instead (circle/lemniscate at these peak speeds [m/s]); "
         "also chosen by any --vehicle other than the paper's or --plant rotorpy",
     )
+    p.add_argument(
+        "--viewer",
+        default=None,
+        metavar="CLIENT_MJS",
+        help="viz: the Foxglove client script (default tests/foxglove_client/client.mjs in this folder)",
+    )
     p.add_argument("--out", help="also write the figures as JSON here")
     p.set_defaults(func=run)
     return p
@@ -102,9 +108,9 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; its exit status (2: a bad ``controllers`` option)."""
     out = Path(args.out) if args.out else None
     if args.what == "viz":
-        from nnmpc_controller.analysis.bench_viz import run_viz_bench
+        from nnmpc_controller.analysis.bench_viz import DEFAULT_VIEWER, run_viz_bench
 
-        return run_viz_bench(quick=args.quick, out=out)
+        return run_viz_bench(quick=args.quick, out=out, viewer=Path(args.viewer) if args.viewer else DEFAULT_VIEWER)
     if args.what == "controllers" and (args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"):
         return _sweep(args, out)
     if args.what == "controllers":
