@@ -77,6 +77,7 @@ def run_viz_bench(
     duration = 3.0 if quick else 30.0
     pairs = pairs or (1 if quick else 3)
     ticks: dict[str, list[float]] = {"without": [], "with": []}
+    per_flight: dict[str, list[float]] = {"without": [], "with": []}  # each flight's p99: the noise between flights
     late: dict[str, list[int]] = {"without": [0, 0], "with": [0, 0]}
     received: Counter[str] = Counter()
     with tempfile.TemporaryDirectory(prefix="nnmpc_bench_viz_") as tmp:
@@ -108,7 +109,9 @@ def run_viz_bench(
                         for line in seen.read_text().splitlines():
                             if line.startswith('{"topic"'):
                                 received[json.loads(line)["topic"]] += 1
-                ticks[kind] += _tick_times_ms(spec.bag)
+                flown = _tick_times_ms(spec.bag)
+                ticks[kind] += flown
+                per_flight[kind].append(percentiles([t * 1e-3 for t in flown], 1e3)["p99"])
                 n_late, n = _late_ticks(spec.bag)
                 late[kind][0] += n_late
                 late[kind][1] += n
@@ -120,6 +123,7 @@ def run_viz_bench(
         "tick_ms": stats,
         "p50_ratio": stats["with"]["p50"] / stats["without"]["p50"],
         "p99_ratio": stats["with"]["p99"] / stats["without"]["p99"],
+        "p99_per_flight_ms": per_flight,
         "late_ticks": {kind: {"late": v[0], "ticks": v[1]} for kind, v in late.items()},
         "viewer_received": dict(sorted(received.items())),
     }
@@ -131,6 +135,8 @@ def run_viz_bench(
         s = stats[kind]
         print(f"{kind + ' the live view':<24}{s['p50']:>9.3f}{s['p99']:>9.3f}{s['max']:>9.3f}{s['n']:>7}")
     print(f"with/without: p50 x{results['p50_ratio']:.3f}, p99 x{results['p99_ratio']:.3f} (target: p99 within 10 %)")
+    for kind, values in per_flight.items():
+        print(f"p99 of each flight {kind}: " + ", ".join(f"{v:.2f}" for v in values) + " ms")
     for kind, v in results["late_ticks"].items():
         print(f"late ticks {kind}: {v['late']} of {v['ticks']} (command published after the next odometry)")
     print("viewer received: " + ", ".join(f"{t} {n}" for t, n in results["viewer_received"].items()))

@@ -15,9 +15,12 @@ It must never slow the loop:
 - it is its own process (``nnmpc fly --viz`` starts it beside the graph, outside the start gate, so a
   lockstep flight never waits for it), at niceness :data:`NICE`, so that the loop's processes get the CPU
   first on a busy machine;
-- it holds a tick's messages until that tick's command (``/quad/rotor_cmd``, the last message of a tick)
-  has come, at most :data:`HOLD_S`, and only then builds and sends: its work and the viewer's fall after
-  the controller's compute, not during it (a few ms of latency, invisible to a viewer);
+- it holds a tick's messages until its command (``/quad/rotor_cmd``, the end of the tick's critical path)
+  has come, and only then builds the scene and sends: its work and the viewer's fall after the controller's
+  compute, not during it (a few ms of latency, invisible to a viewer). What a tick publishes after its
+  command (its diagnostics) goes out with the next odometry, a copy and nothing to build; a graph without a
+  controller is flushed every :data:`HOLD_S` (a timer that wakes the process no more often: measured, a
+  5 ms timer alone cost the controller's tick p99 more than the whole bridge);
 - it subscribes best effort, so DDS keeps no sample and waits for no acknowledgement on its account;
 - with no viewer connected it only copies bytes, and builds no scene and no ``/tf``;
 - the SDK queues at most ``backlog`` messages per viewer and drops the oldest for a slow one (a viewer
@@ -61,8 +64,8 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 SUBPROTOCOL = "foxglove.sdk.v1"
 COMMAND_TOPIC = "/quad/rotor_cmd"  # the last message of a tick: the bridge sends the tick's messages after it
-HOLD_S = 0.05  # s: the longest a message waits for its tick's command
-NICE = 10  # the bridge's scheduling niceness: on a busy machine the loop's processes get the CPU first
+HOLD_S = 0.1  # s: the longest a message waits for a command (a graph without a controller); one wake-up per HOLD_S
+NICE = 19  # the bridge's scheduling niceness (the lowest priority): on a busy machine the loop gets the CPU first
 # topic -> type: what the graph publishes and the viewer gets as it is
 FORWARDED: dict[str, str] = {
     "/clock": "rosgraph_msgs/msg/Clock",
@@ -166,7 +169,7 @@ class VizNode(Node):
         """Hold the tick's messages until its command has gone out (see the module's docstring), then send."""
         self.counts[topic] += 1
         if topic == ODOMETRY_TOPIC and self._held:
-            self._flush()  # a tick without a command (no controller, or it is late): send what it had
+            self._flush()  # what came after the last command (its diagnostics): nothing to build, only copies
         self._held.append((topic, data, self._stamp_ns(topic, data), time.monotonic()))
         if topic == COMMAND_TOPIC:
             self._flush()
