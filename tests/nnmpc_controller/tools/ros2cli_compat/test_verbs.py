@@ -369,7 +369,7 @@ def test_ros2_bag_info_counts_are_those_rosbags_reads(live, capsys):
         "",
         "",
     ]
-    assert set(TOPICS) | {"/tf"} == set(view["types"])  # the recorder took every topic (and wrote /tf)
+    assert set(TOPICS) | {"/tf", "/nnmpc/scene"} == set(view["types"])  # every topic (and /tf, the scene)
 
 
 def test_nnmpc_bag_info_gives_rates_qos_and_the_flight(live, capsys):
