@@ -13,9 +13,11 @@ from typing import Any
 
 import yaml
 
-from nnmpc_controller.tools.params_files import shipped_file, shipped_names
-
-ROS_BUILTIN = {"use_sim_time", "start_type_description_service"}  # declared by rclpy on every node
+from nnmpc_controller.tools.params_files import (
+    ROS_BUILTIN,  # declared by rclpy on every node
+    shipped_file,
+    shipped_names,
+)
 
 __all__ = ["assert_file_is_the_declarations", "value_from_a_params_file"]
 

@@ -137,7 +137,7 @@ CLI_ONLY = {
     ("eval-model", "vehicle"),  # "" = the vehicle the model records
     ("eval-model", "model"),  # eval_model's model_dir is positional: None is the shipped model there too
     ("bench", "what"),
-    ("bench", "viewer"),  # None: bench_viz.DEFAULT_VIEWER
+    ("bench", "viewer"),  # bench_viz.DEFAULT_VIEWER, relative to the folder bench runs in
     ("bench", "vehicle"),  # a speed sweep's vehicle (the paper's: the paper-vehicle bench)
     ("bench", "plant"),  # SweepSpec's; the paper-vehicle bench flies the builtin plant
     ("bench", "rate_hz"),  # SweepSpec's

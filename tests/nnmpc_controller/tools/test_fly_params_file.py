@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -105,3 +106,33 @@ def test_a_flight_flies_the_file_and_param_overrides_it(tmp_path):
     assert len(flight.t) == 10
     assert worst_transition_error(flight, QuadParams(A_k=0.0)) < 1e-9
     assert worst_transition_error(flight, QuadParams()) > 1e-6
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"quad_sim": {"mass": "-1"}}, "--param quad_sim:mass: node 'quad_sim' has no parameter 'mass'"),
+        ({"viz": {"prot": "1"}}, "node 'viz' has no parameter 'prot'; did you mean 'port'?"),
+        ({"nnmpc_controller": {"mpc.horizn": "30"}}, "did you mean 'mpc.horizon' or"),
+    ],
+)
+def test_a_misspelt_param_is_refused_naming_it(params, message):
+    from nnmpc_controller.tools.launcher import FlightSpec
+
+    with pytest.raises(FlightSpecError, match=re.escape(message)):
+        FlightSpec(params=params).validate()
+
+
+def test_declared_and_ros_builtin_params_are_taken():
+    from nnmpc_controller.tools.launcher import FlightSpec
+
+    FlightSpec(params={"quad_sim": {"A_k": "0.0", "use_sim_time": "true"}, "viz": {"port": "9000"}}).validate()
+
+
+def test_the_command_exits_2_on_a_misspelt_param_before_starting_anything(tmp_path):
+    bag = tmp_path / "x.mcap"
+    out = subprocess.run(
+        [NNMPC, "fly", "--param", "quad_sim:mass:=-1", "--bag", str(bag)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 2 and "node 'quad_sim' has no parameter 'mass'" in out.stderr, out.stderr
+    assert not bag.exists() and not bag.with_suffix(".logs").exists()

@@ -24,6 +24,7 @@ import yaml
 
 from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS, DEFAULT_CONTROLLER
 from nnmpc_controller.errors import FlightError, FlightSpecError, LookupFailure
+from nnmpc_controller.tools.params_files import check_param_names
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2cli_compat.run import find_executable
 from quad_common.errors import InvalidParameterError, VehicleError
@@ -98,6 +99,8 @@ class FlightSpec:
             raise FlightSpecError(
                 "--param", f"--param for unknown node(s) {sorted(unknown)}; nodes: {', '.join((*NODE_ORDER, VIZ))}"
             )
+        for node, entries in self.params.items():
+            check_param_names(node, entries)  # a misspelt name would otherwise fly the default silently
         if self.viz:
             _check_port_free(self.viz_port)
         try:

@@ -24,7 +24,16 @@ import yaml
 
 from nnmpc_controller.errors import FlightSpecError
 
-__all__ = ["SHIPPED", "WILDCARD", "read_params_file", "shipped_file", "shipped_names", "yaml_value"]
+__all__ = [
+    "ROS_BUILTIN",
+    "SHIPPED",
+    "WILDCARD",
+    "check_param_names",
+    "read_params_file",
+    "shipped_file",
+    "shipped_names",
+    "yaml_value",
+]
 
 # node name -> (package, file under that package's config/)
 SHIPPED: dict[str, tuple[str, str]] = {
@@ -35,6 +44,7 @@ SHIPPED: dict[str, tuple[str, str]] = {
     "viz": ("nnmpc_controller", "viz.yaml"),
 }
 WILDCARD = "/**"
+ROS_BUILTIN = frozenset({"use_sim_time", "start_type_description_service"})  # declared by rclpy on every node
 _COMMENTED = re.compile(r"^\s*#\s*([A-Za-z_][\w.]*):\s")
 
 
@@ -97,6 +107,22 @@ def read_params_file(path: Path) -> dict[str, dict[str, str]]:
             for target in known:
                 out.setdefault(target, {})[name] = yaml_value(value)
     return out
+
+
+def check_param_names(node: str, names: Any) -> None:
+    """FlightSpecError naming the first of ``names`` that ``node`` does not declare (``--param NODE:NAME:=V``)."""
+    import difflib
+
+    known = shipped_names(node) | ROS_BUILTIN
+    for name in names:
+        if name not in known:
+            close = difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+            raise FlightSpecError(
+                "--param",
+                f"--param {node}:{name}: node '{node}' has no parameter '{name}'{hint} (its parameters, with their "
+                f"defaults: {shipped_file(node)})",
+            )
 
 
 def _flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from nnmpc_controller.analysis.bench import run_bench
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec, run_controller_bench
+from nnmpc_controller.analysis.bench_viz import DEFAULT_VIEWER
 from nnmpc_controller.analysis.speed_sweep import SweepSpec, run_speed_sweep
 from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number
 from quad_common.vehicle import DEFAULT_VEHICLE
@@ -95,9 +96,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     p.add_argument(
         "--viewer",
-        default=None,
+        default=str(DEFAULT_VIEWER),
         metavar="CLIENT_MJS",
-        help="viz: the Foxglove client script (default tests/foxglove_client/client.mjs in this folder)",
+        help=f"viz: the Foxglove client script (default {DEFAULT_VIEWER}, from this folder)",
     )
     p.add_argument("--out", help="also write the figures as JSON here")
     p.set_defaults(func=run)
@@ -108,9 +109,9 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; its exit status (2: a bad ``controllers`` option)."""
     out = Path(args.out) if args.out else None
     if args.what == "viz":
-        from nnmpc_controller.analysis.bench_viz import DEFAULT_VIEWER, run_viz_bench
+        from nnmpc_controller.analysis.bench_viz import run_viz_bench
 
-        return run_viz_bench(quick=args.quick, out=out, viewer=Path(args.viewer) if args.viewer else DEFAULT_VIEWER)
+        return run_viz_bench(quick=args.quick, out=out, viewer=Path(args.viewer))
     if args.what == "controllers" and (args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"):
         return _sweep(args, out)
     if args.what == "controllers":
