@@ -17,7 +17,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
 ARG TORCH_INDEX_URL
 RUN test -n "$TORCH_INDEX_URL" || { echo "build with --build-arg TORCH_INDEX_URL=<PyTorch CPU wheel index>"; exit 1; } \
     && pip3 install --no-cache-dir --index-url "$TORCH_INDEX_URL" torch==2.13.0 \
-    && pip3 install --no-cache-dir osqp==1.1.3 mcap==1.6.0 mcap-ros2-support==0.6.0 rosbags==0.11.9 pytest==9.2.0
+    && pip3 install --no-cache-dir osqp==1.1.3 mcap==1.6.0 mcap-ros2-support==0.6.0 rosbags==0.11.9 pytest==9.2.0 foxglove-sdk==0.30.3
 
 WORKDIR /ws
 COPY src/ src/

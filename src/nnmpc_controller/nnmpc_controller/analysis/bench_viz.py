@@ -46,6 +46,13 @@ def _tick_times_ms(bag: Path) -> list[float]:
     return out
 
 
+def _topic_counts(bag: Path, topics: list[str]) -> Counter[str]:
+    from mcap.reader import make_reader
+
+    with bag.open("rb") as f:
+        return Counter(channel.topic for _, channel, _ in make_reader(f).iter_messages(topics=topics))
+
+
 def _late_ticks(bag: Path) -> tuple[int, int]:
     """(ticks whose command was published after the next odometry, ticks with a command and a next odometry).
 
@@ -80,6 +87,7 @@ def run_viz_bench(
     per_flight: dict[str, list[float]] = {"without": [], "with": []}  # each flight's p99: the noise between flights
     late: dict[str, list[int]] = {"without": [0, 0], "with": [0, 0]}
     received: Counter[str] = Counter()
+    recorded: Counter[str] = Counter()  # what the "with" bags hold of the viewed topics: what there was to see
     with tempfile.TemporaryDirectory(prefix="nnmpc_bench_viz_") as tmp:
         for i in range(pairs):
             for kind in ("without", "with"):
@@ -109,6 +117,8 @@ def run_viz_bench(
                         for line in seen.read_text().splitlines():
                             if line.startswith('{"topic"'):
                                 received[json.loads(line)["topic"]] += 1
+                if kind == "with":
+                    recorded.update(_topic_counts(spec.bag, VIEWED.split(",")))
                 flown = _tick_times_ms(spec.bag)
                 ticks[kind] += flown
                 per_flight[kind].append(percentiles([t * 1e-3 for t in flown], 1e3)["p99"])
@@ -126,7 +136,9 @@ def run_viz_bench(
         "p99_per_flight_ms": per_flight,
         "late_ticks": {kind: {"late": v[0], "ticks": v[1]} for kind, v in late.items()},
         "viewer_received": dict(sorted(received.items())),
+        "bags_hold": dict(sorted(recorded.items())),
     }
+    results["target_p99_within_10_percent"] = results["p99_ratio"] < 1.10
     print(
         f"live view cost: {pairs} pair(s) of {duration:g} s realtime rd1 NNMPC flights, without / with --viz + a viewer"
     )
@@ -139,7 +151,11 @@ def run_viz_bench(
         print(f"p99 of each flight {kind}: " + ", ".join(f"{v:.2f}" for v in values) + " ms")
     for kind, v in results["late_ticks"].items():
         print(f"late ticks {kind}: {v['late']} of {v['ticks']} (command published after the next odometry)")
-    print("viewer received: " + ", ".join(f"{t} {n}" for t, n in results["viewer_received"].items()))
+    print(
+        "viewer received (of what the bags hold): "
+        + ", ".join(f"{t} {received[t]}/{recorded[t]}" for t in sorted(recorded))
+    )
+    print(f"target p99 within 10 %: {'met' if results['target_p99_within_10_percent'] else 'NOT MET'}")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(results, indent=2) + "\n")

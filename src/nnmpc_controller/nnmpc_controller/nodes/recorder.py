@@ -180,6 +180,7 @@ class RecorderNode(Node):
         ).value
         if not bag_path:
             raise RecorderError("parameter 'bag_path' is required (the MCAP file to write)")
+        self._scene = self._scene_painter()  # before the file is opened: a bad vehicle must not clobber a bag
         self._recorder = McapRecorder(
             Path(bag_path),
             chunk_flush_period_ns=round(chunk_flush_period_s * 1e9),
@@ -193,7 +194,11 @@ class RecorderNode(Node):
             self._recorder.add_topic("/tf", TfFromOdometry.MSG_TYPE, definition=self._tf.definition)
             # One /tf stream in the bag: a graph that publishes /tf itself would interleave a second one.
             self._excluded = self._excluded | {"/tf"}
-        self._scene = self._scene_painter()
+        if self._scene is not None:
+            self._recorder.add_topic(SCENE_TOPIC, SCENE_TYPE)
+            self._excluded = self._excluded | {SCENE_TOPIC}
+        self._scene_inputs: dict[str, bytes] = {}  # the latest reference and prediction, decoded at the next scene
+        self._last_scene_ns: int | None = None
         self._mapper: SimTimeMapper[tuple[str, bytes, int]] = SimTimeMapper()  # waiting: (topic, data, source_ns)
         self._latest_stamp_ns = 0
         self.taken = 0
@@ -205,15 +210,25 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording to {self._recorder.path}")
 
     def _scene_painter(self) -> ScenePainter | None:
-        """Declare ``scene`` and ``vehicle``; the painter of /nnmpc/scene, its topic added (None: no scene)."""
+        """Declare ``scene``, ``scene_period_s`` and ``vehicle``; the painter of /nnmpc/scene (None: no scene)."""
         scene = self.declare_parameter(
             "scene",
             True,
             ParameterDescriptor(
                 description=f"Derive {SCENE_TOPIC} ({SCENE_TYPE}: the vehicle, its flown path, the reference "
-                "and the predicted path) at each message of tf_from_odometry, for viewers."
+                "and the predicted path) from the messages of tf_from_odometry, for viewers."
             ),
         ).value
+        self._scene_period_ns = round(
+            1e9
+            * self.declare_parameter(
+                "scene_period_s",
+                0.1,
+                _float_parameter(
+                    "Simulated seconds between two scenes (at most one per odometry; 0: one per odometry).", 0.0, 10.0
+                ),
+            ).value
+        )
         vehicle = self.declare_parameter(
             "vehicle",
             DEFAULT_VEHICLE,
@@ -222,12 +237,9 @@ class RecorderNode(Node):
         if not (scene and self._tf_source):
             return None
         try:
-            painter = ScenePainter(load_vehicle(vehicle))
+            return ScenePainter(load_vehicle(vehicle))
         except VehicleError as exc:
             raise RecorderError(f"parameter 'vehicle': {exc}") from exc
-        self._recorder.add_topic(SCENE_TOPIC, SCENE_TYPE)
-        self._excluded = self._excluded | {SCENE_TOPIC}
-        return painter
 
     def close(self) -> None:
         """Finish the file, destroy the node and log a one-line summary.
@@ -323,20 +335,10 @@ class RecorderNode(Node):
     def _write(self, topic: str, sim_ns: int, data: bytes, source_ns: int) -> None:
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
         self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
-        if self._scene is not None and (topic == self._tf_source or topic in SCENE_INPUTS):
-            try:
-                if topic == self._tf_source:
-                    scene = self._scene.on_odometry(data)
-                    self._recorder.write(SCENE_TOPIC, sim_ns, scene, publish_time_ns=source_ns or sim_ns)
-                else:
-                    getattr(self._scene, SCENE_INPUTS[topic])(data)
-            except RecorderError:
-                raise
-            except Exception as exc:
-                self.counts["unreadable"] += 1
-                self.get_logger().warning(
-                    f"{topic}: no scene from a message that does not decode ({exc})", throttle_duration_sec=5.0
-                )
+        if self._scene is not None and topic in SCENE_INPUTS:
+            self._scene_inputs[topic] = data
+        elif self._scene is not None and topic == self._tf_source and self._scene_due(sim_ns):
+            self._write_scene(sim_ns, data, source_ns)
         if self._tf is not None and topic == self._tf_source:
             try:
                 tf = self._tf.from_odometry(data)
@@ -347,6 +349,28 @@ class RecorderNode(Node):
                 )
                 return
             self._recorder.write("/tf", sim_ns, tf, publish_time_ns=source_ns or sim_ns)
+
+    def _scene_due(self, sim_ns: int) -> bool:
+        last = self._last_scene_ns
+        return last is None or sim_ns < last or sim_ns - last >= self._scene_period_ns
+
+    def _write_scene(self, sim_ns: int, odometry: bytes, source_ns: int) -> None:
+        """The scene at this odometry, from the latest reference and prediction (a bad message: none, counted)."""
+        assert self._scene is not None
+        try:
+            for topic, data in self._scene_inputs.items():
+                getattr(self._scene, SCENE_INPUTS[topic])(data)
+            self._scene_inputs.clear()
+            scene = self._scene.on_odometry(odometry)
+        except Exception as exc:
+            self.counts["unreadable"] += 1
+            self.get_logger().warning(
+                f"no scene from a message that does not decode ({exc})", throttle_duration_sec=5.0
+            )
+            return
+        self._last_scene_ns = sim_ns
+        if scene is not None:  # None: a non-finite pose, no scene drawn from it
+            self._recorder.write(SCENE_TOPIC, sim_ns, scene, publish_time_ns=source_ns or sim_ns)
 
     def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0) -> None:
         """Take what DDS still holds for us (publishers may be gone already), then place the rest."""

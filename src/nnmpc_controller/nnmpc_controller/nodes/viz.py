@@ -136,9 +136,14 @@ class VizNode(Node):
             ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
         ).value
         try:
-            ipaddress.ip_address(host)
+            loopback = ipaddress.ip_address(host).is_loopback
         except ValueError as exc:
             raise VizError(f"parameter 'host': {host!r} is not an IP address") from exc
+        if not loopback:
+            raise VizError(
+                f"parameter 'host': {host} is not a loopback address; the live view serves this machine only "
+                "(reach it from elsewhere through an SSH tunnel: ssh -L 8765:127.0.0.1:8765 HOST)"
+            )
         try:
             self.painter = ScenePainter(load_vehicle(vehicle))
         except VehicleError as exc:
@@ -151,19 +156,25 @@ class VizNode(Node):
                 "-p port:=N, or nnmpc fly --viz-port N)"
             ) from exc
         self.port = int(self.server.port)
-        self.channels = {topic: _channel(topic, msg_type) for topic, msg_type in FORWARDED.items()}
-        self._tf = TfFromOdometry()
-        self.tf_channel = _channel("/tf", TfFromOdometry.MSG_TYPE, self._tf.definition)
-        self.scene_channel = _channel(SCENE_TOPIC, SCENE_TYPE)
-        self._latest_ns = 0
-        self._pending: dict[str, bytes] = {}  # the scene's latest inputs, decoded only when a viewer wants it
-        self._held: list[tuple[str, bytes, int, float]] = []  # this tick's (topic, data, stamp ns, wall s received)
-        self.counts: dict[str, int] = dict.fromkeys(FORWARDED, 0)
-        self.counts["unreadable"] = 0
-        for topic, msg_type in FORWARDED.items():
-            self.create_subscription(_import_message(msg_type), topic, partial(self._on_message, topic), _QOS, raw=True)
-        self.create_timer(HOLD_S, self._flush_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.port} ({SUBPROTOCOL})")
+        try:
+            self.channels = {topic: _channel(topic, msg_type) for topic, msg_type in FORWARDED.items()}
+            self._tf = TfFromOdometry()
+            self.tf_channel = _channel("/tf", TfFromOdometry.MSG_TYPE, self._tf.definition)
+            self.scene_channel = _channel(SCENE_TOPIC, SCENE_TYPE)
+            self._latest_ns = 0
+            self._pending: dict[str, bytes] = {}  # the scene's latest inputs, decoded only when a viewer wants it
+            self._held: list[tuple[str, bytes, int, float]] = []  # this tick's (topic, data, stamp ns, wall s received)
+            self.counts: dict[str, int] = dict.fromkeys(FORWARDED, 0)
+            self.counts["unreadable"] = 0
+            for topic, msg_type in FORWARDED.items():
+                self.create_subscription(
+                    _import_message(msg_type), topic, partial(self._on_message, topic), _QOS, raw=True
+                )
+            self.create_timer(HOLD_S, self._flush_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.port} ({SUBPROTOCOL})")
+        except BaseException:
+            self.server.stop()  # nothing may keep the port once the node is not there
+            raise
 
     def _on_message(self, topic: str, data: bytes) -> None:
         """Hold the tick's messages until its command has gone out (see the module's docstring), then send."""
@@ -182,7 +193,11 @@ class VizNode(Node):
     def _flush(self) -> None:
         held, self._held = self._held, []
         for topic, data, stamp, _ in held:
-            self.channels[topic].log(data, log_time=stamp)
+            try:
+                self.channels[topic].log(data, log_time=stamp)
+            except Exception as exc:  # the SDK refused it: the viewer misses one message, the bridge goes on
+                self.counts["unreadable"] += 1
+                self.get_logger().warning(f"{topic}: not sent ({exc})", throttle_duration_sec=5.0)
             if topic in SCENE_INPUTS:
                 self._pending[topic] = data
             elif topic == ODOMETRY_TOPIC:
@@ -209,7 +224,9 @@ class VizNode(Node):
                 for topic, data in self._pending.items():
                     getattr(self.painter, SCENE_INPUTS[topic])(data)
                 self._pending.clear()
-                self.scene_channel.log(self.painter.on_odometry(odometry), log_time=stamp)
+                scene = self.painter.on_odometry(odometry)
+                if scene is not None:  # None: a non-finite pose, no scene drawn from it
+                    self.scene_channel.log(scene, log_time=stamp)
         except Exception as exc:  # a message that does not decode: forwarded as it is, nothing derived
             self.counts["unreadable"] += 1
             self.get_logger().warning(f"no /tf or scene from this odometry ({exc})", throttle_duration_sec=5.0)
@@ -237,6 +254,9 @@ def main(args: list[str] | None = None) -> None:
         logger.error(f"cannot start: {exc}")
         rclpy.try_shutdown()
         sys.exit(2)
+    except KeyboardInterrupt:  # stopped while starting (a short flight may end first): nothing to serve
+        rclpy.try_shutdown()
+        return
     try:
         while rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)

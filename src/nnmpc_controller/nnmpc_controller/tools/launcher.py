@@ -15,6 +15,7 @@ import inspect
 import os
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +76,15 @@ class FlightSpec:
     viz_port: int = VIZ_PORT
 
     @property
+    def served_port(self) -> int:
+        """The live view's port: ``viz_port``, or a ``--param viz:port:=N`` given on top."""
+        given = self.params.get(VIZ, {}).get("port")
+        try:
+            return int(given) if given is not None else self.viz_port
+        except ValueError as exc:
+            raise FlightSpecError("--param", f"--param viz:port:={given}: not an integer") from exc
+
+    @property
     def nodes(self) -> tuple[str, ...]:
         """The processes this flight starts, in start order."""
         return NODE_ORDER + ((VIZ,) if self.viz else ())
@@ -102,7 +112,7 @@ class FlightSpec:
         for node, entries in self.params.items():
             check_param_names(node, entries)  # a misspelt name would otherwise fly the default silently
         if self.viz:
-            _check_port_free(self.viz_port)
+            _check_port_free(self.served_port)
         try:
             vehicle_params(self.vehicle)
         except VehicleError as exc:
@@ -154,6 +164,8 @@ def _check_port_free(port: int) -> None:
     if not 1 <= port <= 65535:
         raise FlightSpecError("--viz-port", f"--viz-port {port}: must be 1 to 65535")
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        # as the server does: a port whose last connections linger in TIME_WAIT is free, a listened one is not
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind(("127.0.0.1", port))
         except OSError as exc:
@@ -316,6 +328,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     tracker: _ClockFollower | None = None
     wall_start = time.monotonic()
     failure: str | None = None
+    viz_warned = False
     previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         # Nodes first, then the launcher's own DDS participant: fork before any DDS thread exists.
@@ -335,7 +348,14 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
         while True:
             tracker.poll(time.monotonic() - wall_start)
             sim_rc = procs["quad_sim"].poll()
-            dead = [n for n, p in procs.items() if n != "quad_sim" and p.poll() is not None]
+            dead = [n for n, p in procs.items() if n not in ("quad_sim", VIZ) and p.poll() is not None]
+            if VIZ in procs and procs[VIZ].poll() is not None and not viz_warned:
+                viz_warned = True  # the live view is best effort: the flight goes on without it
+                print(
+                    f"nnmpc fly: warning: the live view exited with status {procs[VIZ].returncode} "
+                    f"(log {log_dir / (VIZ + '.log')}); flying on without it",
+                    file=sys.stderr,
+                )
             if dead:
                 failure = f"node '{dead[0]}' exited early with status {procs[dead[0]].returncode}"
                 break
@@ -356,7 +376,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     wall = time.monotonic() - wall_start
-    bad = {n: c for n, c in codes.items() if c != 0}
+    bad = {n: c for n, c in codes.items() if c != 0 and n != VIZ}  # the live view is best effort
     if failure is None and bad:
         name, code = next(iter(bad.items()))
         failure = f"node '{name}' exited with status {code} when stopped"

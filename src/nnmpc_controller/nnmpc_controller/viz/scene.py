@@ -1,8 +1,9 @@
 """The flight's 3D scene as ``visualization_msgs/msg/MarkerArray``, from the graph's own serialized messages.
 
-One scene per odometry message, built from what the graph already publishes and nothing else, so that the
-live bridge (:mod:`nnmpc_controller.nodes.viz`) and the recorder (``/nnmpc/scene`` in every bag) send the
-same bytes for the same flight, and one Foxglove layout serves both:
+A scene per odometry message (the recorder: at most one per ``scene_period_s``, 0.1 s), built from what the
+graph already publishes and nothing else, by the same code in the live bridge
+(:mod:`nnmpc_controller.nodes.viz`) and the recorder (``/nnmpc/scene`` in every bag), so that one Foxglove
+layout serves both (the bridge draws only while a viewer watches: its flown path starts then):
 
 - ``vehicle``: the body (a cube), one arm per rotor (a thin cube from the centre to the rotor) and the
   rotor discs (cylinders), in ``base_link`` with ``frame_locked``: the viewer moves them with ``/tf``;
@@ -112,9 +113,14 @@ class ScenePainter:
             self._point(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses
         ]
 
-    def on_odometry(self, data: bytes) -> bytes:
-        """A serialized ``nav_msgs/msg/Odometry``: the scene at its stamp, serialized."""
+    def on_odometry(self, data: bytes) -> bytes | None:
+        """A serialized ``nav_msgs/msg/Odometry``: the scene at its stamp, serialized (None: a non-finite pose,
+        nothing drawn and the history kept)."""
         odom: Any = self._store.deserialize_cdr(data, "nav_msgs/msg/Odometry")
+        pose = odom.pose.pose
+        values = (pose.position.x, pose.position.y, pose.position.z)
+        if not all(math.isfinite(v) for v in (*values, pose.orientation.x, pose.orientation.w)):
+            return None
         stamp = odom.header.stamp
         t_ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         self._stamp.sec, self._stamp.nanosec = int(stamp.sec), int(stamp.nanosec)

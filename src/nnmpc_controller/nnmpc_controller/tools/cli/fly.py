@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"nnmpc fly: {spec.trajectory} with '{spec.controller}' on {spec.vehicle} ({spec.plant} plant, "
         f"{spec.rate_hz:g} Hz) for {spec.duration:g} s ({spec.mode}) -> {spec.bag}"
-        + (f"; live view on ws://127.0.0.1:{spec.viz_port}" if spec.viz else ""),
+        + (f"; live view on ws://127.0.0.1:{spec.served_port}" if spec.viz else ""),
         file=sys.stderr,
     )
     try:
