@@ -53,7 +53,7 @@ format: setup
 # Everything, lint first (CI fails on a lint or type error). `make test-fast` leaves out the graph flights and
 # the slow in-process experiments (markers in pytest.ini).
 test: setup lint
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests --durations=15
 
 test-fast: setup
 	$(PY) -m pytest tests -m "not graph and not slow"

@@ -253,10 +253,13 @@ def _nodes(box: Sandbox) -> None:
                 stderr=log,
             )
     recorder_log = next(logs[k] for k in starts if "recorder" in k)
+    viz_log = next(logs[k] for k in starts if " viz " in k)
     deadline = time.monotonic() + 90
     try:
         while time.monotonic() < deadline and "/quad/rotor_cmd" not in recorder_log.read_text():
             time.sleep(0.1)  # until the recorder has seen the controller's commands (torch loads first)
+        while time.monotonic() < deadline and "Foxglove WebSocket server" not in viz_log.read_text():
+            time.sleep(0.1)  # and the live view serves
         time.sleep(2.0)  # a few realtime seconds of flight, and a live change of a weight
         for key in GROUPS["nodes"]:
             if key.startswith("ros2 param"):

@@ -91,7 +91,11 @@ def _spin_interruptibly(node: Any) -> None:
         rclpy.spin_once(node, timeout_sec=0.1)
 
 
+_SIGNALLED: list[int] = []  # the stop signals received (run_node: an error raised after one is the stop itself)
+
+
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")
 
 
@@ -139,8 +143,12 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
-        status = 1
+        if not _SIGNALLED:
+            print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+            status = 1
+        # else: the KeyboardInterrupt of a stop signal raised inside a pybind11 call comes out as this
+        # exception ("Unable to convert call argument '0' to Python object", seen once on the CI machine
+        # at Ctrl-C): the stop was asked for, so it is a clean stop
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -13,8 +13,8 @@ same types, and one layout serves both. Each message is logged at its simulated 
 
 It must never slow the loop:
 - it is its own process (``nnmpc fly --viz`` starts it beside the graph, outside the start gate, so a
-  lockstep flight never waits for it), at niceness :data:`NICE`, so that the loop's processes get the CPU
-  first on a busy machine;
+  lockstep flight never waits for it), at niceness :data:`NICE` once it has started (every thread), so that
+  the loop's processes get the CPU first on a busy machine;
 - it holds a tick's messages until its command (``/quad/rotor_cmd``, the end of the tick's critical path)
   has come, and only then builds the scene and sends: its work and the viewer's fall after the controller's
   compute, not during it (a few ms of latency, invisible to a viewer). What a tick publishes after its
@@ -38,6 +38,7 @@ import struct
 import sys
 import time
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -57,7 +58,7 @@ from quad_common.errors import VehicleError
 from quad_common.ros_support import apply_ros_env_defaults
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
-__all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "main"]
+__all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "lower_priority", "main"]
 
 _NODE_NAME = "viz"
 DEFAULT_HOST = "127.0.0.1"
@@ -236,6 +237,18 @@ class VizNode(Node):
         self.destroy_node()
 
 
+def lower_priority(nice: int) -> None:
+    """Every thread of this process (DDS, the server's, this one) at niceness ``nice``; threads they start later
+    inherit it. Linux sets niceness per thread, so each is set by its id (``/proc/self/task``)."""
+    tasks = Path("/proc/self/task")
+    ids = [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [0]
+    for tid in ids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+        except OSError:  # the thread ended meanwhile
+            pass
+
+
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -243,7 +256,6 @@ def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
 def main(args: list[str] | None = None) -> None:
     """Serve until SIGINT/SIGTERM (exit 0); exit 2 when the server cannot start."""
     apply_ros_env_defaults()
-    os.nice(NICE)  # before any thread exists, so that every thread of the process (DDS, the server) has it
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
@@ -257,6 +269,7 @@ def main(args: list[str] | None = None) -> None:
     except KeyboardInterrupt:  # stopped while starting (a short flight may end first): nothing to serve
         rclpy.try_shutdown()
         return
+    lower_priority(NICE)  # started at full speed; from here on the loop's processes get the CPU first
     try:
         while rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
