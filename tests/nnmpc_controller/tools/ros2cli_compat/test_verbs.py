@@ -90,9 +90,10 @@ def _live_phase(out: dict[str, Any]) -> None:
                 "node_list": ["ros2", "node", "list", *SPIN],
                 "node_info": ["ros2", "node", "info", c, *SPIN],
                 "topic_info": ["ros2", "topic", "info", "/quad/rotor_cmd", "-v", *SPIN],
-                # the last 50 intervals of 7 s: the first receipts, which the CPU may delay while a dozen
-                # commands start, are out of the window (100 ms in 5 s would be 2 %)
-                "hz": ["ros2", "topic", "hz", "/quad/odom", "--window", "50", "--duration", "7", *SPIN],
+                # the last 100 intervals of 12 s: the first receipts, which the CPU may delay while a dozen
+                # commands start, are out of the window; a message received late by a tick at the window's edge
+                # moves the mean by 1 % (a CI run saw 138 ms late, 2.8 % of a 50-interval window)
+                "hz": ["ros2", "topic", "hz", "/quad/odom", "--window", "100", "--duration", "12", *SPIN],
                 "diag_before": ["ros2", "topic", "echo", "/nnmpc/diagnostics", "--once", "--timeout", "30", *SPIN],
                 "param_list": ["ros2", "param", "list", c, *SPIN],
                 "get_before": ["ros2", "param", "get", c, "mpc.q_velocity", *SPIN],
@@ -236,8 +237,8 @@ def test_topic_info_verbose_gives_each_endpoint_with_its_qos(live):
 def test_topic_hz_reports_the_10_hz_odometry(live):
     last = _ok(live["hz"]).strip().split("\n")[-2:]
     rate = float(last[0].removeprefix("average rate: "))
-    assert abs(rate - 10.0) < 0.2, last  # within 2 %
-    assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: 50", last[1]), last
+    assert abs(rate - 10.0) < 0.2, last  # within 2 %: two ticks of lateness at the window's edge
+    assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: 100", last[1]), last
 
 
 def _plain(value: Any) -> Any:
