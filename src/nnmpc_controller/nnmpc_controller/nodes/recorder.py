@@ -197,7 +197,6 @@ class RecorderNode(Node):
         if self._scene is not None:
             self._recorder.add_topic(SCENE_TOPIC, SCENE_TYPE)
             self._excluded = self._excluded | {SCENE_TOPIC}
-        self._scene_inputs: dict[str, bytes] = {}  # the latest reference and prediction, decoded at the next scene
         self._last_scene_ns: int | None = None
         self._mapper: SimTimeMapper[tuple[str, bytes, int]] = SimTimeMapper()  # waiting: (topic, data, source_ns)
         self._latest_stamp_ns = 0
@@ -336,7 +335,7 @@ class RecorderNode(Node):
         # log time: simulated; publish time: when it was sent (wall clock), as rosbag2 keeps it.
         self._recorder.write(topic, sim_ns, data, publish_time_ns=source_ns or sim_ns)
         if self._scene is not None and topic in SCENE_INPUTS:
-            self._scene_inputs[topic] = data
+            self._scene.hold(topic, data)
         elif self._scene is not None and topic == self._tf_source and self._scene_due(sim_ns):
             self._write_scene(sim_ns, data, source_ns)
         if self._tf is not None and topic == self._tf_source:
@@ -358,10 +357,7 @@ class RecorderNode(Node):
         """The scene at this odometry, from the latest reference and prediction (a bad message: none, counted)."""
         assert self._scene is not None
         try:
-            for topic, data in self._scene_inputs.items():
-                getattr(self._scene, SCENE_INPUTS[topic])(data)
-            self._scene_inputs.clear()
-            scene = self._scene.on_odometry(odometry)
+            scene = self._scene.scene(odometry)
         except Exception as exc:
             self.counts["unreadable"] += 1
             self.get_logger().warning(

@@ -26,14 +26,14 @@ It must never slow the loop:
 - the SDK queues at most ``backlog`` messages per viewer and drops the oldest for a slow one (a viewer
   that cannot even take control messages is disconnected); nothing here waits for a viewer.
 
-A port in use exits 2 naming it. SIGINT/SIGTERM stop the server and exit 0.
+A port in use exits 2 naming it (:func:`quad_common.ros_support.run_node`, as every node). SIGINT/SIGTERM
+stop the server and exit 0.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import os
-import signal
 import struct
 import sys
 import time
@@ -42,20 +42,17 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-import rclpy.logging
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from nnmpc_controller.bags.recorder import message_definition
-from nnmpc_controller.errors import NnmpcError
 from nnmpc_controller.nodes.recorder import TfFromOdometry, _import_message, _leading_stamp_ns
 from nnmpc_controller.viz.scene import ODOMETRY_TOPIC, SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
-from quad_common.errors import VehicleError
-from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.errors import StartupError, VehicleError
+from quad_common.ros_support import run_node
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "lower_priority", "main"]
@@ -86,8 +83,8 @@ _QOS = QoSProfile(
 )
 
 
-class VizError(NnmpcError):
-    """The bridge cannot start (a port in use, a bad host, a bad vehicle)."""
+class VizError(StartupError):
+    """The bridge cannot start (a port in use, a bad host, a bad vehicle): exit status 2 (run_node)."""
 
 
 def _channel(topic: str, msg_type: str, definition: str | None = None) -> Any:
@@ -106,36 +103,16 @@ class VizNode(Node):
         """Declare parameters and start the server.
 
         Raises:
-            VizError: the server cannot listen on ``host:port``, or the vehicle cannot be read.
-            ParameterException: A parameter override has a wrong type or range.
+            VizError: the server cannot listen on ``host:port``, the vehicle cannot be read, or a parameter
+                override has a wrong type or range.
         """
         import foxglove
 
         super().__init__(_NODE_NAME, **node_kwargs)
-        host = self.declare_parameter(
-            "host", DEFAULT_HOST, ParameterDescriptor(description="Address the WebSocket server binds to.")
-        ).value
-        port = self.declare_parameter(
-            "port",
-            DEFAULT_PORT,
-            ParameterDescriptor(
-                description="TCP port of the WebSocket server (0: any free port, logged).",
-                integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)],
-            ),
-        ).value
-        backlog = self.declare_parameter(
-            "backlog",
-            256,
-            ParameterDescriptor(
-                description="Messages queued per viewer; a slow viewer loses the oldest.",
-                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
-            ),
-        ).value
-        vehicle = self.declare_parameter(
-            "vehicle",
-            DEFAULT_VEHICLE,
-            ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
-        ).value
+        try:
+            host, port, backlog, vehicle = self._declare()
+        except ParameterException as exc:
+            raise VizError(str(exc)) from exc
         try:
             loopback = ipaddress.ip_address(host).is_loopback
         except ValueError as exc:
@@ -163,7 +140,6 @@ class VizNode(Node):
             self.tf_channel = _channel("/tf", TfFromOdometry.MSG_TYPE, self._tf.definition)
             self.scene_channel = _channel(SCENE_TOPIC, SCENE_TYPE)
             self._latest_ns = 0
-            self._pending: dict[str, bytes] = {}  # the scene's latest inputs, decoded only when a viewer wants it
             self._held: list[tuple[str, bytes, int, float]] = []  # this tick's (topic, data, stamp ns, wall s received)
             self.counts: dict[str, int] = dict.fromkeys(FORWARDED, 0)
             self.counts["unreadable"] = 0
@@ -176,6 +152,34 @@ class VizNode(Node):
         except BaseException:
             self.server.stop()  # nothing may keep the port once the node is not there
             raise
+
+    def _declare(self) -> tuple[str, int, int, str]:
+        """Declare the parameters; their values (ParameterException: an override of a wrong type or range)."""
+        host = self.declare_parameter(
+            "host", DEFAULT_HOST, ParameterDescriptor(description="Address the WebSocket server binds to.")
+        ).value
+        port = self.declare_parameter(
+            "port",
+            DEFAULT_PORT,
+            ParameterDescriptor(
+                description="TCP port of the WebSocket server (0: any free port, logged).",
+                integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)],
+            ),
+        ).value
+        backlog = self.declare_parameter(
+            "backlog",
+            256,
+            ParameterDescriptor(
+                description="Messages queued per viewer; a slow viewer loses the oldest.",
+                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
+            ),
+        ).value
+        vehicle = self.declare_parameter(
+            "vehicle",
+            DEFAULT_VEHICLE,
+            ParameterDescriptor(description="Vehicle whose body the scene draws: a shipped name or a vehicle file."),
+        ).value
+        return host, port, backlog, vehicle
 
     def _on_message(self, topic: str, data: bytes) -> None:
         """Hold the tick's messages until its command has gone out (see the module's docstring), then send."""
@@ -200,7 +204,7 @@ class VizNode(Node):
                 self.counts["unreadable"] += 1
                 self.get_logger().warning(f"{topic}: not sent ({exc})", throttle_duration_sec=5.0)
             if topic in SCENE_INPUTS:
-                self._pending[topic] = data
+                self.painter.hold(topic, data)  # decoded only when a viewer wants a scene
             elif topic == ODOMETRY_TOPIC:
                 self._derive(data, stamp)
 
@@ -222,10 +226,7 @@ class VizNode(Node):
             if self.tf_channel.has_sinks():
                 self.tf_channel.log(self._tf.from_odometry(odometry), log_time=stamp)
             if self.scene_channel.has_sinks():
-                for topic, data in self._pending.items():
-                    getattr(self.painter, SCENE_INPUTS[topic])(data)
-                self._pending.clear()
-                scene = self.painter.on_odometry(odometry)
+                scene = self.painter.scene(odometry)
                 if scene is not None:  # None: a non-finite pose, no scene drawn from it
                     self.scene_channel.log(scene, log_time=stamp)
         except Exception as exc:  # a message that does not decode: forwarded as it is, nothing derived
@@ -233,8 +234,14 @@ class VizNode(Node):
             self.get_logger().warning(f"no /tf or scene from this odometry ({exc})", throttle_duration_sec=5.0)
 
     def close(self) -> None:
+        """Stop the server (run_node destroys the node after)."""
         self.server.stop()
-        self.destroy_node()
+
+    def serve(self) -> None:
+        """Started at full speed; from here on the loop's processes get the CPU first. Spin until stopped."""
+        lower_priority(NICE)
+        while rclpy.ok():
+            rclpy.spin_once(self, timeout_sec=0.1)
 
 
 def lower_priority(nice: int) -> None:
@@ -249,35 +256,9 @@ def lower_priority(nice: int) -> None:
             pass
 
 
-def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main(args: list[str] | None = None) -> None:
-    """Serve until SIGINT/SIGTERM (exit 0); exit 2 when the server cannot start."""
-    apply_ros_env_defaults()
-    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    logger = rclpy.logging.get_logger(_NODE_NAME)
-    try:
-        node = VizNode()
-    except (VizError, ParameterException) as exc:
-        logger.error(f"cannot start: {exc}")
-        rclpy.try_shutdown()
-        sys.exit(2)
-    except KeyboardInterrupt:  # stopped while starting (a short flight may end first): nothing to serve
-        rclpy.try_shutdown()
-        return
-    lower_priority(NICE)  # started at full speed; from here on the loop's processes get the CPU first
-    try:
-        while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        rclpy.try_shutdown()
+    """Serve until SIGINT/SIGTERM (exit 0, also when stopped while starting); exit 2 when it cannot start."""
+    sys.exit(run_node(VizNode, args=args, spin=lambda node: node.serve()))
 
 
 if __name__ == "__main__":

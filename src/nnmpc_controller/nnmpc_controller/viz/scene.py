@@ -77,6 +77,7 @@ class ScenePainter:
         self.history_period_s = history_period_s
         self._history: deque[Any] = deque(maxlen=max(2, round(history_s / history_period_s)))
         self._last_history_ns: int | None = None
+        self._held: dict[str, bytes] = {}  # the latest message of each input topic, decoded at the next scene
         # Built once and reused: every marker shares one header per frame, whose stamp each scene sets; the
         # line markers get new point lists when their message comes, not at every tick.
         t = self._t
@@ -94,6 +95,17 @@ class ScenePainter:
         self._array = t[SCENE_TYPE](markers=[*self._vehicle, self._flown, self._reference, self._predicted])
 
     # -- inputs ---------------------------------------------------------------------------------------------
+    def hold(self, topic: str, data: bytes) -> None:
+        """Keep the latest message of a :data:`SCENE_INPUTS` topic; :meth:`scene` decodes it (only then)."""
+        self._held[topic] = data
+
+    def scene(self, odometry: bytes) -> bytes | None:
+        """The held inputs decoded, then :meth:`on_odometry`: the scene at this odometry."""
+        held, self._held = self._held, {}
+        for topic, data in held.items():
+            getattr(self, SCENE_INPUTS[topic])(data)
+        return self.on_odometry(odometry)
+
     def _point(self, x: Any, y: Any, z: Any) -> Any:
         return self._t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z))
 
