@@ -20,6 +20,7 @@ ladder). No rclpy here.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -73,28 +74,29 @@ def prediction_matrices(
     ``dyn`` holds N models (leading axis) for the LTV case, or one, used for every step.
     ``move_steps`` (Nu increasing steps from 0) is where each increment takes
     effect (move blocking); by default on the first Nu steps.
+
+    The free response and every increment's sensitivity follow the same
+    recursion z_{k+1} = A_k z_k + r_k, so they are one matrix Z (n, 1 + Nu m)
+    stepped once per step, with every right-hand side r_k built at once.
     """
     ad, bd, cd = dyn.ad, dyn.bd, dyn.cd
     if ad.ndim == 2:
         raise ConfigError("prediction_matrices needs one model per step: stack N copies for the LTI case")
     n_steps, n = ad.shape[0], ad.shape[1]
     m = bd.shape[-1]
-    x = np.asarray(x0, dtype=float)
-    sens = np.zeros((n, nu * m))  # d x_k / d ΔU, one block of m columns per increment
-    xs = np.empty((n_steps, n))
-    sens_all = np.empty((n_steps, n, nu * m))
-    free = bd @ np.asarray(u_prev, dtype=float) + cd  # (N, n): input held at u_{-1}
-    acting = move_counts(n_steps, nu, move_steps)
-    for k in range(n_steps):
-        x = ad[k] @ x + free[k]
-        sens = ad[k] @ sens
-        # u_k depends on the increments that have taken effect by step k
-        sens.reshape(n, nu, m)[:, : acting[k], :] += bd[k][:, None, :]
-        xs[k] = x
-        sens_all[k] = sens
-    y0 = xs @ c_out.T  # (N, p)
-    rows = c_out @ sens_all  # (N, p, Nu m)
-    return y0.reshape(-1), rows.reshape(n_steps * c_out.shape[0], nu * m)
+    rhs = np.empty((n_steps, n, 1 + nu * m))
+    rhs[:, :, 0] = bd @ np.asarray(u_prev, dtype=float) + cd  # input held at u_{-1}
+    rhs[0, :, 0] += ad[0] @ np.asarray(x0, dtype=float)
+    # u_k depends on the increments that have taken effect by step k
+    acting = np.arange(nu)[None, :] < move_counts(n_steps, nu, move_steps)[:, None]  # (N, Nu)
+    rhs[:, :, 1:] = (acting[:, None, :, None] * bd[:, :, None, :]).reshape(n_steps, n, nu * m)
+    z = rhs[0]
+    lifted = [z]
+    for k in range(1, n_steps):
+        z = ad[k] @ z + rhs[k]
+        lifted.append(z)
+    out = c_out @ np.stack(lifted)  # (N, p, 1 + Nu m)
+    return out[:, :, 0].reshape(-1), out[:, :, 1:].reshape(n_steps * c_out.shape[0], nu * m)
 
 
 @dataclass(frozen=True)
@@ -171,6 +173,12 @@ class CondensedQP:
         )
         self._n_con = n_con
         self._shift = np.kron(shift_matrix(nu, move_steps), np.eye(m))
+        # Without output bounds A = [I; H] never changes: its values are sent to OSQP once, at the first solve.
+        self._a_fixed = np.vstack([np.eye(self.n_var), self._h])
+        self._a_sent = False
+        self._r_diag = np.diag(self.r)
+        self._p_flat = np.ravel_multi_index(self._p_order, (self.n_var, self.n_var))
+        self._a_flat = np.ravel_multi_index(self._a_order, (n_con, self.n_var))
         self._last: FloatArray | None = None
         self.setups = 1
 
@@ -188,20 +196,24 @@ class CondensedQP:
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """P (dense, symmetric), q, A, l, u of the tick's QP, in OSQP's form ½xᵀPx + qᵀx, l ≤ Ax ≤ u."""
         qm = self.q[:, None] * m_mat
-        p = 2.0 * (m_mat.T @ qm + np.diag(self.r))
-        q = -2.0 * qm.T @ (ref - y0)
-        du_max = np.tile(np.broadcast_to(du_max, (self.m,)), self.nu)
-        lo_u = np.tile(u_min - u_prev, self.nu)
-        hi_u = np.tile(u_max - u_prev, self.nu)
-        a_rows = [np.eye(self.n_var), self._h]
-        lo, hi = [-du_max, lo_u], [du_max, hi_u]
-        if self.output_bounds:
-            if y_min is None or y_max is None:
-                raise ConfigError("this QP was built with output bounds: give y_min and y_max")
-            a_rows.append(m_mat)
-            lo.append(y_min - y0)
-            hi.append(y_max - y0)
-        return p, q, np.vstack(a_rows), np.concatenate(lo), np.concatenate(hi)
+        p = m_mat.T @ qm
+        p += self._r_diag
+        p *= 2.0
+        q = qm.T @ (ref - y0)
+        q *= -2.0
+        n_var, n_con = self.n_var, self._n_con
+        lo, hi = np.empty(n_con), np.empty(n_con)
+        hi[:n_var].reshape(self.nu, self.m)[:] = du_max
+        lo[:n_var] = -hi[:n_var]
+        lo[n_var : 2 * n_var].reshape(self.nu, self.m)[:] = u_min - u_prev
+        hi[n_var : 2 * n_var].reshape(self.nu, self.m)[:] = u_max - u_prev
+        if not self.output_bounds:
+            return p, q, self._a_fixed, lo, hi
+        if y_min is None or y_max is None:
+            raise ConfigError("this QP was built with output bounds: give y_min and y_max")
+        lo[2 * n_var :] = y_min - y0
+        hi[2 * n_var :] = y_max - y0
+        return p, q, np.vstack([self._a_fixed, m_mat]), lo, hi
 
     def solve(
         self,
@@ -218,13 +230,19 @@ class CondensedQP:
         p, q, a, lo, hi = self.matrices(m_mat, y0, ref, u_prev, u_min, u_max, du_max, y_min, y_max)
         start = time.perf_counter()
         nan = np.full((self.nu, self.m), np.nan)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and np.all(np.isfinite(a))):
+        # A sum is finite only if every term is (an overflow to inf fails too, as it should).
+        if not (math.isfinite(float(p.sum())) and math.isfinite(float(q.sum())) and math.isfinite(float(a.sum()))):
             self._last = None
             return QPResult(nan, "non-finite problem data", 0, 0.0, float("nan"))
-        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+        if np.isnan(lo).any() or np.isnan(hi).any() or (lo > hi).any():
             self._last = None
             return QPResult(nan, "invalid bounds (lower above upper)", 0, 0.0, float("nan"))
-        self._solver.update(q=q, l=lo, u=hi, Px=_csc_values(p, self._p_order), Ax=_csc_values(a, self._a_order))
+        px = p.take(self._p_flat)
+        if self.output_bounds or not self._a_sent:
+            self._solver.update(q=q, l=lo, u=hi, Px=px, Ax=a.take(self._a_flat))
+            self._a_sent = True
+        else:
+            self._solver.update(q=q, l=lo, u=hi, Px=px)
         if self._last is not None:  # warm start: the last solution shifted by one tick
             shifted = self._shift @ self._last
             self._solver.warm_start(x=shifted)
@@ -251,7 +269,3 @@ def _csc_order(pattern: sp.csc_matrix) -> tuple[IndexArray, IndexArray]:
     # csc storage is column-major with rows sorted within a column
     order = np.lexsort((coo.row, coo.col))
     return coo.row[order], coo.col[order]
-
-
-def _csc_values(dense: FloatArray, order: tuple[IndexArray, IndexArray]) -> FloatArray:
-    return np.asarray(dense[order[0], order[1]], dtype=np.float64)

@@ -16,6 +16,7 @@ for the LTV case, eq. 29). No rclpy here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -46,27 +47,41 @@ class DiscreteAffine:
         return ax + bu + self.cd
 
 
-def expm_batched(m: FloatArray, order: int = 12) -> FloatArray:
+_TAYLOR = np.array([1.0 / math.factorial(k) for k in range(13)])  # exp's series to order 12
+# Paterson-Stockmeyer: p(a) = B0 + a4 (B1 + a4 (B2 + c12 a4)), B_j = c_4j I + c_4j+1 a + c_4j+2 a2 + c_4j+3 a3.
+_PS_COEF = np.array([_TAYLOR[4 * j + 1 : 4 * j + 4] for j in range(3)])  # (3 blocks, 3 powers a, a2, a3)
+
+
+def expm_batched(m: FloatArray) -> FloatArray:
     """Matrix exponential of a batch (..., n, n) by scaling and squaring of a Taylor series.
 
-    Scaled so that each matrix's 1-norm is at most 1/2, the truncation error of
+    Scaled so that each matrix's 1-norm is at most 1/2 (bounded by the column sums of the batch's largest
+    entries), the truncation error of
     order 12 is below 0.5^13 / 13! ≈ 2e-14 relative, before squaring; it
     agrees with ``scipy.linalg.expm`` to 1e-12 on the linearised models of
     this project (tested) and is several times faster on a horizon of small
-    matrices (one batched matmul per term, no Python loop over the batch).
+    matrices (batched products, no Python loop over the batch). The series is
+    evaluated by Paterson and Stockmeyer's scheme: 5 matrix products for the
+    12 terms, not 11.
     """
     m = np.asarray(m, dtype=float)
-    norm = float(np.max(np.sum(np.abs(m), axis=-2))) if m.size else 0.0
+    if m.size == 0:
+        return m.copy()
+    # A bound on every matrix's 1-norm: the column sums of the largest |entry| over the batch (one small sum).
+    norm = float(np.max(np.sum(np.abs(m).reshape(-1, *m.shape[-2:]).max(axis=0), axis=0)))
     if not np.isfinite(norm):
         return np.full_like(m, np.nan)
     squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
-    a = m / (2.0**squarings)
-    eye = np.broadcast_to(np.eye(m.shape[-1]), m.shape)
-    result = eye + a
-    term = a
-    for k in range(2, order + 1):
-        term = term @ a / k
-        result = result + term
+    powers = np.empty((3, *m.shape))  # a, a2, a3
+    a, a2 = powers[0], powers[1]
+    np.multiply(m, 0.5**squarings, out=a)
+    np.matmul(a, a, out=a2)
+    np.matmul(a2, a, out=powers[2])
+    a4 = a2 @ a2
+    blocks = (_PS_COEF @ powers.reshape(3, -1)).reshape(powers.shape)
+    diag = np.arange(m.shape[-1])
+    blocks[..., diag, diag] += _TAYLOR[0:12:4].reshape(3, *([1] * (m.ndim - 1)))
+    result: FloatArray = blocks[0] + a4 @ (blocks[1] + a4 @ (blocks[2] + _TAYLOR[12] * a4))
     for _ in range(squarings):
         result = result @ result
     return result

@@ -411,15 +411,13 @@ class CascadeMPC:
         x_op, u_op = xs[: len(a)], us[: len(a)]
         # Position stage model in (z, w): the affine term absorbs every state held at x̄_k and ū_k's yaw differential.
         w_bar = u_op @ self._t_pinv.T
-        a_z = a[:, ps][:, :, ps]
-        b_z = b[:, ps] @ self._t
-        c_z = c[:, ps] + np.einsum("kij,kj->ki", a[:, ps][:, :, self._ps_held], x_op[:, self._ps_held])
-        c_z = c_z + np.einsum("kij,kj->ki", b[:, ps], u_op) - np.einsum("kij,kj->ki", b_z, w_bar)
-        pos_dyn = _stack(discretise_zoh(a_z, b_z, c_z, cfg.dt), n)
-        a_a = a[:, at][:, :, at]
-        b_a = b[:, at]
-        c_a = c[:, at] + np.einsum("kij,kj->ki", a[:, at][:, :, self._at_held], x_op[:, self._at_held])
-        att_dyn = _augment_collective(_stack(discretise_zoh(a_a, b_a, c_a, cfg.dt), na))
+        b_ps = b[:, ps]
+        b_z = b_ps @ self._t
+        held = a[:, ps[:, None], self._ps_held] @ x_op[:, self._ps_held, None] + b_ps @ u_op[:, :, None]
+        c_z = c[:, ps] + (held - b_z @ w_bar[:, :, None])[:, :, 0]
+        pos_dyn = _stack(discretise_zoh(a[:, ps[:, None], ps], b_z, c_z, cfg.dt), n)
+        c_a = c[:, at] + (a[:, at[:, None], self._at_held] @ x_op[:, self._at_held, None])[:, :, 0]
+        att_dyn = _augment_collective(_stack(discretise_zoh(a[:, at[:, None], at], b[:, at], c_a, cfg.dt), na))
         info["lin_ms"] = (time.perf_counter() - t0) * 1e3
 
         # Position stage.
@@ -539,6 +537,8 @@ def move_steps(cfg: MPCConfig) -> NDArray[np.int64]:
 
 def _stack(dyn: DiscreteAffine, n: int) -> DiscreteAffine:
     """N models: the one linearisation repeated, or the LTV stack cut (or held at its last) to n."""
+    if dyn.ad.shape[0] == n:
+        return dyn
     idx = np.minimum(np.arange(n), dyn.ad.shape[0] - 1)
     return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
 

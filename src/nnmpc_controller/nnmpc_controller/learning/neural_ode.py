@@ -272,6 +272,12 @@ class NeuralModel:
         self._out_std = np.array(norm.out_std)
         self._feat_idx = np.array(FEATURE_STATES)
         self._network_rows = slice(0, N_STATE) if config.structure == "blackbox" else slice(6, N_STATE)
+        # The Jacobian pass's constants, contiguous: each hidden layer's W^T (forward), W (backward; the
+        # first scaled by 1 / in_std, the normalisation's derivative), and d y / d h_last = out_std W_out.
+        self._w_rows = [np.ascontiguousarray(w.T) for w in self.weights]
+        self._w_back = [np.ascontiguousarray(w) for w in self.weights[:-1]]
+        self._w_back[0] = self._w_back[0] * self._in_scale
+        self._dy_dh = np.ascontiguousarray(self._out_std[:, None] * self.weights[-1])
 
     @classmethod
     def from_network(cls, net: Any, model_id: str = "") -> NeuralModel:
@@ -338,16 +344,25 @@ class NeuralModel:
         # features), one matrix product over the whole batch per layer.
         n = xs.shape[0]
         slopes = []
-        for w, b in zip(self.weights[:-1], self.biases[:-1]):
-            h = np.tanh(h @ w.T + b)
-            slopes.append(1.0 - h * h)
-        w_out = self.weights[-1]
-        y = self._out_mean + self._out_std * (h @ w_out.T + self.biases[-1])
-        n_out = w_out.shape[0]
-        jac = np.broadcast_to(self._out_std[:, None] * w_out, (n, n_out, w_out.shape[1]))  # d y / d h_last
-        for w, slope in zip(self.weights[-2::-1], slopes[::-1]):
-            jac = ((jac * slope[:, None, :]).reshape(n * n_out, -1) @ w).reshape(n, n_out, -1)
-        jac = jac * self._in_scale  # (n, n_out, n_features)
+        for w_t, b in zip(self._w_rows[:-1], self.biases[:-1]):
+            h = h @ w_t
+            h += b
+            np.tanh(h, out=h)
+            slope = h * h
+            np.subtract(1.0, slope, out=slope)
+            slopes.append(slope)
+        y = h @ self._w_rows[-1]
+        y += self.biases[-1]
+        y *= self._out_std
+        y += self._out_mean
+        n_out = self._dy_dh.shape[0]
+        jac = self._dy_dh[None, :, :] * slopes[-1][:, None, :]  # d y / d s_last, (n, n_out, width)
+        for l in range(len(slopes) - 1, -1, -1):
+            jac = jac.reshape(n * n_out, -1) @ self._w_back[l]  # d y / d h_{l-1} (the features for l = 0)
+            if l > 0:
+                jac = jac.reshape(n, n_out, -1)
+                jac *= slopes[l - 1][:, None, :]
+        jac = jac.reshape(n, n_out, -1)  # (n, n_out, n_features)
         nf = len(FEATURE_STATES)
         a = np.zeros((n, N_STATE, N_STATE))
         bmat = np.zeros((n, N_STATE, N_INPUT))
