@@ -21,6 +21,10 @@ if sys.prefix not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         p for p in (sys.prefix, os.environ.get("AMENT_PREFIX_PATH", "")) if p
     )
 os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+# The entry points' quick-discovery profile, for the suite's own participants too (unless one is set).
+from quad_common.ros_support import apply_ros_env_defaults  # noqa: E402
+
+apply_ros_env_defaults()
 
 
 @pytest.fixture(scope="session")

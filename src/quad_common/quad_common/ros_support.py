@@ -1,7 +1,7 @@
 """Small rclpy helpers shared by the project's nodes (imported lazily: the rest of quad_common never loads rclpy).
 
-- :func:`apply_ros_env_defaults` keeps DDS discovery on loopback unless the
-  user chose otherwise: every entry point calls it before ``rclpy.init``.
+- :func:`apply_ros_env_defaults` keeps DDS discovery on loopback (and quick) unless
+  the user chose otherwise: every entry point calls it before ``rclpy.init``.
 - :func:`declare` declares a parameter with a descriptor (and range for numbers).
 - :func:`run_node` is the shared ``main`` body: start-up errors end the
   process with a message naming the problem and exit status 2.
@@ -13,20 +13,40 @@ import os
 import signal
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 from quad_common.errors import StartupError
 
-__all__ = ["StartupError", "apply_ros_env_defaults", "declare", "graph_qos", "run_node", "single_threaded_blas"]
+__all__ = [
+    "StartupError",
+    "apply_ros_env_defaults",
+    "declare",
+    "exit_now",
+    "graph_qos",
+    "run_node",
+    "single_threaded_blas",
+]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
 # 2-core machine, with lockstep running faster than real time) loses nothing.
 GRAPH_QOS_DEPTH = 1000
 
 
+FAST_DISCOVERY_PROFILE = os.path.join(os.path.dirname(__file__), "dds", "fast_discovery.xml")
+PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
 def apply_ros_env_defaults() -> None:
-    """Loopback-only discovery and the ament prefix of this environment, unless the user set them."""
+    """Loopback-only discovery, quick participant announcements and this environment's ament prefix,
+    unless the user set them.
+
+    The announcements are :data:`FAST_DISCOVERY_PROFILE` (``dds/fast_discovery.xml``): Fast DDS's own
+    default re-announces a participant only every 3 s after its first half second, so a node that starts
+    late was found up to 3 s late. A profile file the user names (either variable) is left alone.
+    """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if not any(os.environ.get(name) for name in PROFILE_VARIABLES):
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = FAST_DISCOVERY_PROFILE
     prefix = sys.prefix
     ament = os.environ.get("AMENT_PREFIX_PATH", "")
     if prefix not in ament.split(os.pathsep) and os.path.isdir(os.path.join(prefix, "share", "ament_index")):
@@ -157,3 +177,25 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def exit_now(status: int) -> NoReturn:
+    """End a node's process with ``status`` once it has closed: output flushed, no interpreter teardown.
+
+    A node's work is done when :func:`run_node` returns (its node closed, rclpy shut down, the bag
+    finished), but the interpreter's teardown of torch, numpy and rclpy took 0.2-0.3 s per process on the
+    project's 2-core machine, and a flight waits for it twice (publishers, then the recorder). Python's
+    and C's buffered output is flushed first, so no log line is lost.
+    """
+    import ctypes
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: nothing more can be written anyway
+            pass
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # not a C library with fflush: Python's own streams are flushed
+        pass
+    os._exit(status)

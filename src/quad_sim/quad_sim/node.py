@@ -30,7 +30,7 @@ from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odom
 from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, check_rate
-from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_sim.rotorpy_plant import WIND_KINDS, RotorPyConfig
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
@@ -391,11 +391,9 @@ class QuadSimNode(Node):
                     f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s: {', '.join(missing)}"
                 )
             executor.spin_once(timeout_sec=0.05)
-        # The other nodes' writers and readers match each other on their own schedule: the
-        # reference topic is latched for that, and this short settle keeps the usual case tidy.
-        settle = time.monotonic() + 0.5
-        while time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.05)
+        # The other nodes' writers and readers match each other on their own schedule, with no settle
+        # time here: the reference topic is latched, and the controller holds its first command until its
+        # outputs are matched to every subscriber the graph shows (the recorder's).
 
     def _unmatched_endpoints(self) -> list[str]:
         """This node's endpoints not yet matched to every peer the graph already shows.
@@ -423,7 +421,7 @@ class QuadSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    sys.exit(run_node(QuadSimNode, args=args, spin=lambda node: node.run()))
+    exit_now(run_node(QuadSimNode, args=args, spin=lambda node: node.run()))
 
 
 if __name__ == "__main__":

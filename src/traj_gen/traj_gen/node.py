@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 from rclpy.node import Node
@@ -11,7 +10,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_common.horizon import horizon_to_msg
 from quad_common.params import HORIZON_STEPS, TICK_S
-from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
 SWEEP_PARAMETERS = {
@@ -102,7 +101,7 @@ class TrajGenNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    sys.exit(run_node(TrajGenNode, args=args))
+    exit_now(run_node(TrajGenNode, args=args))
 
 
 if __name__ == "__main__":

@@ -31,12 +31,13 @@ from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_msg
 from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
 from quad_common.params import TICK_S
-from quad_common.ros_support import StartupError, declare, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
 from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["ControllerNode", "main"]
 
 REFERENCE_POLL_S = 0.02  # wall s between checks for a reference that is late
+OUTPUT_MATCH_WAIT_S = 2.0  # wall s the first command waits for its subscribers to match (then it goes anyway)
 WATCHDOG_PERIOD_S = 0.025  # s of the node's clock between odometry-age checks (simulated time under use_sim_time)
 
 
@@ -81,6 +82,8 @@ class ControllerNode(Node):
         self._odom = policy.OdometryWatch(cfg.dt)
         self._hold = policy.PositionHold(cfg.dt, cfg.hold_deceleration)
         self.counts = dict.fromkeys(policy.COUNTERS, 0)
+        self._outputs_ready = False  # every subscriber of the outputs matched, checked until the first command
+        self._outputs_deadline: float | None = None
 
     # For the fault tests, which read and reset these by their names of before the split.
     hold_deceleration = property(lambda self: self.config.hold_deceleration)
@@ -153,14 +156,39 @@ class ControllerNode(Node):
             self._odom.fault(self.config.recover_ticks)
         self._publish(t_ns, np.full(4, self.params.hover_input), {"safe_command": 1.0}, DiagnosticStatus.ERROR, message)
 
+    def _outputs_matched(self) -> bool:
+        """Whether the first command may go: every subscriber the graph shows on the outputs is matched.
+
+        The graph (what the sim's start gate reads) learns of the recorder's subscriptions before DDS has
+        matched them to this node's writers; a command sent in between is lost to the bag. So tick 0 waits
+        here (its odometry pending, retried by the wall timer) for the match itself, at most
+        ``OUTPUT_MATCH_WAIT_S``, instead of the graph waiting a fixed settle time before tick 0.
+        """
+        if self._outputs_ready:
+            return True
+        now = time.monotonic()
+        if self._outputs_deadline is None:
+            self._outputs_deadline = now + OUTPUT_MATCH_WAIT_S
+        pubs = (self._cmd_pub, self._diag_pub, self._path_pub)
+        unmatched = [p.topic_name for p in pubs if p.get_subscription_count() < self.count_subscribers(p.topic_name)]
+        if unmatched and now >= self._outputs_deadline:
+            self.get_logger().warning(
+                f"subscribers of {', '.join(unmatched)} not matched after {OUTPUT_MATCH_WAIT_S} s: publishing anyway"
+            )
+        self._outputs_ready = not unmatched or now >= self._outputs_deadline
+        return self._outputs_ready
+
     def _on_wall_timer(self) -> None:
+        if self._pending is not None and not self._outputs_ready:
+            self._maybe_tick()
+            return
         # The reference topic is latched: one sent before this subscription matched traj_gen still arrives.
         wait = self.config.reference_wait(have_reference=self._reference is not None)
         if self._pending is not None and time.monotonic() - self._pending[2] > wait:
             self._maybe_tick(force=True)
 
     def _maybe_tick(self, force: bool = False) -> None:
-        if self._pending is None:
+        if self._pending is None or not self._outputs_matched():
             return
         (t_ns, state, _), ref, cfg = self._pending, self._reference, self.config
         case = policy.reference_case(t_ns, ref, cfg.reference_timeout_s, force)
@@ -215,7 +243,7 @@ def main(args: list[str] | None = None) -> None:
     if rules.help_requested(sys.argv[1:] if args is None else args):
         print(rules.help_text(), end="")
         sys.exit(0)
-    sys.exit(run_node(ControllerNode, args=args))
+    exit_now(run_node(ControllerNode, args=args))
 
 
 if __name__ == "__main__":

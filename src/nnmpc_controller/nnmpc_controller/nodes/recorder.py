@@ -53,7 +53,7 @@ from nnmpc_controller.bags.recorder import (
 )
 from nnmpc_controller.viz.scene import SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
 from quad_common.errors import VehicleError
-from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.ros_support import apply_ros_env_defaults, exit_now
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 if TYPE_CHECKING:
@@ -368,8 +368,12 @@ class RecorderNode(Node):
         if scene is not None:  # None: a non-finite pose, no scene drawn from it
             self._recorder.write(SCENE_TOPIC, sim_ns, scene, publish_time_ns=source_ns or sim_ns)
 
-    def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0) -> None:
-        """Take what DDS still holds for us (publishers may be gone already), then place the rest."""
+    def drain(self, quiet_s: float = 0.1, limit_s: float = 3.0) -> None:
+        """Take what DDS still holds for us (publishers may be gone already), then place the rest.
+
+        Done once nothing has come for ``quiet_s``: what is queued is taken without waiting, so the quiet
+        time only has to outlast a message still on its way from a publisher that has just stopped.
+        """
         deadline, quiet_since = time.monotonic() + limit_s, time.monotonic()
         while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet_s:
             before = self.taken
@@ -453,8 +457,7 @@ def main(args: list[str] | None = None) -> None:
             logger.error(str(exc))
             status = 1
         rclpy.try_shutdown()
-    if status:
-        sys.exit(status)
+    exit_now(status)  # the bag is closed: no interpreter teardown to wait for
 
 
 if __name__ == "__main__":

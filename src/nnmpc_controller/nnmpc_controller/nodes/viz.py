@@ -35,7 +35,6 @@ from __future__ import annotations
 import ipaddress
 import os
 import struct
-import sys
 import time
 from functools import partial
 from pathlib import Path
@@ -52,7 +51,7 @@ from nnmpc_controller.bags.recorder import message_definition
 from nnmpc_controller.nodes.recorder import TfFromOdometry, _import_message, _leading_stamp_ns
 from nnmpc_controller.viz.scene import ODOMETRY_TOPIC, SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
 from quad_common.errors import StartupError, VehicleError
-from quad_common.ros_support import run_node
+from quad_common.ros_support import exit_now, run_node
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "lower_priority", "main"]
@@ -258,7 +257,7 @@ def lower_priority(nice: int) -> None:
 
 def main(args: list[str] | None = None) -> None:
     """Serve until SIGINT/SIGTERM (exit 0, also when stopped while starting); exit 2 when it cannot start."""
-    sys.exit(run_node(VizNode, args=args, spin=lambda node: node.serve()))
+    exit_now(run_node(VizNode, args=args, spin=lambda node: node.serve()))
 
 
 if __name__ == "__main__":

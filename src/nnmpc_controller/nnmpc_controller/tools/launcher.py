@@ -288,7 +288,7 @@ class _ClockFollower:
 
     def poll(self, wall_elapsed: float) -> None:
         """Spin once; redraw after each simulated second and at the last tick (``duration`` - one tick)."""
-        self._rclpy.spin_once(self.node, timeout_sec=0.05)
+        self._rclpy.spin_once(self.node, timeout_sec=0.02)  # also how soon the end of the flight is seen
         if self.sim_time != self._last_draw and (
             self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 1.1 * self.tick_s
         ):
@@ -363,8 +363,9 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
                 if sim_rc != 0:
                     failure = f"node 'quad_sim' exited with status {sim_rc}"
                 break
-        # Let the last command and diagnostics reach the recorder before stopping it.
-        drain = time.monotonic() + 0.3
+        # Let the last command and diagnostics reach the recorder before their publishers stop (the
+        # recorder then drains what is still on its way before it closes the bag).
+        drain = time.monotonic() + 0.1
         while time.monotonic() < drain:
             tracker.poll(time.monotonic() - wall_start)
     finally:
