@@ -127,3 +127,64 @@ def test_a_bad_wind_gives_exit_status_2_naming_it():
         timeout=120,
     )
     assert out.returncode == 2 and "'rotorpy.wind'" in out.stderr, out.stderr
+
+
+@pytest.mark.graph
+def test_realtime_counts_late_and_missed_ticks_on_its_status_topic(rclpy_context):
+    """5 Hz realtime, 20 ticks: tick 5 answered 0.3 s late (after tick 6's odometry), tick 9 never."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from quad_sim.node import STATUS_TOPIC
+
+    period_ns, ticks = 200_000_000, 20
+    hover = load_vehicle("paper").to_quad_params().hover_u
+    driver = rclpy_context.create_node("late_driver")
+    due: list[tuple[float, int]] = []  # (wall time to answer, tick stamp)
+    statuses: list[DiagnosticStatus] = []
+
+    def on_odom(msg: Odometry) -> None:
+        t_ns = stamp_to_ns(msg.header.stamp)
+        k = t_ns // period_ns
+        if k != 9:
+            due.append((time.monotonic() + (0.3 if k == 5 else 0.0), t_ns))
+
+    commands = driver.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
+    driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
+    driver.create_subscription(DiagnosticArray, STATUS_TOPIC, lambda m: statuses.extend(m.status), graph_qos())
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "quad_sim.node",
+            "--ros-args",
+            *("-p", "mode:=realtime", "-p", "rate_hz:=5.0", "-p", f"duration_s:={ticks / 5}"),
+            *("-p", f"initial_state:={START}"),
+            *("-p", f"start_when_subscribed:=['/quad/odom@late_driver', '{STATUS_TOPIC}@late_driver']"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    executor = SingleThreadedExecutor()
+    executor.add_node(driver)
+    try:
+        deadline = time.monotonic() + 60.0
+        while (proc.poll() is None or len(statuses) < 4) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+            while due and due[0][0] <= time.monotonic():
+                commands.publish(command_to_msg(list(hover), due.pop(0)[1]))
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        driver.destroy_node()
+    assert proc.returncode == 0, stderr[-3000:]
+    # one status per simulated second (every 5 ticks) and the last at the end: 4 in all
+    values = [{kv.key: kv.value for kv in s.values} for s in statuses]
+    assert [v["ticks"] for v in values] == ["5", "10", "15", "20"], values
+    last = values[-1]
+    assert (last["late_ticks"], last["missed_ticks"]) == ("2", "1"), last  # ticks 5 and 9 late; 9 missed
+    assert statuses[-1].level == DiagnosticStatus.WARN and "2 late and 1 missed of 20 ticks" in statuses[-1].message
+    assert values[0]["late_ticks"] == "0" and values[1]["late_ticks"] == "2"  # by t = 2 s both had happened
+    assert "late=2" in stderr and "missed=1" in stderr  # the stop summary says it too

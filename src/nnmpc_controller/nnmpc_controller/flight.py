@@ -58,6 +58,8 @@ class Flight:
         name: where the flight came from (a bag's path); training splits and fingerprints flights by it.
         meta: what was flown, from a bag's metadata record (``vehicle``, ``vehicle_hash``, ``plant``,
             ``rate_hz``, ...); empty for an in-process flight or a bag recorded before it existed (the paper's).
+        sim_status: the sim's last tick account in a bag (``/quad/sim_status``: ``ticks``, ``late_ticks``,
+            ``missed_ticks``, ``commands``, ...); empty for an in-process flight or an older bag.
     """
 
     t: FloatArray
@@ -72,6 +74,7 @@ class Flight:
     unusable: int = 0
     name: str = ""
     meta: Mapping[str, str] = field(default_factory=dict)
+    sim_status: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if np.ndim(self.t) != 1:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
@@ -34,8 +35,13 @@ from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, 
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_sim.rotorpy_plant import WIND_KINDS, RotorPyConfig
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
+from quad_sim.tick_account import TickAccount
 
-__all__ = ["QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
+__all__ = ["STATUS_TOPIC", "QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
+
+STATUS_TOPIC = (
+    "/quad/sim_status"  # diagnostic_msgs/DiagnosticArray: the tick account, each simulated second and at the end
+)
 
 
 @dataclass(frozen=True)
@@ -146,7 +152,8 @@ class QuadSimNode(Node):
         except NnmpcError as err:
             raise StartupError(f"parameter 'plant' = {plant!r}: {err}") from None
         self.u: NDArray[np.float64] = np.array(params.hover_u)
-        self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "stale": 0, "missed": 0}
+        self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "stale": 0, "late": 0, "missed": 0}
+        self.account = TickAccount()
         self._fresh_command = False
         self._tick_stamp = 0
         self._last_applied_stamp = 0
@@ -154,6 +161,7 @@ class QuadSimNode(Node):
         reliable = graph_qos()
         self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
+        self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, reliable)
         self._cmd_sub = self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -266,6 +274,7 @@ class QuadSimNode(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.counts["commands"] += 1
         stamp = command_stamp_ns(msg)
+        self.account.command(stamp)
         # A tagged command answers one tick: in lockstep only the current tick's
         # counts (a late answer to an earlier tick must not be applied to this one);
         # in realtime the newest wins. Untagged commands count for the current tick.
@@ -330,10 +339,12 @@ class QuadSimNode(Node):
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
         wall_start = time.monotonic()
         missed_in_a_row = 0
+        status_every = max(1, round(cfg.rate_hz))  # one status per simulated second
         for tick in range(n_ticks):
             t_ns = tick * period_ns
             self._fresh_command = False
             self._tick_stamp = t_ns
+            self.account.start(t_ns)
             self._publish(t_ns)
             if cfg.mode == "lockstep":
                 deadline = time.monotonic() + cfg.lockstep_timeout_s
@@ -342,7 +353,8 @@ class QuadSimNode(Node):
                 if self._fresh_command:
                     missed_in_a_row = 0
                 else:
-                    self.counts["missed"] += 1
+                    self.account.timed_out()
+                    self.counts["missed"] = self.account.missed
                     missed_in_a_row += 1
                     self.get_logger().warning(
                         f"no command for tick {tick} within {cfg.lockstep_timeout_s} s; holding the last one",
@@ -358,8 +370,32 @@ class QuadSimNode(Node):
                 while (remaining := next_wall - time.monotonic()) > 0:
                     executor.spin_once(timeout_sec=remaining)
             self.sim.step(self.u, period_ns * 1e-9)
+            self.account.stepped()
             self.counts["ticks"] += 1
+            if (tick + 1) % status_every == 0:
+                self._publish_status((tick + 1) * period_ns)
+        if n_ticks % status_every:  # the end of the flight, unless a second's status just said it
+            self._publish_status(n_ticks * period_ns)
         executor.remove_node(self)
+
+    def _publish_status(self, t_ns: int) -> None:
+        """The tick account at simulated time ``t_ns`` on :data:`STATUS_TOPIC`; WARN once a tick was late or missed."""
+        acc = self.account
+        self.counts["late"], self.counts["missed"] = acc.late, acc.missed
+        msg = DiagnosticArray()
+        ns_to_stamp(t_ns, msg.header.stamp)
+        bad = acc.late + acc.missed
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
+            name="quad_sim",
+            message=f"{acc.late} late and {acc.missed} missed of {acc.ticks} ticks" if bad else "every tick in time",
+            hardware_id=self.config.mode,
+        )
+        values = {**acc.as_dict(), "rate_hz": self.config.rate_hz, "commands": self.counts["commands"]}
+        values.update({k: self.counts[k] for k in ("rejected", "clipped", "stale")})
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg.status = [status]
+        self._status_pub.publish(msg)
 
     def _publish(self, t_ns: int) -> None:
         clock = Clock()
@@ -403,7 +439,7 @@ class QuadSimNode(Node):
         lost to that subscriber, so tick 0 waits for the match itself.
         """
         out = []
-        for pub in (self._clock_pub, self._odom_pub):
+        for pub in (self._clock_pub, self._odom_pub, self._status_pub):
             if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
                 out.append(f"{pub.topic_name} (subscriptions not yet matched)")
         if self._cmd_sub.get_publisher_count() < self.count_publishers(self._cmd_sub.topic_name):
@@ -416,6 +452,7 @@ class QuadSimNode(Node):
         return self.count_subscribers(topic) >= int(want)
 
     def close(self) -> None:
+        self.counts["late"], self.counts["missed"] = self.account.late, self.account.missed
         summary = ", ".join(f"{k}={v}" for k, v in self.counts.items())
         self.get_logger().info(f"stopped at t={self.sim.time:.2f} s: {summary}")
 

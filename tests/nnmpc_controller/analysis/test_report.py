@@ -138,3 +138,24 @@ def test_saturation_and_effort_are_judged_by_the_flight_s_own_vehicle():
     assert m["control_effort_rms"] == pytest.approx(float(np.sqrt(np.mean(deviations**2))), rel=1e-14)
     as_paper = flight_metrics(flight, QuadParams())  # the same commands judged by the paper's 0..9: 4 ticks
     assert as_paper["saturation_time_s"] == pytest.approx(4 * 0.01, abs=1e-15)
+
+
+def test_the_report_gives_the_sims_late_and_missed_ticks_from_its_last_status(tmp_path):
+    """The last /quad/sim_status is the whole flight's account; an older bag without one has no such metric."""
+    bag = synthetic_bag(tmp_path / "rt.mcap", (0.0, 0.0, 0.0))
+    assert "late_ticks" not in flight_metrics(read_flight(bag))
+    with McapRecorder(tmp_path / "status.mcap") as rec:
+        rec.add_topic("/quad/odom", "nav_msgs/msg/Odometry")
+        rec.add_topic("/quad/sim_status", "diagnostic_msgs/msg/DiagnosticArray")
+        for k in range(20):
+            rec.write(
+                "/quad/odom", k * 100_000_000, serialize_message(state_to_odometry(np.zeros(12), k * 100_000_000))
+            )
+        for second, (late, missed) in enumerate(((1, 0), (4, 2)), start=1):
+            status = DiagnosticArray()
+            ns_to_stamp(second * 1_000_000_000, status.header.stamp)
+            values = [("ticks", str(10 * second)), ("late_ticks", str(late)), ("missed_ticks", str(missed))]
+            status.status = [DiagnosticStatus(name="quad_sim", values=[KeyValue(key=k, value=v) for k, v in values])]
+            rec.write("/quad/sim_status", second * 1_000_000_000, serialize_message(status))
+    m = flight_metrics(read_flight(tmp_path / "status.mcap"))
+    assert (m["late_ticks"], m["missed_ticks"]) == (4, 2)

@@ -89,6 +89,14 @@ def test_every_graph_topic_has_one_message_per_tick(flight):
         assert counts.get(topic) == TICKS, counts
 
 
+def test_the_sims_account_says_every_lockstep_tick_was_answered(flight):
+    statuses = flight["messages"]["/quad/sim_status"]
+    assert [t for t, _ in statuses] == [k * 1_000_000_000 for k in range(1, int(DURATION) + 1)]  # each second
+    last = {kv.key: kv.value for kv in statuses[-1][1].status[0].values}
+    assert (last["ticks"], last["late_ticks"], last["missed_ticks"], last["commands"]) == ("300", "0", "0", "300")
+    assert (flight["metrics"]["late_ticks"], flight["metrics"]["missed_ticks"]) == (0, 0)  # nnmpc report's
+
+
 def test_odometry_is_10_hz_on_the_bag_clock(flight):
     times = np.array([t for t, _ in flight["messages"]["/quad/odom"]])
     np.testing.assert_array_equal(times, np.arange(TICKS) * 100_000_000)

@@ -69,6 +69,9 @@ def flight_metrics(flight: Flight, params: QuadParams | None = None, settle_s: f
         metrics.update(warn_ticks=int(np.count_nonzero(level == 1)), error_ticks=int(np.count_nonzero(level == 2)))
     if flight.fallback_levels is not None:  # the NNMPC's ladder, when its diagnostics carry it
         metrics["fallback_ticks"] = fallback_ticks(flight)
+    for key in ("late_ticks", "missed_ticks"):  # the sim's account: realtime ticks that held the last command
+        if key in flight.sim_status:
+            metrics[key] = int(flight.sim_status[key])
     return metrics
 
 

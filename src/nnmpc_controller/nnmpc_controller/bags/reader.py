@@ -151,6 +151,7 @@ def read_flight(path: Path | str) -> Flight:
     cmds: dict[int, NDArray[np.float64]] = {}
     refs: dict[int, tuple[NDArray[np.float64], float]] = {}
     diags: dict[int, dict[str, float]] = {}
+    sim_status: dict[str, float] = {}
     unusable = 0
     for topic, t_ns, msg in read_messages(path):
         counts[topic] = counts.get(topic, 0) + 1
@@ -165,6 +166,8 @@ def read_flight(path: Path | str) -> Flight:
                 refs[h.stamp_ns] = (h.position[0], float(h.yaw[0]))
             elif topic == "/nnmpc/diagnostics" and msg.status:
                 diags[stamp_to_ns(msg.header.stamp)] = _numeric_values(msg.status[0])
+            elif topic == "/quad/sim_status" and msg.status:  # the last one is the whole flight's account
+                sim_status = _numeric_values(msg.status[0])
         except ValueError:  # NaN odometry, a malformed horizon: recorded, but not a usable sample
             unusable += 1
     if not odom:
@@ -187,6 +190,7 @@ def read_flight(path: Path | str) -> Flight:
         unusable=unusable,
         name=str(path),
         meta=read_metadata(path),
+        sim_status=sim_status,
     )
 
 

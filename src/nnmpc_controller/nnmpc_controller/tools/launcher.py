@@ -46,6 +46,9 @@ _PR_SET_PDEATHSIG = 1
 MODES = ("lockstep", "realtime")  # the sim's pacing: wait for each command, or keep the wall clock
 
 NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
+# The nodes whose clock is the simulated one: the controller's watchdogs run on it. The sim publishes
+# /clock, traj_gen and the recorder read stamps: each /clock subscription more costs every tick's publish.
+SIM_TIME_NODES = ("nnmpc_controller", "viz")
 VIZ = "viz"  # the live view (--viz): started after the graph, outside the start gate, stopped with the publishers
 VIZ_PORT = 8765
 EXECUTABLES = {
@@ -226,7 +229,14 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     # Tick 0 waits until every node that must see it, the recorder above all, subscribes.
     gate = [
         f"{topic}@recorder"
-        for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics")
+        for topic in (
+            "/clock",
+            "/quad/odom",
+            "/quad/reference",
+            "/quad/rotor_cmd",
+            "/nnmpc/diagnostics",
+            "/quad/sim_status",
+        )
     ]
     gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
     tick = 1.0 / float(spec.rate_hz)
@@ -337,7 +347,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
                 exe = find_executable(*EXECUTABLES[name])
             except LookupFailure as exc:
                 raise FlightError(f"node '{name}': {exc} (is the package installed? run `make setup`)") from exc
-            args = [exe, "--ros-args", "-p", "use_sim_time:=true"]
+            args = [exe, "--ros-args"] + (["-p", "use_sim_time:=true"] if name in SIM_TIME_NODES else [])
             for key, value in params[name].items():
                 args += ["-p", f"{key}:={_fmt(value)}"]
             logs[name] = (log_dir / f"{name}.log").open("w")

@@ -44,6 +44,7 @@ TOPICS = {
     "/quad/odom": "nav_msgs/msg/Odometry",
     "/quad/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
     "/quad/rotor_cmd": "std_msgs/msg/Float64MultiArray",
+    "/quad/sim_status": "diagnostic_msgs/msg/DiagnosticArray",
     "/rosout": "rcl_interfaces/msg/Log",
 }
 CONTROLLER = "/nnmpc_controller"
