@@ -48,3 +48,27 @@ def test_simulator_noise_is_seeded_and_off_by_default():
         b.step(np.full(4, 4.905), 0.1)
     assert np.array_equal(a.measure(), b.measure())
     assert not np.allclose(a.state, s, atol=1e-6)  # the disturbance did act
+
+
+@pytest.mark.parametrize("vehicle", ["paper", "hummingbird"])
+def test_the_float_loop_is_bit_for_bit_the_numpy_rk4_with_disturbance_and_ground(vehicle):
+    """Simulator.step runs RK4 on Python floats (rk4_step_floats): the same result as numpy's rk4_step, to the bit."""
+    from quad_common import rk4_step
+    from quad_common.vehicle import load_vehicle
+
+    params = QuadParams() if vehicle == "paper" else load_vehicle(vehicle).to_quad_params()
+    rng = np.random.default_rng(11)
+    cfg = SimConfig(disturbance_std_linear=0.5, disturbance_std_angular=0.2, seed=3)
+    for trial in range(6):
+        start = np.concatenate([rng.normal(0, 1, 3), rng.normal(0, 0.3, 3), rng.normal(0, 1, 6)])
+        start[2] = 0.02 if trial % 2 else 2.0  # every other one touches the ground within the tick
+        u = np.array(params.hover_u) * rng.uniform(0.3, 1.4, 4)
+        sim = Simulator(params, cfg, state=start.copy())
+        twin = Simulator(params, cfg, state=start.copy())  # the same seed: the same disturbance draw
+        got = sim.step(u, 0.1)
+        u_held = np.clip(u, params.u_min, params.u_max)
+        d = twin._draw_disturbance()
+        want = start.copy()
+        for _ in range(100):
+            want = twin._ground_contact(rk4_step(want, u_held, 0.001, params, d), u_held)
+        assert np.array_equal(got, want), (trial, np.abs(got - want).max())

@@ -37,6 +37,7 @@ __all__ = [
     "mix",
     "mixer_matrix",
     "rk4_step",
+    "rk4_step_floats",
     "rotation_matrix",
     "state_derivative",
     "unmix",
@@ -213,6 +214,32 @@ def rk4_step(
     k3 = state_derivative(s + 0.5 * dt * k2, u, params, disturbance)
     k4 = state_derivative(s + dt * k3, u, params, disturbance)
     return s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def rk4_step_floats(
+    s: list[float], u: list[float], dt: float, params: QuadParams, disturbance: list[float] | None = None
+) -> list[float]:
+    """:func:`rk4_step` on Python floats: the same operations in the same order, so bit for bit its result.
+
+    The simulator's 1 kHz inner loop: each of the four stages is one call of
+    :func:`dynamics_equations` with ``math``, and no numpy array is made or
+    converted (about 400 of them per 0.1 s tick otherwise). Raises
+    ``ValueError`` or ``OverflowError`` on a non-finite state, where the
+    caller falls back to :func:`rk4_step` (which returns NaN/inf as arrays do).
+    """
+    half, sixth = 0.5 * dt, dt / 6.0
+
+    def f(x: list[float]) -> list[float]:
+        k = dynamics_equations(x, u, params, math.sin, math.cos, math.sqrt)
+        if disturbance is not None:
+            k[6:12] = [a + d for a, d in zip(k[6:12], disturbance)]
+        return [float(v) for v in k]
+
+    k1 = f(s)
+    k2 = f([a + half * b for a, b in zip(s, k1)])
+    k3 = f([a + half * b for a, b in zip(s, k2)])
+    k4 = f([a + dt * b for a, b in zip(s, k3)])
+    return [a + sixth * (((b1 + 2.0 * b2) + 2.0 * b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
 
 
 def hover_state(position: ArrayLike = (0.0, 0.0, 0.0), yaw: float = 0.0) -> FloatArray:

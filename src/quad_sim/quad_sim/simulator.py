@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step
+from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step, rk4_step_floats
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import DEFAULT_PLANT, PLANTS, QuadParams
 
@@ -157,11 +157,7 @@ class Simulator:
         n_sub = max(1, round(duration / self.config.dt_internal))
         h = duration / n_sub
         disturbance = self._draw_disturbance()
-        s = self.state
-        for _ in range(n_sub):
-            s = rk4_step(s, u_held, h, self.params, disturbance)
-            if self.config.ground:
-                s = self._ground_contact(s, u_held)
+        s = self._integrate(self.state, u_held, h, n_sub, disturbance)
         if not np.all(np.isfinite(s)):
             raise SimulationError(
                 f"the state became non-finite at t = {self.time + duration:.3f} s (u = {u_held.tolist()})"
@@ -169,6 +165,24 @@ class Simulator:
         self.state = s
         self.time += duration
         return s.copy()
+
+    def _integrate(
+        self, s: NDArray[np.float64], u: NDArray[np.float64], h: float, n_sub: int, d: NDArray[np.float64] | None
+    ) -> NDArray[np.float64]:
+        """``n_sub`` RK4 steps of ``h``, on Python floats (:func:`rk4_step_floats`, bit for bit :func:`rk4_step`)."""
+        x, u_list = s.tolist(), u.tolist()
+        d_list = None if d is None else np.asarray(d, dtype=np.float64).tolist()
+        for i in range(n_sub):
+            try:
+                x = rk4_step_floats(x, u_list, h, self.params, d_list)
+            except (ValueError, OverflowError):  # a non-finite state: numpy carries the NaN/inf on to the check
+                arr = np.array(x)
+                for _ in range(n_sub - i):
+                    arr = rk4_step(arr, u, h, self.params, d)
+                return arr
+            if self.config.ground and x[2] <= 0.0:
+                x = self._ground_contact(np.array(x), u).tolist()
+        return np.array(x)
 
     def measure(self) -> NDArray[np.float64]:
         """The state as odometry reports it: true state plus seeded measurement noise."""
