@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
@@ -31,7 +31,9 @@ from nnmpc_controller.nodes.controller import ControllerNode
 from nnmpc_controller.nodes.recorder import RecorderNode
 from quad_common import QuadParams, horizon_to_msg, hover_state, msg_to_horizon
 from quad_common.conversions import state_to_odometry
+from quad_common.errors import HorizonError
 from quad_common.horizon import Horizon
+from quad_common.horizon_cdr import cdr_to_horizon, horizon_to_cdr
 from quad_sim.node import QuadSimNode
 from traj_gen import make_trajectory, sample_horizon
 from traj_gen.node import TrajGenNode
@@ -247,9 +249,25 @@ def test_fuzzed_clock_gives_a_finite_horizon_or_nothing(traj_gen, sec, nanosec):
     msg.clock.sec, msg.clock.nanosec = sec, nanosec
     before = len(traj_gen._pub.publish.messages)
     traj_gen._on_clock(msg)
-    for out in traj_gen._pub.publish.messages[before:]:
-        horizon = msg_to_horizon(out)  # decodes, so it is finite and evenly spaced
+    for out in traj_gen._pub.publish.messages[before:]:  # the CDR bytes it publishes
+        horizon = cdr_to_horizon(out)  # decodes, so it is finite and evenly spaced
         assert len(horizon) == 21
+        message = msg_to_horizon(deserialize_message(out, MultiDOFJointTrajectory))  # as rclpy reads them
+        assert horizon.stamp_ns == message.stamp_ns and np.array_equal(horizon.position, message.position)
+
+
+@FUZZ
+@given(st.binary(max_size=600), st.integers(0, 599), st.binary(min_size=1, max_size=8))
+def test_fuzzed_reference_bytes_decode_or_give_a_horizon_error(garbage, at, patch):
+    """The controller's reference decoder on any bytes: a horizon, or a HorizonError, never another error."""
+    good = bytearray(horizon_to_cdr(sample_horizon(make_trajectory("rd1"), 0.0, 21, 0.1), 0, 0.1))
+    good[at : at + len(patch)] = patch  # a corrupted real message
+    for data in (garbage, bytes(good), b"\x00\x01\x00\x00" + garbage):
+        try:
+            horizon = cdr_to_horizon(data)
+        except HorizonError:
+            continue
+        assert len(horizon) >= 1 and np.all(np.isfinite(horizon.position))
 
 
 # -- the recorder: any topic, as serialized bytes -----------------------------------------------------

@@ -8,7 +8,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from capture import Capture
-from quad_common import msg_to_horizon
+from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.errors import StartupError
 from traj_gen import make_trajectory
 from traj_gen.node import TrajGenNode
@@ -19,7 +19,7 @@ def _horizon_at(node: TrajGenNode, sec: int):
     clock = Clock()
     clock.clock.sec = sec
     node._on_clock(clock)
-    return msg_to_horizon(capture.messages[0])
+    return cdr_to_horizon(capture.messages[0])  # the CDR bytes traj_gen publishes
 
 
 def test_a_circle_is_flown_with_the_given_radius_height_and_speed(rclpy_context):

@@ -21,7 +21,7 @@ from quad_common.errors import HorizonError
 if TYPE_CHECKING:
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-__all__ = ["Horizon", "HorizonError", "HorizonPoint", "horizon_to_msg", "msg_to_horizon"]
+__all__ = ["Horizon", "HorizonError", "HorizonPoint", "horizon_to_msg", "msg_to_horizon", "validate_horizon"]
 
 
 MAX_ACCELERATION = 1e4  # m/s^2: with quad_common.conversions' MAX_POSITION and MAX_VELOCITY, the bounds of any flight
@@ -108,18 +108,14 @@ def msg_to_horizon(msg: object) -> Horizon:
     if not points:
         raise HorizonError("reference horizon is empty")
     n = len(points)
-    pos, vel, acc, yaw, t_from = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros(n)
+    pos, quat, vel, acc, t_from = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
     for j, p in enumerate(points):
         if len(p.transforms) != 1:
             raise HorizonError(f"reference point {j} has {len(p.transforms)} transforms, expected 1")
         tf = p.transforms[0]
         pos[j] = (tf.translation.x, tf.translation.y, tf.translation.z)
         q = tf.rotation
-        norm_sq = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w
-        if not (math.isfinite(norm_sq) and norm_sq > 1e-12):
-            raise HorizonError(f"reference point {j} has no orientation (quaternion norm^2 {norm_sq})")
-        # atan2 of the unnormalised products: the 1/|q|^2 factor cancels.
-        yaw[j] = math.atan2(2.0 * (q.w * q.z + q.x * q.y), norm_sq - 2.0 * (q.y * q.y + q.z * q.z))
+        quat[j] = (q.x, q.y, q.z, q.w)
         if p.velocities:
             v = p.velocities[0].linear
             vel[j] = (v.x, v.y, v.z)
@@ -127,6 +123,29 @@ def msg_to_horizon(msg: object) -> Horizon:
             a = p.accelerations[0].linear
             acc[j] = (a.x, a.y, a.z)
         t_from[j] = p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+    stamp = msg.header.stamp  # type: ignore[attr-defined]
+    return validate_horizon(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), pos, quat, vel, acc, t_from)
+
+
+def validate_horizon(
+    stamp_ns: int,
+    pos: NDArray[np.float64],
+    quat: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    acc: NDArray[np.float64],
+    t_from: NDArray[np.float64],
+) -> Horizon:
+    """The Horizon of decoded points (quaternions (n, 4) as x y z w, times from start (n,)), or the
+    HorizonError naming their first defect: a point without orientation, a non-finite value, a value
+    beyond a flight's bounds, or uneven spacing in time. Shared by the message and the CDR decoders."""
+    n = len(t_from)
+    yaw = np.zeros(n)
+    for j, (qx, qy, qz, qw) in enumerate(quat.tolist()):
+        norm_sq = qx * qx + qy * qy + qz * qz + qw * qw
+        if not (math.isfinite(norm_sq) and norm_sq > 1e-12):
+            raise HorizonError(f"reference point {j} has no orientation (quaternion norm^2 {norm_sq})")
+        # atan2 of the unnormalised products: the 1/|q|^2 factor cancels.
+        yaw[j] = math.atan2(2.0 * (qw * qz + qx * qy), norm_sq - 2.0 * (qy * qy + qz * qz))
     if not (
         np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(acc)) and np.all(np.isfinite(yaw))
     ):
@@ -143,5 +162,4 @@ def msg_to_horizon(msg: object) -> Horizon:
     dt = float(t_from[1] - t_from[0]) if n > 1 else 0.0
     if n > 1 and (dt <= 0 or not np.allclose(np.diff(t_from), dt, atol=1e-6)):
         raise HorizonError("reference points are not evenly spaced in time_from_start")
-    stamp = msg.header.stamp  # type: ignore[attr-defined]
-    return Horizon(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), dt, pos, vel, acc, np.unwrap(yaw))
+    return Horizon(stamp_ns, dt, pos, vel, acc, np.unwrap(yaw))

@@ -8,7 +8,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common.horizon import horizon_to_msg
+from quad_common.errors import HorizonError
+from quad_common.horizon_cdr import horizon_to_cdr
 from quad_common.params import HORIZON_STEPS, TICK_S
 from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
@@ -77,12 +78,14 @@ class TrajGenNode(Node):
         self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, graph_qos(latched=True))
         self.create_subscription(Clock, "/clock", self._on_clock, graph_qos())
         self._last_ns: int | None = None
-        self._prepared: tuple[int, MultiDOFJointTrajectory] | None = None
+        self._prepared: tuple[int, bytes] | None = None
         self.published = 0
 
-    def _build(self, t_ns: int) -> MultiDOFJointTrajectory:
+    def _build(self, t_ns: int) -> bytes:
+        """The horizon at ``t_ns`` as the message's CDR bytes (``horizon_to_cdr``: what ``serialize_message``
+        of ``horizon_to_msg`` gives, without a Python object per point); published as they are."""
         points = sample_horizon(self.trajectory, t_ns * 1e-9, self.horizon + 1, self.dt)
-        return horizon_to_msg(points, t_ns, self.dt, self.frame_id)
+        return horizon_to_cdr(points, t_ns, self.dt, self.frame_id)
 
     def _on_clock(self, msg: Clock) -> None:
         t_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
@@ -90,11 +93,17 @@ class TrajGenNode(Node):
             return
         self._last_ns = t_ns
         prepared = self._prepared
-        self._pub.publish(prepared[1] if prepared is not None and prepared[0] == t_ns else self._build(t_ns))
-        self.published += 1
-        # Ticks are regular: build the next horizon now, off the lockstep critical path.
-        next_ns = t_ns + round(self.dt * 1e9)
-        self._prepared = (next_ns, self._build(next_ns))
+        try:
+            self._pub.publish(prepared[1] if prepared is not None and prepared[0] == t_ns else self._build(t_ns))
+            self.published += 1
+            # Ticks are regular: build the next horizon now, off the lockstep critical path.
+            next_ns = t_ns + round(self.dt * 1e9)
+            self._prepared = (next_ns, self._build(next_ns))
+        except HorizonError as exc:  # a clock no stamp can carry: nothing to publish
+            self._prepared = None
+            self.get_logger().error(
+                f"no reference for /clock t = {t_ns * 1e-9:.3f} s: {exc}", throttle_duration_sec=1.0
+            )
 
     def close(self) -> None:
         self.get_logger().info(f"published {self.published} reference horizons of '{self.trajectory.name}'")

@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from capture import Capture
 from nnmpc_controller.nodes.controller import ControllerNode
@@ -108,7 +110,8 @@ def test_traj_gen_publishes_the_horizon_for_each_new_clock(rclpy_context):
         node._on_clock(clock)
         node._on_clock(clock)  # the same time again: nothing new
         assert len(capture.messages) == 1
-        h = msg_to_horizon(capture.messages[0])
+        sent = capture.messages[0]  # the message's CDR bytes (quad_common.horizon_cdr), as rclpy would send them
+        h = msg_to_horizon(deserialize_message(sent, MultiDOFJointTrajectory))
         assert len(h) == 21 and h.stamp_ns == 1_500_000_000
         np.testing.assert_allclose(h.position[3], make_trajectory("rd1")(1.8).position, atol=1e-12)
     finally:

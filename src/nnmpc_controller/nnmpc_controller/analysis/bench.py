@@ -1,8 +1,10 @@
 """``nnmpc bench``: speed of the parts and of the lockstep graph, as p50/p99 with ratios.
 
 Figures: one call of the dynamics function, one 0.1 s simulator tick (100 RK4
-steps), one controller tick, and the real-time factor of a whole 30 s rd1
-flight through DDS against the same flight in-process (the graph's overhead).
+steps), one geometric-controller tick, and the real-time factor of a whole 30 s
+rd1 flight through DDS against the same flight in-process (the graph's
+overhead); then :mod:`.bench_speed`'s: the NNMPC tick's profile and its floor,
+a lockstep NNMPC flight, and realtime NNMPC flights at 50 and 100 Hz.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from nnmpc_controller.analysis.bench_speed import graph_figures, odometry_send_times, print_speed, tick_figures
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
 from nnmpc_controller.analysis.metrics import machine_description, percentiles
 from nnmpc_controller.controllers import make_controller
@@ -34,14 +37,6 @@ def _time_calls(fn: Callable[[], object], n: int) -> list[float]:
         fn()
         out.append(time.perf_counter() - t0)
     return out
-
-
-def _odometry_send_times(bag: Path) -> list[float]:
-    """Wall-clock send times (s) of the flight's odometry: the recorder keeps them as publish time."""
-    from mcap.reader import make_reader
-
-    with bag.open("rb") as f:
-        return [m.publish_time * 1e-9 for _, _, m in make_reader(f).iter_messages(topics=["/quad/odom"])]
 
 
 def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
@@ -70,7 +65,7 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
         bag = Path(tmp) / "bench.mcap"
         launched = time.time()
         flight = fly(FlightSpec(controller="geometric", duration=duration, bag=bag), progress=False)
-        sent = _odometry_send_times(bag)
+        sent = odometry_send_times(bag)
     flying = sent[-1] - sent[0]
     results["lockstep_flight"] = {
         "sim_seconds": duration,
@@ -96,6 +91,9 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
         f"+ ticking {lf['ticking_s']:.2f} s (x{lf['ticking_real_time_factor']:.1f}) + shutdown {lf['shutdown_s']:.2f} s; "
         f"in-process {lf['in_process_wall_s']:.2f} s, graph/in-process = {lf['graph_over_in_process']:.2f}"
     )
+    speed = {**tick_figures(quick), **graph_figures(quick)}
+    results.update(speed)
+    print_speed(speed)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(results, indent=2))

@@ -31,6 +31,10 @@ __all__ = [
 ]
 
 
+# What a Flight is made of; the other topics of a bag (the scene, /tf, the predicted path) are only counted.
+FLIGHT_TOPICS = {"/quad/odom", "/quad/rotor_cmd", "/quad/reference", "/nnmpc/diagnostics", "/quad/sim_status"}
+
+
 def read_messages(path: Path | str, topics: set[str] | None = None) -> Iterator[tuple[str, int, Any]]:
     """Yield (topic, log_time_ns, decoded message) in file order, tolerant of a truncated file.
 
@@ -48,23 +52,31 @@ def read_raw_messages(path: Path | str, topics: set[str] | None = None) -> Itera
     yield from _records(Path(path), topics, decode=False)
 
 
-def _records(path: Path, topics: set[str] | None, *, decode: bool) -> Iterator[tuple[str, str, int, Any]]:
+def _records(path: Path, topics: set[str] | None, *, decode: bool | set[str]) -> Iterator[tuple[str, str, int, Any]]:
+    """(topic, type, log time, message) of ``topics`` (all: None); the message decoded when ``decode`` is
+    True or names its topic, else its CDR bytes (decoding is most of a bag's read time: only what is used)."""
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
     size_at_open = _check_bag_file(path)
     selected = sorted(topics) if topics else None
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
     with path.open("rb") as stream:
-        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        reader = NonSeekingReader(stream, validate_crcs=True)
         try:
-            if decode:
-                for schema, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=selected, log_time_order=False
-                ):
-                    yield channel.topic, schema.name if schema else "", message.log_time, decoded
-            else:
-                for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
-                    yield channel.topic, schema.name if schema else "", message.log_time, message.data
+            for schema, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
+                data: Any = message.data
+                if decode is True or (decode and channel.topic in decode):
+                    decoder = decoders.get(channel.id)
+                    if decoder is None:
+                        decoder = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                    if decoder is None:
+                        raise BagReadError(f"{path}: no decoder for topic {channel.topic} ({channel.message_encoding})")
+                    data = decoder(message.data)
+                yield channel.topic, schema.name if schema else "", message.log_time, data
+        except BagReadError:
+            raise
         except Exception as exc:
             _raise_unless_truncated(path, stream.tell(), size_at_open, exc)
 
@@ -142,8 +154,8 @@ def read_flight(path: Path | str) -> Flight:
     ``fallback_levels`` is the NNMPC's ``fallback_level`` diagnostic where the
     diagnostics carry it (NaN on the ticks they do not), else None.
     """
-    from quad_common import msg_to_horizon
     from quad_common.conversions import command_stamp_ns, odometry_to_state, stamp_to_ns
+    from quad_common.horizon_cdr import cdr_to_horizon
 
     path = Path(path)
     counts: dict[str, int] = {}
@@ -153,7 +165,8 @@ def read_flight(path: Path | str) -> Flight:
     diags: dict[int, dict[str, float]] = {}
     sim_status: dict[str, float] = {}
     unusable = 0
-    for topic, t_ns, msg in read_messages(path):
+    decoded = FLIGHT_TOPICS - {"/quad/reference"}
+    for topic, _type, t_ns, msg in _records(path, None, decode=decoded):  # every topic counted, these decoded
         counts[topic] = counts.get(topic, 0) + 1
         try:
             if topic == "/quad/odom":
@@ -161,8 +174,8 @@ def read_flight(path: Path | str) -> Flight:
             elif topic == "/quad/rotor_cmd":
                 stamp = command_stamp_ns(msg)
                 cmds[t_ns if stamp is None else stamp] = np.asarray(msg.data, dtype=float)
-            elif topic == "/quad/reference":
-                h = msg_to_horizon(msg)
+            elif topic == "/quad/reference":  # taken as CDR bytes: the message decoder is slow on 21 points
+                h = cdr_to_horizon(msg)
                 refs[h.stamp_ns] = (h.position[0], float(h.yaw[0]))
             elif topic == "/nnmpc/diagnostics" and msg.status:
                 diags[stamp_to_ns(msg.header.stamp)] = _numeric_values(msg.status[0])

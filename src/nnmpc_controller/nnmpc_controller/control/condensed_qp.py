@@ -231,7 +231,9 @@ class CondensedQP:
         start = time.perf_counter()
         nan = np.full((self.nu, self.m), np.nan)
         # A sum is finite only if every term is (an overflow to inf fails too, as it should).
-        if not (math.isfinite(float(p.sum())) and math.isfinite(float(q.sum())) and math.isfinite(float(a.sum()))):
+        with np.errstate(over="ignore", invalid="ignore"):  # inf - inf in a sum: reported as non-finite below
+            sums = (float(p.sum()), float(q.sum()), float(a.sum()))
+        if not all(math.isfinite(v) for v in sums):
             self._last = None
             return QPResult(nan, "non-finite problem data", 0, 0.0, float("nan"))
         if np.isnan(lo).any() or np.isnan(hi).any() or (lo > hi).any():

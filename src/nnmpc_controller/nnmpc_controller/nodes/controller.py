@@ -30,6 +30,7 @@ from nnmpc_controller.nodes import controller_policy as policy
 from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_msg
 from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
+from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.params import TICK_S
 from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
 from quad_common.vehicle import DEFAULT_VEHICLE
@@ -72,8 +73,10 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, reliable)
         self._path_pub = self.create_publisher(Path, cfg.predicted_path_topic, reliable)
         self.create_subscription(Odometry, cfg.odom_topic, self._on_odom, reliable)
+        # Taken as CDR bytes and decoded by quad_common.horizon_cdr: rclpy's per-point message objects cost
+        # about 1.5 ms a tick, on the lockstep loop's critical path.
         self.create_subscription(
-            MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True)
+            MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True), raw=True
         )
         self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)
@@ -128,9 +131,10 @@ class ControllerNode(Node):
         self._pending = (t_ns, state, time.monotonic())
         self._maybe_tick()
 
-    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    def _on_reference(self, msg: bytes | MultiDOFJointTrajectory) -> None:
+        """The subscription's CDR bytes, or a message object (a caller of this callback's own)."""
         try:
-            self._reference = msg_to_horizon(msg)
+            self._reference = cdr_to_horizon(msg) if isinstance(msg, bytes) else msg_to_horizon(msg)
         except HorizonError as exc:
             self.counts["bad_reference"] += 1
             self.get_logger().warning(f"rejected reference ({exc})", throttle_duration_sec=1.0)

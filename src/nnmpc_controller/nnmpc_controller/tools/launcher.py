@@ -19,7 +19,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import yaml
 
@@ -36,9 +36,6 @@ from quad_sim.simulator import DEFAULT_PLANT, PLANTS
 from traj_gen import Trajectory, make_trajectory
 from traj_gen.trajectories import SWEEP_OPTIONS
 
-if TYPE_CHECKING:
-    from rosgraph_msgs.msg import Clock
-
 __all__ = ["MODES", "FlightError", "FlightSpec", "fly"]
 
 _PR_SET_PDEATHSIG = 1
@@ -49,6 +46,7 @@ NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
 # The nodes whose clock is the simulated one: the controller's watchdogs run on it. The sim publishes
 # /clock, traj_gen and the recorder read stamps: each /clock subscription more costs every tick's publish.
 SIM_TIME_NODES = ("nnmpc_controller", "viz")
+SIM_STATUS_TOPIC = "/quad/sim_status"  # quad_sim.node.STATUS_TOPIC (not imported: that module loads rclpy)
 VIZ = "viz"  # the live view (--viz): started after the graph, outside the start gate, stopped with the publishers
 VIZ_PORT = 8765
 EXECUTABLES = {
@@ -205,14 +203,6 @@ def _trajectory(spec: FlightSpec) -> Trajectory:
         raise FlightSpecError("--param", f"--param traj_gen: {exc}") from exc
 
 
-def _tick_s(spec: FlightSpec) -> float:
-    """The sim's tick period: 1 / its ``rate_hz`` when the flight sets one, else the default Ts."""
-    rate = spec.params.get("quad_sim", {}).get("rate_hz")
-    if rate is None:
-        return 1.0 / spec.rate_hz
-    return 1.0 / float(yaml.safe_load(rate) if isinstance(rate, str) else rate)
-
-
 def _fmt(value: object, *, quote: bool = False) -> str:
     """A value as a ``-p name:=value`` override (YAML); strings in lists are quoted."""
     if isinstance(value, (list, tuple)):
@@ -238,7 +228,8 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
             "/quad/sim_status",
         )
     ]
-    gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller", "/clock@nnmpc_fly"]
+    gate += ["/clock@traj_gen", "/quad/odom@nnmpc_controller", "/quad/reference@nnmpc_controller"]
+    gate += [f"{SIM_STATUS_TOPIC}@nnmpc_fly"]
     tick = 1.0 / float(spec.rate_hz)
     base: dict[str, dict[str, object]] = {
         "recorder": {
@@ -275,39 +266,40 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
     return base
 
 
-class _ClockFollower:
-    """Follows /clock from inside the launcher, to know the flight's time and draw its progress bar."""
+class _StatusFollower:
+    """Follows the sim's status (``/quad/sim_status``, each simulated second and at the end) from inside
+    the launcher, to know how far the flight is and draw its progress bar.
 
-    def __init__(self, duration: float, enabled: bool, tick_s: float) -> None:
+    Not /clock: one message per tick woke the launcher up every tick, a quarter of a core of the 2-core
+    machine spent on a progress bar.
+    """
+
+    def __init__(self, duration: float, enabled: bool) -> None:
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
+
+        from quad_common.ros_support import graph_qos
 
         rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self._rclpy = rclpy
         self.node = Node("nnmpc_fly")
-        self.sim_time = 0.0
+        self.sim_time = 0.0  # simulated seconds flown
         self.duration = duration
-        self.tick_s = tick_s
         self.bar = Progress(duration, enabled=enabled)
         self._last_draw = -1.0
-        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.node.create_subscription(DiagnosticArray, SIM_STATUS_TOPIC, self._on_status, graph_qos())
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
+    def _on_status(self, msg: Any) -> None:
+        self.sim_time = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
     def poll(self, wall_elapsed: float) -> None:
-        """Spin once; redraw after each simulated second and at the last tick (``duration`` - one tick)."""
+        """Spin once; redraw when the sim has said how far it is."""
         self._rclpy.spin_once(self.node, timeout_sec=0.02)  # also how soon the end of the flight is seen
-        if self.sim_time != self._last_draw and (
-            self.sim_time - self._last_draw >= 1.0 or self.sim_time >= self.duration - 1.1 * self.tick_s
-        ):
+        if self.sim_time != self._last_draw:
             self._last_draw = self.sim_time
             rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
-            # The clock of the last tick reads duration - one tick: count the tick it starts as done.
-            self.bar.update(
-                self.sim_time + self.tick_s, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time"
-            )
+            self.bar.update(self.sim_time, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time")
 
     def close(self) -> None:
         self.bar.close()
@@ -335,7 +327,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     params = _node_params(spec)
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs = {}
-    tracker: _ClockFollower | None = None
+    tracker: _StatusFollower | None = None
     wall_start = time.monotonic()
     failure: str | None = None
     viz_warned = False
@@ -354,7 +346,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             procs[name] = subprocess.Popen(
                 args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent
             )
-        tracker = _ClockFollower(spec.duration, progress, _tick_s(spec))
+        tracker = _StatusFollower(spec.duration, progress)
         while True:
             tracker.poll(time.monotonic() - wall_start)
             sim_rc = procs["quad_sim"].poll()

@@ -1,0 +1,185 @@
+"""The reference horizon straight to and from its CDR bytes: ``trajectory_msgs/MultiDOFJointTrajectory`` (no rclpy).
+
+The same message as :func:`quad_common.horizon.horizon_to_msg` builds and
+:func:`quad_common.horizon.msg_to_horizon` reads, without a Python object per
+point: rclpy's ``serialize_message`` of a 21-point horizon cost about 0.35 ms
+and ``deserialize_message`` plus the decoding about 1.5 ms on the project's
+2-core machine, every tick, on the lockstep loop's critical path.
+
+- :func:`horizon_to_cdr` packs the points into the bytes ``serialize_message``
+  gives for ``horizon_to_msg`` of them (byte for byte, tested), with one
+  ``struct`` format per layout; a publisher sends them as they are.
+- :func:`cdr_to_horizon` walks the bytes of any such message, whatever
+  publisher made it, and validates as ``msg_to_horizon`` does, with the same
+  errors (:class:`~quad_common.errors.HorizonError` naming the defect), plus
+  one for bytes that are not a whole message.
+
+The encoding is ROS 2's: a 4-byte encapsulation header (``00 01``: CDR,
+little endian), then the fields in order, each aligned to its size counted
+from the end of that header.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Sequence
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_common.errors import HorizonError
+from quad_common.horizon import Horizon, HorizonPoint, validate_horizon
+
+__all__ = ["cdr_to_horizon", "horizon_to_cdr"]
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_TIME = struct.Struct("<iI")
+_TRANSFORM = struct.Struct("<7d")
+
+
+def _string_bytes(text: str) -> bytes:
+    return text.encode() + b"\x00"
+
+
+@lru_cache(maxsize=16)
+def _layout(n_points: int, frame_id: str, joint: str) -> struct.Struct:
+    """The struct format of a horizon of ``n_points`` with one transform, velocity and acceleration each."""
+    fmt, offset = ["<"], 0
+
+    def put(code: str, size: int, count: int = 1) -> None:
+        nonlocal offset
+        pad = -offset % size
+        if pad:
+            fmt.append(f"{pad}x")
+        fmt.append(f"{count}{code}" if count != 1 else code)
+        offset += pad + size * count
+
+    put("i", 4)
+    put("I", 4)  # stamp
+    put("I", 4)
+    put("s", 1, len(_string_bytes(frame_id)))  # frame_id
+    put("I", 4)
+    put("I", 4)
+    put("s", 1, len(_string_bytes(joint)))  # joint_names: one
+    put("I", 4)  # the number of points
+    for _ in range(n_points):
+        put("I", 4)
+        put("d", 8, 7)  # one transform: translation, rotation
+        put("I", 4)
+        put("d", 8, 6)  # one velocity: linear, angular
+        put("I", 4)
+        put("d", 8, 6)  # one acceleration
+        put("i", 4)
+        put("I", 4)  # time_from_start
+    return struct.Struct("".join(fmt))
+
+
+def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_id: str = "world") -> bytes:
+    """The CDR bytes of ``horizon_to_msg(points, t_ns, dt, frame_id)``, without building the message.
+
+    Raises HorizonError for a stamp beyond ``builtin_interfaces/Time`` (seconds in int32).
+    """
+    joint = "base_link"
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    if not -(2**31) <= sec < 2**31:
+        raise HorizonError(f"reference stamp t = {sec} s: beyond a ROS time stamp (int32 seconds)")
+    values: list[object] = [sec, nanosec, len(_string_bytes(frame_id)), _string_bytes(frame_id)]
+    values += [1, len(_string_bytes(joint)), _string_bytes(joint), len(points)]
+    for j, point in enumerate(points):
+        px, py, pz = (float(v) for v in point.position)
+        vx, vy, vz = (float(v) for v in point.velocity)
+        ax, ay, az = (float(v) for v in point.acceleration)
+        half = point.yaw / 2
+        values += [1, px, py, pz, 0.0, 0.0, math.sin(half), math.cos(half)]
+        values += [1, vx, vy, vz, 0.0, 0.0, float(point.yaw_rate), 1, ax, ay, az, 0.0, 0.0, 0.0]
+        values += divmod(round(j * dt * 1e9), 1_000_000_000)
+    return _CDR_LE + _layout(len(points), frame_id, joint).pack(*values)
+
+
+class _Cursor:
+    """Reads CDR fields in order from a payload, each aligned to its size; running out is a HorizonError."""
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4 or data[0:2] != b"\x00\x01":
+            raise HorizonError("reference message: not little-endian CDR (encapsulation header)")
+        self.buf = memoryview(data)[4:]
+        self.at = 0
+
+    def take(self, fmt: struct.Struct, size: int) -> tuple[Any, ...]:
+        self.at += -self.at % size
+        try:
+            values = fmt.unpack_from(self.buf, self.at)
+        except struct.error:
+            raise HorizonError(f"reference message: truncated at byte {self.at + 4}") from None
+        self.at += fmt.size
+        return values
+
+    def count(self) -> int:
+        n: int = self.take(_U32, 4)[0]
+        if n > len(self.buf):  # a corrupt length; no sequence here can have more elements than bytes
+            raise HorizonError(f"reference message: a sequence of {n} elements in {len(self.buf)} bytes")
+        return n
+
+    def string(self) -> str:
+        length = self.count()
+        raw = bytes(self.buf[self.at : self.at + length])
+        self.at += length
+        return raw[:-1].decode(errors="replace")
+
+    def doubles(self, n: int) -> tuple[float, ...]:
+        return self.take(struct.Struct(f"<{n}d"), 8)
+
+
+def cdr_to_horizon(data: bytes) -> Horizon:
+    """Decode and validate the CDR bytes of a reference message, as ``msg_to_horizon`` does the message."""
+    cur = _Cursor(data)
+    sec, nanosec = cur.take(_TIME, 4)
+    frame_id = cur.string()
+    joints = [cur.string() for _ in range(cur.count())]
+    n = cur.count()
+    if n == 0:
+        raise HorizonError("reference horizon is empty")
+    points = _fixed_points(cur, n, frame_id, joints)
+    if points is None:
+        points = _walk_points(cur, n)
+    return validate_horizon(sec * 1_000_000_000 + nanosec, *points)
+
+
+_Points = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+
+
+def _fixed_points(cur: _Cursor, n: int, frame_id: str, joints: list[str]) -> _Points | None:
+    """(positions, quaternions, velocities, accelerations, times from start) by one unpack, when the bytes
+    have :func:`horizon_to_cdr`'s layout (one transform, velocity and acceleration per point); else None."""
+    if len(joints) != 1:
+        return None
+    layout = _layout(n, frame_id, joints[0])
+    if layout.size != len(cur.buf):
+        return None
+    rows = np.array(layout.unpack_from(cur.buf, 0)[8:], dtype=np.float64).reshape(n, 24)
+    if not (np.all(rows[:, 0] == 1) and np.all(rows[:, 8] == 1) and np.all(rows[:, 15] == 1)):
+        return None
+    t_from = rows[:, 22] + 1e-9 * rows[:, 23]
+    return rows[:, 1:4].copy(), rows[:, 4:8].copy(), rows[:, 9:12].copy(), rows[:, 16:19].copy(), t_from
+
+
+def _walk_points(cur: _Cursor, n: int) -> _Points:
+    """The points of any layout, field by field."""
+    pos, quat, vel, acc, t_from = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+    for j in range(n):
+        n_tf = cur.count()
+        if n_tf != 1:
+            raise HorizonError(f"reference point {j} has {n_tf} transforms, expected 1")
+        tf = cur.take(_TRANSFORM, 8)
+        pos[j], quat[j] = tf[0:3], tf[3:7]
+        for out in (vel, acc):
+            n_twist = cur.count()
+            if n_twist:
+                out[j] = cur.doubles(6 * n_twist)[0:3]  # the first twist's linear part
+        sec_j, nanosec_j = cur.take(_TIME, 4)
+        t_from[j] = sec_j + 1e-9 * nanosec_j
+    return pos, quat, vel, acc, t_from
