@@ -25,6 +25,11 @@ os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), os.envir
 from quad_common.ros_support import apply_ros_env_defaults  # noqa: E402
 
 apply_ros_env_defaults()
+# The model loader's layer cache (learning.artifact) in a folder of this session's, for every node it starts.
+if "NNMPC_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["NNMPC_CACHE_DIR"] = tempfile.mkdtemp(prefix="nnmpc-test-cache-")
 
 
 @pytest.fixture(scope="session")

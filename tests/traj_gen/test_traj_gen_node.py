@@ -8,8 +8,8 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from capture import Capture
-from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.errors import StartupError
+from quad_common.horizon_cdr import cdr_to_horizon
 from traj_gen import make_trajectory
 from traj_gen.node import TrajGenNode
 

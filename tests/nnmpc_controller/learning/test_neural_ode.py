@@ -352,8 +352,14 @@ def test_artifact_round_trip(tmp_path) -> None:
         (lambda p: _edit(p, architecture=[1, 2]), "architecture is not an object"),
     ],
 )
-def test_artifact_errors_name_the_problem(tmp_path, damage, message) -> None:
+@pytest.mark.parametrize("cached", [False, True], ids=["first-load", "layers-cached"])
+def test_artifact_errors_name_the_problem(tmp_path, monkeypatch, damage, message, cached) -> None:
+    """The same error whether or not the layer cache holds these weights from an earlier load."""
+    monkeypatch.setenv("NNMPC_CACHE_DIR", str(tmp_path / "cache"))
     path, _ = saved(tmp_path)
+    if cached:
+        load_artifact(path)
+        assert len(list((tmp_path / "cache" / "layers").glob("*.npz"))) == 1
     damage(path)
     with pytest.raises(ModelArtifactError, match=message) as info:
         load_artifact(path)
@@ -407,6 +413,25 @@ def test_open_loop_errors_count_blown_up_predictions_instead_of_averaging_them()
     )  # the rest stood still while x moved 10 m
     assert stats["position"]["0.5"]["n_nonfinite"] == 25
     json.dumps(stats, allow_nan=False)  # valid JSON
+
+
+def test_a_cached_load_is_the_full_load_bit_for_bit_and_needs_no_torch(tmp_path, monkeypatch) -> None:
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("NNMPC_CACHE_DIR", str(tmp_path / "cache"))
+    path, _ = saved(tmp_path)
+    full = load_artifact(path).model  # checks the weights through torch, then caches the float64 layers
+    again = load_artifact(path).model
+    assert all(np.array_equal(a, b) for a, b in zip(full.weights + full.biases, again.weights + again.biases))
+    assert again.norm == full.norm and again.model_id == full.model_id
+    code = f"import sys; from nnmpc_controller.learning.artifact import load_artifact; load_artifact({str(path)!r}); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    (tmp_path / "cache" / "layers").joinpath(
+        f"{json.loads((path / 'model.json').read_text())['weights_sha256']}.npz"
+    ).write_bytes(b"junk")
+    assert np.array_equal(load_artifact(path).model.weights[0], full.weights[0])  # an unreadable cache: a full load
 
 
 def test_swapped_weights_with_a_fixed_up_hash_still_fail_on_the_normalisation(tmp_path) -> None:

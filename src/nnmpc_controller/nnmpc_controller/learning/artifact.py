@@ -276,6 +276,60 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
     return config, norm
 
 
+def _layer_cache(meta: dict[str, Any]) -> Path | None:
+    """Where the float64 layers of the weights with ``meta``'s sha256 are kept once checked:
+    ``$NNMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/nnmpc`` or ``~/.cache/nnmpc``; None without a home."""
+    import os
+
+    root = os.environ.get("NNMPC_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "nnmpc"
+    )
+    digest = str(meta.get("weights_sha256", ""))
+    if not digest or root.startswith("~"):
+        return None
+    return Path(root) / "layers" / f"{digest}.npz"
+
+
+def _cached_model(path: Path, meta: dict[str, Any]) -> NeuralModel | None:
+    """The model from the layer cache, if it holds these weights (the file's digest checked first); else None."""
+    cache = _layer_cache(meta)
+    if cache is None or not cache.is_file():
+        return None
+    config, meta_norm = _check_meta(path, meta)
+    weights = path / WEIGHTS_FILE
+    if not weights.is_file() or _sha256(weights) != meta["weights_sha256"]:
+        return None  # the full load says what is wrong
+    try:
+        with np.load(cache) as saved:
+            norm = Normalisation(*(tuple(float(v) for v in saved[k]) for k in Normalisation.FIELDS))
+            layers = [(saved[f"w{i}"], saved[f"b{i}"]) for i in range(len(config.layer_sizes) - 1)]
+        for k in Normalisation.FIELDS:  # as load_network checks the weights' buffers against model.json
+            if not np.allclose(getattr(norm, k), np.array(getattr(meta_norm, k), dtype=np.float32)):
+                return None
+        return NeuralModel(config, norm, layers, model_id=str(meta["model_id"]))
+    except (OSError, KeyError, ValueError, ConfigError):  # unreadable or not these layers: load in full
+        return None
+
+
+def _store_layers(meta: dict[str, Any], model: NeuralModel) -> None:
+    """Keep the checked model's float64 layers and normalisation for :func:`_cached_model` (best effort)."""
+    import os
+
+    cache = _layer_cache(meta)
+    if cache is None:
+        return
+    arrays = {k: np.array(getattr(model.norm, k)) for k in Normalisation.FIELDS}
+    for i, (w, b) in enumerate(zip(model.weights, model.biases)):
+        arrays[f"w{i}"], arrays[f"b{i}"] = w, b
+    try:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache.with_name(f"{cache.stem}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as allow_pickle
+        os.replace(tmp, cache)
+    except OSError:  # a read-only home: every load is a full one
+        pass
+
+
 def _read_weights(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
     import torch
 
@@ -322,14 +376,22 @@ def load_artifact(path: Path | str | None = None, vehicle: Vehicle | None = None
     """Load and check a model folder (default: the shipped model) as a float64 :class:`NeuralModel`.
 
     With ``vehicle``, a model trained on another vehicle is refused (ModelArtifactError naming both).
+    The float64 layers of weights already checked once come from :func:`_layer_cache` (no torch import,
+    which is most of a controller's start-up); the weights file's sha256 is checked against
+    ``model.json`` every time.
     """
     path = default_model_path() if path is None else Path(path)
-    net = load_network(path)
     meta = _read_meta(path)
-    try:
-        model = NeuralModel.from_network(net, model_id=str(meta["model_id"]))
-    except ValueError as exc:
-        raise ModelArtifactError(path, str(exc)) from exc
+    cached = _cached_model(path, meta)
+    if cached is not None:
+        model = cached
+    else:
+        net = load_network(path)
+        try:
+            model = NeuralModel.from_network(net, model_id=str(meta["model_id"]))
+        except ValueError as exc:
+            raise ModelArtifactError(path, str(exc)) from exc
+        _store_layers(meta, model)
     loaded = LoadedModel(path, model, meta)
     if vehicle is not None:
         loaded.check_vehicle(vehicle)
