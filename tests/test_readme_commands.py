@@ -353,10 +353,10 @@ GROUPS: dict[str, list[str]] = {
     ],
     "bench": ["make bench"],
     "nodes": [
-        "ros2 run quad_sim node --ros-args -p use_sim_time:=true -p mode:=realtime",
-        "ros2 run traj_gen node --ros-args -p use_sim_time:=true -p trajectory:=rd1",
+        "ros2 run quad_sim node --ros-args -p mode:=realtime",
+        "ros2 run traj_gen node --ros-args -p trajectory:=rd1",
         "ros2 run nnmpc_controller node --ros-args -p use_sim_time:=true",
-        "ros2 run nnmpc_controller recorder --ros-args -p use_sim_time:=true -p bag_path:=bags/manual.mcap",
+        "ros2 run nnmpc_controller recorder --ros-args -p bag_path:=bags/manual.mcap",
         "ros2 run nnmpc_controller viz --ros-args -p use_sim_time:=true -p port:=8765",
         "ros2 run nnmpc_controller node --help",
         "ros2 run nnmpc_controller node --ros-args -p use_sim_time:=true -p controller:=geometric -p \"model_path:=''\"",
@@ -493,6 +493,11 @@ def check_make_bench(box: Sandbox, key: str) -> None:
     parts = json.loads((box.root / "bags" / "bench.json").read_text())
     controllers = json.loads((box.root / "bags" / "bench_controllers.json").read_text())
     assert parts and controllers and "p50" in ran.output
+    # the issue "Speed"'s figures: the tick against its floor, and the sim's account of realtime flights
+    assert parts["nnmpc_tick_floor_ms"] > 0 and parts["nnmpc_tick_over_floor"] >= 1.0, parts
+    assert [rt["rate_hz"] for rt in parts["realtime"]] == [50.0, 100.0]
+    assert all(rt["ticks"] == rt["rate_hz"] * rt["sim_seconds"] and rt["late_ticks"] >= 0 for rt in parts["realtime"])
+    assert "late" in ran.output and "floor" in ran.output
 
 
 def check_node(box: Sandbox, key: str) -> None:
@@ -574,7 +579,7 @@ CHECKS: dict[str, Callable[[Sandbox, str], None] | Elsewhere] = {
         "tests/nnmpc_controller/analysis/test_bench_controllers.py::test_controller_bench_writes_consistent_json",
         ("bench", "controllers", "--controllers", "nnmpc,mpc-oracle", "--trajectories", "rd1"),
     ),
-    "ros2 run nnmpc_controller recorder --ros-args -p use_sim_time:=true -p bag_path:=bags/manual.mcap": check_recorder,
+    "ros2 run nnmpc_controller recorder --ros-args -p bag_path:=bags/manual.mcap": check_recorder,
     "ros2 run nnmpc_controller viz --ros-args -p use_sim_time:=true -p port:=8765": check_viz,
     ".venv/bin/nnmpc fly --viz --mode realtime --duration 60": Elsewhere(
         "tests/nnmpc_controller/viz/test_live_view.py::live", ("fly", "--viz", "--viz-port")

@@ -156,8 +156,8 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float) -> dict
 
 
 def graph_figures(quick: bool) -> dict[str, Any]:
-    """A lockstep NNMPC flight (30 s; 10 s quick) and realtime NNMPC flights at 50 and 100 Hz (60 s; 10 s quick)."""
-    lockstep_s, realtime_s = (10.0, 10.0) if quick else (30.0, 60.0)
+    """A lockstep NNMPC flight (30 s; 5 s quick) and realtime NNMPC flights at 50 and 100 Hz (60 s; 3 s quick)."""
+    lockstep_s, realtime_s = (5.0, 3.0) if quick else (30.0, 60.0)
     return {
         "lockstep_nnmpc": _flight("nnmpc", "lockstep", 10.0, lockstep_s),
         "realtime": [_flight("nnmpc", "realtime", rate, realtime_s) for rate in (50.0, 100.0)],
