@@ -373,13 +373,14 @@ class QuadSimNode(Node):
             self.account.stepped()
             self.counts["ticks"] += 1
             if (tick + 1) % status_every == 0:
-                self._publish_status((tick + 1) * period_ns)
+                self._publish_status(t_ns)
         if n_ticks % status_every:  # the end of the flight, unless a second's status just said it
-            self._publish_status(n_ticks * period_ns)
+            self._publish_status((n_ticks - 1) * period_ns)
         executor.remove_node(self)
 
     def _publish_status(self, t_ns: int) -> None:
-        """The tick account at simulated time ``t_ns`` on :data:`STATUS_TOPIC`; WARN once a tick was late or missed."""
+        """The tick account on :data:`STATUS_TOPIC`, stamped ``t_ns``: the tick just stepped (so a bag's span
+        stays its ticks'); the time flown is ``ticks`` / ``rate_hz``. WARN once a tick was late or missed."""
         acc = self.account
         self.counts["late"], self.counts["missed"] = acc.late, acc.missed
         msg = DiagnosticArray()

@@ -138,3 +138,18 @@ def test_statuses_are_reported_by_name_and_setup_happens_once() -> None:
     assert ok.ok and qp.setups == 1
     with pytest.raises(ValueError, match="R needs"):
         CondensedQP(N * P, NU, M, q, r[:-1])
+
+
+def test_a_ctrl_c_that_osqp_caught_while_solving_is_given_back_to_python(monkeypatch) -> None:
+    """OSQP takes SIGINT during a solve and returns "interrupted": the solve re-raises it (a node then stops)."""
+    from types import SimpleNamespace
+
+    qp = CondensedQP(6, 2, 1, np.ones(6), np.ones(2))
+    interrupted = SimpleNamespace(
+        x=np.zeros(2),
+        info=SimpleNamespace(status_val=qp._sigint_status, status="interrupted by user", iter=3, obj_val=0.0),
+    )
+    monkeypatch.setattr(qp._solver, "solve", lambda raise_error=False: interrupted)
+    m_mat = np.ones((6, 2))
+    with pytest.raises(KeyboardInterrupt):
+        qp.solve(m_mat, np.zeros(6), np.zeros(6), np.zeros(1), np.full(1, -1.0), np.full(1, 1.0), np.full(1, 1.0))

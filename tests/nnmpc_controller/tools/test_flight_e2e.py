@@ -91,7 +91,8 @@ def test_every_graph_topic_has_one_message_per_tick(flight):
 
 def test_the_sims_account_says_every_lockstep_tick_was_answered(flight):
     statuses = flight["messages"]["/quad/sim_status"]
-    assert [t for t, _ in statuses] == [k * 1_000_000_000 for k in range(1, int(DURATION) + 1)]  # each second
+    # each simulated second, stamped with the tick just stepped: 0.9 s, 1.9 s, ..., 29.9 s
+    assert [t for t, _ in statuses] == [k * 1_000_000_000 - 100_000_000 for k in range(1, int(DURATION) + 1)]
     last = {kv.key: kv.value for kv in statuses[-1][1].status[0].values}
     assert (last["ticks"], last["late_ticks"], last["missed_ticks"], last["commands"]) == ("300", "0", "0", "300")
     assert (flight["metrics"]["late_ticks"], flight["metrics"]["missed_ticks"]) == (0, 0)  # nnmpc report's

@@ -21,6 +21,7 @@ ladder). No rclpy here.
 from __future__ import annotations
 
 import math
+import signal
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -154,6 +155,9 @@ class CondensedQP:
         self._p_order = _csc_order(p_pattern)
         self._a_order = _csc_order(a_pattern)
         import osqp
+        from osqp.interface import SolverStatus
+
+        self._sigint_status = int(SolverStatus.OSQP_SIGINT)
 
         self._solver = osqp.OSQP()
         limit = {"time_limit": time_limit_s} if time_limit_s > 0 else {}  # 0 = no limit
@@ -249,6 +253,10 @@ class CondensedQP:
             shifted = self._shift @ self._last
             self._solver.warm_start(x=shifted)
         res = self._solver.solve(raise_error=False)  # statuses are handled by name below
+        if res.info.status_val == self._sigint_status:
+            # OSQP catches SIGINT while it solves and returns: give the user's Ctrl-C (or a launcher's stop)
+            # back to Python, whose handler raises it here, instead of flying on as if nothing was asked.
+            signal.raise_signal(signal.SIGINT)
         elapsed = (time.perf_counter() - start) * 1e3
         status = str(res.info.status)
         x = np.asarray(res.x, dtype=float) if res.x is not None else np.full(self.n_var, np.nan)

@@ -291,7 +291,11 @@ class _StatusFollower:
         self.node.create_subscription(DiagnosticArray, SIM_STATUS_TOPIC, self._on_status, graph_qos())
 
     def _on_status(self, msg: Any) -> None:
-        self.sim_time = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        values = {kv.key: kv.value for status in msg.status for kv in status.values}
+        try:
+            self.sim_time = float(values["ticks"]) / float(values["rate_hz"])  # the time flown
+        except (KeyError, ValueError, ZeroDivisionError):  # not the sim's status: keep the last
+            pass
 
     def poll(self, wall_elapsed: float) -> None:
         """Spin once; redraw when the sim has said how far it is."""
