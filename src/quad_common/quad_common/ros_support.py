@@ -174,9 +174,37 @@ def run_node(
             close = getattr(node, "close", None)
             if close is not None:
                 close()
+            _wait_for_acks(node, ACK_WAIT_S)
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+ACK_WAIT_S = 1.0  # wall s, all publishers together, for the last messages to be acknowledged at the end
+
+
+def _wait_for_acks(node: Any, budget_s: float) -> None:
+    """Until every reliable publisher's messages are acknowledged by their readers, at most ``budget_s``.
+
+    A node that ends its process at once (:func:`exit_now`) would otherwise take what a lagging reader
+    (the recorder, catching up in realtime at 100 Hz) has not yet received with it: the sim's last status
+    was lost that way.
+    """
+    import time
+
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + budget_s
+    for pub in list(getattr(node, "publishers", ())):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        try:
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        except Exception:  # a publisher already gone, or a context shut down by the stop: nothing to wait for
+            continue
+        except KeyboardInterrupt:  # a second stop signal: stop waiting, finish the shutdown
+            return
 
 
 def exit_now(status: int) -> NoReturn:
