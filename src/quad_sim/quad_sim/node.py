@@ -152,7 +152,7 @@ class QuadSimNode(Node):
         except NnmpcError as err:
             raise StartupError(f"parameter 'plant' = {plant!r}: {err}") from None
         self.u: NDArray[np.float64] = np.array(params.hover_u)
-        self.counts = {"ticks": 0, "commands": 0, "rejected": 0, "clipped": 0, "stale": 0, "late": 0, "missed": 0}
+        self.counts = {"commands": 0, "rejected": 0, "clipped": 0, "stale": 0}  # ticks, late, missed: the account
         self.account = TickAccount()
         self._fresh_command = False
         self._tick_stamp = 0
@@ -354,7 +354,6 @@ class QuadSimNode(Node):
                     missed_in_a_row = 0
                 else:
                     self.account.timed_out()
-                    self.counts["missed"] = self.account.missed
                     missed_in_a_row += 1
                     self.get_logger().warning(
                         f"no command for tick {tick} within {cfg.lockstep_timeout_s} s; holding the last one",
@@ -371,7 +370,6 @@ class QuadSimNode(Node):
                     executor.spin_once(timeout_sec=remaining)
             self.sim.step(self.u, period_ns * 1e-9)
             self.account.stepped()
-            self.counts["ticks"] += 1
             if (tick + 1) % status_every == 0:
                 self._publish_status(t_ns)
         if n_ticks % status_every:  # the end of the flight, unless a second's status just said it
@@ -382,7 +380,6 @@ class QuadSimNode(Node):
         """The tick account on :data:`STATUS_TOPIC`, stamped ``t_ns``: the tick just stepped (so a bag's span
         stays its ticks'); the time flown is ``ticks`` / ``rate_hz``. WARN once a tick was late or missed."""
         acc = self.account
-        self.counts["late"], self.counts["missed"] = acc.late, acc.missed
         msg = DiagnosticArray()
         ns_to_stamp(t_ns, msg.header.stamp)
         bad = acc.late + acc.missed
@@ -453,8 +450,9 @@ class QuadSimNode(Node):
         return self.count_subscribers(topic) >= int(want)
 
     def close(self) -> None:
-        self.counts["late"], self.counts["missed"] = self.account.late, self.account.missed
-        summary = ", ".join(f"{k}={v}" for k, v in self.counts.items())
+        acc = self.account
+        counts = {"ticks": acc.ticks, **self.counts, "late": acc.late, "missed": acc.missed}
+        summary = ", ".join(f"{k}={v}" for k, v in counts.items())
         self.get_logger().info(f"stopped at t={self.sim.time:.2f} s: {summary}")
 
 

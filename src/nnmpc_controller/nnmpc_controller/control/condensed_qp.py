@@ -152,8 +152,9 @@ class CondensedQP:
         # Fixed patterns: every upper-triangular entry of P, every entry of A (column-major for CSC).
         p_pattern = sp.csc_matrix(np.triu(np.ones((self.n_var, self.n_var))))
         a_pattern = sp.csc_matrix(np.ones((n_con, self.n_var)))
-        self._p_order = _csc_order(p_pattern)
-        self._a_order = _csc_order(a_pattern)
+        # Where each CSC value sits in the dense matrices, as flat indices: the values are one take() a tick.
+        self._p_flat = np.ravel_multi_index(_csc_order(p_pattern), (self.n_var, self.n_var))
+        self._a_flat = np.ravel_multi_index(_csc_order(a_pattern), (n_con, self.n_var))
         import osqp
         from osqp.interface import SolverStatus
 
@@ -181,8 +182,6 @@ class CondensedQP:
         self._a_fixed = np.vstack([np.eye(self.n_var), self._h])
         self._a_sent = False
         self._r_diag = np.diag(self.r)
-        self._p_flat = np.ravel_multi_index(self._p_order, (self.n_var, self.n_var))
-        self._a_flat = np.ravel_multi_index(self._a_order, (n_con, self.n_var))
         self._last: FloatArray | None = None
         self.setups = 1
 
