@@ -33,6 +33,33 @@ def _command(k: int, hover: tuple[float, ...]) -> list[float]:
     return [h * (1.0 + 0.05 * math.sin(0.7 * k + i)) for i, h in enumerate(hover)]
 
 
+def _run_sim(driver, params: list[str], *, until=lambda: True, each_spin=lambda: None, limit_s: float = 60.0) -> str:
+    """Run quad_sim with ``-p`` ``params`` while spinning ``driver`` until the sim has exited and ``until()``
+    holds (``limit_s`` at most), calling ``each_spin()`` after every spin; the sim's stderr, once it exited 0."""
+    args = [a for p in params for a in ("-p", p)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "quad_sim.node", "--ros-args", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    executor = SingleThreadedExecutor()
+    executor.add_node(driver)
+    try:
+        deadline = time.monotonic() + limit_s
+        while (proc.poll() is None or not until()) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+            each_spin()
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        driver.destroy_node()
+    assert proc.returncode == 0, stderr[-3000:]
+    return stderr
+
+
 @pytest.mark.graph
 def test_plant_rotorpy_publishes_the_odometry_of_rotorpy_s_flight_through_the_graph(rclpy_context):
     hover = load_vehicle("hummingbird").to_quad_params().hover_u
@@ -46,33 +73,18 @@ def test_plant_rotorpy_publishes_the_odometry_of_rotorpy_s_flight_through_the_gr
 
     commands = driver.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
     driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
-    proc = subprocess.Popen(
+    _run_sim(
+        driver,
         [
-            sys.executable,
-            "-m",
-            "quad_sim.node",
-            "--ros-args",
-            *("-p", "plant:=rotorpy", "-p", "vehicle:=hummingbird", "-p", "rate_hz:=100.0"),
-            *("-p", f"duration_s:={TICKS / 100}", "-p", f"initial_state:={START}"),
-            *("-p", "start_when_subscribed:=['/quad/odom@rotorpy_driver']"),
+            "plant:=rotorpy",
+            "vehicle:=hummingbird",
+            "rate_hz:=100.0",
+            f"duration_s:={TICKS / 100}",
+            f"initial_state:={START}",
+            "start_when_subscribed:=['/quad/odom@rotorpy_driver']",
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        limit_s=120.0,
     )
-    executor = SingleThreadedExecutor()
-    executor.add_node(driver)
-    try:
-        deadline = time.monotonic() + 120.0
-        while proc.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        _, stderr = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        executor.shutdown()
-        driver.destroy_node()
-    assert proc.returncode == 0, stderr[-3000:]
     assert sorted(odometry) == [k * PERIOD_NS for k in range(TICKS)]
     params = load_vehicle("hummingbird").to_quad_params()
     plant = RotorPyPlant.from_vehicle("hummingbird", params, SimConfig(), START)
@@ -151,35 +163,23 @@ def test_realtime_counts_late_and_missed_ticks_on_its_status_topic(rclpy_context
     commands = driver.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
     driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
     driver.create_subscription(DiagnosticArray, STATUS_TOPIC, lambda m: statuses.extend(m.status), graph_qos())
-    proc = subprocess.Popen(
+
+    def answer_due() -> None:
+        while due and due[0][0] <= time.monotonic():
+            commands.publish(command_to_msg(list(hover), due.pop(0)[1]))
+
+    stderr = _run_sim(
+        driver,
         [
-            sys.executable,
-            "-m",
-            "quad_sim.node",
-            "--ros-args",
-            *("-p", "mode:=realtime", "-p", "rate_hz:=5.0", "-p", f"duration_s:={ticks / 5}"),
-            *("-p", f"initial_state:={START}"),
-            *("-p", f"start_when_subscribed:=['/quad/odom@late_driver', '{STATUS_TOPIC}@late_driver']"),
+            "mode:=realtime",
+            "rate_hz:=5.0",
+            f"duration_s:={ticks / 5}",
+            f"initial_state:={START}",
+            f"start_when_subscribed:=['/quad/odom@late_driver', '{STATUS_TOPIC}@late_driver']",
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        until=lambda: len(statuses) >= 4,
+        each_spin=answer_due,
     )
-    executor = SingleThreadedExecutor()
-    executor.add_node(driver)
-    try:
-        deadline = time.monotonic() + 60.0
-        while (proc.poll() is None or len(statuses) < 4) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-            while due and due[0][0] <= time.monotonic():
-                commands.publish(command_to_msg(list(hover), due.pop(0)[1]))
-        _, stderr = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        executor.shutdown()
-        driver.destroy_node()
-    assert proc.returncode == 0, stderr[-3000:]
     # one status per simulated second (every 5 ticks) and the last at the end: 4 in all
     values = [{kv.key: kv.value for kv in s.values} for s in statuses]
     assert [v["ticks"] for v in values] == ["5", "10", "15", "20"], values
