@@ -20,6 +20,7 @@ __all__ = [
     "DatasetError",
     "FlightError",
     "FlightSpecError",
+    "GraphConflictError",
     "HorizonError",
     "InvalidParameterError",
     "LookupFailure",
@@ -60,6 +61,10 @@ class RecorderError(NnmpcError, RuntimeError):
 
 class FlightError(NnmpcError, RuntimeError):
     """A flight that could not start or did not finish; the message names the node or option."""
+
+
+class GraphConflictError(FlightError):
+    """Another graph publishes on a flight's topics, on its DDS domain: the flight is stopped."""
 
 
 class FlightSpecError(FlightError, ValueError):

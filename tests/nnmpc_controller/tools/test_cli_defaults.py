@@ -18,6 +18,7 @@ from nnmpc_controller.analysis.bench import run_bench
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec
 from nnmpc_controller.analysis.experiments import PaperExperimentSpec
 from nnmpc_controller.bags.replay import ReplaySpec
+from nnmpc_controller.execution import Execution
 from nnmpc_controller.learning.collect import CollectSpec
 from nnmpc_controller.learning.evaluation import eval_model
 from nnmpc_controller.learning.training import TrainConfig, train_artifact
@@ -120,6 +121,11 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     },
     ("experiment", "data"): (PaperExperimentSpec, "data", as_tuple),
     ("layout", "vehicle"): (build_layout, "vehicle", same),
+    **{
+        (command, dest): (Execution, name, same)
+        for command in ("experiment", "collect", "bench")
+        for dest, name in (("workers", "workers"), ("ray_address", "address"))
+    },
 }
 
 # options whose default belongs to the command line alone (no field fills them, or a flag like --quiet)

@@ -38,6 +38,7 @@ from nnmpc_controller.analysis.metrics import (
     tracking_rmse,
 )
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
+from nnmpc_controller.execution import SERIAL, Execution, Job, run_jobs
 from quad_common import QuadParams
 from quad_common.errors import ConfigError
 from quad_common.params import HORIZON_STEPS, TICK_S
@@ -136,8 +137,16 @@ def _targets(results: dict[str, Any]) -> list[tuple[str, bool, str]]:
     return out
 
 
+_COST = {"nmpc-node": 6.0, "nmpc-nominal": 3.0, "mpc-oracle": 1.5, "nnmpc": 1.0, "geometric": 0.3}  # start order
+
+
 def run_controller_bench(
-    spec: ControllerBenchSpec, *, out: Path | None = None, log: Callable[[str], None] | None = None
+    spec: ControllerBenchSpec,
+    *,
+    out: Path | None = None,
+    log: Callable[[str], None] | None = None,
+    execution: Execution = SERIAL,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Run both parts, print the table and the targets, write JSON to ``out``; returns the results."""
     from threadpoolctl import threadpool_limits
@@ -166,12 +175,19 @@ def run_controller_bench(
         nn_p50 = results["timing_ms"]["nnmpc"]["p50"]
         for row in results["timing_ms"].values():
             row["p50_over_nnmpc"] = row["p50"] / nn_p50
-        results["tracking"] = {}
-        for traj in spec.trajectories:
-            results["tracking"][traj] = {}
-            for name in spec.controllers:
-                say(f"bench controllers: {name} on {traj}, {spec.duration:g} s")
-                results["tracking"][traj][name] = _track(name, traj, params, spec.duration, options)
+    # The tracking flights are independent jobs (``execution``: serially, or on Ray); the timing above stays
+    # serial, alone on the machine.
+    cells = [(traj, name) for traj in spec.trajectories for name in spec.controllers]
+    say(f"bench controllers: {len(cells)} tracking flights of {spec.duration:g} s")
+    jobs = [
+        Job(f"{name} on {traj}", _track, (name, traj, params, spec.duration, options), cost=_COST.get(name, 1.0))
+        for traj, name in cells
+    ]
+    rows = run_jobs(jobs, execution, progress=progress, title="bench controllers: ")
+    results["tracking"] = {traj: {} for traj in spec.trajectories}
+    for (traj, name), row in zip(cells, rows, strict=True):
+        results["tracking"][traj][name] = row
+    results["execution"] = execution.describe()
     results["targets"] = [{"target": t, "met": met, "value": v} for t, met, v in _targets(results)]
     print(format_table(results))
     if out is not None:

@@ -33,11 +33,12 @@ import math
 import shutil
 import sys
 import time
+from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -53,8 +54,8 @@ from nnmpc_controller.analysis.metrics import (
 )
 from nnmpc_controller.analysis.report import save_figure, write_figures
 from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
+from nnmpc_controller.execution import SERIAL, Execution, Job, RunStats, run_jobs
 from nnmpc_controller.flight import Flight
-from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
 from quad_common.errors import ConfigError
 from quad_common.params import HORIZON_STEPS, TICK_S
@@ -68,6 +69,7 @@ __all__ = [
     "PAPER",
     "SUCCESS_BOUND_M",
     "PaperExperimentSpec",
+    "fly_flight",
     "format_markdown",
     "run_paper_experiments",
     "update_readme",
@@ -261,52 +263,78 @@ def _models(spec: PaperExperimentSpec, out: Path, progress: bool) -> dict[str, s
 
 
 def run_paper_experiments(
-    spec: PaperExperimentSpec, out: Path, *, progress: bool = True, log: Callable[[str], None] | None = None
+    spec: PaperExperimentSpec,
+    out: Path,
+    *,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+    execution: Execution = SERIAL,
 ) -> dict[str, Any]:
-    """Run every experiment, write ``out``/results.json, results.md and the figures; returns the results."""
-    from threadpoolctl import threadpool_limits
+    """Run every experiment, write ``out``/results.json, results.md and the figures; returns the results.
 
+    The flights are planned first (the experiments' code run once with a flyer that only records what it
+    is asked for), then flown as independent jobs (``execution``: serially, or on Ray), then the same code
+    is run again on their results. So the run's flights and their order are the experiments' own, and the
+    results do not depend on where each flight ran.
+    """
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
     t_start = time.monotonic()
     params = QuadParams()
     models = _models(spec, out, progress)
     out.mkdir(parents=True, exist_ok=True)
-    n_flights = _flight_count(spec)
+    planner = _Planner()
+    _experiments(planner, spec, params, models, _header(spec))
+    jobs = [
+        Job(r.label, fly_flight, (r.controller, r.traj_name, spec), r.kwargs, cost=_cost(r)) for r in planner.requests
+    ]
+    stats = RunStats()
+    flown = run_jobs(jobs, execution, progress=progress, stats=stats)
     results = _header(spec)
-    figures: list[Path] = []
-    with Progress(n_flights, enabled=progress) as bar, threadpool_limits(limits=1, user_api="blas"):
-        fly = _Flyer(spec, params, bar)
-        matrix, logs = _tracking_matrix(fly)
-        results["tracking"] = matrix
-        figures += _cases_1_and_3(results, logs, out)
-        results["table3"] = _table3(matrix)
-        figures += _case2(results, fly, models, out)
-        results["robustness"] = _robustness(fly, spec, params)
-        figures.append(_robustness_figure(results["robustness"], spec, out / "robustness.png"))
-        results["ablations"] = _ablations(results, fly, spec, models)
-        figures.append(_horizon_figure(results["ablations"]["horizon"], spec, out / "horizon.png"))
-        bar.update(n_flights, "done")
-
+    results["execution"] = {**execution.describe(), **stats.describe()}
+    figures = _experiments(
+        _Flown({r.label: f for r, f in zip(planner.requests, flown, strict=True)}), spec, params, models, results, out
+    )
     results["agreement"] = _agreement(results)
     results["wall_s"] = time.monotonic() - t_start
     results["figures"] = [str(p.relative_to(out)) for p in figures]
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
     (out / "results.md").write_text(format_markdown(results))
     say(
-        f"nnmpc experiment paper: {n_flights} flights in {results['wall_s'] / 60:.1f} min -> {out}/results.md, results.json, "
-        f"{len(figures)} figures"
+        f"nnmpc experiment paper: {len(jobs)} flights in {results['wall_s'] / 60:.1f} min -> {out}/results.md, "
+        f"results.json, {len(figures)} figures"
     )
     return results
 
 
-def _flight_count(spec: PaperExperimentSpec) -> int:
-    """How many flights the run makes (the progress bar's total)."""
-    return (
-        len(MATRIX_CONTROLLERS) * len(TRAJECTORIES)
-        + len(CASE2_MODELS)
-        + len(ROBUSTNESS_CONTROLLERS) * len(spec.robustness_trajectories) * len(spec.sigmas) * spec.seeds
-        + len(spec.ablation_trajectories) * (1 + 2 + len(spec.horizons))
+def _experiments(
+    fly: _Fly,
+    spec: PaperExperimentSpec,
+    params: QuadParams,
+    models: dict[str, str],
+    results: dict[str, Any],
+    out: Path | None = None,
+) -> list[Path]:
+    """Every experiment, in order, into ``results``; the figures in ``out`` (none when None: the plan)."""
+    matrix, logs = _tracking_matrix(fly)
+    results["tracking"] = matrix
+    results["models"]["default"] = matrix["rd1"]["nnmpc"].get("model_id")
+    case2_logs = _case2(results, fly, models)
+    results["robustness"] = _robustness(fly, spec, params)
+    results["ablations"] = _ablations(results, fly, spec, models)
+    if out is None:
+        return []
+    figures = _cases_1_and_3(results, logs, out)
+    results["table3"] = _table3(matrix)
+    figures += write_figures(
+        case2_logs,
+        out / "case2",
+        per_flight=("states",),
+        error_norms="case2_error_norms.png",
+        error_title="R_d2: error norms with the models of sample length 51 and 151 (cf. Figures 15, 16)",
     )
+    figures.append(_robustness_figure(results["robustness"], spec, out / "robustness.png"))
+    figures.append(_horizon_figure(results["ablations"]["horizon"], spec, out / "horizon.png"))
+    return figures
 
 
 def _header(spec: PaperExperimentSpec) -> dict[str, Any]:
@@ -328,22 +356,66 @@ def _header(spec: PaperExperimentSpec) -> dict[str, Any]:
     }
 
 
-@dataclass(frozen=True)
-class _Flyer:
-    """Flies one labelled flight of the run (:func:`_fly`) and moves the progress bar."""
+class _Fly(Protocol):
+    """What the experiments call to get one labelled flight: its metrics row and the flight."""
 
-    spec: PaperExperimentSpec
-    params: QuadParams
-    bar: Progress
+    def __call__(self, label: str, controller: str, traj_name: str, **kwargs: Any) -> tuple[dict[str, Any], Any]: ...
+
+
+@dataclass(frozen=True)
+class _Request:
+    """One flight the experiments asked for: :func:`fly_flight`'s inputs."""
+
+    label: str
+    controller: str
+    traj_name: str
+    kwargs: dict[str, Any]
+
+
+@dataclass
+class _Planner:
+    """The plan: records every flight asked for, in order, and flies none. Each gets a stand-in row whose
+    every value is None and which says it crashed, so the experiments' code passes over it."""
+
+    requests: list[_Request] = field(default_factory=list)
+
+    def __call__(self, label: str, controller: str, traj_name: str, **kwargs: Any) -> tuple[dict[str, Any], Any]:
+        if any(r.label == label for r in self.requests):
+            raise ValueError(f"two flights of the run are labelled {label!r}")
+        self.requests.append(_Request(label, controller, traj_name, kwargs))
+        row: dict[str, Any] = defaultdict(lambda: None)
+        row["crashed"] = True
+        return row, None
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """The flown plan: each label's row and flight."""
+
+    flights: dict[str, tuple[dict[str, Any], Flight]]
 
     def __call__(self, label: str, controller: str, traj_name: str, **kwargs: Any) -> tuple[dict[str, Any], Flight]:
-        self.bar.update(self.bar.done, label)
-        row, flight = _fly(controller, traj_name, self.spec, self.params, **kwargs)
-        self.bar.advance()
-        return row, flight
+        return self.flights[label]
 
 
-def _tracking_matrix(fly: _Flyer) -> tuple[dict[str, dict[str, Any]], dict[tuple[str, str], Flight]]:
+# Expected cost of a flight relative to the NNMPC's (the slowest start first when several run at once).
+_CONTROLLER_COST = {"nmpc-node": 6.0, "nmpc-nominal": 3.0, "mpc-oracle": 1.5, "nnmpc": 1.0, "geometric": 0.3}
+
+
+def _cost(request: _Request) -> float:
+    mpc = request.kwargs.get("mpc")
+    horizon = mpc.horizon / HORIZON_STEPS if isinstance(mpc, MPCConfig) else 1.0
+    return _CONTROLLER_COST.get(request.controller, 1.0) * horizon
+
+
+def fly_flight(
+    controller: str, traj_name: str, spec: PaperExperimentSpec, **kwargs: Any
+) -> tuple[dict[str, Any], Flight]:
+    """One flight of the run (a job: everything it needs is in its arguments)."""
+    return _fly(controller, traj_name, spec, QuadParams(), **kwargs)
+
+
+def _tracking_matrix(fly: _Fly) -> tuple[dict[str, dict[str, Any]], dict[tuple[str, str], Flight]]:
     """1. Every controller on every trajectory: the rows (trajectory -> controller) and the flights."""
     matrix: dict[str, dict[str, Any]] = {}
     logs: dict[tuple[str, str], Flight] = {}
@@ -359,7 +431,6 @@ def _tracking_matrix(fly: _Flyer) -> tuple[dict[str, dict[str, Any]], dict[tuple
 def _cases_1_and_3(results: dict[str, Any], logs: dict[tuple[str, str], Flight], out: Path) -> list[Path]:
     """Case 1 (the NNMPC on R_d1) and Case 3 (its initial response on R_d3 against the NMPC's), from the matrix."""
     matrix = results["tracking"]
-    results["models"]["default"] = matrix["rd1"]["nnmpc"].get("model_id")
     results["case1"] = {
         k: matrix["rd1"]["nnmpc"][k] for k in ("rmse_m", "rmse_after_5s_m", "max_error_after_5s_m", "crashed")
     }
@@ -402,8 +473,8 @@ def _table3(matrix: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return table
 
 
-def _case2(results: dict[str, Any], fly: _Flyer, models: dict[str, str], out: Path) -> list[Path]:
-    """2. Case 2: the NNMPC on R_d2 with the models of sample length 51 and 151."""
+def _case2(results: dict[str, Any], fly: _Fly, models: dict[str, str]) -> dict[str, Flight]:
+    """2. Case 2: the NNMPC on R_d2 with the models of sample length 51 and 151; their flights, by title."""
     case2: dict[str, Any] = {}
     case2_logs = {}
     for name in CASE2_MODELS:
@@ -413,16 +484,10 @@ def _case2(results: dict[str, Any], fly: _Flyer, models: dict[str, str], out: Pa
         case2_logs[f"NNMPC on R_d2, model trained with l = {name.split('-l')[1]}"] = flight
     case2["default"] = {**results["tracking"]["rd2"]["nnmpc"], "window": 51}
     results["case2"] = case2
-    return write_figures(
-        case2_logs,
-        out / "case2",
-        per_flight=("states",),
-        error_norms="case2_error_norms.png",
-        error_title="R_d2: error norms with the models of sample length 51 and 151 (cf. Figures 15, 16)",
-    )
+    return case2_logs
 
 
-def _robustness(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams) -> dict[str, Any]:
+def _robustness(fly: _Fly, spec: PaperExperimentSpec, params: QuadParams) -> dict[str, Any]:
     """3. The robustness sweep: trajectory -> controller -> σ -> the share of flights within SUCCESS_BOUND_M."""
     rob: dict[str, Any] = {}
     for traj in spec.robustness_trajectories:
@@ -435,7 +500,7 @@ def _robustness(fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams) -> d
 
 
 def _robustness_level(
-    fly: _Flyer, spec: PaperExperimentSpec, params: QuadParams, name: str, traj: str, sigma: float
+    fly: _Fly, spec: PaperExperimentSpec, params: QuadParams, name: str, traj: str, sigma: float
 ) -> dict[str, Any]:
     """One controller on one trajectory at one disturbance level, ``spec.seeds`` seeded flights."""
     flights = []
@@ -467,9 +532,7 @@ def _robustness_level(
     }
 
 
-def _ablations(
-    results: dict[str, Any], fly: _Flyer, spec: PaperExperimentSpec, models: dict[str, str]
-) -> dict[str, Any]:
+def _ablations(results: dict[str, Any], fly: _Fly, spec: PaperExperimentSpec, models: dict[str, str]) -> dict[str, Any]:
     """4. Linearisation point, model structure and prediction horizon, each against the matrix's NNMPC."""
     matrix = results["tracking"]
     abl: dict[str, Any] = {"linearisation": {}, "structure": {}, "horizon": {}}

@@ -33,6 +33,7 @@ from nnmpc_controller.analysis.metrics import (
     tracking_rmse,
 )
 from nnmpc_controller.controllers import CONTROLLERS, ControllerOptions, make_controller
+from nnmpc_controller.execution import SERIAL, Execution, Job, run_jobs
 from quad_common.errors import ConfigError, InvalidParameterError, VehicleError
 from quad_common.params import check_rate, reference_steps
 from quad_common.vehicle import load_vehicle
@@ -114,20 +115,24 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float) -> dict[str
 
 
 def run_speed_sweep(
-    spec: SweepSpec, *, out: Path | None = None, log: Callable[[str], None] | None = None
+    spec: SweepSpec,
+    *,
+    out: Path | None = None,
+    log: Callable[[str], None] | None = None,
+    execution: Execution = SERIAL,
+    progress: bool = True,
 ) -> dict[str, Any]:
-    """Fly every (controller, shape, speed); print the table; write JSON (and ``.md`` beside it) to ``out``."""
-    from threadpoolctl import threadpool_limits
-
+    """Fly every (controller, shape, speed), each an independent job (``execution``: serially, or on Ray);
+    print the table; write JSON (and ``.md`` beside it) to ``out``."""
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
     results: dict[str, Any] = {"machine": machine_description(), "spec": asdict(spec), "flights": {}}
-    with threadpool_limits(limits=1, user_api="blas"):
-        for shape in spec.shapes:
-            for controller in spec.controllers:
-                for speed in spec.speeds:
-                    say(f"speed sweep: {controller} on the {shape} at {speed:g} m/s ({spec.vehicle}, {spec.plant})")
-                    row = _fly(spec, controller, shape, speed)
-                    results["flights"].setdefault(shape, {}).setdefault(controller, {})[f"{speed:g}"] = row
+    cells = [(shape, c, v) for shape in spec.shapes for c in spec.controllers for v in spec.speeds]
+    say(f"speed sweep: {len(cells)} flights ({spec.vehicle}, {spec.plant}, {spec.rate_hz:g} Hz)")
+    jobs = [Job(f"{c} on the {shape} at {v:g} m/s", _fly, (spec, c, shape, v), cost=v) for shape, c, v in cells]
+    rows = run_jobs(jobs, execution, progress=progress, title="speed sweep: ")
+    for (shape, controller, speed), row in zip(cells, rows, strict=True):
+        results["flights"].setdefault(shape, {}).setdefault(controller, {})[f"{speed:g}"] = row
+    results["execution"] = execution.describe()
     table = format_sweep_table(results)
     print(table)
     if out is not None:

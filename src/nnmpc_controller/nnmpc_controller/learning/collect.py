@@ -19,12 +19,12 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from nnmpc_controller.execution import SERIAL, Execution, Job, check_graph_domains, run_jobs
 from nnmpc_controller.flight import Flight
-from nnmpc_controller.tools.progress import Progress
 from quad_common import QuadParams
 from quad_common.errors import ConfigError, VehicleError
 from quad_common.params import TICK_S
@@ -32,7 +32,10 @@ from quad_common.vehicle import DEFAULT_VEHICLE, vehicle_params
 from quad_sim.simulator import DEFAULT_PLANT
 from traj_gen import Trajectory, make_trajectory
 
-__all__ = ["DITHER_SHARE", "CollectSpec", "collect", "excitation_trajectory", "flight_settings"]
+if TYPE_CHECKING:
+    from nnmpc_controller.tools.launcher import FlightSpec
+
+__all__ = ["DITHER_SHARE", "CollectSpec", "collect", "collect_flight", "excitation_trajectory", "flight_settings"]
 
 DITHER_SHARE = 0.4 / 9.0  # the default dither std as a share of the input span: the paper vehicle's 0.4 of 0..9
 
@@ -124,40 +127,22 @@ def flight_settings(spec: CollectSpec, seed: int) -> dict[str, Any]:
     return {"seed": seed, "v_max": v_max, "a_max": a_max, "initial_state": [float(v) for v in initial]}
 
 
-def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]:
-    """Fly and record every flight; returns one summary per flight and writes ``collect.json`` in ``out``."""
-    from nnmpc_controller.bags.reader import read_flight
-    from nnmpc_controller.tools.launcher import FlightSpec, fly
-
+def collect(spec: CollectSpec, *, progress: bool = True, execution: Execution = SERIAL) -> list[dict[str, Any]]:
+    """Fly and record every flight (``execution``: serially, or several at once on Ray, each graph on its
+    own DDS domain); returns one summary per flight, in seed order, and writes ``collect.json`` in ``out``.
+    Raises :class:`JobsFailed` after the other flights when a flight failed twice (their bags are kept)."""
     spec.validate()
+    _flight_spec(spec, spec.seed).validate()  # a flight that cannot be flown is refused before any starts
+    check_graph_domains(execution)
     spec.out.mkdir(parents=True, exist_ok=True)
-    summaries = []
     t0 = time.monotonic()
-    with Progress(spec.flights, enabled=progress) as bar:
-        for i in range(spec.flights):
-            seed = spec.seed + i
-            s = flight_settings(spec, seed)
-            bag = spec.out / f"excite_{seed:04d}.mcap"
-            bar.update(
-                i,
-                f"flight {i + 1}/{spec.flights} (seed {seed}, v_max {s['v_max']:.1f} m/s, "
-                f"a_max {s['a_max']:.1f} m/s^2) -> {bag.name}",
-            )
-            fly(
-                FlightSpec(
-                    trajectory="random",
-                    controller=spec.controller,
-                    duration=spec.duration,
-                    bag=bag,
-                    params=_node_parameters(spec, s),
-                    vehicle=spec.vehicle,
-                    plant=spec.plant,
-                    rate_hz=spec.rate_hz,
-                ),
-                progress=False,
-            )
-            summaries.append(_summary(s, bag, read_flight(bag), spec.params))
-        bar.update(spec.flights, f"{spec.flights} flights -> {spec.out}")
+    jobs = []
+    for i in range(spec.flights):
+        seed = spec.seed + i
+        s = flight_settings(spec, seed)
+        label = f"seed {seed} (v_max {s['v_max']:.1f} m/s, a_max {s['a_max']:.1f} m/s^2) -> excite_{seed:04d}.mcap"
+        jobs.append(Job(label, collect_flight, (spec, seed)))
+    summaries = run_jobs(jobs, execution, progress=progress, title="collect: ")
     for summary in summaries:
         if progress and summary["left_envelope_at_s"] is not None:
             print(
@@ -165,9 +150,40 @@ def collect(spec: CollectSpec, *, progress: bool = True) -> list[dict[str, Any]]
                 "only its ticks before are used",
                 file=sys.stderr,
             )
-    record = {"spec": {**asdict(spec), "out": str(spec.out)}, "flights": summaries, "wall_s": time.monotonic() - t0}
+    record = {
+        "spec": {**asdict(spec), "out": str(spec.out)},
+        "flights": summaries,
+        "wall_s": time.monotonic() - t0,
+        "execution": execution.describe(),
+    }
     (spec.out / "collect.json").write_text(json.dumps(record, indent=1))
     return summaries
+
+
+def collect_flight(spec: CollectSpec, seed: int) -> dict[str, Any]:
+    """Fly and record the flight of ``seed`` (a job of :func:`collect`); its summary."""
+    from nnmpc_controller.bags.reader import read_flight
+    from nnmpc_controller.tools.launcher import fly
+
+    flight = _flight_spec(spec, seed)
+    fly(flight, progress=False)
+    return _summary(flight_settings(spec, seed), flight.bag, read_flight(flight.bag), spec.params)
+
+
+def _flight_spec(spec: CollectSpec, seed: int) -> FlightSpec:
+    """The launcher's description of the flight of ``seed``."""
+    from nnmpc_controller.tools.launcher import FlightSpec
+
+    return FlightSpec(
+        trajectory="random",
+        controller=spec.controller,
+        duration=spec.duration,
+        bag=spec.out / f"excite_{seed:04d}.mcap",
+        params=_node_parameters(spec, flight_settings(spec, seed)),
+        vehicle=spec.vehicle,
+        plant=spec.plant,
+        rate_hz=spec.rate_hz,
+    )
 
 
 def _node_parameters(spec: CollectSpec, s: dict[str, Any]) -> dict[str, dict[str, Any]]:

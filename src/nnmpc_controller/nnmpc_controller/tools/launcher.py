@@ -19,16 +19,17 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import yaml
 
 from nnmpc_controller.controllers import CONTROLLER_SETTINGS, CONTROLLERS, DEFAULT_CONTROLLER
-from nnmpc_controller.errors import FlightError, FlightSpecError, LookupFailure
+from nnmpc_controller.errors import FlightError, FlightSpecError, GraphConflictError, LookupFailure
 from nnmpc_controller.tools.params_files import check_param_names
 from nnmpc_controller.tools.progress import Progress
 from nnmpc_controller.tools.ros2cli_compat.run import find_executable
-from quad_common.errors import InvalidParameterError, VehicleError
+from quad_common.domains import DomainBusyError, DomainClaim, claim_domain
+from quad_common.errors import ConfigError, InvalidParameterError, VehicleError
 from quad_common.params import TICK_S, check_rate, reference_steps
 from quad_common.ros_support import apply_ros_env_defaults
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle, vehicle_params
@@ -49,6 +50,17 @@ SIM_TIME_NODES = ("nnmpc_controller", "viz")
 SIM_STATUS_TOPIC = "/quad/sim_status"  # quad_sim.node.STATUS_TOPIC (not imported: that module loads rclpy)
 VIZ = "viz"  # the live view (--viz): started after the graph, outside the start gate, stopped with the publishers
 VIZ_PORT = 8765
+# The topics only this flight's graph may publish, and the node that does: a second publisher on one of them
+# is another graph (or a hand-run node) on the flight's domain, and the flight stops (FOREIGN_CHECK_S apart).
+GRAPH_PUBLISHERS = {
+    "/quad/odom": "quad_sim",
+    "/clock": "quad_sim",
+    SIM_STATUS_TOPIC: "quad_sim",
+    "/quad/rotor_cmd": "nnmpc_controller",
+    "/nnmpc/diagnostics": "nnmpc_controller",
+    "/quad/reference": "traj_gen",
+}
+FOREIGN_CHECK_S = 0.25
 EXECUTABLES = {
     VIZ: ("nnmpc_controller", "viz"),
     "recorder": ("nnmpc_controller", "recorder"),
@@ -274,16 +286,18 @@ class _StatusFollower:
     machine spent on a progress bar.
     """
 
-    def __init__(self, duration: float, enabled: bool) -> None:
+    def __init__(self, duration: float, enabled: bool, domain: int) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
 
         from quad_common.ros_support import graph_qos
 
-        rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        rclpy.init(args=[], domain_id=domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self._rclpy = rclpy
+        self.domain = domain
         self.node = Node("nnmpc_fly")
+        self._next_check = 0.0
         self.sim_time = 0.0  # simulated seconds flown
         self.duration = duration
         self.bar = Progress(duration, enabled=enabled)
@@ -298,12 +312,32 @@ class _StatusFollower:
             pass
 
     def poll(self, wall_elapsed: float) -> None:
-        """Spin once; redraw when the sim has said how far it is."""
+        """Spin once; redraw when the sim has said how far it is. Raises FlightError when another graph's
+        publisher is on this one's topics (checked every FOREIGN_CHECK_S)."""
         self._rclpy.spin_once(self.node, timeout_sec=0.02)  # also how soon the end of the flight is seen
+        if wall_elapsed >= self._next_check:
+            self._next_check = wall_elapsed + FOREIGN_CHECK_S
+            foreign = self.foreign_publishers()
+            if foreign:
+                raise GraphConflictError(
+                    f"another graph is on this flight's ROS_DOMAIN_ID={self.domain}: {'; '.join(foreign)}. "
+                    "The flight was stopped, since its messages would mix with the other's. Unset ROS_DOMAIN_ID "
+                    "(each flight then takes a free domain of its own) or stop the other graph"
+                )
         if self.sim_time != self._last_draw:
             self._last_draw = self.sim_time
             rtf = self.sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
             self.bar.update(self.sim_time, f"{self.sim_time:6.1f}/{self.duration:.1f} s sim  x{rtf:5.1f} real time")
+
+    def foreign_publishers(self) -> list[str]:
+        """Each graph topic with more publishers than its one (:data:`GRAPH_PUBLISHERS`), and theirs."""
+        found = []
+        for topic, owner in GRAPH_PUBLISHERS.items():
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if len(infos) > 1:
+                nodes = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+                found.append(f"{topic} has {len(infos)} publishers ({nodes}), this flight's {owner} being one")
+        return found
 
     def close(self) -> None:
         self.bar.close()
@@ -335,22 +369,15 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     wall_start = time.monotonic()
     failure: str | None = None
     viz_warned = False
+    claim = _claim_domain(spec, progress)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(claim.domain)}
     previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         # Nodes first, then the launcher's own DDS participant: fork before any DDS thread exists.
         for name in spec.nodes:
-            try:
-                exe = find_executable(*EXECUTABLES[name])
-            except LookupFailure as exc:
-                raise FlightError(f"node '{name}': {exc} (is the package installed? run `make setup`)") from exc
-            args = [exe, "--ros-args"] + (["-p", "use_sim_time:=true"] if name in SIM_TIME_NODES else [])
-            for key, value in params[name].items():
-                args += ["-p", f"{key}:={_fmt(value)}"]
             logs[name] = (log_dir / f"{name}.log").open("w")
-            procs[name] = subprocess.Popen(
-                args, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent
-            )
-        tracker = _StatusFollower(spec.duration, progress)
+            procs[name] = _start_node(name, params[name], logs[name], env)
+        tracker = _StatusFollower(spec.duration, progress, claim.domain)
         while True:
             tracker.poll(time.monotonic() - wall_start)
             sim_rc = procs["quad_sim"].poll()
@@ -374,8 +401,11 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
         drain = time.monotonic() + 0.1
         while time.monotonic() < drain:
             tracker.poll(time.monotonic() - wall_start)
+    except GraphConflictError as exc:  # another graph on the domain: stop, and say why with the nodes' logs
+        failure = str(exc)
     finally:
         codes = _stop_all(procs)
+        claim.release()
         if tracker is not None:
             tracker.close()
         for f in logs.values():
@@ -398,6 +428,37 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     return FlightResult(spec.bag, wall, tracker.sim_time if tracker else 0.0, codes)
 
 
+def _start_node(name: str, params: dict[str, object], log: IO[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
+    """Start node ``name`` with ``params``, its output to ``log``, in its own session, on ``env``'s domain."""
+    try:
+        exe = find_executable(*EXECUTABLES[name])
+    except LookupFailure as exc:
+        raise FlightError(f"node '{name}': {exc} (is the package installed? run `make setup`)") from exc
+    args = [exe, "--ros-args"] + (["-p", "use_sim_time:=true"] if name in SIM_TIME_NODES else [])
+    for key, value in params.items():
+        args += ["-p", f"{key}:={_fmt(value)}"]
+    return subprocess.Popen(
+        args, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True, preexec_fn=_die_with_parent
+    )
+
+
+def _claim_domain(spec: FlightSpec, progress: bool) -> DomainClaim:
+    """This flight's DDS domain (quad_common.domains): the user's ROS_DOMAIN_ID, or a free one of the pool."""
+    try:
+        claim = claim_domain(holder=f"nnmpc fly -> {spec.bag}")
+    except ConfigError as exc:
+        raise FlightSpecError("ROS_DOMAIN_ID", str(exc)) from exc
+    except DomainBusyError as exc:
+        raise FlightError(str(exc)) from exc
+    if progress and not claim.user_set and claim.domain != 0:
+        print(
+            f"nnmpc fly: this graph is on ROS_DOMAIN_ID={claim.domain}, the first domain no other flight holds "
+            f"(export ROS_DOMAIN_ID={claim.domain} to watch it with ros2 topic)",
+            file=sys.stderr,
+        )
+    return claim
+
+
 def _finalise_unfinished_bag(bag: Path) -> str:
     """The recorder died, so nobody finished its file: rewrite what is readable as a finished MCAP."""
     from nnmpc_controller.bags.reader import BagReadError, recover_bag
@@ -418,7 +479,16 @@ def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
 
 
 def _die_with_parent() -> None:
-    """In the child, before exec: SIGINT when the launcher dies, so no node outlives it (Linux)."""
+    """In the child, before exec: SIGINT when the launcher dies, so no node outlives it (Linux).
+
+    SIGINT and SIGTERM are also unblocked and get their default action back: a blocked or ignored signal
+    stays so across exec, and a launcher inside a Ray worker (whose main thread blocks SIGINT) would
+    otherwise start nodes that nothing but SIGKILL stops, leaving the bag unfinished.
+    """
+    stop_signals = (signal.SIGINT, signal.SIGTERM)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, stop_signals)
+    for sig in stop_signals:
+        signal.signal(sig, signal.SIG_DFL)
     try:
         ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
     except (OSError, AttributeError):

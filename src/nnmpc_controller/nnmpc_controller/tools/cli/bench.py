@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from nnmpc_controller.analysis.bench import run_bench
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec, run_controller_bench
 from nnmpc_controller.analysis.bench_viz import DEFAULT_VIEWER
 from nnmpc_controller.analysis.speed_sweep import SweepSpec, run_speed_sweep
-from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number
+from nnmpc_controller.execution import Execution, JobsFailed
+from nnmpc_controller.tools.cli.defaults import (
+    add_execution_options,
+    add_vehicle_options,
+    execution_from,
+    field_default,
+    number,
+)
 from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["QUICK_DURATION_S", "QUICK_TIMING_TICKS", "add_parser", "run"]
@@ -101,6 +109,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help=f"viz: the Foxglove client script (default {DEFAULT_VIEWER}, from this folder)",
     )
     p.add_argument("--out", help="also write the figures as JSON here")
+    add_execution_options(p)
     p.set_defaults(func=run)
     return p
 
@@ -108,12 +117,24 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; its exit status (2: a bad ``controllers`` option)."""
     out = Path(args.out) if args.out else None
+    try:
+        execution = execution_from(args)
+    except ValueError as exc:
+        print(f"nnmpc bench: {exc}", file=sys.stderr)
+        return 2
+    if not execution.serial and args.what != "controllers":
+        print(
+            f"nnmpc bench {args.what or ''}: --workers and --ray-address are for `bench controllers` "
+            "(the other benchmarks time one thing alone on the machine)",
+            file=sys.stderr,
+        )
+        return 2
     if args.what == "viz":
         from nnmpc_controller.analysis.bench_viz import run_viz_bench
 
         return run_viz_bench(quick=args.quick, out=out, viewer=Path(args.viewer))
     if args.what == "controllers" and (args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"):
-        return _sweep(args, out)
+        return _sweep(args, out, execution)
     if args.what == "controllers":
         try:
             spec = ControllerBenchSpec(
@@ -126,12 +147,11 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             print(f"nnmpc bench controllers: {exc}", file=sys.stderr)
             return 2
-        run_controller_bench(spec, out=out)
-        return 0
+        return _run_jobs_command(lambda: run_controller_bench(spec, out=out, execution=execution))
     return run_bench(quick=args.quick, out=out)
 
 
-def _sweep(args: argparse.Namespace, out: Path | None) -> int:
+def _sweep(args: argparse.Namespace, out: Path | None, execution: Execution) -> int:
     """``bench controllers`` as a speed sweep on any vehicle and plant (:mod:`~nnmpc_controller.analysis.speed_sweep`)."""
     given = args.controllers != ",".join(field_default(ControllerBenchSpec, "controllers"))
     shapes = args.trajectories != ",".join(field_default(ControllerBenchSpec, "trajectories"))
@@ -152,5 +172,14 @@ def _sweep(args: argparse.Namespace, out: Path | None) -> int:
     except ValueError as exc:
         print(f"nnmpc bench controllers: {exc}", file=sys.stderr)
         return 2
-    run_speed_sweep(spec, out=out)
+    return _run_jobs_command(lambda: run_speed_sweep(spec, out=out, execution=execution))
+
+
+def _run_jobs_command(run_all: Callable[[], object]) -> int:
+    """0 when every flight flew; 1 (each failed flight named) when some failed after their retry."""
+    try:
+        run_all()
+    except JobsFailed as exc:
+        print(f"nnmpc bench controllers: FAILED: {exc}", file=sys.stderr)
+        return 1
     return 0

@@ -8,12 +8,19 @@ from pathlib import Path
 from typing import Any
 
 from nnmpc_controller.learning.collect import DITHER_SHARE, CollectSpec, collect
-from nnmpc_controller.tools.cli.defaults import add_vehicle_options, field_default, number, numbers
+from nnmpc_controller.tools.cli.defaults import (
+    add_execution_options,
+    add_vehicle_options,
+    execution_from,
+    field_default,
+    number,
+    numbers,
+)
 from quad_common.errors import ConfigError
 
 __all__ = ["add_parser", "run"]
 
-_USAGE = frozenset({"vehicle", "plant", "rate_hz"})  # settings whose refusal exits 2
+_USAGE = frozenset({"vehicle", "plant", "rate_hz", "workers", "ray_address"})  # settings whose refusal exits 2
 
 # option -> the CollectSpec field it fills (where the names differ; --no-aero negates aerodynamics)
 FIELDS = {"dither": "dither_std"}
@@ -86,6 +93,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "--no-aero", action="store_true", default=not d("aerodynamics"), help="fly without the aerodynamic terms"
     )
     add_vehicle_options(p, plant=d("plant"), rate_hz=d("rate_hz"))
+    add_execution_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -95,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     """Collect; print the ticks and peak speed. 0 done, 1 failed, 130 interrupted."""
     from nnmpc_controller.bags.reader import BagReadError
     from nnmpc_controller.errors import FlightSpecError
+    from nnmpc_controller.execution import JobsFailed
     from nnmpc_controller.tools.launcher import FlightError
 
     try:
@@ -118,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
             plant=args.plant,
             rate_hz=args.rate_hz,
         )
-        flights = collect(spec, progress=not args.quiet)
+        flights = collect(spec, progress=not args.quiet, execution=execution_from(args))
     except ConfigError as exc:
         # A vehicle, plant or rate that cannot be flown is a usage error (2), as for nnmpc fly; the other
         # settings keep their status 1.
@@ -127,6 +136,9 @@ def run(args: argparse.Namespace) -> int:
     except FlightSpecError as exc:
         print(f"nnmpc collect: {exc}", file=sys.stderr)
         return 2
+    except JobsFailed as exc:
+        print(f"nnmpc collect: FAILED: {exc}\n(the other flights' bags are complete)", file=sys.stderr)
+        return 1
     except (ValueError, FlightError, BagReadError, OSError) as exc:
         print(f"nnmpc collect: FAILED: {exc}", file=sys.stderr)
         return 1

@@ -15,7 +15,15 @@ import inspect
 from collections.abc import Callable, Iterable
 from typing import Any
 
-__all__ = ["add_vehicle_options", "field_default", "kwarg_default", "number", "numbers"]
+__all__ = [
+    "add_execution_options",
+    "add_vehicle_options",
+    "execution_from",
+    "field_default",
+    "kwarg_default",
+    "number",
+    "numbers",
+]
 
 
 def field_default(cls: type, name: str) -> Any:
@@ -75,3 +83,31 @@ def add_vehicle_options(
             default=rate_hz,
             help=f"loop rate of sim, traj_gen and controller [Hz] (default {number(rate_hz)})",
         )
+
+
+def add_execution_options(parser: argparse.ArgumentParser) -> None:
+    """``--workers N`` and ``--ray-address ADDR``: where the command's flights run (nnmpc_controller.execution)."""
+    from nnmpc_controller.execution import Execution
+
+    group = parser.add_argument_group("scale-out (Ray)")
+    group.add_argument(
+        "--workers",
+        type=int,
+        default=field_default(Execution, "workers"),
+        metavar="N",
+        help="flights at once on a local Ray instance of N CPUs, on 127.0.0.1 only "
+        f"(default {field_default(Execution, 'workers')}: one after the other, in this process)",
+    )
+    group.add_argument(
+        "--ray-address",
+        default=field_default(Execution, "address"),
+        metavar="ADDR",
+        help="run the flights on an existing Ray cluster (`ray start --head` gives its address, e.g. HOST:6379)",
+    )
+
+
+def execution_from(args: argparse.Namespace) -> Any:
+    """The :class:`~nnmpc_controller.execution.Execution` that ``--workers``/``--ray-address`` ask for."""
+    from nnmpc_controller.execution import Execution
+
+    return Execution(workers=args.workers, address=args.ray_address)

@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from nnmpc_controller.analysis.experiments import PaperExperimentSpec, run_paper_experiments, update_readme
-from nnmpc_controller.tools.cli.defaults import field_default, number
+from nnmpc_controller.execution import JobsFailed
+from nnmpc_controller.tools.cli.defaults import add_execution_options, execution_from, field_default, number
 
 __all__ = ["add_parser", "run"]
 
@@ -21,6 +22,7 @@ _DESCRIPTION = (
 _EPILOG = (
     "examples:\n  nnmpc experiment paper --out bags/paper\n  nnmpc experiment paper --out /tmp/paper --quick\n"
     "  nnmpc experiment paper --out bags/paper --readme README.md     # also regenerate the README's Results block\n"
+    "  nnmpc experiment paper --out /tmp/paper --quick --workers 2    # two flights at once (local Ray)\n"
     "  nnmpc experiment paper --out bags/paper_retrained --retrain --data bags/train --train-minutes 12"
 )
 
@@ -74,6 +76,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         metavar="README",
         help="also replace this README's generated Results block (figures to docs/results/)",
     )
+    add_execution_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -90,16 +93,17 @@ def run(args: argparse.Namespace) -> int:
             train_minutes=args.train_minutes,
             model=args.model,
         )
+        execution = execution_from(args)
     except ValueError as exc:
         print(f"nnmpc experiment paper: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
     try:
-        run_paper_experiments(spec, out, progress=not args.quiet)
+        run_paper_experiments(spec, out, progress=not args.quiet, execution=execution)
         if args.readme:
             update_readme(Path(args.readme), out)
             print(f"nnmpc experiment paper: updated the generated Results block of {args.readme}", file=sys.stderr)
-    except (FileNotFoundError, ValueError, OSError) as exc:
+    except (FileNotFoundError, ValueError, OSError, JobsFailed) as exc:
         print(f"nnmpc experiment paper: FAILED: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

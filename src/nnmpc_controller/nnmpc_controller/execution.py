@@ -1,0 +1,314 @@
+"""One execution layer for the heavy jobs: many independent flights, serially in process or as Ray tasks.
+
+``nnmpc experiment``, ``nnmpc collect``, ``nnmpc bench controllers`` and the speed sweep describe their work
+as a list of :class:`Job` (a module-level function and its inputs: spec, seed, model path) and hand it to
+:func:`run_jobs` with an :class:`Execution`:
+
+- ``workers=1`` and no address (the default): every job in this process, one after the other, as before;
+- ``workers=N``: a local Ray instance with N CPUs, bound to 127.0.0.1 only, dashboard off, usage statistics
+  off; each job a task of one CPU;
+- ``address=ADDR``: the jobs join an existing Ray cluster (``ray start --head`` on one machine,
+  ``ray start --address=HEAD:6379`` on the others).
+
+The results come back in the order of the jobs, whatever order they finish in, and nothing in a job may
+depend on where it ran: each carries its own seed, and every job runs with one BLAS/OpenMP/torch thread
+(workers on N cores do not oversubscribe them, and the arithmetic is the same in every worker). A job that
+raises, or whose worker dies, is run once more; if it fails again the others still complete, and
+:class:`JobsFailed` names each failed job with its inputs and its error. One progress bar covers all
+workers, with an ETA. Ctrl-C cancels what is left and shuts the local Ray instance down.
+
+Ray is imported only when asked for. rclpy-free.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+from nnmpc_controller.tools.progress import Progress
+from quad_common.errors import ConfigError, NnmpcError
+
+__all__ = [
+    "SERIAL",
+    "Execution",
+    "Job",
+    "JobFailure",
+    "JobsFailed",
+    "RunStats",
+    "check_graph_domains",
+    "run_jobs",
+    "thread_env",
+]
+
+T = TypeVar("T")
+
+RETRIES = 1  # a job that fails is run once more before it is reported
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+LOOPBACK = "127.0.0.1"
+
+
+def thread_env() -> dict[str, str]:
+    """The environment every job runs under: one thread for each numerical library."""
+    return {name: "1" for name in THREAD_VARIABLES}
+
+
+@dataclass(frozen=True)
+class Job(Generic[T]):
+    """One unit of work: ``fn(*args, **kwargs)``. ``fn`` is a module-level function (Ray ships it by name);
+    ``name`` labels the job in the progress bar and in a failure report; ``cost`` is its expected relative
+    run time: the costliest jobs start first, so a long one does not start last and run alone."""
+
+    name: str
+    fn: Callable[..., T]
+    args: tuple[Any, ...] = ()
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    cost: float = 1.0
+
+    def describe(self, limit: int = 400) -> str:
+        """The job's inputs, as a failure report gives them."""
+        parts = [repr(a) for a in self.args] + [f"{k}={v!r}" for k, v in self.kwargs.items()]
+        text = f"{self.fn.__module__}.{self.fn.__qualname__}({', '.join(parts)})"
+        return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+@dataclass(frozen=True)
+class JobFailure:
+    """A job that failed on every attempt: its name, inputs and last error (with the end of its traceback)."""
+
+    index: int
+    name: str
+    spec: str
+    error: str
+    attempts: int
+
+    def __str__(self) -> str:
+        return f"{self.name}: failed {self.attempts} times; last error: {self.error}\n    job: {self.spec}"
+
+
+class JobsFailed(NnmpcError, RuntimeError):
+    """Some jobs failed after their retry. ``results`` holds every job's result, None for the failed ones."""
+
+    def __init__(self, failures: Sequence[JobFailure], results: Sequence[Any]) -> None:
+        self.failures = list(failures)
+        self.results = list(results)
+        lines = [f"{len(self.failures)} of {len(self.results)} jobs failed (each retried {RETRIES} time):"]
+        lines += [f"  {f}" for f in self.failures]
+        super().__init__("\n".join(lines))
+
+
+@dataclass(frozen=True)
+class Execution:
+    """Where jobs run: ``workers`` (1: serially, in process) or a Ray cluster at ``address``."""
+
+    workers: int = 1
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.workers, int) and 1 <= self.workers <= 1024):
+            raise ConfigError(f"--workers {self.workers}: need an integer in [1, 1024]", field="workers")
+        if self.address is not None and not self.address.strip():
+            raise ConfigError("--ray-address: empty", field="ray_address")
+
+    @property
+    def serial(self) -> bool:
+        return self.workers == 1 and self.address is None
+
+    def describe(self) -> dict[str, Any]:
+        """What results files record about where they ran (not part of the results proper)."""
+        if self.serial:
+            return {"engine": "serial", "workers": 1}
+        if self.address is not None:
+            return {"engine": "ray", "address": self.address}
+        return {"engine": "ray", "workers": self.workers}
+
+
+SERIAL = Execution()
+
+
+def check_graph_domains(execution: Execution, env: Mapping[str, str] = os.environ) -> None:
+    """Jobs that fly through the ROS 2 graph, several at once, need a DDS domain each: refuse a fixed
+    ``ROS_DOMAIN_ID`` (each flight's launcher otherwise claims a free one, quad_common.domains)."""
+    if not execution.serial and env.get("ROS_DOMAIN_ID", "").strip():
+        raise ConfigError(
+            f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} is set, but flights that run at once need a domain each: "
+            "unset it (each flight then claims a free domain, see NNMPC_DOMAIN_POOL) or use --workers 1",
+            field="workers",
+        )
+
+
+def _run_one(fn: Callable[..., T], args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> tuple[T, float]:
+    """A job under one thread per numerical library (in process and in every Ray worker); its result and
+    how long it ran [s]."""
+    from threadpoolctl import threadpool_limits
+
+    t0 = time.perf_counter()
+    for name, value in thread_env().items():
+        os.environ.setdefault(name, value)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+    with threadpool_limits(limits=1):
+        result = fn(*args, **kwargs)
+    return result, time.perf_counter() - t0
+
+
+def _error_text(exc: BaseException) -> str:
+    tail = "".join(traceback.format_exception(exc)[-3:]).strip().replace("\n", " | ")
+    return f"{type(exc).__name__}: {exc}" if len(tail) > 600 else tail
+
+
+@dataclass
+class RunStats:
+    """How a run of jobs went: its wall time, the time to start Ray, and each job's own run time."""
+
+    wall_s: float = 0.0
+    start_s: float = 0.0
+    job_s: list[float | None] = field(default_factory=list)
+    workers: int = 1  # the CPUs the jobs ran on (a cluster's, with --ray-address)
+
+    def describe(self) -> dict[str, Any]:
+        """For results files: the times, and the share of the workers' time spent running jobs."""
+        busy = sum(t for t in self.job_s if t is not None)
+        return {
+            "wall_s": self.wall_s,
+            "engine_start_s": self.start_s,
+            "jobs_s": busy,
+            "longest_job_s": max((t for t in self.job_s if t is not None), default=0.0),
+            "cpus": self.workers,
+            "utilisation": busy / (self.workers * self.wall_s) if self.wall_s > 0 else 0.0,
+        }
+
+
+def run_jobs(
+    jobs: Sequence[Job[T]],
+    execution: Execution = SERIAL,
+    *,
+    progress: bool = True,
+    title: str = "",
+    stats: RunStats | None = None,
+) -> list[T]:
+    """Run every job; their results in the order of ``jobs``. Raises :class:`JobsFailed` after the rest
+    completed when any job failed twice; KeyboardInterrupt stops everything at once. ``stats``, when given,
+    is filled with the run's times."""
+    stats = stats if stats is not None else RunStats()
+    if not jobs:
+        return []
+    t0 = time.monotonic()
+    with Progress(len(jobs), enabled=progress) as bar:
+        if execution.serial:
+            results, failures = _run_serial(jobs, bar, title, stats)
+        else:
+            with _ray_session(execution) as ray:
+                stats.start_s = time.monotonic() - t0
+                stats.workers = int(ray.cluster_resources().get("CPU", execution.workers))
+                results, failures = _run_ray(ray, jobs, bar, title, stats)
+        bar.update(len(jobs), f"{title}{len(jobs) - len(failures)}/{len(jobs)} done")
+    stats.wall_s = time.monotonic() - t0
+    if failures:
+        raise JobsFailed(sorted(failures, key=lambda f: f.index), results)
+    return results  # type: ignore[return-value]  # no None left once nothing failed
+
+
+def _run_serial(
+    jobs: Sequence[Job[T]], bar: Progress, title: str, stats: RunStats
+) -> tuple[list[T | None], list[JobFailure]]:
+    results: list[T | None] = []
+    failures = []
+    stats.job_s = [None] * len(jobs)
+    for i, job in enumerate(jobs):
+        bar.update(i, f"{title}{job.name}")
+        for attempt in range(1, RETRIES + 2):
+            try:
+                result, stats.job_s[i] = _run_one(job.fn, job.args, job.kwargs)
+                results.append(result)
+                break
+            except Exception as exc:  # any failure of a job is reported, not fatal to the rest
+                if attempt == RETRIES + 1:
+                    failures.append(JobFailure(i, job.name, job.describe(), _error_text(exc), attempt))
+                    results.append(None)
+    return results, failures
+
+
+@contextmanager
+def _ray_session(execution: Execution) -> Iterator[Any]:
+    """ray, initialised for ``execution`` (a local instance on loopback, or the cluster), shut down after."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no report to anyone
+    local = execution.address is None
+    if local:
+        # Ray's own switch for a single-machine instance: every Ray server then binds 127.0.0.1 (without it
+        # the GCS, raylet and workers listen on all interfaces). Read when ray is imported.
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    import ray
+
+    if ray.is_initialized():
+        raise ConfigError("a Ray instance is already running in this process", field="workers")
+    runtime_env = {"env_vars": thread_env()}
+    if local:
+        ray.init(
+            num_cpus=execution.workers,
+            include_dashboard=False,
+            _node_ip_address=LOOPBACK,
+            log_to_driver=False,
+            logging_level=logging.ERROR,
+            runtime_env=runtime_env,
+        )
+        addresses = sorted({str(n.get("NodeManagerAddress")) for n in ray.nodes()})  # type: ignore[no-untyped-call]
+        if addresses != [LOOPBACK]:
+            ray.shutdown()
+            raise ConfigError(
+                f"the local Ray instance came up on {', '.join(addresses)}, not {LOOPBACK} only "
+                "(was ray imported before this run?)",
+                field="workers",
+            )
+    else:
+        ray.init(address=execution.address, log_to_driver=False, logging_level=logging.ERROR, runtime_env=runtime_env)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _run_ray(
+    ray: Any, jobs: Sequence[Job[T]], bar: Progress, title: str, stats: RunStats
+) -> tuple[list[T | None], list[JobFailure]]:
+    """Submit every job, costliest first; gather as they finish, into the jobs' order."""
+    task = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=True)(_run_one)
+    order = sorted(range(len(jobs)), key=lambda i: (-jobs[i].cost, i))
+    pending = {task.remote(jobs[i].fn, jobs[i].args, dict(jobs[i].kwargs)): i for i in order}
+    results: list[T | None] = [None] * len(jobs)
+    stats.job_s = [None] * len(jobs)
+    failures: list[JobFailure] = []
+    done = 0
+    t0 = time.monotonic()
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            for ref in ready:
+                i = pending.pop(ref)
+                try:
+                    results[i], stats.job_s[i] = ray.get(ref)
+                except Exception as exc:  # a task's error or a dead worker: reported by name
+                    cause = getattr(exc, "cause", None) or exc
+                    failures.append(JobFailure(i, jobs[i].name, jobs[i].describe(), _error_text(cause), RETRIES + 1))
+                done += 1
+                bar.update(done, f"{title}{jobs[i].name} ({len(pending)} left)")
+            if not ready:
+                bar.update(done, f"{title}{len(pending)} left, {_rate(done, t0)}")
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    return results, failures
+
+
+def _rate(done: int, t0: float) -> str:
+    elapsed = time.monotonic() - t0
+    return f"{done / elapsed * 60:.1f} jobs/min" if done and elapsed > 0 and math.isfinite(elapsed) else "starting"

@@ -1,0 +1,179 @@
+"""Graph flights side by side on one machine: each on its own DDS domain, each bag exactly its own flight.
+
+Two graphs on one domain mix their messages (DESIGN.md §9: one bag of a 300-tick flight held 320 odometry
+messages). Here ``nnmpc collect --workers 2`` flies two excitation flights at once on a local Ray instance,
+and the same two serially: every bag holds exactly its own ticks, the two runs' bags hold the same flights,
+bit for bit, and so do their summaries. A publisher of another graph on a flight's domain stops the flight
+with an error naming it; a domain the user fixed that another flight holds is refused before anything
+starts; Ctrl-C leaves no Ray process and no node behind, and bags that read back.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from nnmpc_controller.bags.reader import read_flight
+from quad_common.domains import claim_domain
+
+pytestmark = pytest.mark.graph
+
+NNMPC = str(Path(sys.executable).parent / "nnmpc")
+DURATION = 8.0
+TICKS = 80
+TEST_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the suite's (conftest)
+POOL = f"{TEST_DOMAIN + 1}-{TEST_DOMAIN + 6}"  # the domains this module's flights may take
+
+
+def _env(**extra: str) -> dict[str, str]:
+    """The suite's environment without its fixed domain: each flight claims one of POOL."""
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    return {**env, "NNMPC_DOMAIN_POOL": POOL, **extra}
+
+
+def _collect(out: Path, workers: int, duration: float = DURATION, **popen: object) -> subprocess.CompletedProcess:
+    args = [NNMPC, "collect", "--out", str(out), "--flights", "2", "--seed", "3", "--duration", str(duration)]
+    args += ["--workers", str(workers), "--quiet"]
+    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=_env(), **popen)  # type: ignore[call-overload]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+    out = {}
+    for workers in (2, 1):
+        folder = tmp_path_factory.mktemp(f"collect_w{workers}")
+        proc = _collect(folder, workers)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        out[workers] = folder
+    return out
+
+
+def _topic_stamps(bag: Path) -> dict[str, list[int]]:
+    """Per topic, the header stamps (ns) of its messages, read by rosbags (an independent reader)."""
+    stamps: dict[str, list[int]] = {}
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/quad/odom", "/quad/rotor_cmd", "/quad/reference")]
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            header = getattr(msg, "header", None)
+            stamp = header.stamp.sec * 10**9 + header.stamp.nanosec if header is not None else t_ns
+            stamps.setdefault(conn.topic, []).append(stamp)
+    return stamps
+
+
+@pytest.mark.timeout(600)
+def test_two_flights_at_once_each_bag_holds_exactly_its_own_ticks(runs: dict[int, Path]) -> None:
+    for seed in (3, 4):
+        stamps = _topic_stamps(runs[2] / f"excite_{seed:04d}.mcap")
+        ticks = [round(k * 0.1 * 1e9) for k in range(TICKS)]
+        assert stamps["/quad/odom"] == ticks  # each tick once, none of the other flight's
+        assert len(stamps["/quad/rotor_cmd"]) == TICKS
+        assert len(stamps["/quad/reference"]) == TICKS
+
+
+@pytest.mark.timeout(600)
+def test_flights_on_two_workers_equal_the_serial_ones(runs: dict[int, Path]) -> None:
+    for seed in (3, 4):
+        par = read_flight(runs[2] / f"excite_{seed:04d}.mcap")
+        ser = read_flight(runs[1] / f"excite_{seed:04d}.mcap")
+        np.testing.assert_array_equal(par.t, ser.t)
+        np.testing.assert_array_equal(par.states, ser.states)
+        np.testing.assert_array_equal(par.commands, ser.commands)
+    summaries = [json.loads((runs[w] / "collect.json").read_text()) for w in (2, 1)]
+    for summary in summaries:
+        for flight in summary["flights"]:
+            flight.pop("bag")
+    assert summaries[0]["flights"] == summaries[1]["flights"]
+    assert summaries[0]["execution"] == {"engine": "ray", "workers": 2}
+    assert summaries[1]["execution"] == {"engine": "serial", "workers": 1}
+
+
+def _fly(bag: Path, env: dict[str, str], duration: float = 3.0) -> subprocess.CompletedProcess:
+    args = [NNMPC, "fly", "--trajectory", "rd1", "--controller", "geometric", "--duration", str(duration)]
+    return subprocess.run([*args, "--bag", str(bag), "--quiet"], capture_output=True, text=True, timeout=120, env=env)
+
+
+@pytest.mark.timeout(300)
+def test_a_foreign_publisher_on_the_flights_domain_stops_it_with_an_error(rclpy_context, tmp_path: Path) -> None:
+    from std_msgs.msg import Float64MultiArray
+
+    node = rclpy_context.create_node("intruder")  # on the suite's domain, publishing a graph topic
+    node.create_publisher(Float64MultiArray, "/quad/rotor_cmd", 10)
+    try:
+        bag = tmp_path / "mixed.mcap"
+        proc = _fly(bag, {**os.environ, "ROS_DOMAIN_ID": str(TEST_DOMAIN)}, duration=30.0)
+    finally:
+        node.destroy_node()
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert f"another graph is on this flight's ROS_DOMAIN_ID={TEST_DOMAIN}" in proc.stderr
+    assert "/quad/rotor_cmd has 2 publishers" in proc.stderr and "/intruder" in proc.stderr
+    with AnyReader([bag]) as reader:  # what was recorded reads back
+        assert reader.message_count < 300 * 6
+
+
+@pytest.mark.timeout(120)
+def test_a_fixed_domain_held_by_another_flight_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    domain = TEST_DOMAIN + 7
+    with claim_domain("nnmpc fly -> /elsewhere/first.mcap", {"ROS_DOMAIN_ID": str(domain)}):
+        t0 = time.monotonic()
+        proc = _fly(tmp_path / "second.mcap", {**os.environ, "ROS_DOMAIN_ID": str(domain)})
+    assert proc.returncode == 1
+    assert f"ROS_DOMAIN_ID={domain} is in use by another flight on this machine" in proc.stderr
+    assert "/elsewhere/first.mcap" in proc.stderr and "Unset ROS_DOMAIN_ID" in proc.stderr
+    assert not (tmp_path / "second.logs").exists() or not any((tmp_path / "second.logs").iterdir())
+    assert time.monotonic() - t0 < 60  # refused, not flown
+
+
+def _marked_pids(mark: str) -> list[int]:
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if f"NNMPC_TEST_MARK={mark}".encode() in Path(f"/proc/{entry}/environ").read_bytes():
+                    pids.append(int(entry))
+            except OSError:
+                pass
+    return pids
+
+
+@pytest.mark.timeout(300)
+def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path: Path) -> None:
+    mark = uuid.uuid4().hex
+    args = [NNMPC, "collect", "--out", str(tmp_path), "--flights", "2", "--duration", "120", "--workers", "2"]
+    proc = subprocess.Popen(
+        [*args, "--quiet"], env=_env(NNMPC_TEST_MARK=mark), stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        logs = [tmp_path / f"excite_{s:04d}.logs" / "recorder.log" for s in (0, 1)]
+        deadline = time.monotonic() + 120
+        while not all(p.exists() and "subscribed to 9 topics" in p.read_text() for p in logs):  # graphs up
+            assert proc.poll() is None, proc.communicate()[1][-3000:]
+            assert time.monotonic() < deadline, "the two flights did not start"
+            time.sleep(0.2)
+        time.sleep(2.0)  # both flights ticking
+        assert len(_marked_pids(mark)) > 10  # the driver, Ray's processes, two launchers' nodes
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted" in err
+    deadline = time.monotonic() + 20
+    while _marked_pids(mark) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = [Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ")[:120] for p in _marked_pids(mark)]
+    assert not left, f"left running after Ctrl-C: {left}"
+    for seed in (0, 1):
+        flight = read_flight(tmp_path / f"excite_{seed:04d}.mcap")  # finished by its recorder, and readable
+        assert 0 < len(flight.t) < 1200
