@@ -62,6 +62,7 @@ bench: setup
 	$(NNMPC) bench --out bags/bench.json
 	$(NNMPC) bench controllers --out bags/bench_controllers.json
 	$(NNMPC) bench viz --viewer $(CURDIR)/$(FG_CLIENT)/client.mjs --out bags/bench_viz.json
+	$(NNMPC) bench scale --out bags/bench_scale.json
 
 # The paper's experiments (issue 6): results in bags/paper/, and the README's generated Results block
 # with its figures in docs/results/. About 35 min on 2 cores (284 flights); `nnmpc experiment paper --quick` is the CI-sized run.

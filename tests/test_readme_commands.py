@@ -498,6 +498,11 @@ def check_make_bench(box: Sandbox, key: str) -> None:
     assert [rt["rate_hz"] for rt in parts["realtime"]] == [50.0, 100.0]
     assert all(rt["ticks"] == rt["rate_hz"] * rt["sim_seconds"] and rt["late_ticks"] >= 0 for rt in parts["realtime"])
     assert "late" in ran.output and "floor" in ran.output
+    # the issue "Scale out on Ray"'s figures: serial against 2 workers, back to back, the same results
+    scale = json.loads((box.root / "bags" / "bench_scale.json").read_text())
+    (pair,) = scale["pairs"].values()
+    assert pair["serial_s"] > 0 and pair["parallel_s"] > 0 and pair["differences"] == [], pair
+    assert "speed-up" in ran.output
 
 
 def check_node(box: Sandbox, key: str) -> None:
@@ -595,6 +600,14 @@ CHECKS: dict[str, Callable[[Sandbox, str], None] | Elsewhere] = {
     "make test-fast": Elsewhere("Makefile::test-fast", ('-m "not graph and not slow"',)),
     "make experiment": Elsewhere(
         "tests/nnmpc_controller/analysis/test_experiments.py::quick_run", ("experiment", "paper", "--quick")
+    ),
+    ".venv/bin/nnmpc experiment paper --out /tmp/paper --quick --workers 2": Elsewhere(
+        "tests/nnmpc_controller/analysis/test_experiments.py::quick_run",
+        ("experiment", "paper", "--quick", "--out", "--workers", "2"),
+    ),
+    ".venv/bin/nnmpc collect --out bags/train --flights 24 --seed 0 --workers 2": Elsewhere(
+        "tests/nnmpc_controller/tools/test_parallel_flights.py::_collect",
+        ("collect", "--out", "--flights", "--workers"),
     ),
     ".venv/bin/nnmpc experiment paper --out /tmp/paper --quick": Elsewhere(
         "tests/nnmpc_controller/analysis/test_experiments.py::quick_run", ("experiment", "paper", "--quick", "--out")

@@ -150,13 +150,20 @@ def _run_one(fn: Callable[..., T], args: tuple[Any, ...], kwargs: Mapping[str, A
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter()
-    for name, value in thread_env().items():
-        os.environ.setdefault(name, value)
+    before = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    os.environ.update(thread_env())  # for the processes a job starts (a graph flight's nodes)
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(1)
-    with threadpool_limits(limits=1):
-        result = fn(*args, **kwargs)
+    try:
+        with threadpool_limits(limits=1):
+            result = fn(*args, **kwargs)
+    finally:
+        for name, value in before.items():  # the caller's environment as it was
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
     return result, time.perf_counter() - t0
 
 

@@ -43,7 +43,18 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str
     out = tmp_path_factory.mktemp("paper_quick")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
-        [str(Path(sys.executable).parent / "nnmpc"), "experiment", "paper", "--quick", "--out", str(out)],
+        # On 2 workers (a local Ray instance): the suite's run of the command and of the execution layer under it
+        # (that 2 workers give the serial results is test_execution's and test_parallel_flights').
+        [
+            str(Path(sys.executable).parent / "nnmpc"),
+            "experiment",
+            "paper",
+            "--quick",
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+        ],
         capture_output=True,
         text=True,
         env=env,
@@ -259,3 +270,27 @@ def test_bad_experiment_settings_are_refused_by_name(tmp_path: Path) -> None:
     )
     assert proc.returncode == 1 and "/nonexistent/flights" in proc.stderr and "FAILED" in proc.stderr
     assert not (out / "results.json").exists()
+
+
+def test_the_full_run_is_planned_flight_by_flight_each_flown_once() -> None:
+    """The plan of the full run (no flight flown): the paper's flights in the experiments' order, a flight asked
+    for twice (Case 2's graybox-l51 on R_d2, the structure ablation's too) planned once, labels unique."""
+    from nnmpc_controller.analysis import experiments as ex
+    from quad_common import QuadParams
+
+    spec = PaperExperimentSpec()
+    planner = ex._Planner()
+    models = {n: f"/models/{n}" for n in (*CASE2_MODELS, "blackbox-l51")}
+    ex._experiments(planner, spec, QuadParams(), models, ex._header(spec))
+    labels = [r.label for r in planner.requests]
+    assert len(labels) == len(set(labels))
+    robustness = len(ROBUSTNESS_CONTROLLERS) * len(spec.robustness_trajectories) * len(spec.sigmas) * spec.seeds
+    ablations = len(spec.ablation_trajectories) * (1 + 2 + len(spec.horizons))
+    asked = len(MATRIX_CONTROLLERS) * len(TRAJECTORIES) + len(CASE2_MODELS) + robustness + ablations
+    assert len(labels) == asked - 1 == 283
+    assert labels[: len(MATRIX_CONTROLLERS)] == [f"{c} on rd1" for c in MATRIX_CONTROLLERS]
+    twice = [r for r in planner.requests if r.label == "nnmpc (graybox-l51) on rd2"]
+    assert len(twice) == 1 and twice[0].kwargs == {"model": "/models/graybox-l51"}
+    with pytest.raises(ValueError, match="two different flights of the run are labelled 'x'"):
+        planner("x", "nnmpc", "rd1")
+        planner("x", "geometric", "rd1")

@@ -41,10 +41,10 @@ def _env(**extra: str) -> dict[str, str]:
     return {**env, "NNMPC_DOMAIN_POOL": POOL, **extra}
 
 
-def _collect(out: Path, workers: int, duration: float = DURATION, **popen: object) -> subprocess.CompletedProcess:
+def _collect(out: Path, workers: int, duration: float = DURATION) -> subprocess.CompletedProcess:
     args = [NNMPC, "collect", "--out", str(out), "--flights", "2", "--seed", "3", "--duration", str(duration)]
     args += ["--workers", str(workers), "--quiet"]
-    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=_env(), **popen)  # type: ignore[call-overload]
+    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=_env())
 
 
 @pytest.fixture(scope="module")

@@ -375,14 +375,18 @@ class _Request:
 @dataclass
 class _Planner:
     """The plan: records every flight asked for, in order, and flies none. Each gets a stand-in row whose
-    every value is None and which says it crashed, so the experiments' code passes over it."""
+    every value is None and which says it crashed, so the experiments' code passes over it. A flight asked
+    for twice (Case 2's graybox-l51 flight on R_d2 is also the structure ablation's) is flown once."""
 
     requests: list[_Request] = field(default_factory=list)
 
     def __call__(self, label: str, controller: str, traj_name: str, **kwargs: Any) -> tuple[dict[str, Any], Any]:
-        if any(r.label == label for r in self.requests):
-            raise ValueError(f"two flights of the run are labelled {label!r}")
-        self.requests.append(_Request(label, controller, traj_name, kwargs))
+        request = _Request(label, controller, traj_name, kwargs)
+        same = [r for r in self.requests if r.label == label]
+        if same and same[0] != request:
+            raise ValueError(f"two different flights of the run are labelled {label!r}")
+        if not same:
+            self.requests.append(request)
         row: dict[str, Any] = defaultdict(lambda: None)
         row["crashed"] = True
         return row, None

@@ -32,14 +32,17 @@ _DESCRIPTION = (
     "nnmpc bench controllers: every controller's compute time on one state sequence (single-threaded,\n"
     "ratios to nnmpc) and its tracking RMSE on rd1, rd2, rd3 with aerodynamics on; checks the targets.\n"
     "nnmpc bench viz: the NNMPC's tick time in realtime flights without and with the live view and a\n"
-    "Foxglove viewer connected (p50/p99, ratio)."
+    "Foxglove viewer connected (p50/p99, ratio).\n"
+    "nnmpc bench scale: serial against --workers N (at least 2) on a local Ray instance, back to back:\n"
+    "experiment paper --quick and collect --flights 8 (wall times, speed-up, whether the results are the same)."
 )
 _EPILOG = (
     "examples:\n  nnmpc bench\n  nnmpc bench --quick --out out/bench.json\n"
     "  nnmpc bench controllers --out bags/bench_controllers.json\n"
     "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20\n"
     "  nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8\n"
-    "  nnmpc bench viz --out bags/bench_viz.json"
+    "  nnmpc bench viz --out bags/bench_viz.json\n"
+    "  nnmpc bench scale --out bags/bench_scale.json"
 )
 
 
@@ -57,7 +60,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "what",
         nargs="?",
         default="parts",
-        choices=("parts", "controllers", "viz"),
+        choices=("parts", "controllers", "viz", "scale"),
         help="what to measure (default parts)",
     )
     p.add_argument(
@@ -122,6 +125,14 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"nnmpc bench: {exc}", file=sys.stderr)
         return 2
+    if args.what == "scale":
+        from nnmpc_controller.analysis.bench_scale import run_scale_bench
+
+        if execution.address is not None:
+            print("nnmpc bench scale: measures a local Ray instance; --ray-address does not apply", file=sys.stderr)
+            return 2
+        run_scale_bench(quick=args.quick, workers=max(2, execution.workers), out=out)
+        return 0
     if not execution.serial and args.what != "controllers":
         print(
             f"nnmpc bench {args.what or ''}: --workers and --ray-address are for `bench controllers` "

@@ -1,0 +1,123 @@
+"""``nnmpc bench scale``: the execution layer's speed-up, one worker against N, measured back to back.
+
+Each pair runs the same work serially and then on a local Ray instance of N workers
+(:mod:`nnmpc_controller.execution`), and reports both wall times, their ratio, Ray's start-up time and the
+workers' utilisation, and whether the results were the same:
+
+- ``experiment``: ``nnmpc experiment paper --quick`` (43 in-process flights);
+- ``collect``: ``nnmpc collect --flights 8`` (60 s lockstep flights through the ROS 2 graph, each on a DDS
+  domain of its own); left out when ``ROS_DOMAIN_ID`` is set, since flights at once need a domain each.
+
+``quick`` (the CI-sized run) replaces both by six 7 s in-process flights. No rclpy here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from nnmpc_controller.analysis.experiments import PaperExperimentSpec, fly_flight, run_paper_experiments
+from nnmpc_controller.analysis.metrics import machine_description
+from nnmpc_controller.execution import SERIAL, Execution, Job, RunStats, run_jobs
+
+__all__ = ["TIMING_KEYS", "run_scale_bench", "same_results"]
+
+# What a results file holds that is measured, not computed: left out when two runs are compared.
+TIMING_KEYS = frozenset({"compute_ms", "compute_total_s", "wall_s", "table3", "execution", "date", "machine"})
+COLLECT_FLIGHTS = 8
+
+
+def same_results(a: Any, b: Any, path: str = "") -> list[str]:
+    """Where two results trees differ (paths), the measured keys (:data:`TIMING_KEYS`) aside."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = (set(a) | set(b)) - TIMING_KEYS
+        return [p for k in sorted(keys) for p in same_results(a.get(k), b.get(k), f"{path}/{k}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [p for i, (x, y) in enumerate(zip(a, b, strict=True)) for p in same_results(x, y, f"{path}[{i}]")]
+    both_nan = isinstance(a, float) and isinstance(b, float) and a != a and b != b
+    return [] if a == b or both_nan else [path or "/"]
+
+
+def _quick_pair(execution: Execution) -> dict[str, Any]:
+    spec = PaperExperimentSpec(quick=True, duration=7.0)
+    jobs = [
+        Job(f"{c} on {t}", fly_flight, (c, t, spec))
+        for c in ("nnmpc", "mpc-oracle", "geometric")
+        for t in ("rd1", "rd3")
+    ]
+    stats = RunStats()
+    rows = run_jobs(jobs, execution, progress=False, stats=stats)
+    return {"results": [row for row, _ in rows], **stats.describe()}
+
+
+def _experiment_pair(execution: Execution, folder: Path) -> dict[str, Any]:
+    t0 = time.monotonic()
+    results = run_paper_experiments(
+        PaperExperimentSpec(quick=True), folder, progress=False, log=lambda _: None, execution=execution
+    )
+    return {"results": results, **results["execution"], "wall_s": time.monotonic() - t0}
+
+
+def _collect_pair(execution: Execution, folder: Path) -> dict[str, Any]:
+    from nnmpc_controller.learning.collect import CollectSpec, collect
+
+    t0 = time.monotonic()
+    flights = collect(CollectSpec(out=folder, flights=COLLECT_FLIGHTS), progress=False, execution=execution)
+    for flight in flights:
+        flight.pop("bag")
+    return {"results": flights, "wall_s": time.monotonic() - t0}
+
+
+def _pair(name: str, run: Callable[[Execution, Path], dict[str, Any]], workers: int, tmp: Path) -> dict[str, Any]:
+    serial = run(SERIAL, tmp / f"{name}_serial")
+    parallel = run(Execution(workers=workers), tmp / f"{name}_w{workers}")
+    return {
+        "serial_s": serial["wall_s"],
+        "parallel_s": parallel["wall_s"],
+        "speedup": serial["wall_s"] / parallel["wall_s"],
+        "engine_start_s": parallel.get("engine_start_s"),
+        "utilisation": parallel.get("utilisation"),
+        "differences": same_results(serial["results"], parallel["results"]),
+    }
+
+
+def run_scale_bench(*, quick: bool = False, workers: int = 2, out: Path | None = None) -> dict[str, Any]:
+    """Run the pairs, print their table, write JSON to ``out``; returns the figures."""
+    results: dict[str, Any] = {"machine": machine_description(), "workers": workers, "pairs": {}}
+    with tempfile.TemporaryDirectory(prefix="nnmpc-bench-scale-") as tmp:
+        if quick:
+            results["pairs"]["6 in-process flights of 7 s"] = _pair("quick", lambda e, _: _quick_pair(e), workers, Path(tmp))
+        else:
+            results["pairs"]["experiment paper --quick"] = _pair("experiment", _experiment_pair, workers, Path(tmp))
+            if os.environ.get("ROS_DOMAIN_ID", "").strip():
+                print("bench scale: ROS_DOMAIN_ID is set: the collect pair is left out", file=sys.stderr)
+            else:
+                pair = _pair("collect", _collect_pair, workers, Path(tmp))
+                results["pairs"][f"collect --flights {COLLECT_FLIGHTS}"] = pair
+    print(format_scale_table(results))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2))
+        print(f"wrote {out}")
+    return results
+
+
+def format_scale_table(results: dict[str, Any]) -> str:
+    w = results["workers"]
+    lines = [f"nnmpc bench scale on {results['machine']}: serial against {w} workers (a local Ray instance)", ""]
+    head = f"{'run':<28}{'serial s':>10}{f'{w} workers s':>14}{'speed-up':>10}{'Ray start s':>13}{'busy':>7}  same"
+    lines += [head, "-" * len(head)]
+    for name, p in results["pairs"].items():
+        busy = f"{p['utilisation'] * 100:.0f} %" if p["utilisation"] is not None else "-"
+        start = f"{p['engine_start_s']:.1f}" if p["engine_start_s"] is not None else "-"
+        same = "yes" if not p["differences"] else f"no: {', '.join(p['differences'][:4])}"
+        lines.append(
+            f"{name:<28}{p['serial_s']:>10.1f}{p['parallel_s']:>14.1f}{p['speedup']:>9.2f}x{start:>13}{busy:>7}  {same}"
+        )
+    return "\n".join(lines)
