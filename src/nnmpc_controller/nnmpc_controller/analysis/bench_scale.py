@@ -92,7 +92,9 @@ def run_scale_bench(*, quick: bool = False, workers: int = 2, out: Path | None =
     results: dict[str, Any] = {"machine": machine_description(), "workers": workers, "pairs": {}}
     with tempfile.TemporaryDirectory(prefix="nnmpc-bench-scale-") as tmp:
         if quick:
-            results["pairs"]["6 in-process flights of 7 s"] = _pair("quick", lambda e, _: _quick_pair(e), workers, Path(tmp))
+            results["pairs"]["6 in-process flights of 7 s"] = _pair(
+                "quick", lambda e, _: _quick_pair(e), workers, Path(tmp)
+            )
         else:
             results["pairs"]["experiment paper --quick"] = _pair("experiment", _experiment_pair, workers, Path(tmp))
             if os.environ.get("ROS_DOMAIN_ID", "").strip():
