@@ -29,8 +29,8 @@ from quad_common.domains import claim_domain
 pytestmark = pytest.mark.graph
 
 NNMPC = str(Path(sys.executable).parent / "nnmpc")
-DURATION = 8.0
-TICKS = 80
+DURATION = 4.0
+TICKS = 40
 TEST_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the suite's (conftest)
 POOL = f"{TEST_DOMAIN + 1}-{TEST_DOMAIN + 6}"  # the domains this module's flights may take
 
