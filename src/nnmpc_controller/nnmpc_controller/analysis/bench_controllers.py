@@ -29,6 +29,7 @@ import numpy as np
 
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
 from nnmpc_controller.analysis.metrics import (
+    CONTROLLER_COST,
     CRASH_DISTANCE_M,
     SETTLE_S,
     fallback_ticks,
@@ -137,9 +138,6 @@ def _targets(results: dict[str, Any]) -> list[tuple[str, bool, str]]:
     return out
 
 
-_COST = {"nmpc-node": 6.0, "nmpc-nominal": 3.0, "mpc-oracle": 1.5, "nnmpc": 1.0, "geometric": 0.3}  # start order
-
-
 def run_controller_bench(
     spec: ControllerBenchSpec,
     *,
@@ -180,7 +178,12 @@ def run_controller_bench(
     cells = [(traj, name) for traj in spec.trajectories for name in spec.controllers]
     say(f"bench controllers: {len(cells)} tracking flights of {spec.duration:g} s")
     jobs = [
-        Job(f"{name} on {traj}", _track, (name, traj, params, spec.duration, options), cost=_COST.get(name, 1.0))
+        Job(
+            f"{name} on {traj}",
+            _track,
+            (name, traj, params, spec.duration, options),
+            cost=CONTROLLER_COST.get(name, 1.0),
+        )
         for traj, name in cells
     ]
     rows = run_jobs(jobs, execution, progress=progress, title="bench controllers: ")

@@ -44,6 +44,7 @@ import numpy as np
 
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.analysis.metrics import (
+    CONTROLLER_COST,
     CRASH_DISTANCE_M,
     SETTLE_S,
     fallback_ticks,
@@ -402,14 +403,10 @@ class _Flown:
         return self.flights[label]
 
 
-# Expected cost of a flight relative to the NNMPC's (the slowest start first when several run at once).
-_CONTROLLER_COST = {"nmpc-node": 6.0, "nmpc-nominal": 3.0, "mpc-oracle": 1.5, "nnmpc": 1.0, "geometric": 0.3}
-
-
 def _cost(request: _Request) -> float:
     mpc = request.kwargs.get("mpc")
     horizon = mpc.horizon / HORIZON_STEPS if isinstance(mpc, MPCConfig) else 1.0
-    return _CONTROLLER_COST.get(request.controller, 1.0) * horizon
+    return CONTROLLER_COST.get(request.controller, 1.0) * horizon
 
 
 def fly_flight(

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from nnmpc_controller.flight import Flight
 
 __all__ = [
+    "CONTROLLER_COST",
     "CRASH_DISTANCE_M",
     "SETTLE_S",
     "attitude_error",
@@ -84,3 +85,8 @@ def machine_description() -> str:
     except (OSError, StopIteration):
         pass
     return f"{model}, {os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}"
+
+
+# A flight's expected run time by controller, relative to the NNMPC's: the order in which parallel runs
+# start their flights (the slowest first), nothing more.
+CONTROLLER_COST = {"nmpc-node": 6.0, "nmpc-nominal": 3.0, "mpc-oracle": 1.5, "nnmpc": 1.0, "geometric": 0.3}
