@@ -26,7 +26,7 @@ setup(
                 "nnmpc_controller/config/viz.yaml",
             ],
         ),
-        ("lib/" + package_name, ["bin/node", "bin/recorder", "bin/viz"]),
+        ("lib/" + package_name, ["bin/composed", "bin/node", "bin/recorder", "bin/viz"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

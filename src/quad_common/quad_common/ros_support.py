@@ -20,11 +20,14 @@ from quad_common.errors import StartupError
 __all__ = [
     "StartupError",
     "apply_ros_env_defaults",
+    "close_node",
     "declare",
     "exit_now",
     "graph_qos",
+    "init_node_process",
     "run_node",
     "single_threaded_blas",
+    "stopped_by_signal",
 ]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
@@ -140,17 +143,8 @@ def run_node(
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
 
-    apply_ros_env_defaults()
-    single_threaded_blas()
-    # Our own handlers: SIGINT/SIGTERM raise KeyboardInterrupt, so the node can
-    # still log and finalise (rclpy's handler would invalidate the context first).
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    # Explicit for SIGINT too: a process started in the background by a shell
-    # inherits SIGINT as ignored, and Python then installs no handler of its own.
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    init_node_process(args)
     node = None
     status = 0
     try:
@@ -163,21 +157,47 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if not _SIGNALLED:
+        if not stopped_by_signal():
             print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             status = 1
-        # else: the KeyboardInterrupt of a stop signal raised inside a pybind11 call comes out as this
-        # exception ("Unable to convert call argument '0' to Python object", seen once on the CI machine
-        # at Ctrl-C): the stop was asked for, so it is a clean stop
     finally:
         if node is not None:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            _wait_for_acks(node, ACK_WAIT_S)
-            node.destroy_node()
+            close_node(node)
         rclpy.try_shutdown()
     return status
+
+
+def init_node_process(args: list[str] | None = None) -> None:
+    """What every node process does before its first node: loopback DDS, one BLAS thread, ``rclpy.init``
+    with our stop handlers (SIGINT and SIGTERM raise KeyboardInterrupt, so a node can still log and
+    finalise: rclpy's handler would invalidate the context first)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    apply_ros_env_defaults()
+    single_threaded_blas()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    # Explicit for SIGINT too: a process started in the background by a shell
+    # inherits SIGINT as ignored, and Python then installs no handler of its own.
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+def stopped_by_signal() -> bool:
+    """Whether this process was asked to stop. The KeyboardInterrupt of a stop signal raised inside a
+    pybind11 call comes out as another exception ("Unable to convert call argument '0' to Python object",
+    seen once on the CI machine at Ctrl-C): after a stop signal, such an error is the stop itself."""
+    return bool(_SIGNALLED)
+
+
+def close_node(node: Any) -> None:
+    """The end of a node: its own ``close`` (if any), its last messages acknowledged (at most
+    :data:`ACK_WAIT_S`), then ``destroy_node``."""
+    close = getattr(node, "close", None)
+    if close is not None:
+        close()
+    _wait_for_acks(node, ACK_WAIT_S)
+    node.destroy_node()
 
 
 ACK_WAIT_S = 1.0  # wall s, all publishers together, for the last messages to be acknowledged at the end

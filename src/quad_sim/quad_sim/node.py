@@ -329,9 +329,9 @@ class QuadSimNode(Node):
         return SetParametersResult(successful=True)
 
     # -- main loop -----------------------------------------------------------
-    def run(self) -> None:
+    def run(self, executor: SingleThreadedExecutor | None = None) -> None:
         """Tick until ``duration_s`` of simulated time (or forever) in the configured mode."""
-        executor = SingleThreadedExecutor()
+        executor = executor or SingleThreadedExecutor()
         executor.add_node(self)
         self._wait_for_gate(executor)
         cfg = self.config

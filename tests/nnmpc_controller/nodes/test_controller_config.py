@@ -217,3 +217,13 @@ def test_the_config_id_names_what_the_controller_is_built_from():
     assert config_id(apply_changes(base, {"odom_timeout_s": 0.5})) == config_id(base)  # a watchdog: not built from
     with pytest.raises(ValueError):
         float(config_id(base))  # never a number: the bag reader makes numeric diagnostics columns
+
+
+def test_first_command_waits_for_reads_topic_at_node_entries_and_refuses_others_by_name():
+    config = config_from_values({"first_command_waits_for": ["", "/quad/rotor_cmd@recorder"]})
+    assert config.first_command_waits_for == (("/quad/rotor_cmd", "recorder"),)
+    assert config_from_values({"first_command_waits_for": [""]}).first_command_waits_for == ()
+    for bad in ("/quad/rotor_cmd", "quad/rotor_cmd@recorder", "/quad/rotor_cmd@"):
+        with pytest.raises(ParameterRejected) as info:
+            config_from_values({"first_command_waits_for": [bad]})
+        assert info.value.name == "first_command_waits_for" and repr(bad) in str(info.value)

@@ -59,6 +59,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("fly", "rate_hz"): (FlightSpec, "rate_hz", same),
     ("fly", "viz"): (FlightSpec, "viz", same),
     ("fly", "viz_port"): (FlightSpec, "viz_port", same),
+    ("fly", "compose"): (FlightSpec, "compose", same),
     ("collect", "vehicle"): (CollectSpec, "vehicle", same),
     ("collect", "plant"): (CollectSpec, "plant", same),
     ("collect", "rate_hz"): (CollectSpec, "rate_hz", same),
@@ -86,6 +87,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("collect", "v_max"): (CollectSpec, "v_max", as_tuple),
     ("collect", "a_max"): (CollectSpec, "a_max", as_tuple),
     ("collect", "no_aero"): (CollectSpec, "aerodynamics", lambda v: not v),
+    ("collect", "separate_processes"): (CollectSpec, "compose", lambda v: not v),
     **{
         ("train", n): (TrainConfig, n, same)
         for n in (

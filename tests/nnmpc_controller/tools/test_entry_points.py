@@ -21,7 +21,8 @@ def run(args, timeout=60, env=None):
 def test_ros2_pkg_executables_lists_every_node():
     out = run([str(BIN / "ros2"), "pkg", "executables", "nnmpc_controller"])
     assert out.returncode == 0
-    assert out.stdout.split("\n")[:2] == ["nnmpc_controller node", "nnmpc_controller recorder"]
+    names = ("composed", "node", "recorder", "viz")
+    assert out.stdout.splitlines() == [f"nnmpc_controller {name}" for name in names]
     for pkg in ("quad_sim", "traj_gen"):
         assert run([str(BIN / "ros2"), "pkg", "executables", pkg]).stdout.strip() == f"{pkg} node"
 

@@ -2,8 +2,9 @@
 
 Two graphs on one domain mix their messages (DESIGN.md §9: one bag of a 300-tick flight held 320 odometry
 messages). Here ``nnmpc collect --workers 2`` flies two excitation flights at once on a local Ray instance,
-and the same two serially: every bag holds exactly its own ticks, the two runs' bags hold the same flights,
-bit for bit, and so do their summaries. A publisher of another graph on a flight's domain stops the flight
+and the same two serially, and serially with a process per node (``--separate-processes``; the default
+composes each flight's nodes in one process): every bag holds exactly its own ticks, the three runs' bags
+hold the same flights, bit for bit, and so do their summaries. A publisher of another graph on a flight's domain stops the flight
 with an error naming it; a domain the user fixed that another flight holds is refused before anything
 starts; Ctrl-C leaves no Ray process and no node behind, and bags that read back.
 """
@@ -41,20 +42,22 @@ def _env(**extra: str) -> dict[str, str]:
     return {**env, "NNMPC_DOMAIN_POOL": POOL, **extra}
 
 
-def _collect(out: Path, workers: int, duration: float = DURATION) -> subprocess.CompletedProcess:
+def _collect(out: Path, *extra: str, duration: float = DURATION) -> subprocess.CompletedProcess:
     args = [NNMPC, "collect", "--out", str(out), "--flights", "2", "--seed", "3", "--duration", str(duration)]
-    args += ["--workers", str(workers), "--quiet"]
-    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=_env())
+    return subprocess.run([*args, *extra, "--quiet"], capture_output=True, text=True, timeout=400, env=_env())
+
+
+RUNS = {"w2": ("--workers", "2"), "w1": ("--workers", "1"), "separate": ("--separate-processes",)}
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = {}
-    for workers in (2, 1):
-        folder = tmp_path_factory.mktemp(f"collect_w{workers}")
-        proc = _collect(folder, workers)
+    for name, extra in RUNS.items():
+        folder = tmp_path_factory.mktemp(f"collect_{name}")
+        proc = _collect(folder, *extra)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        out[workers] = folder
+        out[name] = folder
     return out
 
 
@@ -72,9 +75,9 @@ def _topic_stamps(bag: Path) -> dict[str, list[int]]:
 
 
 @pytest.mark.timeout(600)
-def test_two_flights_at_once_each_bag_holds_exactly_its_own_ticks(runs: dict[int, Path]) -> None:
+def test_two_flights_at_once_each_bag_holds_exactly_its_own_ticks(runs: dict[str, Path]) -> None:
     for seed in (3, 4):
-        stamps = _topic_stamps(runs[2] / f"excite_{seed:04d}.mcap")
+        stamps = _topic_stamps(runs["w2"] / f"excite_{seed:04d}.mcap")
         ticks = [round(k * 0.1 * 1e9) for k in range(TICKS)]
         assert stamps["/quad/odom"] == ticks  # each tick once, none of the other flight's
         assert len(stamps["/quad/rotor_cmd"]) == TICKS
@@ -82,20 +85,25 @@ def test_two_flights_at_once_each_bag_holds_exactly_its_own_ticks(runs: dict[int
 
 
 @pytest.mark.timeout(600)
-def test_flights_on_two_workers_equal_the_serial_ones(runs: dict[int, Path]) -> None:
+def test_flights_on_two_workers_and_with_a_process_per_node_equal_the_serial_ones(runs: dict[str, Path]) -> None:
     for seed in (3, 4):
-        par = read_flight(runs[2] / f"excite_{seed:04d}.mcap")
-        ser = read_flight(runs[1] / f"excite_{seed:04d}.mcap")
-        np.testing.assert_array_equal(par.t, ser.t)
-        np.testing.assert_array_equal(par.states, ser.states)
-        np.testing.assert_array_equal(par.commands, ser.commands)
-    summaries = [json.loads((runs[w] / "collect.json").read_text()) for w in (2, 1)]
-    for summary in summaries:
+        ser = read_flight(runs["w1"] / f"excite_{seed:04d}.mcap")
+        for other in ("w2", "separate"):
+            flight = read_flight(runs[other] / f"excite_{seed:04d}.mcap")
+            np.testing.assert_array_equal(flight.t, ser.t)
+            np.testing.assert_array_equal(flight.states, ser.states)
+            np.testing.assert_array_equal(flight.commands, ser.commands)
+            assert flight.counts == ser.counts  # every topic, the bag's own ones (/tf, /nnmpc/scene) too
+    summaries = {name: json.loads((runs[name] / "collect.json").read_text()) for name in RUNS}
+    for summary in summaries.values():
         for flight in summary["flights"]:
             flight.pop("bag")
-    assert summaries[0]["flights"] == summaries[1]["flights"]
-    assert summaries[0]["execution"] == {"engine": "ray", "workers": 2}
-    assert summaries[1]["execution"] == {"engine": "serial", "workers": 1}
+    assert summaries["w2"]["flights"] == summaries["w1"]["flights"] == summaries["separate"]["flights"]
+    assert summaries["w2"]["execution"] == {"engine": "ray", "workers": 2}
+    assert summaries["w1"]["execution"] == {"engine": "serial", "workers": 1}
+    assert (summaries["w1"]["spec"]["compose"], summaries["separate"]["spec"]["compose"]) == (True, False)
+    assert sorted(p.name for p in (runs["w1"] / "excite_0003.logs").iterdir()) == ["composed.log"]
+    assert "recorder.log" in {p.name for p in (runs["separate"] / "excite_0003.logs").iterdir()}
 
 
 def _fly(bag: Path, env: dict[str, str], duration: float = 3.0) -> subprocess.CompletedProcess:
@@ -154,14 +162,16 @@ def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path:
         [*args, "--quiet"], env=_env(NNMPC_TEST_MARK=mark), stderr=subprocess.PIPE, text=True, start_new_session=True
     )
     try:
-        logs = [tmp_path / f"excite_{s:04d}.logs" / "recorder.log" for s in (0, 1)]
+        logs = [tmp_path / f"excite_{s:04d}.logs" / "composed.log" for s in (0, 1)]
         deadline = time.monotonic() + 120
         while not all(p.exists() and "subscribed to 9 topics" in p.read_text() for p in logs):  # graphs up
             assert proc.poll() is None, proc.communicate()[1][-3000:]
             assert time.monotonic() < deadline, "the two flights did not start"
             time.sleep(0.2)
         time.sleep(2.0)  # both flights ticking
-        assert len(_marked_pids(mark)) > 10  # the driver, Ray's processes, two launchers' nodes
+        marked = _marked_pids(mark)  # the driver, Ray's processes, two launchers and their graphs
+        graphs = [p for p in marked if b"nnmpc_controller.nodes.composed" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        assert len(graphs) == 2 and len(marked) > 5, marked
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
         _, err = proc.communicate(timeout=90)
     finally:

@@ -13,7 +13,9 @@
    a 30 s lockstep NNMPC flight with the recorder, split into start-up,
    ticking and stop; the node's compute per tick from the bag's diagnostics;
    and realtime flights at 50 and 100 Hz, whose late and missed ticks come
-   from the sim's own account (``/quad/sim_status``). No rclpy here.
+   from the sim's own account (``/quad/sim_status``). The lockstep flight and
+   the 100 Hz one are flown a second time with the nodes composed in one
+   process (``--compose``). No rclpy here.
 """
 
 from __future__ import annotations
@@ -120,7 +122,7 @@ def tick_figures(quick: bool) -> dict[str, Any]:
     }
 
 
-def _flight(controller: str, mode: str, rate_hz: float, duration: float) -> dict[str, Any]:
+def _flight(controller: str, mode: str, rate_hz: float, duration: float, compose: bool = False) -> dict[str, Any]:
     """One rd1 graph flight: wall time split at the first and last odometry, node compute, the sim's account."""
     from nnmpc_controller.bags.reader import read_flight
     from nnmpc_controller.tools.launcher import FlightSpec, fly
@@ -129,7 +131,8 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float) -> dict
         bag = Path(tmp) / "bench.mcap"
         launched = time.time()
         result = fly(
-            FlightSpec(controller=controller, mode=mode, rate_hz=rate_hz, duration=duration, bag=bag), progress=False
+            FlightSpec(controller=controller, mode=mode, rate_hz=rate_hz, duration=duration, bag=bag, compose=compose),
+            progress=False,
         )
         flight = read_flight(bag)
         sent = odometry_send_times(bag)
@@ -140,6 +143,7 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float) -> dict
         "controller": controller,
         "mode": mode,
         "rate_hz": rate_hz,
+        "compose": compose,
         "sim_seconds": duration,
         "wall_s": result.wall_seconds,
         "startup_s": sent[0] - launched,
@@ -156,11 +160,17 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float) -> dict
 
 
 def graph_figures(quick: bool) -> dict[str, Any]:
-    """A lockstep NNMPC flight (30 s; 5 s quick) and realtime NNMPC flights at 50 and 100 Hz (60 s; 3 s quick)."""
+    """A lockstep NNMPC flight (30 s; 5 s quick) and realtime NNMPC flights at 50 and 100 Hz (60 s; 3 s quick),
+    each with a process per node; the lockstep and the 100 Hz flights also with the nodes composed."""
     lockstep_s, realtime_s = (5.0, 3.0) if quick else (30.0, 60.0)
     return {
         "lockstep_nnmpc": _flight("nnmpc", "lockstep", 10.0, lockstep_s),
-        "realtime": [_flight("nnmpc", "realtime", rate, realtime_s) for rate in (50.0, 100.0)],
+        "lockstep_nnmpc_composed": _flight("nnmpc", "lockstep", 10.0, lockstep_s, compose=True),
+        "realtime": [
+            _flight("nnmpc", "realtime", 50.0, realtime_s),
+            _flight("nnmpc", "realtime", 100.0, realtime_s),
+            _flight("nnmpc", "realtime", 100.0, realtime_s, compose=True),
+        ],
     }
 
 
@@ -175,17 +185,21 @@ def print_speed(results: dict[str, Any]) -> None:
         f"(float64 products at the network's sizes) = {results['nnmpc_tick_floor_ms']:.2f} ms; "
         f"tick p50 / floor = {results['nnmpc_tick_over_floor']:.1f}"
     )
-    lf = results["lockstep_nnmpc"]
-    c = lf["node_compute_ms"]
-    print(
-        f"lockstep nnmpc rd1 flight, {lf['sim_seconds']:g} s: {lf['wall_s']:.2f} s wall (x{lf['real_time_factor']:.1f}) "
-        f"= start-up {lf['startup_s']:.2f} s + ticking {lf['ticking_s']:.2f} s "
-        f"(x{lf['ticking_real_time_factor']:.1f}) + stop {lf['shutdown_s']:.2f} s; "
-        f"node compute p50 {c['p50']:.2f} ms p99 {c['p99']:.2f} ms"
-    )
+    for lf in (results["lockstep_nnmpc"], results["lockstep_nnmpc_composed"]):
+        c = lf["node_compute_ms"]
+        print(
+            f"lockstep nnmpc rd1 flight{_how(lf)}, {lf['sim_seconds']:g} s: {lf['wall_s']:.2f} s wall "
+            f"(x{lf['real_time_factor']:.1f}) = start-up {lf['startup_s']:.2f} s + ticking {lf['ticking_s']:.2f} s "
+            f"(x{lf['ticking_real_time_factor']:.1f}) + stop {lf['shutdown_s']:.2f} s; "
+            f"node compute p50 {c['p50']:.2f} ms p99 {c['p99']:.2f} ms"
+        )
     for rt in results["realtime"]:
         print(
-            f"realtime nnmpc at {rt['rate_hz']:g} Hz, {rt['sim_seconds']:g} s: {rt['late_ticks']} late "
+            f"realtime nnmpc at {rt['rate_hz']:g} Hz{_how(rt)}, {rt['sim_seconds']:g} s: {rt['late_ticks']} late "
             f"({100 * rt['late_share']:.1f} %) and {rt['missed_ticks']} missed of {rt['ticks']} ticks; "
             f"node compute p50 {rt['node_compute_ms']['p50']:.2f} ms p99 {rt['node_compute_ms']['p99']:.2f} ms"
         )
+
+
+def _how(flight: dict[str, Any]) -> str:
+    return " (--compose)" if flight.get("compose") else ""

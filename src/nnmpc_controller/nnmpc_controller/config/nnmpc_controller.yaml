@@ -13,6 +13,7 @@ nnmpc_controller:
     controller: nnmpc  # controller: nnmpc, mpc-oracle, nmpc-node, nmpc-nominal, geometric, rotorpy-se3 (read-only)
     diagnostics_topic: /nnmpc/diagnostics  # topic (diagnostics_topic) (read-only)
     dt: 0.1  # control period Ts [s] (read-only)
+    first_command_waits_for: [""]  # '/topic@node' entries: the first command waits (at most 2 s of wall time) until this node sees each node subscribed and its writer matched to it (nnmpc fly: the recorder on the outputs) (read-only)
     first_reference_wait_s: 5.0  # wall s to wait for the very first reference (DDS matching under load) before holding position (read-only)
     g: 9.81  # vehicle: gravitational acceleration [m/s^2], along -z (ENU) (read-only)
     hold_deceleration: 2.0  # m/s^2: without a usable reference, brake to rest at this rate, then hold there (read-only)

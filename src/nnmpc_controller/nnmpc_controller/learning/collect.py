@@ -1,8 +1,8 @@
 """``nnmpc collect``: excitation flights through the ROS 2 graph, recorded to bags, for training.
 
-Each flight is an ordinary ``nnmpc fly`` (lockstep, aerodynamics on) of the
-baseline geometric controller on a seeded random smooth trajectory, with
-seeded Gaussian dither added to the rotor inputs so the data excite the
+Each flight is an ordinary ``nnmpc fly --compose`` (lockstep, aerodynamics on; a process
+per node with ``compose=False``) of the baseline geometric controller on a
+seeded random smooth trajectory, with seeded Gaussian dither added to the rotor inputs so the data excite the
 input directions the MPC's B matrix needs, not only the controller's own
 feedback. Speed and acceleration bounds and the dither are drawn per flight
 from the seed. The vehicle starts on the reference (position and velocity),
@@ -62,6 +62,9 @@ class CollectSpec:
     vehicle: str = DEFAULT_VEHICLE
     plant: str = DEFAULT_PLANT
     rate_hz: float = 1.0 / TICK_S
+    # the four nodes of each flight in one process (nnmpc fly --compose): the same bags (tested), about 1.5x
+    # less CPU, and flights side by side on N workers do not slow each other down; False: a process per node
+    compose: bool = True
 
     @property
     def params(self) -> QuadParams:
@@ -183,6 +186,7 @@ def _flight_spec(spec: CollectSpec, seed: int) -> FlightSpec:
         vehicle=spec.vehicle,
         plant=spec.plant,
         rate_hz=spec.rate_hz,
+        compose=spec.compose,
     )
 
 

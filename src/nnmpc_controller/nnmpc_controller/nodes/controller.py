@@ -175,6 +175,13 @@ class ControllerNode(Node):
             self._outputs_deadline = now + OUTPUT_MATCH_WAIT_S
         pubs = (self._cmd_pub, self._diag_pub, self._path_pub)
         unmatched = [p.topic_name for p in pubs if p.get_subscription_count() < self.count_subscribers(p.topic_name)]
+        # The graph this node sees can learn of a subscriber after the sim's did (the sim's start gate saw the
+        # recorder): the ones named must show here too, so that the match above includes them.
+        unmatched += [
+            f"{topic}@{node}"
+            for topic, node in self.config.first_command_waits_for
+            if not any(info.node_name == node for info in self.get_subscriptions_info_by_topic(topic))
+        ]
         if unmatched and now >= self._outputs_deadline:
             self.get_logger().warning(
                 f"subscribers of {', '.join(unmatched)} not matched after {OUTPUT_MATCH_WAIT_S} s: publishing anyway"

@@ -168,6 +168,11 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         ParameterSpec(t, _TOPIC.format(t))
         for t in ("cmd_topic", "diagnostics_topic", "predicted_path_topic", "odom_topic", "reference_topic")
     ),
+    ParameterSpec(
+        "first_command_waits_for",
+        "'/topic@node' entries: the first command waits (at most 2 s of wall time) until this node sees each node "
+        "subscribed and its writer matched to it (nnmpc fly: the recorder on the outputs)",
+    ),
 )
 _SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
 _PHYSICAL = frozenset(s.name for s in PHYSICAL_PARAM_SPECS)
@@ -200,6 +205,7 @@ class ControllerNodeConfig:
     predicted_path_topic: str = "/nnmpc/predicted_path"
     odom_topic: str = "/quad/odom"
     reference_topic: str = "/quad/reference"
+    first_command_waits_for: tuple[tuple[str, str], ...] = ()  # (topic, node) pairs; ROS: ['/topic@node', ...]
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -262,6 +268,8 @@ def parameter_defaults(vehicle: str = DEFAULT_VEHICLE, dt: float = TICK_S) -> di
             values[spec.name] = vehicle
         elif spec.name == "dt":
             values[spec.name] = float(dt)
+        elif spec.name == "first_command_waits_for":
+            values[spec.name] = [""]  # ROS needs one element to type a string array; "" is none
         else:
             values[spec.name] = getattr(base, spec.name)
     return values
@@ -289,8 +297,29 @@ def config_from_values(values: Mapping[str, Any]) -> ControllerNodeConfig:
         given,
         {k for k, v in given.items() if v != defaults[f"mpc.{k}"]},
     )
-    own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "vehicle_name", "mpc"}
-    return ControllerNodeConfig(vehicle=vehicle, vehicle_name=vehicle_name, mpc=mpc, **{k: merged[k] for k in own})
+    own = {f.name for f in fields(ControllerNodeConfig)} - {"vehicle", "vehicle_name", "mpc", "first_command_waits_for"}
+    return ControllerNodeConfig(
+        vehicle=vehicle,
+        vehicle_name=vehicle_name,
+        mpc=mpc,
+        first_command_waits_for=_subscriber_waits(merged["first_command_waits_for"]),
+        **{k: merged[k] for k in own},
+    )
+
+
+def _subscriber_waits(entries: Any) -> tuple[tuple[str, str], ...]:
+    """``['/topic@node', ...]`` as (topic, node) pairs; empty entries are none (ParameterRejected on a bad one)."""
+    if isinstance(entries, str) or not isinstance(entries, (list, tuple)):
+        raise ParameterRejected("first_command_waits_for", "must be a list of '/topic@node'", entries)
+    pairs = []
+    for entry in entries:
+        topic, at, node = str(entry).partition("@")
+        if not entry:
+            continue
+        if not (at and topic.startswith("/") and node):
+            raise ParameterRejected("first_command_waits_for", f"entry {entry!r} is not '/topic@node'", entries)
+        pairs.append((topic, node))
+    return tuple(pairs)
 
 
 def _refuse_unread(controller: str, name: str) -> None:

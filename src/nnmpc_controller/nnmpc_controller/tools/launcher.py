@@ -1,5 +1,8 @@
 """``nnmpc fly``: start recorder, traj_gen, controller and sim as processes, fly, stop cleanly.
 
+With ``--compose`` (:attr:`FlightSpec.compose`) the four nodes share one process instead
+(:mod:`nnmpc_controller.nodes.composed`, which ends itself with the flight); the rest is the same.
+
 The nodes are found through the ament index like ``ros2 run`` does. The sim
 holds tick 0 until the graph is connected (its ``start_when_subscribed``
 gate), ends the flight itself after ``duration`` simulated seconds, and then
@@ -48,6 +51,7 @@ NODE_ORDER = ("recorder", "traj_gen", "nnmpc_controller", "quad_sim")
 # /clock, traj_gen and the recorder read stamps: each /clock subscription more costs every tick's publish.
 SIM_TIME_NODES = ("nnmpc_controller", "viz")
 SIM_STATUS_TOPIC = "/quad/sim_status"  # quad_sim.node.STATUS_TOPIC (not imported: that module loads rclpy)
+COMPOSED = "composed"  # the process of the four nodes with --compose (its log: composed.log)
 VIZ = "viz"  # the live view (--viz): started after the graph, outside the start gate, stopped with the publishers
 VIZ_PORT = 8765
 # The topics only this flight's graph may publish, and the node that does: a second publisher on one of them
@@ -62,6 +66,7 @@ GRAPH_PUBLISHERS = {
 }
 FOREIGN_CHECK_S = 0.25
 EXECUTABLES = {
+    COMPOSED: ("nnmpc_controller", "composed"),
     VIZ: ("nnmpc_controller", "viz"),
     "recorder": ("nnmpc_controller", "recorder"),
     "traj_gen": ("traj_gen", "node"),
@@ -87,6 +92,7 @@ class FlightSpec:
     rate_hz: float = 1.0 / TICK_S  # the one loop rate of sim, traj_gen, controller (and so the recorder's ticks)
     viz: bool = False  # also start the live view: a Foxglove WebSocket server on 127.0.0.1:viz_port
     viz_port: int = VIZ_PORT
+    compose: bool = False  # the four nodes in one process (nodes.composed): the same flight, less CPU
 
     @property
     def served_port(self) -> int:
@@ -99,8 +105,13 @@ class FlightSpec:
 
     @property
     def nodes(self) -> tuple[str, ...]:
-        """The processes this flight starts, in start order."""
+        """The nodes this flight runs, in start order."""
         return NODE_ORDER + ((VIZ,) if self.viz else ())
+
+    @property
+    def processes(self) -> tuple[str, ...]:
+        """The processes this flight starts, in start order: a node each, or the composed four (and the view)."""
+        return ((COMPOSED,) + ((VIZ,) if self.viz else ())) if self.compose else self.nodes
 
     def validate(self) -> None:
         """Refuse, naming the option, anything that cannot be flown (FlightSpecError: exit status 2)."""
@@ -260,6 +271,10 @@ def _node_params(spec: FlightSpec) -> dict[str, dict[str, object]]:
             "vehicle": spec.vehicle,
             "plant": spec.plant,
             "dt": tick,
+            # the recorder on every output, before the first command (its match can come after the sim's gate)
+            "first_command_waits_for": [
+                f"{topic}@recorder" for topic in ("/quad/rotor_cmd", "/nnmpc/diagnostics", "/nnmpc/predicted_path")
+            ],
             **({"model_path": str(spec.model)} if spec.model else {}),
         },
         "quad_sim": {
@@ -374,14 +389,15 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     previous = {sig: signal.signal(sig, _raise_keyboard_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         # Nodes first, then the launcher's own DDS participant: fork before any DDS thread exists.
-        for name in spec.nodes:
+        for name in spec.processes:
             logs[name] = (log_dir / f"{name}.log").open("w")
-            procs[name] = _start_node(name, params[name], logs[name], env)
+            procs[name] = _start_process(name, params, logs[name], env)
         tracker = _StatusFollower(spec.duration, progress, claim.domain)
+        ender = COMPOSED if spec.compose else "quad_sim"  # whose exit is the end of the flight
         while True:
             tracker.poll(time.monotonic() - wall_start)
-            sim_rc = procs["quad_sim"].poll()
-            dead = [n for n, p in procs.items() if n not in ("quad_sim", VIZ) and p.poll() is not None]
+            sim_rc = procs[ender].poll()
+            dead = [n for n, p in procs.items() if n not in (ender, VIZ) and p.poll() is not None]
             if VIZ in procs and procs[VIZ].poll() is not None and not viz_warned:
                 viz_warned = True  # the live view is best effort: the flight goes on without it
                 print(
@@ -390,11 +406,11 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
                     file=sys.stderr,
                 )
             if dead:
-                failure = f"node '{dead[0]}' exited early with status {procs[dead[0]].returncode}"
+                failure = f"{_what(dead[0])} exited early with status {procs[dead[0]].returncode}"
                 break
             if sim_rc is not None:
                 if sim_rc != 0:
-                    failure = f"node 'quad_sim' exited with status {sim_rc}"
+                    failure = f"{_what(ender)} exited with status {sim_rc}"
                 break
         # Let the last command and diagnostics reach the recorder before their publishers stop (the
         # recorder then drains what is still on its way before it closes the bag).
@@ -416,8 +432,10 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     bad = {n: c for n, c in codes.items() if c != 0 and n != VIZ}  # the live view is best effort
     if failure is None and bad:
         name, code = next(iter(bad.items()))
-        failure = f"node '{name}' exited with status {code} when stopped"
-    if "recorder" in bad and failure is not None:  # a failure is always set once a node exited badly
+        failure = f"{_what(name)} exited with status {code} when stopped"
+    # A failure is always set once a node exited badly; the composed process finishes its bag itself
+    # unless a signal killed it.
+    if ("recorder" in bad or bad.get(COMPOSED, 0) < 0) and failure is not None:
         failure += "; " + _finalise_unfinished_bag(spec.bag)
     if failure is not None:
         tails = []
@@ -428,15 +446,32 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
     return FlightResult(spec.bag, wall, tracker.sim_time if tracker else 0.0, codes)
 
 
-def _start_node(name: str, params: dict[str, object], log: IO[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
-    """Start node ``name`` with ``params``, its output to ``log``, in its own session, on ``env``'s domain."""
+def _what(process: str) -> str:
+    """A process's name in messages: the node it runs, or the composed nodes."""
+    return f"the composed nodes' process ({', '.join(NODE_ORDER)})" if process == COMPOSED else f"node '{process}'"
+
+
+def _ros_args(name: str, params: dict[str, object]) -> list[str]:
+    """Node ``name``'s command-line arguments: ``--ros-args`` and a ``-p`` per parameter."""
+    args = ["--ros-args"] + (["-p", "use_sim_time:=true"] if name in SIM_TIME_NODES else [])
+    for key, value in params.items():
+        args += ["-p", f"{key}:={_fmt(value)}"]
+    return args
+
+
+def _start_process(
+    name: str, params: dict[str, dict[str, object]], log: IO[str], env: dict[str, str]
+) -> subprocess.Popen[bytes]:
+    """Start process ``name`` (a node, or the composed four, each with its ``params``), its output to ``log``,
+    in its own session, on ``env``'s domain."""
     try:
         exe = find_executable(*EXECUTABLES[name])
     except LookupFailure as exc:
-        raise FlightError(f"node '{name}': {exc} (is the package installed? run `make setup`)") from exc
-    args = [exe, "--ros-args"] + (["-p", "use_sim_time:=true"] if name in SIM_TIME_NODES else [])
-    for key, value in params.items():
-        args += ["-p", f"{key}:={_fmt(value)}"]
+        raise FlightError(f"{_what(name)}: {exc} (is the package installed? run `make setup`)") from exc
+    if name == COMPOSED:
+        args = [exe] + [a for node in NODE_ORDER for a in ("--node", node, *_ros_args(node, params[node]))]
+    else:
+        args = [exe, *_ros_args(name, params[name])]
     return subprocess.Popen(
         args, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True, preexec_fn=_die_with_parent
     )
@@ -505,7 +540,7 @@ def _stop_all(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 10.0) 
     codes: dict[str, int] = {}
     try:
         # Every publisher first, all at once; the recorder last, once nothing new can come.
-        for group in ([n for n in (*NODE_ORDER, VIZ) if n != "recorder"], ["recorder"]):
+        for group in ([n for n in (*NODE_ORDER, VIZ, COMPOSED) if n != "recorder"], ["recorder"]):
             running = [procs[n] for n in group if n in procs and procs[n].poll() is None]
             for proc in running:
                 proc.send_signal(signal.SIGINT)

@@ -24,4 +24,9 @@
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="nnmpc_quick_heartbeat" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>

@@ -390,7 +390,10 @@ def test_nnmpc_bag_info_gives_rates_qos_and_the_flight(live, capsys):
     for topic in info["topics"]:
         name, times = topic["name"], view["times"][topic["name"]]
         assert (topic["type"], topic["count"]) == (view["types"][name], view["counts"][name])
-        assert topic["rate_hz"] == pytest.approx((len(times) - 1) / ((times[-1] - times[0]) * 1e-9), rel=1e-12)
+        if times[-1] > times[0]:
+            assert topic["rate_hz"] == pytest.approx((len(times) - 1) / ((times[-1] - times[0]) * 1e-9), rel=1e-12)
+        else:  # one message (the parameter event of the `param set`, when the start-up ones came before the
+            assert topic["rate_hz"] is None  # recorder subscribed): no rate
         offered = [(q.reliability.name.lower(), q.durability.name.lower()) for q in view["qos"][name]]
         assert [(q["reliability"], q["durability"]) for q in topic["offered_qos"]] == offered
     by_name = {t["name"]: t for t in info["topics"]}

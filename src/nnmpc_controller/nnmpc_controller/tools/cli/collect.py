@@ -92,6 +92,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument(
         "--no-aero", action="store_true", default=not d("aerodynamics"), help="fly without the aerodynamic terms"
     )
+    p.add_argument(
+        "--separate-processes",
+        action="store_true",
+        default=not d("compose"),
+        help="fly each flight with a process per node, as nnmpc fly does (default: the nodes composed in one "
+        "process, nnmpc fly --compose: the same bags, about 1.5x less CPU)",
+    )
     add_vehicle_options(p, plant=d("plant"), rate_hz=d("rate_hz"))
     add_execution_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -126,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             vehicle=args.vehicle,
             plant=args.plant,
             rate_hz=args.rate_hz,
+            compose=not args.separate_processes,
         )
         flights = collect(spec, progress=not args.quiet, execution=execution_from(args))
     except ConfigError as exc:

@@ -81,6 +81,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         metavar="PORT",
         help=f"the live view's port (default {field_default(FlightSpec, 'viz_port')})",
     )
+    p.add_argument(
+        "--compose",
+        action="store_true",
+        default=field_default(FlightSpec, "compose"),
+        help="run the four nodes in one process (a component container): the same topics and bag, about "
+        "1.5x less CPU; a crash of one node then ends them all (default: a process per node)",
+    )
     p.add_argument("--metrics", help="also write the flight's metrics as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -137,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate_hz,
         viz=args.viz,
         viz_port=args.viz_port,
+        compose=args.compose,
     )
     try:
         spec.validate()
