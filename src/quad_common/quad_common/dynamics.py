@@ -229,11 +229,13 @@ def rk4_step_floats(
     """
     half, sixth = 0.5 * dt, dt / 6.0
 
+    # No float() per element: the values are floats already (or numpy float64 from a caller's parameters,
+    # whose arithmetic is the same IEEE double's); the conversion cost a tenth of the step.
     def f(x: list[float]) -> list[float]:
-        k = dynamics_equations(x, u, params, math.sin, math.cos, math.sqrt)
+        k: list[float] = dynamics_equations(x, u, params, math.sin, math.cos, math.sqrt)
         if disturbance is not None:
             k[6:12] = [a + d for a, d in zip(k[6:12], disturbance)]
-        return [float(v) for v in k]
+        return k
 
     k1 = f(s)
     k2 = f([a + half * b for a, b in zip(s, k1)])

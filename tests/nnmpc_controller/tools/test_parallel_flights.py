@@ -99,8 +99,10 @@ def test_flights_on_two_workers_and_with_a_process_per_node_equal_the_serial_one
         for flight in summary["flights"]:
             flight.pop("bag")
     assert summaries["w2"]["flights"] == summaries["w1"]["flights"] == summaries["separate"]["flights"]
-    assert summaries["w2"]["execution"] == {"engine": "ray", "workers": 2}
-    assert summaries["w1"]["execution"] == {"engine": "serial", "workers": 1}
+    where = {name: {k: summaries[name]["execution"][k] for k in ("engine", "workers", "cpus")} for name in RUNS}
+    assert where["w2"] == {"engine": "ray", "workers": 2, "cpus": 2}
+    assert where["w1"] == where["separate"] == {"engine": "serial", "workers": 1, "cpus": 1}
+    assert summaries["w2"]["execution"]["engine_start_s"] > 0 == summaries["w1"]["execution"]["engine_start_s"]
     assert (summaries["w1"]["spec"]["compose"], summaries["separate"]["spec"]["compose"]) == (True, False)
     assert sorted(p.name for p in (runs["w1"] / "excite_0003.logs").iterdir()) == ["composed.log"]
     assert "recorder.log" in {p.name for p in (runs["separate"] / "excite_0003.logs").iterdir()}

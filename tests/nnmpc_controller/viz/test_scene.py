@@ -102,6 +102,27 @@ def test_reference_and_prediction_lines_are_the_messages_positions():
     assert all(m.type == Marker.LINE_STRIP and m.scale.x > 0 for ns in ("reference", "predicted") for m in scene[ns])
 
 
+def test_a_horizon_of_the_stack_is_drawn_from_its_bytes_as_the_type_store_reads_it():
+    """traj_gen's horizon goes through cdr_to_horizon (the fast path); the points are the message's."""
+    from quad_common.horizon_cdr import horizon_to_cdr
+    from traj_gen import make_trajectory
+    from traj_gen.trajectories import sample_horizon
+
+    points = sample_horizon(make_trajectory("rd2"), 3.0, 21, 0.1)
+    data = horizon_to_cdr(points, 3_000_000_000, 0.1)
+    painter = ScenePainter(load_vehicle("paper"))
+    painter.on_reference(data)
+    drawn = [
+        (p.x, p.y, p.z) for p in _scene(painter.on_odometry(_odom(3_000_000_000, 0.0, 0.0, 0.0)))["reference"][0].points
+    ]
+    msg = deserialize_message(data, MultiDOFJointTrajectory)  # rclpy's own reading of the same bytes
+    assert drawn == [
+        (p.transforms[0].translation.x, p.transforms[0].translation.y, p.transforms[0].translation.z)
+        for p in msg.points
+    ]
+    assert len(drawn) == 21
+
+
 def test_a_bad_history_is_refused():
     with pytest.raises(ValueError, match="history_s"):
         ScenePainter(load_vehicle("paper"), history_s=0.0)

@@ -6,7 +6,9 @@ workers' utilisation, and whether the results were the same:
 
 - ``experiment``: ``nnmpc experiment paper --quick`` (43 in-process flights);
 - ``collect``: ``nnmpc collect --flights 8`` (60 s lockstep flights through the ROS 2 graph, each on a DDS
-  domain of its own); left out when ``ROS_DOMAIN_ID`` is set, since flights at once need a domain each.
+  domain of its own, the nodes of each composed in one process), the same with ``--separate-processes``
+  (a process per node), and ``--flights 24`` (the default: Ray's start and stop spread over more flights);
+  left out when ``ROS_DOMAIN_ID`` is set, since flights at once need a domain each.
 
 ``quick`` (the CI-sized run) replaces both by six 7 s in-process flights. No rclpy here.
 """
@@ -64,14 +66,26 @@ def _experiment_pair(execution: Execution, folder: Path) -> dict[str, Any]:
     return {"results": results, **results["execution"], "wall_s": time.monotonic() - t0}
 
 
-def _collect_pair(execution: Execution, folder: Path) -> dict[str, Any]:
-    from nnmpc_controller.learning.collect import CollectSpec, collect
+def _collect_pair(flights: int, compose: bool) -> Callable[[Execution, Path], dict[str, Any]]:
+    def run(execution: Execution, folder: Path) -> dict[str, Any]:
+        from nnmpc_controller.learning.collect import CollectSpec, collect
 
-    t0 = time.monotonic()
-    flights = collect(CollectSpec(out=folder, flights=COLLECT_FLIGHTS), progress=False, execution=execution)
-    for flight in flights:
-        flight.pop("bag")
-    return {"results": flights, "wall_s": time.monotonic() - t0}
+        t0, stats = time.monotonic(), RunStats()
+        spec = CollectSpec(out=folder, flights=flights, compose=compose)
+        summaries = collect(spec, progress=False, execution=execution, stats=stats)
+        for summary in summaries:
+            summary.pop("bag")
+        return {"results": summaries, **stats.describe(), "wall_s": time.monotonic() - t0}
+
+    return run
+
+
+# (label, flights, composed) of the collect pairs
+COLLECT_PAIRS = (
+    (f"collect --flights {COLLECT_FLIGHTS}", COLLECT_FLIGHTS, True),
+    (f"collect --flights {COLLECT_FLIGHTS} --separate-processes", COLLECT_FLIGHTS, False),
+    ("collect --flights 24", 24, True),
+)
 
 
 def _pair(name: str, run: Callable[[Execution, Path], dict[str, Any]], workers: int, tmp: Path) -> dict[str, Any]:
@@ -100,8 +114,9 @@ def run_scale_bench(*, quick: bool = False, workers: int = 2, out: Path | None =
             if os.environ.get("ROS_DOMAIN_ID", "").strip():
                 print("bench scale: ROS_DOMAIN_ID is set: the collect pair is left out", file=sys.stderr)
             else:
-                pair = _pair("collect", _collect_pair, workers, Path(tmp))
-                results["pairs"][f"collect --flights {COLLECT_FLIGHTS}"] = pair
+                for i, (label, flights, compose) in enumerate(COLLECT_PAIRS):
+                    pair = _pair(f"collect{i}", _collect_pair(flights, compose), workers, Path(tmp))
+                    results["pairs"][label] = pair
     print(format_scale_table(results))
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -113,13 +128,13 @@ def run_scale_bench(*, quick: bool = False, workers: int = 2, out: Path | None =
 def format_scale_table(results: dict[str, Any]) -> str:
     w = results["workers"]
     lines = [f"nnmpc bench scale on {results['machine']}: serial against {w} workers (a local Ray instance)", ""]
-    head = f"{'run':<28}{'serial s':>10}{f'{w} workers s':>14}{'speed-up':>10}{'Ray start s':>13}{'busy':>7}  same"
+    head = f"{'run':<46}{'serial s':>10}{f'{w} workers s':>14}{'speed-up':>10}{'Ray start s':>13}{'busy':>7}  same"
     lines += [head, "-" * len(head)]
     for name, p in results["pairs"].items():
         busy = f"{p['utilisation'] * 100:.0f} %" if p["utilisation"] is not None else "-"
         start = f"{p['engine_start_s']:.1f}" if p["engine_start_s"] is not None else "-"
         same = "yes" if not p["differences"] else f"no: {', '.join(p['differences'][:4])}"
         lines.append(
-            f"{name:<28}{p['serial_s']:>10.1f}{p['parallel_s']:>14.1f}{p['speedup']:>9.2f}x{start:>13}{busy:>7}  {same}"
+            f"{name:<46}{p['serial_s']:>10.1f}{p['parallel_s']:>14.1f}{p['speedup']:>9.2f}x{start:>13}{busy:>7}  {same}"
         )
     return "\n".join(lines)

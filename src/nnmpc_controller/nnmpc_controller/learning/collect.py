@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nnmpc_controller.execution import SERIAL, Execution, Job, check_graph_domains, run_jobs
+from nnmpc_controller.execution import SERIAL, Execution, Job, RunStats, check_graph_domains, run_jobs
 from nnmpc_controller.flight import Flight
 from quad_common import QuadParams
 from quad_common.errors import ConfigError, VehicleError
@@ -130,10 +130,13 @@ def flight_settings(spec: CollectSpec, seed: int) -> dict[str, Any]:
     return {"seed": seed, "v_max": v_max, "a_max": a_max, "initial_state": [float(v) for v in initial]}
 
 
-def collect(spec: CollectSpec, *, progress: bool = True, execution: Execution = SERIAL) -> list[dict[str, Any]]:
+def collect(
+    spec: CollectSpec, *, progress: bool = True, execution: Execution = SERIAL, stats: RunStats | None = None
+) -> list[dict[str, Any]]:
     """Fly and record every flight (``execution``: serially, or several at once on Ray, each graph on its
-    own DDS domain); returns one summary per flight, in seed order, and writes ``collect.json`` in ``out``.
-    Raises :class:`JobsFailed` after the other flights when a flight failed twice (their bags are kept)."""
+    own DDS domain); returns one summary per flight, in seed order, and writes ``collect.json`` in ``out``
+    (with the run's times, also filled into ``stats`` when given). Raises :class:`JobsFailed` after the
+    other flights when a flight failed twice (their bags are kept)."""
     spec.validate()
     _flight_spec(spec, spec.seed).validate()  # a flight that cannot be flown is refused before any starts
     check_graph_domains(execution)
@@ -145,7 +148,8 @@ def collect(spec: CollectSpec, *, progress: bool = True, execution: Execution = 
         s = flight_settings(spec, seed)
         label = f"seed {seed} (v_max {s['v_max']:.1f} m/s, a_max {s['a_max']:.1f} m/s^2) -> excite_{seed:04d}.mcap"
         jobs.append(Job(label, collect_flight, (spec, seed)))
-    summaries = run_jobs(jobs, execution, progress=progress, title="collect: ")
+    stats = stats if stats is not None else RunStats()
+    summaries = run_jobs(jobs, execution, progress=progress, title="collect: ", stats=stats)
     for summary in summaries:
         if progress and summary["left_envelope_at_s"] is not None:
             print(
@@ -157,7 +161,7 @@ def collect(spec: CollectSpec, *, progress: bool = True, execution: Execution = 
         "spec": {**asdict(spec), "out": str(spec.out)},
         "flights": summaries,
         "wall_s": time.monotonic() - t0,
-        "execution": execution.describe(),
+        "execution": {**execution.describe(), **stats.describe()},
     }
     (spec.out / "collect.json").write_text(json.dumps(record, indent=1))
     return summaries

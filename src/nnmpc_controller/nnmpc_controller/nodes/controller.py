@@ -227,19 +227,28 @@ class ControllerNode(Node):
         out.info["tracking_error_m"] = float(np.linalg.norm(state[0:3] - ref.position[0]))
         if out.level is not None:
             level, message = max(level, getattr(DiagnosticStatus, out.level)), out.message or message
-        path = None if out.predicted_positions is None else path_msg(t_ns, out.predicted_positions, self.dt)
-        if path is not None:
-            self._path_pub.publish(path)
         self.counts["ticks"] += 1
-        self._publish(t_ns, out.u, out.info, level, message)
+        self._publish(t_ns, out.u, out.info, level, message, out.predicted_positions)
 
-    def _publish(self, t_ns: int, u_raw: np.ndarray, info: dict[str, Any], level: bytes, message: str) -> None:
+    def _publish(
+        self,
+        t_ns: int,
+        u_raw: np.ndarray,
+        info: dict[str, Any],
+        level: bytes,
+        message: str,
+        predicted: np.ndarray | None = None,
+    ) -> None:
+        """The command first (the sim steps on it meanwhile, in lockstep), then the predicted path and the
+        diagnostics, whose building is then off the loop's critical path."""
         u, guard = guard_command(u_raw, self.params)
         if guard:
             self.counts["guarded"] += 1
             if guard == "non-finite":
                 level, message = DiagnosticStatus.ERROR, f"{message}; non-finite command replaced by hover"
         self._cmd_pub.publish(command_to_msg(u, t_ns, self.params.input_quantity))
+        if predicted is not None:
+            self._path_pub.publish(path_msg(t_ns, predicted, self.dt))
         model_id = getattr(self.controller, "model_id", "")
         values = policy.diagnostic_values(t_ns, guard, model_id, {"config_id": self._config_id, **info}, u)
         self._diag_pub.publish(diagnostic_msg(t_ns, level, message, self.controller.name, values))

@@ -25,6 +25,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+from quad_common.errors import HorizonError
+from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.vehicle import Vehicle
 
 __all__ = ["ODOMETRY_TOPIC", "SCENE_INPUTS", "SCENE_TOPIC", "SCENE_TYPE", "ScenePainter", "arm_pose"]
@@ -110,7 +112,18 @@ class ScenePainter:
         return self._t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z))
 
     def on_reference(self, data: bytes) -> None:
-        """A serialized ``trajectory_msgs/msg/MultiDOFJointTrajectory``: its points' first transforms."""
+        """A serialized ``trajectory_msgs/msg/MultiDOFJointTrajectory``: its points' first transforms.
+
+        A reference horizon of this stack is decoded straight from its bytes (:func:`cdr_to_horizon`: a tenth
+        of the type store's time, every tick, in the recorder); any other such message, by the type store.
+        """
+        try:
+            position = cdr_to_horizon(data).position
+        except HorizonError:  # not a valid horizon (a hand-published message, say): read it as it is
+            pass
+        else:
+            self._reference.points = [self._point(x, y, z) for x, y, z in position.tolist()]
+            return
         msg: Any = self._store.deserialize_cdr(data, "trajectory_msgs/msg/MultiDOFJointTrajectory")
         self._reference.points = [
             self._point(p.transforms[0].translation.x, p.transforms[0].translation.y, p.transforms[0].translation.z)

@@ -8,6 +8,11 @@
   of 5 runs on the project's 2-core machine. Here a participant announces itself 40 times 50 ms apart
   (its first 2 s), then every 0.2 s. Discovery only: transports, and so the loopback-only range that
   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST sets, are untouched.
+
+  Every data writer (the default data_writer profile) heartbeats every 50 ms while it has samples not yet
+  acknowledged, not Fast DDS's 3 s: a reader acknowledges only after a heartbeat, so at each node's stop
+  the last messages stayed unacknowledged for the whole 1 s the node waits for them (every flight waited
+  that second). Heartbeats are not sent once everything is acknowledged. ROS's QoS is applied on top.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="nnmpc_fast_discovery" is_default_profile="true">
