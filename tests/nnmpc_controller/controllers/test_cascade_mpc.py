@@ -46,7 +46,9 @@ def test_oracle_at_its_equilibrium_commands_exactly_hover(linearisation):
 def test_hover_holds_with_the_shipped_model(shipped):
     """20 s at hover, starting 1 m below: after 5 s within 5 cm (measured 0.020 m RMSE; the model's own
     hover bias is what is left), every command finite and in [0, 9], never a fallback."""
-    mpc = CascadeMPC(shipped, P)
+    # The wall-clock budget off: a tick over 50 ms on a busy machine would be a fallback (seen once in CI, at
+    # tick 1), and this test is about the control, not the machine's speed.
+    mpc = CascadeMPC(shipped, P, MPCConfig(time_budget_ms=1e5))
     levels = []
     compute = mpc.compute
     mpc.compute = lambda s, r: (out := compute(s, r), levels.append(out.info["fallback_level"]))[0]

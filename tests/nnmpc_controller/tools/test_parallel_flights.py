@@ -42,12 +42,13 @@ def _env(**extra: str) -> dict[str, str]:
     return {**env, "NNMPC_DOMAIN_POOL": POOL, **extra}
 
 
-def _collect(out: Path, *extra: str, duration: float = DURATION) -> subprocess.CompletedProcess:
+def _collect(out: Path, workers: int = 1, *extra: str, duration: float = DURATION) -> subprocess.CompletedProcess:
     args = [NNMPC, "collect", "--out", str(out), "--flights", "2", "--seed", "3", "--duration", str(duration)]
-    return subprocess.run([*args, *extra, "--quiet"], capture_output=True, text=True, timeout=400, env=_env())
+    args += ["--workers", str(workers), *extra, "--quiet"]
+    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=_env())
 
 
-RUNS = {"w2": ("--workers", "2"), "w1": ("--workers", "1"), "separate": ("--separate-processes",)}
+RUNS = {"w2": (2,), "w1": (1,), "separate": (1, "--separate-processes")}
 
 
 @pytest.fixture(scope="module")
