@@ -150,8 +150,7 @@ def _run_one(fn: Callable[..., T], args: tuple[Any, ...], kwargs: Mapping[str, A
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter()
-    before = {name: os.environ.get(name) for name in THREAD_VARIABLES}
-    os.environ.update(thread_env())  # for the processes a job starts (a graph flight's nodes)
+    before = _set_thread_env()  # also for the processes a job starts (a graph flight's nodes)
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(1)
@@ -159,12 +158,23 @@ def _run_one(fn: Callable[..., T], args: tuple[Any, ...], kwargs: Mapping[str, A
         with threadpool_limits(limits=1):
             result = fn(*args, **kwargs)
     finally:
-        for name, value in before.items():  # the caller's environment as it was
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+        _restore_env(before)
     return result, time.perf_counter() - t0
+
+
+def _set_thread_env() -> dict[str, str | None]:
+    """:func:`thread_env` into ``os.environ``; what the variables were before."""
+    before = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    os.environ.update(thread_env())
+    return before
+
+
+def _restore_env(before: Mapping[str, str | None]) -> None:
+    for name, value in before.items():  # the caller's environment as it was
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
 
 
 def _error_text(exc: BaseException) -> str:
@@ -257,17 +267,30 @@ def _ray_session(execution: Execution) -> Iterator[Any]:
 
     if ray.is_initialized():
         raise ConfigError("a Ray instance is already running in this process", field="workers")
-    runtime_env = {"env_vars": thread_env()}
-    if local:
+    before = _set_thread_env() if local else {}
+    try:
+        _init_ray(ray, execution)
+        yield ray
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        _restore_env(before)
+
+
+def _init_ray(ray: Any, execution: Execution) -> None:
+    """``ray.init`` for ``execution``. A local instance's workers inherit the thread variables from this
+    process (set by the caller), so it needs no runtime environment: with one, Ray could not give the first
+    jobs the workers it prestarts and started new ones (0.4 s more a run on the 2-core machine). A cluster's
+    workers are told them in the runtime environment."""
+    if execution.address is None:
         ray.init(
             num_cpus=execution.workers,
             include_dashboard=False,
             _node_ip_address=LOOPBACK,
             log_to_driver=False,
             logging_level=logging.ERROR,
-            runtime_env=runtime_env,
         )
-        addresses = sorted({str(n.get("NodeManagerAddress")) for n in ray.nodes()})  # type: ignore[no-untyped-call]
+        addresses = sorted({str(n.get("NodeManagerAddress")) for n in ray.nodes()})
         if addresses != [LOOPBACK]:
             ray.shutdown()
             raise ConfigError(
@@ -276,11 +299,12 @@ def _ray_session(execution: Execution) -> Iterator[Any]:
                 field="workers",
             )
     else:
-        ray.init(address=execution.address, log_to_driver=False, logging_level=logging.ERROR, runtime_env=runtime_env)
-    try:
-        yield ray
-    finally:
-        ray.shutdown()
+        ray.init(
+            address=execution.address,
+            log_to_driver=False,
+            logging_level=logging.ERROR,
+            runtime_env={"env_vars": thread_env()},
+        )
 
 
 def _run_ray(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -329,10 +330,16 @@ class QuadSimNode(Node):
         return SetParametersResult(successful=True)
 
     # -- main loop -----------------------------------------------------------
-    def run(self, executor: SingleThreadedExecutor | None = None) -> None:
-        """Tick until ``duration_s`` of simulated time (or forever) in the configured mode."""
+    def run(self, executor: SingleThreadedExecutor | None = None, stop: Callable[[], bool] = lambda: False) -> None:
+        """Tick until ``duration_s`` of simulated time (or forever) in the configured mode.
+
+        ``executor``: the one to spin (the composed process's, which holds the other nodes too); ``stop``:
+        asked between spins, and True ends the flight there, at a point where no callback is running (the
+        composed process's stop signals set it instead of interrupting whatever callback is running).
+        """
         executor = executor or SingleThreadedExecutor()
         executor.add_node(self)
+        self._stop = stop
         self._wait_for_gate(executor)
         cfg = self.config
         period_ns = cfg.period_ns
@@ -341,6 +348,9 @@ class QuadSimNode(Node):
         missed_in_a_row = 0
         status_every = max(1, round(cfg.rate_hz))  # one status per simulated second
         for tick in range(n_ticks):
+            if stop():
+                executor.remove_node(self)
+                return
             t_ns = tick * period_ns
             self._fresh_command = False
             self._tick_stamp = t_ns
@@ -348,8 +358,10 @@ class QuadSimNode(Node):
             self._publish(t_ns)
             if cfg.mode == "lockstep":
                 deadline = time.monotonic() + cfg.lockstep_timeout_s
-                while not self._fresh_command and time.monotonic() < deadline:
+                while not self._fresh_command and time.monotonic() < deadline and not stop():
                     executor.spin_once(timeout_sec=min(0.05, cfg.lockstep_timeout_s))
+                if stop():
+                    continue  # ends the flight at the loop's top
                 if self._fresh_command:
                     missed_in_a_row = 0
                 else:
@@ -366,8 +378,8 @@ class QuadSimNode(Node):
                         )
             else:
                 next_wall = wall_start + (tick + 1) * period_ns * 1e-9
-                while (remaining := next_wall - time.monotonic()) > 0:
-                    executor.spin_once(timeout_sec=remaining)
+                while (remaining := next_wall - time.monotonic()) > 0 and not stop():
+                    executor.spin_once(timeout_sec=min(remaining, 0.05))
             self.sim.step(self.u, period_ns * 1e-9)
             self.account.stepped()
             if (tick + 1) % status_every == 0:
@@ -424,6 +436,8 @@ class QuadSimNode(Node):
                 raise StartupError(
                     f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s: {', '.join(missing)}"
                 )
+            if self._stop():
+                return
             executor.spin_once(timeout_sec=0.05)
         # The other nodes' writers and readers match each other on their own schedule, with no settle
         # time here: the reference topic is latched, and the controller holds its first command until its

@@ -223,7 +223,7 @@ def test_first_command_waits_for_reads_topic_at_node_entries_and_refuses_others_
     config = config_from_values({"first_command_waits_for": ["", "/quad/rotor_cmd@recorder"]})
     assert config.first_command_waits_for == (("/quad/rotor_cmd", "recorder"),)
     assert config_from_values({"first_command_waits_for": [""]}).first_command_waits_for == ()
-    for bad in ("/quad/rotor_cmd", "quad/rotor_cmd@recorder", "/quad/rotor_cmd@"):
+    for bad in ("/quad/rotor_cmd", "quad/rotor_cmd@recorder", "/quad/rotor_cmd@", "/a@b@c", "/a@ns/recorder"):
         with pytest.raises(ParameterRejected) as info:
             config_from_values({"first_command_waits_for": [bad]})
         assert info.value.name == "first_command_waits_for" and repr(bad) in str(info.value)

@@ -79,6 +79,11 @@ def test_a_node_that_cannot_start_in_the_composed_process_is_named(tmp_path: Pat
     assert "the composed nodes' process" in proc.stderr and "status 2" in proc.stderr
     assert "cannot start node 'quad_sim': parameter 'lockstep_timeout_s'" in proc.stderr
     assert "last complete chunk" not in proc.stderr  # the process closed its bag itself
+    assert proc.stderr.rstrip().endswith(
+        "[ERROR] cannot start node 'quad_sim': parameter 'lockstep_timeout_s' must be of type float "
+        "(Trying to set parameter 'lockstep_timeout_s' to '-1' of type 'INTEGER', expecting type 'DOUBLE': "
+        "lockstep_timeout_s)"
+    ), proc.stderr[-1500:]  # the cause last, where the launcher's tail of the log shows it
     with AnyReader([tmp_path / "bad.mcap"]) as reader:  # finished, so rosbags reads it
         assert not any(c.topic == "/quad/odom" for c in reader.connections)
 
@@ -130,6 +135,27 @@ def test_stopping_a_composed_flight_finishes_its_bag(tmp_path: Path) -> None:
     assert _gone(graph), "the composed process outlived the launcher"
     assert _odometry(bag) >= 20
     assert "last complete chunk" not in err  # its recorder finished the file; nothing had to be recovered
+    assert "[recorder]: wrote" in (tmp_path / "stopped.logs" / "composed.log").read_text()
+
+
+@pytest.mark.timeout(200)
+def test_a_stop_signal_to_the_composed_process_ends_the_flight_between_callbacks(tmp_path: Path) -> None:
+    """SIGINT to the graph's process itself (not the launcher): the flight ends at the sim's next spin, the
+    recorder finishes the bag, and the launcher reports the early end (status 130), not a flown flight."""
+    bag = tmp_path / "interrupted.mcap"
+    proc, graph = _start_realtime(bag)
+    try:
+        os.kill(graph, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    assert "the composed nodes' process" in err and "status 130" in err, err[-2000:]
+    assert "last complete chunk" not in err  # finished by its recorder: nothing to recover
+    assert _odometry(bag) >= 20
+    log = (tmp_path / "interrupted.logs" / "composed.log").read_text()
+    assert "[recorder]: wrote" in log and "Traceback" not in log
 
 
 @pytest.mark.timeout(200)

@@ -111,6 +111,13 @@ def test_a_horizon_of_the_stack_is_drawn_from_its_bytes_as_the_type_store_reads_
     points = sample_horizon(make_trajectory("rd2"), 3.0, 21, 0.1)
     data = horizon_to_cdr(points, 3_000_000_000, 0.1)
     painter = ScenePainter(load_vehicle("paper"))
+    store_read = painter._store.deserialize_cdr
+
+    def odometry_only(raw: bytes, typename: str) -> object:
+        assert typename == "nav_msgs/msg/Odometry", f"the type store read a {typename}"  # the fast path did
+        return store_read(raw, typename)
+
+    painter._store.deserialize_cdr = odometry_only  # type: ignore[method-assign]
     painter.on_reference(data)
     drawn = [
         (p.x, p.y, p.z) for p in _scene(painter.on_odometry(_odom(3_000_000_000, 0.0, 0.0, 0.0)))["reference"][0].points

@@ -25,8 +25,10 @@ Usage (the launcher builds it)::
 The sim's end of the flight ends the process: the publishers close first
 (their last messages acknowledged), then the recorder takes what is still
 queued and finishes the bag, as the launcher stops separate nodes. SIGINT or
-SIGTERM does the same at once. Exit status: 0, 2 for a node that cannot start
-(its name and the problem printed), 1 for an error while flying.
+SIGTERM does the same at the loop's next spin (never inside a callback). Exit
+status: 0, 2 for a node that cannot start (its name and the problem printed,
+last), 1 for an error while flying (its cause printed last), 130 for a stop
+signal before the flight's end.
 """
 
 from __future__ import annotations
@@ -38,9 +40,9 @@ import traceback
 from typing import Any
 
 from quad_common.errors import ConfigError, StartupError
-from quad_common.ros_support import close_node, exit_now, init_node_process, stopped_by_signal
+from quad_common.ros_support import close_node, exit_now, init_node_process
 
-__all__ = ["COMPOSABLE", "main", "parse_nodes"]
+__all__ = ["COMPOSABLE", "main", "parse_nodes", "run"]
 
 # The nodes that can share the process, by launcher name: module and class. The sim must be one of them
 # (its tick loop spins everything) and the recorder is closed last.
@@ -90,39 +92,59 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def run(nodes: list[tuple[str, list[str]]]) -> int:
-    """Build the nodes in order, fly (the sim's loop spinning all of them), close them; the exit status."""
+    """Build the nodes in order, fly (the sim's loop spinning all of them), close them; the exit status:
+    0 flown, 1 an error, 2 a node could not start, 130 stopped by a signal before the flight's end."""
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    from nnmpc_controller.errors import RecorderError
+
     init_node_process([])  # no global ROS arguments: each node has its own
+    executor = SingleThreadedExecutor()
+    stop = _StopRequest(executor)
     built: dict[str, Any] = {}
-    status = 0
+    status, error = 0, ""
     try:
-        from rclpy.exceptions import ParameterException
-
-        from nnmpc_controller.errors import RecorderError
-
         for name, args in nodes:
             try:
                 built[name] = _node_class(name)(cli_args=args)
             except (StartupError, ValueError, RecorderError, ParameterException) as exc:  # as each node's main
-                print(f"[ERROR] cannot start node '{name}': {exc}", file=sys.stderr, flush=True)
-                return 2
-        executor = SingleThreadedExecutor()
-        for name, node in built.items():
-            if name != "quad_sim":
-                executor.add_node(node)
-        built["quad_sim"].run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
+                error, status = f"cannot start node '{name}': {exc}", 2
+                break
+            if stop.requested:
+                break
+        if not status and not stop.requested:
+            for name, node in built.items():
+                if name != "quad_sim":
+                    executor.add_node(node)
+            built["quad_sim"].run(executor, stop=lambda: stop.requested)
+    except ExternalShutdownException:
         pass
     except Exception as exc:
-        if not stopped_by_signal():
-            print(f"[ERROR] {type(exc).__name__}: {exc}\n{traceback.format_exc()}", file=sys.stderr, flush=True)
-            status = 1
+        print(traceback.format_exc(), file=sys.stderr, flush=True)
+        error, status = f"{type(exc).__name__}: {exc}", 1
     finally:
-        status = max(status, _close(built))
+        status = max(status, _close(built, executor))
         rclpy.try_shutdown()
-    return status
+    if error:  # last, after the nodes' stop lines, so that the launcher's tail of the log shows it
+        print(f"[ERROR] {error}", file=sys.stderr, flush=True)
+    return status or (130 if stop.requested else 0)
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM set ``requested`` and wake the executor, instead of raising in whatever callback
+    is running (a recorder half through a write): the sim's loop ends the flight at its next spin."""
+
+    def __init__(self, executor: Any) -> None:
+        self.requested = False
+        self._executor = executor
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.requested = True
+        self._executor.wake()
 
 
 def _node_class(name: str) -> Any:
@@ -130,26 +152,46 @@ def _node_class(name: str) -> Any:
     return getattr(importlib.import_module(module), cls)
 
 
-def _close(built: dict[str, Any]) -> int:
+def _close(built: dict[str, Any], executor: Any) -> int:
     """Publishers first, the recorder last once nothing new can come (stop signals ignored meanwhile:
-    finishing the bag matters more than stopping fast); 1 if the bag could not be finished."""
+    finishing the bag matters more than stopping fast); 1 if a node's close failed or the bag could not
+    be finished."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    status = 0
+    for node in built.values():
+        executor.remove_node(node)
     for name, node in reversed(built.items()):
-        if name != "recorder":
+        if name == "recorder":
+            continue
+        try:
             close_node(node)
+        except Exception as exc:  # the others, and the bag above all, still close
+            print(f"[ERROR] closing node '{name}': {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+            status = 1
+    executor.shutdown()
     recorder = built.get("recorder")
-    if recorder is None:
-        return 0
-    from nnmpc_controller.errors import RecorderError
+    if recorder is not None:
+        status = max(status, _close_recorder(recorder))
+    return status
 
+
+def _close_recorder(recorder: Any) -> int:
+    """Take what is still queued, then finish the bag whatever happened while taking it."""
     try:
         recorder.drain()
-        recorder.close()
-    except RecorderError as exc:
-        print(f"[ERROR] recorder: {exc}", file=sys.stderr, flush=True)
-        return 1
-    return 0
+    except Exception as exc:
+        print(f"[ERROR] recorder: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        status = 1
+    else:
+        status = 0
+    finally:
+        try:
+            recorder.close()
+        except Exception as exc:  # the launcher then recovers the file from its last complete chunk
+            print(f"[ERROR] recorder: the bag could not be finished: {exc}", file=sys.stderr, flush=True)
+            status = 1
+    return status
 
 
 if __name__ == "__main__":

@@ -316,7 +316,7 @@ def _subscriber_waits(entries: Any) -> tuple[tuple[str, str], ...]:
         topic, at, node = str(entry).partition("@")
         if not entry:
             continue
-        if not (at and topic.startswith("/") and node):
+        if not (at and topic.startswith("/") and node) or "@" in node or "/" in node:
             raise ParameterRejected("first_command_waits_for", f"entry {entry!r} is not '/topic@node'", entries)
         pairs.append((topic, node))
     return tuple(pairs)

@@ -413,8 +413,9 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
                     failure = f"{_what(ender)} exited with status {sim_rc}"
                 break
         # Let the last command and diagnostics reach the recorder before their publishers stop (the
-        # recorder then drains what is still on its way before it closes the bag).
-        drain = time.monotonic() + 0.1
+        # recorder then drains what is still on its way before it closes the bag). The composed process
+        # has done that itself by the time it ends.
+        drain = time.monotonic() + (0.0 if spec.compose else 0.1)
         while time.monotonic() < drain:
             tracker.poll(time.monotonic() - wall_start)
     except GraphConflictError as exc:  # another graph on the domain: stop, and say why with the nodes' logs
@@ -434,8 +435,8 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
         name, code = next(iter(bad.items()))
         failure = f"{_what(name)} exited with status {code} when stopped"
     # A failure is always set once a node exited badly; the composed process finishes its bag itself
-    # unless a signal killed it.
-    if ("recorder" in bad or bad.get(COMPOSED, 0) < 0) and failure is not None:
+    # unless a signal killed it or the recorder's close failed.
+    if ("recorder" in bad or (COMPOSED in bad and not _bag_finished(spec.bag))) and failure is not None:
         failure += "; " + _finalise_unfinished_bag(spec.bag)
     if failure is not None:
         tails = []
@@ -492,6 +493,19 @@ def _claim_domain(spec: FlightSpec, progress: bool) -> DomainClaim:
             file=sys.stderr,
         )
     return claim
+
+
+def _bag_finished(bag: Path) -> bool:
+    """Whether ``bag`` ends as a finished MCAP file does: with the magic bytes after its footer."""
+    try:
+        with bag.open("rb") as f:
+            f.seek(-len(_MCAP_MAGIC), os.SEEK_END)
+            return f.read() == _MCAP_MAGIC
+    except OSError:  # missing, or shorter than the magic
+        return False
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def _finalise_unfinished_bag(bag: Path) -> str:
