@@ -158,14 +158,18 @@ def _marked_pids(mark: str) -> list[int]:
 
 
 @pytest.mark.timeout(300)
-def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path: Path) -> None:
+@pytest.mark.parametrize("separate", [False, True], ids=["composed", "separate-processes"])
+def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path: Path, separate: bool) -> None:
+    """Also with a process per node: those are the nodes that inherited the Ray worker's blocked SIGINT."""
     mark = uuid.uuid4().hex
     args = [NNMPC, "collect", "--out", str(tmp_path), "--flights", "2", "--duration", "120", "--workers", "2"]
+    args += ["--separate-processes"] if separate else []
     proc = subprocess.Popen(
         [*args, "--quiet"], env=_env(NNMPC_TEST_MARK=mark), stderr=subprocess.PIPE, text=True, start_new_session=True
     )
+    graph_log, graph_module = ("recorder.log", "nodes.recorder") if separate else ("composed.log", "nodes.composed")
     try:
-        logs = [tmp_path / f"excite_{s:04d}.logs" / "composed.log" for s in (0, 1)]
+        logs = [tmp_path / f"excite_{s:04d}.logs" / graph_log for s in (0, 1)]
         deadline = time.monotonic() + 120
         while not all(p.exists() and "subscribed to 9 topics" in p.read_text() for p in logs):  # graphs up
             assert proc.poll() is None, proc.communicate()[1][-3000:]
@@ -173,8 +177,8 @@ def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path:
             time.sleep(0.2)
         time.sleep(2.0)  # both flights ticking
         marked = _marked_pids(mark)  # the driver, Ray's processes, two launchers and their graphs
-        graphs = [p for p in marked if b"nnmpc_controller.nodes.composed" in Path(f"/proc/{p}/cmdline").read_bytes()]
-        assert len(graphs) == 2 and len(marked) > 5, marked
+        graphs = [p for p in marked if graph_module.encode() in Path(f"/proc/{p}/cmdline").read_bytes()]
+        assert len(graphs) == 2 and len(marked) > 5, marked  # a composed process, or a recorder, per flight
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
         _, err = proc.communicate(timeout=90)
     finally:
