@@ -27,7 +27,7 @@ __all__ = [
     "init_node_process",
     "run_node",
     "single_threaded_blas",
-    "stopped_by_signal",
+    "subscribed_by",
 ]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
@@ -157,9 +157,12 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if not stopped_by_signal():
+        if not _SIGNALLED:
             print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             status = 1
+        # else: the KeyboardInterrupt of a stop signal raised inside a pybind11 call comes out as this
+        # exception ("Unable to convert call argument '0' to Python object", seen once on the CI machine
+        # at Ctrl-C): the stop was asked for, so it is a clean stop
     finally:
         if node is not None:
             close_node(node)
@@ -183,11 +186,9 @@ def init_node_process(args: list[str] | None = None) -> None:
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
 
 
-def stopped_by_signal() -> bool:
-    """Whether this process was asked to stop. The KeyboardInterrupt of a stop signal raised inside a
-    pybind11 call comes out as another exception ("Unable to convert call argument '0' to Python object",
-    seen once on the CI machine at Ctrl-C): after a stop signal, such an error is the stop itself."""
-    return bool(_SIGNALLED)
+def subscribed_by(node: Any, topic: str, name: str) -> bool:
+    """Whether ``node``'s view of the graph shows a subscription to ``topic`` made by the node ``name``."""
+    return any(info.node_name == name for info in node.get_subscriptions_info_by_topic(topic))
 
 
 def close_node(node: Any) -> None:

@@ -32,7 +32,7 @@ from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odom
 from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, check_rate
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node, subscribed_by
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_sim.rotorpy_plant import WIND_KINDS, RotorPyConfig
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
@@ -339,8 +339,7 @@ class QuadSimNode(Node):
         """
         executor = executor or SingleThreadedExecutor()
         executor.add_node(self)
-        self._stop = stop
-        self._wait_for_gate(executor)
+        self._wait_for_gate(executor, stop)
         cfg = self.config
         period_ns = cfg.period_ns
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
@@ -421,7 +420,7 @@ class QuadSimNode(Node):
             odom.twist.covariance[7 * i] = std * std
         self._odom_pub.publish(odom)
 
-    def _wait_for_gate(self, executor: SingleThreadedExecutor) -> None:
+    def _wait_for_gate(self, executor: SingleThreadedExecutor, stop: Callable[[], bool]) -> None:
         """Hold tick 0 until every 'topic:count' of the gate is met, so no subscriber misses it."""
         gate = self.config.start_when_subscribed
         if not gate:
@@ -436,7 +435,7 @@ class QuadSimNode(Node):
                 raise StartupError(
                     f"parameter 'start_when_subscribed': not met after {self.config.start_timeout_s} s: {', '.join(missing)}"
                 )
-            if self._stop():
+            if stop():
                 return
             executor.spin_once(timeout_sec=0.05)
         # The other nodes' writers and readers match each other on their own schedule, with no settle
@@ -460,7 +459,7 @@ class QuadSimNode(Node):
 
     def _gate_met(self, topic: str, want: str) -> bool:
         if want.startswith("@"):
-            return any(info.node_name == want[1:] for info in self.get_subscriptions_info_by_topic(topic))
+            return subscribed_by(self, topic, want[1:])
         return self.count_subscribers(topic) >= int(want)
 
     def close(self) -> None:

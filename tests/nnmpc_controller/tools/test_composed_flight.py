@@ -103,6 +103,17 @@ def _start_realtime(bag: Path, min_ticks: int = 20) -> tuple[subprocess.Popen, i
     return proc, int(children[0])
 
 
+def _signal_and_wait(proc: subprocess.Popen, pid: int, sig: int) -> str:
+    """Send ``sig`` to ``pid`` (the launcher or its graph), wait for the launcher to end; its stderr."""
+    try:
+        os.kill(pid, sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return err
+
+
 def _gone(pid: int, within: float = 30.0) -> bool:
     deadline = time.monotonic() + within
     while time.monotonic() < deadline:
@@ -125,12 +136,7 @@ def _odometry(bag: Path) -> int:
 def test_stopping_a_composed_flight_finishes_its_bag(tmp_path: Path) -> None:
     bag = tmp_path / "stopped.mcap"
     proc, graph = _start_realtime(bag)
-    try:
-        os.kill(proc.pid, signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    err = _signal_and_wait(proc, proc.pid, signal.SIGTERM)
     assert proc.returncode == 130, err[-2000:]
     assert _gone(graph), "the composed process outlived the launcher"
     assert _odometry(bag) >= 20
@@ -144,12 +150,7 @@ def test_a_stop_signal_to_the_composed_process_ends_the_flight_between_callbacks
     recorder finishes the bag, and the launcher reports the early end (status 130), not a flown flight."""
     bag = tmp_path / "interrupted.mcap"
     proc, graph = _start_realtime(bag)
-    try:
-        os.kill(graph, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    err = _signal_and_wait(proc, graph, signal.SIGINT)
     assert proc.returncode == 1
     assert "the composed nodes' process" in err and "status 130" in err, err[-2000:]
     assert "last complete chunk" not in err  # finished by its recorder: nothing to recover
@@ -162,12 +163,7 @@ def test_a_stop_signal_to_the_composed_process_ends_the_flight_between_callbacks
 def test_a_killed_composed_process_is_reported_and_its_bag_recovered(tmp_path: Path) -> None:
     bag = tmp_path / "killed.mcap"
     proc, graph = _start_realtime(bag)
-    try:
-        os.kill(graph, signal.SIGKILL)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    err = _signal_and_wait(proc, graph, signal.SIGKILL)
     assert proc.returncode == 1
     assert "the composed nodes' process" in err and "-9" in err, err[-2000:]
     assert "finalised from its last complete chunk" in err

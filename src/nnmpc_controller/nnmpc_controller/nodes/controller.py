@@ -32,7 +32,7 @@ from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
 from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.params import TICK_S
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node, subscribed_by
 from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["ControllerNode", "main"]
@@ -180,7 +180,7 @@ class ControllerNode(Node):
         unmatched += [
             f"{topic}@{node}"
             for topic, node in self.config.first_command_waits_for
-            if not any(info.node_name == node for info in self.get_subscriptions_info_by_topic(topic))
+            if not subscribed_by(self, topic, node)
         ]
         if unmatched and now >= self._outputs_deadline:
             self.get_logger().warning(
