@@ -354,7 +354,9 @@ class QuadSimNode(Node):
             self._fresh_command = False
             self._tick_stamp = t_ns
             self.account.start(t_ns)
-            self._publish(t_ns)
+            if tick == 0:
+                self._publish_clock(t_ns)
+            self._publish_odometry(t_ns)
             if cfg.mode == "lockstep":
                 deadline = time.monotonic() + cfg.lockstep_timeout_s
                 while not self._fresh_command and time.monotonic() < deadline and not stop():
@@ -379,6 +381,10 @@ class QuadSimNode(Node):
                 next_wall = wall_start + (tick + 1) * period_ns * 1e-9
                 while (remaining := next_wall - time.monotonic()) > 0 and not stop():
                     executor.spin_once(timeout_sec=min(remaining, 0.05))
+            if tick + 1 < n_ticks:
+                # The next tick's time before stepping to it: traj_gen builds that tick's reference while the
+                # sim steps (0.8 ms a 0.1 s tick), so the controller has it when the odometry comes (issue "Speed").
+                self._publish_clock(t_ns + period_ns)
             self.sim.step(self.u, period_ns * 1e-9)
             self.account.stepped()
             if (tick + 1) % status_every == 0:
@@ -406,10 +412,12 @@ class QuadSimNode(Node):
         msg.status = [status]
         self._status_pub.publish(msg)
 
-    def _publish(self, t_ns: int) -> None:
+    def _publish_clock(self, t_ns: int) -> None:
         clock = Clock()
         ns_to_stamp(t_ns, clock.clock)
         self._clock_pub.publish(clock)
+
+    def _publish_odometry(self, t_ns: int) -> None:
         odom = state_to_odometry(
             self.sim.measure(), t_ns, frame_id=self.config.frame_id, child_frame_id=self.config.child_frame_id
         )

@@ -231,3 +231,25 @@ def test_controller_waits_longer_for_the_first_reference_than_for_later_ones(con
     node._pending = (500_000_000, state, _time.monotonic() - 1.0)  # with a reference in hand, 0.5 s is the limit
     node._on_wall_timer()
     assert node.counts["late_reference"] == 1
+
+
+def test_controller_watchdog_runs_on_every_simulated_clock_update_and_its_timer_only_on_system_time(controller_node):
+    """Under use_sim_time the odometry watchdog runs in the clock's own update (no timer pass each tick): a
+    /clock that moves past odom_timeout_s with no odometry gives the safe command then and there."""
+    from rclpy.time import Time
+
+    node, clock = controller_node, controller_node.get_clock()
+    assert not node._watchdog_timer.is_canceled()  # system time: the timer watches
+    node.set_parameters([Parameter("use_sim_time", value=True)])
+    assert clock.ros_time_is_active and node._watchdog_timer.is_canceled()
+    timeout_ns = round(node.config.odom_timeout_s * 1e9)
+    clock.set_ros_time_override(Time(nanoseconds=1_000_000_000))
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 1_000_000_000))
+    sent = len(node._cmd_pub.publish.messages)
+    clock.set_ros_time_override(Time(nanoseconds=1_000_000_000 + timeout_ns - 1))  # not yet
+    assert node.counts["odom_timeout"] == 0 and len(node._cmd_pub.publish.messages) == sent
+    clock.set_ros_time_override(Time(nanoseconds=1_000_000_000 + timeout_ns))
+    assert node.counts["odom_timeout"] == 1
+    np.testing.assert_allclose(node._cmd_pub.publish.messages[-1].data, [4.905] * 4)
+    node.set_parameters([Parameter("use_sim_time", value=False)])
+    assert not clock.ros_time_is_active and not node._watchdog_timer.is_canceled()

@@ -145,6 +145,24 @@ def test_command_of_tick_k_carries_the_time_of_odometry_k(flight):
     np.testing.assert_array_equal(cmd_times, np.arange(TICKS) * 100_000_000)
 
 
+def test_the_clock_of_tick_k_goes_out_between_command_k_minus_1_and_odometry_k(flight):
+    """Lockstep's order, by the senders' own timestamps (the recorder keeps them as publish time): the sim
+    announces tick k's time as soon as tick k-1's command is in, steps, then sends tick k's odometry; so
+    traj_gen builds tick k's reference while the sim steps."""
+    from mcap.reader import make_reader
+
+    sent: dict[str, dict[int, int]] = {}
+    with open(flight["bag"], "rb") as f:
+        for _, channel, m in make_reader(f).iter_messages(topics=["/clock", "/quad/odom", "/quad/rotor_cmd"]):
+            sent.setdefault(channel.topic, {})[m.log_time] = m.publish_time
+    clock, odom, cmd = sent["/clock"], sent["/quad/odom"], sent["/quad/rotor_cmd"]
+    ticks = [k * 100_000_000 for k in range(TICKS)]
+    assert sorted(clock) == sorted(odom) == sorted(cmd) == ticks
+    assert clock[0] <= odom[0]
+    for previous, t in zip(ticks, ticks[1:]):
+        assert cmd[previous] <= clock[t] <= odom[t], (t, cmd[previous], clock[t], odom[t])
+
+
 def test_recorded_transitions_agree_with_the_design_model(flight):
     """Re-simulate every tick from the recorded state and command: the next recorded state must follow."""
     states = _states(flight)

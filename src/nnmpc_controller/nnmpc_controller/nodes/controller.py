@@ -17,8 +17,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock
+from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
@@ -38,8 +39,8 @@ from quad_common.vehicle import DEFAULT_VEHICLE
 __all__ = ["ControllerNode", "main"]
 
 REFERENCE_POLL_S = 0.02  # wall s between checks for a reference that is late
+WATCHDOG_PERIOD_S = 0.025  # s between odometry-age checks on system time (under use_sim_time: every /clock update)
 OUTPUT_MATCH_WAIT_S = 2.0  # wall s the first command waits for its subscribers to match (then it goes anyway)
-WATCHDOG_PERIOD_S = 0.025  # s of the node's clock between odometry-age checks (simulated time under use_sim_time)
 
 
 class ControllerNode(Node):
@@ -79,7 +80,18 @@ class ControllerNode(Node):
             MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True), raw=True
         )
         self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)
+        # The odometry watchdog: on system time a timer; under use_sim_time every /clock update, in the clock's
+        # own callback (a timer on simulated time cost a second executor pass every tick, just as the odometry
+        # it watches for arrived: issue "Speed"). The jump callback also switches between the two.
+        self._watchdog_timer = self.create_timer(
+            WATCHDOG_PERIOD_S, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        if self.get_clock().ros_time_is_active:
+            self._watchdog_timer.cancel()
+        self._clock_jumps = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None, on_clock_change=True),
+            post_callback=self._on_clock_jump,
+        )
         self._reference: Horizon | None = None
         self._pending: tuple[int, np.ndarray, float] | None = None  # (stamp ns, state, wall time received)
         self._odom = policy.OdometryWatch(cfg.dt)
@@ -140,6 +152,15 @@ class ControllerNode(Node):
             self.get_logger().warning(f"rejected reference ({exc})", throttle_duration_sec=1.0)
             return
         self._maybe_tick()
+
+    def _on_clock_jump(self, jump: TimeJump) -> None:
+        """Simulated time moved on: the watchdog; or it was switched on or off: the timer off or on."""
+        if jump.clock_change == ClockChange.ROS_TIME_ACTIVATED:
+            self._watchdog_timer.cancel()
+        elif jump.clock_change == ClockChange.ROS_TIME_DEACTIVATED:
+            self._watchdog_timer.reset()
+        elif self.get_clock().ros_time_is_active:
+            self._on_watchdog()
 
     def _on_watchdog(self) -> None:
         """No odometry for ``odom_timeout_s`` of the node's (simulated) clock: the safe command."""

@@ -53,7 +53,7 @@ from nnmpc_controller.bags.recorder import (
 )
 from nnmpc_controller.viz.scene import SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
 from quad_common.errors import VehicleError
-from quad_common.ros_support import apply_ros_env_defaults, exit_now
+from quad_common.ros_support import apply_ros_env_defaults, exit_now, spin_node
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 if TYPE_CHECKING:
@@ -438,8 +438,7 @@ def main(args: list[str] | None = None) -> None:
     status = 0
     try:
         try:
-            while rclpy.ok():
-                rclpy.spin_once(node, timeout_sec=0.1)
+            spin_node(node)
         except KeyboardInterrupt:
             # Ignore further signals: finishing the file matters more than stopping fast.
             signal.signal(signal.SIGINT, signal.SIG_IGN)

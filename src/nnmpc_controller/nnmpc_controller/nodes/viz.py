@@ -40,7 +40,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -51,7 +50,7 @@ from nnmpc_controller.bags.recorder import message_definition
 from nnmpc_controller.nodes.recorder import TfFromOdometry, _import_message, _leading_stamp_ns
 from nnmpc_controller.viz.scene import ODOMETRY_TOPIC, SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
 from quad_common.errors import StartupError, VehicleError
-from quad_common.ros_support import exit_now, run_node
+from quad_common.ros_support import exit_now, run_node, spin_node
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "lower_priority", "main"]
@@ -239,8 +238,7 @@ class VizNode(Node):
     def serve(self) -> None:
         """Started at full speed; from here on the loop's processes get the CPU first. Spin until stopped."""
         lower_priority(NICE)
-        while rclpy.ok():
-            rclpy.spin_once(self, timeout_sec=0.1)
+        spin_node(self)
 
 
 def lower_priority(nice: int) -> None:
