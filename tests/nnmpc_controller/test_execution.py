@@ -161,3 +161,27 @@ def test_the_local_ray_instance_listens_on_loopback_only(ray_run: dict) -> None:
     assert new, "the Ray instance opened no socket at all?"
     outside = sorted(s for s in new if not _loopback(s[1]))
     assert not outside, f"Ray listened beyond loopback: {outside}"
+
+
+def test_the_local_instance_s_monitor_is_killed_before_the_shutdown_and_a_missing_handle_is_no_error() -> None:
+    """Ray's monitor takes the whole 1 s of ray.shutdown's graceful wait: it is killed first, through Ray's node
+    handle; a Ray without that handle, or one whose kill fails, still shuts down (by ray.shutdown alone)."""
+    from types import SimpleNamespace
+
+    from nnmpc_controller.execution import _stop_monitor
+
+    calls: list[dict] = []
+    node = SimpleNamespace(kill_monitor=lambda **kw: calls.append(kw))
+    _stop_monitor(SimpleNamespace(_private=SimpleNamespace(worker=SimpleNamespace(_global_node=node))))
+    assert calls == [{"check_alive": False}]
+
+    def broken(**kw: object) -> None:
+        raise RuntimeError("already gone")
+
+    _stop_monitor(
+        SimpleNamespace(
+            _private=SimpleNamespace(worker=SimpleNamespace(_global_node=SimpleNamespace(kill_monitor=broken)))
+        )
+    )
+    _stop_monitor(SimpleNamespace(_private=SimpleNamespace(worker=SimpleNamespace(_global_node=None))))
+    _stop_monitor(SimpleNamespace())

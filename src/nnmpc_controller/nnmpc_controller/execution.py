@@ -273,8 +273,25 @@ def _ray_session(execution: Execution) -> Iterator[Any]:
         yield ray
     finally:
         if ray.is_initialized():
+            if local:
+                _stop_monitor(ray)
             ray.shutdown()
         _restore_env(before)
+
+
+def _stop_monitor(ray: Any) -> None:
+    """Kill the local instance's autoscaler monitor (a fixed-size local instance has nothing to scale) before
+    ``ray.shutdown``, which would send it SIGTERM and wait: it takes the whole second Ray grants before its
+    SIGKILL, 1.0 of the 1.1 s shutdown measured on the 2-core machine, on every run. Through Ray's own node
+    handle (``kill_monitor``, not public API: pinned Ray); if that is not there, ``ray.shutdown`` does it all."""
+    node = getattr(getattr(getattr(ray, "_private", None), "worker", None), "_global_node", None)
+    kill_monitor = getattr(node, "kill_monitor", None)
+    if kill_monitor is None:
+        return
+    try:
+        kill_monitor(check_alive=False)
+    except Exception:  # a failure here only costs the wait it was meant to save
+        pass
 
 
 def _init_ray(ray: Any, execution: Execution) -> None:

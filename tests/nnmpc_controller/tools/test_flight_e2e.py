@@ -6,6 +6,7 @@ the graph's contract on what it recorded.
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -159,7 +160,7 @@ def test_the_clock_of_tick_k_goes_out_between_command_k_minus_1_and_odometry_k(f
     ticks = [k * 100_000_000 for k in range(TICKS)]
     assert sorted(clock) == sorted(odom) == sorted(cmd) == ticks
     assert clock[0] <= odom[0]
-    for previous, t in zip(ticks, ticks[1:]):
+    for previous, t in itertools.pairwise(ticks):
         assert cmd[previous] <= clock[t] <= odom[t], (t, cmd[previous], clock[t], odom[t])
 
 

@@ -42,10 +42,13 @@ def _env(**extra: str) -> dict[str, str]:
     return {**env, "NNMPC_DOMAIN_POOL": POOL, **extra}
 
 
-def _collect(out: Path, workers: int = 1, *extra: str, duration: float = DURATION) -> subprocess.CompletedProcess:
+def _collect(
+    out: Path, workers: int = 1, *extra: str, duration: float = DURATION, mark: str = ""
+) -> subprocess.CompletedProcess:
     args = [NNMPC, "collect", "--out", str(out), "--flights", "2", "--seed", "3", "--duration", str(duration)]
     args += ["--workers", str(workers), *extra, "--quiet"]
-    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=_env())
+    env = _env(NNMPC_TEST_MARK=mark) if mark else _env()
+    return subprocess.run(args, capture_output=True, text=True, timeout=400, env=env)
 
 
 RUNS = {"w2": (2,), "w1": (1,), "separate": (1, "--separate-processes")}
@@ -56,10 +59,27 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = {}
     for name, extra in RUNS.items():
         folder = tmp_path_factory.mktemp(f"collect_{name}")
-        proc = _collect(folder, *extra)
+        mark = uuid.uuid4().hex
+        proc = _collect(folder, *extra, mark=mark)
         assert proc.returncode == 0, proc.stderr[-3000:]
+        (folder / "left_running.json").write_text(json.dumps(_left_running(mark)))
         out[name] = folder
     return out
+
+
+def _left_running(mark: str, wait_s: float = 10.0) -> list[str]:
+    """The command lines of the processes that inherited ``mark`` and still run ``wait_s`` after its end."""
+    deadline = time.monotonic() + wait_s
+    while _marked_pids(mark) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return [Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ")[:120].decode() for p in _marked_pids(mark)]
+
+
+@pytest.mark.timeout(600)
+def test_a_finished_run_leaves_no_ray_process_or_node(runs: dict[str, Path]) -> None:
+    """Ray's own shutdown, its autoscaler monitor killed first (execution._stop_monitor), included."""
+    for name, folder in runs.items():
+        assert json.loads((folder / "left_running.json").read_text()) == [], name
 
 
 def _topic_stamps(bag: Path) -> dict[str, list[int]]:
