@@ -17,7 +17,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
+from rclpy.clock import Clock, ClockChange, JumpThreshold, ROSClock, TimeJump
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -86,7 +86,7 @@ class ControllerNode(Node):
         self._watchdog_timer = self.create_timer(
             WATCHDOG_PERIOD_S, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-        if self.get_clock().ros_time_is_active:
+        if self._on_simulated_time():
             self._watchdog_timer.cancel()
         self._clock_jumps = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None, on_clock_change=True),
@@ -159,8 +159,12 @@ class ControllerNode(Node):
             self._watchdog_timer.cancel()
         elif jump.clock_change == ClockChange.ROS_TIME_DEACTIVATED:
             self._watchdog_timer.reset()
-        elif self.get_clock().ros_time_is_active:
+        elif self._on_simulated_time():
             self._on_watchdog()
+
+    def _on_simulated_time(self) -> bool:
+        clock = self.get_clock()
+        return isinstance(clock, ROSClock) and clock.ros_time_is_active
 
     def _on_watchdog(self) -> None:
         """No odometry for ``odom_timeout_s`` of the node's (simulated) clock: the safe command."""
