@@ -111,6 +111,17 @@ def test_rotation_matrix_is_eq3_and_orthonormal():
         np.testing.assert_allclose(r[:, 2], [cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], atol=1e-12)
 
 
+def test_rotation_matrix_of_one_attitude_is_bit_for_bit_the_batched_one():
+    rng = np.random.default_rng(2)
+    angles = rng.uniform(-3.0, 3.0, (50, 3))
+    batched = rotation_matrix(angles[:, 0], angles[:, 1], angles[:, 2])
+    for (phi, theta, psi), expected in zip(angles, batched, strict=True):
+        for args in ((phi, theta, psi), (float(phi), float(theta), float(psi))):  # numpy and Python floats
+            one = rotation_matrix(*args)
+            assert one.shape == (3, 3) and one.dtype == np.float64
+            np.testing.assert_array_equal(one, expected)
+
+
 def test_euler_rates_match_body_rates_by_finite_difference():
     """R(eta + W omega dt) = R(eta) (I + [omega]x dt) + O(dt^2): W is the right kinematics."""
     rng = np.random.default_rng(2)
