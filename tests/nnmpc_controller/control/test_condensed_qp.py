@@ -141,8 +141,14 @@ def test_statuses_are_reported_by_name_and_setup_happens_once() -> None:
 
 
 def test_a_ctrl_c_that_osqp_caught_while_solving_is_given_back_to_python(monkeypatch) -> None:
-    """OSQP takes SIGINT during a solve and returns "interrupted": the solve re-raises it (a node then stops)."""
+    """OSQP takes SIGINT during a solve and returns "interrupted": the solve re-raises it (a node then stops).
+
+    Under Python's own SIGINT handler, set here: in one fresh-clone run of the whole suite (not reproduced in
+    the same tests run alone or in order) the signal raised nothing, as it does under another handler."""
+    import signal
     from types import SimpleNamespace
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     qp = CondensedQP(6, 2, 1, np.ones(6), np.ones(2))
     interrupted = SimpleNamespace(
@@ -151,5 +157,8 @@ def test_a_ctrl_c_that_osqp_caught_while_solving_is_given_back_to_python(monkeyp
     )
     monkeypatch.setattr(qp._solver, "solve", lambda raise_error=False: interrupted)
     m_mat = np.ones((6, 2))
-    with pytest.raises(KeyboardInterrupt):
-        qp.solve(m_mat, np.zeros(6), np.zeros(6), np.zeros(1), np.full(1, -1.0), np.full(1, 1.0), np.full(1, 1.0))
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            qp.solve(m_mat, np.zeros(6), np.zeros(6), np.zeros(1), np.full(1, -1.0), np.full(1, 1.0), np.full(1, 1.0))
+    finally:
+        signal.signal(signal.SIGINT, previous)
