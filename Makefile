@@ -16,7 +16,7 @@ FG_CLIENT := tests/foxglove_client
 MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
-.PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models
+.PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models model-hummingbird
 
 setup: $(STAMPS)/packages $(FG_CLIENT)/node_modules/.package-lock.json
 
@@ -127,6 +127,25 @@ model: setup $(CANDIDATES)/default.done
 models: model
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/graybox-l151 --structure graybox --window 151
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/blackbox-l51 --structure blackbox --window 51
+
+# A first learned model of RotorPy's Hummingbird on RotorPy's plant (issue "Learned MPC on RotorPy", open; not
+# shipped): 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline (peaks up to 9.4 m/s and
+# 51 deg, about 11 min on 2 workers), a graybox model (12 min; its held-out open-loop errors go to its
+# model.json), then the speed sweep's first points with it. The README's Known limitations give the figures.
+HB_DATA := bags/train_hummingbird
+HB_MODEL := $(CANDIDATES)/hummingbird-rotorpy
+HB := --vehicle hummingbird --plant rotorpy
+
+$(HB_DATA)/collect.json:
+	$(MAKE) setup
+	$(NNMPC) collect --out $(HB_DATA) $(HB) --rate-hz 100 --flights 24 --duration 60 --v-max 8 20 --a-max 6 16 --workers 2
+
+$(HB_MODEL)/model.json: $(HB_DATA)/collect.json
+	$(NNMPC) train --data $(HB_DATA) --out $(HB_MODEL) --vehicle hummingbird --stride 20 --max-minutes 12
+
+model-hummingbird: setup $(HB_MODEL)/model.json
+	$(NNMPC) bench controllers $(HB) --rate-hz 100 --speeds 4 8 --duration 12 --workers 2 --model $(HB_MODEL) \
+		--controllers nnmpc,mpc-oracle,nmpc-nominal,rotorpy-se3,geometric --out bags/sweep_hummingbird_nnmpc.json
 
 # The same packages built by colcon into ros2_ws/{build,install,log}.
 colcon: setup
