@@ -170,18 +170,16 @@ def test_the_local_instance_s_monitor_is_killed_before_the_shutdown_and_a_missin
 
     from nnmpc_controller.execution import _stop_monitor
 
+    def ray_with(node: object) -> SimpleNamespace:
+        return SimpleNamespace(_private=SimpleNamespace(worker=SimpleNamespace(_global_node=node)))
+
     calls: list[dict] = []
-    node = SimpleNamespace(kill_monitor=lambda **kw: calls.append(kw))
-    _stop_monitor(SimpleNamespace(_private=SimpleNamespace(worker=SimpleNamespace(_global_node=node))))
+    _stop_monitor(ray_with(SimpleNamespace(kill_monitor=lambda **kw: calls.append(kw))))
     assert calls == [{"check_alive": False}]
 
     def broken(**kw: object) -> None:
         raise RuntimeError("already gone")
 
-    _stop_monitor(
-        SimpleNamespace(
-            _private=SimpleNamespace(worker=SimpleNamespace(_global_node=SimpleNamespace(kill_monitor=broken)))
-        )
-    )
-    _stop_monitor(SimpleNamespace(_private=SimpleNamespace(worker=SimpleNamespace(_global_node=None))))
+    _stop_monitor(ray_with(SimpleNamespace(kill_monitor=broken)))
+    _stop_monitor(ray_with(None))
     _stop_monitor(SimpleNamespace())

@@ -56,19 +56,15 @@ def rotation_matrix(phi: ArrayLike, theta: ArrayLike, psi: ArrayLike) -> FloatAr
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
-    if np.ndim(cf) == 0 and np.ndim(ct) == 0 and np.ndim(cp) == 0:  # one attitude (odometry's): no stacking,
-        # the same products (a fifth of the time; the controller converts every odometry message with it)
-        return np.array(
-            [
-                [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-                [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-                [-st, ct * sf, ct * cf],
-            ]
-        )
-    row0 = np.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], axis=-1)
-    row1 = np.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], axis=-1)
-    row2 = np.stack([-st, ct * sf, ct * cf], axis=-1)
-    return np.stack([row0, row1, row2], axis=-2)
+    rows = (
+        (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
+        (sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
+        (-st, ct * sf, ct * cf),
+    )
+    if np.ndim(cf) == 0 and np.ndim(ct) == 0 and np.ndim(cp) == 0:
+        # One attitude (odometry's, every message in the controller): the array at once, a fifth of the stacking time.
+        return np.array(rows)
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
 def mixer_matrix(params: QuadParams) -> FloatArray:

@@ -206,10 +206,7 @@ def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted" in err
-    deadline = time.monotonic() + 20
-    while _marked_pids(mark) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    left = [Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ")[:120] for p in _marked_pids(mark)]
+    left = _left_running(mark, wait_s=20.0)
     assert not left, f"left running after Ctrl-C: {left}"
     for seed in (0, 1):
         flight = read_flight(tmp_path / f"excite_{seed:04d}.mcap")  # finished by its recorder, and readable

@@ -79,13 +79,12 @@ class ControllerNode(Node):
         self.create_subscription(
             MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True), raw=True
         )
-        self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=steady)
         # The odometry watchdog: on system time a timer; under use_sim_time every /clock update, in the clock's
         # own callback (a timer on simulated time cost a second executor pass every tick, just as the odometry
         # it watches for arrived: issue "Speed"). The jump callback also switches between the two.
-        self._watchdog_timer = self.create_timer(
-            WATCHDOG_PERIOD_S, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        self._watchdog_timer = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady)
         if self._on_simulated_time():
             self._watchdog_timer.cancel()
         self._clock_jumps = self.get_clock().create_jump_callback(
