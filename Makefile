@@ -16,7 +16,8 @@ FG_CLIENT := tests/foxglove_client
 MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
-.PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models model-hummingbird
+.PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models model-hummingbird \
+	sweep-hummingbird
 
 setup: $(STAMPS)/packages $(FG_CLIENT)/node_modules/.package-lock.json
 
@@ -128,24 +129,52 @@ models: model
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/graybox-l151 --structure graybox --window 151
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/blackbox-l51 --structure blackbox --window 51
 
-# A first learned model of RotorPy's Hummingbird on RotorPy's plant (issue "Learned MPC on RotorPy", open; not
-# shipped): 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline (peaks up to 9.4 m/s and
-# 51 deg, about 11 min on 2 workers), a graybox model (12 min; its held-out open-loop errors go to its
-# model.json), then the speed sweep's first points with it. The README's Known limitations give the figures.
-HB_DATA := bags/train_hummingbird
-HB_MODEL := $(CANDIDATES)/hummingbird-rotorpy
+# The shipped model of RotorPy's Hummingbird on RotorPy's plant (issue "Learned MPC on RotorPy"), from
+# nothing, about 55 min on 2 cores: 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline
+# (peaks up to 9.4 m/s and 51 deg, 11 min on 2 workers), a first model (12 min), one round of dataset
+# aggregation (12 flights flown by the NNMPC with it, faster, 8 min), the shipped model fine-tuned on all 36
+# (10 min), then its open-loop errors on 4 held-out flights (seeds 900+, stored in its model.json). The models'
+# input is each tick's mean thrust through the motor lag (README, "Learned MPC on RotorPy").
+# `make sweep-hummingbird` then flies the README's speed sweep and its wind table (about 30 min).
 HB := --vehicle hummingbird --plant rotorpy
+HB_DATA := bags/train_hummingbird
+HB_DAGGER := bags/train_hummingbird_nnmpc
+HB_HELDOUT := bags/heldout_hummingbird
+HB_R0 := $(CANDIDATES)/hummingbird-r0
+HB_MODEL := $(MODELS)/hummingbird-rotorpy
+HB_EXCITE := $(HB) --rate-hz 100 --duration 60 --v-max 8 20 --a-max 6 16 --workers 2
 
 $(HB_DATA)/collect.json:
 	$(MAKE) setup
-	$(NNMPC) collect --out $(HB_DATA) $(HB) --rate-hz 100 --flights 24 --duration 60 --v-max 8 20 --a-max 6 16 --workers 2
+	$(NNMPC) collect --out $(HB_DATA) --flights 24 $(HB_EXCITE)
 
-$(HB_MODEL)/model.json: $(HB_DATA)/collect.json
-	$(NNMPC) train --data $(HB_DATA) --out $(HB_MODEL) --vehicle hummingbird --stride 20 --max-minutes 12
+$(HB_HELDOUT)/collect.json:
+	$(MAKE) setup
+	$(NNMPC) collect --out $(HB_HELDOUT) --flights 4 --seed 900 $(HB_EXCITE)
 
-model-hummingbird: setup $(HB_MODEL)/model.json
-	$(NNMPC) bench controllers $(HB) --rate-hz 100 --speeds 4 8 --duration 12 --workers 2 --model $(HB_MODEL) \
-		--controllers nnmpc,mpc-oracle,nmpc-nominal,rotorpy-se3,geometric --out bags/sweep_hummingbird_nnmpc.json
+$(HB_R0)/model.json: $(HB_DATA)/collect.json
+	$(NNMPC) train --data $(HB_DATA) --out $(HB_R0) --vehicle hummingbird --stride 20 --max-minutes 12
+
+$(HB_DAGGER)/collect.json: $(HB_R0)/model.json
+	$(NNMPC) collect --out $(HB_DAGGER) --flights 12 --seed 200 --controller nnmpc --model $(HB_R0) \
+		$(HB) --rate-hz 100 --duration 60 --v-max 10 20 --a-max 10 22 --workers 2
+
+$(CANDIDATES)/hummingbird-rotorpy.done: $(HB_DAGGER)/collect.json $(HB_HELDOUT)/collect.json
+	$(NNMPC) train --init $(HB_R0) --curriculum --data $(HB_DATA) $(HB_DAGGER) --out $(HB_MODEL) \
+		--vehicle hummingbird --stride 20 --max-minutes 10
+	$(NNMPC) eval-model --model $(HB_MODEL) --data $(HB_HELDOUT) --out bags/eval_hummingbird --store
+	@mkdir -p $(@D) && touch $@
+
+model-hummingbird: setup $(CANDIDATES)/hummingbird-rotorpy.done
+
+# The README's sweep with the shipped model: circle and lemniscate at 2-12 m/s, five controllers, then the
+# same at 6 m/s in RotorPy's Dryden wind over 5 seeds. JSON, table and figure in docs/results/.
+SWEEP_CONTROLLERS := --controllers nnmpc,mpc-oracle,nmpc-nominal,rotorpy-se3,geometric
+sweep-hummingbird: setup
+	$(NNMPC) bench controllers $(HB) --rate-hz 100 --speeds 2 4 6 8 10 12 --trajectories circle,lemniscate \
+		--duration 12 --workers 2 $(SWEEP_CONTROLLERS) --out docs/results/sweep_hummingbird_nnmpc.json
+	$(NNMPC) bench controllers $(HB) --rate-hz 100 --speeds 6 --trajectories circle --duration 12 --workers 2 \
+		--wind dryden --seeds 0 1 2 3 4 $(SWEEP_CONTROLLERS) --out docs/results/sweep_hummingbird_wind.json
 
 # The same packages built by colcon into ros2_ws/{build,install,log}.
 colcon: setup

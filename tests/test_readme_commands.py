@@ -342,6 +342,8 @@ GROUPS: dict[str, list[str]] = {
         ".venv/bin/nnmpc fly --param quad_sim:A_k:=0.0",
         ".venv/bin/nnmpc fly --controller mpc-oracle --trajectory rd2",
         ".venv/bin/nnmpc fly --controller geometric --trajectory circle --param traj_gen:speed:=2.0 --duration 20",
+        ".venv/bin/nnmpc fly --plant rotorpy --vehicle hummingbird --rate-hz 100 --trajectory circle"
+        " --param traj_gen:speed:=6.0 --duration 12",
     ],
     "vehicles": [
         ".venv/bin/nnmpc fly --vehicle path/to/my_quad.yaml --rate-hz 50 --controller geometric",

@@ -22,8 +22,9 @@ from numpy.typing import NDArray
 
 from quad_common import N_INPUT, N_STATE, QuadParams
 from quad_common.errors import NnmpcError
+from quad_common.vehicle import Vehicle
 
-__all__ = ["Flight", "FlightRecordError", "flight_params"]
+__all__ = ["Flight", "FlightRecordError", "flight_params", "flight_vehicle"]
 
 FloatArray = NDArray[np.float64]
 
@@ -114,20 +115,28 @@ class Flight:
 
 
 def flight_params(flight: Flight) -> QuadParams:
-    """The stack's parameters of the vehicle a flight flew (its bag's metadata; the paper's if it has none).
+    """The stack's parameters of the vehicle a flight flew (:func:`flight_vehicle`; the paper's if it has none):
+    a report's saturation and effort figures are then the vehicle's own limits and hover."""
+    if "vehicle_hash" not in flight.meta:
+        return QuadParams()
+    return flight_vehicle(flight).to_quad_params()
+
+
+def flight_vehicle(flight: Flight) -> Vehicle:
+    """The vehicle file a flight flew (its bag's metadata; the paper's if it has none).
 
     The vehicle is loaded from where the flight loaded it, else by its name, and must have the recorded
-    content hash: a report's saturation and effort figures are then the vehicle's own limits and hover.
+    content hash.
 
     Raises:
         FlightRecordError: naming ``vehicle`` when no file of the recorded content is found.
     """
     from quad_common.errors import VehicleError
-    from quad_common.vehicle import load_vehicle
+    from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
     meta = flight.meta
     if "vehicle_hash" not in meta:
-        return QuadParams()
+        return load_vehicle(DEFAULT_VEHICLE)
     for where in dict.fromkeys((meta.get("vehicle", ""), meta.get("vehicle_name", ""))):
         if not where:
             continue
@@ -136,7 +145,7 @@ def flight_params(flight: Flight) -> QuadParams:
         except VehicleError:
             continue
         if vehicle.content_hash() == meta["vehicle_hash"]:
-            return vehicle.to_quad_params()
+            return vehicle
     raise FlightRecordError(
         "vehicle",
         f"{flight.name or 'the flight'} flew vehicle {meta.get('vehicle_name')!r} (hash {meta['vehicle_hash'][:12]}) "

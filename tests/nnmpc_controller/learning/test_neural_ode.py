@@ -77,7 +77,7 @@ def test_tangents_and_weighted_hessian_match_finite_differences(structure: str) 
     rows = slice(0, 12) if structure == "blackbox" else slice(6, 12)
     np.testing.assert_array_equal(f[:, rows], model.f(xs, us)[:, rows])
     np.testing.assert_allclose(f, model.f(xs, us), rtol=1e-15, atol=1e-15)
-    _, a, b = model.f_and_jacobians(xs, us)
+    a, b = model.jacobians(xs, us)  # the float64 reverse mode
     np.testing.assert_allclose(df, np.concatenate([a, b], 2), rtol=0, atol=1e-12 * max(1.0, np.abs(df).max()))
     alpha = RNG.normal(0, 1, (5, 12))
     hess = model.weighted_hessian(tangents, alpha)
@@ -523,3 +523,23 @@ def test_fine_tuning_starts_from_the_given_model_and_keeps_its_normalisation(tmp
     assert tuned.best_validation <= phase[0]["validation"]
     with pytest.raises(ValueError, match=r"--init .*hidden \[16\].*hidden \[8\]"):
         train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "hidden": (8,)}), progress=False)
+
+
+@pytest.mark.parametrize("structure", ["graybox", "blackbox"])
+def test_the_mpc_s_fused_pass_equals_the_float64_jacobians_to_float32_precision(structure: str) -> None:
+    """f_and_jacobians (the cascade's every tick) runs its reverse pass in float32: f is the float64 f exactly,
+    A and B within 2e-6 of the largest entry of jacobians' float64 ones."""
+    from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+
+    rng = np.random.default_rng(5)
+    config = ModelConfig(structure=structure)
+    norm = Normalisation.fit(rng.normal(size=(64, config.n_features)), rng.normal(size=(64, config.n_outputs)))
+    model = NeuralModel.from_network(build_network(config, norm))
+    x, u = rng.normal(size=(51, 12)) * 0.5, rng.uniform(2.0, 7.0, (51, 4))
+    f, a32, b32 = model.f_and_jacobians(x, u)
+    a, b = model.jacobians(x, u)
+    assert np.array_equal(f, model.f(x, u))
+    assert a32.dtype == np.float64 and b32.dtype == np.float64
+    for fast, exact in ((a32, a), (b32, b)):
+        assert np.abs(fast - exact).max() <= 2e-6 * np.abs(exact).max()
+        assert not np.array_equal(fast, exact)  # the float32 pass is the one that ran

@@ -84,19 +84,24 @@ def test_shipped_model_predicts_new_flights_3x_better_than_the_nominal_model(shi
     assert ratio >= 3.0, (neural["position"]["1"], nominal["position"]["1"])
 
 
-def test_every_shipped_model_was_trained_on_the_paper_vehicle_and_refuses_another():
+PAPER_MODELS = ("default", "graybox-l51", "graybox-l151", "blackbox-l51")
+
+
+def test_every_paper_model_was_trained_on_the_paper_vehicle_and_refuses_another():
     from nnmpc_controller.controllers import ControllerOptions, make_controller
     from nnmpc_controller.errors import ModelArtifactError
     from nnmpc_controller.learning.artifact import load_artifact, shipped_models
     from quad_common import load_vehicle
 
     paper, crazyflie = load_vehicle("paper"), load_vehicle("crazyflie")
-    for name, path in shipped_models().items():
-        loaded = load_artifact(path, vehicle=paper)
+    models = shipped_models()
+    assert set(models) == {*PAPER_MODELS, "hummingbird-rotorpy"}  # the Hummingbird's: test_shipped_hummingbird.py
+    for name in PAPER_MODELS:
+        loaded = load_artifact(models[name], vehicle=paper)
         assert loaded.vehicle["hash"] == paper.content_hash(), name
         assert loaded.vehicle_record() == paper
         with pytest.raises(ModelArtifactError) as info:
-            load_artifact(path, vehicle=crazyflie)
+            load_artifact(models[name], vehicle=crazyflie)
         assert "'paper'" in str(info.value) and "'crazyflie'" in str(info.value), name
     with pytest.raises(ModelArtifactError):
         make_controller("nnmpc", crazyflie.to_quad_params(), 0.01, ControllerOptions(vehicle=crazyflie))

@@ -17,6 +17,7 @@ import pytest
 from nnmpc_controller.analysis.bench import run_bench
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec
 from nnmpc_controller.analysis.experiments import PaperExperimentSpec
+from nnmpc_controller.analysis.speed_sweep import SweepSpec
 from nnmpc_controller.bags.replay import ReplaySpec
 from nnmpc_controller.execution import Execution
 from nnmpc_controller.learning.collect import CollectSpec
@@ -117,6 +118,8 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("bench", "duration"): (ControllerBenchSpec, "duration", same),
     ("bench", "model"): (ControllerBenchSpec, "model", same),
     ("bench", "quick"): (run_bench, "quick", same),
+    ("bench", "wind"): (SweepSpec, "wind", same),
+    ("bench", "seeds"): (SweepSpec, "seeds", as_tuple),
     **{
         ("experiment", n): (PaperExperimentSpec, n, same)
         for n in ("quick", "seed", "retrain", "model", "train_minutes")

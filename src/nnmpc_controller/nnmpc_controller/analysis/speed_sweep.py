@@ -7,7 +7,12 @@ on the chosen plant (``builtin`` or ``rotorpy``), starting at rest on the first 
 asked; the shapes ramp their speed up from rest, as the sweeps of the literature do; a graph flight starts 1 m
 below). Per flight: position RMSE over the whole flight and after the first 5 s, the largest error, the
 controller's compute time per tick (p50/p99), and whether the vehicle was lost (non-finite, or more than
-10 m off: the flight is then cut there and its RMSE is not a tracking figure). No rclpy here.
+10 m off: the flight is then cut there and its RMSE is not a tracking figure).
+
+``wind="dryden"`` flies every cell in RotorPy's Dryden gusts (its defaults: no mean wind, 1 m/s turbulence per
+axis at 2 m altitude) once per seed of ``seeds`` (the plant's seed, which seeds the gusts): a cell is then the
+mean over the seeds, with each seed's row kept. The figure (``.png`` beside the JSON) draws RMSE against speed per
+controller and shape. No rclpy here.
 """
 
 from __future__ import annotations
@@ -37,10 +42,13 @@ from nnmpc_controller.execution import SERIAL, Execution, Job, run_jobs
 from quad_common.errors import ConfigError, InvalidParameterError, VehicleError
 from quad_common.params import check_rate, reference_steps
 from quad_common.vehicle import load_vehicle
+from quad_sim.rotorpy_plant import RotorPyConfig
 from quad_sim.simulator import PLANTS, SimConfig, make_plant
 from traj_gen import make_trajectory
 
-__all__ = ["SweepSpec", "format_sweep_table", "run_speed_sweep"]
+__all__ = ["SWEEP_WINDS", "SweepSpec", "format_sweep_table", "run_speed_sweep", "sweep_figure"]
+
+SWEEP_WINDS = ("none", "dryden")
 
 
 @dataclass(frozen=True)
@@ -56,8 +64,16 @@ class SweepSpec:
     duration: float = 20.0
     model: str | None = None
     drop: float = 0.0  # m below the first point at the start (the launcher's flights: 1.0)
+    wind: str = "none"  # "dryden": RotorPy's Dryden gusts (its defaults), one flight per seed (plant rotorpy only)
+    seeds: tuple[int, ...] = (0,)  # the plant's seeds (the gusts'); a cell is the mean over them
 
     def __post_init__(self) -> None:
+        if self.wind not in SWEEP_WINDS:
+            raise ConfigError(f"--wind {self.wind!r}: a sweep flies {' or '.join(SWEEP_WINDS)}", "wind")
+        if self.wind != "none" and self.plant != "rotorpy":
+            raise ConfigError(f"--wind {self.wind}: RotorPy's wind needs --plant rotorpy, not {self.plant}", "wind")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise ConfigError(f"--seeds {list(self.seeds)}: need distinct seeds >= 0", "seeds")
         unknown = [c for c in self.controllers if c not in CONTROLLERS]
         if unknown:
             raise ConfigError(f"--controllers: unknown {unknown}; known: {', '.join(CONTROLLERS)}", "controllers")
@@ -81,7 +97,7 @@ class SweepSpec:
             raise ConfigError(f"--rate-hz {self.rate_hz}: {exc.reason}", "rate_hz") from exc
 
 
-def _fly(spec: SweepSpec, controller: str, shape: str, speed: float) -> dict[str, Any]:
+def _fly(spec: SweepSpec, controller: str, shape: str, speed: float, seed: int = 0) -> dict[str, Any]:
     vehicle = load_vehicle(spec.vehicle)
     params = vehicle.to_quad_params()
     dt = 1.0 / spec.rate_hz
@@ -89,7 +105,8 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float) -> dict[str
     start = trajectory.start_state(drop=spec.drop)
     options = ControllerOptions(model=spec.model, vehicle=vehicle, plant=spec.plant)  # the oracle knows its plant
     ctrl = make_controller(controller, params, dt, options)
-    plant = make_plant(spec.plant, spec.vehicle, params, SimConfig(), start)
+    rotorpy = RotorPyConfig(wind=spec.wind) if spec.plant == "rotorpy" else None
+    plant = make_plant(spec.plant, spec.vehicle, params, SimConfig(seed=seed), start, rotorpy)
     log = fly_closed_loop(
         ctrl,
         trajectory,
@@ -122,15 +139,25 @@ def run_speed_sweep(
     execution: Execution = SERIAL,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Fly every (controller, shape, speed), each an independent job (``execution``: serially, or on Ray);
-    print the table; write JSON (and ``.md`` beside it) to ``out``."""
+    """Fly every (controller, shape, speed, seed), each an independent job (``execution``: serially, or on Ray);
+    print the table; write JSON, ``.md`` and the ``.png`` figure beside it to ``out``."""
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
     results: dict[str, Any] = {"machine": machine_description(), "spec": asdict(spec), "flights": {}}
     cells = [(shape, c, v) for shape in spec.shapes for c in spec.controllers for v in spec.speeds]
-    say(f"speed sweep: {len(cells)} flights ({spec.vehicle}, {spec.plant}, {spec.rate_hz:g} Hz)")
-    jobs = [Job(f"{c} on the {shape} at {v:g} m/s", _fly, (spec, c, shape, v), cost=v) for shape, c, v in cells]
+    wind = "" if spec.wind == "none" else f", {spec.wind} wind, seeds {list(spec.seeds)}"
+    say(
+        f"speed sweep: {len(cells) * len(spec.seeds)} flights ({spec.vehicle}, {spec.plant}, {spec.rate_hz:g} Hz{wind})"
+    )
+    runs = [(cell, seed) for cell in cells for seed in spec.seeds]
+    seed_label = "" if len(spec.seeds) == 1 else " (seed {})"
+    jobs = [
+        Job(f"{c} on the {shape} at {v:g} m/s{seed_label.format(seed)}", _fly, (spec, c, shape, v, seed), cost=v)
+        for (shape, c, v), seed in runs
+    ]
     rows = run_jobs(jobs, execution, progress=progress, title="speed sweep: ")
-    for (shape, controller, speed), row in zip(cells, rows, strict=True):
+    for i, (shape, controller, speed) in enumerate(cells):
+        seed_rows = rows[i * len(spec.seeds) : (i + 1) * len(spec.seeds)]
+        row = seed_rows[0] if len(spec.seeds) == 1 else _over_seeds(spec.seeds, seed_rows)
         results["flights"].setdefault(shape, {}).setdefault(controller, {})[f"{speed:g}"] = row
     results["execution"] = execution.describe()
     table = format_sweep_table(results)
@@ -139,8 +166,66 @@ def run_speed_sweep(
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(results, indent=2, allow_nan=True))
         out.with_suffix(".md").write_text(table + "\n")
-        print(f"wrote {out} and {out.with_suffix('.md')}")
+        sweep_figure(results, out.with_suffix(".png"))
+        print(f"wrote {out}, {out.with_suffix('.md')} and {out.with_suffix('.png')}")
     return results
+
+
+def _over_seeds(seeds: tuple[int, ...], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One cell from its seeds' flights: mean RMSEs (and their spread), the worst error, lost if any seed was lost
+    (at its earliest), tick p50 the median of the seeds' and p99 the largest; each seed's row under ``seeds``."""
+    lost = [r for r in rows if r["lost"]]
+
+    def mean(key: str) -> float:
+        return float(np.mean([r[key] for r in rows]))
+
+    return {
+        "rmse_m": mean("rmse_m"),
+        "rmse_after_5s_m": mean("rmse_after_5s_m"),
+        "rmse_after_5s_std_m": float(np.std([r["rmse_after_5s_m"] for r in rows])),
+        "max_error_m": float(np.nanmax([r["max_error_m"] for r in rows])),
+        "fallback_ticks": int(sum(r["fallback_ticks"] for r in rows)),
+        "lost": bool(lost),
+        "lost_at_s": min(r["lost_at_s"] for r in lost) if lost else None,
+        "tick_ms": {
+            "p50": float(np.median([r["tick_ms"]["p50"] for r in rows])),
+            "p99": float(max(r["tick_ms"]["p99"] for r in rows)),
+            "max": float(max(r["tick_ms"]["max"] for r in rows)),
+            "n": int(sum(r["tick_ms"]["n"] for r in rows)),
+        },
+        "seeds": {str(seed): r for seed, r in zip(seeds, rows, strict=True)},
+    }
+
+
+def sweep_figure(results: dict[str, Any], path: Path) -> Path:
+    """RMSE after 5 s against peak speed, one panel per shape, one line per controller (lost flights left out)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from nnmpc_controller.analysis.report import save_figure
+
+    shapes = list(results["flights"])
+    fig, axes = plt.subplots(1, len(shapes), figsize=(5.2 * len(shapes), 3.8), squeeze=False)
+    for ax, shape in zip(axes[0], shapes, strict=True):
+        for controller, cells in results["flights"][shape].items():
+            points = [(float(v), c["rmse_after_5s_m"]) for v, c in cells.items() if not c["lost"]]
+            if points:
+                ax.plot(*zip(*points, strict=True), marker="o", label=controller)
+        ax.set(xlabel="peak speed [m/s]", ylabel="position RMSE after 5 s [m]", title=shape, yscale="log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    spec = results["spec"]
+    wind = "" if spec.get("wind", "none") == "none" else f", {spec['wind']} wind ({len(spec['seeds'])} seeds)"
+    fig.suptitle(f"{spec['vehicle']} on the {spec['plant']} plant at {spec['rate_hz']:g} Hz{wind}", fontsize=10)
+    return save_figure(fig, path)
+
+
+def _wind_text(spec: dict[str, Any]) -> str:
+    if spec.get("wind", "none") == "none":
+        return ""
+    return f" in RotorPy's {spec['wind']} wind (cells: the mean over seeds {spec['seeds']})"
 
 
 def format_sweep_table(results: dict[str, Any]) -> str:
@@ -148,7 +233,8 @@ def format_sweep_table(results: dict[str, Any]) -> str:
     spec = results["spec"]
     speeds = [f"{v:g}" for v in spec["speeds"]]
     lines = [
-        f"{spec['vehicle']} on the {spec['plant']} plant at {spec['rate_hz']:g} Hz, {spec['duration']:g} s flights "
+        f"{spec['vehicle']} on the {spec['plant']} plant at {spec['rate_hz']:g} Hz{_wind_text(spec)}, "
+        f"{spec['duration']:g} s flights "
         f"from rest {spec['drop']:g} m below the first point "
         f"({results['machine']}). Cells: position RMSE after 5 s [m] / compute per tick p50, p99 [ms]; "
         "'lost at t' where the vehicle left 10 m or went non-finite."

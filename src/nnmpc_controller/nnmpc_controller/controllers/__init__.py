@@ -62,7 +62,7 @@ __all__ = [
 class ControllerOptions:
     """What a controller may be told beyond the vehicle's ``QuadParams``: the model, the MPC settings, the vehicle file.
 
-    ``model`` is a folder (``None``: the shipped default) or an already loaded
+    ``model`` is a folder (``None``: the shipped model of ``vehicle``) or an already loaded
     :class:`~nnmpc_controller.control.models.DynamicsModel`. ``vehicle`` is the
     vehicle record (:func:`quad_common.vehicle.load_vehicle`) for a controller
     that needs more than ``QuadParams`` says (``rotorpy-se3``: RotorPy's
@@ -78,10 +78,12 @@ class ControllerOptions:
 def _learned_model(options: ControllerOptions) -> DynamicsModel:
     model = options.model
     if model is None or isinstance(model, (str, os.PathLike)):
-        from nnmpc_controller.learning.artifact import load_artifact
+        from nnmpc_controller.learning.artifact import default_model_path, load_artifact
 
-        folder = model if model is None or isinstance(model, str) else Path(model)
-        return load_artifact(folder, vehicle=options.vehicle or load_vehicle(DEFAULT_VEHICLE)).model
+        vehicle = options.vehicle or load_vehicle(DEFAULT_VEHICLE)
+        if model is None:  # the shipped model of this vehicle (this plant's first); refused if none learned it
+            return load_artifact(default_model_path(vehicle, options.plant), vehicle=vehicle).model
+        return load_artifact(Path(model), vehicle=vehicle).model
     return model
 
 

@@ -85,6 +85,12 @@ class LoadedModel:
         return int(self.meta["substeps"])
 
     @property
+    def input_lag_s(self) -> float:
+        """The motor time constant its inputs went through in training (:mod:`~nnmpc_controller.learning.motor_lag`:
+        each tick's mean thrust through the lag); 0: the commands as recorded (every model before it existed)."""
+        return float(self.meta.get("data", {}).get("input_motor_lag_s", 0.0))
+
+    @property
     def vehicle(self) -> dict[str, str]:
         """``{"name", "hash", "source"}`` of the vehicle it was trained on (an artifact from before vehicles
         existed was trained on the paper's, and says so)."""
@@ -131,9 +137,35 @@ def artifact_vehicle(meta: dict[str, Any]) -> dict[str, str]:
     return {"name": str(entry["name"]), "hash": str(entry["hash"]), "source": str(entry.get("source", entry["name"]))}
 
 
-def default_model_path() -> Path:
-    """The model shipped with the package (trained by the commands in the README)."""
-    return Path(str(resources.files("nnmpc_controller").joinpath("models/default")))
+def default_model_path(vehicle: Vehicle | None = None, plant: str = "builtin") -> Path:
+    """The shipped model for ``vehicle`` flown on ``plant`` (trained by the commands in the README).
+
+    The paper's vehicle (``None``) gets ``models/default``, whatever the plant: it is the only model of that
+    vehicle the paper's experiments fly. Another vehicle gets the shipped folder whose ``model.json`` records that
+    vehicle (by content hash) and ``plant``, else one of that vehicle on another plant; a vehicle no shipped
+    model learned is refused (ModelArtifactError naming it and what is shipped), never flown on another
+    vehicle's model.
+    """
+    default = Path(str(resources.files("nnmpc_controller").joinpath("models/default")))
+    if vehicle is None or vehicle.content_hash() == load_vehicle(DEFAULT_VEHICLE).content_hash():
+        return default
+    metas = {name: (path, _read_meta(path)) for name, path in shipped_models().items()}
+    learned = [
+        (str(meta.get("plant", "builtin")) == plant, path)
+        for path, meta in metas.values()
+        if artifact_vehicle(meta)["hash"] == vehicle.content_hash()
+    ]
+    if learned:
+        return max(learned, key=lambda entry: entry[0])[1]  # the plant's own first, then by name
+    described = ", ".join(
+        f"{name} ({artifact_vehicle(meta)['name']}, {meta.get('plant', 'builtin')})"
+        for name, (_, meta) in metas.items()
+    )
+    raise ModelArtifactError(
+        default.parent,
+        f"no shipped model learned vehicle {vehicle.name!r} (hash {vehicle.content_hash()[:12]}); shipped: "
+        f"{described}. Train one (nnmpc collect --vehicle {vehicle.name} ..., nnmpc train) and give it with --model",
+    )
 
 
 def shipped_models() -> dict[str, Path]:

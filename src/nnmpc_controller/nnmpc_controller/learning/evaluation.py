@@ -9,13 +9,15 @@ with the nominal Newton-Euler model (no aerodynamics) and with the true
 model (the simulator's), which must give zero error on simulated data. The
 figures follow the paper's Figures 7 to 12: states with open-loop
 predictions restarted every second, the training loss, and error against
-horizon. No rclpy here.
+horizon. On a plant with motor lag every model is given each tick's mean thrust through the lag, the input
+the learned model trained on (:mod:`~nnmpc_controller.learning.motor_lag`). No rclpy here.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,14 +29,16 @@ from numpy.typing import NDArray
 from nnmpc_controller.control.models import DynamicsModel, PhysicsModel
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.learning.dataset import DatasetError, fingerprint, load_flights, segments
+from nnmpc_controller.learning.motor_lag import lagged_flight
 from nnmpc_controller.learning.training import flights_vehicle
 from quad_common import STATE_NAMES, QuadParams
 from quad_common.vehicle import Vehicle
 
-__all__ = ["GROUPS", "HORIZONS_S", "EvalResult", "eval_model", "evaluate_models", "open_loop_errors"]
+__all__ = ["GROUPS", "HORIZONS_S", "PHYSICS_STEP_S", "EvalResult", "eval_model", "evaluate_models", "open_loop_errors"]
 
 FloatArray = NDArray[np.float64]
 HORIZONS_S: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
+PHYSICS_STEP_S = 1e-3  # the longest RK4 step of the physics models (the paper's 0.1 s tick in 100 steps)
 GROUPS: dict[str, tuple[slice, str]] = {
     "position": (slice(0, 3), "m"),
     "attitude": (slice(3, 6), "rad"),
@@ -124,18 +128,25 @@ def eval_model(
     figures: bool = True,
     vehicle: Vehicle | None = None,
 ) -> EvalResult:
-    """Evaluate the artifact at ``model_dir`` (default: the shipped one) on ``bags``; write JSON and figures to ``out``."""
-    from nnmpc_controller.learning.artifact import load_artifact, update_metrics
+    """Evaluate the artifact at ``model_dir`` on ``bags``; write JSON and figures to ``out``.
+
+    ``model_dir`` None: the shipped model of ``vehicle`` (the paper's without one)."""
+    from nnmpc_controller.learning.artifact import default_model_path, load_artifact, update_metrics
 
     if stride < 1:
         raise DatasetError(f"--stride {stride}: must be >= 1")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out}: exists and is not a folder")
+    recorded = load_flights(bags)
+    if model_dir is None and vehicle is not None:  # the shipped model of that vehicle, on the bags' plant first
+        model_dir = default_model_path(vehicle, recorded[0].meta.get("plant", "builtin") if recorded else "builtin")
     loaded = load_artifact(model_dir, vehicle=vehicle)
-    flights = load_flights(bags)
     record = vehicle or loaded.vehicle_record()
-    _, plant = flights_vehicle(flights, record)  # the bags must fly the model's vehicle
+    _, plant = flights_vehicle(recorded, record)  # the bags must fly the model's vehicle
+    # every model is given the inputs the learned one trained on (each tick's mean thrust through the motor lag
+    # on a plant with one): the nominal model then misses only what it does not model, not the lag
+    flights = [lagged_flight(f, loaded.input_lag_s) for f in recorded]
     dts = {round(f.dt, 9) for f in flights}
     if len(dts) != 1:
         raise DatasetError(f"the bags tick at different periods {sorted(dts)} s: evaluate one rate at a time")
@@ -144,22 +155,24 @@ def eval_model(
     (bag_dt,) = dts
     substeps = max(1, round(loaded.substeps * bag_dt / loaded.dt))
     params = params or record.to_quad_params()
+    physics_steps = max(1, math.ceil(bag_dt / PHYSICS_STEP_S - 1e-9))
     models: dict[str, tuple[DynamicsModel, int]] = {
         "neural": (loaded.model, substeps),
-        "nominal": (PhysicsModel(params.aero_off), 100),
+        "nominal": (PhysicsModel(params.aero_off), physics_steps),
     }
     if plant == "builtin":  # the builtin plant's own equations are the truth; RotorPy's are not ours to run here
-        models["true"] = (PhysicsModel(params), 100)
+        models["true"] = (PhysicsModel(params), physics_steps)
     errors = evaluate_models(models, flights, horizons, stride)
     data_meta = loaded.meta.get("data", {})
     seen = data_meta.get("split", {})
     hashes = data_meta.get("per_flight_sha256", {})
     trained_on = {hashes.get(Path(n).name) for key in ("train", "validation") for n in seen.get(key, [])} - {None}
     # by content, so a renamed or copied training bag is still recognised
-    overlap = sorted(f.name for f in flights if {fingerprint([f]), fingerprint([f], names=False)} & trained_on)
+    overlap = sorted(f.name for f in recorded if {fingerprint([f]), fingerprint([f], names=False)} & trained_on)
     pos1 = {name: errors[name]["position"].get("1", {}).get("mean") for name in models}
     metrics: dict[str, Any] = {
         "model": str(loaded.path),
+        "input_motor_lag_s": loaded.input_lag_s,
         "model_id": loaded.model_id,
         "bags": [f.name for f in flights],
         "bags_seen_in_training": overlap,

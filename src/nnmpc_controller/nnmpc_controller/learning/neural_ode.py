@@ -278,6 +278,10 @@ class NeuralModel:
         self._w_back = [np.ascontiguousarray(w) for w in self.weights[:-1]]
         self._w_back[0] = self._w_back[0] * self._in_scale
         self._dy_dh = np.ascontiguousarray(self._out_std[:, None] * self.weights[-1])
+        # the reverse pass of f_and_jacobians in float32: 2.7x faster at the cascade's 51 points (0.43 against
+        # 1.17 ms on the project's machine), the Jacobians' relative error about 1e-6 (f stays float64)
+        self._w_back32 = [w.astype(np.float32) for w in self._w_back]
+        self._dy_dh32 = self._dy_dh.astype(np.float32)
 
     @classmethod
     def from_network(cls, net: Any, model_id: str = "") -> NeuralModel:
@@ -328,12 +332,18 @@ class NeuralModel:
         return np.concatenate([x[..., 6:9], euler_rates(np, x[..., 3:6], x[..., 9:12]), y], -1)
 
     def jacobians(self, x: ArrayLikeF, u: ArrayLikeF) -> tuple[FloatArray, FloatArray]:
-        """A = ∂f/∂x (..., 12, 12) and B = ∂f/∂u (..., 12, 4), analytic through the layers."""
-        _, a, b = self.f_and_jacobians(x, u)
+        """A = ∂f/∂x (..., 12, 12) and B = ∂f/∂u (..., 12, 4), analytic through the layers (float64)."""
+        _, a, b = self._f_and_jacobians(x, u, single=False)
         return a, b
 
     def f_and_jacobians(self, x: ArrayLikeF, u: ArrayLikeF) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """f, A and B in one pass (the forward activations are shared)."""
+        """f, A and B in one pass, the linearisation the MPC runs every tick: the forward activations are shared,
+        f is float64 and the reverse pass float32 (the Jacobians within about 1e-6 of :meth:`jacobians`'s)."""
+        return self._f_and_jacobians(x, u, single=True)
+
+    def _f_and_jacobians(
+        self, x: ArrayLikeF, u: ArrayLikeF, *, single: bool
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         x = np.asarray(x, dtype=np.float64)
         u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))
         batch = x.shape[:-1]
@@ -356,9 +366,12 @@ class NeuralModel:
         y *= self._out_std
         y += self._out_mean
         n_out = self._dy_dh.shape[0]
-        jac = self._dy_dh[None, :, :] * slopes[-1][:, None, :]  # d y / d s_last, (n, n_out, width)
+        if single:
+            slopes = [s.astype(np.float32) for s in slopes]
+        w_back, dy_dh = (self._w_back32, self._dy_dh32) if single else (self._w_back, self._dy_dh)
+        jac = dy_dh[None, :, :] * slopes[-1][:, None, :]  # d y / d s_last, (n, n_out, width)
         for l in range(len(slopes) - 1, -1, -1):
-            jac = jac.reshape(n * n_out, -1) @ self._w_back[l]  # d y / d h_{l-1} (the features for l = 0)
+            jac = jac.reshape(n * n_out, -1) @ w_back[l]  # d y / d h_{l-1} (the features for l = 0)
             if l > 0:
                 jac = jac.reshape(n, n_out, -1)
                 jac *= slopes[l - 1][:, None, :]

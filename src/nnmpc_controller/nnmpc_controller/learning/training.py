@@ -472,6 +472,21 @@ def flights_vehicle(flights: Sequence[Flight], expected: Vehicle | None = None) 
     return ident, next(iter(seen))[1]
 
 
+def _input_lag(flights: Sequence[Flight], vehicle: dict[str, str], expected: Vehicle | None) -> float:
+    """The motor time constant the flights' inputs go through (:mod:`~nnmpc_controller.learning.motor_lag`):
+    the vehicle file's on RotorPy's plant, 0 where the plant has no motor dynamics (the builtin)."""
+    from nnmpc_controller.learning.motor_lag import lag_applies
+
+    if not flights or not lag_applies(flights[0], 1.0):
+        return 0.0
+    from nnmpc_controller.flight import flight_vehicle
+
+    record = expected if expected is not None else flight_vehicle(flights[0])
+    if record.content_hash() != vehicle["hash"]:
+        raise DatasetError(f"the bags' vehicle {vehicle['name']!r} is not {record.name!r}")
+    return float(record.motor_time_constant)
+
+
 def train_artifact(
     sources: Sequence[Path | str],
     out: Path | str,
@@ -490,6 +505,7 @@ def train_artifact(
     """
     from nnmpc_controller.learning.artifact import save_artifact
     from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight, usable_ticks
+    from nnmpc_controller.learning.motor_lag import lagged_flight
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -497,7 +513,8 @@ def train_artifact(
     paths = bag_paths(sources)
     flights = load_flights(paths)
     vehicle, plant = flights_vehicle(flights, expected)
-    split = split_by_flight(flights, seed=split_seed)
+    lag_s = _input_lag(flights, vehicle, expected)
+    split = split_by_flight([lagged_flight(f, lag_s) for f in flights], seed=split_seed)
     if progress:
         print(
             f"nnmpc train: {len(flights)} flights ({sum(usable_ticks(f) for f in flights)} ticks): "
@@ -513,6 +530,8 @@ def train_artifact(
         "split": split.names(),
         "split_seed": split_seed,
         "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
+        # the model's input is each tick's mean thrust through this motor lag (learning.motor_lag); 0: the command
+        "input_motor_lag_s": lag_s,
     }
     training = {
         **config.to_json(),

@@ -10,7 +10,7 @@ from pathlib import Path
 from nnmpc_controller.analysis.bench import run_bench
 from nnmpc_controller.analysis.bench_controllers import ControllerBenchSpec, run_controller_bench
 from nnmpc_controller.analysis.bench_viz import DEFAULT_VIEWER
-from nnmpc_controller.analysis.speed_sweep import SweepSpec, run_speed_sweep
+from nnmpc_controller.analysis.speed_sweep import SWEEP_WINDS, SweepSpec, run_speed_sweep
 from nnmpc_controller.execution import Execution, JobsFailed
 from nnmpc_controller.tools.cli.defaults import (
     add_execution_options,
@@ -41,6 +41,7 @@ _EPILOG = (
     "  nnmpc bench controllers --out bags/bench_controllers.json\n"
     "  nnmpc bench controllers --controllers nnmpc,mpc-oracle --trajectories rd1 --duration 20\n"
     "  nnmpc bench controllers --vehicle hummingbird --plant rotorpy --rate-hz 100 --speeds 2 4 8\n"
+    "  nnmpc bench controllers --vehicle hummingbird --plant rotorpy --speeds 6 --wind dryden --seeds 0 1 2 3 4\n"
     "  nnmpc bench viz --out bags/bench_viz.json\n"
     "  nnmpc bench scale --out bags/bench_scale.json"
 )
@@ -106,6 +107,21 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "also chosen by any --vehicle other than the paper's or --plant rotorpy",
     )
     p.add_argument(
+        "--wind",
+        default=field_default(SweepSpec, "wind"),
+        choices=SWEEP_WINDS,
+        help="controllers sweep on --plant rotorpy: dryden flies RotorPy's Dryden gusts (its defaults), "
+        "once per --seeds (default none)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=list(field_default(SweepSpec, "seeds")),
+        metavar="S",
+        help="controllers sweep: the plant's seeds (the gusts'); a cell is the mean over them (default 0)",
+    )
+    p.add_argument(
         "--viewer",
         default=str(DEFAULT_VIEWER),
         metavar="CLIENT_MJS",
@@ -144,7 +160,10 @@ def run(args: argparse.Namespace) -> int:
         from nnmpc_controller.analysis.bench_viz import run_viz_bench
 
         return run_viz_bench(quick=args.quick, out=out, viewer=Path(args.viewer))
-    if args.what == "controllers" and (args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"):
+    swept = args.wind != "none" or tuple(args.seeds) != field_default(SweepSpec, "seeds")
+    if args.what == "controllers" and (
+        swept or args.speeds or args.vehicle != DEFAULT_VEHICLE or args.plant != "builtin"
+    ):
         return _sweep(args, out, execution)
     if args.what == "controllers":
         try:
@@ -179,6 +198,8 @@ def _sweep(args: argparse.Namespace, out: Path | None, execution: Execution) -> 
             if args.quick
             else (args.duration if args.duration != field_default(ControllerBenchSpec, "duration") else sweep_s),
             model=args.model,
+            wind=args.wind,
+            seeds=tuple(args.seeds),
         )
     except ValueError as exc:
         print(f"nnmpc bench controllers: {exc}", file=sys.stderr)

@@ -30,7 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "  nnmpc eval-model --model models/mine --data bags/train/excite_0005.mcap --out out/eval",
     )
     stride = kwarg_default(eval_model, "stride")
-    p.add_argument("--model", default=None, metavar="MODEL_DIR", help="model folder (default: the shipped model)")
+    p.add_argument(
+        "--model", default=None, metavar="MODEL_DIR", help="model folder (default: the shipped model of --vehicle)"
+    )
     p.add_argument("--data", nargs="+", required=True, metavar="BAG_OR_DIR")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument(
