@@ -54,6 +54,7 @@ def test_the_json_and_the_table_are_written_beside_each_other(sweep):
     table = out.with_suffix(".md").read_text()
     assert table.strip() == format_sweep_table(results)
     assert "| circle | 2 m/s | 6 m/s |" in table and table.count("| geometric |") == 1
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the RMSE-against-speed figure
 
 
 @pytest.mark.parametrize(
@@ -67,6 +68,10 @@ def test_the_json_and_the_table_are_written_beside_each_other(sweep):
         ({"vehicle": "nope"}, "vehicle"),
         ({"rate_hz": 400.0}, "rate_hz"),
         ({"drop": -1.0}, "drop"),
+        ({"wind": "gusty"}, "wind"),
+        ({"wind": "dryden"}, "wind"),  # RotorPy's wind on the builtin plant
+        ({"plant": "rotorpy", "seeds": (1, 1)}, "seeds"),
+        ({"plant": "rotorpy", "seeds": ()}, "seeds"),
     ],
 )
 def test_a_sweep_that_cannot_fly_is_refused_by_field(kwargs, field):
@@ -102,3 +107,28 @@ def test_the_oracle_of_a_rotorpy_sweep_flies_rotorpy_s_model(monkeypatch):
     with pytest.raises(StopIteration):
         speed_sweep._fly(SweepSpec(plant="rotorpy", controllers=("mpc-oracle",)), "mpc-oracle", "circle", 2.0)
     assert seen == [RotorPyModel]
+
+
+def test_a_windy_cell_is_the_mean_of_its_seeds_flights():
+    """Dryden gusts, two seeds: each seed's row is that seed's own flight (seeded gusts differ), the cell their
+    mean, and a seed flown again gives the same flight."""
+    spec = SweepSpec(
+        vehicle="hummingbird",
+        plant="rotorpy",
+        controllers=("geometric",),
+        speeds=(4.0,),
+        duration=6.0,
+        wind="dryden",
+        seeds=(3, 4),
+    )
+    results = run_speed_sweep(spec, log=lambda _text: None, progress=False)
+    cell = results["flights"]["circle"]["geometric"]["4"]
+    rows = [cell["seeds"][s] for s in ("3", "4")]
+    assert rows[0]["rmse_after_5s_m"] != rows[1]["rmse_after_5s_m"]
+    assert cell["rmse_after_5s_m"] == pytest.approx(np.mean([r["rmse_after_5s_m"] for r in rows]), rel=1e-12)
+    assert cell["tick_ms"]["n"] == sum(r["tick_ms"]["n"] for r in rows) == 2 * 600
+    again = run_speed_sweep(SweepSpec(**{**spec.__dict__, "seeds": (4,)}), log=lambda _text: None, progress=False)[
+        "flights"
+    ]["circle"]["geometric"]["4"]
+    assert again["rmse_after_5s_m"] == rows[1]["rmse_after_5s_m"]
+    assert "Dryden" in format_sweep_table(results) or "dryden" in format_sweep_table(results)

@@ -177,3 +177,44 @@ def test_the_rotorpy_graph_flight_with_dryden_wind_is_the_in_process_one(rotorpy
     flight = read_flight(rotorpy_bag[0])
     np.testing.assert_allclose(flight.commands, log.commands, rtol=0, atol=1e-9)
     np.testing.assert_allclose(flight.states, log.states, rtol=0, atol=1e-9)
+
+
+NNMPC_DURATION = 7.0  # the 6 m/s circle from 1 m below: the RMSE after 5 s is over 2 s of flight at speed
+
+
+def test_the_nnmpc_flies_the_hummingbird_s_shipped_model_through_the_graph_as_in_process(tmp_path):
+    """The Quickstart's Hummingbird flight, shortened: no --model, so the controller node finds the shipped
+    model of the Hummingbird on RotorPy's plant. Its RMSE after 5 s is the in-process loop's from the same
+    start within 5 % (the issue's bound; the README's 12 s flight gave 0.050186 m both ways), with no
+    fallback tick."""
+    from nnmpc_controller.analysis.metrics import fallback_ticks, tracking_rmse
+    from quad_common.params import reference_steps
+    from quad_sim.simulator import make_plant
+
+    bag = tmp_path / "nnmpc.mcap"
+    args = [NNMPC, "fly", "--plant", "rotorpy", "--vehicle", "hummingbird", "--rate-hz", str(RATE_HZ)]
+    args += ["--trajectory", "circle", "--param", "traj_gen:speed:=6.0", "--duration", str(NNMPC_DURATION)]
+    args += ["--bag", str(bag), "--quiet"]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    flight = read_flight(bag)
+    assert len(flight.t) == round(NNMPC_DURATION * RATE_HZ) and flight.meta["controller"] == "nnmpc"
+
+    vehicle = load_vehicle("hummingbird")
+    params = vehicle.to_quad_params()
+    trajectory = make_trajectory("circle", speed=6.0)
+    start = trajectory.start_state(drop=1.0)  # the launcher's start: at rest 1 m below the first point
+    options = ControllerOptions(vehicle=vehicle, plant="rotorpy")
+    log = fly_closed_loop(
+        make_controller("nnmpc", params, 1.0 / RATE_HZ, options),
+        trajectory,
+        NNMPC_DURATION,
+        params,
+        dt=1.0 / RATE_HZ,
+        horizon=reference_steps(1.0 / RATE_HZ),
+        plant=make_plant("rotorpy", "hummingbird", params, SimConfig(), start),
+    )
+    graph, harness = tracking_rmse(flight, after=5.0), tracking_rmse(log, after=5.0)
+    assert abs(graph - harness) <= 0.05 * harness, (graph, harness)
+    assert graph < 0.2 and fallback_ticks(log) == 0
+    assert flight.fallback_levels is None or np.nanmax(flight.fallback_levels) == 0
