@@ -88,6 +88,21 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help=f"fewer repetitions (controllers: {number(QUICK_DURATION_S)} s flights, {QUICK_TIMING_TICKS} ticks)",
     )
     add_vehicle_options(p)
+    _add_sweep_options(p)
+    p.add_argument(
+        "--viewer",
+        default=str(DEFAULT_VIEWER),
+        metavar="CLIENT_MJS",
+        help=f"viz: the Foxglove client script (default {DEFAULT_VIEWER}, from this folder)",
+    )
+    p.add_argument("--out", help="also write the figures as JSON here")
+    add_execution_options(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def _add_sweep_options(p: argparse.ArgumentParser) -> None:
+    """``bench controllers``' speed-sweep options; their defaults are :class:`SweepSpec`'s."""
     p.add_argument(
         "--plant", default=field_default(SweepSpec, "plant"), help="controllers sweep: the plant (builtin, rotorpy)"
     )
@@ -121,16 +136,6 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         metavar="S",
         help="controllers sweep: the plant's seeds (the gusts'); a cell is the mean over them (default 0)",
     )
-    p.add_argument(
-        "--viewer",
-        default=str(DEFAULT_VIEWER),
-        metavar="CLIENT_MJS",
-        help=f"viz: the Foxglove client script (default {DEFAULT_VIEWER}, from this folder)",
-    )
-    p.add_argument("--out", help="also write the figures as JSON here")
-    add_execution_options(p)
-    p.set_defaults(func=run)
-    return p
 
 
 def run(args: argparse.Namespace) -> int:
