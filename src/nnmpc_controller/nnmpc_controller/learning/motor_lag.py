@@ -28,9 +28,10 @@ from numpy.typing import NDArray
 from nnmpc_controller.flight import Flight
 from quad_common.errors import ConfigError
 
-__all__ = ["lag_applies", "lagged_flight", "tick_mean_inputs"]
+__all__ = ["MOTOR_LAG_PLANTS", "lag_applies", "lagged_flight", "tick_mean_inputs"]
 
 FloatArray = NDArray[np.float64]
+MOTOR_LAG_PLANTS = frozenset({"rotorpy"})  # plants whose rotors lag the command (RotorPy's motor model, on by default)
 
 
 def tick_mean_inputs(t: FloatArray, commands: FloatArray, tau_s: float) -> FloatArray:
@@ -76,7 +77,7 @@ def tick_mean_inputs(t: FloatArray, commands: FloatArray, tau_s: float) -> Float
 def lag_applies(flight: Flight, tau_s: float) -> bool:
     """Whether ``flight``'s plant lagged its rotors: RotorPy's plant (its motor model on, the default) and a
     vehicle with a motor time constant. The builtin plant has no motor dynamics."""
-    return flight.meta.get("plant", "builtin") == "rotorpy" and tau_s > 0.0
+    return flight.meta.get("plant", "builtin") in MOTOR_LAG_PLANTS and tau_s > 0.0
 
 
 def lagged_flight(flight: Flight, tau_s: float) -> Flight:

@@ -472,18 +472,16 @@ def flights_vehicle(flights: Sequence[Flight], expected: Vehicle | None = None) 
     return ident, next(iter(seen))[1]
 
 
-def _input_lag(flights: Sequence[Flight], vehicle: dict[str, str], expected: Vehicle | None) -> float:
+def _input_lag(flights: Sequence[Flight], plant: str, expected: Vehicle | None) -> float:
     """The motor time constant the flights' inputs go through (:mod:`~nnmpc_controller.learning.motor_lag`):
-    the vehicle file's on RotorPy's plant, 0 where the plant has no motor dynamics (the builtin)."""
-    from nnmpc_controller.learning.motor_lag import lag_applies
-
-    if not flights or not lag_applies(flights[0], 1.0):
-        return 0.0
+    the vehicle file's on a plant whose rotors lag, 0 on one without motor dynamics (the builtin). The flights
+    are one vehicle's (:func:`flights_vehicle` checked them, and ``expected`` against them)."""
     from nnmpc_controller.flight import flight_vehicle
+    from nnmpc_controller.learning.motor_lag import MOTOR_LAG_PLANTS
 
+    if plant not in MOTOR_LAG_PLANTS:
+        return 0.0
     record = expected if expected is not None else flight_vehicle(flights[0])
-    if record.content_hash() != vehicle["hash"]:
-        raise DatasetError(f"the bags' vehicle {vehicle['name']!r} is not {record.name!r}")
     return float(record.motor_time_constant)
 
 
@@ -513,7 +511,7 @@ def train_artifact(
     paths = bag_paths(sources)
     flights = load_flights(paths)
     vehicle, plant = flights_vehicle(flights, expected)
-    lag_s = _input_lag(flights, vehicle, expected)
+    lag_s = _input_lag(flights, plant, expected)
     split = split_by_flight([lagged_flight(f, lag_s) for f in flights], seed=split_seed)
     if progress:
         print(
