@@ -116,9 +116,10 @@ $(CANDIDATES)/graybox-dagger2/model.json: bags/train_nnmpc2/collect.json
 bags/train_nnmpc3/collect.json: $(CANDIDATES)/graybox-dagger2/model.json
 	$(NNMPC) collect --out bags/train_nnmpc3 --seed 400 $(DAGGER_FLIGHTS) --model $(CANDIDATES)/graybox-dagger2
 
-# The last round fine-tunes the round-2 model on all 72 flights (the final window only, the whole budget).
+# The last round fine-tunes the round-2 model on all 72 flights (the final window only, the whole budget;
+# --resplit: the split drawn again over all 72, as the shipped model was trained).
 $(CANDIDATES)/default.done: bags/train_nnmpc3/collect.json
-	$(TRAIN_GRAYBOX) --init $(CANDIDATES)/graybox-dagger2 --curriculum --data $(ROUND_DATA) --out $(MODELS)/default
+	$(TRAIN_GRAYBOX) --init $(CANDIDATES)/graybox-dagger2 --resplit --curriculum --data $(ROUND_DATA) --out $(MODELS)/default
 	@mkdir -p $(@D) && touch $@
 
 data: $(TRAIN_DATA)/collect.json
@@ -160,7 +161,7 @@ $(HB_DAGGER)/collect.json: $(HB_R0)/model.json
 		$(HB) --rate-hz 100 --duration 60 --v-max 10 20 --a-max 10 22 --workers 2
 
 $(CANDIDATES)/hummingbird-rotorpy.done: $(HB_DAGGER)/collect.json $(HB_HELDOUT)/collect.json
-	$(NNMPC) train --init $(HB_R0) --curriculum --data $(HB_DATA) $(HB_DAGGER) --out $(HB_MODEL) \
+	$(NNMPC) train --init $(HB_R0) --resplit --curriculum --data $(HB_DATA) $(HB_DAGGER) --out $(HB_MODEL) \
 		--vehicle hummingbird --stride 20 --max-minutes 10
 	$(NNMPC) eval-model --model $(HB_MODEL) --data $(HB_HELDOUT) --out bags/eval_hummingbird --store
 	@mkdir -p $(@D) && touch $@

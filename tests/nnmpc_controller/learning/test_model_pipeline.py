@@ -130,6 +130,41 @@ def test_model_folder_is_complete_and_loads(pipeline) -> None:
     assert (pipeline["model"] / "eval" / "eval.json").is_file()
 
 
+def test_fine_tuning_keeps_the_split_of_the_model_it_starts_from(pipeline) -> None:
+    """`nnmpc train --init`: every flight the starting model knew keeps its role (found by its arrays' hash), and
+    the new model records its split by hash for the next round."""
+    tuned = pipeline["model"].parent / "tuned"
+    out = run(
+        "train",
+        "--init",
+        str(pipeline["model"]),
+        "--curriculum",
+        "--data",
+        str(pipeline["data"]),
+        "--out",
+        str(tuned),
+        "--hidden",
+        "16",
+        "16",
+        "--window",
+        "11",
+        "--max-epochs",
+        "1",
+        "--threads",
+        "1",
+        "--split-seed",
+        "7",  # a redrawn split would differ; the kept one cannot
+        "--quiet",
+    )
+    assert out.returncode == 0, out.stderr
+    start, after = (load_artifact(p).meta["data"] for p in (pipeline["model"], tuned))
+    assert {k: sorted(v) for k, v in after["split"].items()} == {k: sorted(v) for k, v in start["split"].items()}
+    by_name = start["per_flight_sha256"]
+    for role, names in start["split"].items():
+        assert sorted(after["split_sha256"][role]) == sorted(by_name[Path(n).name] for n in names)
+    assert load_artifact(tuned).meta["history"][0]["init"] == str(pipeline["model"])
+
+
 def test_the_model_records_the_vehicle_its_bags_flew_and_refuses_another(pipeline) -> None:
     from nnmpc_controller.controllers import ControllerOptions
     from nnmpc_controller.errors import ModelArtifactError

@@ -21,6 +21,7 @@ from nnmpc_controller.learning.dataset import (
     makima_derivatives,
     segments,
     split_by_flight,
+    split_keeping,
 )
 from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 from nnmpc_controller.learning.training import TrainConfig, train
@@ -173,6 +174,42 @@ def test_split_is_by_flight_deterministic_and_disjoint() -> None:
     assert split_by_flight(flights, seed=5).names() != names
     with pytest.raises(DatasetError, match="at least 3"):
         split_by_flight(flights[:2])
+
+
+def distinct_flights(n: int, prefix: str = "f") -> list[Flight]:
+    out = []
+    for i in range(n):
+        t, s, c = synthetic_flight(f"{prefix}{i}")
+        s[:, 1] = i  # each its own arrays, so its own fingerprint
+        out.append(Flight(t, s, c, name=f"{prefix}{i}"))
+    return out
+
+
+def test_fine_tuning_split_keeps_the_starting_roles_and_splits_new_flights_alone() -> None:
+    old = distinct_flights(10)
+    start = split_by_flight(old, seed=4)
+    roles = {
+        fingerprint([f], names=False): role for role in ("train", "validation", "test") for f in getattr(start, role)
+    }
+    new = distinct_flights(20, "n")[10:]  # other arrays than the old ten
+    renamed = [Flight(f.t, f.states, f.commands, name="moved/" + f.name) for f in old]  # found by arrays, not name
+    kept = split_keeping([*renamed, *new], roles, seed=4)
+    by_name = {
+        role: {f.name.removeprefix("moved/") for f in getattr(kept, role)} for role in ("train", "validation", "test")
+    }
+    drawn = split_by_flight(new, seed=4).names()
+    for role in ("train", "validation", "test"):
+        assert by_name[role] == {f.name for f in getattr(start, role)} | set(drawn[role])
+    # none of the starting model's training flights is validated or tested on
+    assert not by_name["train"] & (by_name["validation"] | by_name["test"])
+    # two new flights are too few to draw from: both are trained on
+    two = split_keeping([*old, *new[:2]], roles)
+    assert {f.name for f in two.train} == {f.name for f in start.train} | {new[0].name, new[1].name}
+    assert two.validation == tuple(sorted(start.validation, key=lambda f: f.name))
+    with pytest.raises(DatasetError, match="no validation flight"):
+        split_keeping([*start.train, *new[:2]], roles)
+    with pytest.raises(DatasetError, match="unknown split role"):
+        split_keeping(old, {next(iter(roles)): "holdout"})
 
 
 def test_fingerprint_changes_with_any_value() -> None:
@@ -523,6 +560,31 @@ def test_fine_tuning_starts_from_the_given_model_and_keeps_its_normalisation(tmp
     assert tuned.best_validation <= phase[0]["validation"]
     with pytest.raises(ValueError, match=r"--init .*hidden \[16\].*hidden \[8\]"):
         train(flights[:2], flights[2:], TrainConfig(**{**same.__dict__, "hidden": (8,)}), progress=False)
+
+
+def test_the_warm_up_scales_adam_s_first_steps_and_leaves_the_schedule_s_rate() -> None:
+    """Adam's first step moves each weight by the rate times sign(g) (m/sqrt(v) = g/|g|): at factor 1/4, a quarter."""
+    import torch
+
+    from nnmpc_controller.errors import ConfigError
+    from nnmpc_controller.learning.training import _warmed_step
+
+    w = torch.tensor([1.0, -2.0, 0.5], requires_grad=True)
+    opt = torch.optim.Adam([w], lr=0.1, eps=1e-12)
+    (3.0 * w[0] - 0.001 * w[1] + 0.0 * w[2]).backward()
+    _warmed_step(opt, 0.25)
+    assert w.detach().tolist() == pytest.approx([1.0 - 0.025, -2.0 + 0.025, 0.5], abs=1e-7)
+    assert opt.param_groups[0]["lr"] == 0.1  # the plateau schedule's rate is untouched
+    with pytest.raises(ConfigError, match="lr_warmup_batches=-1"):
+        TrainConfig(lr_warmup_batches=-1)
+    flights = linear_flights(3, n=60)
+    cfg = TrainConfig(structure="blackbox", hidden=(16,), window=11, curriculum=(), warm_start_steps=200)
+    cfg = TrainConfig(**{**cfg.__dict__, "max_epochs": 2, "threads": 1, "max_minutes": 0.3})
+    plain = train(flights[:2], flights[2:], cfg, progress=False)
+    warmed = train(flights[:2], flights[2:], TrainConfig(**{**cfg.__dict__, "lr_warmup_batches": 3}), progress=False)
+    start = [h["validation"] for h in (plain.history[1], warmed.history[1])]
+    assert start[0] == start[1]  # the same warm start; the epochs after it differ
+    assert [h.get("train") for h in plain.history[2:4]] != [h.get("train") for h in warmed.history[2:4]]
 
 
 @pytest.mark.parametrize("structure", ["graybox", "blackbox"])

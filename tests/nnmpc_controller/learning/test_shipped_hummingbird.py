@@ -49,6 +49,25 @@ def test_the_hummingbird_s_model_is_found_by_its_vehicle_and_plant(shipped, humm
     assert default_model_path(load_vehicle("paper"), "rotorpy") == default_model_path()
 
 
+def test_fine_tuning_it_keeps_its_split_and_refuses_another_vehicle_or_input_lag(shipped, hummingbird) -> None:
+    from nnmpc_controller.errors import DatasetError
+    from nnmpc_controller.learning.artifact import vehicle_identity
+    from nnmpc_controller.learning.training import _init_split
+
+    mine = vehicle_identity(hummingbird)
+    roles = _init_split(str(shipped.path), mine, "rotorpy", hummingbird.motor_time_constant)
+    data = shipped.meta["data"]
+    assert len(roles) == data["n_flights"] == 36  # its model.json predates split_sha256: found by file name
+    for role, names in data["split"].items():
+        assert {roles[data["per_flight_sha256"][n.rsplit("/", 1)[-1]]] for n in names} == {role}
+    with pytest.raises(DatasetError, match=r"learned vehicle 'hummingbird'.*fly 'paper'"):
+        _init_split(str(shipped.path), vehicle_identity(load_vehicle("paper")), "builtin", 0.0)
+    with pytest.raises(DatasetError, match=r"plant rotorpy, but .* on plant builtin"):
+        _init_split(str(shipped.path), mine, "builtin", 0.0)
+    with pytest.raises(DatasetError, match=r"motor lag of 0\.005 s, these flights' through 0\.0 s"):
+        _init_split(str(shipped.path), mine, "rotorpy", 0.0)
+
+
 def test_a_model_is_refused_on_the_other_vehicle_both_ways(shipped, hummingbird) -> None:
     paper = load_vehicle("paper")
     with pytest.raises(ModelArtifactError) as info:

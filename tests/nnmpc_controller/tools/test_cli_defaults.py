@@ -104,6 +104,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
             "max_minutes",
             "seed",
             "threads",
+            "lr_warmup_batches",
         )
     },
     ("train", "hidden"): (TrainConfig, "hidden", as_tuple),
@@ -111,6 +112,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("train", "lr"): (TrainConfig, "learning_rate", same),
     ("train", "init"): (TrainConfig, "init", lambda v: str(v) if v else ""),
     ("train", "split_seed"): (train_artifact, "split_seed", same),
+    ("train", "resplit"): (train_artifact, "keep_split", lambda v: not v),
     ("eval-model", "stride"): (eval_model, "stride", same),
     ("eval-model", "store"): (eval_model, "store_in_artifact", same),
     ("bench", "controllers"): (ControllerBenchSpec, "controllers", split),

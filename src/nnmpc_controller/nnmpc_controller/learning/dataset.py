@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -40,6 +40,7 @@ __all__ = [
     "makima_derivatives",
     "segments",
     "split_by_flight",
+    "split_keeping",
     "usable_ticks",
 ]
 
@@ -177,6 +178,41 @@ def split_by_flight(flights: Sequence[Flight], fractions: tuple[float, float] = 
         n_val, n_test = 1, 1
     picked = [ordered[i] for i in perm]
     return Split(tuple(picked[n_val + n_test :]), tuple(picked[:n_val]), tuple(picked[n_val : n_val + n_test]))
+
+
+def split_keeping(
+    flights: Sequence[Flight], roles: Mapping[str, str], fractions: tuple[float, float] = (0.15, 0.15), seed: int = 0
+) -> Split:
+    """The split of a fine-tuning run: a flight that ``roles`` names keeps its role, the new ones are split alone.
+
+    ``roles`` maps a flight's arrays-only :func:`fingerprint` to ``train``, ``validation`` or ``test``: the split
+    of the model being fine-tuned. Its training flights so stay out of this run's validation and test sets (a
+    validation set that holds them favours the starting weights). The flights it does not name are split by
+    :func:`split_by_flight` among themselves, or all trained on when they are fewer than 3.
+
+    Raises:
+        DatasetError: a role that is none of the three, or no validation flight in the result.
+    """
+    bad = sorted({r for r in roles.values() if r not in ("train", "validation", "test")})
+    if bad:
+        raise DatasetError(f"unknown split role(s) {bad}: expected train, validation or test")
+    parts: dict[str, list[Flight]] = {"train": [], "validation": [], "test": []}
+    new: list[Flight] = []
+    for f in sorted(flights, key=lambda f: f.name):
+        role = roles.get(fingerprint([f], names=False))
+        (parts[role] if role else new).append(f)
+    if len(new) >= 3:
+        drawn = split_by_flight(new, fractions, seed)
+        for role in parts:
+            parts[role].extend(getattr(drawn, role))
+    else:
+        parts["train"].extend(new)
+    if not parts["validation"]:
+        raise DatasetError(
+            "no validation flight: none of the starting model's validation flights is given, and fewer than 3 new "
+            "flights to draw one from"
+        )
+    return Split(tuple(parts["train"]), tuple(parts["validation"]), tuple(parts["test"]))
 
 
 def cut_windows(flights: Sequence[Flight], length: int, stride: int = 1) -> Windows:

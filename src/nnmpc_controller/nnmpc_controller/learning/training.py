@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from nnmpc_controller.flight import Flight
-from nnmpc_controller.learning.dataset import DatasetError, Windows, cut_windows, makima_derivatives
+from nnmpc_controller.learning.dataset import DatasetError, Split, Windows, cut_windows, makima_derivatives
 from nnmpc_controller.learning.neural_ode import (
     FEATURE_STATES,
     PAPER_HIDDEN,
@@ -75,7 +75,10 @@ class TrainConfig:
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 2
-    init: str = ""  # a model folder to start from (fine-tuning: its weights and normalisation, no warm start)
+    init: str = ""  # a model folder to start from (fine-tuning: its weights, normalisation and split, no warm start)
+    # batches over which each window phase's rate ramps up from 0 (again after an undone epoch): Adam's first
+    # steps move every weight by about the full rate, whatever its gradient, which throws a trained model off
+    lr_warmup_batches: int = 0
 
     def __post_init__(self) -> None:
         ModelConfig(self.structure, tuple(self.hidden))  # validates structure and sizes
@@ -98,6 +101,7 @@ class TrainConfig:
             "backtrack_factor": math.isfinite(self.backtrack_factor) and self.backtrack_factor > 1.0,
             "max_backtracks": self.max_backtracks >= 0,
             "threads": self.threads >= 1,
+            "lr_warmup_batches": self.lr_warmup_batches >= 0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
@@ -274,6 +278,7 @@ class _Best:
     epoch: int = 0
     stale: int = 0
     backtracks: int = 0
+    steps: int = 0  # optimiser steps since Adam's state was last (re)started: the warm-up's clock
 
 
 def _fit_windows(net: Any, run: _Run, phase: _Phase, result: TrainResult) -> None:
@@ -304,7 +309,7 @@ def _fit_windows(net: Any, run: _Run, phase: _Phase, result: TrainResult) -> Non
             def show(done: float, text: str, epoch: int = epoch) -> None:
                 bar.update(epoch - 1 + done, f"{phase.label} epoch {epoch} {text} val(best) {best.loss:.5f}")
 
-            train_loss = _train_epoch(net, opt, train_data, tr.dt, run, phase, rng, show)
+            train_loss = _train_epoch(net, opt, train_data, tr.dt, run, phase, rng, show, best)
             val = validate()
             plateau.step(val)
             result.history.append(
@@ -343,8 +348,11 @@ def _train_epoch(
     phase: _Phase,
     rng: np.random.Generator,
     show: Callable[[float, str], None],
+    best: _Best,
 ) -> float:
-    """One pass over the training windows in a seeded order (stopped early at the deadline); the mean batch loss."""
+    """One pass over the training windows in a seeded order (stopped early at the deadline); the mean batch loss.
+
+    The first ``lr_warmup_batches`` steps since Adam's state was (re)started run at k / n of the rate."""
     import torch
 
     config = run.config
@@ -361,12 +369,26 @@ def _train_epoch(
         opt.zero_grad()
         (loss + config.weight_decay * reg).backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
-        opt.step()
+        best.steps += 1
+        _warmed_step(opt, best.steps / config.lr_warmup_batches if best.steps < config.lr_warmup_batches else 1.0)
         total += float(loss.detach())
         show((b + 1) / n_batches, f"batch {b + 1}/{n_batches} loss {total / (b + 1):.5f}")
         if time.monotonic() > phase.deadline:
             break
     return total / (b + 1)
+
+
+def _warmed_step(opt: Any, factor: float) -> None:
+    """``opt.step()`` at ``factor`` times each group's rate, which stays as the plateau schedule set it."""
+    if factor >= 1.0:
+        opt.step()
+        return
+    rates = [group["lr"] for group in opt.param_groups]
+    for group, lr in zip(opt.param_groups, rates):
+        group["lr"] = lr * factor
+    opt.step()
+    for group, lr in zip(opt.param_groups, rates):
+        group["lr"] = lr
 
 
 def _after_epoch(
@@ -381,6 +403,7 @@ def _after_epoch(
         for group in opt.param_groups:
             group["lr"] *= 0.5
         opt.state.clear()
+        best.steps = 0  # a fresh Adam state: warm up again
         best.backtracks += 1
         result.history[-1]["backtracked"] = True
         if best.backtracks > config.max_backtracks:
@@ -485,24 +508,104 @@ def _input_lag(flights: Sequence[Flight], plant: str, expected: Vehicle | None) 
     return float(record.motor_time_constant)
 
 
+def _init_split(init: str, vehicle: dict[str, str], plant: str, lag_s: float) -> dict[str, str]:
+    """The split of the model ``--init`` fine-tunes, as {arrays-only flight hash: role}, after checking that it
+    learned the flights' vehicle and plant with the same input lag (a model of another one is no start)."""
+    from nnmpc_controller.learning.artifact import load_artifact
+
+    start = load_artifact(init)
+    mine = start.vehicle
+    if (mine["hash"], str(start.meta.get("plant", "builtin"))) != (vehicle["hash"], plant):
+        raise DatasetError(
+            f"--init {init}: learned vehicle {mine['name']!r} (hash {mine['hash'][:12]}) on plant "
+            f"{start.meta.get('plant', 'builtin')}, but the bags fly {vehicle['name']!r} (hash {vehicle['hash'][:12]}) "
+            f"on plant {plant}"
+        )
+    if not math.isclose(start.input_lag_s, lag_s, abs_tol=1e-12):
+        raise DatasetError(
+            f"--init {init}: its inputs went through a motor lag of {start.input_lag_s} s, these flights' through "
+            f"{lag_s} s"
+        )
+    data = start.meta.get("data", {})
+    if "split_sha256" in data:
+        return {sha: role for role, shas in data["split_sha256"].items() for sha in shas}
+    per_flight = data.get("per_flight_sha256", {})  # keyed by file name: two flights of one name would share one
+    roles: dict[str, str] = {}
+    for role, names in data.get("split", {}).items():
+        for name in names:
+            if Path(name).name not in per_flight or len(per_flight) != data.get("n_flights"):
+                raise DatasetError(
+                    f"--init {init}: model.json does not tell which data flight {name} was ({Path(name).name} has "
+                    "no hash of its own in data.per_flight_sha256), so its split cannot be kept"
+                )
+            roles[per_flight[Path(name).name]] = role
+    return roles
+
+
+def _data_record(flights: Sequence[Flight], split: Split, split_seed: int, lag_s: float) -> dict[str, Any]:
+    """model.json's ``data``: which flights, their split (by name and by arrays' hash) and the input lag."""
+    from nnmpc_controller.learning.dataset import fingerprint, usable_ticks
+
+    return {
+        "fingerprint_sha256": fingerprint(flights),
+        "n_flights": len(flights),
+        "n_ticks": int(sum(usable_ticks(f) for f in flights)),
+        "split": split.names(),
+        "split_seed": split_seed,
+        "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
+        # each role's flights by their arrays' hash: what a fine-tuning run (--init) keeps in its role
+        "split_sha256": {
+            role: [fingerprint([f], names=False) for f in getattr(split, role)]
+            for role in ("train", "validation", "test")
+        },
+        # the model's input is each tick's mean thrust through this motor lag (learning.motor_lag); 0: the command
+        "input_motor_lag_s": lag_s,
+    }
+
+
+def _evaluate_on_test(out: Path, split: Split, progress: bool) -> None:
+    """The test flights' open-loop errors, stored in the artifact's metrics."""
+    from nnmpc_controller.learning.evaluation import eval_model
+
+    if not split.test:
+        print(
+            "nnmpc train: no test flight (none of the starting model's given, too few new): not evaluated",
+            file=sys.stderr,
+        )
+        return
+    ev = eval_model(out, [Path(f.name) for f in split.test], out / "eval", store_in_artifact=True)
+    if progress:
+        pos = ev.metrics["errors"]
+        print(
+            "nnmpc train: test flights, 1 s open-loop position error: "
+            f"neural {pos['neural']['position']['1']['mean']:.4f} m, nominal {pos['nominal']['position']['1']['mean']:.4f} m "
+            f"(ratio {ev.metrics.get('position_error_1s_ratio_nominal_over_neural', float('nan')):.1f}x)",
+            file=sys.stderr,
+        )
+
+
 def train_artifact(
     sources: Sequence[Path | str],
     out: Path | str,
     config: TrainConfig = TrainConfig(),
     *,
     split_seed: int = 0,
+    keep_split: bool = True,
     progress: bool = True,
     evaluate: bool = True,
     expected: Vehicle | None = None,
 ) -> tuple[Path, TrainResult]:
     """Bags -> split by flight -> :func:`train` -> artifact at ``out``, evaluated on the test flights.
 
+    Fine-tuning (``config.init``) keeps the starting model's split (:func:`split_keeping`) unless ``keep_split``
+    is false, which draws it again over all the flights (how the shipped models were fine-tuned).
+
     The test flights' open-loop errors (``model_eval``) are stored in the
     artifact's metrics; checkpoints go to ``out/checkpoints``. The artifact records the vehicle and plant the
     bags were flown with (:func:`flights_vehicle`); ``expected`` (``--vehicle``) must be that vehicle.
     """
     from nnmpc_controller.learning.artifact import save_artifact
-    from nnmpc_controller.learning.dataset import bag_paths, fingerprint, load_flights, split_by_flight, usable_ticks
+    from nnmpc_controller.learning.dataset import bag_paths, load_flights, split_by_flight, split_keeping, usable_ticks
     from nnmpc_controller.learning.motor_lag import lagged_flight
 
     out = Path(out)
@@ -512,7 +615,14 @@ def train_artifact(
     flights = load_flights(paths)
     vehicle, plant = flights_vehicle(flights, expected)
     lag_s = _input_lag(flights, plant, expected)
-    split = split_by_flight([lagged_flight(f, lag_s) for f in flights], seed=split_seed)
+    # fine-tuning keeps the starting model's split, so its training flights stay out of validation and test
+    roles = _init_split(config.init, vehicle, plant, lag_s) if config.init else None
+    raw = (
+        split_keeping(flights, roles, seed=split_seed)
+        if roles is not None and keep_split
+        else split_by_flight(flights, seed=split_seed)
+    )
+    split = Split(*(tuple(lagged_flight(f, lag_s) for f in part) for part in (raw.train, raw.validation, raw.test)))
     if progress:
         print(
             f"nnmpc train: {len(flights)} flights ({sum(usable_ticks(f) for f in flights)} ticks): "
@@ -521,16 +631,6 @@ def train_artifact(
             file=sys.stderr,
         )
     result = train(split.train, split.validation, config, checkpoint_dir=out / "checkpoints", progress=progress)
-    data = {
-        "fingerprint_sha256": fingerprint(flights),
-        "n_flights": len(flights),
-        "n_ticks": int(sum(usable_ticks(f) for f in flights)),
-        "split": split.names(),
-        "split_seed": split_seed,
-        "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
-        # the model's input is each tick's mean thrust through this motor lag (learning.motor_lag); 0: the command
-        "input_motor_lag_s": lag_s,
-    }
     training = {
         **config.to_json(),
         "seconds": round(result.seconds, 1),
@@ -544,23 +644,12 @@ def train_artifact(
         result.net,
         dt=split.train[0].dt,
         substeps=config.substeps,
-        data=data,
+        data=_data_record(flights, raw, split_seed, lag_s),
         training=training,
         history=result.history,
         vehicle=vehicle,
         plant=plant,
     )
     if evaluate:
-        from nnmpc_controller.learning.evaluation import eval_model
-
-        test_bags = [Path(f.name) for f in split.test]
-        ev = eval_model(out, test_bags, out / "eval", store_in_artifact=True)
-        if progress:
-            pos = ev.metrics["errors"]
-            print(
-                "nnmpc train: test flights, 1 s open-loop position error: "
-                f"neural {pos['neural']['position']['1']['mean']:.4f} m, nominal {pos['nominal']['position']['1']['mean']:.4f} m "
-                f"(ratio {ev.metrics.get('position_error_1s_ratio_nominal_over_neural', float('nan')):.1f}x)",
-                file=sys.stderr,
-            )
+        _evaluate_on_test(out, split, progress)
     return out, result

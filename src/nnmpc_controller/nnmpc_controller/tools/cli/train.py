@@ -85,16 +85,28 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="seed of the split by flight",
     )
     add("--threads", int, "torch CPU threads (default {})")
-    p.add_argument(
-        "--init",
-        metavar="MODEL_DIR",
-        help="fine-tune: start from this model's weights and normalisation "
-        "(no warm start; use with --curriculum and no lengths to train only the final window)",
-    )
+    add("--lr-warmup-batches", int, "batches over which each phase's rate ramps up from 0 (default {}; fine-tuning)")
+    _add_init(p)
     _add_vehicle(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
     return p
+
+
+def _add_init(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--init",
+        metavar="MODEL_DIR",
+        help="fine-tune: start from this model's weights and normalisation, keeping its split by flight (no warm "
+        "start; use with --curriculum and no lengths to train only the final window)",
+    )
+    p.add_argument(
+        "--resplit",
+        action="store_true",
+        default=not kwarg_default(train_artifact, "keep_split"),
+        help="with --init, draw the split again over all the flights, as before 2026-12-24 (the shipped models "
+        "were fine-tuned so; its validation then holds flights the starting model trained on)",
+    )
 
 
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
@@ -131,10 +143,17 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             threads=args.threads,
             init=str(args.init) if args.init else "",
+            lr_warmup_batches=args.lr_warmup_batches,
         )
         expected = load_vehicle(args.vehicle) if args.vehicle else None
         out, result = train_artifact(
-            args.data, Path(args.out), config, split_seed=args.split_seed, progress=not args.quiet, expected=expected
+            args.data,
+            Path(args.out),
+            config,
+            split_seed=args.split_seed,
+            keep_split=not args.resplit,
+            progress=not args.quiet,
+            expected=expected,
         )
     except VehicleError as exc:
         print(f"nnmpc train: --vehicle: {exc}", file=sys.stderr)
