@@ -91,12 +91,10 @@ def prediction_matrices(
     # u_k depends on the increments that have taken effect by step k
     acting = np.arange(nu)[None, :] < move_counts(n_steps, nu, move_steps)[:, None]  # (N, Nu)
     rhs[:, :, 1:] = (acting[:, None, :, None] * bd[:, :, None, :]).reshape(n_steps, n, nu * m)
-    z = rhs[0]
-    lifted = [z]
+    lifted = rhs  # stepped in place: row k becomes z_k = A_k z_{k-1} + r_k (the same products and sums as a new array)
     for k in range(1, n_steps):
-        z = ad[k] @ z + rhs[k]
-        lifted.append(z)
-    out = c_out @ np.stack(lifted)  # (N, p, 1 + Nu m)
+        lifted[k] += ad[k] @ lifted[k - 1]
+    out = c_out @ lifted  # (N, p, 1 + Nu m)
     return out[:, :, 0].reshape(-1), out[:, :, 1:].reshape(n_steps * c_out.shape[0], nu * m)
 
 
