@@ -131,19 +131,29 @@ models: model
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/blackbox-l51 --structure blackbox --window 51
 
 # The shipped model of RotorPy's Hummingbird on RotorPy's plant (issue "Learned MPC on RotorPy"), from
-# nothing, about 55 min on 2 cores: 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline
-# (peaks up to 9.4 m/s and 51 deg, 11 min on 2 workers), a first model (12 min), one round of dataset
-# aggregation (12 flights flown by the NNMPC with it, faster, 8 min), the shipped model fine-tuned on all 36
-# (10 min), then its open-loop errors on 4 held-out flights (seeds 900+, stored in its model.json). The models'
-# input is each tick's mean thrust through the motor lag (README, "Learned MPC on RotorPy").
-# `make sweep-hummingbird` then flies the README's speed sweep and its wind table (about 30 min).
+# nothing, about 80 min on 2 cores: 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline
+# (peaks up to 9.4 m/s and 51 deg, 11 min on 2 workers), a first model r0 (12 min), one round of dataset
+# aggregation (12 flights flown by the NNMPC with r0, faster, 8 min) and r1 fine-tuned on all 36 (10 min;
+# --resplit, as it was trained); then the flights of the regime r1 misses: 12 more NNMPC flights with r1
+# (8 min), the circle at 7-8.5 m/s and the lemniscate at 9-10 m/s flown by the NNMPC with r1 through the
+# graph, and the circle at 7-9 m/s and the lemniscate at 8-10 m/s flown by RotorPy's own controller (2 min);
+# the shipped model fine-tuned from r1 on all 62, keeping r1's split (10 min), and its open-loop errors on 4
+# held-out flights (seeds 900+, stored in its model.json). The models' input is each tick's mean thrust through
+# the motor lag (README, "Learned MPC on RotorPy").
+# `make sweep-hummingbird` then flies the README's speed sweep and its wind table (about 6 min).
 HB := --vehicle hummingbird --plant rotorpy
 HB_DATA := bags/train_hummingbird
 HB_DAGGER := bags/train_hummingbird_nnmpc
+HB_DAGGER2 := bags/train_hummingbird_nnmpc2
+HB_SHAPES := bags/train_hummingbird_shapes
+HB_SE3 := bags/train_hummingbird_se3
 HB_HELDOUT := bags/heldout_hummingbird
 HB_R0 := $(CANDIDATES)/hummingbird-r0
+HB_R1 := $(CANDIDATES)/hummingbird-r1
 HB_MODEL := $(MODELS)/hummingbird-rotorpy
 HB_EXCITE := $(HB) --rate-hz 100 --duration 60 --v-max 8 20 --a-max 6 16 --workers 2
+HB_FLY := $(HB) --rate-hz 100 --duration 30
+HB_TUNE := --curriculum --vehicle hummingbird --stride 20 --max-minutes 10
 
 $(HB_DATA)/collect.json:
 	$(MAKE) setup
@@ -160,9 +170,29 @@ $(HB_DAGGER)/collect.json: $(HB_R0)/model.json
 	$(NNMPC) collect --out $(HB_DAGGER) --flights 12 --seed 200 --controller nnmpc --model $(HB_R0) \
 		$(HB) --rate-hz 100 --duration 60 --v-max 10 20 --a-max 10 22 --workers 2
 
-$(CANDIDATES)/hummingbird-rotorpy.done: $(HB_DAGGER)/collect.json $(HB_HELDOUT)/collect.json
-	$(NNMPC) train --init $(HB_R0) --resplit --curriculum --data $(HB_DATA) $(HB_DAGGER) --out $(HB_MODEL) \
-		--vehicle hummingbird --stride 20 --max-minutes 10
+$(HB_R1)/model.json: $(HB_DAGGER)/collect.json
+	$(NNMPC) train --init $(HB_R0) --resplit $(HB_TUNE) --data $(HB_DATA) $(HB_DAGGER) --out $(HB_R1)
+
+$(HB_DAGGER2)/collect.json: $(HB_R1)/model.json
+	$(NNMPC) collect --out $(HB_DAGGER2) --flights 12 --seed 300 --controller nnmpc --model $(HB_R1) \
+		$(HB) --rate-hz 100 --duration 60 --v-max 12 24 --a-max 12 26 --workers 2
+
+$(HB_SHAPES)/done: $(HB_R1)/model.json
+	for s in circle:7.0 circle:7.5 circle:8.0 circle:8.5 lemniscate:9.0 lemniscate:10.0; do \
+		$(NNMPC) fly $(HB_FLY) --model $(HB_R1) --trajectory $${s%:*} --param traj_gen:speed:=$${s#*:} \
+			--bag $(HB_SHAPES)/$${s%:*}_$${s#*:}.mcap || exit 1; done
+	@touch $@
+
+$(HB_SE3)/done:
+	$(MAKE) setup
+	for s in circle:7.0 circle:7.5 circle:8.0 circle:8.5 circle:9.0 lemniscate:8.0 lemniscate:9.0 lemniscate:10.0; do \
+		$(NNMPC) fly $(HB_FLY) --controller rotorpy-se3 --trajectory $${s%:*} --param traj_gen:speed:=$${s#*:} \
+			--bag $(HB_SE3)/$${s%:*}_$${s#*:}.mcap || exit 1; done
+	@touch $@
+
+$(CANDIDATES)/hummingbird-rotorpy.done: $(HB_DAGGER2)/collect.json $(HB_SHAPES)/done $(HB_SE3)/done $(HB_HELDOUT)/collect.json
+	$(NNMPC) train --init $(HB_R1) $(HB_TUNE) --lr 4e-4 --lr-warmup-batches 160 \
+		--data $(HB_DATA) $(HB_DAGGER) $(HB_DAGGER2) $(HB_SHAPES) $(HB_SE3) --out $(HB_MODEL)
 	$(NNMPC) eval-model --model $(HB_MODEL) --data $(HB_HELDOUT) --out bags/eval_hummingbird --store
 	@mkdir -p $(@D) && touch $@
 

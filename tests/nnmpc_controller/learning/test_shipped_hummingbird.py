@@ -42,14 +42,20 @@ def test_the_hummingbird_s_model_is_found_by_its_vehicle_and_plant(shipped, humm
     assert shipped.vehicle["hash"] == hummingbird.content_hash()
     assert shipped.dt == pytest.approx(1.0 / RATE_HZ, abs=1e-12)
     # make model-hummingbird: 24 excitation flights of the geometric baseline and 12 flown by the NNMPC
-    assert meta["data"]["n_flights"] == 36
+    # then 12 more NNMPC flights, 6 NNMPC and 8 rotorpy-se3 flights on fast circles and lemniscates
+    assert meta["data"]["n_flights"] == 62
     assert sum(p.stat().st_size for p in shipped.path.iterdir() if p.is_file()) < 3_000_000
     # the vehicle's only model, on the builtin plant too; the paper's vehicle keeps the paper's model
     assert default_model_path(hummingbird, "builtin") == shipped.path
     assert default_model_path(load_vehicle("paper"), "rotorpy") == default_model_path()
 
 
-def test_fine_tuning_it_keeps_its_split_and_refuses_another_vehicle_or_input_lag(shipped, hummingbird) -> None:
+def test_fine_tuning_it_keeps_its_split_and_refuses_another_vehicle_or_input_lag(
+    shipped, hummingbird, tmp_path
+) -> None:
+    import json
+    import shutil
+
     from nnmpc_controller.errors import DatasetError
     from nnmpc_controller.learning.artifact import vehicle_identity
     from nnmpc_controller.learning.training import _init_split
@@ -57,9 +63,19 @@ def test_fine_tuning_it_keeps_its_split_and_refuses_another_vehicle_or_input_lag
     mine = vehicle_identity(hummingbird)
     roles = _init_split(str(shipped.path), mine, "rotorpy", hummingbird.motor_time_constant)
     data = shipped.meta["data"]
-    assert len(roles) == data["n_flights"] == 36  # its model.json predates split_sha256: found by file name
-    for role, names in data["split"].items():
-        assert {roles[data["per_flight_sha256"][n.rsplit("/", 1)[-1]]] for n in names} == {role}
+    assert len(roles) == data["n_flights"] == 62
+    assert {role: sorted(h for h, r in roles.items() if r == role) for role in data["split"]} == {
+        role: sorted(hashes) for role, hashes in data["split_sha256"].items()
+    }
+    # a model.json from before split_sha256 is read by file name, and refused where two of its bags share one
+    # (the shapes flown by the NNMPC and by rotorpy-se3 are both circle_7.0.mcap, ...)
+    old = tmp_path / "old"
+    shutil.copytree(shipped.path, old)
+    meta = json.loads((old / "model.json").read_text())
+    del meta["data"]["split_sha256"]
+    (old / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match=r"does not tell which data flight .* was"):
+        _init_split(str(old), mine, "rotorpy", hummingbird.motor_time_constant)
     with pytest.raises(DatasetError, match=r"learned vehicle 'hummingbird'.*fly 'paper'"):
         _init_split(str(shipped.path), vehicle_identity(load_vehicle("paper")), "builtin", 0.0)
     with pytest.raises(DatasetError, match=r"plant rotorpy, but .* on plant builtin"):
@@ -94,10 +110,10 @@ def test_the_nnmpc_flies_the_hummingbird_s_model_by_default(shipped, hummingbird
 
 
 def test_the_shipped_model_predicts_new_rotorpy_flights_3x_better_than_the_nominal_model(shipped) -> None:
-    """Seeds 1000+ (never collected; training used 0-23 and 200-211), flown in process on RotorPy's plant with
+    """Seeds 1000+ (never collected; training used 0-23, 200-211 and 300-311), flown in process on RotorPy's plant with
     aerodynamics and motor lag, with make model-hummingbird's excitation settings: 1 s open-loop position error.
 
-    The bound is the issue's 3x; on the 4 held-out bags of make model-hummingbird it is 19x."""
+    The bound is the issue's 3x; on the 4 held-out bags of make model-hummingbird it is 18.9x."""
     params = load_vehicle("hummingbird").to_quad_params()
     spec = CollectSpec(
         out=shipped.path, vehicle="hummingbird", plant="rotorpy", rate_hz=RATE_HZ, v_max=(8.0, 20.0), a_max=(6.0, 16.0)
@@ -131,7 +147,7 @@ def test_a_sweep_point_the_nnmpc_tracks_the_4_m_s_circle_better_than_rotorpy_s_c
     """One cell of the README's sweep, shortened to 10 s (the metric is over 5-10 s): the shipped model on
     RotorPy's plant at 100 Hz, no fallback tick, and the issue's targets at this point as bounds: below
     rotorpy-se3 (flown here), and 50 % below nmpc-nominal's 0.147 m measured at this point in the README's
-    sweep (not flown here: IPOPT takes 35-50 ms a tick). The NNMPC measured 0.005 m there, rotorpy-se3 0.26 m."""
+    sweep (not flown here: IPOPT takes 35-50 ms a tick). The NNMPC measured 0.010 m there, rotorpy-se3 0.26 m."""
     spec = SweepSpec(
         vehicle="hummingbird",
         plant="rotorpy",
