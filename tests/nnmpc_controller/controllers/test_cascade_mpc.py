@@ -286,3 +286,19 @@ def test_the_horizon_in_seconds_sets_both_step_counts_at_any_tick():
     with pytest.raises(MPCConfigError) as info:
         MPCConfig(horizon_s=-1.0)
     assert info.value.name == "horizon_s"
+
+
+@pytest.mark.parametrize("rate_hz", [50.0, 100.0])
+def test_another_vehicle_s_model_error_estimate_fades_over_six_horizons_the_paper_s_over_0_3_s(rate_hz) -> None:
+    """MPCConfig.for_vehicle: the paper's vehicle keeps every paper setting; any other holds its residual estimate
+    over its 0.5 s horizon (time constant 6 horizons: e^(-1/6) of it left at the horizon's end)."""
+    from nnmpc_controller.controllers.cascade_mpc import DISTURBANCE_HOLD_HORIZONS
+    from quad_common import load_vehicle
+
+    dt = 1.0 / rate_hz
+    assert MPCConfig.for_vehicle(P, dt) == MPCConfig(dt=dt)
+    assert MPCConfig(dt=dt).disturbance_tau_s == 0.3
+    cfg = MPCConfig.for_vehicle(load_vehicle("hummingbird").to_quad_params(), dt)
+    assert cfg.horizon * dt == pytest.approx(0.5, abs=1e-12)
+    assert cfg.disturbance_tau_s == pytest.approx(DISTURBANCE_HOLD_HORIZONS * 0.5, abs=1e-12) == 3.0
+    assert np.exp(-cfg.horizon * dt / cfg.disturbance_tau_s) == pytest.approx(np.exp(-1 / 6), rel=1e-12)

@@ -55,11 +55,15 @@ from nnmpc_controller.errors import MPCConfigError
 from quad_common import HORIZON_STEPS, TICK_S, Horizon, QuadParams
 from quad_common.params import VEHICLE_HORIZON_S
 
+# Every vehicle but the paper's: the model-error estimate's fading time constant in horizons (MPCConfig.for_vehicle).
+DISTURBANCE_HOLD_HORIZONS = 6.0
+
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
 
 __all__ = [
     "ATTITUDE_STATES",
+    "DISTURBANCE_HOLD_HORIZONS",
     "POSITION_STATES",
     "VEHICLE_HORIZON_S",
     "VIRTUAL_INPUT_MAP",
@@ -210,7 +214,11 @@ class MPCConfig:
           towards level against the tilt the reference's acceleration needs), the paper's on yaw;
         - ``time_budget_ms``: the paper's 50 ms, not a share of the tick: it is the guard against a runaway
           solve, and at 100 Hz the 50-step cascade takes about 10 ms on the project's 2-core machine (a
-          realtime flight then holds the last command for the late tick).
+          realtime flight then holds the last command for the late tick);
+        - ``disturbance_tau_s``: :data:`DISTURBANCE_HOLD_HORIZONS` horizons, so the model-error estimate fades
+          by only e^(-1/6) = 15 % over the horizon. The paper's 0.3 s fades it within 3 of its 20 ticks; over
+          a 0.5 s horizon it dropped most of a residual that changes little in 0.5 s (the Hummingbird's sweep:
+          the NNMPC's error 35-65 % lower at 4-8 m/s with the estimate held, the oracle's unchanged).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise MPCConfigError("dt", dt, "must be a finite number > 0")
@@ -228,6 +236,7 @@ class MPCConfig:
             r_input=paper.r_input * scale**2,
             du_max=paper.du_max / scale,
             max_tilt_rad=tilt_limit(params),
+            disturbance_tau_s=DISTURBANCE_HOLD_HORIZONS * steps * dt,
         )
 
     @classmethod
