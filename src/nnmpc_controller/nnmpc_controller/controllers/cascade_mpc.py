@@ -218,7 +218,7 @@ class MPCConfig:
         - ``disturbance_tau_s``: :data:`DISTURBANCE_HOLD_HORIZONS` horizons, so the model-error estimate fades
           by only e^(-1/6) = 15 % over the horizon. The paper's 0.3 s fades it within 3 of its 20 ticks; over
           a 0.5 s horizon it dropped most of a residual that changes little in 0.5 s (the Hummingbird's sweep:
-          the NNMPC's error 35-65 % lower at 4-8 m/s with the estimate held, the oracle's unchanged).
+          the NNMPC's error 27-64 % lower at 4-8 m/s with the estimate held, the oracle's unchanged).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise MPCConfigError("dt", dt, "must be a finite number > 0")
