@@ -74,6 +74,9 @@ def test_fine_tuning_it_keeps_its_split_and_refuses_another_vehicle_or_input_lag
     meta = json.loads((old / "model.json").read_text())
     del meta["data"]["split_sha256"]
     (old / "model.json").write_text(json.dumps(meta))
+    by_name = load_artifact(old).split_hashes()  # each name through per_flight_sha256, which has 56 entries for 62
+    assert {r: len(h) for r, h in by_name.items()} == {r: len(n) for r, n in data["split"].items()}
+    assert len({h for hashes in by_name.values() for h in hashes}) == len(data["per_flight_sha256"]) == 56
     with pytest.raises(DatasetError, match=r"does not tell which data flight .* was"):
         _init_split(str(old), mine, "rotorpy", hummingbird.motor_time_constant)
     with pytest.raises(DatasetError, match=r"learned vehicle 'hummingbird'.*fly 'paper'"):

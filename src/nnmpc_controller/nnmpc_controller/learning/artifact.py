@@ -90,6 +90,16 @@ class LoadedModel:
         each tick's mean thrust through the lag); 0: the commands as recorded (every model before it existed)."""
         return float(self.meta.get("data", {}).get("input_motor_lag_s", 0.0))
 
+    def split_hashes(self) -> dict[str, list[str | None]]:
+        """Each role's (train, validation, test) flights by their arrays' hash: ``data.split_sha256``, or for a
+        model from before it, ``data.split``'s names looked up by file name in ``data.per_flight_sha256`` (None
+        where a name has none; two bags of one file name share one entry there)."""
+        data = self.meta.get("data", {})
+        if "split_sha256" in data:
+            return {role: list(hashes) for role, hashes in data["split_sha256"].items()}
+        by_name = data.get("per_flight_sha256", {})
+        return {role: [by_name.get(Path(n).name) for n in names] for role, names in data.get("split", {}).items()}
+
     @property
     def vehicle(self) -> dict[str, str]:
         """``{"name", "hash", "source"}`` of the vehicle it was trained on (an artifact from before vehicles

@@ -163,15 +163,8 @@ def eval_model(
     if plant == "builtin":  # the builtin plant's own equations are the truth; RotorPy's are not ours to run here
         models["true"] = (PhysicsModel(params), physics_steps)
     errors = evaluate_models(models, flights, horizons, stride)
-    data_meta = loaded.meta.get("data", {})
-    seen = data_meta.get("split", {})
-    by_hash = data_meta.get("split_sha256")  # each role's flights by their arrays' hash (models since 2026-12-24)
-    hashes = data_meta.get("per_flight_sha256", {})  # older ones: by file name, which two flights may share
-    trained_on = (
-        {h for key in ("train", "validation") for h in by_hash.get(key, [])}
-        if by_hash
-        else {hashes.get(Path(n).name) for key in ("train", "validation") for n in seen.get(key, [])} - {None}
-    )
+    split = loaded.split_hashes()
+    trained_on = {h for key in ("train", "validation") for h in split.get(key, []) if h is not None}
     # by content, so a renamed or copied training bag is still recognised
     overlap = sorted(f.name for f in recorded if {fingerprint([f]), fingerprint([f], names=False)} & trained_on)
     pos1 = {name: errors[name]["position"].get("1", {}).get("mean") for name in models}

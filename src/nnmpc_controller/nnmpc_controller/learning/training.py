@@ -527,36 +527,34 @@ def _init_split(init: str, vehicle: dict[str, str], plant: str, lag_s: float) ->
             f"{lag_s} s"
         )
     data = start.meta.get("data", {})
-    if "split_sha256" in data:
-        return {sha: role for role, shas in data["split_sha256"].items() for sha in shas}
-    per_flight = data.get("per_flight_sha256", {})  # keyed by file name: two flights of one name would share one
-    roles: dict[str, str] = {}
-    for role, names in data.get("split", {}).items():
-        for name in names:
-            if Path(name).name not in per_flight or len(per_flight) != data.get("n_flights"):
+    by_role = start.split_hashes()
+    # a model from before split_sha256: each name needs a hash of its own (two bags of one file name share one)
+    shared = "split_sha256" not in data and len(data.get("per_flight_sha256", {})) != data.get("n_flights")
+    for role, hashes in by_role.items():
+        for name, sha in zip(data.get("split", {}).get(role, []), hashes):
+            if sha is None or shared:
                 raise DatasetError(
                     f"--init {init}: model.json does not tell which data flight {name} was ({Path(name).name} has "
                     "no hash of its own in data.per_flight_sha256), so its split cannot be kept"
                 )
-            roles[per_flight[Path(name).name]] = role
-    return roles
+    return {sha: role for role, hashes in by_role.items() for sha in hashes if sha is not None}
 
 
 def _data_record(flights: Sequence[Flight], split: Split, split_seed: int, lag_s: float) -> dict[str, Any]:
     """model.json's ``data``: which flights, their split (by name and by arrays' hash) and the input lag."""
     from nnmpc_controller.learning.dataset import fingerprint, usable_ticks
 
+    arrays = {f.name: fingerprint([f], names=False) for f in flights}  # each flight's arrays only, hashed once
     return {
         "fingerprint_sha256": fingerprint(flights),
         "n_flights": len(flights),
         "n_ticks": int(sum(usable_ticks(f) for f in flights)),
         "split": split.names(),
         "split_seed": split_seed,
-        "per_flight_sha256": {Path(f.name).name: fingerprint([f], names=False) for f in flights},  # arrays only
+        "per_flight_sha256": {Path(name).name: sha for name, sha in arrays.items()},
         # each role's flights by their arrays' hash: what a fine-tuning run (--init) keeps in its role
         "split_sha256": {
-            role: [fingerprint([f], names=False) for f in getattr(split, role)]
-            for role in ("train", "validation", "test")
+            role: [arrays[f.name] for f in getattr(split, role)] for role in ("train", "validation", "test")
         },
         # the model's input is each tick's mean thrust through this motor lag (learning.motor_lag); 0: the command
         "input_motor_lag_s": lag_s,
