@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from bagtopics import flight_topics
 from nnmpc_controller.bags.reader import read_flight, read_messages
 
 pytestmark = pytest.mark.graph
@@ -59,7 +60,7 @@ def test_a_composed_flight_is_the_separate_flight_message_for_message(bags: dict
     np.testing.assert_array_equal(composed.states, separate.states)
     np.testing.assert_array_equal(composed.commands, separate.commands)
     counts = _topics(bags["composed"])
-    assert counts == _topics(bags["separate"])
+    assert flight_topics(counts) == flight_topics(_topics(bags["separate"]))
     for topic in ("/clock", "/quad/odom", "/quad/reference", "/quad/rotor_cmd", "/nnmpc/diagnostics", "/tf"):
         assert counts[topic] == TICKS, counts
     assert counts["/quad/sim_status"] == DURATION  # one a simulated second

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from bagtopics import flight_topics
 from nnmpc_controller.bags.reader import read_flight
 from quad_common.domains import claim_domain
 
@@ -105,10 +106,6 @@ def test_two_flights_at_once_each_bag_holds_exactly_its_own_ticks(runs: dict[str
         assert len(stamps["/quad/reference"]) == TICKS
 
 
-def _flight_topics(counts: dict[str, int]) -> dict[str, int]:
-    return {topic: n for topic, n in counts.items() if topic != "/parameter_events"}
-
-
 @pytest.mark.timeout(600)
 def test_flights_on_two_workers_and_with_a_process_per_node_equal_the_serial_ones(runs: dict[str, Path]) -> None:
     for seed in (3, 4):
@@ -118,10 +115,8 @@ def test_flights_on_two_workers_and_with_a_process_per_node_equal_the_serial_one
             np.testing.assert_array_equal(flight.t, ser.t)
             np.testing.assert_array_equal(flight.states, ser.states)
             np.testing.assert_array_equal(flight.commands, ser.commands)
-            # every topic of the flight, the bag's own ones (/tf, /nnmpc/scene) too; not /parameter_events: the
-            # nodes' parameter declarations at start-up reach the bag only if the recorder has discovered that
-            # topic by then (54 in one fresh-clone run on a slow hour, none in the others), which is DDS timing
-            assert _flight_topics(flight.counts) == _flight_topics(ser.counts)
+            # every topic of the flight, the bag's own ones (/tf, /nnmpc/scene) too
+            assert flight_topics(flight.counts) == flight_topics(ser.counts)
     summaries = {name: json.loads((runs[name] / "collect.json").read_text()) for name in RUNS}
     for summary in summaries.values():
         for flight in summary["flights"]:
