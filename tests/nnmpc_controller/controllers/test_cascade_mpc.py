@@ -302,3 +302,95 @@ def test_another_vehicle_s_model_error_estimate_fades_over_six_horizons_the_pape
     assert cfg.horizon * dt == pytest.approx(0.5, abs=1e-12)
     assert cfg.disturbance_tau_s == pytest.approx(DISTURBANCE_HOLD_HORIZONS * 0.5, abs=1e-12) == 3.0
     assert np.exp(-cfg.horizon * dt / cfg.disturbance_tau_s) == pytest.approx(np.exp(-1 / 6), rel=1e-12)
+
+
+@pytest.mark.parametrize(("rate_hz", "stride"), [(50.0, 2), (100.0, 5)])
+def test_another_vehicle_is_linearised_every_0_05_s_the_paper_s_at_every_step(rate_hz, stride) -> None:
+    from nnmpc_controller.controllers.cascade_mpc import VEHICLE_LINEARISATION_SPACING_S, MPCConfigError
+    from quad_common import load_vehicle
+
+    dt = 1.0 / rate_hz
+    assert MPCConfig.for_vehicle(P, dt).linearisation_spacing_s == 0.0
+    assert MPCConfig.for_vehicle(P, dt).linearisation_stride == 1
+    cfg = MPCConfig.for_vehicle(load_vehicle("hummingbird").to_quad_params(), dt)
+    assert cfg.linearisation_spacing_s == VEHICLE_LINEARISATION_SPACING_S == 0.05
+    assert cfg.linearisation_stride == stride  # round(0.05 / dt): 2.5 rounds to 2 at 50 Hz
+    assert MPCConfig(dt=0.1, linearisation_spacing_s=0.01).linearisation_stride == 1  # below a tick: every step
+    for bad in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(MPCConfigError) as info:
+            MPCConfig(linearisation_spacing_s=bad)
+        assert info.value.name == "linearisation_spacing_s"
+
+
+def test_a_point_held_over_its_block_is_that_point_s_zoh_with_the_faded_estimate_in_each_step_s_c() -> None:
+    """CascadeMPC._discretise on 3 points for 7 steps (stride 3) against the exact ZOH of each step's own
+    affine model: point idx[k]'s A and B, its c plus e^(-k Ts / tau) d (the estimate on the velocity rows)."""
+    from nnmpc_controller.control.linearise import discretise_zoh
+
+    cfg = MPCConfig(dt=0.01, horizon=7, attitude_horizon=7, linearisation_spacing_s=0.03, disturbance_tau_s=0.02)
+    mpc = CascadeMPC(PhysicsModel(P.aero_off), P, cfg)
+    rng = np.random.default_rng(5)
+    a, b, c = rng.normal(size=(3, 10, 10)), rng.normal(size=(3, 10, 3)), rng.normal(size=(3, 10))
+    d = np.concatenate([np.zeros(5), rng.normal(size=5)])
+    idx = np.array([0, 0, 0, 1, 1, 1, 2])
+    fade = np.exp(-np.arange(7) * 0.01 / 0.02)
+    want = discretise_zoh(a[idx], b[idx], c[idx] + fade[:, None] * d, 0.01)
+    got = mpc._discretise(a, b, c, d, idx)
+    for name in ("ad", "bd", "cd"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-12)
+    without = mpc._discretise(a, b, c, None, idx)
+    np.testing.assert_allclose(without.cd, discretise_zoh(a[idx], b[idx], c[idx], 0.01).cd, rtol=0, atol=1e-12)
+    assert np.max(np.abs(got.cd - without.cd)) > 1e-4  # the estimate does enter
+
+
+class _AffineModel:
+    """ẋ = A x + B u + c, constant: its linearisation at any point is the model itself."""
+
+    name = model_id = "affine"
+
+    def __init__(self, model: PhysicsModel, x: np.ndarray, u: np.ndarray) -> None:
+        a, b = model.jacobians(x, u)
+        self._a, self._b, self._c = a, b, model.f(x, u) - a @ x - b @ u
+
+    def f(self, x, u):
+        return np.asarray(x) @ self._a.T + np.asarray(u) @ self._b.T + self._c
+
+    def jacobians(self, x, u):
+        batch = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])
+        return np.broadcast_to(self._a, (*batch, 12, 12)).copy(), np.broadcast_to(self._b, (*batch, 12, 4)).copy()
+
+
+def test_on_an_affine_model_linearising_every_5th_step_commands_what_every_step_does() -> None:
+    """Held linearisation points change nothing where the Jacobians do not change: 20 ticks at 100 Hz on the
+    true plant, with the model-error estimate at work (the model is the nominal one's hover linearisation)."""
+    model = _AffineModel(PhysicsModel(P.aero_off), hover_state((0.0, 0.0, 2.0)), np.array(P.hover_u))
+    flights = {}
+    for spacing in (0.0, 0.05):
+        cfg = MPCConfig(dt=0.01, horizon_s=0.5, linearisation_spacing_s=spacing)
+        mpc = CascadeMPC(model, P, cfg)
+        assert mpc.config.linearisation_stride == (5 if spacing else 1)
+        flights[spacing] = fly_closed_loop(mpc, make_trajectory("rd1"), 0.2, P, dt=0.01, horizon=51)
+        assert np.max(np.abs(mpc._disturbance)) > 1e-3  # the estimate is not zero
+    np.testing.assert_allclose(flights[0.05].commands, flights[0.0].commands, rtol=0, atol=1e-6)
+
+
+def test_every_5th_step_of_the_prediction_is_linearised_and_each_step_uses_its_block_s_point() -> None:
+    model = PhysicsModel(P.aero_off)
+    mpc = CascadeMPC(model, P, MPCConfig(dt=0.01, horizon_s=0.48, linearisation_spacing_s=0.05))
+    xs = np.repeat(hover_state((0.0, 0.0, 2.0))[None], 48, 0)
+    xs[:, 6] = np.linspace(0.0, 4.0, 48)  # a different operating point at every step
+    us = np.repeat(np.array(P.hover_u)[None], 48, 0) + np.linspace(0.0, 1.0, 48)[:, None]
+    a, b, c, x_op, u_op, idx = mpc._linearise(xs, us)
+    np.testing.assert_array_equal(x_op, xs[::5])
+    np.testing.assert_array_equal(u_op, us[::5])
+    np.testing.assert_array_equal(idx, np.minimum(np.arange(48) // 5, 9))  # 10 points: 0, 5, ..., 45
+    a_want, b_want = model.jacobians(xs[::5], us[::5])
+    np.testing.assert_array_equal(a, a_want)
+    np.testing.assert_array_equal(b, b_want)
+    np.testing.assert_allclose(
+        c,
+        model.f(xs[::5], us[::5]) - np.einsum("kij,kj->ki", a, xs[::5]) - np.einsum("kij,kj->ki", b, us[::5]),
+        atol=1e-12,
+    )
+    held = mpc._linearise(np.repeat(xs[:1], 48, 0), np.repeat(us[:1], 48, 0))
+    assert len(held[0]) == 1 and np.all(held[5] == 0)  # one operating point: linearised once, used at every step

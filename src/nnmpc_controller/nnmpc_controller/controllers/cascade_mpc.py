@@ -57,6 +57,8 @@ from quad_common.params import VEHICLE_HORIZON_S
 
 # Every vehicle but the paper's: the model-error estimate's fading time constant in horizons (MPCConfig.for_vehicle).
 DISTURBANCE_HOLD_HORIZONS = 6.0
+# Every vehicle but the paper's: the LTV linearisation's spacing along the prediction [s] (MPCConfig.for_vehicle).
+VEHICLE_LINEARISATION_SPACING_S = 0.05
 
 if TYPE_CHECKING:
     from nnmpc_controller.control.models import DynamicsModel
@@ -66,6 +68,7 @@ __all__ = [
     "DISTURBANCE_HOLD_HORIZONS",
     "POSITION_STATES",
     "VEHICLE_HORIZON_S",
+    "VEHICLE_LINEARISATION_SPACING_S",
     "VIRTUAL_INPUT_MAP",
     "CascadeMPC",
     "MPCConfig",
@@ -131,6 +134,7 @@ class MPCConfig:
     du_max: float = 3.0  # per rotor per tick
     max_tilt_rad: float = 0.6  # bound on the planned roll/pitch (position stage)
     linearisation: str = "ltv"  # along the last prediction (eq. 29); "current": about (x̄, ū) only
+    linearisation_spacing_s: float = 0.0  # > 0: LTV linearised every round(this / dt) steps, each held over its block
     disturbance_gain: float = 0.3  # filter gain of the model-residual estimate (0: off, 1: the last tick's residual)
     disturbance_tau_s: float = 0.3  # the estimate fades over the horizon with this time constant
     disturbance_max: float = 5.0  # bound on each estimated residual acceleration (m/s^2, rad/s^2)
@@ -194,6 +198,10 @@ class MPCConfig:
                 raise MPCConfigError(name, getattr(self, name), "must be finite and > 0")
         if self.max_tilt_rad >= math.pi / 2:
             raise MPCConfigError("max_tilt_rad", self.max_tilt_rad, "must be below pi/2")
+        if not (math.isfinite(self.linearisation_spacing_s) and self.linearisation_spacing_s >= 0.0):
+            raise MPCConfigError(
+                "linearisation_spacing_s", self.linearisation_spacing_s, "must be a finite number of seconds >= 0"
+            )
         if self.linearisation not in LINEARISATIONS:
             raise MPCConfigError("linearisation", self.linearisation, f"one of {', '.join(LINEARISATIONS)}", sep=": ")
 
@@ -215,6 +223,9 @@ class MPCConfig:
         - ``time_budget_ms``: the paper's 50 ms, not a share of the tick: it is the guard against a runaway
           solve, and at 100 Hz the 50-step cascade takes about 10 ms on the project's 2-core machine (a
           realtime flight then holds the last command for the late tick);
+        - ``linearisation_spacing_s``: :data:`VEHICLE_LINEARISATION_SPACING_S`, so the model is linearised at
+          10 points of the 0.5 s horizon at any rate (at 100 Hz every 5th of 50 steps, each held over its 5):
+          the Jacobians and the matrix exponentials were about half of the 100 Hz tick;
         - ``disturbance_tau_s``: :data:`DISTURBANCE_HOLD_HORIZONS` horizons, so the model-error estimate fades
           by only e^(-1/6) = 15 % over the horizon. The paper's 0.3 s fades it within 3 of its 20 ticks; over
           a 0.5 s horizon it dropped most of a residual that changes little in 0.5 s (the Hummingbird's sweep:
@@ -237,7 +248,13 @@ class MPCConfig:
             du_max=paper.du_max / scale,
             max_tilt_rad=tilt_limit(params),
             disturbance_tau_s=DISTURBANCE_HOLD_HORIZONS * steps * dt,
+            linearisation_spacing_s=VEHICLE_LINEARISATION_SPACING_S,
         )
+
+    @property
+    def linearisation_stride(self) -> int:
+        """Steps between two LTV linearisation points: round(``linearisation_spacing_s`` / dt), at least 1."""
+        return max(1, round(self.linearisation_spacing_s / self.dt))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -400,11 +417,42 @@ class CascadeMPC:
             return xs, us
         return np.repeat(state[None], n, 0), np.repeat(self._u_prev[None], n, 0)
 
-    def _linearise(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(A, B, c) per step; one point when every operating point is the same (the "current" case)."""
+    def _linearise(
+        self, xs: FloatArray, us: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+        """(A, B, c) at the linearisation points (x̄_j, ū_j), those points, and the point each step uses.
+
+        One point when every operating point is the same (the "current" case), else every
+        ``linearisation_stride``-th step's (step k uses point min(k // stride, last)).
+        """
+        stride = self.config.linearisation_stride
         if np.all(xs == xs[0]) and np.all(us == us[0]):
-            return affine_jacobians(self.model, xs[:1], us[:1])
-        return affine_jacobians(self.model, xs, us)
+            xs, us, stride = xs[:1], us[:1], len(xs)
+        else:
+            xs, us = xs[::stride], us[::stride]
+        a, b, c = affine_jacobians(self.model, xs, us)
+        idx = np.minimum(np.arange(self.config.horizon) // stride, len(xs) - 1)
+        return a, b, c, xs, us, idx
+
+    def _discretise(
+        self, a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray | None, idx: NDArray[np.int64]
+    ) -> DiscreteAffine:
+        """The ZOH model of each step: its point's, with the faded residual estimate's effect added.
+
+        ``d`` (n,) is the estimate on this stage's rows (None: off). It is one more input column of the ZOH,
+        so each point's matrix exponential also gives Γ_j d, and step k's affine term is
+        Γ_j (c_j + e^(−k Ts / τ) d) = cd_j + e^(−k Ts / τ) Γ_j d with j = idx[k].
+        """
+        cfg = self.config
+        fade = np.exp(-np.arange(len(idx)) * cfg.dt / cfg.disturbance_tau_s)
+        if d is not None and len(a) == len(idx):  # a point per step: the estimate goes into each step's c
+            c = c + fade[:, None] * d
+        if d is None or len(a) == len(idx):
+            dyn = discretise_zoh(a, b, c, cfg.dt)
+            return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
+        m = b.shape[-1]
+        dyn = discretise_zoh(a, np.concatenate([b, np.broadcast_to(d[:, None], (*b.shape[:-1], 1))], -1), c, cfg.dt)
+        return DiscreteAffine(dyn.ad[idx], dyn.bd[idx, :, :m], dyn.cd[idx] + fade[:, None] * dyn.bd[idx, :, m])
 
     def _solve(
         self, state: FloatArray, ref: Horizon, info: dict[str, float]
@@ -412,21 +460,23 @@ class CascadeMPC:
         cfg, p = self.config, self.params
         n, na = cfg.horizon, cfg.attitude_horizon
         t0 = time.perf_counter()
-        xs, us = self._operating_points(state)
-        a, b, c = self._linearise(xs, us)
+        a, b, c, x_op, u_op, idx = self._linearise(*self._operating_points(state))
+        d = None
         if cfg.disturbance_gain > 0.0:
-            c = self._update_disturbance(state, xs[0], us[0], a[0], b[0], c)
+            self._update_disturbance(state, x_op[0], u_op[0], a[0], b[0], c[0])
+            d = np.concatenate([np.zeros(6), self._disturbance])  # on the rows of v̇ and ω̇
         ps, at = self._ps, self._at
-        x_op, u_op = xs[: len(a)], us[: len(a)]
         # Position stage model in (z, w): the affine term absorbs every state held at x̄_k and ū_k's yaw differential.
         w_bar = u_op @ self._t_pinv.T
         b_ps = b[:, ps]
         b_z = b_ps @ self._t
         held = a[:, ps[:, None], self._ps_held] @ x_op[:, self._ps_held, None] + b_ps @ u_op[:, :, None]
         c_z = c[:, ps] + (held - b_z @ w_bar[:, :, None])[:, :, 0]
-        pos_dyn = _stack(discretise_zoh(a[:, ps[:, None], ps], b_z, c_z, cfg.dt), n)
+        pos_dyn = self._discretise(a[:, ps[:, None], ps], b_z, c_z, None if d is None else d[ps], idx)
         c_a = c[:, at] + (a[:, at[:, None], self._at_held] @ x_op[:, self._at_held, None])[:, :, 0]
-        att_dyn = _augment_collective(_stack(discretise_zoh(a[:, at[:, None], at], b[:, at], c_a, cfg.dt), na))
+        att_dyn = _augment_collective(
+            self._discretise(a[:, at[:, None], at], b[:, at], c_a, None if d is None else d[at], idx[:na])
+        )
         info["lin_ms"] = (time.perf_counter() - t0) * 1e3
 
         # Position stage.
@@ -484,20 +534,20 @@ class CascadeMPC:
         return "solved", u_plan, positions
 
     def _update_disturbance(
-        self, state: FloatArray, x0: FloatArray, u0: FloatArray, a0: FloatArray, b0: FloatArray, c: FloatArray
-    ) -> FloatArray:
-        """Offset-free prediction: the model's residual on the accelerations, estimated from the last tick, added to c.
+        self, state: FloatArray, x0: FloatArray, u0: FloatArray, a0: FloatArray, b0: FloatArray, c0: FloatArray
+    ) -> None:
+        """Offset-free prediction: the model's residual on the accelerations, estimated from the last tick.
 
         f(x̄_0, ū_0) is recovered from the affine term (c = f − A x̄ − B ū). The
         residual is the measured mean acceleration over the last tick (Δv / Ts,
         Δω / Ts) minus the model's (trapezoid of f at both ends under the
-        applied input), low-pass filtered with ``disturbance_gain`` and bounded;
-        it is added to the velocity and rate rows of c, fading over the horizon
+        applied input), low-pass filtered with ``disturbance_gain`` and bounded.
+        :meth:`_discretise` adds it to the velocity and rate rows of c, fading over the horizon
         as exp(−k Ts / disturbance_tau_s) (a model error that depends on the
-        state is not constant along the prediction). Returns c (N, 12).
+        state is not constant along the prediction).
         """
         cfg = self.config
-        f0 = c[0] + a0 @ x0 + b0 @ u0
+        f0 = c0 + a0 @ x0 + b0 @ u0
         self._f_now = (f0, u0, b0)
         if self._last_tick is not None:
             x_prev, f_prev = self._last_tick
@@ -506,10 +556,6 @@ class CascadeMPC:
             if np.all(np.isfinite(residual)):
                 d = self._disturbance + cfg.disturbance_gain * (residual - self._disturbance)
                 self._disturbance = np.clip(d, -cfg.disturbance_max, cfg.disturbance_max)
-        c = np.repeat(c, cfg.horizon, 0) if len(c) == 1 else c.copy()  # one row per step: the estimate fades
-        fade = np.exp(-np.arange(len(c)) * cfg.dt / cfg.disturbance_tau_s)
-        c[:, 6:12] += fade[:, None] * self._disturbance
-        return c
 
     def _predicted_trajectory(
         self, state: FloatArray, z_pred: FloatArray, att_pred: FloatArray, u_plan: FloatArray
@@ -542,14 +588,6 @@ def move_steps(cfg: MPCConfig) -> NDArray[np.int64]:
     steps = i * (i + 1) // 2 if cfg.move_blocking == "triangular" else np.where(i == 0, 0, 1 + (i - 1) ** 2)
     last = min(cfg.horizon, cfg.attitude_horizon)
     return np.maximum(i, np.minimum(steps, last - cfg.control_horizon + i))
-
-
-def _stack(dyn: DiscreteAffine, n: int) -> DiscreteAffine:
-    """N models: the one linearisation repeated, or the LTV stack cut (or held at its last) to n."""
-    if dyn.ad.shape[0] == n:
-        return dyn
-    idx = np.minimum(np.arange(n), dyn.ad.shape[0] - 1)
-    return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
 
 
 def _augment_collective(dyn: DiscreteAffine) -> DiscreteAffine:

@@ -110,6 +110,11 @@ MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "du_max": ("limit on each rotor's input change per tick", 1e-3, 100.0),
     "max_tilt_rad": ("limit on the planned roll and pitch [rad]", 1e-3, 1.5),
     "linearisation": ("ltv (along the last prediction) or current (about the measured state)", None, None),
+    "linearisation_spacing_s": (
+        "ltv: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)",
+        0.0,
+        10.0,
+    ),
     "qp_max_iter": ("OSQP iteration limit per QP", 1, 1_000_000),
     "qp_eps": ("OSQP absolute and relative tolerance", 1e-10, 1.0),
     "time_budget_ms": ("a tick computing longer than this is a failure (fallback ladder)", 0.1, 1e5),
