@@ -150,7 +150,7 @@ def test_a_sweep_point_the_nnmpc_tracks_the_4_m_s_circle_better_than_rotorpy_s_c
     """One cell of the README's sweep, shortened to 10 s (the metric is over 5-10 s): the shipped model on
     RotorPy's plant at 100 Hz, no fallback tick, and the issue's targets at this point as bounds: below
     rotorpy-se3 (flown here), and 50 % below nmpc-nominal's 0.147 m measured at this point in the README's
-    sweep (not flown here: IPOPT takes 35-50 ms a tick). The NNMPC measured 0.010 m there, rotorpy-se3 0.26 m."""
+    sweep (not flown here: IPOPT takes 11-17 ms a tick). The NNMPC measured 0.004 m there, rotorpy-se3 0.26 m."""
     spec = SweepSpec(
         vehicle="hummingbird",
         plant="rotorpy",
