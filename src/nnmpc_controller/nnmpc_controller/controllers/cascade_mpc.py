@@ -6,7 +6,10 @@ Every tick, with x̄ the measured state and ū the last applied input:
    Jacobians through the network for the neural ODE, eq. 12/25), with the
    affine term c kept (:mod:`..linearise`). With ``linearisation = "ltv"``
    the model is instead linearised at every step of the previous tick's
-   predicted trajectory, shifted by one tick (eq. 29).
+   predicted trajectory, shifted by one tick (eq. 29), or with
+   ``linearisation_spacing_s`` > 0 at every round(spacing / dt)-th step,
+   each point's model held over its block (every vehicle but the paper's:
+   0.05 s, 10 points of a 50-step horizon at 100 Hz).
 2. **Position stage** ("thrust and attitude targets"). The states that
    position depends on, z = (x, y, z, φ, θ, vx, vy, vz, p, q), and three
    virtual inputs w = (U, dφ, dθ): the collective U = mean(u) and the roll
@@ -444,11 +447,12 @@ class CascadeMPC:
         Γ_j (c_j + e^(−k Ts / τ) d) = cd_j + e^(−k Ts / τ) Γ_j d with j = idx[k].
         """
         cfg = self.config
-        fade = np.exp(-np.arange(len(idx)) * cfg.dt / cfg.disturbance_tau_s)
-        if d is not None and len(a) == len(idx):  # a point per step: the estimate goes into each step's c
-            c = c + fade[:, None] * d
-        if d is None or len(a) == len(idx):
+        if d is None:
             dyn = discretise_zoh(a, b, c, cfg.dt)
+            return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
+        fade = np.exp(-np.arange(len(idx)) * cfg.dt / cfg.disturbance_tau_s)
+        if len(a) == len(idx):  # a point per step: the estimate goes into each step's c, as it always did
+            dyn = discretise_zoh(a, b, c + fade[:, None] * d, cfg.dt)
             return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
         m = b.shape[-1]
         dyn = discretise_zoh(a, np.concatenate([b, np.broadcast_to(d[:, None], (*b.shape[:-1], 1))], -1), c, cfg.dt)
