@@ -179,10 +179,42 @@ def run_node(
         # exception ("Unable to convert call argument '0' to Python object", seen once on the CI machine
         # at Ctrl-C): the stop was asked for, so it is a clean stop
     finally:
+        watchdog: list[Any] = []
         if node is not None:
-            close_node(node)
+            close_node(node, on_closed=lambda: watchdog.append(_teardown_watchdog(status)))
         rclpy.try_shutdown()
+        for timer in watchdog:
+            timer.cancel()
     return status
+
+
+TEARDOWN_LIMIT_S = 3.0  # wall s for destroy_node and rclpy's shutdown, once a node has closed and its acks came
+
+
+def _teardown_watchdog(status: int) -> Any:
+    """End the process with ``status`` if DDS's teardown outlasts :data:`ACK_WAIT_S` + :data:`TEARDOWN_LIMIT_S`.
+
+    Started once the node's own ``close`` has returned: its work is done (the bag finished, the last messages
+    sent). Fast DDS's participant teardown once outlasted the launcher's 10 s stop on the CI machine (traj_gen,
+    killed with SIGKILL, and the flight reported failed with nothing lost); then the process says so and exits.
+    Returns the started timer (``threading.Timer``), which :func:`run_node` cancels once the teardown is done.
+    """
+    import threading
+
+    limit = ACK_WAIT_S + TEARDOWN_LIMIT_S
+
+    def hung() -> None:
+        print(
+            f"[WARN] rclpy's teardown did not end within {limit:g} s of the node's close; exiting (its work was done)",
+            file=sys.stderr,
+            flush=True,
+        )
+        exit_now(status)
+
+    timer = threading.Timer(limit, hung)
+    timer.daemon = True
+    timer.start()
+    return timer
 
 
 def init_node_process(args: list[str] | None = None) -> None:
@@ -206,12 +238,14 @@ def subscribed_by(node: Any, topic: str, name: str) -> bool:
     return any(info.node_name == name for info in node.get_subscriptions_info_by_topic(topic))
 
 
-def close_node(node: Any) -> None:
-    """The end of a node: its own ``close`` (if any), its last messages acknowledged (at most
-    :data:`ACK_WAIT_S`), then ``destroy_node``."""
+def close_node(node: Any, on_closed: Callable[[], None] | None = None) -> None:
+    """The end of a node: its own ``close`` (if any), then ``on_closed``, its last messages acknowledged (at
+    most :data:`ACK_WAIT_S`), then ``destroy_node``."""
     close = getattr(node, "close", None)
     if close is not None:
         close()
+    if on_closed is not None:
+        on_closed()
     _wait_for_acks(node, ACK_WAIT_S)
     node.destroy_node()
 
