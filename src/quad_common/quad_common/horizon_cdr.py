@@ -30,52 +30,28 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_common.cdr import CDR_LE, cdr_struct, string_bytes
 from quad_common.errors import HorizonError
 from quad_common.horizon import Horizon, HorizonPoint, validate_horizon
 
 __all__ = ["cdr_to_horizon", "horizon_to_cdr"]
 
-_CDR_LE = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<iI")
 _TRANSFORM = struct.Struct("<7d")
 
 
-def _string_bytes(text: str) -> bytes:
-    return text.encode() + b"\x00"
-
-
 @lru_cache(maxsize=16)
 def _layout(n_points: int, frame_id: str, joint: str) -> struct.Struct:
     """The struct format of a horizon of ``n_points`` with one transform, velocity and acceleration each."""
-    fmt, offset = ["<"], 0
-
-    def put(code: str, size: int, count: int = 1) -> None:
-        nonlocal offset
-        pad = -offset % size
-        if pad:
-            fmt.append(f"{pad}x")
-        fmt.append(f"{count}{code}" if count != 1 else code)
-        offset += pad + size * count
-
-    put("i", 4)
-    put("I", 4)  # stamp
-    put("I", 4)
-    put("s", 1, len(_string_bytes(frame_id)))  # frame_id
-    put("I", 4)
-    put("I", 4)
-    put("s", 1, len(_string_bytes(joint)))  # joint_names: one
-    put("I", 4)  # the number of points
-    for _ in range(n_points):
-        put("I", 4)
-        put("d", 8, 7)  # one transform: translation, rotation
-        put("I", 4)
-        put("d", 8, 6)  # one velocity: linear, angular
-        put("I", 4)
-        put("d", 8, 6)  # one acceleration
-        put("i", 4)
-        put("I", 4)  # time_from_start
-    return struct.Struct("".join(fmt))
+    head = [("i", 4, 1), ("I", 4, 1)]  # stamp
+    head += [("I", 4, 1), ("s", 1, len(string_bytes(frame_id)))]  # frame_id
+    head += [("I", 4, 1), ("I", 4, 1), ("s", 1, len(string_bytes(joint)))]  # joint_names: one
+    head += [("I", 4, 1)]  # the number of points
+    point = [("I", 4, 1), ("d", 8, 7)]  # one transform: translation, rotation
+    point += [("I", 4, 1), ("d", 8, 6), ("I", 4, 1), ("d", 8, 6)]  # one velocity, one acceleration: linear, angular
+    point += [("i", 4, 1), ("I", 4, 1)]  # time_from_start
+    return cdr_struct(head + point * n_points)
 
 
 def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_id: str = "world") -> bytes:
@@ -87,8 +63,8 @@ def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_i
     sec, nanosec = divmod(int(t_ns), 1_000_000_000)
     if not -(2**31) <= sec < 2**31:
         raise HorizonError(f"reference stamp t = {sec} s: beyond a ROS time stamp (int32 seconds)")
-    values: list[object] = [sec, nanosec, len(_string_bytes(frame_id)), _string_bytes(frame_id)]
-    values += [1, len(_string_bytes(joint)), _string_bytes(joint), len(points)]
+    values: list[object] = [sec, nanosec, len(string_bytes(frame_id)), string_bytes(frame_id)]
+    values += [1, len(string_bytes(joint)), string_bytes(joint), len(points)]
     for j, point in enumerate(points):
         px, py, pz = (float(v) for v in point.position)
         vx, vy, vz = (float(v) for v in point.velocity)
@@ -97,7 +73,7 @@ def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_i
         values += [1, px, py, pz, 0.0, 0.0, math.sin(half), math.cos(half)]
         values += [1, vx, vy, vz, 0.0, 0.0, float(point.yaw_rate), 1, ax, ay, az, 0.0, 0.0, 0.0]
         values += divmod(round(j * dt * 1e9), 1_000_000_000)
-    return _CDR_LE + _layout(len(points), frame_id, joint).pack(*values)
+    return CDR_LE + _layout(len(points), frame_id, joint).pack(*values)
 
 
 class _Cursor:

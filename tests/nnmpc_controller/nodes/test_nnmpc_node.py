@@ -13,9 +13,10 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -74,7 +75,7 @@ def test_nnmpc_tick_publishes_every_diagnostic_and_the_predicted_path(nnmpc_node
     assert values["qp_status"] == "solved" and float(values["fallback_level"]) == 0.0
     assert values["model_id"] == load_artifact().model_id
     assert float(values["lin_ms"]) + float(values["qp_ms"]) <= float(values["total_ms"]) + 1e-6
-    path = node._path_pub.publish.messages[-1]
+    path = deserialize_message(node._path_pub.publish.messages[-1], Path)  # published as its CDR bytes
     assert len(path.poses) == node.controller.config.horizon + 1
 
 
@@ -143,7 +144,7 @@ def test_a_stale_reference_holds_the_position_where_it_went_stale(nnmpc_node):
     assert diag.status[0].level == WARN and "stale" in diag.status[0].message
     node._on_odom(state_to_odometry(hover_state((1.2, 2.0, 3.0)), 1_600_000_000))
     np.testing.assert_allclose(node._hold_state[0:3], [1.0, 2.0, 3.0])  # latched, not following the vehicle
-    path = node._path_pub.publish.messages[-1]
+    path = deserialize_message(node._path_pub.publish.messages[-1], Path)
     end = path.poses[-1].pose.position
     assert math.dist((end.x, end.y, end.z), (1.0, 2.0, 3.0)) < 0.2  # the plan goes back to the hold point
     node._on_reference(_hold_reference(1.7, (5.0, 5.0, 5.0)))

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from nav_msgs.msg import Path
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -192,7 +193,7 @@ def test_controller_publishes_the_predicted_path_when_it_has_one(controller_node
     node.controller.compute = lambda state, ref: ControlOutput(u=np.full(4, 4.905), predicted_positions=predicted)
     node._on_reference(_reference(0.0))
     node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
-    path = capture.messages[-1]
+    path = deserialize_message(capture.messages[-1], Path)  # published as its CDR bytes
     assert path.header.frame_id == "world" and len(path.poses) == 3
     np.testing.assert_allclose(
         [[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path.poses], predicted

@@ -28,7 +28,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from nnmpc_controller.controllers import guard_command
 from nnmpc_controller.nodes import controller_config as rules
 from nnmpc_controller.nodes import controller_policy as policy
-from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_msg
+from nnmpc_controller.nodes.controller_messages import diagnostic_msg, path_cdr
 from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
 from quad_common.horizon_cdr import cdr_to_horizon
@@ -271,8 +271,9 @@ class ControllerNode(Node):
             if guard == "non-finite":
                 level, message = DiagnosticStatus.ERROR, f"{message}; non-finite command replaced by hover"
         self._cmd_pub.publish(command_to_msg(u, t_ns, self.params.input_quantity))
-        if predicted is not None:
-            self._path_pub.publish(path_msg(t_ns, predicted, self.dt))
+        path = None if predicted is None else path_cdr(t_ns, predicted, self.dt)
+        if path is not None:  # None: no prediction, or a non-finite one (no path drawn from it)
+            self._path_pub.publish(path)
         model_id = getattr(self.controller, "model_id", "")
         values = policy.diagnostic_values(t_ns, guard, model_id, {"config_id": self._config_id, **info}, u)
         self._diag_pub.publish(diagnostic_msg(t_ns, level, message, self.controller.name, values))

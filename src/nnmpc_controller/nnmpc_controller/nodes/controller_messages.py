@@ -4,43 +4,48 @@ Message construction only (no rclpy node, no publishing), so the node stays
 an adapter and the layout of both messages is tested on its own. Point j of
 the path is at the tick's stamp + j ``dt``, frame ``world``; the diagnostic
 carries one status named ``nnmpc_controller`` whose hardware id is the
-controller's name.
+controller's name. The path is built as its CDR bytes (:func:`path_cdr`, the
+bytes rclpy's ``serialize_message`` gives for the ``nav_msgs/Path``): a Python
+``PoseStamped`` per point and rclpy's serialisation took about 0.2 ms a tick.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
+from struct import Struct
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path
 
 from nnmpc_controller.nodes.controller_policy import path_points
+from quad_common.cdr import CDR_LE, cdr_struct, string_bytes
 from quad_common.conversions import ns_to_stamp
 
-__all__ = ["FRAME_ID", "STATUS_NAME", "diagnostic_msg", "path_msg"]
+__all__ = ["FRAME_ID", "STATUS_NAME", "diagnostic_msg", "path_cdr"]
 
 FRAME_ID = "world"
 STATUS_NAME = "nnmpc_controller"
 
 
-def path_msg(t_ns: int, positions: Any, dt: float) -> Path | None:
-    """The predicted positions (n, 3) as a Path, point j stamped t + j ``dt``; None if they are not finite (n, 3)."""
+@lru_cache(maxsize=8)
+def _path_layout(n_poses: int) -> Struct:
+    """nav_msgs/Path of ``n_poses`` poses in :data:`FRAME_ID`: header, then each PoseStamped's header and pose."""
+    header = [("i", 4, 1), ("I", 4, 1), ("I", 4, 1), ("s", 1, len(string_bytes(FRAME_ID)))]  # stamp, frame_id
+    return cdr_struct([*header, ("I", 4, 1), *([*header, ("d", 8, 7)] * n_poses)])  # poses: position, orientation
+
+
+def path_cdr(t_ns: int, positions: Any, dt: float) -> bytes | None:
+    """The predicted positions (n, 3) as a nav_msgs/Path's CDR bytes, point j stamped t + j ``dt``, level
+    (orientation w = 1); None if they are not finite (n, 3). Stamps are ``ns_to_stamp``'s (seconds, nanoseconds)."""
     points = path_points(t_ns, positions, dt)
     if points is None:
         return None
-    path = Path()
-    ns_to_stamp(t_ns, path.header.stamp)
-    path.header.frame_id = FRAME_ID
+    frame = string_bytes(FRAME_ID)
+    values: list[object] = [*divmod(int(t_ns), 1_000_000_000), len(frame), frame, len(points)]
     for stamp_ns, (x, y, z) in points:
-        pose = PoseStamped()
-        ns_to_stamp(stamp_ns, pose.header.stamp)
-        pose.header.frame_id = FRAME_ID
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
-        pose.pose.orientation.w = 1.0
-        path.poses.append(pose)
-    return path
+        values += [*divmod(stamp_ns, 1_000_000_000), len(frame), frame, x, y, z, 0.0, 0.0, 0.0, 1.0]
+    return CDR_LE + _path_layout(len(points)).pack(*values)
 
 
 def diagnostic_msg(
