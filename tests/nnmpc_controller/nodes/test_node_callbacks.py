@@ -201,6 +201,19 @@ def test_controller_publishes_the_predicted_path_when_it_has_one(controller_node
     assert [p.header.stamp.nanosec for p in path.poses] == [0, 100_000_000, 200_000_000]
 
 
+def test_a_non_finite_prediction_publishes_the_command_and_no_path(controller_node):
+    from nnmpc_controller.controllers import ControlOutput
+
+    node = controller_node
+    node._path_pub.publish = paths = Capture()
+    predicted = np.array([[0.0, 0.0, 3.0], [np.nan, 0.0, 3.0]])
+    node.controller.compute = lambda state, ref: ControlOutput(u=np.full(4, 4.905), predicted_positions=predicted)
+    node._on_reference(_reference(0.0))
+    node._on_odom(state_to_odometry(np.r_[0, 0, 3.0, np.zeros(9)], 0))
+    assert not paths.messages
+    np.testing.assert_allclose(node._cmd_pub.publish.messages[-1].data, [4.905] * 4)
+
+
 def test_controller_survives_a_controller_bug(controller_node):
     node = controller_node
 
