@@ -45,3 +45,11 @@ def test_the_path_s_bytes_are_rclpy_s_serialisation_of_the_same_message(n, t_ns,
 @pytest.mark.parametrize("positions", [np.array([[0.0, np.nan, 1.0]]), np.zeros((3, 2)), np.zeros(3)])
 def test_no_path_from_a_prediction_that_is_not_finite_n_by_3(positions) -> None:
     assert path_cdr(0, positions, 0.1) is None
+
+
+def test_no_path_whose_stamps_a_ros_time_cannot_carry() -> None:
+    """The fuzzed odometry at 2^31 - 2 s: its 21-point path at 0.1 s would end past int32 seconds."""
+    end_ns = 2**31 * 1_000_000_000
+    assert path_cdr(end_ns - 2_000_000_001, np.zeros((21, 3)), 0.1) is not None  # its last point: 1 ns before
+    assert path_cdr(end_ns - 2_000_000_000, np.zeros((21, 3)), 0.1) is None
+    assert path_cdr(-1, np.zeros((1, 3)), 0.1) is None

@@ -28,6 +28,9 @@ FRAME_ID = "world"
 STATUS_NAME = "nnmpc_controller"
 
 
+_STAMP_END_NS = 2**31 * 1_000_000_000  # the first stamp builtin_interfaces/Time (int32 seconds) cannot carry
+
+
 @lru_cache(maxsize=8)
 def _path_layout(n_poses: int) -> Struct:
     """nav_msgs/Path of ``n_poses`` poses in :data:`FRAME_ID`: header, then each PoseStamped's header and pose."""
@@ -37,9 +40,10 @@ def _path_layout(n_poses: int) -> Struct:
 
 def path_cdr(t_ns: int, positions: Any, dt: float) -> bytes | None:
     """The predicted positions (n, 3) as a nav_msgs/Path's CDR bytes, point j stamped t + j ``dt``, level
-    (orientation w = 1); None if they are not finite (n, 3). Stamps are ``ns_to_stamp``'s (seconds, nanoseconds)."""
+    (orientation w = 1); None if they are not finite (n, 3), or if a stamp is beyond ``builtin_interfaces/Time``
+    (int32 seconds: the path of a tick 2 s before that end). Stamps are ``ns_to_stamp``'s (seconds, nanoseconds)."""
     points = path_points(t_ns, positions, dt)
-    if points is None:
+    if points is None or not all(0 <= stamp < _STAMP_END_NS for stamp in (t_ns, points[-1][0])):
         return None
     frame = string_bytes(FRAME_ID)
     values: list[object] = [*divmod(int(t_ns), 1_000_000_000), len(frame), frame, len(points)]
