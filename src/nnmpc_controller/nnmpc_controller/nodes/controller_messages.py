@@ -4,8 +4,9 @@ Message construction only (no rclpy node, no publishing), so the node stays
 an adapter and the layout of both messages is tested on its own. Point j of
 the path is at the tick's stamp + j ``dt``, frame ``world``; the diagnostic
 carries one status named ``nnmpc_controller`` whose hardware id is the
-controller's name. The path is built as its CDR bytes (:func:`path_cdr`, the
-bytes rclpy's ``serialize_message`` gives for the ``nav_msgs/Path``): a Python
+controller's name. The path is built as its CDR bytes (:func:`path_cdr`: what
+rclpy's ``serialize_message`` gives for the ``nav_msgs/Path``, with zeros in the
+alignment padding where rclpy leaves what its buffer held): a Python
 ``PoseStamped`` per point and rclpy's serialisation took about 0.2 ms a tick.
 """
 
