@@ -13,9 +13,10 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterable
 
-__all__ = ["CDR_LE", "cdr_struct", "string_bytes"]
+__all__ = ["CDR_LE", "TIME_END_NS", "cdr_struct", "string_bytes"]
 
 CDR_LE = b"\x00\x01\x00\x00"
+TIME_END_NS = 2**31 * 1_000_000_000  # builtin_interfaces/Time has int32 seconds: stamps lie in [-this, this)
 
 
 def string_bytes(text: str) -> bytes:

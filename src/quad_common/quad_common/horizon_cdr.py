@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common.cdr import CDR_LE, cdr_struct, string_bytes
+from quad_common.cdr import CDR_LE, TIME_END_NS, cdr_struct, string_bytes
 from quad_common.errors import HorizonError
 from quad_common.horizon import Horizon, HorizonPoint, validate_horizon
 
@@ -61,7 +61,7 @@ def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_i
     """
     joint = "base_link"
     sec, nanosec = divmod(int(t_ns), 1_000_000_000)
-    if not -(2**31) <= sec < 2**31:
+    if not -TIME_END_NS <= int(t_ns) < TIME_END_NS:
         raise HorizonError(f"reference stamp t = {sec} s: beyond a ROS time stamp (int32 seconds)")
     values: list[object] = [sec, nanosec, len(string_bytes(frame_id)), string_bytes(frame_id)]
     values += [1, len(string_bytes(joint)), string_bytes(joint), len(points)]

@@ -20,7 +20,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from nnmpc_controller.nodes.controller_policy import path_points
-from quad_common.cdr import CDR_LE, cdr_struct, string_bytes
+from quad_common.cdr import CDR_LE, TIME_END_NS, cdr_struct, string_bytes
 from quad_common.conversions import ns_to_stamp
 
 __all__ = ["FRAME_ID", "STATUS_NAME", "diagnostic_msg", "path_cdr"]
@@ -29,13 +29,13 @@ FRAME_ID = "world"
 STATUS_NAME = "nnmpc_controller"
 
 
-_STAMP_END_NS = 2**31 * 1_000_000_000  # the first stamp builtin_interfaces/Time (int32 seconds) cannot carry
+_FRAME = string_bytes(FRAME_ID)
 
 
 @lru_cache(maxsize=8)
 def _path_layout(n_poses: int) -> Struct:
     """nav_msgs/Path of ``n_poses`` poses in :data:`FRAME_ID`: header, then each PoseStamped's header and pose."""
-    header = [("i", 4, 1), ("I", 4, 1), ("I", 4, 1), ("s", 1, len(string_bytes(FRAME_ID)))]  # stamp, frame_id
+    header = [("i", 4, 1), ("I", 4, 1), ("I", 4, 1), ("s", 1, len(_FRAME))]  # stamp, frame_id
     return cdr_struct([*header, ("I", 4, 1), *([*header, ("d", 8, 7)] * n_poses)])  # poses: position, orientation
 
 
@@ -44,12 +44,11 @@ def path_cdr(t_ns: int, positions: Any, dt: float) -> bytes | None:
     (orientation w = 1); None if they are not finite (n, 3), or if a stamp is beyond ``builtin_interfaces/Time``
     (int32 seconds: the path of a tick 2 s before that end). Stamps are ``ns_to_stamp``'s (seconds, nanoseconds)."""
     points = path_points(t_ns, positions, dt)
-    if points is None or not all(0 <= stamp < _STAMP_END_NS for stamp in (t_ns, points[-1][0])):
+    if points is None or not all(0 <= stamp < TIME_END_NS for stamp in (t_ns, points[-1][0])):
         return None
-    frame = string_bytes(FRAME_ID)
-    values: list[object] = [*divmod(int(t_ns), 1_000_000_000), len(frame), frame, len(points)]
+    values: list[object] = [*divmod(int(t_ns), 1_000_000_000), len(_FRAME), _FRAME, len(points)]
     for stamp_ns, (x, y, z) in points:
-        values += [*divmod(stamp_ns, 1_000_000_000), len(frame), frame, x, y, z, 0.0, 0.0, 0.0, 1.0]
+        values += [*divmod(stamp_ns, 1_000_000_000), len(_FRAME), _FRAME, x, y, z, 0.0, 0.0, 0.0, 1.0]
     return CDR_LE + _path_layout(len(points)).pack(*values)
 
 
