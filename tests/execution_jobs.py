@@ -71,3 +71,10 @@ def _address(hex_addr: str) -> str:
     import ipaddress
 
     return str(ipaddress.IPv6Address(b"".join(words)))
+
+
+def as_metrics(fn_name: str, *args: object) -> dict[str, object]:
+    """A trial's result (a dict of figures): one of the jobs above, by name, as the figure ``value``; a float
+    figure beside it and a nested one, to check that a trial's result comes back whole."""
+    value = globals()[fn_name](*args)
+    return {"value": value, "half": value / 2 if isinstance(value, int) else None, "nested": {"args": list(args)}}

@@ -31,6 +31,7 @@ import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from nnmpc_controller.tools.progress import Progress
@@ -45,6 +46,7 @@ __all__ = [
     "RunStats",
     "check_graph_domains",
     "run_jobs",
+    "run_trials",
     "thread_env",
 ]
 
@@ -232,6 +234,108 @@ def run_jobs(
     if failures:
         raise JobsFailed(sorted(failures, key=lambda f: f.index), results)
     return results  # type: ignore[return-value]  # no None left once nothing failed
+
+
+def run_trials(
+    jobs: Sequence[Job[dict[str, Any]]],
+    execution: Execution = SERIAL,
+    *,
+    storage: Path,
+    name: str = "sweep",
+    cpus_per_trial: int = 1,
+    progress: bool = True,
+    title: str = "",
+    stats: RunStats | None = None,
+) -> list[dict[str, Any]]:
+    """:func:`run_jobs` for jobs that are trials of a search (each returns a dict of its metrics): serially in
+    process, or as the trials of one Ray Tune run (``storage / name``: Tune's experiment folder, each trial's
+    reported metrics and TensorBoard events), ``cpus_per_trial`` CPUs each. The results come back in the order
+    of ``jobs``; a trial that raises, or whose worker dies, is run once more (Tune's ``max_failures``); the
+    failures of the rest are :class:`JobsFailed`, as for :func:`run_jobs`."""
+    stats = stats if stats is not None else RunStats()
+    if execution.serial or not jobs:
+        return run_jobs(jobs, SERIAL, progress=progress, title=title, stats=stats)
+    # Ctrl-C: KeyboardInterrupt out of Tuner.fit, as for every other run (Tune's own handler would wind the
+    # run down and return); the output: this module's progress bar, not Tune's tables. Both read at import.
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    t0 = time.monotonic()
+    with Progress(len(jobs), enabled=progress) as bar, _ray_session(execution) as ray:
+        stats.start_s = time.monotonic() - t0
+        stats.workers = int(ray.cluster_resources().get("CPU", execution.workers))
+        grid = _fit_trials(jobs, storage, name, cpus_per_trial, _trial_bar(bar, jobs, title))
+        bar.update(len(jobs), f"{title}{sum(t.error is None for t in grid)}/{len(jobs)} done")
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    stats.job_s = [None] * len(jobs)
+    failures = []
+    for trial in grid:
+        i = int(trial.config["job"])
+        if trial.error is not None or "job_result" not in trial.metrics:
+            error = _error_text(trial.error) if trial.error is not None else "the trial reported no result"
+            failures.append(JobFailure(i, jobs[i].name, jobs[i].describe(), error, RETRIES + 1))
+            continue
+        results[i], stats.job_s[i] = trial.metrics["job_result"], float(trial.metrics["job_seconds"])
+    stats.wall_s = time.monotonic() - t0
+    if failures:
+        raise JobsFailed(sorted(failures, key=lambda f: f.index), results)
+    return results  # type: ignore[return-value]  # no None left once nothing failed
+
+
+def _fit_trials(jobs: Sequence[Job[dict[str, Any]]], storage: Path, name: str, cpus: int, bar: Any) -> Any:
+    """One Tune run over the jobs (a grid over their indices, costliest first); its ResultGrid."""
+    from ray import tune
+
+    order = sorted(range(len(jobs)), key=lambda i: (-jobs[i].cost, i))
+    trainable = tune.with_resources(tune.with_parameters(_tune_trial, jobs=list(jobs)), {"cpu": cpus})
+    tuner = tune.Tuner(
+        trainable,
+        param_space={"job": tune.grid_search(order)},
+        tune_config=tune.TuneConfig(
+            reuse_actors=True,  # a trial per worker process, not a new process (and its imports) per trial
+            trial_name_creator=lambda t: f"job_{int(t.config['job']):03d}",
+            trial_dirname_creator=lambda t: f"job_{int(t.config['job']):03d}",
+        ),
+        run_config=tune.RunConfig(
+            name=name,
+            storage_path=str(storage.resolve()),
+            verbose=0,
+            failure_config=tune.FailureConfig(max_failures=RETRIES),
+            callbacks=[bar],
+        ),
+    )
+    return tuner.fit()
+
+
+def _tune_trial(config: Mapping[str, Any], jobs: Sequence[Job[dict[str, Any]]]) -> None:
+    """A Tune trial: job ``config["job"]`` under one thread per library; its result reported whole, and its
+    numbers each on their own (Tune's tables and TensorBoard show those)."""
+    from ray import tune
+
+    job = jobs[int(config["job"])]
+    result, seconds = _run_one(job.fn, job.args, job.kwargs)
+    numbers = {k: v for k, v in result.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    tune.report({**numbers, "job_result": result, "job_seconds": seconds})
+
+
+def _trial_bar(bar: Progress, jobs: Sequence[Job[Any]], title: str) -> Any:
+    """A Tune callback (run in the driver) that moves this module's progress bar as each trial ends."""
+    from ray import tune
+
+    class TrialBar(tune.Callback):
+        done = 0
+
+        def on_trial_complete(self, iteration: int, trials: Any, trial: Any, **info: Any) -> None:
+            self._step(trial, "")
+
+        def on_trial_error(self, iteration: int, trials: Any, trial: Any, **info: Any) -> None:
+            self._step(trial, " FAILED")
+
+        def _step(self, trial: Any, note: str) -> None:
+            self.done += 1
+            job = jobs[int(trial.config["job"])]
+            bar.update(self.done, f"{title}{job.name}{note} ({len(jobs) - self.done} left)")
+
+    return TrialBar()
 
 
 def _run_serial(

@@ -130,7 +130,7 @@ BACKED: dict[tuple[str, str], tuple[Any, str, Callable[[Any], Any]]] = {
     ("layout", "vehicle"): (build_layout, "vehicle", same),
     **{
         (command, dest): (Execution, name, same)
-        for command in ("experiment", "collect", "bench")
+        for command in ("experiment", "collect", "bench", "train")
         for dest, name in (("workers", "workers"), ("ray_address", "address"))
     },
 }
@@ -147,6 +147,7 @@ CLI_ONLY = {
     ("collect", "quiet"),
     ("train", "quiet"),
     ("train", "vehicle"),  # "" = the vehicle the bags record: checked in tests/nnmpc_controller/learning
+    ("train", "sweep"),  # None: one model, no sweep
     ("eval-model", "vehicle"),  # "" = the vehicle the model records
     ("eval-model", "model"),  # eval_model's model_dir is positional: None is the shipped model there too
     ("bench", "what"),

@@ -25,6 +25,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from bagtopics import flight_topics
+from marked import left_running, marked_pids
 from nnmpc_controller.bags.reader import read_flight
 from quad_common.domains import claim_domain
 
@@ -63,17 +64,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         mark = uuid.uuid4().hex
         proc = _collect(folder, *extra, mark=mark)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        (folder / "left_running.json").write_text(json.dumps(_left_running(mark)))
+        (folder / "left_running.json").write_text(json.dumps(left_running(mark)))
         out[name] = folder
     return out
-
-
-def _left_running(mark: str, wait_s: float = 10.0) -> list[str]:
-    """The command lines of the processes that inherited ``mark`` and still run ``wait_s`` after its end."""
-    deadline = time.monotonic() + wait_s
-    while _marked_pids(mark) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    return [Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ")[:120].decode() for p in _marked_pids(mark)]
 
 
 @pytest.mark.timeout(600)
@@ -167,18 +160,6 @@ def test_a_fixed_domain_held_by_another_flight_is_refused_before_anything_starts
     assert time.monotonic() - t0 < 60  # refused, not flown
 
 
-def _marked_pids(mark: str) -> list[int]:
-    pids = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                if f"NNMPC_TEST_MARK={mark}".encode() in Path(f"/proc/{entry}/environ").read_bytes():
-                    pids.append(int(entry))
-            except OSError:
-                pass
-    return pids
-
-
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("separate", [False, True], ids=["composed", "separate-processes"])
 def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path: Path, separate: bool) -> None:
@@ -198,7 +179,7 @@ def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path:
             assert time.monotonic() < deadline, "the two flights did not start"
             time.sleep(0.2)
         time.sleep(2.0)  # both flights ticking
-        marked = _marked_pids(mark)  # the driver, Ray's processes, two launchers and their graphs
+        marked = marked_pids(mark)  # the driver, Ray's processes, two launchers and their graphs
         graphs = [p for p in marked if graph_module.encode() in Path(f"/proc/{p}/cmdline").read_bytes()]
         assert len(graphs) == 2 and len(marked) > 5, marked  # a composed process, or a recorder, per flight
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
@@ -208,7 +189,7 @@ def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted" in err
-    left = _left_running(mark, wait_s=20.0)
+    left = left_running(mark, wait_s=20.0)
     assert not left, f"left running after Ctrl-C: {left}"
     for seed in (0, 1):
         flight = read_flight(tmp_path / f"excite_{seed:04d}.mcap")  # finished by its recorder, and readable

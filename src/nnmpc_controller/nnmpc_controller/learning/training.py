@@ -45,7 +45,18 @@ from nnmpc_controller.tools.progress import Progress
 from quad_common.errors import ConfigError
 from quad_common.vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 
-__all__ = ["TrainConfig", "TrainResult", "flights_vehicle", "state_loss_scale", "train", "train_artifact"]
+__all__ = [
+    "TrainConfig",
+    "TrainResult",
+    "TrainingData",
+    "evaluate_on_test",
+    "flights_vehicle",
+    "state_loss_scale",
+    "train",
+    "train_artifact",
+    "training_data",
+    "write_artifact",
+]
 
 
 @dataclass(frozen=True)
@@ -561,7 +572,7 @@ def _data_record(flights: Sequence[Flight], split: Split, split_seed: int, lag_s
     }
 
 
-def _evaluate_on_test(out: Path, split: Split, progress: bool) -> None:
+def evaluate_on_test(out: Path, split: Split, progress: bool) -> None:
     """The test flights' open-loop errors, stored in the artifact's metrics."""
     from nnmpc_controller.learning.evaluation import eval_model
 
@@ -580,6 +591,79 @@ def _evaluate_on_test(out: Path, split: Split, progress: bool) -> None:
             f"(ratio {ev.metrics.get('position_error_1s_ratio_nominal_over_neural', float('nan')):.1f}x)",
             file=sys.stderr,
         )
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    """The flights of a training run, split by flight: what :func:`train_artifact` and a sweep's trials share."""
+
+    flights: tuple[Flight, ...]  # as recorded
+    raw: Split  # the split of the recorded flights (model.json's record)
+    split: Split  # the same flights with the input lag applied: what the network trains, validates and tests on
+    split_seed: int
+    vehicle: dict[str, str]
+    plant: str
+    lag_s: float
+
+    def describe(self) -> str:
+        from nnmpc_controller.learning.dataset import usable_ticks
+
+        return (
+            f"{len(self.flights)} flights ({sum(usable_ticks(f) for f in self.flights)} ticks): "
+            f"{len(self.split.train)} train, {len(self.split.validation)} validation, {len(self.split.test)} test"
+        )
+
+
+def training_data(
+    sources: Sequence[Path | str],
+    *,
+    init: str = "",
+    split_seed: int = 0,
+    keep_split: bool = True,
+    expected: Vehicle | None = None,
+) -> TrainingData:
+    """Bags -> flights -> their split by flight (a fine-tuning run's, ``init``, keeps its model's unless
+    ``keep_split`` is false) with the vehicle's input lag applied. ``expected`` must be the bags' vehicle."""
+    from nnmpc_controller.learning.dataset import bag_paths, load_flights, split_by_flight, split_keeping
+    from nnmpc_controller.learning.motor_lag import lagged_flight
+
+    flights = load_flights(bag_paths(sources))
+    vehicle, plant = flights_vehicle(flights, expected)
+    lag_s = _input_lag(flights, plant, expected)
+    # fine-tuning keeps the starting model's split, so its training flights stay out of validation and test
+    roles = _init_split(init, vehicle, plant, lag_s) if init else None
+    raw = (
+        split_keeping(flights, roles, seed=split_seed)
+        if roles is not None and keep_split
+        else split_by_flight(flights, seed=split_seed)
+    )
+    split = Split(*(tuple(lagged_flight(f, lag_s) for f in part) for part in (raw.train, raw.validation, raw.test)))
+    return TrainingData(tuple(flights), raw, split, split_seed, vehicle, plant, lag_s)
+
+
+def write_artifact(out: Path, data: TrainingData, config: TrainConfig, result: TrainResult) -> Path:
+    """The model folder of a finished training run: weights, model.json (settings, data record, history)."""
+    from nnmpc_controller.learning.artifact import save_artifact
+
+    training = {
+        **config.to_json(),
+        "seconds": round(result.seconds, 1),
+        "stopped": result.stopped,
+        "best_epoch": result.best_epoch,
+        "best_validation_loss": _finite_or_none(result.best_validation),
+        "loss_scale": list(result.loss_scale),
+    }
+    return save_artifact(
+        out,
+        result.net,
+        dt=data.split.train[0].dt,
+        substeps=config.substeps,
+        data=_data_record(data.flights, data.raw, data.split_seed, data.lag_s),
+        training=training,
+        history=result.history,
+        vehicle=data.vehicle,
+        plant=data.plant,
+    )
 
 
 def train_artifact(
@@ -602,52 +686,19 @@ def train_artifact(
     artifact's metrics; checkpoints go to ``out/checkpoints``. The artifact records the vehicle and plant the
     bags were flown with (:func:`flights_vehicle`); ``expected`` (``--vehicle``) must be that vehicle.
     """
-    from nnmpc_controller.learning.artifact import save_artifact
-    from nnmpc_controller.learning.dataset import bag_paths, load_flights, split_by_flight, split_keeping, usable_ticks
-    from nnmpc_controller.learning.motor_lag import lagged_flight
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out}: exists and is not a folder")
-    paths = bag_paths(sources)
-    flights = load_flights(paths)
-    vehicle, plant = flights_vehicle(flights, expected)
-    lag_s = _input_lag(flights, plant, expected)
-    # fine-tuning keeps the starting model's split, so its training flights stay out of validation and test
-    roles = _init_split(config.init, vehicle, plant, lag_s) if config.init else None
-    raw = (
-        split_keeping(flights, roles, seed=split_seed)
-        if roles is not None and keep_split
-        else split_by_flight(flights, seed=split_seed)
-    )
-    split = Split(*(tuple(lagged_flight(f, lag_s) for f in part) for part in (raw.train, raw.validation, raw.test)))
+    data = training_data(sources, init=config.init, split_seed=split_seed, keep_split=keep_split, expected=expected)
     if progress:
         print(
-            f"nnmpc train: {len(flights)} flights ({sum(usable_ticks(f) for f in flights)} ticks): "
-            f"{len(split.train)} train, {len(split.validation)} validation, {len(split.test)} test; "
-            f"{config.structure}, window l = {config.window}",
+            f"nnmpc train: {data.describe()}; {config.structure}, window l = {config.window}",
             file=sys.stderr,
         )
-    result = train(split.train, split.validation, config, checkpoint_dir=out / "checkpoints", progress=progress)
-    training = {
-        **config.to_json(),
-        "seconds": round(result.seconds, 1),
-        "stopped": result.stopped,
-        "best_epoch": result.best_epoch,
-        "best_validation_loss": _finite_or_none(result.best_validation),
-        "loss_scale": list(result.loss_scale),
-    }
-    save_artifact(
-        out,
-        result.net,
-        dt=split.train[0].dt,
-        substeps=config.substeps,
-        data=_data_record(flights, raw, split_seed, lag_s),
-        training=training,
-        history=result.history,
-        vehicle=vehicle,
-        plant=plant,
+    result = train(
+        data.split.train, data.split.validation, config, checkpoint_dir=out / "checkpoints", progress=progress
     )
+    write_artifact(out, data, config, result)
     if evaluate:
-        _evaluate_on_test(out, split, progress)
+        evaluate_on_test(out, data.split, progress)
     return out, result

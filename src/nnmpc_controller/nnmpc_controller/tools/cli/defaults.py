@@ -85,8 +85,8 @@ def add_vehicle_options(
         )
 
 
-def add_execution_options(parser: argparse.ArgumentParser) -> None:
-    """``--workers N`` and ``--ray-address ADDR``: where the command's flights run (nnmpc_controller.execution)."""
+def add_execution_options(parser: argparse.ArgumentParser, what: str = "flights") -> None:
+    """``--workers N`` and ``--ray-address ADDR``: where the command's ``what`` run (nnmpc_controller.execution)."""
     from nnmpc_controller.execution import Execution
 
     group = parser.add_argument_group("scale-out (Ray)")
@@ -95,14 +95,14 @@ def add_execution_options(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=field_default(Execution, "workers"),
         metavar="N",
-        help="flights at once on a local Ray instance of N CPUs, on 127.0.0.1 only "
+        help=f"{what} at once on a local Ray instance of N CPUs, on 127.0.0.1 only "
         f"(default {field_default(Execution, 'workers')}: one after the other, in this process)",
     )
     group.add_argument(
         "--ray-address",
         default=field_default(Execution, "address"),
         metavar="ADDR",
-        help="run the flights on an existing Ray cluster (`ray start --head` gives its address, e.g. HOST:6379)",
+        help=f"run the {what} on an existing Ray cluster (`ray start --head` gives its address, e.g. HOST:6379)",
     )
 
 

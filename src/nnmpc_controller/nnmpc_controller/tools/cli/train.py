@@ -9,7 +9,14 @@ from typing import Any
 
 from nnmpc_controller.learning.neural_ode import STRUCTURES
 from nnmpc_controller.learning.training import TrainConfig, train_artifact
-from nnmpc_controller.tools.cli.defaults import field_default, kwarg_default, number, numbers
+from nnmpc_controller.tools.cli.defaults import (
+    add_execution_options,
+    execution_from,
+    field_default,
+    kwarg_default,
+    number,
+    numbers,
+)
 from quad_common.errors import VehicleError
 from quad_common.vehicle import load_vehicle
 
@@ -17,6 +24,26 @@ __all__ = ["add_parser", "run"]
 
 # option dest -> the TrainConfig field it fills, where the names differ
 FIELDS = {"lr": "learning_rate"}
+# the options that fill TrainConfig: with --sweep the file sets them all
+TRAINING_OPTIONS = (
+    "structure",
+    "hidden",
+    "window",
+    "stride",
+    "substeps",
+    "curriculum",
+    "batch_size",
+    "lr",
+    "weight_decay",
+    "warm_start_steps",
+    "max_epochs",
+    "patience",
+    "max_minutes",
+    "seed",
+    "threads",
+    "init",
+    "lr_warmup_batches",
+)
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
@@ -29,7 +56,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
             "examples:\n  nnmpc train --data bags/train --out models/mine --window 51 --structure graybox\n"
-            "  nnmpc train --data bags/train --out models/l151 --window 151 --max-minutes 14"
+            "  nnmpc train --data bags/train --out models/l151 --window 151 --max-minutes 14\n"
+            "  nnmpc train --data bags/train --out models/sweep --sweep sweep.yaml --workers 2"
         ),
     )
 
@@ -88,8 +116,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     add("--lr-warmup-batches", int, "batches over which each phase's rate ramps up from 0 (default {}; fine-tuning)")
     _add_init(p)
     _add_vehicle(p)
+    _add_sweep(p)
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, training_defaults={dest: p.get_default(dest) for dest in TRAINING_OPTIONS})
     return p
 
 
@@ -109,6 +138,17 @@ def _add_init(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_sweep(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--sweep",
+        metavar="FILE",
+        help="train a grid of settings (YAML or JSON: base and grid, every TrainConfig field) as trials, serially or "
+        "on Ray Tune (--workers, --ray-address), and keep the best on the validation flights in OUT/best; the "
+        "trials' settings come from FILE only",
+    )
+    add_execution_options(p, "trials of --sweep")
+
+
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--vehicle",
@@ -120,7 +160,16 @@ def _add_vehicle(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Train and write the model folder. 0 done, 1 failed, 130 interrupted."""
+    """Train and write the model folder. 0 done, 1 failed, 2 bad options, 130 interrupted."""
+    if args.sweep:
+        return run_sweep_command(args)
+    if args.workers != 1 or args.ray_address:
+        print(
+            "nnmpc train: --workers and --ray-address run the trials of --sweep; one model trains in this process "
+            "(--threads sets its CPUs)",
+            file=sys.stderr,
+        )
+        return 2
     from nnmpc_controller.bags.reader import BagReadError
     from nnmpc_controller.learning.artifact import ModelArtifactError
     from nnmpc_controller.learning.dataset import DatasetError
@@ -169,6 +218,62 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"nnmpc train: {result.stopped}; best validation loss {result.best_validation:.5f} "
         f"in {result.seconds / 60:.1f} min -> {out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    """``--sweep FILE``: every trial, the best in OUT/best. 0 done, 1 failed (a trial, the data), 2 bad
+    options or file, 130 interrupted."""
+    from nnmpc_controller.bags.reader import BagReadError
+    from nnmpc_controller.execution import JobsFailed
+    from nnmpc_controller.learning.artifact import ModelArtifactError
+    from nnmpc_controller.learning.dataset import DatasetError
+    from nnmpc_controller.learning.sweep import METRIC, load_sweep, run_sweep
+    from quad_common.errors import ConfigError
+
+    given = [f"--{d.replace('_', '-')}" for d, v in args.training_defaults.items() if getattr(args, d) != v]
+    if given:
+        print(f"nnmpc train: --sweep: {', '.join(given)}: set it in the sweep file's base (or grid)", file=sys.stderr)
+        return 2
+    try:
+        spec = load_sweep(args.sweep)
+        expected = load_vehicle(args.vehicle) if args.vehicle else None
+        report = run_sweep(
+            args.data,
+            Path(args.out),
+            spec,
+            execution_from(args),
+            split_seed=args.split_seed,
+            keep_split=not args.resplit,
+            progress=not args.quiet,
+            expected=expected,
+        )
+    except (ConfigError, VehicleError) as exc:
+        print(f"nnmpc train: {exc}", file=sys.stderr)
+        return 2
+    except JobsFailed as exc:
+        print(f"nnmpc train --sweep: FAILED: {exc}\n(the rest is in {Path(args.out) / 'sweep.json'})", file=sys.stderr)
+        return 1
+    except (ValueError, DatasetError, BagReadError, ModelArtifactError, OSError) as exc:
+        print(f"nnmpc train --sweep: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(
+            f"\nnnmpc train --sweep: interrupted; finished trials are in {Path(args.out) / 'trials'}", file=sys.stderr
+        )
+        return 130
+    best = report["best"]
+    if best is None:
+        print(
+            f"nnmpc train --sweep: no trial gave a finite {METRIC}; see {Path(args.out) / 'sweep.json'}",
+            file=sys.stderr,
+        )
+        return 1
+    print(
+        f"nnmpc train --sweep: {len(report['trials'])} trials; best: trial {best['trial']} ({best['name']}), "
+        f"{METRIC} {best[METRIC]:.4f} -> {Path(args.out) / 'best'}",
         file=sys.stderr,
     )
     return 0
