@@ -23,7 +23,7 @@ import pytest
 from marked import cmdline, left_running, marked_pids
 from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.learning.evaluation import open_loop_errors
-from nnmpc_controller.learning.sweep import METRIC, SweepSpec, load_sweep, trial_label
+from nnmpc_controller.learning.sweep import METRIC, VALIDATION_STRIDE, SweepSpec, load_sweep, trial_label
 from nnmpc_controller.learning.training import TrainConfig, training_data
 from quad_common.errors import ConfigError
 
@@ -99,6 +99,17 @@ def test_a_bad_sweep_file_is_refused_by_name(tmp_path: Path, text: str | None, m
     assert str(path) in str(info.value)
 
 
+def test_the_readme_s_example_sweep_loads() -> None:
+    spec = load_sweep(Path(__file__).resolve().parents[3] / "docs" / "sweep_example.yaml")
+    assert [trial_label(s) for s, _ in spec.trials()] == [
+        "learning_rate=0.001, window=21",
+        "learning_rate=0.001, window=51",
+        "learning_rate=0.004, window=21",
+        "learning_rate=0.004, window=51",
+    ]
+    assert {(c.stride, c.curriculum, c.max_epochs, c.threads) for _, c in spec.trials()} == {(20, (), 2, 1)}
+
+
 def test_a_json_sweep_file_loads(tmp_path: Path) -> None:
     path = tmp_path / "sweep.json"
     path.write_text(json.dumps({"base": {"max_epochs": 3}, "grid": {"window": [11, 21]}}))
@@ -165,7 +176,7 @@ def test_the_best_trial_has_the_lowest_validation_error_recomputed_from_its_own_
         loaded = load_artifact(Path(trial["folder"]))
         assert loaded.meta["training"]["learning_rate"] == trial["settings"]["learning_rate"]
         assert loaded.meta["training"]["seed"] == trial["settings"]["seed"]
-        errors = open_loop_errors(loaded.model, data.split.validation, (1.0,), substeps=1)
+        errors = open_loop_errors(loaded.model, data.split.validation, (1.0,), substeps=1, stride=VALIDATION_STRIDE)
         recomputed.append(errors["position"]["1"]["mean"])
         assert trial["result"][METRIC] == pytest.approx(recomputed[-1], rel=1e-9)
     best = min(range(len(recomputed)), key=lambda i: (recomputed[i], i))

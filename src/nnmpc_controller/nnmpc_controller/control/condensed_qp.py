@@ -88,9 +88,11 @@ def prediction_matrices(
     rhs = np.empty((n_steps, n, 1 + nu * m))
     rhs[:, :, 0] = bd @ np.asarray(u_prev, dtype=float) + cd  # input held at u_{-1}
     rhs[0, :, 0] += ad[0] @ np.asarray(x0, dtype=float)
-    # u_k depends on the increments that have taken effect by step k
-    acting = np.arange(nu)[None, :] < move_counts(n_steps, nu, move_steps)[:, None]  # (N, Nu)
-    rhs[:, :, 1:] = (acting[:, None, :, None] * bd[:, :, None, :]).reshape(n_steps, n, nu * m)
+    # u_k depends on the increments that have taken effect by step k: increment i's columns are B_k from its step on
+    starts = np.arange(nu) if move_steps is None else np.asarray(move_steps)
+    rhs[:, :, 1:] = 0.0
+    for i, first in enumerate(starts.tolist()):
+        rhs[first:, :, 1 + i * m : 1 + (i + 1) * m] = bd[first:]
     lifted = rhs  # stepped in place: row k becomes z_k = A_k z_{k-1} + r_k (the same products and sums as a new array)
     for k in range(1, n_steps):
         lifted[k] += ad[k] @ lifted[k - 1]

@@ -14,8 +14,8 @@ FILE is YAML (or JSON) with two parts:
 
 Each trial trains on the same flights and the same split (:func:`~nnmpc_controller.learning.training.training_data`)
 and writes its model folder to ``OUT/trials/trial_NN``. Trials are ranked by one figure that every setting can be
-compared on: the mean 1 s open-loop position error on the validation flights (the training loss is not one: its
-window length is a setting). The best trial's folder is copied to ``OUT/best`` and only that one is evaluated on the
+compared on: the mean 1 s open-loop position error on the validation flights, from a start state every
+:data:`VALIDATION_STRIDE` ticks (the training loss is not one: its window length is a setting). The best trial's folder is copied to ``OUT/best`` and only that one is evaluated on the
 test flights, which no choice saw. ``OUT/sweep.json`` lists every trial's settings and figures.
 
 Serially in process by default; with ``--workers N`` or ``--ray-address`` each trial is a Ray Tune trial
@@ -50,9 +50,12 @@ from nnmpc_controller.learning.training import (
 from quad_common.errors import ConfigError
 from quad_common.vehicle import Vehicle
 
-__all__ = ["METRIC", "SweepSpec", "load_sweep", "run_sweep", "sweep_trial"]
+__all__ = ["METRIC", "SweepSpec", "VALIDATION_STRIDE", "load_sweep", "run_sweep", "sweep_trial", "trial_label"]
 
 METRIC = "validation_position_error_1s_m"  # what the trials are ranked by, lowest first
+# ticks between the start states of the validation figure: at 100 Hz a start every 0.1 s (over the Hummingbird's
+# validation flights 2,360 starts, not 23,600: 5 s a trial, not 50), at the paper's 10 Hz every 1 s
+VALIDATION_STRIDE = 10
 SWEEP_DEFAULTS: dict[str, Any] = {"threads": 1}  # a trial per CPU: N workers run N trials at once
 NOT_IN_GRID = {
     "threads": "it sets each trial's CPUs; set it in base",
@@ -168,9 +171,8 @@ def sweep_trial(config: TrainConfig, data: TrainingData, folder: str) -> dict[st
 
     result = train(data.split.train, data.split.validation, config, progress=False)
     write_artifact(Path(folder), data, config, result)
-    errors = open_loop_errors(
-        NeuralModel.from_network(result.net), data.split.validation, (1.0,), substeps=config.substeps
-    )
+    model = NeuralModel.from_network(result.net)
+    errors = open_loop_errors(model, data.split.validation, (1.0,), substeps=config.substeps, stride=VALIDATION_STRIDE)
     position = errors["position"]["1"]
     return {
         METRIC: position["mean"],  # None when every prediction blew up
