@@ -50,7 +50,7 @@ from nnmpc_controller.learning.training import (
 from quad_common.errors import ConfigError
 from quad_common.vehicle import Vehicle
 
-__all__ = ["METRIC", "SweepSpec", "VALIDATION_STRIDE", "load_sweep", "run_sweep", "sweep_trial", "trial_label"]
+__all__ = ["METRIC", "VALIDATION_STRIDE", "SweepSpec", "load_sweep", "run_sweep", "sweep_trial", "trial_label"]
 
 METRIC = "validation_position_error_1s_m"  # what the trials are ranked by, lowest first
 # ticks between the start states of the validation figure: at 100 Hz a start every 0.1 s (over the Hummingbird's
