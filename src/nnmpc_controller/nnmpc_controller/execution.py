@@ -55,6 +55,7 @@ T = TypeVar("T")
 RETRIES = 1  # a job that fails is run once more before it is reported
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 LOOPBACK = "127.0.0.1"
+_TUNE_ENV = {"TUNE_DISABLE_SIGINT_HANDLER": "1", "RAY_AIR_NEW_OUTPUT": "0"}
 
 
 def thread_env() -> dict[str, str]:
@@ -256,15 +257,18 @@ def run_trials(
     if execution.serial or not jobs:
         return run_jobs(jobs, SERIAL, progress=progress, title=title, stats=stats)
     # Ctrl-C: KeyboardInterrupt out of Tuner.fit, as for every other run (Tune's own handler would wind the
-    # run down and return); the output: this module's progress bar, not Tune's tables. Both read at import.
-    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
-    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    # run down and return); the output: this module's progress bar, not Tune's tables. Read as the run starts.
+    before = {name: os.environ.get(name) for name in _TUNE_ENV}
+    os.environ.update(_TUNE_ENV)
     t0 = time.monotonic()
-    with Progress(len(jobs), enabled=progress) as bar, _ray_session(execution) as ray:
-        stats.start_s = time.monotonic() - t0
-        stats.workers = int(ray.cluster_resources().get("CPU", execution.workers))
-        grid = _fit_trials(jobs, storage, name, cpus_per_trial, _trial_bar(bar, jobs, title))
-        bar.update(len(jobs), f"{title}{sum(t.error is None for t in grid)}/{len(jobs)} done")
+    try:
+        with Progress(len(jobs), enabled=progress) as bar, _ray_session(execution) as ray:
+            stats.start_s = time.monotonic() - t0
+            stats.workers = int(ray.cluster_resources().get("CPU", execution.workers))
+            grid = _fit_trials(jobs, storage, name, cpus_per_trial, _trial_bar(bar, jobs, title))
+            bar.update(len(jobs), f"{title}{sum(t.error is None for t in grid)}/{len(jobs)} done")
+    finally:
+        _restore_env(before)
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     stats.job_s = [None] * len(jobs)
     failures = []
@@ -291,7 +295,7 @@ def _fit_trials(jobs: Sequence[Job[dict[str, Any]]], storage: Path, name: str, c
         trainable,
         param_space={"job": tune.grid_search(order)},
         tune_config=tune.TuneConfig(
-            reuse_actors=True,  # a trial per worker process, not a new process (and its imports) per trial
+            reuse_actors=True,  # the trials reuse the worker processes: no new process (and its imports) per trial
             trial_name_creator=lambda t: f"job_{int(t.config['job']):03d}",
             trial_dirname_creator=lambda t: f"job_{int(t.config['job']):03d}",
         ),

@@ -230,11 +230,11 @@ def run_sweep(
     except JobsFailed as exc:
         failed, results = exc, exc.results
     report = _report(trials, folders, results, failed, data, execution, stats)
+    (out / "sweep.json").write_text(json.dumps(report, indent=2))  # first: an evaluation that fails loses nothing
     best = report["best"]
     if best is not None:
         shutil.copytree(folders[best["trial"]], out / "best", dirs_exist_ok=True)
         evaluate_on_test(out / "best", data.split, progress)
-    (out / "sweep.json").write_text(json.dumps(report, indent=2))
     if failed is not None:
         raise failed
     return report
@@ -254,7 +254,9 @@ def _report(
     rows = []
     for i, ((settings, config), folder, result) in enumerate(zip(trials, folders, results)):
         row: dict[str, Any] = {"trial": i, "name": trial_label(settings), "settings": settings, "folder": str(folder)}
-        row.update({"config": config.to_json(), "result": result} if result is not None else {"error": errors.get(i)})
+        row.update(
+            {"config": config.to_json()}, **({"result": result} if result is not None else {"error": errors.get(i)})
+        )
         rows.append(row)
 
     def figure(row: dict[str, Any]) -> float:

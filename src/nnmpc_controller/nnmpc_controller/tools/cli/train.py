@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -233,6 +234,9 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from nnmpc_controller.learning.sweep import METRIC, load_sweep, run_sweep
     from quad_common.errors import ConfigError
 
+    # Explicit: a command started in the background by a shell inherits SIGINT as ignored, and Python then
+    # installs no handler of its own; Ctrl-C (a kill -INT) must still stop the sweep and its Ray workers.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     given = [f"--{d.replace('_', '-')}" for d, v in args.training_defaults.items() if getattr(args, d) != v]
     if given:
         print(f"nnmpc train: --sweep: {', '.join(given)}: set it in the sweep file's base (or grid)", file=sys.stderr)
