@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 import uuid
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,14 @@ import pytest
 from marked import cmdline, left_running, marked_pids
 from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.learning.evaluation import open_loop_errors
-from nnmpc_controller.learning.sweep import METRIC, VALIDATION_STRIDE, SweepSpec, load_sweep, trial_label
+from nnmpc_controller.learning.sweep import (
+    METRIC,
+    VALIDATION_STRIDE,
+    SweepSpec,
+    expected_work,
+    load_sweep,
+    trial_label,
+)
 from nnmpc_controller.learning.training import TrainConfig, training_data
 from quad_common.errors import ConfigError
 
@@ -108,6 +116,15 @@ def test_the_readme_s_example_sweep_loads() -> None:
         "learning_rate=0.004, window=51",
     ]
     assert {(c.stride, c.curriculum, c.max_epochs, c.threads) for _, c in spec.trials()} == {(20, (), 2, 1)}
+
+
+def test_the_longest_trials_are_expected_to_cost_the_most() -> None:
+    """The work of an epoch grows with the window and the network and falls with the stride; epochs multiply it."""
+    base = TrainConfig(window=21, stride=20, max_epochs=2, hidden=(64, 64))
+    assert expected_work(replace(base, window=51)) == pytest.approx(expected_work(base) * 51 / 21)
+    assert expected_work(replace(base, stride=10)) == pytest.approx(expected_work(base) * 2)
+    assert expected_work(replace(base, max_epochs=6)) == pytest.approx(expected_work(base) * 3)
+    assert expected_work(replace(base, hidden=(128, 128))) > 2 * expected_work(base)
 
 
 def test_a_json_sweep_file_loads(tmp_path: Path) -> None:

@@ -26,6 +26,7 @@ time budget depends on the machine's speed. No rclpy here.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import json
 import math
@@ -50,7 +51,16 @@ from nnmpc_controller.learning.training import (
 from quad_common.errors import ConfigError
 from quad_common.vehicle import Vehicle
 
-__all__ = ["METRIC", "VALIDATION_STRIDE", "SweepSpec", "load_sweep", "run_sweep", "sweep_trial", "trial_label"]
+__all__ = [
+    "METRIC",
+    "VALIDATION_STRIDE",
+    "SweepSpec",
+    "expected_work",
+    "load_sweep",
+    "run_sweep",
+    "sweep_trial",
+    "trial_label",
+]
 
 METRIC = "validation_position_error_1s_m"  # what the trials are ranked by, lowest first
 # ticks between the start states of the validation figure: at 100 Hz a start every 0.1 s (over the Hummingbird's
@@ -169,6 +179,9 @@ def sweep_trial(config: TrainConfig, data: TrainingData, folder: str) -> dict[st
     from nnmpc_controller.learning.evaluation import open_loop_errors
     from nnmpc_controller.learning.neural_ode import NeuralModel
 
+    # On a Ray worker the flights arrive as read-only arrays in the object store's shared memory; trained on
+    # private copies, the Hummingbird sweep's trials of window 21 ran in 35 s, not 44-53 s (2 workers, measured)
+    data = copy.deepcopy(data)
     result = train(data.split.train, data.split.validation, config, progress=False)
     write_artifact(Path(folder), data, config, result)
     model = NeuralModel.from_network(result.net)
@@ -183,6 +196,14 @@ def sweep_trial(config: TrainConfig, data: TrainingData, folder: str) -> dict[st
         "stopped": result.stopped,
         "training_s": result.seconds,
     }
+
+
+def expected_work(config: TrainConfig) -> float:
+    """A trial's relative cost, to start the longest first: an epoch's work (windows per tick of data, 1 / stride,
+    times the window's RK4 steps and the network's products) times its epochs. Its time budget is not modelled."""
+    sizes = (17, *config.hidden, 12)  # roughly the features in and the rows out, of either structure
+    products = sum(a * b for a, b in itertools.pairwise(sizes))
+    return float(config.max_epochs * config.window * config.substeps * products / config.stride)
 
 
 def run_sweep(
@@ -209,7 +230,7 @@ def run_sweep(
         print(f"nnmpc train --sweep: {data.describe()}; {len(trials)} trials", file=sys.stderr)
     folders = [out / "trials" / f"trial_{i:02d}" for i in range(len(trials))]
     jobs = [
-        Job(trial_label(settings), sweep_trial, (config, data, str(folder.resolve())), cost=config.max_minutes)
+        Job(trial_label(settings), sweep_trial, (config, data, str(folder.resolve())), cost=expected_work(config))
         for (settings, config), folder in zip(trials, folders)
     ]
     stats = RunStats()
