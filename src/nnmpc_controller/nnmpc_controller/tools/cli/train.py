@@ -58,7 +58,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         epilog=(
             "examples:\n  nnmpc train --data bags/train --out models/mine --window 51 --structure graybox\n"
             "  nnmpc train --data bags/train --out models/l151 --window 151 --max-minutes 14\n"
-            "  nnmpc train --data bags/train --out models/sweep --sweep sweep.yaml --workers 2"
+            "  nnmpc train --data bags/train --out models/sweep --sweep docs/sweep_example.yaml --workers 2"
         ),
     )
 
