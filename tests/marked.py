@@ -4,7 +4,10 @@ they can be found (and counted as left behind) however they were started: Ray's,
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -35,3 +38,29 @@ def left_running(mark: str, wait_s: float = 10.0) -> list[str]:
     while marked_pids(mark) and time.monotonic() < deadline:
         time.sleep(0.2)
     return [cmdline(p)[:120].decode(errors="replace") for p in marked_pids(mark)]
+
+
+def ctrl_c_when(
+    proc: subprocess.Popen,
+    ready: Callable[[], bool],
+    what: str,
+    settle_s: float,
+    check: Callable[[], None] | None = None,
+    timeout_s: float = 120.0,
+) -> str:
+    """Wait until ``ready()`` (``proc``, started in a session of its own, still running), ``settle_s`` more, run
+    ``check``, then Ctrl-C its process group as a terminal does; its standard error once it ended. Killed if not."""
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            assert proc.poll() is None, proc.communicate()[1][-3000:]
+            assert time.monotonic() < deadline, f"the {what} did not start"
+            time.sleep(0.2)
+        time.sleep(settle_s)
+        if check is not None:
+            check()
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        return str(proc.communicate(timeout=90)[1])
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 import uuid
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from marked import cmdline, left_running, marked_pids
+from marked import cmdline, ctrl_c_when, left_running, marked_pids
 from nnmpc_controller.learning.artifact import load_artifact
 from nnmpc_controller.learning.evaluation import open_loop_errors
 from nnmpc_controller.learning.sweep import (
@@ -264,18 +262,11 @@ def test_ctrl_c_stops_a_tune_sweep_and_leaves_no_ray_process(sweeps: dict, tmp_p
         text=True,
         start_new_session=True,
     )
-    try:
-        deadline = time.monotonic() + 120
-        while sum(b"ImplicitFunc" in cmdline(p) for p in marked_pids(mark)) < 2:  # both trials training
-            assert proc.poll() is None, proc.communicate()[1][-3000:]
-            assert time.monotonic() < deadline, "the two trials did not start"
-            time.sleep(0.2)
-        time.sleep(1.0)
-        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
-        _, err = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+
+    def both_training() -> bool:
+        return sum(b"ImplicitFunc" in cmdline(p) for p in marked_pids(mark)) >= 2
+
+    err = ctrl_c_when(proc, both_training, "two trials", settle_s=1.0)
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted" in err
     left = left_running(mark, wait_s=20.0)

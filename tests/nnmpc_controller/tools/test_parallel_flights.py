@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -25,7 +24,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from bagtopics import flight_topics
-from marked import left_running, marked_pids
+from marked import ctrl_c_when, left_running, marked_pids
 from nnmpc_controller.bags.reader import read_flight
 from quad_common.domains import claim_domain
 
@@ -171,22 +170,17 @@ def test_ctrl_c_stops_a_parallel_run_and_leaves_no_ray_process_or_node(tmp_path:
         [*args, "--quiet"], env=_env(NNMPC_TEST_MARK=mark), stderr=subprocess.PIPE, text=True, start_new_session=True
     )
     graph_log, graph_module = ("recorder.log", "nodes.recorder") if separate else ("composed.log", "nodes.composed")
-    try:
-        logs = [tmp_path / f"excite_{s:04d}.logs" / graph_log for s in (0, 1)]
-        deadline = time.monotonic() + 120
-        while not all(p.exists() and "subscribed to 9 topics" in p.read_text() for p in logs):  # graphs up
-            assert proc.poll() is None, proc.communicate()[1][-3000:]
-            assert time.monotonic() < deadline, "the two flights did not start"
-            time.sleep(0.2)
-        time.sleep(2.0)  # both flights ticking
+    logs = [tmp_path / f"excite_{s:04d}.logs" / graph_log for s in (0, 1)]
+
+    def graphs_up() -> bool:
+        return all(p.exists() and "subscribed to 9 topics" in p.read_text() for p in logs)
+
+    def both_graphs_run() -> None:
         marked = marked_pids(mark)  # the driver, Ray's processes, two launchers and their graphs
         graphs = [p for p in marked if graph_module.encode() in Path(f"/proc/{p}/cmdline").read_bytes()]
         assert len(graphs) == 2 and len(marked) > 5, marked  # a composed process, or a recorder, per flight
-        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
-        _, err = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+
+    err = ctrl_c_when(proc, graphs_up, "two flights", settle_s=2.0, check=both_graphs_run)  # both flights ticking
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted" in err
     left = left_running(mark, wait_s=20.0)

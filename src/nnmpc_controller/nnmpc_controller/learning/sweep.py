@@ -106,12 +106,12 @@ class SweepSpec:
     def trials(self) -> list[tuple[dict[str, Any], TrainConfig]]:
         """Each trial's grid settings and its whole configuration, in grid order (the first key outermost)."""
         names = list(self.grid)
+        base = {k: _coerce(k, v, self.source) for k, v in {**SWEEP_DEFAULTS, **self.base}.items()}
         out = []
         for i, values in enumerate(itertools.product(*(self.grid[n] for n in names))):
             settings = {k: _coerce(k, v, self.source) for k, v in zip(names, values)}
-            merged = {**SWEEP_DEFAULTS, **self.base, **settings}
             try:
-                config = TrainConfig(**{k: _coerce(k, v, self.source) for k, v in merged.items()})
+                config = TrainConfig(**{**base, **settings})
             except ConfigError as exc:
                 raise ConfigError(f"{self.source}: trial {i} ({trial_label(settings)}): {exc}", exc.field) from exc
             out.append((settings, config))

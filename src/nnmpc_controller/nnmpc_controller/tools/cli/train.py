@@ -176,25 +176,7 @@ def run(args: argparse.Namespace) -> int:
     from nnmpc_controller.learning.dataset import DatasetError
 
     try:
-        config = TrainConfig(
-            structure=args.structure,
-            hidden=tuple(args.hidden),
-            window=args.window,
-            stride=args.stride,
-            substeps=args.substeps,
-            batch_size=args.batch_size,
-            learning_rate=args.lr,
-            weight_decay=args.weight_decay,
-            warm_start_steps=args.warm_start_steps,
-            curriculum=tuple(args.curriculum),
-            max_epochs=args.max_epochs,
-            patience=args.patience,
-            max_minutes=args.max_minutes,
-            seed=args.seed,
-            threads=args.threads,
-            init=str(args.init) if args.init else "",
-            lr_warmup_batches=args.lr_warmup_batches,
-        )
+        config = _train_config(args)
         expected = load_vehicle(args.vehicle) if args.vehicle else None
         out, result = train_artifact(
             args.data,
@@ -222,6 +204,18 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _train_config(args: argparse.Namespace) -> TrainConfig:
+    """The TrainConfig that :data:`TRAINING_OPTIONS` fill (lists as tuples, no ``--init`` as "")."""
+
+    def value(dest: str) -> Any:
+        v = getattr(args, dest)
+        if dest == "init":
+            return str(v) if v else ""
+        return tuple(v) if isinstance(v, list) else v
+
+    return TrainConfig(**{FIELDS.get(dest, dest): value(dest) for dest in TRAINING_OPTIONS})
 
 
 def run_sweep_command(args: argparse.Namespace) -> int:
