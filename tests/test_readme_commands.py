@@ -497,12 +497,18 @@ def check_make_bench(box: Sandbox, key: str) -> None:
     assert parts and controllers and "p50" in ran.output
     # the issue "Speed"'s figures: the tick against its floor, and the sim's account of realtime flights
     assert parts["nnmpc_tick_floor_ms"] > 0 and parts["nnmpc_tick_over_floor"] >= 1.0, parts
-    assert [(rt["rate_hz"], rt["compose"]) for rt in parts["realtime"]] == [
-        (50.0, False),
-        (100.0, False),
-        (100.0, True),
+    assert [(rt["rate_hz"], rt["compose"], rt["linearisation"]) for rt in parts["realtime"]] == [
+        (50.0, False, "default"),
+        (100.0, False, "default"),
+        (100.0, True, "default"),
+        (100.0, False, "rti"),
     ]
     assert parts["lockstep_nnmpc_composed"]["compose"] and not parts["lockstep_nnmpc"]["compose"]
+    # the real-time iteration: prepared after each command in the node, the tick and the preparation apart
+    assert (
+        parts["lockstep_nnmpc_rti"]["node_prepare_ms"]["n"] > 0 and parts["lockstep_nnmpc"]["node_prepare_ms"] is None
+    )
+    assert parts["rti"]["rti_prepare"]["p50"] > 0 and 0 < parts["rti"]["max_command_difference"] < 0.05, parts["rti"]
     assert all(rt["ticks"] == rt["rate_hz"] * rt["sim_seconds"] and rt["late_ticks"] >= 0 for rt in parts["realtime"])
     assert "late" in ran.output and "floor" in ran.output
     # the issue "Scale out on Ray"'s figures: serial against 2 workers, back to back, the same results

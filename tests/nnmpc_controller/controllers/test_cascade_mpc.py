@@ -31,7 +31,7 @@ def _hold(position=(0.0, 0.0, 3.0), n=21):
     return hold_position_horizon(hover_state(position), 0, 0.1, n)
 
 
-@pytest.mark.parametrize("linearisation", ["current", "ltv"])
+@pytest.mark.parametrize("linearisation", ["current", "ltv", "rti"])
 def test_oracle_at_its_equilibrium_commands_exactly_hover(linearisation):
     """At the true model's hover equilibrium with a hold reference, Δu = 0 is optimal: u = m g / 4 k."""
     mpc = CascadeMPC(PhysicsModel(P), P, MPCConfig(linearisation=linearisation, qp_eps=1e-8, qp_max_iter=20000))
@@ -394,3 +394,86 @@ def test_every_5th_step_of_the_prediction_is_linearised_and_each_step_uses_its_b
     )
     held = mpc._linearise(np.repeat(xs[:1], 48, 0), np.repeat(us[:1], 48, 0))
     assert len(held[0]) == 1 and np.all(held[5] == 0)  # one operating point: linearised once, used at every step
+
+
+def _rti_pair(dt: float, vehicle: str | None):
+    """An "ltv" and an "rti" NNMPC with the shipped model of the paper's vehicle (10 Hz, every step
+    linearised) or of another vehicle (its defaults: a point every 5th step at 100 Hz)."""
+    from dataclasses import replace
+
+    from quad_common import load_vehicle
+
+    v = load_vehicle(vehicle) if vehicle else None
+    params = v.to_quad_params() if v else P
+    base = MPCConfig.for_vehicle(params, dt)
+    options = ControllerOptions(vehicle=v, plant="rotorpy" if v else "builtin")
+    return params, [
+        make_controller("nnmpc", params, dt, replace(options, mpc=replace(base, linearisation=m)))
+        for m in ("ltv", "rti")
+    ]
+
+
+@pytest.mark.parametrize(("dt", "vehicle", "stride"), [(0.1, None, 1), (0.01, "hummingbird", 5)])
+def test_rti_commands_what_ltv_does_when_the_measured_state_is_the_predicted_one(dt, vehicle, stride) -> None:
+    """ "rti" linearises at the state the last tick predicted, "ltv" at the measured one. Measured = predicted
+    (fed back here), both take the same points, and the commands agree to rounding: the residual estimate's
+    Γ d added after the ZOH equals the ZOH with d inside the affine term. A state off the prediction does
+    change the command (the two modes differ where they should)."""
+    params, (ltv, rti) = _rti_pair(dt, vehicle)
+    assert ltv.config.linearisation_stride == rti.config.linearisation_stride == stride
+    traj = make_trajectory("rd1" if vehicle is None else "circle", **({} if vehicle is None else {"speed": 4.0}))
+    state = traj.start_state()
+    for k in range(8):
+        ref = horizon_from_trajectory(traj, k * dt, ltv.config.horizon + 1, dt)
+        a, b = ltv.compute(state, ref), rti.compute(state, ref)
+        assert a.status == b.status == "solved"
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * (params.u_max - params.u_min))
+        assert ("prepare_ms" in b.info) == (k > 0)  # the first tick has no prediction to prepare along
+        np.testing.assert_allclose(rti._trajectory[0][1], ltv._trajectory[0][1], rtol=0, atol=1e-12)
+        state = ltv._trajectory[0][1].copy()  # next tick's measurement: what both predicted (to rounding)
+    assert np.max(np.abs(ltv._disturbance)) > 1e-4  # the estimate is at work
+    off = state + np.r_[np.zeros(6), 0.3, -0.2, 0.1, 0.2, -0.2, 0.1]  # velocity and rates off the prediction
+    ref = horizon_from_trajectory(traj, 8 * dt, ltv.config.horizon + 1, dt)
+    assert np.max(np.abs(ltv.compute(off, ref).u - rti.compute(off, ref).u)) > 1e-6
+
+
+def test_rti_commands_are_the_same_whether_or_not_prepare_ran_before_the_tick(shipped) -> None:
+    """The node calls prepare() after each command; the harness does not, and compute() prepares itself.
+    30 closed-loop ticks on rd1: the same commands bit for bit, and the node's way reports its preparation
+    as done before the tick."""
+    cfg = MPCConfig(linearisation="rti")
+    early, lazy = CascadeMPC(shipped, P, cfg), CascadeMPC(shipped, P, cfg)
+    traj = make_trajectory("rd1")
+    flags: list[float | None] = []
+    compute = early.compute
+
+    def compute_then_prepare(state, ref):
+        out = compute(state, ref)
+        flags.append(out.info.get("prepared_early"))
+        early.prepare()
+        return out
+
+    early.compute = compute_then_prepare  # type: ignore[method-assign]
+    flights = {name: fly_closed_loop(mpc, traj, 3.0, P) for name, mpc in (("early", early), ("lazy", lazy))}
+    np.testing.assert_array_equal(flights["early"].commands, flights["lazy"].commands)
+    assert flags[0] is None and all(f == 1.0 for f in flags[1:])
+    assert fallback_ticks(flights["lazy"]) == 0
+    # Tracking as "ltv"'s: 3e-5 apart here (1.41058 against 1.41054 m, the 1 m climb from below included;
+    # 30 s on rd1 and rd2 agree to 4 digits, rd3 1.3423 against 1.3400 m). 1e-3 is far below what matters.
+    ltv = fly_closed_loop(CascadeMPC(shipped, P, MPCConfig()), traj, 3.0, P)
+    assert tracking_rmse(flights["lazy"]) == pytest.approx(tracking_rmse(ltv), rel=1e-3)
+
+
+def test_rti_after_a_fallback_or_a_reset_linearises_at_the_measured_state_again(shipped) -> None:
+    mpc = CascadeMPC(shipped, P, MPCConfig(linearisation="rti"))
+    state, ref = hover_state((0.0, 0.0, 3.0)), _hold()
+    assert "prepare_ms" not in mpc.compute(state, ref).info
+    assert "prepare_ms" in mpc.compute(state, ref).info
+    mpc.prepare()
+    assert mpc._prepared is not None
+    mpc.reset()
+    assert mpc._prepared is None and "prepare_ms" not in mpc.compute(state, ref).info
+    _force_failures(mpc)
+    assert mpc.compute(state, ref).info["fallback_level"] > 0
+    mpc.prepare()  # nothing to prepare along: the failed tick left no prediction
+    assert mpc._prepared is None

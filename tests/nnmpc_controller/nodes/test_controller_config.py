@@ -142,7 +142,7 @@ def test_mpc_config_errors_carry_the_field_names():
     with pytest.raises(MPCConfigError) as error:
         MPCConfig(linearisation="exact")
     assert (
-        str(error.value) == "MPC parameter 'linearisation' = 'exact': one of current, ltv"
+        str(error.value) == "MPC parameter 'linearisation' = 'exact': one of current, ltv, rti"
         and error.value.name == "linearisation"
     )
 

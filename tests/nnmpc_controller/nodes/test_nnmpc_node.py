@@ -79,6 +79,35 @@ def test_nnmpc_tick_publishes_every_diagnostic_and_the_predicted_path(nnmpc_node
     assert len(path.poses) == node.controller.config.horizon + 1
 
 
+def test_with_rti_the_node_prepares_the_next_tick_after_the_command_and_commands_what_the_harness_does(nnmpc_node):
+    """mpc.linearisation = rti: after each command the node runs the controller's preparation (the next
+    diagnostics say it was done before their tick, and how long it took); the commands are bit for bit those
+    of the same controller in process, which prepares inside compute()."""
+    from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
+
+    node = nnmpc_node
+    assert node.set_parameters([Parameter("mpc.linearisation", value="rti")])[0].successful
+    given = []  # what the node hands its controller (the odometry and horizon as it decoded them)
+    compute = node.controller.compute
+    node.controller.compute = lambda state, ref: given.append((state, ref)) or compute(state, ref)
+    in_process = CascadeMPC(load_artifact().model, P, MPCConfig(linearisation="rti"))
+    traj = make_trajectory("rd1")
+    state = traj.start_state()
+    for k in range(4):
+        t = 0.1 * k
+        node._on_reference(horizon_to_msg(sample_horizon(traj, t, 21, 0.1), round(t * 1e9), 0.1))
+        node._on_odom(state_to_odometry(state, round(t * 1e9)))
+        values = _values(node._diag_pub.publish.messages[-1])
+        sent = np.array(node._cmd_pub.publish.messages[-1].data)
+        np.testing.assert_array_equal(sent, in_process.compute(*given[-1]).u)
+        assert node.controller._prepared is not None  # prepared for the next tick, before it came
+        if k == 0:
+            assert "prepare_ms" not in values
+        else:
+            assert float(values["prepared_early"]) == 1.0 and float(values["prepare_ms"]) > 0.0
+        state = state + 0.01 * k * np.r_[np.zeros(6), 1.0, -1.0, 0.5, np.zeros(3)]  # not the predicted state
+
+
 @pytest.mark.parametrize(
     "name,value,word",
     [

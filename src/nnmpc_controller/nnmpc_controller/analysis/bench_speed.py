@@ -15,7 +15,11 @@
    and realtime flights at 50 and 100 Hz, whose late and missed ticks come
    from the sim's own account (``/quad/sim_status``). The lockstep flight and
    the 100 Hz one are flown a second time with the nodes composed in one
-   process (``--compose``). No rclpy here.
+   process (``--compose``).
+4. **The real-time iteration** (``mpc.linearisation = rti``, :meth:`CascadeMPC.prepare`): the same 300 ticks
+   with the linearisation prepared after each command, the tick (odometry to command) and the preparation
+   timed apart, alternating tick by tick with the default "ltv" controller in the same process; and the
+   lockstep and 100 Hz flights flown with it. No rclpy here.
 """
 
 from __future__ import annotations
@@ -119,10 +123,43 @@ def tick_figures(quick: bool) -> dict[str, Any]:
         "matmul_gflops": rate,
         "nnmpc_tick_floor_ms": floor_ms,
         "nnmpc_tick_over_floor": total["p50"] / floor_ms,
+        "rti": _rti_figures(params, sequence),
     }
 
 
-def _flight(controller: str, mode: str, rate_hz: float, duration: float, compose: bool = False) -> dict[str, Any]:
+def _rti_figures(params: Any, sequence: list[Any]) -> dict[str, Any]:
+    """ "ltv" against "rti" on the same ticks, alternating tick by tick in this process: the tick, the
+    preparation after it, their sum, and the largest command difference (share of the input range)."""
+    from dataclasses import replace
+
+    from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
+
+    rti_options = ControllerOptions(mpc=replace(MPCConfig(), linearisation="rti"))
+    ltv: Any = make_controller("nnmpc", params)
+    rti: Any = make_controller("nnmpc", params, options=rti_options)
+    times: dict[str, list[float]] = {"ltv_tick": [], "rti_tick": [], "rti_prepare": []}
+    gap = 0.0
+    for state, ref in sequence[:20] + sequence:  # the first 20 warm up, as above
+        t0 = time.perf_counter()
+        u_ltv = ltv.compute(state, ref).u
+        t1 = time.perf_counter()
+        u_rti = rti.compute(state, ref).u
+        t2 = time.perf_counter()
+        rti.prepare()
+        t3 = time.perf_counter()
+        for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2), strict=True):
+            times[key].append(dt)
+        gap = max(gap, float(np.max(np.abs(u_ltv - u_rti))) / (params.u_max - params.u_min))
+    n = len(sequence)
+    figures: dict[str, Any] = {k: percentiles(v[-n:], 1e3) for k, v in times.items()}
+    figures["rti_tick_and_prepare"] = percentiles(np.add(times["rti_tick"], times["rti_prepare"])[-n:].tolist(), 1e3)
+    figures["max_command_difference"] = gap
+    return figures
+
+
+def _flight(
+    controller: str, mode: str, rate_hz: float, duration: float, compose: bool = False, linearisation: str = ""
+) -> dict[str, Any]:
     """One rd1 graph flight: wall time split at the first and last odometry, node compute, the sim's account."""
     from nnmpc_controller.bags.reader import read_flight
     from nnmpc_controller.tools.launcher import FlightSpec, fly
@@ -130,13 +167,21 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float, compose
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bench.mcap"
         launched = time.time()
-        result = fly(
-            FlightSpec(controller=controller, mode=mode, rate_hz=rate_hz, duration=duration, bag=bag, compose=compose),
-            progress=False,
+        params = {"nnmpc_controller": {"mpc.linearisation": linearisation}} if linearisation else {}
+        spec = FlightSpec(
+            controller=controller,
+            mode=mode,
+            rate_hz=rate_hz,
+            duration=duration,
+            bag=bag,
+            compose=compose,
+            params=params,
         )
+        result = fly(spec, progress=False)
         flight = read_flight(bag)
         sent = odometry_send_times(bag)
     compute = flight.diagnostics.get("compute_ms")
+    prepare = flight.diagnostics.get("prepare_ms")
     status = dict(flight.sim_status)
     ticks = int(status.get("ticks", len(flight.t)))
     return {
@@ -144,6 +189,7 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float, compose
         "mode": mode,
         "rate_hz": rate_hz,
         "compose": compose,
+        "linearisation": linearisation or "default",
         "sim_seconds": duration,
         "wall_s": result.wall_seconds,
         "startup_s": sent[0] - launched,
@@ -152,6 +198,11 @@ def _flight(controller: str, mode: str, rate_hz: float, duration: float, compose
         "real_time_factor": duration / result.wall_seconds,
         "ticking_real_time_factor": duration / max(sent[-1] - sent[0], 1e-9),
         "node_compute_ms": percentiles(compute[np.isfinite(compute)].tolist(), 1.0) if compute is not None else None,
+        "node_prepare_ms": (
+            percentiles(prepare[np.isfinite(prepare)].tolist(), 1.0)
+            if prepare is not None and np.isfinite(prepare).any()
+            else None
+        ),
         "ticks": ticks,
         "late_ticks": int(status.get("late_ticks", -1)),
         "missed_ticks": int(status.get("missed_ticks", -1)),
@@ -166,10 +217,12 @@ def graph_figures(quick: bool) -> dict[str, Any]:
     return {
         "lockstep_nnmpc": _flight("nnmpc", "lockstep", 10.0, lockstep_s),
         "lockstep_nnmpc_composed": _flight("nnmpc", "lockstep", 10.0, lockstep_s, compose=True),
+        "lockstep_nnmpc_rti": _flight("nnmpc", "lockstep", 10.0, lockstep_s, linearisation="rti"),
         "realtime": [
             _flight("nnmpc", "realtime", 50.0, realtime_s),
             _flight("nnmpc", "realtime", 100.0, realtime_s),
             _flight("nnmpc", "realtime", 100.0, realtime_s, compose=True),
+            _flight("nnmpc", "realtime", 100.0, realtime_s, linearisation="rti"),
         ],
     }
 
@@ -185,21 +238,37 @@ def print_speed(results: dict[str, Any]) -> None:
         f"(float64 products at the network's sizes) = {results['nnmpc_tick_floor_ms']:.2f} ms; "
         f"tick p50 / floor = {results['nnmpc_tick_over_floor']:.1f}"
     )
-    for lf in (results["lockstep_nnmpc"], results["lockstep_nnmpc_composed"]):
-        c = lf["node_compute_ms"]
+    r = results["rti"]
+    print(
+        "  rti (mpc.linearisation = rti), alternating tick by tick with the default ltv: "
+        f"tick p50 {r['rti_tick']['p50']:.2f} / p99 {r['rti_tick']['p99']:.2f} ms against ltv's "
+        f"{r['ltv_tick']['p50']:.2f} / {r['ltv_tick']['p99']:.2f} ms; its preparation after the command "
+        f"{r['rti_prepare']['p50']:.2f} / {r['rti_prepare']['p99']:.2f} ms, both together "
+        f"{r['rti_tick_and_prepare']['p50']:.2f} / {r['rti_tick_and_prepare']['p99']:.2f} ms; "
+        f"commands at most {100 * r['max_command_difference']:.2f} % of the input range apart"
+    )
+    for key in ("lockstep_nnmpc", "lockstep_nnmpc_composed", "lockstep_nnmpc_rti"):
+        lf = results[key]
         print(
             f"lockstep nnmpc rd1 flight{_how(lf)}, {lf['sim_seconds']:g} s: {lf['wall_s']:.2f} s wall "
             f"(x{lf['real_time_factor']:.1f}) = start-up {lf['startup_s']:.2f} s + ticking {lf['ticking_s']:.2f} s "
-            f"(x{lf['ticking_real_time_factor']:.1f}) + stop {lf['shutdown_s']:.2f} s; "
-            f"node compute p50 {c['p50']:.2f} ms p99 {c['p99']:.2f} ms"
+            f"(x{lf['ticking_real_time_factor']:.1f}) + stop {lf['shutdown_s']:.2f} s; {_node_times(lf)}"
         )
     for rt in results["realtime"]:
         print(
             f"realtime nnmpc at {rt['rate_hz']:g} Hz{_how(rt)}, {rt['sim_seconds']:g} s: {rt['late_ticks']} late "
-            f"({100 * rt['late_share']:.1f} %) and {rt['missed_ticks']} missed of {rt['ticks']} ticks; "
-            f"node compute p50 {rt['node_compute_ms']['p50']:.2f} ms p99 {rt['node_compute_ms']['p99']:.2f} ms"
+            f"({100 * rt['late_share']:.1f} %) and {rt['missed_ticks']} missed of {rt['ticks']} ticks; {_node_times(rt)}"
         )
 
 
+def _node_times(flight: dict[str, Any]) -> str:
+    c, p = flight["node_compute_ms"], flight.get("node_prepare_ms")
+    text = f"node compute p50 {c['p50']:.2f} ms p99 {c['p99']:.2f} ms"
+    if p is not None:
+        text += f" (odometry to command), then its preparation p50 {p['p50']:.2f} ms p99 {p['p99']:.2f} ms"
+    return text
+
+
 def _how(flight: dict[str, Any]) -> str:
-    return " (--compose)" if flight.get("compose") else ""
+    how = " (--compose)" if flight.get("compose") else ""
+    return how + (" (mpc.linearisation rti)" if flight.get("linearisation") == "rti" else "")

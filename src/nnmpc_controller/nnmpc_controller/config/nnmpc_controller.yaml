@@ -31,7 +31,7 @@ nnmpc_controller:
     mpc.du_max: 3.0  # MPC: limit on each rotor's input change per tick
     mpc.horizon: 20  # MPC: prediction steps N of the position stage
     mpc.horizon_s: 0.0  # MPC: both horizons in seconds, overriding the step counts (0 = use horizon, attitude_horizon)
-    mpc.linearisation: ltv  # MPC: ltv (along the last prediction) or current (about the measured state)
+    mpc.linearisation: ltv  # MPC: ltv (along the last prediction), rti (ltv prepared after the command, the first point the predicted state) or current (about the measured state)
     mpc.linearisation_spacing_s: 0.0  # MPC: ltv: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)
     mpc.max_shift: 3  # MPC: ticks the last plan may be shifted before hover-hold
     mpc.max_tilt_rad: 0.6  # MPC: limit on the planned roll and pitch [rad]

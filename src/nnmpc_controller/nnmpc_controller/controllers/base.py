@@ -37,7 +37,12 @@ class ControlOutput:
 
 
 class Controller(Protocol):
-    """A tick-driven controller. ``compute`` must not raise on finite input."""
+    """A tick-driven controller. ``compute`` must not raise on finite input.
+
+    A controller may also offer ``prepare()``: the next tick's work that needs no measurement (the
+    cascade's ``linearisation = "rti"``). The node calls it after sending each command, while the plant
+    moves; ``compute`` does that work itself when it was not called, so the commands do not depend on it.
+    """
 
     name: str
 

@@ -112,7 +112,7 @@ def virtual_input_map(params: QuadParams) -> tuple[FloatArray, FloatArray]:
     return np.asarray(np.linalg.inv(np.vstack([g, m[3]]))[:, :3], dtype=float), g
 
 
-LINEARISATIONS = ("current", "ltv")
+LINEARISATIONS = ("current", "ltv", "rti")
 MOVE_BLOCKINGS = ("none", "quadratic", "triangular")
 
 
@@ -136,7 +136,7 @@ class MPCConfig:
     q_rate_track: float = 1.0  # attitude stage: weight on following the position stage's planned roll and pitch rates
     du_max: float = 3.0  # per rotor per tick
     max_tilt_rad: float = 0.6  # bound on the planned roll/pitch (position stage)
-    linearisation: str = "ltv"  # along the last prediction (eq. 29); "current": about (x̄, ū) only
+    linearisation: str = "ltv"  # along the last prediction (eq. 29); "current": about (x̄, ū) only; "rti": see prepare()
     linearisation_spacing_s: float = 0.0  # > 0: LTV linearised every round(this / dt) steps, each held over its block
     disturbance_gain: float = 0.3  # filter gain of the model-residual estimate (0: off, 1: the last tick's residual)
     disturbance_tau_s: float = 0.3  # the estimate fades over the horizon with this time constant
@@ -296,6 +296,19 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
     return Horizon(ref.stamp_ns, dt, along(ref.position), along(ref.velocity), along(ref.acceleration), yaw)
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """What :meth:`CascadeMPC.prepare` computed from the prediction ``source``: each stage's ZOH models at the
+    points with Γ on the residual estimate's rows (None: estimate off), the first point's ū, A, B and c, the
+    steps between two points, and how long it took [ms]."""
+
+    source: tuple[FloatArray, FloatArray]
+    models: tuple[tuple[DiscreteAffine, FloatArray | None], tuple[DiscreteAffine, FloatArray | None]]
+    first: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+    stride: int
+    ms: float
+
+
 class CascadeMPC:
     """Linearised cascade MPC on any model with ``f_and_jacobians`` (or ``f`` and ``jacobians``)."""
 
@@ -313,6 +326,9 @@ class CascadeMPC:
         self._ps, self._at = np.array(POSITION_STATES), np.array(ATTITUDE_STATES)
         self._ps_held = np.setdiff1d(np.arange(12), self._ps)
         self._at_held = np.setdiff1d(np.arange(12), self._at)
+        # Each stage's rows that the model-residual estimate (on v̇ and ω̇: states 6..11) acts on, and which
+        # of the estimate's six each of them takes.
+        self._d_rows = tuple((np.flatnonzero(s >= 6), s[s >= 6] - 6) for s in (self._ps, self._at))
         # Position stage outputs per step: x y z phi theta vx vy vz p q (rates untracked: weight 0, the attitude stage's plan).
         self._pos_c = np.eye(len(POSITION_STATES))
         q_pos = np.array([*cfg.q_position, cfg.q_attitude[0], cfg.q_attitude[1], *([cfg.q_velocity] * 3), 0.0, 0.0])
@@ -362,6 +378,7 @@ class CascadeMPC:
         self._att_qp.reset()
         self._ladder.reset()
         self._trajectory: tuple[FloatArray, FloatArray] | None = None  # predicted (states (N, 12), inputs (N, 4))
+        self._prepared: _Prepared | None = None  # "rti": the next tick's models along this prediction
         self._reset_disturbance()
         self.last_status = "not run"
 
@@ -403,6 +420,7 @@ class CascadeMPC:
         self._pos_qp.reset()
         self._att_qp.reset()
         self._trajectory = None
+        self._prepared = None
         self._reset_disturbance()
         u, level = self._ladder.fail(state)
         self._u_prev = np.clip(u, self.params.u_min, self.params.u_max)  # the ladder's command is always finite
@@ -410,14 +428,97 @@ class CascadeMPC:
         info.update(total_ms=(time.perf_counter() - start) * 1e3, fallback_level=float(level))
         return ControlOutput(u=u, info=info, predicted_positions=None, status=status)
 
+    def prepare(self) -> None:
+        """The next tick's preparation phase with ``linearisation = "rti"`` (real-time iteration): everything
+        of the tick that needs no measurement, done while the plant moves.
+
+        Every linearisation point lies on this tick's prediction, shifted by a tick, the first included (the
+        state predicted for the next tick, where "ltv" takes the measured one): the network's Jacobians and
+        both stages' ZOH models at all of them are computed here, so the next :meth:`compute` only adds the
+        residual estimate's effect, condenses and solves. The node calls this after it has sent the command;
+        :meth:`compute` calls it itself when it was not called, so the commands are the same either way.
+        A no-op in the other modes, without a prediction (the first tick, after a fallback: that tick is
+        linearised at the measured state) or when already prepared.
+        """
+        trajectory = self._trajectory
+        if self.config.linearisation != "rti" or trajectory is None:
+            return
+        if self._prepared is not None and self._prepared.source is trajectory:
+            return
+        start = time.perf_counter()
+        self._prepared = None
+        xs, us, stride = self._points(*self._shifted(trajectory, trajectory[0][1]))
+        try:
+            a, b, c = affine_jacobians(self.model, xs, us)
+            pos, att = self._stage_models(a, b, c, xs, us)
+            models = (self._zoh_with_gain(*pos, self._d_rows[0][0]), self._zoh_with_gain(*att, self._d_rows[1][0]))
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+            return  # compute() linearises at the measured state instead
+        first = (us[0], a[0], b[0], c[0])
+        self._prepared = _Prepared(trajectory, models, first, stride, (time.perf_counter() - start) * 1e3)
+
+    def _rti_models(self, state: FloatArray, info: dict[str, float]) -> tuple[DiscreteAffine, DiscreteAffine] | None:
+        """This tick's models from :meth:`prepare` with the residual estimate's effect added (None: not prepared)."""
+        early = self._prepared is not None and self._prepared.source is self._trajectory
+        self.prepare()
+        prep = self._prepared
+        if prep is None or prep.source is not self._trajectory:
+            return None
+        u0, a0, b0, c0 = prep.first
+        info.update(prepare_ms=prep.ms, prepared_early=float(early))
+        if self.config.disturbance_gain > 0.0:
+            # f at the measured state to first order about the predicted one: x0 = the state in f0 = c + A x0 + B u0
+            self._update_disturbance(state, state, u0, a0, b0, c0)
+        n, na = self.config.horizon, self.config.attitude_horizon
+        idx = np.minimum(np.arange(n) // prep.stride, len(prep.models[0][0].ad) - 1)
+        fade = np.exp(-np.arange(n) * self.config.dt / self.config.disturbance_tau_s)
+        out = []
+        for (dyn, gain), (_, of), steps in zip(prep.models, self._d_rows, (idx, idx[:na]), strict=True):
+            cd = dyn.cd[steps]
+            if gain is not None:
+                cd = cd + fade[: len(steps), None] * (gain[steps] @ self._disturbance[of])
+            out.append(DiscreteAffine(dyn.ad[steps], dyn.bd[steps], cd))
+        return out[0], out[1]
+
+    def _zoh_with_gain(
+        self, a: FloatArray, b: FloatArray, c: FloatArray, d_rows: NDArray[np.int64]
+    ) -> tuple[DiscreteAffine, FloatArray | None]:
+        """ZOH of one stage at each point and, with the residual estimate on, Γ on its rows ``d_rows`` (the
+        ZOH input matrix of a constant acceleration there): the unit vectors of those rows are more input
+        columns of the same matrix exponential, so any estimate d adds Γ d at the next tick."""
+        if self.config.disturbance_gain <= 0.0:
+            return discretise_zoh(a, b, c, self.config.dt), None
+        m = b.shape[-1]
+        unit = np.zeros((*b.shape[:-1], len(d_rows)))
+        unit[:, d_rows, np.arange(len(d_rows))] = 1.0
+        dyn = discretise_zoh(a, np.concatenate([b, unit], -1), c, self.config.dt)
+        return DiscreteAffine(dyn.ad, dyn.bd[..., :m], dyn.cd), dyn.bd[..., m:]
+
+    @staticmethod
+    def _shifted(trajectory: tuple[FloatArray, FloatArray], first: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The prediction shifted by one tick as the operating points of N steps, ``first`` at step 0."""
+        xs, us = trajectory
+        n = len(xs)
+        return np.concatenate([first[None], xs[2:], np.repeat(xs[-1:], 2, 0)])[:n], np.concatenate([us[1:], us[-1:]])[
+            :n
+        ]
+
+    def _points(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, int]:
+        """The linearisation points of the operating points, and the steps between two of them.
+
+        One point when every operating point is the same (the "current" case), else every
+        ``linearisation_stride``-th step's (step k uses point min(k // stride, last)).
+        """
+        if np.all(xs == xs[0]) and np.all(us == us[0]):
+            return xs[:1], us[:1], len(xs)
+        stride = self.config.linearisation_stride
+        return xs[::stride], us[::stride], stride
+
     def _operating_points(self, state: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(x̄_k, ū_k) for k = 0..N-1: the current point held, or the previous prediction shifted (LTV)."""
         n = self.config.horizon
-        if self.config.linearisation == "ltv" and self._trajectory is not None:
-            xs, us = self._trajectory
-            xs = np.concatenate([state[None], xs[2:], np.repeat(xs[-1:], 2, 0)])[:n]
-            us = np.concatenate([us[1:], us[-1:]])[:n]
-            return xs, us
+        if self.config.linearisation != "current" and self._trajectory is not None:
+            return self._shifted(self._trajectory, state)
         return np.repeat(state[None], n, 0), np.repeat(self._u_prev[None], n, 0)
 
     def _linearise(
@@ -428,14 +529,39 @@ class CascadeMPC:
         One point when every operating point is the same (the "current" case), else every
         ``linearisation_stride``-th step's (step k uses point min(k // stride, last)).
         """
-        stride = self.config.linearisation_stride
-        if np.all(xs == xs[0]) and np.all(us == us[0]):
-            xs, us, stride = xs[:1], us[:1], len(xs)
-        else:
-            xs, us = xs[::stride], us[::stride]
+        xs, us, stride = self._points(xs, us)
         a, b, c = affine_jacobians(self.model, xs, us)
         idx = np.minimum(np.arange(self.config.horizon) // stride, len(xs) - 1)
         return a, b, c, xs, us, idx
+
+    def _feedback_models(self, state: FloatArray) -> tuple[DiscreteAffine, DiscreteAffine]:
+        """Both stages' models of every step, linearised now: at the measured state and along the prediction."""
+        cfg = self.config
+        a, b, c, x_op, u_op, idx = self._linearise(*self._operating_points(state))
+        d = None
+        if cfg.disturbance_gain > 0.0:
+            self._update_disturbance(state, x_op[0], u_op[0], a[0], b[0], c[0])
+            d = np.concatenate([np.zeros(6), self._disturbance])  # on the rows of v̇ and ω̇
+        (a_z, b_z, c_z), (a_a, b_a, c_a) = self._stage_models(a, b, c, x_op, u_op)
+        pos_dyn = self._discretise(a_z, b_z, c_z, None if d is None else d[self._ps], idx)
+        att_dyn = self._discretise(a_a, b_a, c_a, None if d is None else d[self._at], idx[: cfg.attitude_horizon])
+        return pos_dyn, att_dyn
+
+    def _stage_models(
+        self, a: FloatArray, b: FloatArray, c: FloatArray, x_op: FloatArray, u_op: FloatArray
+    ) -> tuple[tuple[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]]:
+        """Both stages' continuous (A, B, c) at each linearisation point (x̄_j, ū_j).
+
+        Position stage in (z, w): the affine term absorbs every state held at x̄_j and ū_j's yaw differential.
+        """
+        ps, at = self._ps, self._at
+        w_bar = u_op @ self._t_pinv.T
+        b_ps = b[:, ps]
+        b_z = b_ps @ self._t
+        held = a[:, ps[:, None], self._ps_held] @ x_op[:, self._ps_held, None] + b_ps @ u_op[:, :, None]
+        c_z = c[:, ps] + (held - b_z @ w_bar[:, :, None])[:, :, 0]
+        c_a = c[:, at] + (a[:, at[:, None], self._at_held] @ x_op[:, self._at_held, None])[:, :, 0]
+        return (a[:, ps[:, None], ps], b_z, c_z), (a[:, at[:, None], at], b[:, at], c_a)
 
     def _discretise(
         self, a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray | None, idx: NDArray[np.int64]
@@ -464,23 +590,11 @@ class CascadeMPC:
         cfg, p = self.config, self.params
         n, na = cfg.horizon, cfg.attitude_horizon
         t0 = time.perf_counter()
-        a, b, c, x_op, u_op, idx = self._linearise(*self._operating_points(state))
-        d = None
-        if cfg.disturbance_gain > 0.0:
-            self._update_disturbance(state, x_op[0], u_op[0], a[0], b[0], c[0])
-            d = np.concatenate([np.zeros(6), self._disturbance])  # on the rows of v̇ and ω̇
         ps, at = self._ps, self._at
-        # Position stage model in (z, w): the affine term absorbs every state held at x̄_k and ū_k's yaw differential.
-        w_bar = u_op @ self._t_pinv.T
-        b_ps = b[:, ps]
-        b_z = b_ps @ self._t
-        held = a[:, ps[:, None], self._ps_held] @ x_op[:, self._ps_held, None] + b_ps @ u_op[:, :, None]
-        c_z = c[:, ps] + (held - b_z @ w_bar[:, :, None])[:, :, 0]
-        pos_dyn = self._discretise(a[:, ps[:, None], ps], b_z, c_z, None if d is None else d[ps], idx)
-        c_a = c[:, at] + (a[:, at[:, None], self._at_held] @ x_op[:, self._at_held, None])[:, :, 0]
-        att_dyn = _augment_collective(
-            self._discretise(a[:, at[:, None], at], b[:, at], c_a, None if d is None else d[at], idx[:na])
-        )
+        models = self._rti_models(state, info) if cfg.linearisation == "rti" else None
+        if models is None:
+            models = self._feedback_models(state)
+        pos_dyn, att_dyn = models[0], _augment_collective(models[1])
         info["lin_ms"] = (time.perf_counter() - t0) * 1e3
 
         # Position stage.
@@ -531,7 +645,7 @@ class CascadeMPC:
         u_plan = np.clip(
             _plan(self._u_prev, np.clip(att.du, -cfg.du_max, cfg.du_max), na, self._moves), p.u_min, p.u_max
         )
-        if cfg.linearisation == "ltv":
+        if cfg.linearisation != "current":
             self._trajectory = self._predicted_trajectory(
                 state, z_pred, (y0a + ma @ att.du.reshape(-1)).reshape(na, 6), u_plan
             )

@@ -253,6 +253,12 @@ class ControllerNode(Node):
             level, message = max(level, getattr(DiagnosticStatus, out.level)), out.message or message
         self.counts["ticks"] += 1
         self._publish(t_ns, out.u, out.info, level, message, out.predicted_positions)
+        prepare = getattr(self.controller, "prepare", None)  # the next tick's work that needs no measurement
+        if prepare is not None:
+            try:
+                prepare()  # while the plant steps on the command just sent; compute() redoes it if this fails
+            except Exception as exc:
+                self.get_logger().error(f"preparing the next tick failed: {exc}", throttle_duration_sec=1.0)
 
     def _publish(
         self,

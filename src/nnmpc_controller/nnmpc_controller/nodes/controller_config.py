@@ -109,7 +109,11 @@ MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
     "disturbance_max": ("bound on each estimated residual acceleration", 1e-6, 1e3),
     "du_max": ("limit on each rotor's input change per tick", 1e-3, 100.0),
     "max_tilt_rad": ("limit on the planned roll and pitch [rad]", 1e-3, 1.5),
-    "linearisation": ("ltv (along the last prediction) or current (about the measured state)", None, None),
+    "linearisation": (
+        "ltv (along the last prediction), rti (ltv prepared after the command, the first point the predicted state) or current (about the measured state)",
+        None,
+        None,
+    ),
     "linearisation_spacing_s": (
         "ltv: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)",
         0.0,
