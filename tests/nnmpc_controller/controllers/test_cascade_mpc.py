@@ -312,9 +312,11 @@ def test_another_vehicle_is_linearised_every_0_05_s_the_paper_s_at_every_step(ra
     dt = 1.0 / rate_hz
     assert MPCConfig.for_vehicle(P, dt).linearisation_spacing_s == 0.0
     assert MPCConfig.for_vehicle(P, dt).linearisation_stride == 1
+    assert MPCConfig.for_vehicle(P, dt).linearisation == "ltv"  # the paper's, and its recorded experiments'
     cfg = MPCConfig.for_vehicle(load_vehicle("hummingbird").to_quad_params(), dt)
     assert cfg.linearisation_spacing_s == VEHICLE_LINEARISATION_SPACING_S == 0.05
     assert cfg.linearisation_stride == stride  # round(0.05 / dt): 2.5 rounds to 2 at 50 Hz
+    assert cfg.linearisation == "rti"  # prepared after the command
     assert MPCConfig(dt=0.1, linearisation_spacing_s=0.01).linearisation_stride == 1  # below a tick: every step
     for bad in (-0.01, float("nan"), float("inf")):
         with pytest.raises(MPCConfigError) as info:

@@ -9,7 +9,10 @@ Every tick, with x̄ the measured state and ū the last applied input:
    predicted trajectory, shifted by one tick (eq. 29), or with
    ``linearisation_spacing_s`` > 0 at every round(spacing / dt)-th step,
    each point's model held over its block (every vehicle but the paper's:
-   0.05 s, 10 points of a 50-step horizon at 100 Hz).
+   0.05 s, 10 points of a 50-step horizon at 100 Hz). With ``linearisation
+   = "rti"`` (every vehicle but the paper's) the first point is the state
+   the last tick predicted, and all of it is computed after the command
+   (:meth:`CascadeMPC.prepare`, the real-time iteration's preparation).
 2. **Position stage** ("thrust and attitude targets"). The states that
    position depends on, z = (x, y, z, φ, θ, vx, vy, vz, p, q), and three
    virtual inputs w = (U, dφ, dθ): the collective U = mean(u) and the roll
@@ -229,6 +232,9 @@ class MPCConfig:
         - ``linearisation_spacing_s``: :data:`VEHICLE_LINEARISATION_SPACING_S`, so the model is linearised at
           10 points of the 0.5 s horizon at any rate (at 100 Hz every 5th of 50 steps, each held over its 5):
           the Jacobians and the matrix exponentials were about half of the 100 Hz tick;
+        - ``linearisation``: "rti" (:meth:`CascadeMPC.prepare`): at 50-100 Hz the linearisation is half of
+          the tick, and prepared after the command it is off the path from the odometry to the command (the
+          Hummingbird's tick 0.75 against 1.32 ms in process; its tracking the same to 5 digits);
         - ``disturbance_tau_s``: :data:`DISTURBANCE_HOLD_HORIZONS` horizons, so the model-error estimate fades
           by only e^(-1/6) = 15 % over the horizon. The paper's 0.3 s fades it within 3 of its 20 ticks; over
           a 0.5 s horizon it dropped most of a residual that changes little in 0.5 s (the Hummingbird's sweep:
@@ -252,6 +258,7 @@ class MPCConfig:
             max_tilt_rad=tilt_limit(params),
             disturbance_tau_s=DISTURBANCE_HOLD_HORIZONS * steps * dt,
             linearisation_spacing_s=VEHICLE_LINEARISATION_SPACING_S,
+            linearisation="rti",
         )
 
     @property
