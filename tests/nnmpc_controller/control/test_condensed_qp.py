@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, prediction_matrices, shift_matrix
+from nnmpc_controller.control.condensed_qp import (
+    CondensedQP,
+    move_counts,
+    prediction_basis,
+    prediction_matrices,
+    shift_matrix,
+)
 from nnmpc_controller.control.linearise import DiscreteAffine
 
 RNG = np.random.default_rng(21)
@@ -47,6 +53,52 @@ def test_move_blocking_predictions_hold_each_move_until_the_next() -> None:
         x = dyn.ad[k] @ x + dyn.bd[k] @ u + dyn.cd[k]
         ys.append(c_out @ x)
     assert np.abs(y0 + m_mat @ du.reshape(-1) - np.concatenate(ys)).max() < 1e-12
+
+
+@pytest.mark.parametrize("steps", [None, np.array([0, 1, 3, 6])])
+def test_a_prediction_basis_gives_the_prediction_of_any_initial_state_and_disturbance_later(steps) -> None:
+    """prediction_basis before x0 and d are known, then Y0 = y_const + y_x x0 + y_d d: equal to
+    prediction_matrices with d's effect d_map[k] d in each step's affine term, and the same M; and it
+    reproduces a simulation (the real-time iteration's preparation and feedback)."""
+    dyn, c_out = ltv_system()
+    x0, u_prev, d = RNG.normal(0, 1, NX), RNG.normal(0, 1, M), RNG.normal(0, 1, 3)
+    d_map = 0.1 * RNG.normal(0, 1, (N, NX, 3))
+    basis = prediction_basis(dyn, u_prev, c_out, NU, steps, d_map)
+    folded = DiscreteAffine(dyn.ad, dyn.bd, dyn.cd + d_map @ d)
+    y0, m_mat = prediction_matrices(folded, x0, u_prev, c_out, NU, steps)
+    np.testing.assert_allclose(basis.free_response(x0, d), y0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(basis.m, m_mat, rtol=0, atol=1e-12)
+    x, ys = x0, []
+    for k in range(N):
+        x = folded.ad[k] @ x + folded.bd[k] @ u_prev + folded.cd[k]  # the free response: u held at u_prev
+        ys.append(c_out @ x)
+    np.testing.assert_allclose(basis.free_response(x0, d), np.concatenate(ys), rtol=0, atol=1e-12)
+    none = prediction_basis(dyn, u_prev, c_out, NU, steps, np.zeros((N, NX, 0)))  # no disturbance
+    np.testing.assert_allclose(
+        none.free_response(x0, np.zeros(0)), prediction_matrices(dyn, x0, u_prev, c_out, NU, steps)[0], atol=1e-12
+    )
+
+
+def test_a_hessian_set_before_the_tick_solves_exactly_what_a_plain_solve_does() -> None:
+    """set_hessian(M) ahead of solve(M, ...) (the real-time iteration) against solve alone on a twin QP:
+    the same OSQP calls, so the same solutions bit for bit over ticks of changing M and Y0."""
+    dyn, c_out = ltv_system()
+    weights = (np.ones(N * P), np.full(NU * M, 0.1))
+    plain, early = (CondensedQP(N * P, NU, M, *weights, polish=False) for _ in range(2))
+    u_prev = np.zeros(M)
+    bounds = (u_prev, np.full(M, -2.0), np.full(M, 2.0), np.full(M, 0.5))
+    for _ in range(5):
+        dyn = DiscreteAffine(dyn.ad + 0.01 * RNG.normal(0, 1, dyn.ad.shape), dyn.bd, dyn.cd)
+        y0, m_mat = prediction_matrices(dyn, RNG.normal(0, 1, NX), u_prev, c_out, NU)
+        ref = RNG.normal(0, 1, N * P)
+        early.set_hessian(m_mat)
+        a, b = plain.solve(m_mat, y0, ref, *bounds), early.solve(m_mat, y0, ref, *bounds)
+        assert a.status == b.status == "solved"
+        np.testing.assert_array_equal(a.du, b.du)
+    # A Hessian set for another M is not used: solve computes the one of the M it is given.
+    early.set_hessian(m_mat)
+    y0, m_new = prediction_matrices(DiscreteAffine(2.0 * dyn.ad, dyn.bd, dyn.cd), np.ones(NX), u_prev, c_out, NU)
+    np.testing.assert_array_equal(early.solve(m_new, y0, ref, *bounds).du, plain.solve(m_new, y0, ref, *bounds).du)
 
 
 @pytest.mark.parametrize("steps", [None, np.array([0, 1, 3, 6]), np.array([0, 1, 2, 5])])

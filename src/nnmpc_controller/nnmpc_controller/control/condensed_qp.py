@@ -33,7 +33,15 @@ from numpy.typing import NDArray
 from nnmpc_controller.control.linearise import DiscreteAffine
 from quad_common.errors import ConfigError
 
-__all__ = ["CondensedQP", "QPResult", "move_counts", "prediction_matrices", "shift_matrix"]
+__all__ = [
+    "CondensedQP",
+    "PredictionBasis",
+    "QPResult",
+    "move_counts",
+    "prediction_basis",
+    "prediction_matrices",
+    "shift_matrix",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -98,6 +106,58 @@ def prediction_matrices(
         lifted[k] += ad[k] @ lifted[k - 1]
     out = c_out @ lifted  # (N, p, 1 + Nu m)
     return out[:, :, 0].reshape(-1), out[:, :, 1:].reshape(n_steps * c_out.shape[0], nu * m)
+
+
+@dataclass(frozen=True)
+class PredictionBasis:
+    """The prediction before the initial state and the disturbance are known: Y = Y0(x0, d) + M ΔU with
+    Y0 = ``y_const`` + ``y_x`` x0 + ``y_d`` d (:func:`prediction_basis`)."""
+
+    y_const: FloatArray  # (N p,): u held at u_{-1}, x0 = 0, d = 0
+    y_x: FloatArray  # (N p, n): per unit of each initial state
+    y_d: FloatArray  # (N p, k): per unit of each disturbance entry
+    m: FloatArray  # (N p, Nu m): the sensitivity M, as prediction_matrices gives it
+
+    def free_response(self, x0: FloatArray, d: FloatArray) -> FloatArray:
+        """Y0 for this initial state and disturbance (prediction_matrices' Y0 with d's effect in each c_k)."""
+        y0: FloatArray = self.y_const + self.y_x @ x0
+        if self.y_d.shape[1]:
+            y0 += self.y_d @ d
+        return y0
+
+
+def prediction_basis(
+    dyn: DiscreteAffine,
+    u_prev: FloatArray,
+    c_out: FloatArray,
+    nu: int,
+    move_steps: IntArray | None,
+    d_map: FloatArray,
+) -> PredictionBasis:
+    """:func:`prediction_matrices` with x0 and a disturbance d still free: step k's affine term is
+    c_k + ``d_map[k]`` d (``d_map`` (N, n, k)). The free response's parts per unit of x0 and of d are more
+    columns of the same recursion, so everything but a matrix-vector product is done before x0 and d are
+    known (the real-time iteration's preparation)."""
+    ad, bd, cd = dyn.ad, dyn.bd, dyn.cd
+    n_steps, n = ad.shape[0], ad.shape[1]
+    m, k = bd.shape[-1], d_map.shape[-1]
+    first_input = 1 + n + k
+    rhs = np.zeros((n_steps, n, first_input + nu * m))
+    rhs[:, :, 0] = bd @ np.asarray(u_prev, dtype=float) + cd
+    rhs[0, :, 1 : 1 + n] = ad[0]  # z_0 = A_0 x0 + r_0
+    rhs[:, :, 1 + n : first_input] = d_map
+    starts = np.arange(nu) if move_steps is None else np.asarray(move_steps)
+    for i, first in enumerate(starts.tolist()):
+        rhs[first:, :, first_input + i * m : first_input + (i + 1) * m] = bd[first:]
+    for step in range(1, n_steps):
+        rhs[step] += ad[step] @ rhs[step - 1]
+    out = (c_out @ rhs).reshape(n_steps * c_out.shape[0], -1)
+    return PredictionBasis(
+        np.ascontiguousarray(out[:, 0]),
+        np.ascontiguousarray(out[:, 1 : 1 + n]),
+        np.ascontiguousarray(out[:, 1 + n : first_input]),
+        np.ascontiguousarray(out[:, first_input:]),
+    )
 
 
 @dataclass(frozen=True)
@@ -183,7 +243,35 @@ class CondensedQP:
         self._a_sent = False
         self._r_diag = np.diag(self.r)
         self._last: FloatArray | None = None
+        self._hessian: _Hessian | None = None  # P of the last M, and whether OSQP has it
         self.setups = 1
+
+    def set_hessian(self, m_mat: FloatArray) -> None:
+        """P = 2 (MᵀQM + R) and Q M of the sensitivity ``m_mat``, computed now: :meth:`solve` with the same M
+        object then forms only q and the bounds (the real-time iteration's preparation, before the tick).
+        P still goes to OSQP in the same update as q and the bounds, as for any other M: OSQP's iterates
+        depend on the order of its updates (a P sent alone moved a command by 0.2 % of its range, within
+        OSQP's tolerance), and this way a prepared tick solves exactly the problem an unprepared one does."""
+        self._hessian = self._hessian_of(m_mat)
+
+    def _hessian_of(self, m_mat: FloatArray) -> _Hessian:
+        qm = self.q[:, None] * m_mat
+        p = m_mat.T @ qm
+        p += self._r_diag
+        p *= 2.0
+        with np.errstate(over="ignore", invalid="ignore"):  # inf - inf in a sum: reported as non-finite
+            finite = math.isfinite(float(p.sum())) and math.isfinite(float(qm.sum()))
+        return _Hessian(m_mat, qm, p.take(self._p_flat), finite)
+
+    def _matrix_update(self, hessian: _Hessian) -> dict[str, FloatArray]:
+        """OSQP's update of P, and of A where it changed: with output bounds (A holds M), or not yet sent."""
+        update = {"Px": hessian.px}
+        if self.output_bounds:
+            update["Ax"] = np.vstack([self._a_fixed, hessian.m]).take(self._a_flat)
+        elif not self._a_sent:  # A = [I; H] never changes: sent once
+            update["Ax"] = self._a_fixed.take(self._a_flat)
+            self._a_sent = True
+        return update
 
     def matrices(
         self,
@@ -204,19 +292,32 @@ class CondensedQP:
         p *= 2.0
         q = qm.T @ (ref - y0)
         q *= -2.0
+        lo, hi = self._bounds(y0, u_prev, u_min, u_max, du_max, y_min, y_max)
+        return p, q, (np.vstack([self._a_fixed, m_mat]) if self.output_bounds else self._a_fixed), lo, hi
+
+    def _bounds(
+        self,
+        y0: FloatArray,
+        u_prev: FloatArray,
+        u_min: FloatArray,
+        u_max: FloatArray,
+        du_max: FloatArray,
+        y_min: FloatArray | None,
+        y_max: FloatArray | None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """l and u of l ≤ A ΔU ≤ u: the increments, the absolute inputs, and the outputs when bounded."""
         n_var, n_con = self.n_var, self._n_con
         lo, hi = np.empty(n_con), np.empty(n_con)
         hi[:n_var].reshape(self.nu, self.m)[:] = du_max
         lo[:n_var] = -hi[:n_var]
         lo[n_var : 2 * n_var].reshape(self.nu, self.m)[:] = u_min - u_prev
         hi[n_var : 2 * n_var].reshape(self.nu, self.m)[:] = u_max - u_prev
-        if not self.output_bounds:
-            return p, q, self._a_fixed, lo, hi
-        if y_min is None or y_max is None:
-            raise ConfigError("this QP was built with output bounds: give y_min and y_max")
-        lo[2 * n_var :] = y_min - y0
-        hi[2 * n_var :] = y_max - y0
-        return p, q, np.vstack([self._a_fixed, m_mat]), lo, hi
+        if self.output_bounds:
+            if y_min is None or y_max is None:
+                raise ConfigError("this QP was built with output bounds: give y_min and y_max")
+            lo[2 * n_var :] = y_min - y0
+            hi[2 * n_var :] = y_max - y0
+        return lo, hi
 
     def solve(
         self,
@@ -230,24 +331,27 @@ class CondensedQP:
         y_min: FloatArray | None = None,
         y_max: FloatArray | None = None,
     ) -> QPResult:
-        p, q, a, lo, hi = self.matrices(m_mat, y0, ref, u_prev, u_min, u_max, du_max, y_min, y_max)
+        hessian = self._hessian
+        if hessian is None or hessian.m is not m_mat:
+            hessian = self._hessian = self._hessian_of(m_mat)
+        finite = hessian.finite
+        q = hessian.qm.T @ (ref - y0)
+        q *= -2.0
+        lo, hi = self._bounds(y0, u_prev, u_min, u_max, du_max, y_min, y_max)
         start = time.perf_counter()
         nan = np.full((self.nu, self.m), np.nan)
         # A sum is finite only if every term is (an overflow to inf fails too, as it should).
         with np.errstate(over="ignore", invalid="ignore"):  # inf - inf in a sum: reported as non-finite below
-            sums = (float(p.sum()), float(q.sum()), float(a.sum()))
-        if not all(math.isfinite(v) for v in sums):
+            finite = finite and math.isfinite(float(q.sum()))
+        if not finite:
             self._last = None
             return QPResult(nan, "non-finite problem data", 0, 0.0, float("nan"))
         if np.isnan(lo).any() or np.isnan(hi).any() or (lo > hi).any():
             self._last = None
             return QPResult(nan, "invalid bounds (lower above upper)", 0, 0.0, float("nan"))
-        px = p.take(self._p_flat)
-        if self.output_bounds or not self._a_sent:
-            self._solver.update(q=q, l=lo, u=hi, Px=px, Ax=a.take(self._a_flat))
-            self._a_sent = True
-        else:
-            self._solver.update(q=q, l=lo, u=hi, Px=px)
+        matrices = {} if hessian.sent else self._matrix_update(hessian)
+        self._solver.update(q=q, l=lo, u=hi, **matrices)  # with P and A in the same call unless prepared
+        hessian.sent = True
         if self._last is not None:  # warm start: the last solution shifted by one tick
             shifted = self._shift @ self._last
             self._solver.warm_start(x=shifted)
@@ -270,6 +374,17 @@ class CondensedQP:
 
     def reset(self) -> None:
         self._last = None
+
+
+@dataclass
+class _Hessian:
+    """P (as OSQP's values) of the sensitivity ``m``, Q M for the linear term, and whether OSQP has it."""
+
+    m: FloatArray
+    qm: FloatArray
+    px: FloatArray
+    finite: bool
+    sent: bool = False
 
 
 def _csc_order(pattern: sp.csc_matrix) -> tuple[IndexArray, IndexArray]:

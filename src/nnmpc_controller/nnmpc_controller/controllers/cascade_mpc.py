@@ -11,7 +11,8 @@ Every tick, with x̄ the measured state and ū the last applied input:
    each point's model held over its block (every vehicle but the paper's:
    0.05 s, 10 points of a 50-step horizon at 100 Hz). With ``linearisation
    = "rti"`` (every vehicle but the paper's) the first point is the state
-   the last tick predicted, and all of it is computed after the command
+   the last tick predicted, and the linearisation, both stages' condensing
+   and their QPs' Hessians are computed after the command
    (:meth:`CascadeMPC.prepare`, the real-time iteration's preparation).
 2. **Position stage** ("thrust and attitude targets"). The states that
    position depends on, z = (x, y, z, φ, θ, vx, vy, vz, p, q), and three
@@ -52,7 +53,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from nnmpc_controller.control.condensed_qp import CondensedQP, move_counts, prediction_matrices
+from nnmpc_controller.control.condensed_qp import (
+    CondensedQP,
+    PredictionBasis,
+    move_counts,
+    prediction_basis,
+    prediction_matrices,
+)
 from nnmpc_controller.control.linearise import DiscreteAffine, affine_jacobians, discretise_zoh
 from nnmpc_controller.controllers.base import ControlOutput
 from nnmpc_controller.controllers.fallback import FallbackLadder
@@ -232,9 +239,9 @@ class MPCConfig:
         - ``linearisation_spacing_s``: :data:`VEHICLE_LINEARISATION_SPACING_S`, so the model is linearised at
           10 points of the 0.5 s horizon at any rate (at 100 Hz every 5th of 50 steps, each held over its 5):
           the Jacobians and the matrix exponentials were about half of the 100 Hz tick;
-        - ``linearisation``: "rti" (:meth:`CascadeMPC.prepare`): at 50-100 Hz the linearisation is half of
-          the tick, and prepared after the command it is off the path from the odometry to the command (the
-          Hummingbird's tick 0.75 against 1.32 ms in process; its tracking the same to 5 digits);
+        - ``linearisation``: "rti" (:meth:`CascadeMPC.prepare`): the linearisation, the condensing and the
+          Hessians, prepared after the command, are off the path from the odometry to the command (the
+          Hummingbird's tick 0.45-0.55 against 1.52-1.79 ms in process; its tracking the same to 0.05 %);
         - ``disturbance_tau_s``: :data:`DISTURBANCE_HOLD_HORIZONS` horizons, so the model-error estimate fades
           by only e^(-1/6) = 15 % over the horizon. The paper's 0.3 s fades it within 3 of its 20 ticks; over
           a 0.5 s horizon it dropped most of a residual that changes little in 0.5 s (the Hummingbird's sweep:
@@ -305,14 +312,13 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
 
 @dataclass(frozen=True)
 class _Prepared:
-    """What :meth:`CascadeMPC.prepare` computed from the prediction ``source``: each stage's ZOH models at the
-    points with Γ on the residual estimate's rows (None: estimate off), the first point's ū, A, B and c, the
-    steps between two points, and how long it took [ms]."""
+    """What :meth:`CascadeMPC.prepare` computed from the prediction ``source``: both stages' condensed
+    predictions with the initial state and the residual estimate still free (their QPs' P already in OSQP),
+    the first point's ū, A, B and c (for the estimate's update), and how long it took [ms]."""
 
     source: tuple[FloatArray, FloatArray]
-    models: tuple[tuple[DiscreteAffine, FloatArray | None], tuple[DiscreteAffine, FloatArray | None]]
+    bases: tuple[PredictionBasis, PredictionBasis]
     first: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
-    stride: int
     ms: float
 
 
@@ -440,9 +446,12 @@ class CascadeMPC:
         of the tick that needs no measurement, done while the plant moves.
 
         Every linearisation point lies on this tick's prediction, shifted by a tick, the first included (the
-        state predicted for the next tick, where "ltv" takes the measured one): the network's Jacobians and
-        both stages' ZOH models at all of them are computed here, so the next :meth:`compute` only adds the
-        residual estimate's effect, condenses and solves. The node calls this after it has sent the command;
+        state predicted for the next tick, where "ltv" takes the measured one). Computed here: the network's
+        Jacobians and both stages' ZOH models at all of them, each stage's condensed prediction with the
+        initial state and the residual estimate left free (:func:`prediction_basis`; the estimate's Γ from
+        more columns of the same exponentials), and both QPs' Hessians, sent to OSQP. The next
+        :meth:`compute` updates the estimate, forms the free responses (matrix-vector products) and solves
+        the two QPs. The node calls this after it has sent the command;
         :meth:`compute` calls it itself when it was not called, so the commands are the same either way.
         A no-op in the other modes, without a prediction (the first tick, after a fallback: that tick is
         linearised at the measured state) or when already prepared.
@@ -459,33 +468,51 @@ class CascadeMPC:
             a, b, c = affine_jacobians(self.model, xs, us)
             pos, att = self._stage_models(a, b, c, xs, us)
             models = (self._zoh_with_gain(*pos, self._d_rows[0][0]), self._zoh_with_gain(*att, self._d_rows[1][0]))
+            bases = self._prediction_bases(models, np.minimum(np.arange(self.config.horizon) // stride, len(xs) - 1))
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             return  # compute() linearises at the measured state instead
+        self._pos_qp.set_hessian(bases[0].m)
+        self._att_qp.set_hessian(bases[1].m)
         first = (us[0], a[0], b[0], c[0])
-        self._prepared = _Prepared(trajectory, models, first, stride, (time.perf_counter() - start) * 1e3)
+        self._prepared = _Prepared(trajectory, bases, first, (time.perf_counter() - start) * 1e3)
 
-    def _rti_models(self, state: FloatArray, info: dict[str, float]) -> tuple[DiscreteAffine, DiscreteAffine] | None:
-        """This tick's models from :meth:`prepare` with the residual estimate's effect added (None: not prepared)."""
+    def _prediction_bases(
+        self, models: tuple[tuple[DiscreteAffine, FloatArray | None], ...], idx: NDArray[np.int64]
+    ) -> tuple[PredictionBasis, PredictionBasis]:
+        """Both stages' condensed predictions from their models at the points (step k uses point idx[k]),
+        with step k's estimate term e^(−k Ts / τ) Γ_j d left free; the attitude stage with the collective."""
+        cfg = self.config
+        n_steps = (cfg.horizon, cfg.attitude_horizon)
+        fade = np.exp(-np.arange(cfg.horizon) * cfg.dt / cfg.disturbance_tau_s)
+        u_prevs = (self._t_pinv @ self._u_prev, self._u_prev)
+        bases = []
+        for stage, ((dyn, gain), steps) in enumerate(zip(models, (idx, idx[: n_steps[1]]), strict=True)):
+            step_dyn = DiscreteAffine(dyn.ad[steps], dyn.bd[steps], dyn.cd[steps])
+            k = 0 if gain is None else gain.shape[-1]
+            d_map = np.zeros((len(steps), dyn.ad.shape[-1], k))
+            if gain is not None:
+                d_map[:] = fade[: len(steps), None, None] * gain[steps]
+            if stage == 1:
+                step_dyn = _augment_collective(step_dyn)
+                d_map = np.concatenate([d_map, np.zeros((len(steps), 1, k))], axis=1)
+            c_out = self._pos_c if stage == 0 else self._att_c
+            bases.append(prediction_basis(step_dyn, u_prevs[stage], c_out, cfg.control_horizon, self._moves, d_map))
+        return bases[0], bases[1]
+
+    def _rti_feedback(self, state: FloatArray, info: dict[str, float]) -> tuple[PredictionBasis, ...] | None:
+        """The prepared predictions of this tick, the residual estimate updated on the measured state (None:
+        nothing prepared along this tick's prediction)."""
         early = self._prepared is not None and self._prepared.source is self._trajectory
         self.prepare()
         prep = self._prepared
         if prep is None or prep.source is not self._trajectory:
             return None
-        u0, a0, b0, c0 = prep.first
         info.update(prepare_ms=prep.ms, prepared_early=float(early))
         if self.config.disturbance_gain > 0.0:
             # f at the measured state to first order about the predicted one: x0 = the state in f0 = c + A x0 + B u0
+            u0, a0, b0, c0 = prep.first
             self._update_disturbance(state, state, u0, a0, b0, c0)
-        n, na = self.config.horizon, self.config.attitude_horizon
-        idx = np.minimum(np.arange(n) // prep.stride, len(prep.models[0][0].ad) - 1)
-        fade = np.exp(-np.arange(n) * self.config.dt / self.config.disturbance_tau_s)
-        out = []
-        for (dyn, gain), (_, of), steps in zip(prep.models, self._d_rows, (idx, idx[:na]), strict=True):
-            cd = dyn.cd[steps]
-            if gain is not None:
-                cd = cd + fade[: len(steps), None] * (gain[steps] @ self._disturbance[of])
-            out.append(DiscreteAffine(dyn.ad[steps], dyn.bd[steps], cd))
-        return out[0], out[1]
+        return prep.bases
 
     def _zoh_with_gain(
         self, a: FloatArray, b: FloatArray, c: FloatArray, d_rows: NDArray[np.int64]
@@ -598,16 +625,25 @@ class CascadeMPC:
         n, na = cfg.horizon, cfg.attitude_horizon
         t0 = time.perf_counter()
         ps, at = self._ps, self._at
-        models = self._rti_models(state, info) if cfg.linearisation == "rti" else None
-        if models is None:
-            models = self._feedback_models(state)
-        pos_dyn, att_dyn = models[0], _augment_collective(models[1])
+        bases = self._rti_feedback(state, info) if cfg.linearisation == "rti" else None
+        if bases is None:
+            pos_dyn, att_dyn = self._feedback_models(state)
         info["lin_ms"] = (time.perf_counter() - t0) * 1e3
 
-        # Position stage.
+        # Both stages' predictions, condensed now or prepared (then only their free responses are formed here).
         t1 = time.perf_counter()
         w_prev = self._t_pinv @ self._u_prev
-        y0, m = prediction_matrices(pos_dyn, state[ps], w_prev, self._pos_c, cfg.control_horizon, self._moves)
+        x0_att = np.append(state[at], np.mean(self._u_prev))
+        if bases is None:
+            y0, m = prediction_matrices(pos_dyn, state[ps], w_prev, self._pos_c, cfg.control_horizon, self._moves)
+            att_dyn = _augment_collective(att_dyn)
+            y0a, ma = prediction_matrices(att_dyn, x0_att, self._u_prev, self._att_c, cfg.control_horizon, self._moves)
+        else:
+            d = self._disturbance
+            y0, m = bases[0].free_response(state[ps], d[self._d_rows[0][1]]), bases[0].m
+            y0a, ma = bases[1].free_response(x0_att, d[self._d_rows[1][1]]), bases[1].m
+
+        # Position stage.
         r = np.zeros((n, 10))
         r[:, 0:3] = ref.position[1 : n + 1]
         r[:, 5:8] = ref.velocity[1 : n + 1]
@@ -627,14 +663,6 @@ class CascadeMPC:
         att_plan = np.clip(z_pred[:, 3:5], -tilt, tilt)
 
         # Attitude stage: follow the attitude plan, the reference yaw and the collective plan.
-        y0a, ma = prediction_matrices(
-            att_dyn,
-            np.append(state[at], np.mean(self._u_prev)),
-            self._u_prev,
-            self._att_c,
-            cfg.control_horizon,
-            self._moves,
-        )
         ra = np.zeros((na, 6))
         ra[:, 0:2] = att_plan[:na]
         ra[:, 4:6] = z_pred[:na, 8:10]
