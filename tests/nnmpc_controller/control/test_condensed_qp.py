@@ -79,20 +79,24 @@ def test_a_prediction_basis_gives_the_prediction_of_any_initial_state_and_distur
     )
 
 
-def test_a_hessian_set_before_the_tick_solves_exactly_what_a_plain_solve_does() -> None:
+@pytest.mark.parametrize("output_bounds", [False, True])
+def test_a_hessian_set_before_the_tick_solves_exactly_what_a_plain_solve_does(output_bounds) -> None:
     """set_hessian(M) ahead of solve(M, ...) (the real-time iteration) against solve alone on a twin QP:
     the same OSQP calls, so the same solutions bit for bit over ticks of changing M and Y0."""
     dyn, c_out = ltv_system()
     weights = (np.ones(N * P), np.full(NU * M, 0.1))
-    plain, early = (CondensedQP(N * P, NU, M, *weights, polish=False) for _ in range(2))
+    plain, early = (CondensedQP(N * P, NU, M, *weights, polish=False, output_bounds=output_bounds) for _ in range(2))
     u_prev = np.zeros(M)
-    bounds = (u_prev, np.full(M, -2.0), np.full(M, 2.0), np.full(M, 0.5))
+    y_bounds = (np.full(N * P, -50.0), np.full(N * P, 50.0)) if output_bounds else ()
+    bounds = (u_prev, np.full(M, -2.0), np.full(M, 2.0), np.full(M, 0.5), *y_bounds)
     for _ in range(5):
         dyn = DiscreteAffine(dyn.ad + 0.01 * RNG.normal(0, 1, dyn.ad.shape), dyn.bd, dyn.cd)
         y0, m_mat = prediction_matrices(dyn, RNG.normal(0, 1, NX), u_prev, c_out, NU)
         ref = RNG.normal(0, 1, N * P)
         early.set_hessian(m_mat)
+        assert early._hessian is not None and early._hessian.m is m_mat and not early._hessian.sent
         a, b = plain.solve(m_mat, y0, ref, *bounds), early.solve(m_mat, y0, ref, *bounds)
+        assert early._hessian.m is m_mat and early._hessian.sent  # the prepared one was used, and sent with q
         assert a.status == b.status == "solved"
         np.testing.assert_array_equal(a.du, b.du)
     # A Hessian set for another M is not used: solve computes the one of the M it is given.

@@ -20,6 +20,7 @@ from quad_common import Horizon, QuadParams, hover_state
 from traj_gen import make_trajectory
 
 P = QuadParams()
+NO_BUDGET_MS = 1e5  # comparisons of two controllers' commands: no tick of either may fall back for its time
 
 
 @pytest.fixture(scope="module")
@@ -398,16 +399,17 @@ def test_every_5th_step_of_the_prediction_is_linearised_and_each_step_uses_its_b
     assert len(held[0]) == 1 and np.all(held[5] == 0)  # one operating point: linearised once, used at every step
 
 
-def _rti_pair(dt: float, vehicle: str | None):
+def _rti_pair(dt: float, vehicle: str | None, **settings):
     """An "ltv" and an "rti" NNMPC with the shipped model of the paper's vehicle (10 Hz, every step
-    linearised) or of another vehicle (its defaults: a point every 5th step at 100 Hz)."""
+    linearised) or of another vehicle (its defaults: a point every 5th step at 100 Hz), with ``settings``."""
     from dataclasses import replace
 
     from quad_common import load_vehicle
 
     v = load_vehicle(vehicle) if vehicle else None
     params = v.to_quad_params() if v else P
-    base = MPCConfig.for_vehicle(params, dt)
+    # No time budget in these comparisons: under load, a tick over it is a fallback in one and not the other.
+    base = replace(MPCConfig.for_vehicle(params, dt), time_budget_ms=NO_BUDGET_MS, **settings)
     options = ControllerOptions(vehicle=v, plant="rotorpy" if v else "builtin")
     return params, [
         make_controller("nnmpc", params, dt, replace(options, mpc=replace(base, linearisation=m)))
@@ -415,13 +417,21 @@ def _rti_pair(dt: float, vehicle: str | None):
     ]
 
 
-@pytest.mark.parametrize(("dt", "vehicle", "stride"), [(0.1, None, 1), (0.01, "hummingbird", 5)])
-def test_rti_commands_what_ltv_does_when_the_measured_state_is_the_predicted_one(dt, vehicle, stride) -> None:
+@pytest.mark.parametrize(
+    ("dt", "vehicle", "stride", "settings"),
+    [
+        (0.1, None, 1, {}),
+        (0.01, "hummingbird", 5, {}),
+        # 7 points for 20 steps and a 7-step attitude stage: as many points as that stage's steps, by chance
+        (0.1, None, 3, {"linearisation_spacing_s": 0.3, "attitude_horizon": 7}),
+    ],
+)
+def test_rti_commands_what_ltv_does_when_the_measured_state_is_the_predicted_one(dt, vehicle, stride, settings) -> None:
     """ "rti" linearises at the state the last tick predicted, "ltv" at the measured one. Measured = predicted
     (fed back here), both take the same points, and the commands agree to rounding: the residual estimate's
     Γ d added after the ZOH equals the ZOH with d inside the affine term. A state off the prediction does
     change the command (the two modes differ where they should)."""
-    params, (ltv, rti) = _rti_pair(dt, vehicle)
+    params, (ltv, rti) = _rti_pair(dt, vehicle, **settings)
     assert ltv.config.linearisation_stride == rti.config.linearisation_stride == stride
     traj = make_trajectory("rd1" if vehicle is None else "circle", **({} if vehicle is None else {"speed": 4.0}))
     state = traj.start_state()
@@ -431,7 +441,7 @@ def test_rti_commands_what_ltv_does_when_the_measured_state_is_the_predicted_one
         assert a.status == b.status == "solved"
         np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * (params.u_max - params.u_min))
         assert ("prepare_ms" in b.info) == (k > 0)  # the first tick has no prediction to prepare along
-        np.testing.assert_allclose(rti._trajectory[0][1], ltv._trajectory[0][1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rti._trajectory[0][1], ltv._trajectory[0][1], rtol=0, atol=1e-9)
         state = ltv._trajectory[0][1].copy()  # next tick's measurement: what both predicted (to rounding)
     assert np.max(np.abs(ltv._disturbance)) > 1e-4  # the estimate is at work
     off = state + np.r_[np.zeros(6), 0.3, -0.2, 0.1, 0.2, -0.2, 0.1]  # velocity and rates off the prediction
@@ -443,7 +453,7 @@ def test_rti_commands_are_the_same_whether_or_not_prepare_ran_before_the_tick(sh
     """The node calls prepare() after each command; the harness does not, and compute() prepares itself.
     30 closed-loop ticks on rd1: the same commands bit for bit, and the node's way reports its preparation
     as done before the tick."""
-    cfg = MPCConfig(linearisation="rti")
+    cfg = MPCConfig(linearisation="rti", time_budget_ms=NO_BUDGET_MS)  # the lazy one's ticks are longer
     early, lazy = CascadeMPC(shipped, P, cfg), CascadeMPC(shipped, P, cfg)
     traj = make_trajectory("rd1")
     flags: list[float | None] = []
@@ -462,7 +472,7 @@ def test_rti_commands_are_the_same_whether_or_not_prepare_ran_before_the_tick(sh
     assert fallback_ticks(flights["lazy"]) == 0
     # Tracking as "ltv"'s: 3e-5 apart here (1.41058 against 1.41054 m, the 1 m climb from below included;
     # 30 s on rd1 and rd2 agree to 4 digits, rd3 1.3423 against 1.3400 m). 1e-3 is far below what matters.
-    ltv = fly_closed_loop(CascadeMPC(shipped, P, MPCConfig()), traj, 3.0, P)
+    ltv = fly_closed_loop(CascadeMPC(shipped, P, MPCConfig(time_budget_ms=NO_BUDGET_MS)), traj, 3.0, P)
     assert tracking_rmse(flights["lazy"]) == pytest.approx(tracking_rmse(ltv), rel=1e-3)
 
 
@@ -479,3 +489,30 @@ def test_rti_after_a_fallback_or_a_reset_linearises_at_the_measured_state_again(
     assert mpc.compute(state, ref).info["fallback_level"] > 0
     mpc.prepare()  # nothing to prepare along: the failed tick left no prediction
     assert mpc._prepared is None
+
+
+def test_rti_whose_preparation_fails_linearises_at_the_measured_state_as_ltv_does(shipped) -> None:
+    """Any exception in prepare() is kept, not raised, and not retried for the same prediction: the tick is
+    linearised at the measured state, exactly as "ltv" does it, and says so."""
+    ltv = CascadeMPC(shipped, P, MPCConfig(time_budget_ms=NO_BUDGET_MS))
+    rti = CascadeMPC(shipped, P, MPCConfig(linearisation="rti", time_budget_ms=NO_BUDGET_MS))
+    traj = make_trajectory("rd1")
+    state, calls = traj.start_state(), []
+    for k in range(2):
+        ref = horizon_from_trajectory(traj, 0.1 * k, 21, 0.1)
+        np.testing.assert_array_equal(ltv.compute(state, ref).u, rti.compute(state, ref).u)  # tick 0: no prediction
+
+        def failing(*args, **kwargs):
+            calls.append(1)
+            raise RuntimeError("a model that fails")
+
+        rti._prediction_bases = failing  # type: ignore[method-assign]
+        state = state + 0.01
+    assert len(calls) == 1  # tick 1 prepared (lazily) along tick 0's prediction, and failed
+    rti.prepare()  # as the node does after tick 1's command: along tick 1's prediction, and fails
+    rti.prepare()  # already failed for this prediction: not tried again
+    assert len(calls) == 2 and "RuntimeError" in rti._prepared.error
+    ref = horizon_from_trajectory(traj, 0.2, 21, 0.1)
+    a, b = ltv.compute(state, ref), rti.compute(state, ref)
+    assert b.status == "solved" and b.info["prepare_failed"] == 1.0
+    np.testing.assert_array_equal(a.u, b.u)

@@ -86,11 +86,13 @@ def test_with_rti_the_node_prepares_the_next_tick_after_the_command_and_commands
     from nnmpc_controller.controllers.cascade_mpc import CascadeMPC, MPCConfig
 
     node = nnmpc_node
-    assert node.set_parameters([Parameter("mpc.linearisation", value="rti")])[0].successful
+    # No time budget: under load, a tick over it would fall back in the node and not in process, or the other way.
+    settings = [Parameter("mpc.linearisation", value="rti"), Parameter("mpc.time_budget_ms", value=1e5)]
+    assert node.set_parameters_atomically(settings).successful
     given = []  # what the node hands its controller (the odometry and horizon as it decoded them)
     compute = node.controller.compute
     node.controller.compute = lambda state, ref: given.append((state, ref)) or compute(state, ref)
-    in_process = CascadeMPC(load_artifact().model, P, MPCConfig(linearisation="rti"))
+    in_process = CascadeMPC(load_artifact().model, P, MPCConfig(linearisation="rti", time_budget_ms=1e5))
     traj = make_trajectory("rd1")
     state = traj.start_state()
     for k in range(4):

@@ -134,9 +134,10 @@ def _rti_figures(params: Any, sequence: list[Any]) -> dict[str, Any]:
 
     from nnmpc_controller.controllers import ControllerOptions, MPCConfig, make_controller
 
-    rti_options = ControllerOptions(mpc=replace(MPCConfig(), linearisation="rti"))
-    ltv: Any = make_controller("nnmpc", params)
-    rti: Any = make_controller("nnmpc", params, options=rti_options)
+    # Their time budget lifted: a tick over it on a loaded machine would be a fallback in one and not the other.
+    lifted = replace(MPCConfig(), time_budget_ms=1e5)
+    ltv: Any = make_controller("nnmpc", params, options=ControllerOptions(mpc=lifted))
+    rti: Any = make_controller("nnmpc", params, options=ControllerOptions(mpc=replace(lifted, linearisation="rti")))
     times: dict[str, list[float]] = {"ltv_tick": [], "rti_tick": [], "rti_prepare": []}
     gap = 0.0
     for state, ref in sequence[:20] + sequence:  # the first 20 warm up, as above

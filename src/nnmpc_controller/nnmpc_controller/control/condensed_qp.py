@@ -152,12 +152,10 @@ def prediction_basis(
     for step in range(1, n_steps):
         rhs[step] += ad[step] @ rhs[step - 1]
     out = (c_out @ rhs).reshape(n_steps * c_out.shape[0], -1)
-    return PredictionBasis(
-        np.ascontiguousarray(out[:, 0]),
-        np.ascontiguousarray(out[:, 1 : 1 + n]),
-        np.ascontiguousarray(out[:, 1 + n : first_input]),
-        np.ascontiguousarray(out[:, first_input:]),
-    )
+    parts = [np.ascontiguousarray(v) for v in (out[:, 0], out[:, 1 : 1 + n], out[:, 1 + n : first_input])]
+    sensitivity = np.ascontiguousarray(out[:, first_input:])
+    sensitivity.flags.writeable = False  # a QP's Hessian is kept by the identity of its M (CondensedQP.set_hessian)
+    return PredictionBasis(parts[0], parts[1], parts[2], sensitivity)
 
 
 @dataclass(frozen=True)
@@ -248,7 +246,8 @@ class CondensedQP:
 
     def set_hessian(self, m_mat: FloatArray) -> None:
         """P = 2 (MᵀQM + R) and Q M of the sensitivity ``m_mat``, computed now: :meth:`solve` with the same M
-        object then forms only q and the bounds (the real-time iteration's preparation, before the tick).
+        object then forms only q and the bounds (the real-time iteration's preparation, before the tick). They
+        are kept by the identity of ``m_mat``, which must not be changed in place afterwards.
         P still goes to OSQP in the same update as q and the bounds, as for any other M: OSQP's iterates
         depend on the order of its updates (a P sent alone moved a command by 0.2 % of its range, within
         OSQP's tolerance), and this way a prepared tick solves exactly the problem an unprepared one does."""

@@ -313,13 +313,15 @@ def _reference_on_grid(ref: Horizon, dt: float, n_points: int) -> Horizon:
 @dataclass(frozen=True)
 class _Prepared:
     """What :meth:`CascadeMPC.prepare` computed from the prediction ``source``: both stages' condensed
-    predictions with the initial state and the residual estimate still free (their QPs' P already in OSQP),
-    the first point's ū, A, B and c (for the estimate's update), and how long it took [ms]."""
+    predictions with the initial state and the residual estimate still free (their QPs' Hessians computed),
+    the first point's ū, A, B and c (for the estimate's update), and how long it took [ms]; or, when the
+    preparation failed, None for both and the error (the tick is then linearised at the measured state)."""
 
     source: tuple[FloatArray, FloatArray]
-    bases: tuple[PredictionBasis, PredictionBasis]
-    first: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+    bases: tuple[PredictionBasis, PredictionBasis] | None
+    first: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None
     ms: float
+    error: str = ""
 
 
 class CascadeMPC:
@@ -454,7 +456,12 @@ class CascadeMPC:
         the two QPs. The node calls this after it has sent the command;
         :meth:`compute` calls it itself when it was not called, so the commands are the same either way.
         A no-op in the other modes, without a prediction (the first tick, after a fallback: that tick is
-        linearised at the measured state) or when already prepared.
+        linearised at the measured state) or when already prepared. It does not raise: a preparation that
+        fails (any exception) is recorded, and that tick is linearised at the measured state, as with "ltv".
+        The states each stage holds fixed (ψ and r in the position stage, position and velocity in the
+        attitude stage) enter the first steps' affine terms at their predicted values, not the measured ones:
+        a first-order difference in the one-tick prediction error. The time budget counts a preparation that
+        ``compute`` has to do itself, not one done before it.
         """
         trajectory = self._trajectory
         if self.config.linearisation != "rti" or trajectory is None:
@@ -469,8 +476,9 @@ class CascadeMPC:
             pos, att = self._stage_models(a, b, c, xs, us)
             models = (self._zoh_with_gain(*pos, self._d_rows[0][0]), self._zoh_with_gain(*att, self._d_rows[1][0]))
             bases = self._prediction_bases(models, np.minimum(np.arange(self.config.horizon) // stride, len(xs) - 1))
-        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
-            return  # compute() linearises at the measured state instead
+        except Exception as exc:  # compute() linearises at the measured state instead, and meets the error there
+            self._prepared = _Prepared(trajectory, None, None, (time.perf_counter() - start) * 1e3, repr(exc))
+            return
         self._pos_qp.set_hessian(bases[0].m)
         self._att_qp.set_hessian(bases[1].m)
         first = (us[0], a[0], b[0], c[0])
@@ -508,6 +516,9 @@ class CascadeMPC:
         if prep is None or prep.source is not self._trajectory:
             return None
         info.update(prepare_ms=prep.ms, prepared_early=float(early))
+        if prep.bases is None or prep.first is None:
+            info["prepare_failed"] = 1.0
+            return None
         if self.config.disturbance_gain > 0.0:
             # f at the measured state to first order about the predicted one: x0 = the state in f0 = c + A x0 + B u0
             u0, a0, b0, c0 = prep.first
@@ -611,7 +622,7 @@ class CascadeMPC:
             dyn = discretise_zoh(a, b, c, cfg.dt)
             return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
         fade = np.exp(-np.arange(len(idx)) * cfg.dt / cfg.disturbance_tau_s)
-        if len(a) == len(idx):  # a point per step: the estimate goes into each step's c, as it always did
+        if len(a) == len(idx) and np.array_equal(idx, np.arange(len(idx))):  # a point per step: d into each c
             dyn = discretise_zoh(a, b, c + fade[:, None] * d, cfg.dt)
             return DiscreteAffine(dyn.ad[idx], dyn.bd[idx], dyn.cd[idx])
         m = b.shape[-1]
