@@ -94,9 +94,9 @@ def test_a_hessian_set_before_the_tick_solves_exactly_what_a_plain_solve_does(ou
         y0, m_mat = prediction_matrices(dyn, RNG.normal(0, 1, NX), u_prev, c_out, NU)
         ref = RNG.normal(0, 1, N * P)
         early.set_hessian(m_mat)
-        assert early._hessian is not None and early._hessian.m is m_mat and not early._hessian.sent
+        assert early._prepared is not None and early._prepared.m is m_mat
         a, b = plain.solve(m_mat, y0, ref, *bounds), early.solve(m_mat, y0, ref, *bounds)
-        assert early._hessian.m is m_mat and early._hessian.sent  # the prepared one was used, and sent with q
+        assert early._prepared is None  # the prepared one was used (and sent with q and the bounds)
         assert a.status == b.status == "solved"
         np.testing.assert_array_equal(a.du, b.du)
     # A Hessian set for another M is not used: solve computes the one of the M it is given.

@@ -511,7 +511,7 @@ def test_rti_whose_preparation_fails_linearises_at_the_measured_state_as_ltv_doe
     assert len(calls) == 1  # tick 1 prepared (lazily) along tick 0's prediction, and failed
     rti.prepare()  # as the node does after tick 1's command: along tick 1's prediction, and fails
     rti.prepare()  # already failed for this prediction: not tried again
-    assert len(calls) == 2 and "RuntimeError" in rti._prepared.error
+    assert len(calls) == 2 and "RuntimeError" in rti._prepared.error and "a model that fails" in rti.last_prepare_error
     ref = horizon_from_trajectory(traj, 0.2, 21, 0.1)
     a, b = ltv.compute(state, ref), rti.compute(state, ref)
     assert b.status == "solved" and b.info["prepare_failed"] == 1.0

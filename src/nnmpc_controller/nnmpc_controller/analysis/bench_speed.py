@@ -17,7 +17,7 @@
    the 100 Hz one are flown a second time with the nodes composed in one
    process (``--compose``).
 4. **The real-time iteration** (``mpc.linearisation = rti``, :meth:`CascadeMPC.prepare`): the same 300 ticks
-   with the linearisation prepared after each command, the tick (odometry to command) and the preparation
+   with the linearisation, the condensing and the Hessians prepared after each command, the tick and the preparation
    timed apart, alternating tick by tick with the default "ltv" controller in the same process; and the
    lockstep and 100 Hz flights flown with it. No rclpy here.
 """

@@ -32,7 +32,7 @@ nnmpc_controller:
     mpc.horizon: 20  # MPC: prediction steps N of the position stage
     mpc.horizon_s: 0.0  # MPC: both horizons in seconds, overriding the step counts (0 = use horizon, attitude_horizon)
     mpc.linearisation: ltv  # MPC: ltv (along the last prediction), rti (ltv prepared after the command, the first point the predicted state) or current (about the measured state)
-    mpc.linearisation_spacing_s: 0.0  # MPC: ltv: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)
+    mpc.linearisation_spacing_s: 0.0  # MPC: ltv and rti: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)
     mpc.max_shift: 3  # MPC: ticks the last plan may be shifted before hover-hold
     mpc.max_tilt_rad: 0.6  # MPC: limit on the planned roll and pitch [rad]
     mpc.move_blocking: triangular  # MPC: where the moves act: none (the first Nu steps), triangular (steps 0, 1, 3, 6, 10, ...) or quadratic (0, 1, 2, 5, 10, ...)

@@ -154,7 +154,7 @@ def prediction_basis(
     out = (c_out @ rhs).reshape(n_steps * c_out.shape[0], -1)
     parts = [np.ascontiguousarray(v) for v in (out[:, 0], out[:, 1 : 1 + n], out[:, 1 + n : first_input])]
     sensitivity = np.ascontiguousarray(out[:, first_input:])
-    sensitivity.flags.writeable = False  # a QP's Hessian is kept by the identity of its M (CondensedQP.set_hessian)
+    sensitivity.flags.writeable = False  # CondensedQP.set_hessian keeps its P by the identity of this M
     return PredictionBasis(parts[0], parts[1], parts[2], sensitivity)
 
 
@@ -241,17 +241,18 @@ class CondensedQP:
         self._a_sent = False
         self._r_diag = np.diag(self.r)
         self._last: FloatArray | None = None
-        self._hessian: _Hessian | None = None  # P of the last M, and whether OSQP has it
+        self._prepared: _Hessian | None = None  # P of the next solve's M, from set_hessian
         self.setups = 1
 
     def set_hessian(self, m_mat: FloatArray) -> None:
-        """P = 2 (MᵀQM + R) and Q M of the sensitivity ``m_mat``, computed now: :meth:`solve` with the same M
-        object then forms only q and the bounds (the real-time iteration's preparation, before the tick). They
-        are kept by the identity of ``m_mat``, which must not be changed in place afterwards.
+        """P = 2 (MᵀQM + R) and Q M of the sensitivity ``m_mat``, computed now: the next :meth:`solve`, given
+        the same M object, forms only q and the bounds (the real-time iteration's preparation, before the
+        tick). They are kept by the identity of ``m_mat``, which must not be changed in place until then; any
+        other solve computes P from the M it is given.
         P still goes to OSQP in the same update as q and the bounds, as for any other M: OSQP's iterates
         depend on the order of its updates (a P sent alone moved a command by 0.2 % of its range, within
         OSQP's tolerance), and this way a prepared tick solves exactly the problem an unprepared one does."""
-        self._hessian = self._hessian_of(m_mat)
+        self._prepared = self._hessian_of(m_mat)
 
     def _hessian_of(self, m_mat: FloatArray) -> _Hessian:
         qm = self.q[:, None] * m_mat
@@ -260,11 +261,11 @@ class CondensedQP:
         p *= 2.0
         with np.errstate(over="ignore", invalid="ignore"):  # inf - inf in a sum: reported as non-finite
             finite = math.isfinite(float(p.sum())) and math.isfinite(float(qm.sum()))
-        return _Hessian(m_mat, qm, p.take(self._p_flat), finite)
+        return _Hessian(m_mat, qm, p, finite)
 
     def _matrix_update(self, hessian: _Hessian) -> dict[str, FloatArray]:
         """OSQP's update of P, and of A where it changed: with output bounds (A holds M), or not yet sent."""
-        update = {"Px": hessian.px}
+        update = {"Px": hessian.p.take(self._p_flat)}
         if self.output_bounds:
             update["Ax"] = np.vstack([self._a_fixed, hessian.m]).take(self._a_flat)
         elif not self._a_sent:  # A = [I; H] never changes: sent once
@@ -285,14 +286,12 @@ class CondensedQP:
         y_max: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """P (dense, symmetric), q, A, l, u of the tick's QP, in OSQP's form ½xᵀPx + qᵀx, l ≤ Ax ≤ u."""
-        qm = self.q[:, None] * m_mat
-        p = m_mat.T @ qm
-        p += self._r_diag
-        p *= 2.0
-        q = qm.T @ (ref - y0)
+        hessian = self._hessian_of(m_mat)
+        q = hessian.qm.T @ (ref - y0)
         q *= -2.0
         lo, hi = self._bounds(y0, u_prev, u_min, u_max, du_max, y_min, y_max)
-        return p, q, (np.vstack([self._a_fixed, m_mat]) if self.output_bounds else self._a_fixed), lo, hi
+        a = np.vstack([self._a_fixed, m_mat]) if self.output_bounds else self._a_fixed
+        return hessian.p, q, a, lo, hi
 
     def _bounds(
         self,
@@ -330,9 +329,9 @@ class CondensedQP:
         y_min: FloatArray | None = None,
         y_max: FloatArray | None = None,
     ) -> QPResult:
-        hessian = self._hessian
+        hessian, self._prepared = self._prepared, None
         if hessian is None or hessian.m is not m_mat:
-            hessian = self._hessian = self._hessian_of(m_mat)
+            hessian = self._hessian_of(m_mat)
         finite = hessian.finite
         q = hessian.qm.T @ (ref - y0)
         q *= -2.0
@@ -348,9 +347,7 @@ class CondensedQP:
         if np.isnan(lo).any() or np.isnan(hi).any() or (lo > hi).any():
             self._last = None
             return QPResult(nan, "invalid bounds (lower above upper)", 0, 0.0, float("nan"))
-        matrices = {} if hessian.sent else self._matrix_update(hessian)
-        self._solver.update(q=q, l=lo, u=hi, **matrices)  # with P and A in the same call unless prepared
-        hessian.sent = True
+        self._solver.update(q=q, l=lo, u=hi, **self._matrix_update(hessian))  # P with them, prepared or not
         if self._last is not None:  # warm start: the last solution shifted by one tick
             shifted = self._shift @ self._last
             self._solver.warm_start(x=shifted)
@@ -375,15 +372,14 @@ class CondensedQP:
         self._last = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Hessian:
-    """P (as OSQP's values) of the sensitivity ``m``, Q M for the linear term, and whether OSQP has it."""
+    """P (dense) of the sensitivity ``m``, Q M for the linear term, and whether both are finite."""
 
     m: FloatArray
     qm: FloatArray
-    px: FloatArray
+    p: FloatArray
     finite: bool
-    sent: bool = False
 
 
 def _csc_order(pattern: sp.csc_matrix) -> tuple[IndexArray, IndexArray]:

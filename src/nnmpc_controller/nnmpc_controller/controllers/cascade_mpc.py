@@ -393,7 +393,8 @@ class CascadeMPC:
         self._att_qp.reset()
         self._ladder.reset()
         self._trajectory: tuple[FloatArray, FloatArray] | None = None  # predicted (states (N, 12), inputs (N, 4))
-        self._prepared: _Prepared | None = None  # "rti": the next tick's models along this prediction
+        self._prepared: _Prepared | None = None  # "rti": the next tick's prepared predictions (prepare)
+        self.last_prepare_error = ""  # why the last preparation failed ("" when it did not)
         self._reset_disturbance()
         self.last_status = "not run"
 
@@ -451,7 +452,7 @@ class CascadeMPC:
         state predicted for the next tick, where "ltv" takes the measured one). Computed here: the network's
         Jacobians and both stages' ZOH models at all of them, each stage's condensed prediction with the
         initial state and the residual estimate left free (:func:`prediction_basis`; the estimate's Γ from
-        more columns of the same exponentials), and both QPs' Hessians, sent to OSQP. The next
+        more columns of the same exponentials), and both QPs' Hessians (OSQP gets P with the tick's q). The next
         :meth:`compute` updates the estimate, forms the free responses (matrix-vector products) and solves
         the two QPs. The node calls this after it has sent the command;
         :meth:`compute` calls it itself when it was not called, so the commands are the same either way.
@@ -470,17 +471,19 @@ class CascadeMPC:
             return
         start = time.perf_counter()
         self._prepared = None
-        xs, us, stride = self._points(*self._shifted(trajectory, trajectory[0][1]))
+        xs, us, idx = self._points(*self._shifted(trajectory, trajectory[0][1]))
         try:
             a, b, c = affine_jacobians(self.model, xs, us)
             pos, att = self._stage_models(a, b, c, xs, us)
             models = (self._zoh_with_gain(*pos, self._d_rows[0][0]), self._zoh_with_gain(*att, self._d_rows[1][0]))
-            bases = self._prediction_bases(models, np.minimum(np.arange(self.config.horizon) // stride, len(xs) - 1))
+            bases = self._prediction_bases(models, idx)
+            self._pos_qp.set_hessian(bases[0].m)
+            self._att_qp.set_hessian(bases[1].m)
         except Exception as exc:  # compute() linearises at the measured state instead, and meets the error there
+            self.last_prepare_error = f"{type(exc).__name__}: {exc}"
             self._prepared = _Prepared(trajectory, None, None, (time.perf_counter() - start) * 1e3, repr(exc))
             return
-        self._pos_qp.set_hessian(bases[0].m)
-        self._att_qp.set_hessian(bases[1].m)
+        self.last_prepare_error = ""
         first = (us[0], a[0], b[0], c[0])
         self._prepared = _Prepared(trajectory, bases, first, (time.perf_counter() - start) * 1e3)
 
@@ -548,16 +551,17 @@ class CascadeMPC:
             :n
         ]
 
-    def _points(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, int]:
-        """The linearisation points of the operating points, and the steps between two of them.
+    def _points(self, xs: FloatArray, us: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+        """The linearisation points of the operating points, and the point each step uses.
 
         One point when every operating point is the same (the "current" case), else every
         ``linearisation_stride``-th step's (step k uses point min(k // stride, last)).
         """
         if np.all(xs == xs[0]) and np.all(us == us[0]):
-            return xs[:1], us[:1], len(xs)
+            return xs[:1], us[:1], np.zeros(self.config.horizon, dtype=np.int64)
         stride = self.config.linearisation_stride
-        return xs[::stride], us[::stride], stride
+        points = (len(xs) + stride - 1) // stride
+        return xs[::stride], us[::stride], np.minimum(np.arange(self.config.horizon) // stride, points - 1)
 
     def _operating_points(self, state: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(x̄_k, ū_k) for k = 0..N-1: the current point held, or the previous prediction shifted (LTV)."""
@@ -569,14 +573,10 @@ class CascadeMPC:
     def _linearise(
         self, xs: FloatArray, us: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
-        """(A, B, c) at the linearisation points (x̄_j, ū_j), those points, and the point each step uses.
-
-        One point when every operating point is the same (the "current" case), else every
-        ``linearisation_stride``-th step's (step k uses point min(k // stride, last)).
-        """
-        xs, us, stride = self._points(xs, us)
+        """(A, B, c) at the linearisation points (x̄_j, ū_j) of :meth:`_points`, those points, and the point
+        each step uses."""
+        xs, us, idx = self._points(xs, us)
         a, b, c = affine_jacobians(self.model, xs, us)
-        idx = np.minimum(np.arange(self.config.horizon) // stride, len(xs) - 1)
         return a, b, c, xs, us, idx
 
     def _feedback_models(self, state: FloatArray) -> tuple[DiscreteAffine, DiscreteAffine]:
@@ -708,7 +708,8 @@ class CascadeMPC:
         applied input), low-pass filtered with ``disturbance_gain`` and bounded.
         :meth:`_discretise` adds it to the velocity and rate rows of c, fading over the horizon
         as exp(−k Ts / disturbance_tau_s) (a model error that depends on the
-        state is not constant along the prediction).
+        state is not constant along the prediction); with "rti" the prepared
+        prediction takes it (:meth:`_prediction_bases`, ``PredictionBasis.free_response``).
         """
         cfg = self.config
         f0 = c0 + a0 @ x0 + b0 @ u0

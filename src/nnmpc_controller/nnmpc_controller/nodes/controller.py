@@ -256,9 +256,12 @@ class ControllerNode(Node):
         prepare = getattr(self.controller, "prepare", None)  # the next tick's work that needs no measurement
         if prepare is not None:
             try:
-                prepare()  # while the plant steps on the command just sent; compute() redoes it if this fails
-            except Exception as exc:
+                prepare()  # while the plant steps on the command just sent
+            except Exception as exc:  # prepare() records its failures: this is the belt to its braces
                 self.get_logger().error(f"preparing the next tick failed: {exc}", throttle_duration_sec=1.0)
+            failed = getattr(self.controller, "last_prepare_error", "")
+            if failed:  # that tick is linearised at the measured state instead
+                self.get_logger().warning(f"preparing the next tick failed: {failed}", throttle_duration_sec=5.0)
 
     def _publish(
         self,

@@ -115,7 +115,7 @@ MPC_PARAMETERS: dict[str, tuple[str, float | None, float | None]] = {
         None,
     ),
     "linearisation_spacing_s": (
-        "ltv: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)",
+        "ltv and rti: linearise every round(this / dt) steps of the prediction, each point held over its block (0 = every step)",
         0.0,
         10.0,
     ),
