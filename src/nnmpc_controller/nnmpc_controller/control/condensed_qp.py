@@ -96,16 +96,28 @@ def prediction_matrices(
     rhs = np.empty((n_steps, n, 1 + nu * m))
     rhs[:, :, 0] = bd @ np.asarray(u_prev, dtype=float) + cd  # input held at u_{-1}
     rhs[0, :, 0] += ad[0] @ np.asarray(x0, dtype=float)
-    # u_k depends on the increments that have taken effect by step k: increment i's columns are B_k from its step on
-    starts = np.arange(nu) if move_steps is None else np.asarray(move_steps)
-    rhs[:, :, 1:] = 0.0
-    for i, first in enumerate(starts.tolist()):
-        rhs[first:, :, 1 + i * m : 1 + (i + 1) * m] = bd[first:]
-    lifted = rhs  # stepped in place: row k becomes z_k = A_k z_{k-1} + r_k (the same products and sums as a new array)
-    for k in range(1, n_steps):
-        lifted[k] += ad[k] @ lifted[k - 1]
+    lifted = _lift(rhs, ad, bd, nu, move_steps, 1)
     out = c_out @ lifted  # (N, p, 1 + Nu m)
     return out[:, :, 0].reshape(-1), out[:, :, 1:].reshape(n_steps * c_out.shape[0], nu * m)
+
+
+def _lift(
+    rhs: FloatArray, ad: FloatArray, bd: FloatArray, nu: int, move_steps: IntArray | None, first: int
+) -> FloatArray:
+    """``rhs`` (N, n, columns) with the increments' columns filled from column ``first`` on, then stepped in
+    place: row k becomes z_k = A_k z_{k-1} + r_k for every column (the same products and sums as a new array).
+
+    u_k depends on the increments that have taken effect by step k: increment i's columns are B_k from its
+    step on (``move_steps``; by default the first Nu steps).
+    """
+    m = bd.shape[-1]
+    starts = np.arange(nu) if move_steps is None else np.asarray(move_steps)
+    rhs[:, :, first:] = 0.0
+    for i, step in enumerate(starts.tolist()):
+        rhs[step:, :, first + i * m : first + (i + 1) * m] = bd[step:]
+    for k in range(1, rhs.shape[0]):
+        rhs[k] += ad[k] @ rhs[k - 1]
+    return rhs
 
 
 @dataclass(frozen=True)
@@ -146,12 +158,7 @@ def prediction_basis(
     rhs[:, :, 0] = bd @ np.asarray(u_prev, dtype=float) + cd
     rhs[0, :, 1 : 1 + n] = ad[0]  # z_0 = A_0 x0 + r_0
     rhs[:, :, 1 + n : first_input] = d_map
-    starts = np.arange(nu) if move_steps is None else np.asarray(move_steps)
-    for i, first in enumerate(starts.tolist()):
-        rhs[first:, :, first_input + i * m : first_input + (i + 1) * m] = bd[first:]
-    for step in range(1, n_steps):
-        rhs[step] += ad[step] @ rhs[step - 1]
-    out = (c_out @ rhs).reshape(n_steps * c_out.shape[0], -1)
+    out = (c_out @ _lift(rhs, ad, bd, nu, move_steps, first_input)).reshape(n_steps * c_out.shape[0], -1)
     parts = [np.ascontiguousarray(v) for v in (out[:, 0], out[:, 1 : 1 + n], out[:, 1 + n : first_input])]
     sensitivity = np.ascontiguousarray(out[:, first_input:])
     sensitivity.flags.writeable = False  # CondensedQP.set_hessian keeps its P by the identity of this M

@@ -465,9 +465,7 @@ class CascadeMPC:
         ``compute`` has to do itself, not one done before it.
         """
         trajectory = self._trajectory
-        if self.config.linearisation != "rti" or trajectory is None:
-            return
-        if self._prepared is not None and self._prepared.source is trajectory:
+        if self.config.linearisation != "rti" or trajectory is None or self._prepared_now() is not None:
             return
         start = time.perf_counter()
         self._prepared = None
@@ -513,10 +511,10 @@ class CascadeMPC:
     def _rti_feedback(self, state: FloatArray, info: dict[str, float]) -> tuple[PredictionBasis, ...] | None:
         """The prepared predictions of this tick, the residual estimate updated on the measured state (None:
         nothing prepared along this tick's prediction)."""
-        early = self._prepared is not None and self._prepared.source is self._trajectory
+        early = self._prepared_now() is not None
         self.prepare()
-        prep = self._prepared
-        if prep is None or prep.source is not self._trajectory:
+        prep = self._prepared_now()
+        if prep is None:
             return None
         info.update(prepare_ms=prep.ms, prepared_early=float(early))
         if prep.bases is None or prep.first is None:
@@ -527,6 +525,11 @@ class CascadeMPC:
             u0, a0, b0, c0 = prep.first
             self._update_disturbance(state, state, u0, a0, b0, c0)
         return prep.bases
+
+    def _prepared_now(self) -> _Prepared | None:
+        """What :meth:`prepare` computed along this tick's prediction (None: nothing, or along an older one)."""
+        prep = self._prepared
+        return prep if prep is not None and self._trajectory is not None and prep.source is self._trajectory else None
 
     def _zoh_with_gain(
         self, a: FloatArray, b: FloatArray, c: FloatArray, d_rows: NDArray[np.int64]
