@@ -17,7 +17,7 @@ MODELS := src/nnmpc_controller/nnmpc_controller/models
 TRAIN_DATA := bags/train
 
 .PHONY: setup demo lint format test test-fast bench experiment soak colcon clean data model models model-hummingbird \
-	sweep-hummingbird
+	model-hummingbird-graybox sweep-hummingbird
 
 setup: $(STAMPS)/packages $(FG_CLIENT)/node_modules/.package-lock.json
 
@@ -190,13 +190,23 @@ $(HB_SE3)/done:
 			--bag $(HB_SE3)/$${s%:*}_$${s#*:}.mcap || exit 1; done
 	@touch $@
 
+HB_ALL := $(HB_DATA) $(HB_DAGGER) $(HB_DAGGER2) $(HB_SHAPES) $(HB_SE3)
+HB_GRAYBOX := $(CANDIDATES)/hummingbird-graybox
+
+# The shipped model: the residual structure (the rigid body known, the network learning the body-frame residual),
+# trained from scratch on all 62 flights; the flights of the aggregation rounds were flown with graybox models.
 $(CANDIDATES)/hummingbird-rotorpy.done: $(HB_DAGGER2)/collect.json $(HB_SHAPES)/done $(HB_SE3)/done $(HB_HELDOUT)/collect.json
-	$(NNMPC) train --init $(HB_R1) $(HB_TUNE) --lr 4e-4 --lr-warmup-batches 160 \
-		--data $(HB_DATA) $(HB_DAGGER) $(HB_DAGGER2) $(HB_SHAPES) $(HB_SE3) --out $(HB_MODEL)
+	$(NNMPC) train --structure residual --vehicle hummingbird --stride 20 --max-minutes 20 --data $(HB_ALL) --out $(HB_MODEL)
 	$(NNMPC) eval-model --model $(HB_MODEL) --data $(HB_HELDOUT) --out bags/eval_hummingbird --store
 	@mkdir -p $(@D) && touch $@
 
 model-hummingbird: setup $(CANDIDATES)/hummingbird-rotorpy.done
+
+# The graybox model shipped before (r1 fine-tuned on all 62 flights), for the README's comparison (10 min).
+$(HB_GRAYBOX)/model.json: $(HB_DAGGER2)/collect.json $(HB_SHAPES)/done $(HB_SE3)/done
+	$(NNMPC) train --init $(HB_R1) $(HB_TUNE) --lr 4e-4 --lr-warmup-batches 160 --data $(HB_ALL) --out $(HB_GRAYBOX)
+
+model-hummingbird-graybox: setup $(HB_GRAYBOX)/model.json
 
 # The README's sweep with the shipped model: circle and lemniscate at 2-12 m/s, five controllers, then the
 # same at 6 m/s in RotorPy's Dryden wind over 5 seeds. JSON, table and figure in docs/results/.

@@ -144,3 +144,25 @@ def test_hessian_exact_values_at_level_attitude():
     }.items():
         want[i, j] = want[j, i] = v
     np.testing.assert_allclose(hess, want, rtol=0, atol=1e-15)
+
+
+def test_the_rotation_is_the_simulator_s_in_numpy_and_torch_and_its_derivatives_are_exact():
+    import torch
+
+    from quad_common.dynamics import rotation_matrix
+    from quad_common.kinematics import rotation, rotation_derivatives, skew
+
+    eta, _ = _points(7, 6)
+    r = rotation(np, eta)
+    np.testing.assert_array_equal(r, rotation_matrix(eta[:, 0], eta[:, 1], eta[:, 2]))
+    np.testing.assert_allclose(r @ r.transpose(0, 2, 1), np.broadcast_to(np.eye(3), (6, 3, 3)), atol=1e-15)
+    np.testing.assert_allclose(rotation(torch, torch.tensor(eta)).numpy(), r, rtol=0, atol=1e-15)
+    d_r = rotation_derivatives(r, eta[:, 0])
+    h = 1e-6
+    for j in range(3):
+        step = np.zeros(3)
+        step[j] = h
+        fd = (rotation(np, eta + step) - rotation(np, eta - step)) / (2 * h)
+        np.testing.assert_allclose(d_r[..., j], fd, rtol=0, atol=1e-9)
+    w = np.array([0.3, -1.2, 2.0])
+    np.testing.assert_array_equal(skew(w) @ np.array([1.0, 2.0, 3.0]), np.cross(w, [1.0, 2.0, 3.0]))

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quad_common.kinematics import euler_rates_from_trig
+from quad_common.kinematics import euler_rates_from_trig, rotation_rows_from_trig
 from quad_common.params import QuadParams
 
 __all__ = [
@@ -56,11 +56,7 @@ def rotation_matrix(phi: ArrayLike, theta: ArrayLike, psi: ArrayLike) -> FloatAr
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
-    rows = (
-        (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
-        (sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
-        (-st, ct * sf, ct * cf),
-    )
+    rows = rotation_rows_from_trig(sf, cf, st, ct, sp, cp)
     if np.ndim(cf) == 0 and np.ndim(ct) == 0 and np.ndim(cp) == 0:
         # One attitude (odometry's, every message in the controller): the array at once, a fifth of the stacking time.
         return np.array(rows)

@@ -53,9 +53,51 @@ __all__ = [
     "euler_rates_hessian",
     "euler_rates_jacobian",
     "euler_rates_of",
+    "rotation",
+    "rotation_derivatives",
+    "rotation_rows_from_trig",
+    "skew",
 ]
 
 FloatArray = NDArray[np.float64]
+
+
+def rotation_rows_from_trig(sf: Any, cf: Any, st: Any, ct: Any, sp: Any, cp: Any) -> tuple[tuple[Any, Any, Any], ...]:
+    """The rows of the body-to-world rotation R = Rz(psi) Ry(theta) Rx(phi) (eq. 3) from the sines and cosines
+    of phi, theta, psi: arithmetic only, for any type with Python's operators."""
+    return (
+        (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
+        (sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
+        (-st, ct * sf, ct * cf),
+    )
+
+
+def rotation(xp: Any, eta: Any) -> Any:
+    """R(eta) (..., 3, 3) of attitudes eta (..., 3), numpy or torch arrays (``xp`` the array module)."""
+    phi, theta, psi = eta[..., 0], eta[..., 1], eta[..., 2]
+    rows = rotation_rows_from_trig(xp.sin(phi), xp.cos(phi), xp.sin(theta), xp.cos(theta), xp.sin(psi), xp.cos(psi))
+    return xp.stack([xp.stack(row, -1) for row in rows], -2)
+
+
+def rotation_derivatives(r: FloatArray, phi: FloatArray) -> FloatArray:
+    """dR/dphi, dR/dtheta, dR/dpsi (..., 3, 3, 3), the last axis the angle, of R = Rz(psi) Ry(theta) Rx(phi) given
+    R (..., 3, 3) and phi (...,): R [e1]x, R [Rx(phi)^T e2]x and [e3]x R."""
+    r = np.asarray(r, dtype=np.float64)
+    phi = np.asarray(phi, dtype=np.float64)
+    axis_theta = np.stack([np.zeros_like(phi), np.cos(phi), -np.sin(phi)], -1)  # Rx(phi)^T e2
+    out = np.empty((*r.shape, 3))
+    out[..., 0] = r @ skew(np.array([1.0, 0.0, 0.0]))
+    out[..., 1] = r @ skew(axis_theta)
+    out[..., 2] = skew(np.array([0.0, 0.0, 1.0])) @ r
+    return out
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """[w]x (..., 3, 3), the matrix with [w]x v = w x v, of vectors w (..., 3)."""
+    w = np.asarray(w, dtype=np.float64)
+    z = np.zeros(w.shape[:-1])
+    x, y, c = w[..., 0], w[..., 1], w[..., 2]
+    return np.stack([np.stack([z, -c, y], -1), np.stack([c, z, -x], -1), np.stack([-y, x, z], -1)], -2)
 
 
 def euler_rates_from_trig(sf: Any, cf: Any, tt: Any, ct: Any, p: Any, q: Any, r: Any) -> tuple[Any, Any, Any]:

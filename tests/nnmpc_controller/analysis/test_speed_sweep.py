@@ -132,3 +132,21 @@ def test_a_windy_cell_is_the_mean_of_its_seeds_flights():
     ]["circle"]["geometric"]["4"]
     assert again["rmse_after_5s_m"] == rows[1]["rmse_after_5s_m"]
     assert "Dryden" in format_sweep_table(results) or "dryden" in format_sweep_table(results)
+
+
+def test_the_nnmpc_s_cells_give_its_tick_and_its_preparation_apart():
+    """The Hummingbird's NNMPC runs the real-time iteration: the harness prepares each next tick after the
+    command, as the node does. A cell's tick is the time from the state to the command; its preparation, and
+    the two together, are reported beside it, for every tick, and the table gives both."""
+    spec = SweepSpec(vehicle="hummingbird", rate_hz=50.0, controllers=("nnmpc", "geometric"), speeds=(2.0,), duration=6.0)
+    results = run_speed_sweep(spec, log=lambda _text: None, progress=False)
+    cells = results["flights"]["circle"]
+    nnmpc, geometric = cells["nnmpc"]["2"], cells["geometric"]["2"]
+    assert not nnmpc["lost"] and nnmpc["fallback_ticks"] == 0
+    assert nnmpc["tick_ms"]["n"] == nnmpc["prepare_ms"]["n"] == nnmpc["tick_and_prepare_ms"]["n"] == 300
+    assert nnmpc["tick_and_prepare_ms"]["max"] >= nnmpc["tick_ms"]["max"]
+    assert nnmpc["tick_and_prepare_ms"]["p50"] > nnmpc["tick_ms"]["p50"] and nnmpc["prepare_ms"]["p50"] > 0.0
+    assert "prepare_ms" not in geometric  # nothing to prepare
+    t, both = nnmpc["tick_ms"], nnmpc["tick_and_prepare_ms"]
+    row = next(line for line in format_sweep_table(results).splitlines() if line.startswith("| nnmpc |"))
+    assert f"/ {t['p50']:.2f}, {t['p99']:.2f} ({both['p50']:.2f}, {both['p99']:.2f})" in row

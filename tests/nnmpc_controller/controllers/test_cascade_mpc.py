@@ -449,26 +449,42 @@ def test_rti_commands_what_ltv_does_when_the_measured_state_is_the_predicted_one
     assert np.max(np.abs(ltv.compute(off, ref).u - rti.compute(off, ref).u)) > 1e-6
 
 
+class _WithoutPrepare:
+    """A controller shown without its prepare(): the harness then leaves the preparation to compute()."""
+
+    def __init__(self, mpc: CascadeMPC) -> None:
+        self.mpc = mpc
+
+    def reset(self) -> None:
+        self.mpc.reset()
+
+    def compute(self, state, ref):
+        return self.mpc.compute(state, ref)
+
+
 def test_rti_commands_are_the_same_whether_or_not_prepare_ran_before_the_tick(shipped) -> None:
-    """The node calls prepare() after each command; the harness does not, and compute() prepares itself.
+    """The node and the harness call prepare() after each command; without it compute() prepares itself.
     30 closed-loop ticks on rd1: the same commands bit for bit, and the node's way reports its preparation
-    as done before the tick."""
+    as done before the tick, the harness its time apart from the tick's."""
     cfg = MPCConfig(linearisation="rti", time_budget_ms=NO_BUDGET_MS)  # the lazy one's ticks are longer
     early, lazy = CascadeMPC(shipped, P, cfg), CascadeMPC(shipped, P, cfg)
     traj = make_trajectory("rd1")
     flags: list[float | None] = []
     compute = early.compute
 
-    def compute_then_prepare(state, ref):
+    def compute_and_note(state, ref):
         out = compute(state, ref)
         flags.append(out.info.get("prepared_early"))
-        early.prepare()
         return out
 
-    early.compute = compute_then_prepare  # type: ignore[method-assign]
-    flights = {name: fly_closed_loop(mpc, traj, 3.0, P) for name, mpc in (("early", early), ("lazy", lazy))}
+    early.compute = compute_and_note  # type: ignore[method-assign]
+    flights = {
+        name: fly_closed_loop(mpc, traj, 3.0, P) for name, mpc in (("early", early), ("lazy", _WithoutPrepare(lazy)))
+    }
     np.testing.assert_array_equal(flights["early"].commands, flights["lazy"].commands)
     assert flags[0] is None and all(f == 1.0 for f in flags[1:])
+    prepared = flights["early"].diagnostics["prepare_ms"]
+    assert len(prepared) == 30 and np.all(prepared > 0.0) and "prepare_ms" not in flights["lazy"].diagnostics
     assert fallback_ticks(flights["lazy"]) == 0
     # Tracking as "ltv"'s: 3e-5 apart here (1.41058 against 1.41054 m, the 1 m climb from below included;
     # 30 s on rd1 and rd2 agree to 4 digits, rd3 1.3423 against 1.3400 m). 1e-3 is far below what matters.

@@ -23,17 +23,30 @@ from nnmpc_controller.learning.dataset import (
     split_by_flight,
     split_keeping,
 )
-from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+from nnmpc_controller.learning.neural_ode import (
+    ModelConfig,
+    NeuralModel,
+    Normalisation,
+    RigidBody,
+    build_network,
+    network_pairs,
+)
 from nnmpc_controller.learning.training import TrainConfig, train
 from numdiff import central_differences
 from quad_common import QuadParams, hover_state, state_derivative
+from quad_common.errors import ConfigError
+from quad_common.vehicle import load_vehicle
 
 RNG = np.random.default_rng(3)
 
 
+# the residual structure's rigid body: the Hummingbird's (its own mixer, any layout)
+RIGID = RigidBody.of_params(load_vehicle("hummingbird").to_quad_params())
+
+
 def random_network(structure: str, hidden=(24, 32, 16), seed: int = 0):
     torch.manual_seed(seed)
-    cfg = ModelConfig(structure, hidden)
+    cfg = ModelConfig(structure, hidden, rigid_body=RIGID if structure == "residual" else None)
     norm = Normalisation(
         tuple(RNG.normal(0, 0.3, cfg.n_features)),
         tuple(RNG.uniform(0.5, 2, cfg.n_features)),
@@ -49,7 +62,7 @@ def random_states(n: int) -> tuple[np.ndarray, np.ndarray]:
     return x, RNG.uniform(0, 9, (n, 4))
 
 
-@pytest.mark.parametrize("structure", ["blackbox", "graybox"])
+@pytest.mark.parametrize("structure", ["blackbox", "graybox", "residual"])
 def test_analytic_jacobians_match_finite_differences(structure: str) -> None:
     model = NeuralModel.from_network(random_network(structure))
     xs, us = random_states(6)
@@ -95,7 +108,7 @@ def test_tangents_and_weighted_hessian_match_finite_differences(structure: str) 
     assert np.all(hess[:, 0:3, :] == 0.0) and np.all(hess[:, :, 0:3] == 0.0)  # position is not a feature
 
 
-@pytest.mark.parametrize("structure", ["blackbox", "graybox"])
+@pytest.mark.parametrize("structure", ["blackbox", "graybox", "residual"])
 def test_numpy_model_is_the_torch_network(structure: str) -> None:
     net = random_network(structure)
     model = NeuralModel.from_network(net)
@@ -587,14 +600,14 @@ def test_the_warm_up_scales_adam_s_first_steps_and_leaves_the_schedule_s_rate() 
     assert [h.get("train") for h in plain.history[2:4]] != [h.get("train") for h in warmed.history[2:4]]
 
 
-@pytest.mark.parametrize("structure", ["graybox", "blackbox"])
+@pytest.mark.parametrize("structure", ["graybox", "blackbox", "residual"])
 def test_the_mpc_s_fused_pass_equals_the_float64_jacobians_to_float32_precision(structure: str) -> None:
     """f_and_jacobians (the cascade's every tick) runs its reverse pass in float32: f is the float64 f exactly,
     A and B within 2e-6 of the largest entry of jacobians' float64 ones."""
     from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
 
     rng = np.random.default_rng(5)
-    config = ModelConfig(structure=structure)
+    config = ModelConfig(structure=structure, rigid_body=RIGID if structure == "residual" else None)
     norm = Normalisation.fit(rng.normal(size=(64, config.n_features)), rng.normal(size=(64, config.n_outputs)))
     model = NeuralModel.from_network(build_network(config, norm))
     x, u = rng.normal(size=(51, 12)) * 0.5, rng.uniform(2.0, 7.0, (51, 4))
@@ -605,3 +618,88 @@ def test_the_mpc_s_fused_pass_equals_the_float64_jacobians_to_float32_precision(
     for fast, exact in ((a32, a), (b32, b)):
         assert np.abs(fast - exact).max() <= 2e-6 * np.abs(exact).max()
         assert not np.array_equal(fast, exact)  # the float32 pass is the one that ran
+
+
+# ---------------------------------------------------------------- the residual structure
+
+
+def _silent_residual_model() -> NeuralModel:
+    """A residual model whose network outputs zero everywhere: its f must be the rigid body's."""
+    net = random_network("residual")
+    with torch.no_grad():
+        net.mlp[-1].weight.zero_()
+        net.mlp[-1].bias.zero_()
+        net.out_mean.zero_()
+    return NeuralModel.from_network(net)
+
+
+def test_a_residual_model_with_a_silent_network_is_the_rigid_body() -> None:
+    # The project's one dynamics function, aerodynamics off, on the Hummingbird (its own mixer and inertia).
+    params = load_vehicle("hummingbird").to_quad_params().aero_off
+    model = _silent_residual_model()
+    xs, us = random_states(20)
+    want = state_derivative(xs, us, params)
+    np.testing.assert_allclose(model.f(xs, us), want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    # and the normalisation's targets of rigid-body data are zero: nothing left for the network to learn
+    features, targets = network_pairs(model.config, xs, us, want)
+    assert features.shape == (20, 10) and targets.shape == (20, 6)
+    assert np.abs(targets).max() < 1e-11 * np.abs(want).max()
+    np.testing.assert_allclose(features[:, 3:], np.concatenate([xs[:, 9:12], us], 1), rtol=0, atol=0)
+
+
+def test_the_residual_acts_in_the_body_frame() -> None:
+    # Turning the vehicle and its velocity by the same yaw turns v_dot with them and leaves omega_dot alone:
+    # the network only sees the body-frame velocity, the rates and the inputs.
+    model = NeuralModel.from_network(random_network("residual"))
+    xs, us = random_states(8)
+    yaw = 0.7
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    turned = xs.copy()
+    turned[:, 5] += yaw
+    turned[:, 6:9] = xs[:, 6:9] @ rz.T
+    f0, f1 = model.f(xs, us), model.f(turned, us)
+    np.testing.assert_allclose(f1[:, 6:9], f0[:, 6:9] @ rz.T, rtol=0, atol=1e-12 * np.abs(f0).max())
+    np.testing.assert_allclose(f1[:, 9:12], f0[:, 9:12], rtol=0, atol=1e-12 * np.abs(f0).max())
+    # the graybox network sees the attitude itself: the same turn changes what it predicts
+    gray = NeuralModel.from_network(random_network("graybox"))
+    g0, g1 = gray.f(xs, us), gray.f(turned, us)
+    assert np.abs(g1[:, 6:9] - g0[:, 6:9] @ rz.T).max() > 1e-3
+
+
+def test_the_residual_structure_needs_its_rigid_body_and_refuses_the_second_order_pass() -> None:
+    with pytest.raises(ConfigError, match=r"residual.*needs the vehicle's rigid body"):
+        ModelConfig("residual")
+    with pytest.raises(ConfigError, match=r"graybox.*takes no rigid body"):
+        ModelConfig("graybox", rigid_body=RIGID)
+    bad = (*RIGID.inertia[:4], -1.0, *RIGID.inertia[5:])
+    with pytest.raises(ConfigError, match=r"inertia must be symmetric positive definite"):
+        RigidBody(RIGID.mass, RIGID.gravity, bad, RIGID.mixer)
+    with pytest.raises(ConfigError, match=r"mass .* must be > 0"):
+        RigidBody(0.0, RIGID.gravity, RIGID.inertia, RIGID.mixer)
+    model = NeuralModel.from_network(random_network("residual"))
+    xs, us = random_states(2)
+    with pytest.raises(ConfigError, match=r"residual structure has no second-order pass"):
+        model.f_and_tangents(np.concatenate([xs, us], 1))
+    from nnmpc_controller.controllers.nmpc import make_nmpc_node
+
+    params = load_vehicle("hummingbird").to_quad_params()
+    with pytest.raises(ConfigError, match=r"nmpc-node: model .* residual structure"):
+        make_nmpc_node(params, 0.01, model)
+
+
+def test_a_residual_artifact_round_trips_with_its_rigid_body(tmp_path) -> None:
+    path, net = saved(tmp_path, "residual")
+    loaded = load_artifact(path)
+    assert loaded.model.config.rigid_body == RIGID and loaded.model_id.startswith("residual-")
+    xs, us = random_states(10)
+    assert np.allclose(loaded.model.f(xs, us), NeuralModel.from_network(net).f(xs, us), rtol=0, atol=1e-12)
+    meta = json.loads((path / "model.json").read_text())
+    assert meta["architecture"]["features"][:3] == ["vx_body", "vy_body", "vz_body"]
+    assert meta["architecture"]["rigid_body"]["mass"] == RIGID.mass
+    assert (
+        "rigid_body" not in json.loads((saved(tmp_path / "g", "graybox")[0] / "model.json").read_text())["architecture"]
+    )
+    _edit_arch(path, features=list(range(3, 12)))
+    with pytest.raises(ModelArtifactError, match=r"features .* are not this code's"):
+        load_artifact(path)

@@ -54,6 +54,10 @@ def fly_closed_loop(
 ) -> Flight:
     """Fly ``duration`` s and return the flight (with the measured tick compute times and fallback levels); the flight starts 1 m below the reference's first point unless told.
 
+    A controller with ``prepare()`` (the NNMPC's real-time iteration) is prepared after each tick, as the
+    node does once the command is sent: ``tick_seconds`` is the time from the state to the command, and the
+    preparation's own is ``diagnostics["prepare_ms"]``.
+
     ``dither_std`` adds the seeded input dither of data collection (see
     :func:`~nnmpc_controller.controllers.dither`) before the guard, as the node does.
     ``stop_error_m`` ends the flight early, after the tick whose state is
@@ -65,7 +69,8 @@ def fly_closed_loop(
     start = trajectory.start_state() if initial_state is None else np.asarray(initial_state, dtype=float)
     sim: Plant = plant if plant is not None else Simulator(params, sim_config or SimConfig(), state=start)
     n = round(duration / dt)
-    ts, states, cmds, refs, yaws, secs, levels = [], [], [], [], [], [], []
+    ts, states, cmds, refs, yaws, secs, levels, prepared = [], [], [], [], [], [], [], []
+    prepare = getattr(controller, "prepare", None)  # the next tick's work that needs no measurement
     controller.reset()
     for k in range(n):
         t = k * dt
@@ -75,6 +80,10 @@ def fly_closed_loop(
         out = controller.compute(measured, ref)
         u, _ = guard_command(dither(out.u, dither_std, dither_seed, k), params)
         secs.append(time.perf_counter() - t0)
+        if prepare is not None:  # as the node does, once the command is out: not in the tick's time
+            t0 = time.perf_counter()
+            prepare()
+            prepared.append(time.perf_counter() - t0)
         levels.append(float(out.info.get("fallback_level", 0.0)))
         ts.append(t)
         states.append(sim.state.copy())
@@ -94,4 +103,5 @@ def fly_closed_loop(
         reference_yaw=np.unwrap(np.array(yaws)),  # as a bag's: continuous across the ±π seam
         tick_seconds=np.array(secs),
         fallback_levels=np.array(levels),
+        diagnostics={"prepare_ms": 1e3 * np.array(prepared)} if prepare is not None else {},
     )

@@ -119,6 +119,7 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float, seed: int =
         stop_error_m=CRASH_DISTANCE_M,
     )
     err = position_error(log)
+    tick = log.tick_seconds if log.tick_seconds is not None else np.zeros(0)
     lost = bool(len(log.t) < round(spec.duration * spec.rate_hz) or not np.all(np.isfinite(log.states)))
     return {
         "rmse_m": tracking_rmse(log),
@@ -127,7 +128,18 @@ def _fly(spec: SweepSpec, controller: str, shape: str, speed: float, seed: int =
         "fallback_ticks": fallback_ticks(log),
         "lost": lost,
         "lost_at_s": float(log.t[-1]) if lost else None,
-        "tick_ms": percentiles(list(log.tick_seconds if log.tick_seconds is not None else []), 1e3),
+        "tick_ms": percentiles(list(tick), 1e3),
+        **_preparation(tick, log.diagnostics.get("prepare_ms")),
+    }
+
+
+def _preparation(tick: Any, prepare_ms: Any) -> dict[str, Any]:
+    """The real-time iteration's preparation after each tick, and the tick and it together [ms] (none else)."""
+    if prepare_ms is None or len(prepare_ms) != len(tick):
+        return {}
+    return {
+        "prepare_ms": percentiles(list(prepare_ms), 1.0),
+        "tick_and_prepare_ms": percentiles(list(1e3 * np.asarray(tick) + prepare_ms), 1.0),
     }
 
 
@@ -187,13 +199,21 @@ def _over_seeds(seeds: tuple[int, ...], rows: list[dict[str, Any]]) -> dict[str,
         "fallback_ticks": int(sum(r["fallback_ticks"] for r in rows)),
         "lost": bool(lost),
         "lost_at_s": min(r["lost_at_s"] for r in lost) if lost else None,
-        "tick_ms": {
-            "p50": float(np.median([r["tick_ms"]["p50"] for r in rows])),
-            "p99": float(max(r["tick_ms"]["p99"] for r in rows)),
-            "max": float(max(r["tick_ms"]["max"] for r in rows)),
-            "n": int(sum(r["tick_ms"]["n"] for r in rows)),
-        },
+        **{key: _timing_over_seeds(rows, key) for key in _TIMINGS if all(key in r for r in rows)},
         "seeds": {str(seed): r for seed, r in zip(seeds, rows, strict=True)},
+    }
+
+
+_TIMINGS = ("tick_ms", "prepare_ms", "tick_and_prepare_ms")
+
+
+def _timing_over_seeds(rows: list[dict[str, Any]], key: str) -> dict[str, Any]:
+    """p50 the median of the seeds' and p99 and max the largest."""
+    return {
+        "p50": float(np.median([r[key]["p50"] for r in rows])),
+        "p99": float(max(r[key]["p99"] for r in rows)),
+        "max": float(max(r[key]["max"] for r in rows)),
+        "n": int(sum(r[key]["n"] for r in rows)),
     }
 
 
@@ -236,8 +256,10 @@ def format_sweep_table(results: dict[str, Any]) -> str:
         f"{spec['vehicle']} on the {spec['plant']} plant at {spec['rate_hz']:g} Hz{_wind_text(spec)}, "
         f"{spec['duration']:g} s flights "
         f"from rest {spec['drop']:g} m below the first point "
-        f"({results['machine']}). Cells: position RMSE after 5 s [m] / compute per tick p50, p99 [ms]; "
-        "'lost at t' where the vehicle left 10 m or went non-finite."
+        f"({results['machine']}). Cells: position RMSE after 5 s [m] / compute per tick p50, p99 [ms] (from the "
+        "state to the command; for a controller that prepares the next tick after it, the real-time iteration, "
+        "the tick and its preparation together in brackets); 'lost at t' where the vehicle left 10 m or went "
+        "non-finite."
     ]
     for shape, rows in results["flights"].items():
         lines += ["", f"| {shape} | " + " | ".join(f"{v} m/s" for v in speeds) + " |"]
@@ -248,6 +270,8 @@ def format_sweep_table(results: dict[str, Any]) -> str:
                 c = cells[v]
                 t = c["tick_ms"]
                 head = f"lost at {c['lost_at_s']:.1f} s" if c["lost"] else f"{c['rmse_after_5s_m']:.3f}"
-                text.append(f"{head} / {t['p50']:.2f}, {t['p99']:.2f}")
+                both = c.get("tick_and_prepare_ms")
+                extra = f" ({both['p50']:.2f}, {both['p99']:.2f})" if both else ""
+                text.append(f"{head} / {t['p50']:.2f}, {t['p99']:.2f}{extra}")
             lines.append(f"| {controller} | " + " | ".join(text) + " |")
     return "\n".join(lines)

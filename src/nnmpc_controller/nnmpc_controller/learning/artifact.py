@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from nnmpc_controller.errors import ModelArtifactError
-from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, build_network
+from nnmpc_controller.learning.neural_ode import ModelConfig, NeuralModel, Normalisation, RigidBody, build_network
 from quad_common import INPUT_NAMES, STATE_NAMES
 from quad_common.errors import ConfigError, VehicleError
 from quad_common.vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
@@ -300,12 +300,13 @@ def _check_meta(path: Path, meta: dict[str, Any]) -> tuple[ModelConfig, Normalis
     try:
         if not isinstance(arch, dict):
             raise ConfigError("architecture is not an object")
-        if arch.get("features") != list(range(3, 12)):
-            raise ConfigError(f"features {arch.get('features')} are not this code's (state indices 3..11)")
         hidden = arch["hidden"]
         if not (isinstance(hidden, list) and all(type(h) is int for h in hidden)):
             raise ConfigError(f"hidden sizes {hidden!r} must be a list of integers")
-        config = ModelConfig(str(arch["structure"]), tuple(hidden), str(arch["activation"]))
+        rigid = RigidBody.from_json(arch["rigid_body"]) if "rigid_body" in arch else None
+        config = ModelConfig(str(arch["structure"]), tuple(hidden), str(arch["activation"]), rigid_body=rigid)
+        if arch.get("features") != config.feature_record:
+            raise ConfigError(f"features {arch.get('features')} are not this code's ({config.feature_record})")
         n = meta["normalisation"]
         if not (isinstance(n, dict) and all(isinstance(n.get(k), list) for k in Normalisation.FIELDS)):
             raise ConfigError("normalisation needs lists in_mean, in_std, out_mean, out_std")

@@ -4,11 +4,21 @@ Two structures, chosen by name:
 
 - ``blackbox`` (the paper's): the MLP gives all 12 state derivatives;
 - ``graybox``: the kinematics are known (p_dot = v, eta_dot = W(eta) omega)
-  and the MLP gives the 6 accelerations (v_dot, omega_dot).
+  and the MLP gives the 6 accelerations (v_dot, omega_dot);
+- ``residual``: the rigid body is known too (its mass, inertia, gravity and
+  mixer, :class:`RigidBody`, from the vehicle file), so the thrust points
+  along the body's z axis exactly:
+  v_dot = R(eta) (e3 T(u) / m + a) - g e3,
+  omega_dot = I^-1 (tau(u) - omega x I omega) + alpha,
+  and the MLP gives the residual (a, alpha) in the body frame from the
+  body-frame velocity R^T v, the rates and the inputs (10 features): what
+  rotor drag, induced inflow and parasitic drag depend on in still air.
+  Its derivatives with respect to the attitude are then the rotation's,
+  exactly, where the graybox network has to learn them.
 
 The MLP has the paper's hidden sizes [24, 32, 64, 128, 128, 128, 64, 32, 24]
 and tanh activations (smooth, so its Jacobians are too). Its features are
-the attitude, velocity, rates and the four inputs, normalised: the dynamics
+(graybox, blackbox) the attitude, velocity, rates and the four inputs, normalised: the dynamics
 above the ground do not depend on position, so position is not a feature
 (∂f/∂p = 0 exactly, as for the true model). Outputs are de-normalised with
 the statistics of the training derivatives.
@@ -37,17 +47,22 @@ from numpy.typing import NDArray
 
 from quad_common import N_INPUT, N_STATE, euler_rates, euler_rates_factored, euler_rates_hessian, euler_rates_jacobian
 from quad_common.errors import ConfigError
+from quad_common.kinematics import rotation, rotation_derivatives, skew
+from quad_common.params import QuadParams
 
 __all__ = [
     "FEATURE_STATES",
     "PAPER_HIDDEN",
+    "RESIDUAL_FEATURES",
     "STRUCTURES",
     "InputBatch",
     "ModelConfig",
     "NeuralModel",
     "Normalisation",
+    "RigidBody",
     "TangentPass",
     "build_network",
+    "network_pairs",
     "rk4_held",
     "rollout",
 ]
@@ -60,7 +75,13 @@ FEATURE_STATES: tuple[int, ...] = tuple(range(3, 12))  # phi theta psi vx vy vz 
 STRUCTURES: dict[str, str] = {
     "blackbox": "the MLP gives all 12 state derivatives (the paper's)",
     "graybox": "known kinematics p_dot = v, eta_dot = W(eta) omega; the MLP gives v_dot and omega_dot",
+    "residual": (
+        "known kinematics and rigid body (thrust along the body z axis, the vehicle's mass, inertia and mixer); "
+        "the MLP gives the body-frame residual accelerations from the body-frame velocity, rates and inputs"
+    ),
 }
+# the residual structure's features: the body-frame velocity R(eta)^T v, the rates and the inputs
+RESIDUAL_FEATURES: tuple[str, ...] = ("vx_body", "vy_body", "vz_body", "p", "q", "r", "u1", "u2", "u3", "u4")
 ACTIVATIONS = ("tanh",)
 _NZ = N_STATE + N_INPUT  # zeta = (x, u), the arguments of f
 _FEATURES_IN_ZETA = np.array([*FEATURE_STATES, *range(N_STATE, _NZ)])  # the 13 features' places in zeta
@@ -68,24 +89,93 @@ _KINEMATIC_STATES = np.array([3, 4, 5, 9, 10, 11])  # (eta, omega) in the state
 
 
 @dataclass(frozen=True)
+class RigidBody:
+    """What the ``residual`` structure knows of its vehicle: mass [kg], gravity [m/s^2], the inertia (3 x 3,
+    row by row) [kg m^2] and the mixer (4 x 4, row by row: u -> [T, tau_x, tau_y, tau_z]); validated."""
+
+    mass: float
+    gravity: float
+    inertia: tuple[float, ...]
+    mixer: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        values = (self.mass, self.gravity, *self.inertia, *self.mixer)
+        if len(self.inertia) != 9 or len(self.mixer) != 16 or not all(math.isfinite(float(v)) for v in values):
+            raise ConfigError("rigid body: need a finite mass, gravity, 9 inertia and 16 mixer entries")
+        if not (self.mass > 0 and self.gravity > 0):
+            raise ConfigError(f"rigid body: mass {self.mass} and gravity {self.gravity} must be > 0")
+        inertia = self.inertia_matrix
+        if not np.allclose(inertia, inertia.T) or np.linalg.eigvalsh(inertia).min() <= 0:
+            raise ConfigError("rigid body: the inertia must be symmetric positive definite")
+        if np.linalg.matrix_rank(self.mixer_matrix) < 4:
+            raise ConfigError("rigid body: the mixer must have rank 4 (thrust and three moments)")
+
+    @staticmethod
+    def of_params(params: QuadParams) -> RigidBody:
+        """The rigid body of a vehicle's constants (aerodynamic terms aside)."""
+        return RigidBody(
+            float(params.m),
+            float(params.g),
+            tuple(float(v) for v in params.inertia_matrix().ravel()),
+            tuple(float(v) for v in params.mixer_array().ravel()),
+        )
+
+    @staticmethod
+    def from_json(entry: Any) -> RigidBody:
+        if not isinstance(entry, dict):
+            raise ConfigError(f"rigid body {entry!r}: must be an object with mass, gravity, inertia and mixer")
+        return RigidBody(
+            float(entry["mass"]),
+            float(entry["gravity"]),
+            tuple(float(v) for v in entry["inertia"]),
+            tuple(float(v) for v in entry["mixer"]),
+        )
+
+    @property
+    def inertia_matrix(self) -> FloatArray:
+        return np.array(self.inertia, dtype=np.float64).reshape(3, 3)
+
+    @property
+    def mixer_matrix(self) -> FloatArray:
+        return np.array(self.mixer, dtype=np.float64).reshape(4, 4)
+
+
+@dataclass(frozen=True)
 class ModelConfig:
-    """Architecture of the network; validated on construction."""
+    """Architecture of the network; validated on construction. ``rigid_body`` is given for the ``residual``
+    structure, and only for it."""
 
     structure: str = "graybox"
     hidden: tuple[int, ...] = PAPER_HIDDEN
     activation: str = "tanh"
+    rigid_body: RigidBody | None = None
 
     def __post_init__(self) -> None:
-        if self.structure not in STRUCTURES:
-            raise ConfigError(f"model structure {self.structure!r}: unknown; known: {', '.join(STRUCTURES)}")
-        if self.activation not in ACTIVATIONS:
-            raise ConfigError(f"model activation {self.activation!r}: unknown; known: {', '.join(ACTIVATIONS)}")
-        if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
-            raise ConfigError(f"model hidden sizes {self.hidden!r}: need one or more positive integers")
+        self.check(self.structure, self.hidden, self.activation)
+        if (self.structure == "residual") != (self.rigid_body is not None):
+            raise ConfigError(
+                f"model structure {self.structure!r}: "
+                + ("needs the vehicle's rigid body" if self.rigid_body is None else "takes no rigid body")
+            )
+
+    @staticmethod
+    def check(structure: str, hidden: tuple[int, ...], activation: str = "tanh") -> None:
+        """Refuse an unknown structure or activation, or hidden sizes that are not positive integers."""
+        if structure not in STRUCTURES:
+            raise ConfigError(f"model structure {structure!r}: unknown; known: {', '.join(STRUCTURES)}")
+        if activation not in ACTIVATIONS:
+            raise ConfigError(f"model activation {activation!r}: unknown; known: {', '.join(ACTIVATIONS)}")
+        if not hidden or not all(isinstance(h, int) and h > 0 for h in hidden):
+            raise ConfigError(f"model hidden sizes {hidden!r}: need one or more positive integers")
 
     @property
     def n_features(self) -> int:
-        return len(FEATURE_STATES) + N_INPUT
+        return len(RESIDUAL_FEATURES) if self.structure == "residual" else len(FEATURE_STATES) + N_INPUT
+
+    @property
+    def feature_record(self) -> list[Any]:
+        """What model.json says the features are: state indices (then the inputs), or the residual's names."""
+        return list(RESIDUAL_FEATURES) if self.structure == "residual" else [int(i) for i in FEATURE_STATES]
 
     @property
     def n_outputs(self) -> int:
@@ -96,7 +186,14 @@ class ModelConfig:
         return (self.n_features, *self.hidden, self.n_outputs)
 
     def to_json(self) -> dict[str, Any]:
-        return {**asdict(self), "hidden": list(self.hidden), "features": [int(i) for i in FEATURE_STATES]}
+        record = {**asdict(self), "hidden": list(self.hidden), "features": self.feature_record}
+        if self.rigid_body is None:
+            del record["rigid_body"]  # model.json of the other structures as before
+        else:
+            record["rigid_body"] = {**asdict(self.rigid_body)}
+            record["rigid_body"]["inertia"] = list(self.rigid_body.inertia)
+            record["rigid_body"]["mixer"] = list(self.rigid_body.mixer)
+        return record
 
 
 @dataclass(frozen=True)
@@ -192,6 +289,28 @@ def rollout(
     return stack(out)
 
 
+def network_pairs(
+    config: ModelConfig, x: FloatArray, u: FloatArray, x_dot: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The network's features (n, n_features) and the outputs it must give (n, n_outputs) for states x (n, 12),
+    inputs u (n, 4) and their derivatives x_dot (n, 12): what the normalisation is fitted on. For the residual
+    structure the outputs are the body-frame residual accelerations R^T (v_dot + g e3) - e3 T / m and
+    omega_dot - I^-1 (tau - omega x I omega)."""
+    if config.rigid_body is None:
+        features = np.concatenate([x[:, list(FEATURE_STATES)], u], 1)
+        return features, x_dot if config.structure == "blackbox" else x_dot[:, 6:12]
+    rigid = config.rigid_body
+    r = rotation(np, x[:, 3:6])
+    w = x[:, 9:12]
+    v_body = np.einsum("nji,nj->ni", r, x[:, 6:9])
+    wrench = u @ rigid.mixer_matrix.T
+    a_body = np.einsum("nji,nj->ni", r, x_dot[:, 6:9] + np.array([0.0, 0.0, rigid.gravity]))
+    a_body[:, 2] -= wrench[:, 0] / rigid.mass
+    inertia = rigid.inertia_matrix
+    nominal = (wrench[:, 1:4] - np.cross(w, w @ inertia.T)) @ np.linalg.inv(inertia).T
+    return np.concatenate([v_body, w, u], 1), np.concatenate([a_body, x_dot[:, 9:12] - nominal], 1)
+
+
 def build_network(config: ModelConfig, norm: Normalisation) -> Any:
     """The torch module of ``config`` (float32), with the normalisation as buffers."""
     import torch
@@ -218,8 +337,31 @@ def build_network(config: ModelConfig, norm: Normalisation) -> Any:
             for name in Normalisation.FIELDS:
                 self.register_buffer(name, torch.tensor(getattr(norm, name), dtype=torch.float32))
             self.config = config
+            rigid = config.rigid_body
+            if rigid is not None:  # constants, not parameters nor state: model.json records them
+                self._mixer_t = torch.tensor(rigid.mixer_matrix.T, dtype=torch.float32)
+                self._inertia_t = torch.tensor(rigid.inertia_matrix.T, dtype=torch.float32)
+                self._inertia_inv_t = torch.tensor(np.linalg.inv(rigid.inertia_matrix).T, dtype=torch.float32)
+
+        def _residual(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+            rigid = config.rigid_body
+            assert rigid is not None
+            eta, v, w = x[..., 3:6], x[..., 6:9], x[..., 9:12]
+            r = rotation(torch, eta)
+            v_body = (r.transpose(-1, -2) @ v.unsqueeze(-1)).squeeze(-1)
+            feat = torch.cat([v_body, w, u], -1)
+            y = self.out_mean + self.out_std * self.mlp((feat - self.in_mean) / self.in_std)
+            wrench = u @ self._mixer_t
+            a_body = torch.cat([y[..., 0:2], y[..., 2:3] + wrench[..., 0:1] / rigid.mass], -1)
+            a_world = (r @ a_body.unsqueeze(-1)).squeeze(-1)
+            v_dot = torch.cat([a_world[..., 0:2], a_world[..., 2:3] - rigid.gravity], -1)
+            gyro = torch.linalg.cross(w, w @ self._inertia_t)
+            w_dot = (wrench[..., 1:4] - gyro) @ self._inertia_inv_t + y[..., 3:6]
+            return torch.cat([v, euler_rates(torch, eta, w), v_dot, w_dot], -1)
 
         def forward(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+            if config.rigid_body is not None:
+                return self._residual(x, u)
             feat = torch.cat([x[..., FEATURE_STATES[0] :], u], -1)
             hidden: torch.Tensor = self.mlp((feat - self.in_mean) / self.in_std)  # Module.__call__ is untyped
             y = self.out_mean + self.out_std * hidden
@@ -282,6 +424,11 @@ class NeuralModel:
         # 1.17 ms on the project's machine), the Jacobians' relative error about 1e-6 (f stays float64)
         self._w_back32 = [w.astype(np.float32) for w in self._w_back]
         self._dy_dh32 = self._dy_dh.astype(np.float32)
+        rigid = config.rigid_body
+        if rigid is not None:  # the residual structure's rigid body
+            self._mixer_t = rigid.mixer_matrix.T.copy()
+            self._inertia_t = rigid.inertia_matrix.T.copy()
+            self._inertia_inv = np.linalg.inv(rigid.inertia_matrix)
 
     @classmethod
     def from_network(cls, net: Any, model_id: str = "") -> NeuralModel:
@@ -290,8 +437,26 @@ class NeuralModel:
         layers = [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in linears]
         return cls(net.config, Normalisation.of_network(net), layers, model_id)
 
-    def _features(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return np.asarray(self.normalise(np.concatenate([x[..., self._feat_idx], u], -1)), dtype=np.float64)
+    def _features(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        """The normalised features of (x, u), and R(eta) for the residual structure (else None)."""
+        if self.config.rigid_body is None:
+            return np.asarray(self.normalise(np.concatenate([x[..., self._feat_idx], u], -1)), dtype=np.float64), None
+        r = rotation(np, x[..., 3:6])
+        v_body = np.einsum("...ji,...j->...i", r, x[..., 6:9])
+        return np.asarray(self.normalise(np.concatenate([v_body, x[..., 9:12], u], -1)), dtype=np.float64), r
+
+    def _residual_rhs(self, x: FloatArray, u: FloatArray, r: FloatArray, y: FloatArray) -> FloatArray:
+        """x_dot of the residual structure from R(eta) and the network's output y (..., 6)."""
+        rigid = self.config.rigid_body
+        assert rigid is not None
+        w = x[..., 9:12]
+        wrench = u @ self._mixer_t
+        a_body = y[..., 0:3].copy()
+        a_body[..., 2] += wrench[..., 0] / rigid.mass
+        v_dot = np.einsum("...ij,...j->...i", r, a_body)
+        v_dot[..., 2] -= rigid.gravity
+        w_dot = (wrench[..., 1:4] - np.cross(w, w @ self._inertia_t)) @ self._inertia_inv.T + y[..., 3:6]
+        return np.concatenate([x[..., 6:9], euler_rates(np, x[..., 3:6], w), v_dot, w_dot], -1)
 
     def network(
         self,
@@ -326,7 +491,10 @@ class NeuralModel:
         u = np.broadcast_to(
             np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT)
         )  # one input for a batch of states
-        y = np.asarray(self.network(self._features(x, u)), dtype=np.float64)
+        features, r = self._features(x, u)
+        y = np.asarray(self.network(features), dtype=np.float64)
+        if r is not None:
+            return self._residual_rhs(x, u, r, y)
         if self.config.structure == "blackbox":
             return y
         return np.concatenate([x[..., 6:9], euler_rates(np, x[..., 3:6], x[..., 9:12]), y], -1)
@@ -348,7 +516,7 @@ class NeuralModel:
         u = np.broadcast_to(np.asarray(u, dtype=np.float64), (*x.shape[:-1], N_INPUT))
         batch = x.shape[:-1]
         xs, us = x.reshape(-1, N_STATE), u.reshape(-1, N_INPUT)
-        h = self._features(xs, us)
+        h, rot = self._features(xs, us)
         # Forward pass keeping each hidden layer's tanh derivative, then the Jacobian of the outputs
         # by the chain rule from the output back (reverse mode: the network has fewer outputs than
         # features), one matrix product over the whole batch per layer.
@@ -376,6 +544,13 @@ class NeuralModel:
                 jac = jac.reshape(n, n_out, -1)
                 jac *= slopes[l - 1][:, None, :]
         jac = jac.reshape(n, n_out, -1)  # (n, n_out, n_features)
+        if rot is not None:
+            fx, a, bmat = self._residual_jacobians(xs, us, rot, y, np.asarray(jac, dtype=np.float64))
+            return (
+                fx.reshape(*batch, N_STATE),
+                a.reshape(*batch, N_STATE, N_STATE),
+                bmat.reshape(*batch, N_STATE, N_INPUT),
+            )
         nf = len(FEATURE_STATES)
         a = np.zeros((n, N_STATE, N_STATE))
         bmat = np.zeros((n, N_STATE, N_INPUT))
@@ -391,6 +566,48 @@ class NeuralModel:
             a[:, 3:6, 3:6], a[:, 3:6, 9:12] = euler_rates_jacobian(eta, omega)
         return fx.reshape(*batch, N_STATE), a.reshape(*batch, N_STATE, N_STATE), bmat.reshape(*batch, N_STATE, N_INPUT)
 
+    def _residual_jacobians(
+        self, xs: FloatArray, us: FloatArray, r: FloatArray, y: FloatArray, jac: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """f, A and B of the residual structure at n points from R (n, 3, 3), the network's output y (n, 6) and
+        its Jacobian (n, 6, 10) in the features (v_body, omega, u), by the chain rule through v_body = R^T v."""
+        rigid = self.config.rigid_body
+        assert rigid is not None
+        n = xs.shape[0]
+        eta, v, w = xs[:, 3:6], xs[:, 6:9], xs[:, 9:12]
+        fx = self._residual_rhs(xs, us, r, y)
+        a = np.zeros((n, N_STATE, N_STATE))
+        bmat = np.zeros((n, N_STATE, N_INPUT))
+        a[:, 0:3, 6:9] = np.eye(3)
+        a[:, 3:6, 3:6], a[:, 3:6, 9:12] = euler_rates_jacobian(eta, w)
+        d_r = rotation_derivatives(r, eta[:, 0])  # (n, 3, 3, angle)
+        d_vbody = (v[:, None, :] @ d_r.reshape(n, 3, 9)).reshape(n, 3, 3)  # d v_body / d eta: sum_k dR_kij v_k
+        r_t = r.transpose(0, 2, 1)
+        j_lin, j_ang = jac[:, 0:3, :], jac[:, 3:6, :]
+        a_body = y[:, 0:3].copy()
+        a_body[:, 2] += (us @ self._mixer_t[:, 0]) / rigid.mass
+        turned = (d_r.transpose(0, 1, 3, 2).reshape(n, 9, 3) @ a_body[:, :, None]).reshape(n, 3, 3)  # dR_j a_body
+        a[:, 6:9, 3:6] = turned + r @ (j_lin[:, :, 0:3] @ d_vbody)
+        a[:, 6:9, 6:9] = r @ j_lin[:, :, 0:3] @ r_t
+        a[:, 6:9, 9:12] = r @ j_lin[:, :, 3:6]
+        thrust_row = np.zeros((3, N_INPUT))
+        thrust_row[2] = self._mixer_t[:, 0] / rigid.mass
+        bmat[:, 6:9, :] = r @ (j_lin[:, :, 6:10] + thrust_row)
+        a[:, 9:12, 3:6] = j_ang[:, :, 0:3] @ d_vbody
+        a[:, 9:12, 6:9] = j_ang[:, :, 0:3] @ r_t
+        inertia = self._inertia_t.T
+        d_gyro = skew(w) @ inertia - skew(w @ self._inertia_t)  # d (omega x I omega) / d omega
+        a[:, 9:12, 9:12] = j_ang[:, :, 3:6] - self._inertia_inv @ d_gyro
+        bmat[:, 9:12, :] = j_ang[:, :, 6:10] + self._inertia_inv @ self._mixer_t[:, 1:4].T
+        return fx, a, bmat
+
+    def _no_second_order(self, what: str) -> None:
+        if self.config.rigid_body is not None:
+            raise ConfigError(
+                f"{what}: the residual structure has no second-order pass (the nonlinear MPC nmpc-node flies "
+                "graybox or blackbox models; the NNMPC flies any)"
+            )
+
     def f_and_tangents(self, zeta: FloatArray) -> tuple[FloatArray, FloatArray, TangentPass]:
         """f (n, 12), d f / d zeta (n, 12, 16) at zeta = (x, u) (n, 16), and what :meth:`weighted_hessian` needs.
 
@@ -401,6 +618,7 @@ class NeuralModel:
         box's kinematics are in the factored form its Hessian is written in
         (``quad_common.euler_rates_factored``, equal to rounding).
         """
+        self._no_second_order("f_and_tangents")
         n, nf = zeta.shape[0], _FEATURES_IN_ZETA.size
         s = self.normalise(zeta[:, _FEATURES_IN_ZETA]) @ self.weights[0].T + self.biases[0]
         g0 = self.weights[0] * self._in_scale  # d s_0 / d features, (width_0, 13)
@@ -433,6 +651,7 @@ class NeuralModel:
         (g = G_{l,j}, tanh'' = -2 tanh (1 - tanh^2)), plus the kinematics'
         own Hessian (:func:`quad_common.euler_rates_hessian`) for the gray box.
         """
+        self._no_second_order("weighted_hessian")
         zeta, layers = tangents.zeta, tangents.layers
         n, nf = zeta.shape[0], _FEATURES_IN_ZETA.size
         beta = alpha[:, self._network_rows] * self._out_std  # adjoint of s_L, (n, n_out)

@@ -34,11 +34,12 @@ import numpy as np
 from nnmpc_controller.flight import Flight
 from nnmpc_controller.learning.dataset import DatasetError, Split, Windows, cut_windows, makima_derivatives
 from nnmpc_controller.learning.neural_ode import (
-    FEATURE_STATES,
     PAPER_HIDDEN,
     ModelConfig,
     Normalisation,
+    RigidBody,
     build_network,
+    network_pairs,
     rollout,
 )
 from nnmpc_controller.tools.progress import Progress
@@ -92,7 +93,7 @@ class TrainConfig:
     lr_warmup_batches: int = 0
 
     def __post_init__(self) -> None:
-        ModelConfig(self.structure, tuple(self.hidden))  # validates structure and sizes
+        ModelConfig.check(self.structure, tuple(self.hidden))  # validates structure and sizes
         checks = {
             "window": self.window >= 2,
             "stride": self.stride >= 1,
@@ -174,7 +175,7 @@ def train(
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     torch.set_num_threads(config.threads)
-    model_config = ModelConfig(config.structure, tuple(config.hidden))
+    model_config = _model_config(config, train_flights[0])
     out_rows = slice(0, 12) if config.structure == "blackbox" else slice(6, 12)
     tr_final = cut_windows(train_flights, config.window, config.stride)  # fail early if the windows do not fit
     cut_windows(validation_flights, config.window, config.window)
@@ -185,8 +186,7 @@ def train(
         net = _initial_network(config, model_config)
         norm = Normalisation.of_network(net)
     else:
-        features = np.concatenate([xs[:, list(FEATURE_STATES)], us], 1)
-        norm = Normalisation.fit(features, ds[:, out_rows])
+        norm = Normalisation.fit(*network_pairs(model_config, xs, us, ds))
         net = build_network(model_config, norm)
     result = TrainResult(net=net)
     start = time.monotonic()
@@ -221,6 +221,14 @@ def train(
         _fit_windows(net, run, phase, result)
     result.seconds = time.monotonic() - start
     return result
+
+
+def _model_config(config: TrainConfig, flight: Flight) -> ModelConfig:
+    """The architecture trained: the residual structure's rigid body is that of the flights' vehicle."""
+    from nnmpc_controller.flight import flight_params
+
+    rigid = RigidBody.of_params(flight_params(flight)) if config.structure == "residual" else None
+    return ModelConfig(config.structure, tuple(config.hidden), rigid_body=rigid)
 
 
 def _warm_start(
@@ -466,6 +474,8 @@ def _initial_network(config: TrainConfig, model_config: ModelConfig) -> Any:
             f"--init {config.init}: a {got[0]} network with hidden {list(got[1])}, "
             f"but training {model_config.structure} with hidden {list(model_config.hidden)}"
         )
+    if net.config.rigid_body != model_config.rigid_body:
+        raise ConfigError(f"--init {config.init}: its rigid body is not that of the flights' vehicle")
     return net
 
 

@@ -63,6 +63,11 @@ def make_nmpc_node(
         from nnmpc_controller.learning.artifact import load_artifact
 
         model = load_artifact().model
+    if model.config.rigid_body is not None:
+        raise ConfigError(
+            f"nmpc-node: model {model.model_id} has the residual structure, which has no second-order pass "
+            "nor CasADi graph; nmpc-node flies graybox or blackbox models (the NNMPC flies any)"
+        )
     cfg = _config_for(params, dt, config)
     dynamics: SymbolicDynamics | NeuralModel = model if backend == "numpy" else casadi_neural_dynamics(model)
     return NonlinearMPC("nmpc-node", dynamics, params, cfg, model_id=model.model_id, expand=False)
