@@ -101,6 +101,7 @@ def test_the_oracle_of_a_rotorpy_sweep_flies_rotorpy_s_model(monkeypatch):
     def spy(name, params, dt, options):
         ctrl = real(name, params, dt, options)
         seen.append(type(ctrl.model))
+        assert not ctrl.prepares  # linearised at the state, nothing prepared: the sweep reports no preparation
         raise StopIteration  # enough: the controller is built
 
     monkeypatch.setattr(speed_sweep, "make_controller", spy)
@@ -138,7 +139,9 @@ def test_the_nnmpc_s_cells_give_its_tick_and_its_preparation_apart():
     """The Hummingbird's NNMPC runs the real-time iteration: the harness prepares each next tick after the
     command, as the node does. A cell's tick is the time from the state to the command; its preparation, and
     the two together, are reported beside it, for every tick, and the table gives both."""
-    spec = SweepSpec(vehicle="hummingbird", rate_hz=50.0, controllers=("nnmpc", "geometric"), speeds=(2.0,), duration=6.0)
+    spec = SweepSpec(
+        vehicle="hummingbird", rate_hz=50.0, controllers=("nnmpc", "geometric"), speeds=(2.0,), duration=6.0
+    )
     results = run_speed_sweep(spec, log=lambda _text: None, progress=False)
     cells = results["flights"]["circle"]
     nnmpc, geometric = cells["nnmpc"]["2"], cells["geometric"]["2"]

@@ -70,7 +70,8 @@ def fly_closed_loop(
     sim: Plant = plant if plant is not None else Simulator(params, sim_config or SimConfig(), state=start)
     n = round(duration / dt)
     ts, states, cmds, refs, yaws, secs, levels, prepared = [], [], [], [], [], [], [], []
-    prepare = getattr(controller, "prepare", None)  # the next tick's work that needs no measurement
+    # the next tick's work that needs no measurement, where the controller has some
+    prepare = getattr(controller, "prepare", None) if getattr(controller, "prepares", False) else None
     controller.reset()
     for k in range(n):
         t = k * dt

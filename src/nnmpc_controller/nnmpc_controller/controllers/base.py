@@ -42,6 +42,7 @@ class Controller(Protocol):
     A controller may also offer ``prepare()``: the next tick's work that needs no measurement (the
     cascade's ``linearisation = "rti"``). The node calls it after sending each command, while the plant
     moves; ``compute`` does that work itself when it was not called, so the commands do not depend on it.
+    Its ``prepares`` says whether ``prepare()`` has work to do (the harness times only those).
     """
 
     name: str

@@ -444,6 +444,11 @@ class CascadeMPC:
         info.update(total_ms=(time.perf_counter() - start) * 1e3, fallback_level=float(level))
         return ControlOutput(u=u, info=info, predicted_positions=None, status=status)
 
+    @property
+    def prepares(self) -> bool:
+        """Whether :meth:`prepare` has work to do: with ``linearisation = "rti"`` only."""
+        return self.config.linearisation == "rti"
+
     def prepare(self) -> None:
         """The next tick's preparation phase with ``linearisation = "rti"`` (real-time iteration): everything
         of the tick that needs no measurement, done while the plant moves.
