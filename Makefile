@@ -131,16 +131,16 @@ models: model
 	$(NNMPC) train --data $(TRAIN_DATA) --out $(MODELS)/blackbox-l51 --structure blackbox --window 51
 
 # The shipped model of RotorPy's Hummingbird on RotorPy's plant (issue "Learned MPC on RotorPy"), from
-# nothing, about 80 min on 2 cores: 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline
+# nothing, about 90 min on 2 cores: 24 excitation flights of 60 s at 100 Hz flown by the geometric baseline
 # (peaks up to 9.4 m/s and 51 deg, 11 min on 2 workers), a first model r0 (12 min), one round of dataset
 # aggregation (12 flights flown by the NNMPC with r0, faster, 8 min) and r1 fine-tuned on all 36 (10 min;
 # --resplit, as it was trained); then the flights of the regime r1 misses: 12 more NNMPC flights with r1
 # (8 min), the circle at 7-8.5 m/s and the lemniscate at 9-10 m/s flown by the NNMPC with r1 through the
 # graph, and the circle at 7-9 m/s and the lemniscate at 8-10 m/s flown by RotorPy's own controller (2 min);
-# the shipped model fine-tuned from r1 on all 62, keeping r1's split (10 min), and its open-loop errors on 4
-# held-out flights (seeds 900+, stored in its model.json). The models' input is each tick's mean thrust through
+# the shipped model, the residual structure trained from scratch on all 62 (20 min), and its open-loop errors on
+# 4 held-out flights (seeds 900+, stored in its model.json). The models' input is each tick's mean thrust through
 # the motor lag (README, "Learned MPC on RotorPy").
-# `make sweep-hummingbird` then flies the README's speed sweep and its wind table (about 6 min).
+# `make sweep-hummingbird` then flies the README's speed sweep and its wind table (about 7 min).
 HB := --vehicle hummingbird --plant rotorpy
 HB_DATA := bags/train_hummingbird
 HB_DAGGER := bags/train_hummingbird_nnmpc

@@ -703,3 +703,72 @@ def test_a_residual_artifact_round_trips_with_its_rigid_body(tmp_path) -> None:
     _edit_arch(path, features=list(range(3, 12)))
     with pytest.raises(ModelArtifactError, match=r"features .* are not this code's"):
         load_artifact(path)
+
+
+def _body_drag_flights(n_flights: int, drag: np.ndarray, n: int = 150, dt: float = 0.02) -> list:
+    """The Hummingbird's rigid body with a body-frame linear drag a = -drag * (R^T v), flown open loop on
+    dithered hover inputs from random velocities (RK4, 10 steps a tick): what the residual structure can
+    represent exactly."""
+    from quad_common.kinematics import rotation
+
+    vehicle = load_vehicle("hummingbird")
+    params = vehicle.to_quad_params().aero_off
+    meta = {"vehicle": "hummingbird", "vehicle_name": "hummingbird", "vehicle_hash": vehicle.content_hash()}
+
+    def f(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = state_derivative(x, u, params)
+        r = rotation(np, x[3:6])
+        out[6:9] += r @ (-drag * (r.T @ x[6:9]))
+        return out
+
+    rng = np.random.default_rng(21)
+    flights = []
+    for i in range(n_flights):
+        x = np.zeros(12)
+        x[2], x[3:6], x[6:9] = 20.0, rng.normal(0, 0.1, 3), rng.uniform(-4, 4, 3)
+        xs, us = [], []
+        for _ in range(n):
+            u = np.array(params.hover_u) * (1.0 + rng.normal(0, 0.03, 4))
+            xs.append(x.copy())
+            us.append(u)
+            h = dt / 10
+            for _ in range(10):
+                k1 = f(x, u)
+                k2 = f(x + h / 2 * k1, u)
+                k3 = f(x + h / 2 * k2, u)
+                k4 = f(x + h * k3, u)
+                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        flights.append(Flight(np.arange(n) * dt, np.array(xs), np.array(us), name=f"drag{i}", meta=meta))
+    return flights
+
+
+def test_the_residual_structure_learns_a_body_frame_drag() -> None:
+    """Flights of the rigid body plus a known body-frame drag: the trained residual model has the flights'
+    vehicle's rigid body (from their metadata), and on the flight it did not train on, its acceleration beyond
+    the rigid body's is that drag."""
+    from quad_common.kinematics import rotation
+
+    drag = np.array([0.6, 0.9, 0.3])
+    flights = _body_drag_flights(5, drag)
+    cfg = TrainConfig(
+        structure="residual",
+        hidden=(32, 32),
+        window=11,
+        curriculum=(2,),
+        warm_start_steps=1500,
+        max_minutes=0.4,
+        max_epochs=30,
+        learning_rate=3e-3,
+        threads=1,
+    )
+    res = train(flights[:4], flights[4:], cfg, progress=False)
+    model = NeuralModel.from_network(res.net)
+    assert model.config.rigid_body == RIGID
+    xs, us = flights[4].states, flights[4].commands
+    r = rotation(np, xs[:, 3:6])
+    want = np.einsum("nij,nj->ni", r, -drag * np.einsum("nji,nj->ni", r, xs[:, 6:9]))
+    params = load_vehicle("hummingbird").to_quad_params().aero_off
+    got = model.f(xs, us)[:, 6:9] - state_derivative(xs, us, params)[:, 6:9]
+    # Tolerance: a quarter of the drag's rms for a small net trained for under half a minute (measured: 11 %;
+    # a model that learned no drag is off by 100 %)
+    assert np.sqrt(np.mean((got - want) ** 2)) < 0.25 * np.sqrt(np.mean(want**2))

@@ -116,7 +116,8 @@ def test_the_shipped_model_predicts_new_rotorpy_flights_3x_better_than_the_nomin
     """Seeds 1000+ (never collected; training used 0-23, 200-211 and 300-311), flown in process on RotorPy's plant with
     aerodynamics and motor lag, with make model-hummingbird's excitation settings: 1 s open-loop position error.
 
-    The bound is the issue's 3x; on the 4 held-out bags of make model-hummingbird it is 18.9x."""
+    The bound is the issue's 3x; on the 4 held-out bags of make model-hummingbird it is 68x (the graybox model
+    shipped before: 18.9x)."""
     params = load_vehicle("hummingbird").to_quad_params()
     spec = CollectSpec(
         out=shipped.path, vehicle="hummingbird", plant="rotorpy", rate_hz=RATE_HZ, v_max=(8.0, 20.0), a_max=(6.0, 16.0)
@@ -150,7 +151,7 @@ def test_a_sweep_point_the_nnmpc_tracks_the_4_m_s_circle_better_than_rotorpy_s_c
     """One cell of the README's sweep, shortened to 10 s (the metric is over 5-10 s): the shipped model on
     RotorPy's plant at 100 Hz, no fallback tick, and the issue's targets at this point as bounds: below
     rotorpy-se3 (flown here), and 50 % below nmpc-nominal's 0.147 m measured at this point in the README's
-    sweep (not flown here: IPOPT takes 11-17 ms a tick). The NNMPC measured 0.004 m there, rotorpy-se3 0.26 m."""
+    sweep (not flown here: IPOPT takes 11-17 ms a tick). The NNMPC measured 0.0011 m there, rotorpy-se3 0.26 m."""
     spec = SweepSpec(
         vehicle="hummingbird",
         plant="rotorpy",

@@ -269,5 +269,5 @@ def test_choices_are_the_specs() -> None:
     assert (
         tuple(subs["train"]._option_string_actions["--structure"].choices)
         == tuple(STRUCTURES)
-        == ("blackbox", "graybox")
+        == ("blackbox", "graybox", "residual")
     )

@@ -185,7 +185,7 @@ NNMPC_DURATION = 7.0  # the 6 m/s circle from 1 m below: the RMSE after 5 s is o
 def test_the_nnmpc_flies_the_hummingbird_s_shipped_model_through_the_graph_as_in_process(tmp_path):
     """The Quickstart's Hummingbird flight, shortened: no --model, so the controller node finds the shipped
     model of the Hummingbird on RotorPy's plant. Its RMSE after 5 s is the in-process loop's from the same
-    start within 5 % (the issue's bound; the README's 12 s flight gave 0.0279 m both ways), with no
+    start within 5 % (the issue's bound; the README's 12 s flight gave 0.0264 m both ways), with no
     fallback tick."""
     from nnmpc_controller.analysis.metrics import fallback_ticks, tracking_rmse
     from quad_common.params import reference_steps

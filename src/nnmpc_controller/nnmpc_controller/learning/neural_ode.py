@@ -1,6 +1,6 @@
 """The neural ODE model x_dot = NN(x, u) (DESIGN.md §6, the paper's §2.2): torch for training, numpy for control.
 
-Two structures, chosen by name:
+Three structures, chosen by name:
 
 - ``blackbox`` (the paper's): the MLP gives all 12 state derivatives;
 - ``graybox``: the kinematics are known (p_dot = v, eta_dot = W(eta) omega)
