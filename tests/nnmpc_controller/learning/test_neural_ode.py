@@ -308,20 +308,15 @@ def linear_flights(n_flights: int, n: int = 200, dt: float = 0.1) -> list:
     return flights
 
 
+def _small_config(structure: str, **changes: object) -> TrainConfig:
+    """A small training of ``structure`` for the tests: hidden (32, 32), window 11 after l = 2, one thread."""
+    base: dict[str, object] = {"hidden": (32, 32), "window": 11, "curriculum": (2,), "learning_rate": 3e-3}
+    return TrainConfig(structure=structure, threads=1, **{**base, **changes})  # type: ignore[arg-type]
+
+
 def test_training_recovers_a_known_linear_ode() -> None:
     flights = linear_flights(4)
-    cfg = TrainConfig(
-        structure="blackbox",
-        hidden=(32, 32),
-        window=11,
-        curriculum=(2,),
-        warm_start_steps=300,
-        max_minutes=0.6,
-        max_epochs=600,
-        patience=40,
-        learning_rate=3e-3,
-        threads=1,
-    )
+    cfg = _small_config("blackbox", warm_start_steps=300, max_minutes=0.6, max_epochs=600, patience=40)
     res = train(flights[:3], flights[3:], cfg, progress=False)
     model = NeuralModel.from_network(res.net)
     x = np.zeros(12)
@@ -750,17 +745,7 @@ def test_the_residual_structure_learns_a_body_frame_drag() -> None:
 
     drag = np.array([0.6, 0.9, 0.3])
     flights = _body_drag_flights(5, drag)
-    cfg = TrainConfig(
-        structure="residual",
-        hidden=(32, 32),
-        window=11,
-        curriculum=(2,),
-        warm_start_steps=1500,
-        max_minutes=0.4,
-        max_epochs=30,
-        learning_rate=3e-3,
-        threads=1,
-    )
+    cfg = _small_config("residual", warm_start_steps=1500, max_minutes=0.4, max_epochs=30)
     res = train(flights[:4], flights[4:], cfg, progress=False)
     model = NeuralModel.from_network(res.net)
     assert model.config.rigid_body == RIGID
