@@ -86,9 +86,9 @@ def rotation_derivatives(r: FloatArray, phi: FloatArray) -> FloatArray:
     phi = np.asarray(phi, dtype=np.float64)
     axis_theta = np.stack([np.zeros_like(phi), np.cos(phi), -np.sin(phi)], -1)  # Rx(phi)^T e2
     out = np.empty((*r.shape, 3))
-    out[..., 0] = r @ skew(np.array([1.0, 0.0, 0.0]))
+    out[..., 0] = r @ _SKEW_E1
     out[..., 1] = r @ skew(axis_theta)
-    out[..., 2] = skew(np.array([0.0, 0.0, 1.0])) @ r
+    out[..., 2] = _SKEW_E3 @ r
     return out
 
 
@@ -98,6 +98,10 @@ def skew(w: FloatArray) -> FloatArray:
     z = np.zeros(w.shape[:-1])
     x, y, c = w[..., 0], w[..., 1], w[..., 2]
     return np.stack([np.stack([z, -c, y], -1), np.stack([c, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+_SKEW_E1 = skew(np.array([1.0, 0.0, 0.0]))  # [e1]x and [e3]x: rotation_derivatives' constant factors
+_SKEW_E3 = skew(np.array([0.0, 0.0, 1.0]))
 
 
 def euler_rates_from_trig(sf: Any, cf: Any, tt: Any, ct: Any, p: Any, q: Any, r: Any) -> tuple[Any, Any, Any]:
