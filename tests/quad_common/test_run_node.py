@@ -71,3 +71,40 @@ def test_a_teardown_that_hangs_after_the_node_closed_ends_the_process_with_its_s
     assert hung == (hang_s > 0), out.stderr
     if hang_s:
         assert ACK_WAIT_S + TEARDOWN_LIMIT_S <= elapsed < hang_s  # the watchdog, not the sleep, ended it
+
+
+SPIN = """
+import gc, json, sys
+import rclpy
+from rclpy.node import Node
+from quad_common.ros_support import apply_ros_env_defaults, spin_node
+
+apply_ros_env_defaults()
+rclpy.init(args=[])
+node = Node("freeze_probe")
+seen = {}
+
+def probe():
+    if not seen:
+        garbage = [[i] for i in range(1000)]  # a tick's allocations: tracked, not frozen
+        seen.update(frozen=gc.get_freeze_count(), tracked=len(gc.get_objects()), mine=len(garbage))
+        rclpy.try_shutdown()
+
+node.create_timer(0.01, probe)
+before = len(gc.get_objects())
+spin_node(node)
+print(json.dumps({**seen, "before": before}))
+"""
+
+
+def test_spin_node_freezes_the_start_up_heap_so_a_full_collection_traverses_only_the_loops_objects():
+    """A real rclpy node spun by spin_node: in its first callback every object alive at the start (rclpy's, the
+    node's) is in the permanent generation and the collector tracks only what the loop made since."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", SPIN], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["before"] > 10_000  # rclpy's heap
+    assert seen["frozen"] >= 0.95 * seen["before"]
+    assert seen["mine"] + 1 <= seen["tracked"] < seen["mine"] + 0.05 * seen["before"]

@@ -23,6 +23,7 @@ __all__ = [
     "close_node",
     "declare",
     "exit_now",
+    "freeze_heap",
     "graph_qos",
     "init_node_process",
     "run_node",
@@ -107,6 +108,23 @@ def declare(
         raise StartupError(f"parameter '{name}' must be of type {type(default).__name__} ({exc})") from exc
 
 
+def freeze_heap() -> int:
+    """Collect once, then move every object alive to the garbage collector's permanent generation
+    (``gc.freeze``), so that no later collection traverses the start-up heap (rclpy, numpy, torch, the node's
+    own state): a node's loop then allocates only short-lived objects. Returns the number of objects frozen.
+
+    Called once a node is built and before it spins. Without it Python's full collection, which runs whenever
+    the objects that survived two collections have grown by a quarter, traversed the whole heap: 32 ms in the
+    controller's process (53 k objects) on the project's 2-core machine, a late tick at 100 Hz wherever it
+    fell. Frozen objects are never freed by the collector; they live as long as the process does anyway.
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def spin_node(node: Any, timeout_sec: float = 0.1) -> None:
     """Spin ``node`` on an executor of its own until rclpy shuts down, in short waits so that a signal is acted
     on within ``timeout_sec`` even when no message comes.
@@ -115,12 +133,14 @@ def spin_node(node: Any, timeout_sec: float = 0.1) -> None:
     the global executor and removes it again at every call, and each of the two wakes the executor, so every
     callback cost a rebuilt wait set and an extra pass, and one wait never served two ready callbacks (a message's
     round trip between two nodes: 0.20 ms with it, 0.18 ms without, the means of three runs of 1500).
+    The heap built until then is frozen (:func:`freeze_heap`).
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
+    freeze_heap()
     try:
         while rclpy.ok(context=node.context):
             executor.spin_once(timeout_sec=timeout_sec)

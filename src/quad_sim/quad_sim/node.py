@@ -32,7 +32,7 @@ from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odom
 from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, check_rate
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node, subscribed_by
+from quad_common.ros_support import StartupError, declare, exit_now, freeze_heap, graph_qos, run_node, subscribed_by
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_sim.rotorpy_plant import WIND_KINDS, RotorPyConfig
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
@@ -340,6 +340,7 @@ class QuadSimNode(Node):
         executor = executor or SingleThreadedExecutor()
         executor.add_node(self)
         self._wait_for_gate(executor, stop)
+        freeze_heap()  # every node of the process is built and matched: no full collection over it in the flight
         cfg = self.config
         period_ns = cfg.period_ns
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
