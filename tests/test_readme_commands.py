@@ -515,7 +515,8 @@ def check_make_bench(box: Sandbox, key: str) -> None:
     scale = json.loads((box.root / "bags" / "bench_scale.json").read_text())
     (pair,) = scale["pairs"].values()
     assert pair["serial_s"] > 0 and pair["parallel_s"] > 0 and pair["differences"] == [], pair
-    assert "speed-up" in ran.output
+    assert pair["ceiling"]["ceiling"] > 0 and len(pair["ceiling"]["ceilings"]) == 3
+    assert "speed-up" in ran.output and "ceiling" in ran.output
 
 
 def check_node(box: Sandbox, key: str) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from nnmpc_controller.analysis.bench_scale import TIMING_KEYS, format_scale_table, same_results
+from nnmpc_controller.analysis.bench_scale import TIMING_KEYS, format_scale_table, machine_ceiling, same_results
 
 
 def test_two_results_trees_differ_only_where_a_computed_value_does() -> None:
@@ -34,4 +34,19 @@ def test_the_table_gives_each_pair_its_times_ratio_and_sameness() -> None:
     }
     table = format_scale_table(results)
     assert "142.3" in table and "82.8" in table and "1.72x" in table and "88 %" in table
-    assert "no: /tracking/rd3/nmpc-node/ticks" in table
+    assert "no: /tracking/rd3/nmpc-node/ticks" in table and "1.72x        -" in table  # no ceiling measured
+    results["pairs"]["experiment paper --quick"]["ceiling"] = {"ceiling": 1.43}
+    table = format_scale_table(results)
+    assert "1.72x    1.43x" in table and "ceiling: what 2 CPU-bound Python processes at once did" in table
+
+
+def test_the_machine_ceiling_is_n_times_alone_over_together_per_repeat() -> None:
+    """Real processes (the loop run 1 and 2 at a time): each repeat's ceiling is workers x alone / together
+    of its own times, and the figures are the medians of the repeats. Its value is the machine's, not
+    asserted."""
+    c = machine_ceiling(2, repeats=3, loop=200_000)
+    alone, together = c["repeats"]["alone_s"], c["repeats"]["together_s"]
+    assert len(alone) == len(together) == len(c["ceilings"]) == 3 and min(alone + together) > 0
+    assert c["ceilings"] == [2 * a / t for a, t in zip(alone, together, strict=True)]
+    assert c["ceiling"] == sorted(c["ceilings"])[1]
+    assert (c["alone_s"], c["together_s"]) == (sorted(alone)[1], sorted(together)[1])

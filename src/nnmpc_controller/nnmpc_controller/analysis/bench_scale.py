@@ -11,12 +11,19 @@ workers' utilisation, and whether the results were the same:
   left out when ``ROS_DOMAIN_ID`` is set, since flights at once need a domain each.
 
 ``quick`` (the CI-sized run) replaces both by six 7 s in-process flights. No rclpy here.
+
+Before each pair, the machine's own ceiling at that moment (:func:`machine_ceiling`): N copies of a CPU-bound
+Python loop at once against one alone, no Ray and no DDS. On a shared virtual machine N vCPUs need not do N
+times the work of one (the project's 2-core machine gave 1.1-2.2x within one hour), and no run on Ray can
+scale past what the machine gives.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -28,11 +35,12 @@ from nnmpc_controller.analysis.experiments import PaperExperimentSpec, fly_fligh
 from nnmpc_controller.analysis.metrics import machine_description
 from nnmpc_controller.execution import SERIAL, Execution, Job, RunStats, run_jobs
 
-__all__ = ["TIMING_KEYS", "run_scale_bench", "same_results"]
+__all__ = ["TIMING_KEYS", "machine_ceiling", "run_scale_bench", "same_results"]
 
 # What a results file holds that is measured, not computed: left out when two runs are compared.
 TIMING_KEYS = frozenset({"compute_ms", "compute_total_s", "wall_s", "table3", "execution", "date", "machine"})
 COLLECT_FLIGHTS = 8
+CEILING_LOOP = 8_000_000  # iterations of the ceiling's loop: about 0.5 s alone on the project's 2-core machine
 
 
 def same_results(a: Any, b: Any, path: str = "") -> list[str]:
@@ -44,6 +52,40 @@ def same_results(a: Any, b: Any, path: str = "") -> list[str]:
         return [p for i, (x, y) in enumerate(zip(a, b, strict=True)) for p in same_results(x, y, f"{path}[{i}]")]
     both_nan = isinstance(a, float) and isinstance(b, float) and a != a and b != b
     return [] if a == b or both_nan else [path or "/"]
+
+
+_CPU_LOOP = "s = 0\nfor i in range({n}):\n    s += i"  # pure Python: one core, no memory traffic to speak of
+
+
+def machine_ceiling(workers: int, *, repeats: int = 5, loop: int = 8_000_000) -> dict[str, Any]:
+    """How much more work ``workers`` CPU-bound processes do at once than one alone, on this machine now.
+
+    Each repeat times one process running a fixed Python loop (about 0.5 s on the project's 2-core machine),
+    then ``workers`` processes running it at once (the wall time until the last ends): the ceiling of that
+    repeat is ``workers`` x alone / together, ``workers`` on cores of one's own. Returns the medians over the
+    repeats and each repeat's ceiling.
+    """
+
+    def wall(n: int) -> float:
+        t0 = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _CPU_LOOP.format(n=loop)]) for _ in range(n)]
+        for proc in procs:
+            if proc.wait() != 0:
+                raise RuntimeError(f"the ceiling's CPU loop exited with status {proc.returncode}")
+        return time.perf_counter() - t0
+
+    alone, together = [], []
+    for _ in range(repeats):
+        alone.append(wall(1))
+        together.append(wall(workers))
+    ceilings = [workers * a / t for a, t in zip(alone, together, strict=True)]
+    return {
+        "alone_s": statistics.median(alone),
+        "together_s": statistics.median(together),
+        "ceiling": statistics.median(ceilings),
+        "ceilings": ceilings,
+        "repeats": {"alone_s": alone, "together_s": together},
+    }
 
 
 def _quick_pair(execution: Execution) -> dict[str, Any]:
@@ -88,7 +130,10 @@ COLLECT_PAIRS = (
 )
 
 
-def _pair(name: str, run: Callable[[Execution, Path], dict[str, Any]], workers: int, tmp: Path) -> dict[str, Any]:
+def _pair(
+    name: str, run: Callable[[Execution, Path], dict[str, Any]], workers: int, tmp: Path, loop: int
+) -> dict[str, Any]:
+    ceiling = machine_ceiling(workers, repeats=3, loop=loop)
     serial = run(SERIAL, tmp / f"{name}_serial")
     parallel = run(Execution(workers=workers), tmp / f"{name}_w{workers}")
     return {
@@ -98,6 +143,7 @@ def _pair(name: str, run: Callable[[Execution, Path], dict[str, Any]], workers: 
         "engine_start_s": parallel.get("engine_start_s"),
         "utilisation": parallel.get("utilisation"),
         "differences": same_results(serial["results"], parallel["results"]),
+        "ceiling": ceiling,
     }
 
 
@@ -107,15 +153,17 @@ def run_scale_bench(*, quick: bool = False, workers: int = 2, out: Path | None =
     with tempfile.TemporaryDirectory(prefix="nnmpc-bench-scale-") as tmp:
         if quick:
             results["pairs"]["6 in-process flights of 7 s"] = _pair(
-                "quick", lambda e, _: _quick_pair(e), workers, Path(tmp)
+                "quick", lambda e, _: _quick_pair(e), workers, Path(tmp), 1_000_000
             )
         else:
-            results["pairs"]["experiment paper --quick"] = _pair("experiment", _experiment_pair, workers, Path(tmp))
+            results["pairs"]["experiment paper --quick"] = _pair(
+                "experiment", _experiment_pair, workers, Path(tmp), CEILING_LOOP
+            )
             if os.environ.get("ROS_DOMAIN_ID", "").strip():
                 print("bench scale: ROS_DOMAIN_ID is set: the collect pair is left out", file=sys.stderr)
             else:
                 for i, (label, flights, compose) in enumerate(COLLECT_PAIRS):
-                    pair = _pair(f"collect{i}", _collect_pair(flights, compose), workers, Path(tmp))
+                    pair = _pair(f"collect{i}", _collect_pair(flights, compose), workers, Path(tmp), CEILING_LOOP)
                     results["pairs"][label] = pair
     print(format_scale_table(results))
     if out is not None:
@@ -128,13 +176,23 @@ def run_scale_bench(*, quick: bool = False, workers: int = 2, out: Path | None =
 def format_scale_table(results: dict[str, Any]) -> str:
     w = results["workers"]
     lines = [f"nnmpc bench scale on {results['machine']}: serial against {w} workers (a local Ray instance)", ""]
-    head = f"{'run':<46}{'serial s':>10}{f'{w} workers s':>14}{'speed-up':>10}{'Ray start s':>13}{'busy':>7}  same"
+    head = (
+        f"{'run':<46}{'serial s':>10}{f'{w} workers s':>14}{'speed-up':>10}{'ceiling':>9}{'Ray start s':>13}"
+        f"{'busy':>7}  same"
+    )
     lines += [head, "-" * len(head)]
     for name, p in results["pairs"].items():
         busy = f"{p['utilisation'] * 100:.0f} %" if p["utilisation"] is not None else "-"
         start = f"{p['engine_start_s']:.1f}" if p["engine_start_s"] is not None else "-"
         same = "yes" if not p["differences"] else f"no: {', '.join(p['differences'][:4])}"
+        ceiling = f"{p['ceiling']['ceiling']:.2f}x" if p.get("ceiling") else "-"
         lines.append(
-            f"{name:<46}{p['serial_s']:>10.1f}{p['parallel_s']:>14.1f}{p['speedup']:>9.2f}x{start:>13}{busy:>7}  {same}"
+            f"{name:<46}{p['serial_s']:>10.1f}{p['parallel_s']:>14.1f}{p['speedup']:>9.2f}x{ceiling:>9}{start:>13}"
+            f"{busy:>7}  {same}"
         )
+    lines += [
+        "",
+        f"ceiling: what {w} CPU-bound Python processes at once did against one alone just before the pair (the median "
+        f"of 3; {w}x on cores of their own): the most any run could have gained then",
+    ]
     return "\n".join(lines)
