@@ -14,6 +14,10 @@ def test_two_results_trees_differ_only_where_a_computed_value_does() -> None:
     assert same_results(a, b) == ["/tracking/rd1/extra", "/tracking/rd1/rmse_m"]
     assert same_results([1.0, float("nan")], [1.0, float("nan")]) == []  # a NaN is the same NaN
     assert same_results([1, 2], [1, 2, 3]) == ["/"]
+    # an entry decided by measured times (the Table 3 claim on compute time) is not a difference of results
+    claim = {"claim": "Table 3", "agrees": True, "ours": "rd1 41 %", "measured": True}
+    assert same_results([claim], [{**claim, "ours": "rd1 39 %", "agrees": False}]) == []
+    assert same_results([{**claim, "measured": False}], [{**claim, "ours": "rd1 39 %"}]) == ["[0]/measured", "[0]/ours"]
     assert {"compute_ms", "wall_s", "table3", "execution"} <= TIMING_KEYS
 
 

@@ -631,6 +631,7 @@ def _agreement(results: dict[str, Any]) -> list[dict[str, Any]]:
             "agrees": all(r > 0 for r in reductions.values()),
             "ours": ", ".join(f"{t} {100 * r:.0f} %" for t, r in reductions.items()),
             "paper": ", ".join(f"{t} {100 * r:.0f} %" for t, r in paper_red.items()),
+            "measured": True,  # decided by compute times: not the same from run to run
         }
     )
     c2 = results["case2"]
