@@ -114,9 +114,9 @@ def freeze_heap() -> int:
     own state): a node's loop then allocates only short-lived objects. Returns the number of objects frozen.
 
     Called once a node is built and before it spins. Without it Python's full collection, which runs whenever
-    the objects that survived two collections have grown by a quarter, traversed the whole heap: 32 ms in the
-    controller's process (53 k objects) on the project's 2-core machine, a late tick at 100 Hz wherever it
-    fell. Frozen objects are never freed by the collector; they live as long as the process does anyway.
+    the objects that survived two collections have grown by a quarter, traversed the whole heap: 26.6 ms in a
+    controller node's process (57 k objects; after the freeze 0.00 ms) on the project's 2-core machine, a late
+    tick at 100 Hz wherever it fell. Frozen objects are never freed by the collector; they live as long as the process does anyway.
     """
     import gc
 
