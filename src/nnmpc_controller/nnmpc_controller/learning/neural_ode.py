@@ -429,6 +429,11 @@ class NeuralModel:
             self._mixer_t = rigid.mixer_matrix.T.copy()
             self._inertia_t = rigid.inertia_matrix.T.copy()
             self._inertia_inv = np.linalg.inv(rigid.inertia_matrix)
+            # the inputs' own rows of B, the same at every point: thrust / m along the body z axis (before R),
+            # and I^-1 tau(u)
+            self._thrust_rows = np.zeros((3, N_INPUT))
+            self._thrust_rows[2] = self._mixer_t[:, 0] / rigid.mass
+            self._torque_rows = self._inertia_inv @ self._mixer_t[:, 1:4].T
 
     @classmethod
     def from_network(cls, net: Any, model_id: str = "") -> NeuralModel:
@@ -590,15 +595,13 @@ class NeuralModel:
         a[:, 6:9, 3:6] = turned + r @ (j_lin[:, :, 0:3] @ d_vbody)
         a[:, 6:9, 6:9] = r @ j_lin[:, :, 0:3] @ r_t
         a[:, 6:9, 9:12] = r @ j_lin[:, :, 3:6]
-        thrust_row = np.zeros((3, N_INPUT))
-        thrust_row[2] = self._mixer_t[:, 0] / rigid.mass
-        bmat[:, 6:9, :] = r @ (j_lin[:, :, 6:10] + thrust_row)
+        bmat[:, 6:9, :] = r @ (j_lin[:, :, 6:10] + self._thrust_rows)
         a[:, 9:12, 3:6] = j_ang[:, :, 0:3] @ d_vbody
         a[:, 9:12, 6:9] = j_ang[:, :, 0:3] @ r_t
         inertia = self._inertia_t.T
         d_gyro = skew(w) @ inertia - skew(w @ self._inertia_t)  # d (omega x I omega) / d omega
         a[:, 9:12, 9:12] = j_ang[:, :, 3:6] - self._inertia_inv @ d_gyro
-        bmat[:, 9:12, :] = j_ang[:, :, 6:10] + self._inertia_inv @ self._mixer_t[:, 1:4].T
+        bmat[:, 9:12, :] = j_ang[:, :, 6:10] + self._torque_rows
         return fx, a, bmat
 
     def _no_second_order(self, what: str) -> None:
