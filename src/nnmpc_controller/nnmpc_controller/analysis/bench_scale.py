@@ -47,9 +47,9 @@ def same_results(a: Any, b: Any, path: str = "") -> list[str]:
     """Where two results trees differ (paths), the measured keys (:data:`TIMING_KEYS`) aside, and so any entry
     that says it is decided by measured times (``"measured": True`` in both, as the agreement with the
     paper's Table 3 on the compute time)."""
-    if isinstance(a, dict) and isinstance(b, dict) and a.get("measured") is True and b.get("measured") is True:
-        return []
     if isinstance(a, dict) and isinstance(b, dict):
+        if a.get("measured") is True and b.get("measured") is True:
+            return []
         keys = (set(a) | set(b)) - TIMING_KEYS
         return [p for k in sorted(keys) for p in same_results(a.get(k), b.get(k), f"{path}/{k}")]
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
