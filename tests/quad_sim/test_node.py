@@ -188,3 +188,53 @@ def test_realtime_counts_late_and_missed_ticks_on_its_status_topic(rclpy_context
     assert statuses[-1].level == DiagnosticStatus.WARN and "2 late and 1 missed of 20 ticks" in statuses[-1].message
     assert values[0]["late_ticks"] == "0" and values[1]["late_ticks"] == "2"  # by t = 2 s both had happened
     assert "late=2" in stderr and "missed=1" in stderr  # the stop summary says it too
+
+
+@pytest.mark.graph
+def test_realtime_in_a_shared_executor_answers_every_tick_behind_a_busy_node(rclpy_context):
+    """The composed process's case: the sim's realtime loop spins an executor in which a node added before the
+    one that answers the odometry always has a message ready (it republishes each one it takes). Every tick
+    is still answered. rclpy's executor serves every callback one wait found ready only while spin_once's
+    timeout stays the same; with a timeout shortened to each deadline, it served the busy node alone."""
+    from std_msgs.msg import Empty
+
+    ticks = 25
+    hover = load_vehicle("paper").to_quad_params().hover_u
+    busy = rclpy_context.create_node("busy_node")
+    echo = busy.create_publisher(Empty, "/busy", graph_qos())
+    busy.create_subscription(Empty, "/busy", lambda msg: echo.publish(msg), graph_qos())
+    responder = rclpy_context.create_node("responder")
+    answered: list[int] = []
+
+    def on_odom(msg: Odometry) -> None:
+        t_ns = stamp_to_ns(msg.header.stamp)
+        answered.append(t_ns)
+        commands.publish(command_to_msg(list(hover), t_ns))
+
+    commands = responder.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
+    responder.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
+    sim = QuadSimNode(
+        parameter_overrides=[
+            Parameter("mode", value="realtime"),
+            Parameter("rate_hz", value=25.0),
+            Parameter("duration_s", value=ticks / 25.0),
+            Parameter("initial_state", value=START),
+            Parameter("start_when_subscribed", value=["/quad/odom@responder", "/busy@busy_node"]),
+        ]
+    )
+    executor = SingleThreadedExecutor()
+    executor.add_node(busy)  # ahead of the responder in the executor's order
+    executor.add_node(responder)
+    try:
+        deadline = time.monotonic() + 30.0
+        while echo.get_subscription_count() < 1 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        for _ in range(3):  # more than one in flight: the busy node's reader is never empty
+            echo.publish(Empty())
+        sim.run(executor)
+        assert len(answered) == ticks, f"{len(answered)} of {ticks} odometry messages reached the responder"
+        assert sim.counts["commands"] == ticks and sim.account.missed == 0, (sim.counts, sim.account.as_dict())
+    finally:
+        executor.shutdown()
+        for node in (sim, busy, responder):
+            node.destroy_node()

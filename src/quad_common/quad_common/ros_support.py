@@ -26,6 +26,7 @@ __all__ = [
     "freeze_heap",
     "graph_qos",
     "init_node_process",
+    "latest_qos",
     "run_node",
     "single_threaded_blas",
     "spin_node",
@@ -39,6 +40,23 @@ GRAPH_QOS_DEPTH = 1000
 
 FAST_DISCOVERY_PROFILE = os.path.join(os.path.dirname(__file__), "dds", "fast_discovery.xml")
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def latest_qos(latched: bool = False) -> Any:
+    """:func:`graph_qos` but keep last 1: for a subscriber that acts on the newest sample only (the
+    controller's odometry and reference, traj_gen's clock).
+
+    In lockstep nothing is lost: the sim sends a tick's clock and odometry only once the last tick's command
+    is in, so such a reader never holds two unread samples. In realtime a subscriber that falls behind skips
+    to the newest sample instead of working through a queue of stale ones, which it never catches up on (a
+    controller ticking on odometry hundreds of ms old, while its watchdog on the newer ``/clock`` calls the
+    odometry lost). The recorder and the sim's command reader keep :data:`GRAPH_QOS_DEPTH`: they must see
+    every sample. The depth is the reader's own; it does not enter DDS's QoS matching.
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
 def apply_ros_env_defaults() -> None:

@@ -22,6 +22,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,6 +41,8 @@ from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, c
 from quad_sim.tick_account import TickAccount
 
 __all__ = ["STATUS_TOPIC", "QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
+
+SPIN_TIMEOUT_S = 0.05  # every spin_once of the tick loop: one value, so the executor keeps its ready callbacks
 
 STATUS_TOPIC = (
     "/quad/sim_status"  # diagnostic_msgs/DiagnosticArray: the tick account, each simulated second and at the end
@@ -344,13 +348,13 @@ class QuadSimNode(Node):
         cfg = self.config
         period_ns = cfg.period_ns
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
+        wake = self._deadline_timer() if cfg.mode != "lockstep" else None
         wall_start = time.monotonic()
         missed_in_a_row = 0
         status_every = max(1, round(cfg.rate_hz))  # one status per simulated second
         for tick in range(n_ticks):
             if stop():
-                executor.remove_node(self)
-                return
+                break
             t_ns = tick * period_ns
             self._fresh_command = False
             self._tick_stamp = t_ns
@@ -361,7 +365,7 @@ class QuadSimNode(Node):
             if cfg.mode == "lockstep":
                 deadline = time.monotonic() + cfg.lockstep_timeout_s
                 while not self._fresh_command and time.monotonic() < deadline and not stop():
-                    executor.spin_once(timeout_sec=min(0.05, cfg.lockstep_timeout_s))
+                    executor.spin_once(timeout_sec=min(SPIN_TIMEOUT_S, cfg.lockstep_timeout_s))
                 if stop():
                     continue  # ends the flight at the loop's top
                 if self._fresh_command:
@@ -380,8 +384,16 @@ class QuadSimNode(Node):
                         )
             else:
                 next_wall = wall_start + (tick + 1) * period_ns * 1e-9
-                while (remaining := next_wall - time.monotonic()) > 0 and not stop():
-                    executor.spin_once(timeout_sec=min(remaining, 0.05))
+                remaining = next_wall - time.monotonic()
+                if remaining > 0 and wake is not None:
+                    # The steady timer wakes the executor at the deadline: spin_once keeps its constant timeout,
+                    # because rclpy's executor drops what its last wait found ready whenever the timeout
+                    # changes, and then serves only the first ready callback in node order per wait (the
+                    # composed process's recorder, ahead of the controller, starved it: issue "Speed").
+                    wake.timer_period_ns = max(1, math.ceil(remaining * 1e9))
+                    wake.reset()  # from now: it fires at or after next_wall
+                while next_wall - time.monotonic() > 0 and not stop():
+                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
             if tick + 1 < n_ticks:
                 # The next tick's time before stepping to it: traj_gen builds that tick's reference while the
                 # sim steps (0.8 ms a 0.1 s tick), so the controller has it when the odometry comes (issue "Speed").
@@ -390,9 +402,17 @@ class QuadSimNode(Node):
             self.account.stepped()
             if (tick + 1) % status_every == 0:
                 self._publish_status(t_ns)
-        if n_ticks % status_every:  # the end of the flight, unless a second's status just said it
-            self._publish_status((n_ticks - 1) * period_ns)
+        else:
+            if n_ticks % status_every:  # the end of the flight, unless a second's status just said it
+                self._publish_status((n_ticks - 1) * period_ns)
+        if wake is not None:
+            self.destroy_timer(wake)
         executor.remove_node(self)
+
+    def _deadline_timer(self) -> Any:
+        """A steady-clock timer whose callback does nothing: the realtime loop sets it to fire at each tick's
+        deadline, which wakes the executor's wait there."""
+        return self.create_timer(1.0, lambda: None, clock=RclClock(clock_type=ClockType.STEADY_TIME))
 
     def _publish_status(self, t_ns: int) -> None:
         """The tick account on :data:`STATUS_TOPIC`, stamped ``t_ns``: the tick just stepped (so a bag's span
@@ -446,7 +466,7 @@ class QuadSimNode(Node):
                 )
             if stop():
                 return
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         # The other nodes' writers and readers match each other on their own schedule, with no settle
         # time here: the reference topic is latched, and the controller holds its first command until its
         # outputs are matched to every subscriber the graph shows (the recorder's).

@@ -11,7 +11,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_common.errors import HorizonError
 from quad_common.horizon_cdr import horizon_to_cdr
 from quad_common.params import HORIZON_STEPS, TICK_S
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, latest_qos, run_node
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
 SWEEP_PARAMETERS = {
@@ -76,7 +76,7 @@ class TrajGenNode(Node):
         self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
         topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
         self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, graph_qos(latched=True))
-        self.create_subscription(Clock, "/clock", self._on_clock, graph_qos())
+        self.create_subscription(Clock, "/clock", self._on_clock, latest_qos())  # the newest tick only
         self._last_ns: int | None = None
         self._prepared: tuple[int, bytes] | None = None
         self.published = 0

@@ -223,6 +223,48 @@ def _spin_until(executor, condition, timeout=20.0) -> bool:
 
 
 @pytest.mark.graph
+def test_a_controller_that_fell_behind_ticks_on_the_newest_odometry_only(rclpy_context):
+    """Five ticks' references and odometry queue up while the controller is busy (not spun): it then ticks
+    once, on the newest odometry with its own reference, and never on the four stale ones (its readers keep
+    the last sample only). Keeping every sample, it ticked on all five, each already overtaken."""
+    controller = ControllerNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
+    driver = Driver(rclpy_context)
+    executor = SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(driver.node)
+    try:
+        assert _spin_until(
+            executor,
+            lambda: controller.count_publishers("/quad/odom") and driver.node.count_subscribers("/quad/rotor_cmd"),
+        )
+        state = hover_state((0.0, 0.0, 3.0))
+        driver.publish_clock(0)  # simulated time stays at 0: no odometry watchdog while the queue is built
+        driver.ref.publish(_hold_reference(0.0))
+        driver.odom.publish(state_to_odometry(state, 0))
+        assert _spin_until(executor, lambda: any(s == 0 for s, _ in driver.commands)), "no command for tick 0"
+        ticks_before = controller.counts["ticks"]
+        stamps = [k * 100_000_000 for k in range(1, 6)]
+        for t_ns in stamps:  # all sent, none taken: the controller is not spun meanwhile
+            driver.ref.publish(_hold_reference(t_ns * 1e-9))
+            driver.odom.publish(state_to_odometry(state, t_ns))
+        time.sleep(0.5)  # delivered to the controller's readers
+        assert _spin_until(executor, lambda: any(s == stamps[-1] for s, _ in driver.commands)), "no command"
+        for _ in range(20):  # anything else that was still queued would be handled here
+            executor.spin_once(timeout_sec=0.01)
+        answered = sorted({s for s, _ in driver.commands if s is not None and s > 0})
+        assert answered == [stamps[-1]], f"commands for the ticks at {answered} (ns); only the newest was due"
+        assert controller.counts["ticks"] - ticks_before == 1
+        counts = controller.counts
+        assert counts["safe_commands"] == 0  # a controlled tick, not a fault
+        assert counts["late_reference"] == counts["stale_reference"] == 0  # flown on its own reference
+        assert counts["period_mismatch"] == 1  # the skipped ticks are told: 0.5 s since the last odometry
+    finally:
+        executor.shutdown()
+        controller.destroy_node()
+        driver.node.destroy_node()
+
+
+@pytest.mark.graph
 def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_context):
     controller = ControllerNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
     driver = Driver(rclpy_context)

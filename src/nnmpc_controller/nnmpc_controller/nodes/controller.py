@@ -33,7 +33,7 @@ from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
 from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.params import TICK_S
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, run_node, subscribed_by
+from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, latest_qos, run_node, subscribed_by
 from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["ControllerNode", "main"]
@@ -73,11 +73,13 @@ class ControllerNode(Node):
         self._cmd_pub = self.create_publisher(Float64MultiArray, cfg.cmd_topic, reliable)
         self._diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, reliable)
         self._path_pub = self.create_publisher(Path, cfg.predicted_path_topic, reliable)
-        self.create_subscription(Odometry, cfg.odom_topic, self._on_odom, reliable)
+        # The newest odometry and reference only (keep last 1): in realtime a tick that fell behind skips to
+        # the newest state instead of working through stale ones; in lockstep no message is ever skipped.
+        self.create_subscription(Odometry, cfg.odom_topic, self._on_odom, latest_qos())
         # Taken as CDR bytes and decoded by quad_common.horizon_cdr: rclpy's per-point message objects cost
         # about 1.5 ms a tick, on the lockstep loop's critical path.
         self.create_subscription(
-            MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, graph_qos(latched=True), raw=True
+            MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, latest_qos(latched=True), raw=True
         )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=steady)
