@@ -64,3 +64,18 @@ def test_controller_bench_writes_consistent_json(tmp_path):
 def test_controller_bench_refuses_bad_specs(kwargs, word):
     with pytest.raises(ValueError, match=word):
         ControllerBenchSpec(**kwargs)
+
+
+@pytest.mark.parametrize("what", ["parts", "controllers", "scale", "viz"])
+@pytest.mark.parametrize("case", ["directory", "no_parent"])
+def test_bench_refuses_an_unwritable_out_before_measuring(tmp_path, capsys, what, case):
+    """A directory or a missing folder as ``--out`` stops the command at once with exit 2 and a message naming it,
+    not with a traceback after minutes of measuring (seen: ``--out /tmp/b2`` after a 5 min bench)."""
+    from nnmpc_controller.tools.cli import main
+
+    out = tmp_path if case == "directory" else tmp_path / "missing" / "bench.json"
+    assert main(["bench", what, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {out}" in err
+    assert ("is a directory" if case == "directory" else "does not exist") in err
+    assert not list(tmp_path.rglob("*.json"))

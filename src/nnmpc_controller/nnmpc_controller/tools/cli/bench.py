@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -143,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     try:
         execution = execution_from(args)
+        if out is not None:
+            _check_writable(out)
     except ValueError as exc:
         print(f"nnmpc bench: {exc}", file=sys.stderr)
         return 2
@@ -184,6 +187,20 @@ def run(args: argparse.Namespace) -> int:
             return 2
         return _run_jobs_command(lambda: run_controller_bench(spec, out=out, execution=execution))
     return run_bench(quick=args.quick, out=out)
+
+
+def _check_writable(out: Path) -> None:
+    """Refuse an ``--out`` that cannot take the JSON before minutes of measuring, not after them.
+
+    Raises:
+        ValueError: ``out`` is a directory, or its parent is not a writable directory.
+    """
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a directory; give a file name, e.g. {out / 'bench.json'}")
+    if not out.parent.is_dir():
+        raise ValueError(f"--out {out}: {out.parent} does not exist or is not a directory")
+    if not os.access(out.parent, os.W_OK):
+        raise ValueError(f"--out {out}: {out.parent} is not writable")
 
 
 def _sweep(args: argparse.Namespace, out: Path | None, execution: Execution) -> int:
