@@ -15,7 +15,9 @@ layout serves both (the bridge draws only while a viewer watches: its flown path
 Why MarkerArray and not Foxglove's own SceneUpdate: the bags are ROS 2 MCAP (``ros2msg`` schemas, ``cdr``
 messages) that rosbags and this project's readers decode; Foxglove's schemas exist as protobuf, JSON and
 flatbuffer only (``foxglove_msgs`` is not on PyPI), and Foxglove's 3D panel draws MarkerArray natively.
-Serialized with rosbags' Jazzy type store, as :class:`~nnmpc_controller.nodes.recorder.TfFromOdometry` does.
+Built as rosbags' Jazzy type-store objects; the odometry and the predicted path are read, and the scene
+written, by :mod:`~nnmpc_controller.viz.scene_cdr`, byte for byte as that type store does it in a third of its
+time (the recorder paints a scene every tick at 10 Hz).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+from nnmpc_controller.viz.scene_cdr import MarkerArrayCdr, odometry_pose, path_positions
 from quad_common.errors import HorizonError
 from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.vehicle import Vehicle
@@ -95,6 +98,8 @@ class ScenePainter:
         self._reference = self._line("reference", REFERENCE, 0.02)
         self._predicted = self._line("predicted", PREDICTED, 0.03)
         self._array = t[SCENE_TYPE](markers=[*self._vehicle, self._flown, self._reference, self._predicted])
+        self._lines = [self._flown, self._reference, self._predicted]
+        self._cdr = MarkerArrayCdr(self._vehicle)  # the vehicle's markers change only in their stamps
 
     # -- inputs ---------------------------------------------------------------------------------------------
     def hold(self, topic: str, data: bytes) -> None:
@@ -133,25 +138,18 @@ class ScenePainter:
 
     def on_predicted_path(self, data: bytes) -> None:
         """A serialized ``nav_msgs/msg/Path``: its poses' positions."""
-        msg: Any = self._store.deserialize_cdr(data, "nav_msgs/msg/Path")
-        self._predicted.points = [
-            self._point(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses
-        ]
+        self._predicted.points = [self._point(x, y, z) for x, y, z in path_positions(data)]
 
     def on_odometry(self, data: bytes) -> bytes | None:
         """A serialized ``nav_msgs/msg/Odometry``: the scene at its stamp, serialized (None: a non-finite pose,
         nothing drawn and the history kept)."""
-        odom: Any = self._store.deserialize_cdr(data, "nav_msgs/msg/Odometry")
-        pose = odom.pose.pose
-        values = (pose.position.x, pose.position.y, pose.position.z)
-        if not all(math.isfinite(v) for v in (*values, pose.orientation.x, pose.orientation.w)):
+        sec, nanosec, child_frame_id, pose = odometry_pose(data)
+        if not all(math.isfinite(v) for v in pose):
             return None
-        stamp = odom.header.stamp
-        t_ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-        self._stamp.sec, self._stamp.nanosec = int(stamp.sec), int(stamp.nanosec)
-        self._body.frame_id = str(odom.child_frame_id)
-        p = odom.pose.pose.position
-        here = self._point(p.x, p.y, p.z)
+        t_ns = sec * 1_000_000_000 + nanosec
+        self._stamp.sec, self._stamp.nanosec = sec, nanosec
+        self._body.frame_id = child_frame_id
+        here = self._point(*pose[:3])
         if self._last_history_ns is not None and t_ns < self._last_history_ns:
             self._history.clear()  # time went back: a new flight
             self._last_history_ns = None
@@ -161,7 +159,7 @@ class ScenePainter:
             self._flown.points = list(self._history)
         else:  # the flown line ends where the vehicle is now, between two history points too
             self._flown.points = [*self._history, here]
-        return bytes(self._store.serialize_cdr(self._array, SCENE_TYPE))
+        return self._cdr.cdr(sec, nanosec, self._lines, key=child_frame_id)
 
     # -- shapes ---------------------------------------------------------------------------------------------
     @staticmethod
