@@ -21,6 +21,7 @@ from operator import attrgetter
 from typing import Any
 
 from quad_common.cdr import CDR_LE
+from quad_common.errors import NnmpcError
 
 __all__ = ["MarkerArrayCdr", "SceneCdrError", "marker_array_cdr", "odometry_pose", "path_positions"]
 
@@ -34,7 +35,7 @@ _POSE = struct.Struct("<7d")
 _GETTERS = {fields: attrgetter(*fields.split()) for fields in ("x y z", "r g b a", "u v")}
 
 
-class SceneCdrError(ValueError):
+class SceneCdrError(NnmpcError, ValueError):
     """A message's bytes are not the CDR of the type they were read as (truncated, a count past the end)."""
 
 
