@@ -67,15 +67,26 @@ def test_controller_bench_refuses_bad_specs(kwargs, word):
 
 
 @pytest.mark.parametrize("what", ["parts", "controllers", "scale", "viz"])
-@pytest.mark.parametrize("case", ["directory", "no_parent"])
+@pytest.mark.parametrize("case", ["directory", "file_above"])
 def test_bench_refuses_an_unwritable_out_before_measuring(tmp_path, capsys, what, case):
-    """A directory or a missing folder as ``--out`` stops the command at once with exit 2 and a message naming it,
-    not with a traceback after minutes of measuring (seen: ``--out /tmp/b2`` after a 5 min bench)."""
+    """A directory as ``--out``, or a file where a folder above it would be, stops the command at once with exit
+    2 and a message naming it, not with a traceback after minutes of measuring (seen: ``--out /tmp/b2`` after a
+    5 min bench). Folders that do not exist yet are created by the benchmarks, so they are not refused."""
     from nnmpc_controller.tools.cli import main
 
-    out = tmp_path if case == "directory" else tmp_path / "missing" / "bench.json"
+    (tmp_path / "a_file").write_text("")
+    out = tmp_path if case == "directory" else tmp_path / "a_file" / "new" / "bench.json"
     assert main(["bench", what, "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert f"--out {out}" in err
-    assert ("is a directory" if case == "directory" else "does not exist") in err
+    assert ("is a directory" if case == "directory" else f"{tmp_path / 'a_file'} is a file") in err
     assert not list(tmp_path.rglob("*.json"))
+
+
+def test_an_out_in_folders_still_to_be_made_is_accepted(tmp_path):
+    """The check lets through what the benchmarks' own ``mkdir(parents=True)`` handles (`--out out/bench.json`
+    in a fresh checkout, the command's own example)."""
+    from nnmpc_controller.tools.cli.bench import _check_writable
+
+    _check_writable(tmp_path / "out" / "deeper" / "bench.json")
+    _check_writable(Path("out/bench.json"))  # relative, in the current folder

@@ -190,17 +190,22 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_writable(out: Path) -> None:
-    """Refuse an ``--out`` that cannot take the JSON before minutes of measuring, not after them.
+    """Refuse an ``--out`` that cannot take the JSON before minutes of measuring, not after them. Folders that
+    do not exist yet are fine: the benchmarks create them.
 
     Raises:
-        ValueError: ``out`` is a directory, or its parent is not a writable directory.
+        ValueError: ``out`` is a directory, a file stands where a folder above it would be, or the nearest
+            existing folder above it is not writable.
     """
     if out.is_dir():
         raise ValueError(f"--out {out} is a directory; give a file name, e.g. {out / 'bench.json'}")
-    if not out.parent.is_dir():
-        raise ValueError(f"--out {out}: {out.parent} does not exist or is not a directory")
-    if not os.access(out.parent, os.W_OK):
-        raise ValueError(f"--out {out}: {out.parent} is not writable")
+    above = out.absolute().parent
+    while not above.exists():
+        above = above.parent
+    if not above.is_dir():
+        raise ValueError(f"--out {out}: {above} is a file, not a folder")
+    if not os.access(above, os.W_OK):
+        raise ValueError(f"--out {out}: {above} is not writable")
 
 
 def _sweep(args: argparse.Namespace, out: Path | None, execution: Execution) -> int:
