@@ -154,7 +154,7 @@ class _Reader:
     __slots__ = ("data", "pos", "what")
 
     def __init__(self, data: bytes, what: str) -> None:
-        if len(data) < 4 or data[:4] != CDR_LE:
+        if len(data) < 4 or data[:2] != CDR_LE[:2]:  # bytes 2-3 are options (XTypes: a padding count), not read
             raise SceneCdrError(f"{what}: not little-endian CDR (header {bytes(data[:4])!r})")
         self.data, self.pos, self.what = data, 4, what
 
