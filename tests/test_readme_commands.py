@@ -511,6 +511,10 @@ def check_make_bench(box: Sandbox, key: str) -> None:
     assert parts["rti"]["rti_prepare"]["p50"] > 0 and 0 < parts["rti"]["max_command_difference"] < 0.05, parts["rti"]
     assert all(rt["ticks"] == rt["rate_hz"] * rt["sim_seconds"] and rt["late_ticks"] >= 0 for rt in parts["realtime"])
     assert "late" in ran.output and "floor" in ran.output
+    # the recorder's scene, and its MarkerArray by hand against rosbags' serializer on the same ticks
+    scene_keys = ("scene_ms", "scene_array_hand_ms", "scene_array_type_store_ms")
+    assert all(parts[k]["n"] == 100 and parts[k]["p50"] > 0 for k in scene_keys), parts
+    assert "rosbags' serializer" in ran.output
     # the issue "Scale out on Ray"'s figures: serial against 2 workers, back to back, the same results
     scale = json.loads((box.root / "bags" / "bench_scale.json").read_text())
     (pair,) = scale["pairs"].values()

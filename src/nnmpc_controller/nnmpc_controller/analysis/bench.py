@@ -39,6 +39,52 @@ def _time_calls(fn: Callable[[], object], n: int) -> list[float]:
     return out
 
 
+def _scene_figures(n: int) -> dict[str, Any]:
+    """The recorder's scene at each of ``n`` ticks of rd1 at 10 Hz (the reference and the prediction held first);
+    then its MarkerArray alone, by hand (``marker_array_cdr``, without the painter's cache of the vehicle's
+    markers) and by rosbags' serializer (the one the scene used before), alternating tick by tick."""
+    from rclpy.serialization import serialize_message
+    from rosbags.typesys import Stores, get_typestore
+
+    from nnmpc_controller.nodes.controller_messages import path_cdr
+    from nnmpc_controller.viz.scene import SCENE_TYPE, ScenePainter
+    from nnmpc_controller.viz.scene_cdr import marker_array_cdr
+    from quad_common import load_vehicle
+    from quad_common.conversions import state_to_odometry
+    from quad_common.horizon_cdr import horizon_to_cdr
+    from traj_gen.trajectories import sample_horizon
+
+    painter, traj = ScenePainter(load_vehicle("paper")), make_trajectory("rd1")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    scene_s: list[float] = []
+    hand_s: list[float] = []
+    store_s: list[float] = []
+    for k in range(n):
+        t_ns = k * round(TICK_S * 1e9)
+        points = sample_horizon(traj, k * TICK_S, HORIZON_STEPS + 1, TICK_S)
+        painter.hold("/quad/reference", horizon_to_cdr(points, t_ns, TICK_S))
+        predicted = np.array([p.position for p in points[1:]], dtype=float)
+        path = path_cdr(t_ns, predicted, TICK_S)
+        assert path is not None  # finite positions, stamps within builtin_interfaces/Time
+        painter.hold("/nnmpc/predicted_path", path)
+        state = hover_state(tuple(points[0].position))
+        odometry = serialize_message(state_to_odometry(state, t_ns))
+        t0 = time.perf_counter()
+        painter.scene(odometry)
+        t1 = time.perf_counter()
+        marker_array_cdr(painter.markers().markers)
+        t2 = time.perf_counter()
+        store.serialize_cdr(painter.markers(), SCENE_TYPE)
+        scene_s.append(t1 - t0)
+        hand_s.append(t2 - t1)
+        store_s.append(time.perf_counter() - t2)
+    return {
+        "scene_ms": percentiles(scene_s, 1e3),
+        "scene_array_hand_ms": percentiles(hand_s, 1e3),
+        "scene_array_type_store_ms": percentiles(store_s, 1e3),
+    }
+
+
 def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     from nnmpc_controller.tools.launcher import FlightSpec, fly
 
@@ -56,6 +102,8 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     ctrl = make_controller("geometric", params)
     ref = horizon_from_trajectory(traj, 1.0, HORIZON_STEPS + 1, TICK_S)
     results["geometric_tick_ms"] = percentiles(_time_calls(lambda: ctrl.compute(s, ref), n // 4), 1e3)
+
+    results.update(_scene_figures(100 if quick else 600))
 
     duration = 10.0 if quick else 30.0
     t0 = time.perf_counter()
@@ -81,9 +129,15 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
 
     print(f"nnmpc bench on {results['machine']}")
     print(f"{'figure':<28}{'p50':>10}{'p99':>10}{'max':>10}{'n':>8}")
-    for key in ("dynamics_call_us", "sim_tick_ms", "geometric_tick_ms"):
+    scene_keys = ("scene_ms", "scene_array_hand_ms", "scene_array_type_store_ms")
+    for key in ("dynamics_call_us", "sim_tick_ms", "geometric_tick_ms", *scene_keys):
         r = results[key]
         print(f"{key:<28}{r['p50']:>10.3f}{r['p99']:>10.3f}{r['max']:>10.3f}{r['n']:>8}")
+    hand, store = results["scene_array_hand_ms"]["p50"], results["scene_array_type_store_ms"]["p50"]
+    print(
+        f"scene_ms: the recorder's /nnmpc/scene, decodes included; its MarkerArray alone by hand "
+        f"(uncached) against rosbags' serializer: p50 {store / hand:.2f}x faster"
+    )
     lf = results["lockstep_flight"]
     print(
         f"lockstep rd1 flight, {duration:g} s sim: graph {lf['graph_wall_s']:.2f} s wall "

@@ -101,6 +101,11 @@ class ScenePainter:
         self._lines = [self._flown, self._reference, self._predicted]
         self._cdr = MarkerArrayCdr(self._vehicle)  # the vehicle's markers change only in their stamps
 
+    def markers(self) -> Any:
+        """The scene's ``visualization_msgs/msg/MarkerArray`` as rosbags objects, as the last scene drew it: its
+        type-store serialization is that scene's bytes (what the tests and ``nnmpc bench`` compare with)."""
+        return self._array
+
     # -- inputs ---------------------------------------------------------------------------------------------
     def hold(self, topic: str, data: bytes) -> None:
         """Keep the latest message of a :data:`SCENE_INPUTS` topic; :meth:`scene` decodes it (only then)."""
