@@ -25,18 +25,16 @@ import math
 import struct
 from collections.abc import Sequence
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_common.cdr import CDR_LE, TIME_END_NS, cdr_struct, string_bytes
+from quad_common.cdr import CDR_LE, TIME_END_NS, CdrReader, cdr_struct, string_bytes
 from quad_common.errors import HorizonError
 from quad_common.horizon import Horizon, HorizonPoint, validate_horizon
 
 __all__ = ["cdr_to_horizon", "horizon_to_cdr"]
 
-_U32 = struct.Struct("<I")
 _TIME = struct.Struct("<iI")
 _TRANSFORM = struct.Struct("<7d")
 
@@ -76,43 +74,9 @@ def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_i
     return CDR_LE + _layout(len(points), frame_id, joint).pack(*values)
 
 
-class _Cursor:
-    """Reads CDR fields in order from a payload, each aligned to its size; running out is a HorizonError."""
-
-    def __init__(self, data: bytes) -> None:
-        if len(data) < 4 or data[0:2] != b"\x00\x01":
-            raise HorizonError("reference message: not little-endian CDR (encapsulation header)")
-        self.buf = memoryview(data)[4:]
-        self.at = 0
-
-    def take(self, fmt: struct.Struct, size: int) -> tuple[Any, ...]:
-        self.at += -self.at % size
-        try:
-            values = fmt.unpack_from(self.buf, self.at)
-        except struct.error:
-            raise HorizonError(f"reference message: truncated at byte {self.at + 4}") from None
-        self.at += fmt.size
-        return values
-
-    def count(self) -> int:
-        n: int = self.take(_U32, 4)[0]
-        if n > len(self.buf):  # a corrupt length; no sequence here can have more elements than bytes
-            raise HorizonError(f"reference message: a sequence of {n} elements in {len(self.buf)} bytes")
-        return n
-
-    def string(self) -> str:
-        length = self.count()
-        raw = bytes(self.buf[self.at : self.at + length])
-        self.at += length
-        return raw[:-1].decode(errors="replace")
-
-    def doubles(self, n: int) -> tuple[float, ...]:
-        return self.take(struct.Struct(f"<{n}d"), 8)
-
-
 def cdr_to_horizon(data: bytes) -> Horizon:
     """Decode and validate the CDR bytes of a reference message, as ``msg_to_horizon`` does the message."""
-    cur = _Cursor(data)
+    cur = CdrReader(data, "reference message", HorizonError)
     sec, nanosec = cur.take(_TIME, 4)
     frame_id = cur.string()
     joints = [cur.string() for _ in range(cur.count())]
@@ -128,7 +92,7 @@ def cdr_to_horizon(data: bytes) -> Horizon:
 _Points = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
 
 
-def _fixed_points(cur: _Cursor, n: int, frame_id: str, joints: list[str]) -> _Points | None:
+def _fixed_points(cur: CdrReader, n: int, frame_id: str, joints: list[str]) -> _Points | None:
     """(positions, quaternions, velocities, accelerations, times from start) by one unpack, when the bytes
     have :func:`horizon_to_cdr`'s layout (one transform, velocity and acceleration per point); else None."""
     if len(joints) != 1:
@@ -143,7 +107,7 @@ def _fixed_points(cur: _Cursor, n: int, frame_id: str, joints: list[str]) -> _Po
     return rows[:, 1:4].copy(), rows[:, 4:8].copy(), rows[:, 9:12].copy(), rows[:, 16:19].copy(), t_from
 
 
-def _walk_points(cur: _Cursor, n: int) -> _Points:
+def _walk_points(cur: CdrReader, n: int) -> _Points:
     """The points of any layout, field by field."""
     pos, quat, vel, acc, t_from = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
     for j in range(n):
@@ -155,7 +119,7 @@ def _walk_points(cur: _Cursor, n: int) -> _Points:
         for out in (vel, acc):
             n_twist = cur.count()
             if n_twist:
-                out[j] = cur.doubles(6 * n_twist)[0:3]  # the first twist's linear part
+                out[j] = cur.take(struct.Struct(f"<{6 * n_twist}d"), 8)[0:3]  # the first twist's linear part
         sec_j, nanosec_j = cur.take(_TIME, 4)
         t_from[j] = sec_j + 1e-9 * nanosec_j
     return pos, quat, vel, acc, t_from

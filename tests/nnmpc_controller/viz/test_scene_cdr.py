@@ -160,7 +160,10 @@ def test_bytes_that_are_not_the_message_are_refused_by_name():
         odometry_pose(data[:60])
     with pytest.raises(SceneCdrError, match="not little-endian CDR"):
         odometry_pose(b"\x00\x00\x00\x00" + data[4:])
+    past_the_end = len(data) - 15  # the frame's length, read at payload byte 8, its bytes from byte 12 on
     with pytest.raises(SceneCdrError, match="a string of"):
+        odometry_pose(data[:12] + past_the_end.to_bytes(4, "little") + data[16:])
+    with pytest.raises(SceneCdrError, match="a sequence of 1000000 elements"):  # more than the bytes could hold
         odometry_pose(data[:12] + (10**6).to_bytes(4, "little") + data[16:])
     huge = path[:-4] + (10**6).to_bytes(4, "little")
     with pytest.raises(SceneCdrError, match=r"nav_msgs/msg/Path: 1000000 poses"):
@@ -193,7 +196,7 @@ def test_every_scene_of_a_flight_is_the_type_stores_serialization_of_the_painter
         msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = math.cos(s), math.sin(s), 1.0
         msg.pose.pose.orientation.w = 1.0
         scene = painter.scene(serialize_message(msg))
-        assert scene == bytes(STORE.serialize_cdr(painter._array, SCENE_TYPE)), k
+        assert scene == bytes(STORE.serialize_cdr(painter.markers(), SCENE_TYPE)), k
     decoded = deserialize_message(scene, MarkerArray)
     assert {m.header.frame_id for m in decoded.markers if m.ns == "vehicle"} == {"body"}
     assert len(next(m for m in decoded.markers if m.ns == "flown_path").points) == 11

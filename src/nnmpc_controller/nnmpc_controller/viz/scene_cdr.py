@@ -20,7 +20,7 @@ from itertools import chain
 from operator import attrgetter
 from typing import Any
 
-from quad_common.cdr import CDR_LE
+from quad_common.cdr import CDR_LE, CdrReader
 from quad_common.errors import NnmpcError
 
 __all__ = ["MarkerArrayCdr", "SceneCdrError", "marker_array_cdr", "odometry_pose", "path_positions"]
@@ -150,34 +150,6 @@ class MarkerArrayCdr:
         return bytes(buf)
 
 
-class _Reader:
-    __slots__ = ("data", "pos", "what")
-
-    def __init__(self, data: bytes, what: str) -> None:
-        if len(data) < 4 or data[:2] != CDR_LE[:2]:  # bytes 2-3 are options (XTypes: a padding count), not read
-            raise SceneCdrError(f"{what}: not little-endian CDR (header {bytes(data[:4])!r})")
-        self.data, self.pos, self.what = data, 4, what
-
-    def take(self, fmt: struct.Struct, size: int) -> tuple[Any, ...]:
-        self.pos += -(self.pos - 4) % size
-        if self.pos + fmt.size > len(self.data):
-            raise SceneCdrError(f"{self.what}: truncated at byte {self.pos} of {len(self.data)}")
-        values = fmt.unpack_from(self.data, self.pos)
-        self.pos += fmt.size
-        return values
-
-    def skip_string(self) -> None:
-        (n,) = self.take(_U32, 4)
-        if n < 1 or self.pos + n > len(self.data):
-            raise SceneCdrError(f"{self.what}: a string of {n} bytes at byte {self.pos} of {len(self.data)}")
-        self.pos += n
-
-    def string(self) -> str:
-        start = self.pos + 4 + (-(self.pos - 4) % 4)
-        self.skip_string()
-        return bytes(self.data[start : self.pos - 1]).decode()
-
-
 def odometry_pose(data: bytes) -> tuple[int, int, str, tuple[float, ...]]:
     """A serialized ``nav_msgs/msg/Odometry``'s stamp (sec, nanosec), child frame and pose (x, y, z, qx, qy,
     qz, qw). What follows the pose (its covariance, the twist) is not read.
@@ -185,9 +157,9 @@ def odometry_pose(data: bytes) -> tuple[int, int, str, tuple[float, ...]]:
     Raises:
         SceneCdrError: the bytes end before the pose, or a string runs past them.
     """
-    r = _Reader(data, "nav_msgs/msg/Odometry")
+    r = CdrReader(data, "nav_msgs/msg/Odometry", SceneCdrError)
     sec, nanosec = r.take(_STAMP, 4)
-    r.skip_string()
+    r.string()  # the frame
     child = r.string()
     return sec, nanosec, child, r.take(_POSE, 8)
 
@@ -198,16 +170,16 @@ def path_positions(data: bytes) -> list[tuple[float, float, float]]:
     Raises:
         SceneCdrError: the bytes end before the last pose, or a string runs past them.
     """
-    r = _Reader(data, "nav_msgs/msg/Path")
+    r = CdrReader(data, "nav_msgs/msg/Path", SceneCdrError)
     r.take(_STAMP, 4)
-    r.skip_string()
+    r.string()  # the frame
     (n,) = r.take(_U32, 4)
     if n * 64 > len(data):  # a PoseStamped takes at least 64 bytes: a count no buffer of this size holds
         raise SceneCdrError(f"nav_msgs/msg/Path: {n} poses in {len(data)} bytes")
     positions = []
     for _ in range(n):
         r.take(_STAMP, 4)
-        r.skip_string()
+        r.string()
         pose = r.take(_POSE, 8)
         positions.append(pose[:3])
     return positions
