@@ -108,3 +108,43 @@ def test_spin_node_freezes_the_start_up_heap_so_a_full_collection_traverses_only
     assert seen["before"] > 10_000  # rclpy's heap
     assert seen["frozen"] >= 0.95 * seen["before"]
     assert seen["mine"] + 1 <= seen["tracked"] < seen["mine"] + 0.05 * seen["before"]
+
+
+HELD_GIL = """
+import ctypes, sys
+from quad_common.ros_support import run_node
+
+class Node:
+    def close(self):
+        print("closed", flush=True)
+
+    def destroy_node(self):
+        ctypes.PyDLL(None).sleep(60)  # libc's sleep called with the GIL held: no Python thread can run
+
+sys.exit(run_node(Node, args=[], spin=lambda node: None))
+"""
+
+
+def test_a_teardown_that_hangs_holding_the_gil_is_ended_by_the_backstop_and_the_launcher_sees_why(tmp_path):
+    """The watchdog thread cannot run while the GIL is held (no warning from it); the C backstop ends the
+    process with status 1, the tracebacks on stderr. The launcher reads that log as a hung teardown after the
+    node's work (its status forgiven), unless the node had reported an error."""
+    from nnmpc_controller.tools.launcher import _forgive_hung_teardowns, _teardown_hung
+    from quad_common.ros_support import teardown_hung
+
+    out = subprocess.run([sys.executable, "-c", HELD_GIL], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1, out.stderr
+    assert out.stdout.startswith("closed"), out.stdout
+    assert "teardown did not end" not in out.stderr  # the Python watchdog never ran
+    assert teardown_hung(out.stderr), out.stderr
+    assert "in destroy_node" in out.stderr and "in run_node" in out.stderr  # where it hung
+    (tmp_path / "traj_gen.log").write_text("[INFO] published 30 reference horizons\n" + out.stderr)
+    assert _teardown_hung(tmp_path, "traj_gen")
+    (tmp_path / "quad_sim.log").write_text("[ERROR] RuntimeError: boom\n" + out.stderr)
+    assert not _teardown_hung(tmp_path, "quad_sim")  # a real error first: the status stands
+    (tmp_path / "recorder.log").write_text("[INFO] closed the bag\nTimeout (not ours)\n")
+    assert not _teardown_hung(tmp_path, "recorder")
+    assert not _teardown_hung(tmp_path, "missing")
+    codes = {"traj_gen": 1, "quad_sim": 1, "recorder": 0, "nnmpc_controller": -9}
+    _forgive_hung_teardowns(codes, tmp_path)
+    assert codes == {"traj_gen": 0, "quad_sim": 1, "recorder": 0, "nnmpc_controller": -9}

@@ -9,7 +9,9 @@
 
 from __future__ import annotations
 
+import io
 import os
+import re
 import signal
 import sys
 from collections.abc import Callable
@@ -20,6 +22,8 @@ from quad_common.errors import StartupError
 __all__ = [
     "StartupError",
     "apply_ros_env_defaults",
+    "arm_teardown_backstop",
+    "cancel_teardown_backstop",
     "close_node",
     "declare",
     "exit_now",
@@ -31,6 +35,7 @@ __all__ = [
     "single_threaded_blas",
     "spin_node",
     "subscribed_by",
+    "teardown_hung",
 ]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
@@ -235,7 +240,10 @@ def _teardown_watchdog(status: int) -> Any:
     Started once the node's own ``close`` has returned: its work is done (the bag finished, the last messages
     sent). Fast DDS's participant teardown once outlasted the launcher's 10 s stop on the CI machine (traj_gen,
     killed with SIGKILL, and the flight reported failed with nothing lost); then the process says so and exits.
-    Returns the started timer (``threading.Timer``), which :func:`run_node` cancels once the teardown is done.
+    That timer is a Python thread, which cannot run while the hang holds the GIL (seen too: rclpy's
+    ``destroy_node`` spinning inside Fast DDS); :func:`arm_teardown_backstop` then ends the process
+    :data:`TEARDOWN_BACKSTOP_S` later. Returns the started timer, whose ``cancel`` (called by :func:`run_node`
+    once the teardown is done) stops both.
     """
     import threading
 
@@ -249,10 +257,51 @@ def _teardown_watchdog(status: int) -> Any:
         )
         exit_now(status)
 
-    timer = threading.Timer(limit, hung)
+    class Watchdog(threading.Timer):
+        def cancel(self) -> None:
+            super().cancel()
+            cancel_teardown_backstop()
+
+    timer = Watchdog(limit, hung)
     timer.daemon = True
+    arm_teardown_backstop(limit + TEARDOWN_BACKSTOP_S)
     timer.start()
     return timer
+
+
+TEARDOWN_BACKSTOP_S = 2.0  # wall s after the teardown watchdog, for the backstop that needs no GIL
+TEARDOWN_HUNG_MARK = re.compile(r"^Timeout \(\d+:\d\d:\d\d(\.\d+)?\)!$", re.MULTILINE)  # faulthandler's first line
+
+
+def arm_teardown_backstop(limit_s: float) -> bool:
+    """End this process with status 1 if it is still running ``limit_s`` from now, every thread's traceback
+    first on stderr (under a line :data:`TEARDOWN_HUNG_MARK` matches), until :func:`cancel_teardown_backstop`.
+
+    For the teardown of a node whose work is done (``destroy_node``, rclpy's shutdown): a hang there in Fast
+    DDS was seen to hold the GIL (75 % CPU for 10 minutes, in a ``ros2`` command), where no Python thread can
+    run and only SIGKILL ended the process. :func:`faulthandler.dump_traceback_later`'s watchdog is a C
+    thread and needs no GIL. One per process (it replaces any earlier one). Returns False, arming nothing,
+    where stderr is no file (a test's captured stream).
+    """
+    import faulthandler
+
+    try:
+        faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.stderr)
+    except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+        return False
+    return True
+
+
+def cancel_teardown_backstop() -> None:
+    """Disarm :func:`arm_teardown_backstop` (nothing if it is not armed)."""
+    import faulthandler
+
+    faulthandler.cancel_dump_traceback_later()
+
+
+def teardown_hung(log_text: str) -> bool:
+    """Whether a process's output (its log) shows :func:`arm_teardown_backstop` ending it."""
+    return TEARDOWN_HUNG_MARK.search(log_text) is not None
 
 
 def init_node_process(args: list[str] | None = None) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -222,11 +223,9 @@ def _spin_until(executor, condition, timeout=20.0) -> bool:
     return condition()
 
 
-@pytest.mark.graph
-def test_a_controller_that_fell_behind_ticks_on_the_newest_odometry_only(rclpy_context):
-    """Five ticks' references and odometry queue up while the controller is busy (not spun): it then ticks
-    once, on the newest odometry with its own reference, and never on the four stale ones (its readers keep
-    the last sample only). Keeping every sample, it ticked on all five, each already overtaken."""
+@contextmanager
+def _controller_on_dds(rclpy_context):
+    """A controller on simulated time and a driver node, spun by one executor, matched both ways."""
     controller = ControllerNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
     driver = Driver(rclpy_context)
     executor = SingleThreadedExecutor()
@@ -237,6 +236,19 @@ def test_a_controller_that_fell_behind_ticks_on_the_newest_odometry_only(rclpy_c
             executor,
             lambda: controller.count_publishers("/quad/odom") and driver.node.count_subscribers("/quad/rotor_cmd"),
         )
+        yield controller, driver, executor
+    finally:
+        executor.shutdown()
+        controller.destroy_node()
+        driver.node.destroy_node()
+
+
+@pytest.mark.graph
+def test_a_controller_that_fell_behind_ticks_on_the_newest_odometry_only(rclpy_context):
+    """Five ticks' references and odometry queue up while the controller is busy (not spun): it then ticks
+    once, on the newest odometry with its own reference, and never on the four stale ones (its readers keep
+    the last sample only). Keeping every sample, it ticked on all five, each already overtaken."""
+    with _controller_on_dds(rclpy_context) as (controller, driver, executor):
         state = hover_state((0.0, 0.0, 3.0))
         driver.publish_clock(0)  # simulated time stays at 0: no odometry watchdog while the queue is built
         driver.ref.publish(_hold_reference(0.0))
@@ -258,24 +270,11 @@ def test_a_controller_that_fell_behind_ticks_on_the_newest_odometry_only(rclpy_c
         assert counts["safe_commands"] == 0  # a controlled tick, not a fault
         assert counts["late_reference"] == counts["stale_reference"] == 0  # flown on its own reference
         assert counts["period_mismatch"] == 1  # the skipped ticks are told: 0.5 s since the last odometry
-    finally:
-        executor.shutdown()
-        controller.destroy_node()
-        driver.node.destroy_node()
 
 
 @pytest.mark.graph
 def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_context):
-    controller = ControllerNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
-    driver = Driver(rclpy_context)
-    executor = SingleThreadedExecutor()
-    executor.add_node(controller)
-    executor.add_node(driver.node)
-    try:
-        assert _spin_until(
-            executor,
-            lambda: controller.count_publishers("/quad/odom") and driver.node.count_subscribers("/quad/rotor_cmd"),
-        )
+    with _controller_on_dds(rclpy_context) as (controller, driver, executor):
         state = hover_state((0.0, 0.0, 3.0))
 
         def tick(k: int, odom: Odometry | None = None) -> None:
@@ -322,10 +321,6 @@ def test_odometry_loss_and_bad_odometry_give_the_safe_command_through_dds(rclpy_
         level13 = [(lvl, msg) for s, lvl, msg in driver.diags if s == 13 * 100_000_000][-1]
         assert level13[0] != ERROR and "recovering" not in level13[1], level13
         assert all(math.isfinite(v) and P.u_min <= v <= P.u_max for _, u in driver.commands for v in u)
-    finally:
-        executor.shutdown()
-        controller.destroy_node()
-        driver.node.destroy_node()
 
 
 def test_watchdog_settings_can_be_changed_while_running(nnmpc_node):

@@ -53,7 +53,14 @@ from nnmpc_controller.bags.recorder import (
 )
 from nnmpc_controller.viz.scene import SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
 from quad_common.errors import VehicleError
-from quad_common.ros_support import apply_ros_env_defaults, exit_now, spin_node
+from quad_common.ros_support import (
+    ACK_WAIT_S,
+    TEARDOWN_LIMIT_S,
+    apply_ros_env_defaults,
+    arm_teardown_backstop,
+    exit_now,
+    spin_node,
+)
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 if TYPE_CHECKING:
@@ -455,6 +462,7 @@ def main(args: list[str] | None = None) -> None:
         except RecorderError as exc:
             logger.error(str(exc))
             status = 1
+        arm_teardown_backstop(ACK_WAIT_S + TEARDOWN_LIMIT_S)  # the bag is closed: a hung shutdown loses nothing
         rclpy.try_shutdown()
     exit_now(status)  # the bag is closed: no interpreter teardown to wait for
 

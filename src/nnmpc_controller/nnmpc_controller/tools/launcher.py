@@ -34,7 +34,7 @@ from nnmpc_controller.tools.ros2cli_compat.run import find_executable
 from quad_common.domains import DomainBusyError, DomainClaim, claim_domain
 from quad_common.errors import ConfigError, InvalidParameterError, VehicleError
 from quad_common.params import TICK_S, check_rate, reference_steps
-from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.ros_support import apply_ros_env_defaults, teardown_hung
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle, vehicle_params
 from quad_sim.simulator import DEFAULT_PLANT, PLANTS
 from traj_gen import Trajectory, make_trajectory
@@ -430,6 +430,7 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     wall = time.monotonic() - wall_start
+    _forgive_hung_teardowns(codes, log_dir)
     bad = {n: c for n, c in codes.items() if c != 0 and n != VIZ}  # the live view is best effort
     if failure is None and bad:
         name, code = next(iter(bad.items()))
@@ -445,6 +446,27 @@ def fly(spec: FlightSpec, *, progress: bool = True, log_dir: Path | None = None)
             tails.append(f"--- {name} (log {log_dir / (name + '.log')}):\n" + "\n".join(text))
         raise FlightError(failure + "\n" + "\n".join(tails))
     return FlightResult(spec.bag, wall, tracker.sim_time if tracker else 0.0, codes)
+
+
+def _forgive_hung_teardowns(codes: dict[str, int], log_dir: Path) -> None:
+    """Status 0 (and a warning) for each node whose teardown backstop ended it (:func:`_teardown_hung`)."""
+    for name in [n for n, c in codes.items() if c == 1 and n != COMPOSED and _teardown_hung(log_dir, n)]:
+        print(
+            f"nnmpc fly: [WARN] {_what(name)}: rclpy's teardown hung after the node had closed, and its backstop "
+            f"ended it (its work was done; the tracebacks are in {log_dir / (name + '.log')})",
+            file=sys.stderr,
+        )
+        codes[name] = 0
+
+
+def _teardown_hung(log_dir: Path, name: str) -> bool:
+    """Whether node ``name``'s process was ended by its teardown backstop (quad_common.ros_support: armed
+    only once the node has closed, so its work was done) and had reported no error before, by its log."""
+    try:
+        text = (log_dir / f"{name}.log").read_text(errors="replace")
+    except OSError:
+        return False
+    return teardown_hung(text) and "[ERROR]" not in text
 
 
 def _what(process: str) -> str:

@@ -263,3 +263,26 @@ def test_a_missing_bag_is_named_by_both_bag_info_commands(tmp_path, capsys):
     (tmp_path / "text.mcap").write_text("not a bag")
     result = ros2_here(capsys, "bag", "info", str(tmp_path / "text.mcap"))
     assert (result.returncode, result.stderr) == (1, f"{tmp_path / 'text.mcap'}: not an MCAP file (bad magic)\n")
+
+
+HUNG_TEARDOWN = """
+import ctypes
+from nnmpc_controller.tools.ros2cli_compat import graph
+
+graph.TEARDOWN_LIMIT_S = 1.0
+with graph.Graph(spin_time=0.1) as g:
+    print("answered", flush=True)
+    g.node.destroy_node = lambda: ctypes.PyDLL(None).sleep(60)  # a DDS teardown that hangs holding the GIL
+"""
+
+
+def test_a_command_whose_teardown_hangs_holding_the_gil_still_ends_with_its_output_out():
+    """The verbs' node is destroyed under the teardown backstop: a hang there (seen once: ``topic info``
+    spinning in Fast DDS for 10 minutes with the GIL held) ends the command, status 1, the tracebacks on
+    stderr naming where it hung."""
+    from quad_common.ros_support import teardown_hung
+
+    out = subprocess.run([sys.executable, "-c", HUNG_TEARDOWN], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1, out.stderr
+    assert out.stdout == "answered\n"
+    assert teardown_hung(out.stderr) and "in __exit__" in out.stderr, out.stderr

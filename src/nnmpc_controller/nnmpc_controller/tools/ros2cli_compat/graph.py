@@ -27,7 +27,7 @@ from types import TracebackType
 from typing import Any, TypeVar
 
 from nnmpc_controller.errors import Ros2CliError
-from quad_common.ros_support import apply_ros_env_defaults
+from quad_common.ros_support import apply_ros_env_defaults, arm_teardown_backstop, cancel_teardown_backstop
 
 __all__ = [
     "DEFAULT_SPIN_TIME",
@@ -48,6 +48,7 @@ LISTEN_S = (
 SETTLE_S = 0.5  # s without a change in a topic's publishers before a subscription picks its QoS
 POLL_S = 0.05
 RESPONSE_TIMEOUT_S = 60.0  # s for a parameter service to answer once the request is sent
+TEARDOWN_LIMIT_S = 10.0  # s for the node's destroy and rclpy's shutdown at the end of a command (about 10 ms)
 HIDDEN_PREFIX = "_"
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for an endpoint whose node is not known yet
 
@@ -92,8 +93,14 @@ class Graph:
     ) -> None:
         import rclpy
 
-        self.node.destroy_node()
-        rclpy.try_shutdown()
+        # A teardown that hangs in Fast DDS holding the GIL (seen once, in ``topic info``: 10 minutes at 75 % CPU)
+        # ends the command after TEARDOWN_LIMIT_S, status 1, with the tracebacks on stderr: its output is out.
+        arm_teardown_backstop(TEARDOWN_LIMIT_S)
+        try:
+            self.node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            cancel_teardown_backstop()
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for ``seconds`` of wall time; Ctrl-C (rclpy's shutdown on SIGINT) is KeyboardInterrupt."""
