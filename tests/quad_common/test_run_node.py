@@ -148,3 +148,51 @@ def test_a_teardown_that_hangs_holding_the_gil_is_ended_by_the_backstop_and_the_
     codes = {"traj_gen": 1, "quad_sim": 1, "recorder": 0, "nnmpc_controller": -9}
     _forgive_hung_teardowns(codes, tmp_path)
     assert codes == {"traj_gen": 0, "quad_sim": 1, "recorder": 0, "nnmpc_controller": -9}
+
+
+def test_log_throttle_lets_one_message_per_key_and_period_through():
+    from quad_common.ros_support import LogThrottle
+
+    now = [100.0]
+    throttle = LogThrottle(clock=lambda: now[0])
+    assert throttle("a", 5.0) and not throttle("a", 5.0)
+    assert throttle("b", 1.0)  # each key on its own
+    now[0] = 104.99
+    assert not throttle("a", 5.0)
+    now[0] = 105.0
+    assert throttle("a", 5.0) and not throttle("a", 5.0)
+    assert throttle("b", 1.0)
+
+
+THROTTLED = """
+import json, sys, time
+import rclpy
+from quad_common.ros_support import LogThrottle, apply_ros_env_defaults
+
+apply_ros_env_defaults()
+rclpy.init(args=[])
+logger = rclpy.create_node("throttle_probe").get_logger()
+throttle = LogThrottle()
+throttle("w", 5.0)
+t0 = time.perf_counter()
+for _ in range(200):
+    logger.warning("rclpy's", throttle_duration_sec=5.0)
+t1 = time.perf_counter()
+for _ in range(200):
+    if throttle("w", 5.0):
+        logger.warning("ours")
+t2 = time.perf_counter()
+print(json.dumps({"rclpy_us": (t1 - t0) / 200 * 1e6, "ours_us": (t2 - t1) / 200 * 1e6}))
+"""
+
+
+def test_a_throttled_message_costs_no_logger_call():
+    """rclpy's throttle finds its caller (inspect) before it drops the message; ours decides first. Both
+    drop every repeat here (rclpy's lets its first through); the costs are printed, not asserted (a
+    wall-clock figure)."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", THROTTLED], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.count("rclpy's") == 1 and "ours" not in out.stderr, out.stderr
+    print(json.loads(out.stdout.strip().splitlines()[-1]))

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import io
+import math
 import os
 import re
 import signal
@@ -20,6 +21,7 @@ from typing import Any, NoReturn
 from quad_common.errors import StartupError
 
 __all__ = [
+    "LogThrottle",
     "StartupError",
     "apply_ros_env_defaults",
     "arm_teardown_backstop",
@@ -318,6 +320,29 @@ def init_node_process(args: list[str] | None = None) -> None:
     # inherits SIGINT as ignored, and Python then installs no handler of its own.
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+class LogThrottle:
+    """At most one message per key every ``period_s`` of wall time, decided before rclpy's logger is called.
+
+    rclpy's own ``throttle_duration_sec`` finds its caller first (``inspect``, which reads the source file's
+    lines) and only then drops the message: 0.7-1.4 ms a call on the project's 2-core machine, throttled or
+    not, an eighth of a 100 Hz tick, paid on every tick of a fault (a controller commanding hover, or one
+    that fell behind and sees odometry 2 ticks apart). ``throttle("key", 5.0)`` is True when a message may go.
+    """
+
+    def __init__(self, clock: Callable[[], float] | None = None) -> None:
+        import time
+
+        self._clock = clock or time.monotonic
+        self._next: dict[str, float] = {}
+
+    def __call__(self, key: str, period_s: float) -> bool:
+        now = self._clock()
+        if now < self._next.get(key, -math.inf):
+            return False
+        self._next[key] = now + period_s
+        return True
 
 
 def subscribed_by(node: Any, topic: str, name: str) -> bool:

@@ -11,7 +11,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_common.errors import HorizonError
 from quad_common.horizon_cdr import horizon_to_cdr
 from quad_common.params import HORIZON_STEPS, TICK_S
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, latest_qos, run_node
+from quad_common.ros_support import LogThrottle, StartupError, declare, exit_now, graph_qos, latest_qos, run_node
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
 SWEEP_PARAMETERS = {
@@ -30,6 +30,7 @@ class TrajGenNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:  # rclpy Node options (tests: parameter_overrides)
         super().__init__("traj_gen", **node_kwargs)
+        self._throttle = LogThrottle()
         ro = {"read_only": True}
         name = declare(self, "trajectory", "rd1", f"trajectory name: {', '.join(TRAJECTORIES)}", **ro)
         if name not in TRAJECTORIES:
@@ -101,9 +102,8 @@ class TrajGenNode(Node):
             self._prepared = (next_ns, self._build(next_ns))
         except HorizonError as exc:  # a clock no stamp can carry: nothing to publish
             self._prepared = None
-            self.get_logger().error(
-                f"no reference for /clock t = {t_ns * 1e-9:.3f} s: {exc}", throttle_duration_sec=1.0
-            )
+            if self._throttle("no_reference", 1.0):
+                self.get_logger().error(f"no reference for /clock t = {t_ns * 1e-9:.3f} s: {exc}")
 
     def close(self) -> None:
         self.get_logger().info(f"published {self.published} reference horizons of '{self.trajectory.name}'")

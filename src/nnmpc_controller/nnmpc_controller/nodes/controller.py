@@ -33,7 +33,16 @@ from quad_common import Horizon, HorizonError, msg_to_horizon
 from quad_common.conversions import command_to_msg, odometry_to_state, stamp_to_ns
 from quad_common.horizon_cdr import cdr_to_horizon
 from quad_common.params import TICK_S
-from quad_common.ros_support import StartupError, declare, exit_now, graph_qos, latest_qos, run_node, subscribed_by
+from quad_common.ros_support import (
+    LogThrottle,
+    StartupError,
+    declare,
+    exit_now,
+    graph_qos,
+    latest_qos,
+    run_node,
+    subscribed_by,
+)
 from quad_common.vehicle import DEFAULT_VEHICLE
 
 __all__ = ["ControllerNode", "main"]
@@ -95,6 +104,7 @@ class ControllerNode(Node):
         )
         self._reference: Horizon | None = None
         self._pending: tuple[int, np.ndarray, float] | None = None  # (stamp ns, state, wall time received)
+        self._throttle = LogThrottle()  # the repeated warnings, decided before rclpy's costly logger call
         self._odom = policy.OdometryWatch(cfg.dt)
         self._hold = policy.PositionHold(cfg.dt, cfg.hold_deceleration)
         self.counts = dict.fromkeys(policy.COUNTERS, 0)
@@ -124,7 +134,8 @@ class ControllerNode(Node):
             state = odometry_to_state(msg)
         except ValueError as exc:
             self.counts["bad_odometry"] += 1
-            self.get_logger().error(f"rejected odometry ({exc}); commanding hover", throttle_duration_sec=1.0)
+            if self._throttle("bad_odometry", 1.0):
+                self.get_logger().error(f"rejected odometry ({exc}); commanding hover")
             self._safe_command(t_ns, f"bad odometry: {exc}")
             return
         verdict, gap_ns = self._odom.good(t_ns)
@@ -138,9 +149,8 @@ class ControllerNode(Node):
         elif verdict == "period_mismatch":
             self.counts["period_mismatch"] += 1
             why = f"but dt = {self.dt} s: the sim's rate_hz and this node's dt disagree (or ticks were lost)"
-            self.get_logger().warning(
-                f"odometry {1e-9 * (gap_ns or 0):.3f} s after the last one, {why}", throttle_duration_sec=5.0
-            )
+            if self._throttle("period_mismatch", 5.0):
+                self.get_logger().warning(f"odometry {1e-9 * (gap_ns or 0):.3f} s after the last one, {why}")
         self._pending = (t_ns, state, time.monotonic())
         self._maybe_tick()
 
@@ -150,7 +160,8 @@ class ControllerNode(Node):
             self._reference = cdr_to_horizon(msg) if isinstance(msg, bytes) else msg_to_horizon(msg)
         except HorizonError as exc:
             self.counts["bad_reference"] += 1
-            self.get_logger().warning(f"rejected reference ({exc})", throttle_duration_sec=1.0)
+            if self._throttle("bad_reference", 1.0):
+                self.get_logger().warning(f"rejected reference ({exc})")
             return
         self._maybe_tick()
 
@@ -175,7 +186,8 @@ class ControllerNode(Node):
             return
         self.counts["odom_timeout"] += 1
         why = f"no odometry for {1e-9 * age_ns:.2f} s (>= odom_timeout_s = {timeout_s} s)"
-        self.get_logger().error(f"{why}: commanding hover", throttle_duration_sec=1.0)
+        if self._throttle("odom_timeout", 1.0):
+            self.get_logger().error(f"{why}: commanding hover")
         self._safe_command(now_ns, "odometry timeout")
         self._pending = None
 
@@ -260,10 +272,11 @@ class ControllerNode(Node):
             try:
                 prepare()  # while the plant steps on the command just sent
             except Exception as exc:  # prepare() records its failures: this is the belt to its braces
-                self.get_logger().error(f"preparing the next tick failed: {exc}", throttle_duration_sec=1.0)
+                if self._throttle("prepare_raised", 1.0):
+                    self.get_logger().error(f"preparing the next tick failed: {exc}")
             failed = getattr(self.controller, "last_prepare_error", "")
-            if failed:  # that tick is linearised at the measured state instead
-                self.get_logger().warning(f"preparing the next tick failed: {failed}", throttle_duration_sec=5.0)
+            if failed and self._throttle("prepare_failed", 5.0):  # that tick is linearised at the measured state
+                self.get_logger().warning(f"preparing the next tick failed: {failed}")
 
     def _publish(
         self,

@@ -56,6 +56,7 @@ from quad_common.errors import VehicleError
 from quad_common.ros_support import (
     ACK_WAIT_S,
     TEARDOWN_LIMIT_S,
+    LogThrottle,
     apply_ros_env_defaults,
     arm_teardown_backstop,
     exit_now,
@@ -149,6 +150,7 @@ class RecorderNode(Node):
             ParameterException: A parameter override has a wrong type or range.
         """
         super().__init__(_NODE_NAME, **node_kwargs)
+        self._throttle = LogThrottle()
         bag_path = self.declare_parameter(
             "bag_path", "", ParameterDescriptor(description="MCAP file to write (required).")
         ).value
@@ -350,9 +352,8 @@ class RecorderNode(Node):
                 tf = self._tf.from_odometry(data)
             except Exception as exc:
                 self.counts["unreadable"] += 1
-                self.get_logger().warning(
-                    f"{topic}: no /tf from a message that does not decode ({exc})", throttle_duration_sec=5.0
-                )
+                if self._throttle("no_tf", 5.0):
+                    self.get_logger().warning(f"{topic}: no /tf from a message that does not decode ({exc})")
                 return
             self._recorder.write("/tf", sim_ns, tf, publish_time_ns=source_ns or sim_ns)
 
@@ -367,9 +368,8 @@ class RecorderNode(Node):
             scene = self._scene.scene(odometry)
         except Exception as exc:
             self.counts["unreadable"] += 1
-            self.get_logger().warning(
-                f"no scene from a message that does not decode ({exc})", throttle_duration_sec=5.0
-            )
+            if self._throttle("no_scene", 5.0):
+                self.get_logger().warning(f"no scene from a message that does not decode ({exc})")
             return
         self._last_scene_ns = sim_ns
         if scene is not None:  # None: a non-finite pose, no scene drawn from it

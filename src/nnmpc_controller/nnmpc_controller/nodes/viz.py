@@ -50,7 +50,7 @@ from nnmpc_controller.bags.recorder import message_definition
 from nnmpc_controller.nodes.recorder import TfFromOdometry, _import_message, _leading_stamp_ns
 from nnmpc_controller.viz.scene import ODOMETRY_TOPIC, SCENE_INPUTS, SCENE_TOPIC, SCENE_TYPE, ScenePainter
 from quad_common.errors import StartupError, VehicleError
-from quad_common.ros_support import exit_now, run_node, spin_node
+from quad_common.ros_support import LogThrottle, exit_now, run_node, spin_node
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "FORWARDED", "VizError", "VizNode", "lower_priority", "main"]
@@ -107,6 +107,7 @@ class VizNode(Node):
         import foxglove
 
         super().__init__(_NODE_NAME, **node_kwargs)
+        self._throttle = LogThrottle()
         try:
             host, port, backlog, vehicle = self._declare()
         except ParameterException as exc:
@@ -200,7 +201,8 @@ class VizNode(Node):
                 self.channels[topic].log(data, log_time=stamp)
             except Exception as exc:  # the SDK refused it: the viewer misses one message, the bridge goes on
                 self.counts["unreadable"] += 1
-                self.get_logger().warning(f"{topic}: not sent ({exc})", throttle_duration_sec=5.0)
+                if self._throttle("not_sent", 5.0):
+                    self.get_logger().warning(f"{topic}: not sent ({exc})")
             if topic in SCENE_INPUTS:
                 self.painter.hold(topic, data)  # decoded only when a viewer wants a scene
             elif topic == ODOMETRY_TOPIC:
@@ -229,7 +231,8 @@ class VizNode(Node):
                     self.scene_channel.log(scene, log_time=stamp)
         except Exception as exc:  # a message that does not decode: forwarded as it is, nothing derived
             self.counts["unreadable"] += 1
-            self.get_logger().warning(f"no /tf or scene from this odometry ({exc})", throttle_duration_sec=5.0)
+            if self._throttle("no_scene", 5.0):
+                self.get_logger().warning(f"no /tf or scene from this odometry ({exc})")
 
     def close(self) -> None:
         """Stop the server (run_node destroys the node after)."""
