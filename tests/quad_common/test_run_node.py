@@ -196,3 +196,58 @@ def test_a_throttled_message_costs_no_logger_call():
     assert out.returncode == 0, out.stderr
     assert out.stderr.count("rclpy's") == 1 and "ours" not in out.stderr, out.stderr
     print(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+EVENTS = """
+import json, os, signal
+import rclpy
+from std_msgs.msg import String
+from quad_common.ros_support import _raise_keyboard_interrupt, apply_ros_env_defaults, spin_node
+
+apply_ros_env_defaults()
+rclpy.init(args=[])
+signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+node = rclpy.create_node("events_probe")
+got = {"raw": 0, "typed": 0, "ticks": 0}
+pub = node.create_publisher(String, "/events_probe", 10)
+
+
+def on_raw(msg):
+    got["raw"] += isinstance(msg, bytes)
+
+
+def on_typed(msg):
+    got["typed"] += msg.data == "x"
+
+
+def tick():
+    got["ticks"] += 1
+    pub.publish(String(data="x"))
+    if got["ticks"] == 30:
+        os.kill(os.getpid(), signal.SIGINT)  # a stop, inside a callback
+
+
+node.create_subscription(String, "/events_probe", on_raw, 10, raw=True)
+node.create_subscription(String, "/events_probe", on_typed, 10)
+node.create_timer(0.01, tick)
+try:
+    spin_node(node, events=True)
+    print(json.dumps({"interrupted": False}))
+except KeyboardInterrupt as exc:
+    restored = signal.getsignal(signal.SIGINT) is _raise_keyboard_interrupt
+    print(json.dumps({"interrupted": str(exc), "restored": restored, **got}))
+"""
+
+
+def test_spin_node_on_the_events_executor_serves_raw_and_typed_messages_and_timers_and_stops_on_a_signal():
+    """A real node on rclpy's EventsExecutor: raw and typed subscriptions and a timer served; SIGINT inside a
+    callback ends the spin, KeyboardInterrupt is raised after it (not inside the callback, where the C++
+    executor would log a FATAL exception), and the process's own handler is back."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", EVENTS], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["interrupted"] == "signal 2" and seen["restored"], seen
+    assert seen["ticks"] == 30 and seen["raw"] >= 1 and seen["typed"] >= 1, seen
+    assert "FATAL" not in out.stderr and "Traceback" not in out.stderr, out.stderr

@@ -150,7 +150,7 @@ def freeze_heap() -> int:
     return gc.get_freeze_count()
 
 
-def spin_node(node: Any, timeout_sec: float = 0.1) -> None:
+def spin_node(node: Any, timeout_sec: float = 0.1, *, events: bool = False) -> None:
     """Spin ``node`` on an executor of its own until rclpy shuts down, in short waits so that a signal is acted
     on within ``timeout_sec`` even when no message comes.
 
@@ -159,19 +159,49 @@ def spin_node(node: Any, timeout_sec: float = 0.1) -> None:
     callback cost a rebuilt wait set and an extra pass, and one wait never served two ready callbacks (a message's
     round trip between two nodes: 0.20 ms with it, 0.18 ms without, the means of three runs of 1500).
     The heap built until then is frozen (:func:`freeze_heap`).
+
+    ``events``: rclpy's EventsExecutor (C++, ``rclpy.experimental``) instead of the Python
+    SingleThreadedExecutor, which rebuilds its wait set in Python at every wait: in a realtime 100 Hz flight
+    the controller's process then used 4.4-5.0 ms of CPU a tick instead of 5.3-6.0, traj_gen's 1.2-1.4
+    instead of 1.6-1.8 (README, Results). A stop signal then sets a flag and wakes the executor, and
+    KeyboardInterrupt is raised here after the spin, as it would be from a callback: raised inside one, the
+    EventsExecutor logs it as a FATAL exception in that callback.
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = _executor(node, events)
     executor.add_node(node)
+    stop: list[int] = []
+    previous = {}
+    if events:
+
+        def request_stop(signum: int, frame: object) -> None:
+            _SIGNALLED.append(signum)
+            stop.append(signum)
+            executor.wake()
+
+        previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     freeze_heap()
     try:
-        while rclpy.ok(context=node.context):
+        while rclpy.ok(context=node.context) and not stop:
             executor.spin_once(timeout_sec=timeout_sec)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)
+    if stop:
+        raise KeyboardInterrupt(f"signal {stop[0]}")
+
+
+def _executor(node: Any, events: bool) -> Any:
+    if events:
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=node.context)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=node.context)
 
 
 _SIGNALLED: list[int] = []  # the stop signals received (run_node: an error raised after one is the stop itself)

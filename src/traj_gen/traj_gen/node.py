@@ -11,7 +11,16 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_common.errors import HorizonError
 from quad_common.horizon_cdr import horizon_to_cdr
 from quad_common.params import HORIZON_STEPS, TICK_S
-from quad_common.ros_support import LogThrottle, StartupError, declare, exit_now, graph_qos, latest_qos, run_node
+from quad_common.ros_support import (
+    LogThrottle,
+    StartupError,
+    declare,
+    exit_now,
+    graph_qos,
+    latest_qos,
+    run_node,
+    spin_node,
+)
 from traj_gen.trajectories import TRAJECTORIES, TrajectoryError, make_trajectory, sample_horizon
 
 SWEEP_PARAMETERS = {
@@ -110,7 +119,7 @@ class TrajGenNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    exit_now(run_node(TrajGenNode, args=args))
+    exit_now(run_node(TrajGenNode, args=args, spin=lambda node: spin_node(node, events=True)))
 
 
 if __name__ == "__main__":

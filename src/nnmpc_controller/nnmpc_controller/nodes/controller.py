@@ -41,6 +41,7 @@ from quad_common.ros_support import (
     graph_qos,
     latest_qos,
     run_node,
+    spin_node,
     subscribed_by,
 )
 from quad_common.vehicle import DEFAULT_VEHICLE
@@ -312,7 +313,7 @@ def main(args: list[str] | None = None) -> None:
     if rules.help_requested(sys.argv[1:] if args is None else args):
         print(rules.help_text(), end="")
         sys.exit(0)
-    exit_now(run_node(ControllerNode, args=args))
+    exit_now(run_node(ControllerNode, args=args, spin=lambda node: spin_node(node, events=True)))
 
 
 if __name__ == "__main__":
