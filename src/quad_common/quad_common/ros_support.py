@@ -33,6 +33,7 @@ __all__ = [
     "graph_qos",
     "init_node_process",
     "latest_qos",
+    "no_qos_events",
     "run_node",
     "single_threaded_blas",
     "spin_node",
@@ -350,6 +351,21 @@ def init_node_process(args: list[str] | None = None) -> None:
     # inherits SIGINT as ignored, and Python then installs no handler of its own.
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+def no_qos_events(publisher: bool) -> Any:
+    """Event callbacks for a publisher (or subscription) that create no QoS event handlers at all.
+
+    rclpy's defaults give every publisher and subscription two (incompatible QoS, incompatible type), and the
+    Python executor visits each at every wait: with a dozen subscriptions, 200 against 100 us of executor
+    work a message (measured on the project's 2-core machine). The graph's own endpoints have matching QoS
+    by construction, and the other side of a mismatch (a user's node, ``ros2 topic echo``) keeps rclpy's
+    defaults and says so; the recorder also checks each new publisher itself (``RecorderNode``).
+    """
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+
+    kind = PublisherEventCallbacks if publisher else SubscriptionEventCallbacks
+    return kind(use_default_callbacks=False)
 
 
 class LogThrottle:

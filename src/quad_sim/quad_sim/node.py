@@ -34,7 +34,16 @@ from quad_common.conversions import command_stamp_ns, ns_to_stamp, state_to_odom
 from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, check_rate
-from quad_common.ros_support import StartupError, declare, exit_now, freeze_heap, graph_qos, run_node, subscribed_by
+from quad_common.ros_support import (
+    StartupError,
+    declare,
+    exit_now,
+    freeze_heap,
+    graph_qos,
+    no_qos_events,
+    run_node,
+    subscribed_by,
+)
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
 from quad_sim.rotorpy_plant import WIND_KINDS, RotorPyConfig
 from quad_sim.simulator import DEFAULT_PLANT, NOISE_FIELDS, PLANTS, SimConfig, check_command, make_plant
@@ -164,10 +173,18 @@ class QuadSimNode(Node):
         self._last_applied_stamp = 0
         self._last_warned: dict[str, float] = {}
         reliable = graph_qos()
-        self._clock_pub = self.create_publisher(Clock, "/clock", reliable)
-        self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable)
-        self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, reliable)
-        self._cmd_sub = self.create_subscription(Float64MultiArray, self.config.cmd_topic, self._on_command, reliable)
+        # No QoS event handlers: each would be visited at every wait of the loop's executor (no_qos_events)
+        quiet = {"event_callbacks": no_qos_events(publisher=True)}
+        self._clock_pub = self.create_publisher(Clock, "/clock", reliable, **quiet)
+        self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, reliable, **quiet)
+        self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, reliable, **quiet)
+        self._cmd_sub = self.create_subscription(
+            Float64MultiArray,
+            self.config.cmd_topic,
+            self._on_command,
+            reliable,
+            event_callbacks=no_qos_events(publisher=False),
+        )
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _declare_rotorpy(self, plant: str) -> RotorPyConfig:

@@ -63,3 +63,66 @@ def test_a_bad_vehicle_is_refused_before_the_bag_is_touched(rclpy_context, tmp_p
     with pytest.raises(RecorderError, match=r"parameter 'vehicle'.*no_such_vehicle"):
         RecorderNode(parameter_overrides=overrides)
     assert bag.read_bytes() == b"an earlier flight"
+
+
+def test_incompatible_policy_follows_dds_request_offer_rules():
+    from rclpy.qos import DurabilityPolicy as D
+    from rclpy.qos import QoSProfile
+    from rclpy.qos import ReliabilityPolicy as R
+
+    from nnmpc_controller.nodes.recorder import incompatible_policy
+
+    def qos(r: R, d: D) -> QoSProfile:
+        return QoSProfile(depth=10, reliability=r, durability=d)
+
+    assert incompatible_policy(qos(R.RELIABLE, D.VOLATILE), qos(R.BEST_EFFORT, D.VOLATILE)) == "RELIABILITY"
+    assert incompatible_policy(qos(R.RELIABLE, D.TRANSIENT_LOCAL), qos(R.RELIABLE, D.VOLATILE)) == "DURABILITY"
+    assert incompatible_policy(qos(R.BEST_EFFORT, D.VOLATILE), qos(R.RELIABLE, D.TRANSIENT_LOCAL)) is None
+    assert incompatible_policy(qos(R.RELIABLE, D.VOLATILE), qos(R.RELIABLE, D.TRANSIENT_LOCAL)) is None
+
+
+@pytest.mark.graph
+def test_a_publisher_the_recorder_cannot_take_is_named_once_and_its_subscription_has_no_event_handlers(
+    rclpy_context, tmp_path
+):
+    """The recorder's subscriptions carry no QoS event handlers (no waitables for its executor to visit); a
+    best-effort publisher that joins a topic recorded as reliable is named in one warning all the same."""
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    probe = rclpy_context.create_node("incompatible_probe")
+    reliable = probe.create_publisher(String, "/recorded_probe", QoSProfile(depth=10))
+    node = RecorderNode(parameter_overrides=[Parameter("bag_path", value=str(tmp_path / "q.mcap"))])
+    told: list[str] = []
+    logger = node.get_logger()
+    node.get_logger = lambda: type("L", (), {"warning": lambda _, m: told.append(m), "info": logger.info})()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.add_node(probe)
+
+    def spin_until(condition, timeout=20.0) -> bool:
+        end = time.monotonic() + timeout
+        while not condition() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    try:
+        assert spin_until(lambda: "/recorded_probe" in node._recorded), "never subscribed"
+        sub = node._recorded["/recorded_probe"]
+        assert not sub.event_handlers and sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+        reliable.publish(String(data="kept"))
+        probe.create_publisher(
+            String, "/recorded_probe", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        )
+        assert spin_until(lambda: told), "the best-effort publisher was not named"
+        spin_until(lambda: False, timeout=1.0)  # more discovery passes: still one warning
+        assert len(told) == 1, told
+        assert "'/recorded_probe' (node incompatible_probe)" in told[0] and "RELIABILITY" in told[0]
+    finally:
+        executor.shutdown()
+        node.close()
+        node.destroy_node()
+        probe.destroy_node()

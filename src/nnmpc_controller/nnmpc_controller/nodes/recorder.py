@@ -60,6 +60,7 @@ from quad_common.ros_support import (
     apply_ros_env_defaults,
     arm_teardown_backstop,
     exit_now,
+    no_qos_events,
     spin_node,
 )
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
@@ -209,6 +210,8 @@ class RecorderNode(Node):
         self._last_scene_ns: int | None = None
         self._mapper: SimTimeMapper[tuple[str, bytes, int]] = SimTimeMapper()  # waiting: (topic, data, source_ns)
         self._latest_stamp_ns = 0
+        self._publisher_counts: dict[str, int] = {}  # each recorded topic's publishers at the last check
+        self._told_incompatible: set[tuple[str, bytes]] = set()
         self.taken = 0
         self.counts = {"unreadable": 0}  # odometry whose /tf could not be derived (the message itself is kept)
         # Steady clock: with use_sim_time the default timer clock stops while /clock is paused.
@@ -271,7 +274,10 @@ class RecorderNode(Node):
         """Subscribe to topics that appeared since the last pass."""
         added = False
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._recorded or topic in self._excluded or topic in self._unrecordable:
+            if topic in self._recorded:
+                self._check_new_publishers(topic)
+                continue
+            if topic in self._excluded or topic in self._unrecordable:
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
@@ -297,11 +303,31 @@ class RecorderNode(Node):
                 partial(self._on_message, topic, _starts_with_stamp(msg_type, msg_class)),
                 self._request_qos(publishers),
                 raw=True,
+                event_callbacks=no_qos_events(publisher=False),  # each new publisher is checked here instead
             )
+            self._publisher_counts[topic] = len(publishers)  # these offer what was requested
             added = True
         if added:
             topics = sorted(self._recorded)
             print(f"recorder: subscribed to {len(topics)} topics: {' '.join(topics)}", flush=True)
+
+    def _check_new_publishers(self, topic: str) -> None:
+        """Say once for each publisher that appeared on a recorded topic whether its offer is one this
+        subscription cannot take (rclpy's default QoS event handler said so, at a cost at every wait)."""
+        count = self.count_publishers(topic)
+        if count == self._publisher_counts.get(topic):
+            return
+        self._publisher_counts[topic] = count
+        requested = self._recorded[topic].qos_profile
+        for info in self.get_publishers_info_by_topic(topic):
+            key = (topic, bytes(info.endpoint_gid))
+            policy = incompatible_policy(requested, info.qos_profile)
+            if policy is not None and key not in self._told_incompatible:
+                self._told_incompatible.add(key)
+                self.get_logger().warning(
+                    f"New publisher discovered on topic '{topic}' (node {info.node_name}), offering incompatible "
+                    f"QoS. No messages will be recorded from it. Last incompatible policy: {policy}"
+                )
 
     @staticmethod
     def _request_qos(publishers: list[TopicEndpointInfo]) -> QoSProfile:
@@ -425,6 +451,16 @@ class TfFromOdometry:
 
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+def incompatible_policy(requested: QoSProfile, offered: QoSProfile) -> str | None:
+    """The policy that keeps a subscription requesting ``requested`` from a publisher offering ``offered``
+    (DDS's request-offer rules for what the recorder requests: reliability and durability), or None."""
+    if requested.reliability == ReliabilityPolicy.RELIABLE and offered.reliability == ReliabilityPolicy.BEST_EFFORT:
+        return "RELIABILITY"
+    if requested.durability == DurabilityPolicy.TRANSIENT_LOCAL and offered.durability == DurabilityPolicy.VOLATILE:
+        return "DURABILITY"
+    return None
 
 
 def main(args: list[str] | None = None) -> None:
