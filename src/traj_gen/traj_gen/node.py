@@ -18,6 +18,7 @@ from quad_common.ros_support import (
     exit_now,
     graph_qos,
     latest_qos,
+    no_qos_events,
     run_node,
     spin_node,
 )
@@ -85,8 +86,12 @@ class TrajGenNode(Node):
             raise StartupError(f"parameter {exc}") from exc
         self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
         topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
-        self._pub = self.create_publisher(MultiDOFJointTrajectory, topic, graph_qos(latched=True))
-        self.create_subscription(Clock, "/clock", self._on_clock, latest_qos())  # the newest tick only
+        quiet = no_qos_events  # no QoS event handlers: composed, each is visited at every wait of the executor
+        self._pub = self.create_publisher(
+            MultiDOFJointTrajectory, topic, graph_qos(latched=True), event_callbacks=quiet(True)
+        )
+        # the newest tick only
+        self.create_subscription(Clock, "/clock", self._on_clock, latest_qos(), event_callbacks=quiet(False))
         self._last_ns: int | None = None
         self._prepared: tuple[int, bytes] | None = None
         self.published = 0

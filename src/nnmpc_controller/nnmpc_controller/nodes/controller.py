@@ -40,6 +40,7 @@ from quad_common.ros_support import (
     exit_now,
     graph_qos,
     latest_qos,
+    no_qos_events,
     run_node,
     spin_node,
     subscribed_by,
@@ -80,16 +81,23 @@ class ControllerNode(Node):
         self.params, self.dt = self.config.vehicle, self.config.dt  # read-only: fixed for the node's life
         self.add_on_set_parameters_callback(self._on_set_parameters)  # after declaring: declaration goes through it
         cfg, reliable = self.config, graph_qos()
-        self._cmd_pub = self.create_publisher(Float64MultiArray, cfg.cmd_topic, reliable)
-        self._diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, reliable)
-        self._path_pub = self.create_publisher(Path, cfg.predicted_path_topic, reliable)
+        # No QoS event handlers (no_qos_events): composed, each is visited at every wait of the shared executor
+        quiet_pub, quiet_sub = {"event_callbacks": no_qos_events(True)}, {"event_callbacks": no_qos_events(False)}
+        self._cmd_pub = self.create_publisher(Float64MultiArray, cfg.cmd_topic, reliable, **quiet_pub)
+        self._diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, reliable, **quiet_pub)
+        self._path_pub = self.create_publisher(Path, cfg.predicted_path_topic, reliable, **quiet_pub)
         # The newest odometry and reference only (keep last 1): in realtime a tick that fell behind skips to
         # the newest state instead of working through stale ones; in lockstep no message is ever skipped.
-        self.create_subscription(Odometry, cfg.odom_topic, self._on_odom, latest_qos())
+        self.create_subscription(Odometry, cfg.odom_topic, self._on_odom, latest_qos(), **quiet_sub)
         # Taken as CDR bytes and decoded by quad_common.horizon_cdr: rclpy's per-point message objects cost
         # about 1.5 ms a tick, on the lockstep loop's critical path.
         self.create_subscription(
-            MultiDOFJointTrajectory, cfg.reference_topic, self._on_reference, latest_qos(latched=True), raw=True
+            MultiDOFJointTrajectory,
+            cfg.reference_topic,
+            self._on_reference,
+            latest_qos(latched=True),
+            raw=True,
+            **quiet_sub,
         )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(REFERENCE_POLL_S, self._on_wall_timer, clock=steady)
