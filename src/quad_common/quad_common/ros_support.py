@@ -28,7 +28,9 @@ __all__ = [
     "cancel_teardown_backstop",
     "close_node",
     "declare",
+    "dump_tracebacks_later",
     "exit_now",
+    "exit_timer",
     "freeze_heap",
     "graph_qos",
     "init_node_process",
@@ -320,6 +322,64 @@ def arm_teardown_backstop(limit_s: float) -> bool:
 
     try:
         faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.stderr)
+    except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+        return False
+    return True
+
+
+def exit_timer(limit_s: float, status: int) -> Callable[[], None] | None:
+    """End this process with exactly ``status`` ``limit_s`` from now, even while the GIL is held; returns the
+    function that disarms it, or None where it cannot be armed (then nothing is).
+
+    A POSIX timer (``timer_create``, ``SIGEV_THREAD``) whose notify function is libc's ``_exit`` itself: the
+    timer's value is passed to it as the status, in a thread of glibc's that runs no Python. Used with
+    :func:`arm_teardown_backstop` when the status is known (a ``ros2`` verb's): faulthandler's exit is always 1.
+    Output still buffered is lost, so flush first.
+    """
+    import ctypes
+
+    class Sigevent(ctypes.Structure):  # struct sigevent on Linux (64 bytes)
+        _fields_ = [
+            ("value", ctypes.c_void_p),
+            ("signo", ctypes.c_int),
+            ("notify", ctypes.c_int),
+            ("function", ctypes.c_void_p),
+            ("attributes", ctypes.c_void_p),
+            ("pad", ctypes.c_byte * 32),
+        ]
+
+    class Timespec(ctypes.Structure):
+        _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
+
+    class Itimerspec(ctypes.Structure):
+        _fields_ = [("interval", Timespec), ("value", Timespec)]
+
+    try:
+        libc = ctypes.CDLL(None)
+        event = Sigevent(
+            value=status, notify=2, function=ctypes.cast(libc._exit, ctypes.c_void_p).value
+        )  # SIGEV_THREAD
+        timer = ctypes.c_void_p()
+        if libc.timer_create(1, ctypes.byref(event), ctypes.byref(timer)) != 0:  # CLOCK_MONOTONIC
+            return None
+        whole = int(limit_s)
+        when = Itimerspec(Timespec(0, 0), Timespec(whole, int((limit_s - whole) * 1e9)))
+        if libc.timer_settime(timer, 0, ctypes.byref(when), None) != 0:
+            libc.timer_delete(timer)
+            return None
+    except (AttributeError, OSError, TypeError):  # not Linux's libc
+        return None
+    return lambda: libc.timer_delete(timer)
+
+
+def dump_tracebacks_later(limit_s: float) -> bool:
+    """Every thread's traceback on stderr if this process is still running ``limit_s`` from now (under a line
+    :data:`TEARDOWN_HUNG_MARK` matches), without ending it; disarmed by :func:`cancel_teardown_backstop`.
+    False, arming nothing, where stderr is no file."""
+    import faulthandler
+
+    try:
+        faulthandler.dump_traceback_later(limit_s, exit=False, file=sys.stderr)
     except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
         return False
     return True

@@ -286,3 +286,44 @@ def test_a_command_whose_teardown_hangs_holding_the_gil_still_ends_with_its_outp
     assert out.returncode == 1, out.stderr
     assert out.stdout == "answered\n"
     assert teardown_hung(out.stderr) and "in __exit__" in out.stderr, out.stderr
+
+
+HUNG_COMMAND = """
+import ctypes, sys
+from nnmpc_controller.tools.ros2cli_compat import graph, main
+
+graph.TEARDOWN_LIMIT_S = 1.0
+graph.Graph.close = lambda self: ctypes.PyDLL(None).sleep(60)  # Fast DDS's teardown hanging with the GIL held
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize(
+    ("argv", "status", "stdout", "stderr"),
+    [
+        (["topic", "list", "--spin-time", "0.3"], 0, "/parameter_events\n", ""),  # and /rosout, once seen
+        (["topic", "info", "/no/such/topic", "--spin-time", "0.3"], 1, "", "Unknown topic '/no/such/topic'\n"),
+    ],
+)
+def test_a_command_whose_teardown_hangs_ends_with_its_own_status_and_output(argv, status, stdout, stderr):
+    """Through main(): the verb's output and status are settled before its node's teardown, which then runs
+    under a traceback dump (faulthandler) and an exit with that status (a POSIX timer calling libc's _exit),
+    both without the GIL; without them this command would sleep for a minute."""
+    from quad_common.ros_support import teardown_hung
+
+    out = subprocess.run([sys.executable, "-c", HUNG_COMMAND, *argv], capture_output=True, text=True, timeout=50)
+    assert out.returncode == status, out.stderr
+    assert out.stdout.startswith(stdout) and (stdout or not out.stdout), out.stdout
+    assert out.stderr.startswith(stderr) and teardown_hung(out.stderr), out.stderr
+    assert "in finish" in out.stderr  # where it hung: the deferred teardown
+
+
+def test_the_exit_timer_ends_a_process_holding_the_gil_with_the_status_asked_for_and_disarms():
+    script = (
+        "import ctypes, sys\nfrom quad_common.ros_support import exit_timer\n"
+        "disarm = exit_timer(0.3, 1)\ndisarm()\n"  # disarmed: it never fires
+        "assert exit_timer(0.5, int(sys.argv[1])) is not None\nctypes.PyDLL(None).sleep(30)\n"
+    )
+    for status in (0, 7):
+        out = subprocess.run([sys.executable, "-c", script, str(status)], capture_output=True, text=True, timeout=20)
+        assert out.returncode == status, out.stderr

@@ -23,7 +23,7 @@ from typing import Any
 
 from nnmpc_controller.errors import NnmpcError
 from nnmpc_controller.tools.ros2cli_compat import bag, interface, node, param, run, topic
-from nnmpc_controller.tools.ros2cli_compat.graph import DEFAULT_SPIN_TIME
+from nnmpc_controller.tools.ros2cli_compat.graph import DEFAULT_SPIN_TIME, deferred_teardown
 from quad_common.ros_support import apply_ros_env_defaults
 
 __all__ = ["build_parser", "main", "real_ros2cli"]
@@ -82,6 +82,13 @@ def main(argv: list[str] | None = None) -> int | str | None:
         return ros2cli_main() if argv is None else ros2cli_main(argv=argv)
     apply_ros_env_defaults()  # before anything starts rclpy, and for what ``ros2 run`` starts
     args = build_parser().parse_args(argv)
+    with deferred_teardown() as finish:  # the graph's node is torn down after the status is known
+        status = _run(args)
+        finish(status)
+    return status
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args))
     except NnmpcError as exc:

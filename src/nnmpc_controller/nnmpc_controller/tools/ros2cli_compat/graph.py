@@ -21,13 +21,21 @@ it out; it offers no parameter services and no ``/rosout``. ``ROS_DOMAIN_ID`` is
 from __future__ import annotations
 
 import os
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from types import TracebackType
 from typing import Any, TypeVar
 
 from nnmpc_controller.errors import Ros2CliError
-from quad_common.ros_support import apply_ros_env_defaults, arm_teardown_backstop, cancel_teardown_backstop
+from quad_common.ros_support import (
+    apply_ros_env_defaults,
+    arm_teardown_backstop,
+    cancel_teardown_backstop,
+    dump_tracebacks_later,
+    exit_timer,
+)
 
 __all__ = [
     "DEFAULT_SPIN_TIME",
@@ -53,6 +61,49 @@ HIDDEN_PREFIX = "_"
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for an endpoint whose node is not known yet
 
 _T = TypeVar("_T")
+
+
+_deferred: list[Graph] | None = None  # while a command runs under deferred_teardown: its graphs, to close after
+
+
+@contextmanager
+def deferred_teardown() -> Iterator[Callable[[int], None]]:
+    """The graphs a command opens are closed after it, by the function yielded, given the command's exit status.
+
+    Fast DDS's teardown of a node was seen to hang holding the GIL (in ``topic info`` and ``param get``, twice
+    in three CI runs on 2026-12-25). So the command's output is flushed and its status settled first, and the
+    teardown then runs under two backstops that need no GIL: every thread's traceback on stderr after
+    :data:`TEARDOWN_LIMIT_S` (faulthandler), and the exit with that same status half a second later
+    (:func:`quad_common.ros_support.exit_timer`). A command whose teardown hangs still ends, with its own
+    status and output.
+    """
+    global _deferred
+    _deferred = []
+
+    def finish(status: int) -> None:
+        graphs = list(_deferred or [])
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe: nothing more goes out anyway
+                pass
+        if not graphs:
+            return
+        dumped = dump_tracebacks_later(TEARDOWN_LIMIT_S)
+        disarm = exit_timer(TEARDOWN_LIMIT_S + 0.5, status)
+        try:
+            for graph in graphs:
+                graph.close()
+        finally:
+            if disarm is not None:
+                disarm()
+            if dumped:
+                cancel_teardown_backstop()
+
+    try:
+        yield finish
+    finally:
+        _deferred = None
 
 
 def absolute_name(name: str) -> str:
@@ -91,16 +142,23 @@ class Graph:
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
     ) -> None:
-        import rclpy
-
-        # A teardown that hangs in Fast DDS holding the GIL (seen once, in ``topic info``: 10 minutes at 75 % CPU)
-        # ends the command after TEARDOWN_LIMIT_S, status 1, with the tracebacks on stderr: its output is out.
+        if _deferred is not None:  # main() tears it down once the command's output and status are settled
+            _deferred.append(self)
+            return
+        # A teardown that hangs in Fast DDS holding the GIL (seen: ``topic info``, 10 minutes at 75 % CPU) ends
+        # the process after TEARDOWN_LIMIT_S, status 1, with the tracebacks on stderr.
         arm_teardown_backstop(TEARDOWN_LIMIT_S)
         try:
-            self.node.destroy_node()
-            rclpy.try_shutdown()
+            self.close()
         finally:
             cancel_teardown_backstop()
+
+    def close(self) -> None:
+        """Destroy the node and shut rclpy down."""
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown()
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for ``seconds`` of wall time; Ctrl-C (rclpy's shutdown on SIGINT) is KeyboardInterrupt."""
