@@ -332,9 +332,9 @@ def exit_timer(limit_s: float, status: int) -> Callable[[], None] | None:
     function that disarms it, or None where it cannot be armed (then nothing is).
 
     A POSIX timer (``timer_create``, ``SIGEV_THREAD``) whose notify function is libc's ``_exit`` itself: the
-    timer's value is passed to it as the status, in a thread of glibc's that runs no Python. Used with
-    :func:`arm_teardown_backstop` when the status is known (a ``ros2`` verb's): faulthandler's exit is always 1.
-    Output still buffered is lost, so flush first.
+    timer's value is passed to it as the status, in a thread of glibc's that runs no Python. Used after
+    :func:`dump_tracebacks_later` where the status is known (a ``ros2`` verb's), in place of
+    :func:`arm_teardown_backstop`, whose exit is always 1. Output still buffered is lost, so flush first.
     """
     import ctypes
 

@@ -35,6 +35,7 @@ from quad_common.dynamics import N_STATE
 from quad_common.errors import NnmpcError, VehicleError
 from quad_common.params import PHYSICAL_PARAM_SPECS, TICK_S, InvalidParameterError, check_rate
 from quad_common.ros_support import (
+    LogThrottle,
     StartupError,
     declare,
     exit_now,
@@ -171,7 +172,7 @@ class QuadSimNode(Node):
         self._fresh_command = False
         self._tick_stamp = 0
         self._last_applied_stamp = 0
-        self._last_warned: dict[str, float] = {}
+        self._throttle = LogThrottle()  # each kind of bad command said at most once a second
         reliable = graph_qos()
         # No QoS event handlers: each would be visited at every wait of the loop's executor (no_qos_events)
         quiet = {"event_callbacks": no_qos_events(publisher=True)}
@@ -323,9 +324,7 @@ class QuadSimNode(Node):
     def _count_and_warn(self, key: str, text: str) -> None:
         """Count a bad command; say so at most once a second per kind (wall clock)."""
         self.counts[key] += 1
-        now = time.monotonic()
-        if now - self._last_warned.get(key, -math.inf) >= 1.0:
-            self._last_warned[key] = now
+        if self._throttle(key, 1.0):
             self.get_logger().warning(f"{text} [{self.counts[key]} {key} so far]")
 
     def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:

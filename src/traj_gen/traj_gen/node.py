@@ -86,12 +86,13 @@ class TrajGenNode(Node):
             raise StartupError(f"parameter {exc}") from exc
         self.frame_id = declare(self, "frame_id", "world", "frame of the reference", **ro)
         topic = declare(self, "reference_topic", "/quad/reference", "output topic", **ro)
-        quiet = no_qos_events  # no QoS event handlers: composed, each is visited at every wait of the executor
+        # No QoS event handlers (no_qos_events): composed, each is visited at every wait of the shared executor
         self._pub = self.create_publisher(
-            MultiDOFJointTrajectory, topic, graph_qos(latched=True), event_callbacks=quiet(True)
+            MultiDOFJointTrajectory, topic, graph_qos(latched=True), event_callbacks=no_qos_events(publisher=True)
         )
-        # the newest tick only
-        self.create_subscription(Clock, "/clock", self._on_clock, latest_qos(), event_callbacks=quiet(False))
+        self.create_subscription(  # the newest tick only
+            Clock, "/clock", self._on_clock, latest_qos(), event_callbacks=no_qos_events(publisher=False)
+        )
         self._last_ns: int | None = None
         self._prepared: tuple[int, bytes] | None = None
         self.published = 0

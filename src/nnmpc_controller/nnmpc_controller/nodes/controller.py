@@ -82,7 +82,8 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)  # after declaring: declaration goes through it
         cfg, reliable = self.config, graph_qos()
         # No QoS event handlers (no_qos_events): composed, each is visited at every wait of the shared executor
-        quiet_pub, quiet_sub = {"event_callbacks": no_qos_events(True)}, {"event_callbacks": no_qos_events(False)}
+        quiet_pub = {"event_callbacks": no_qos_events(publisher=True)}
+        quiet_sub = {"event_callbacks": no_qos_events(publisher=False)}
         self._cmd_pub = self.create_publisher(Float64MultiArray, cfg.cmd_topic, reliable, **quiet_pub)
         self._diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, reliable, **quiet_pub)
         self._path_pub = self.create_publisher(Path, cfg.predicted_path_topic, reliable, **quiet_pub)
