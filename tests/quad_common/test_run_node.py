@@ -199,16 +199,16 @@ def test_a_throttled_message_costs_no_logger_call():
 
 
 EVENTS = """
-import json, os, signal
+import json, os, signal, sys
 import rclpy
 from std_msgs.msg import String
-from quad_common.ros_support import _raise_keyboard_interrupt, apply_ros_env_defaults, spin_node
+from quad_common.ros_support import _raise_keyboard_interrupt, apply_ros_env_defaults, spin_node, with_message_info
 
 apply_ros_env_defaults()
 rclpy.init(args=[])
 signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
 node = rclpy.create_node("events_probe")
-got = {"raw": 0, "typed": 0, "ticks": 0}
+got = {"raw": 0, "typed": 0, "ticks": 0, "info": []}
 pub = node.create_publisher(String, "/events_probe", 10)
 
 
@@ -220,6 +220,11 @@ def on_typed(msg):
     got["typed"] += msg.data == "x"
 
 
+def on_info(msg, info):
+    assert isinstance(msg, bytes), type(msg)
+    got["info"].append([info["source_timestamp"], info["received_timestamp"]])
+
+
 def tick():
     got["ticks"] += 1
     pub.publish(String(data="x"))
@@ -229,9 +234,10 @@ def tick():
 
 node.create_subscription(String, "/events_probe", on_raw, 10, raw=True)
 node.create_subscription(String, "/events_probe", on_typed, 10)
+node.create_subscription(String, "/events_probe", with_message_info(on_info), 10, raw=True)
 node.create_timer(0.01, tick)
 try:
-    spin_node(node, events=True)
+    spin_node(node, events=sys.argv[1] == "events")
     print(json.dumps({"interrupted": False}))
 except KeyboardInterrupt as exc:
     restored = signal.getsignal(signal.SIGINT) is _raise_keyboard_interrupt
@@ -239,15 +245,50 @@ except KeyboardInterrupt as exc:
 """
 
 
-def test_spin_node_on_the_events_executor_serves_raw_and_typed_messages_and_timers_and_stops_on_a_signal():
-    """A real node on rclpy's EventsExecutor: raw and typed subscriptions and a timer served; SIGINT inside a
-    callback ends the spin, KeyboardInterrupt is raised after it (not inside the callback, where the C++
-    executor would log a FATAL exception), and the process's own handler is back."""
+@pytest.mark.parametrize("executor", ["events", "python"])
+def test_spin_node_serves_raw_and_typed_messages_the_message_info_and_timers_and_stops_on_a_signal(executor):
+    """A real node on rclpy's EventsExecutor or the Python one: raw and typed subscriptions, one taking the
+    message info through ``with_message_info`` (the recorder's publish times), and a timer served; SIGINT
+    inside a callback ends the spin, KeyboardInterrupt is raised after it (not inside the callback, where the
+    C++ executor would log a FATAL exception), and the process's own handler is back."""
     import json
 
-    out = subprocess.run([sys.executable, "-c", EVENTS], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", EVENTS, executor], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     seen = json.loads(out.stdout.strip().splitlines()[-1])
     assert seen["interrupted"] == "signal 2" and seen["restored"], seen
     assert seen["ticks"] == 30 and seen["raw"] >= 1 and seen["typed"] >= 1, seen
+    stamps = seen["info"]
+    assert len(stamps) == seen["raw"], seen  # the same messages as the plain raw subscription
+    sources = [source for source, _ in stamps]
+    assert sources == sorted(sources) and sources[0] > 0, stamps  # publish times, in publishing order
+    assert all(received >= source for source, received in stamps), stamps
     assert "FATAL" not in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+PLAIN_INFO = """
+import rclpy
+from rclpy.experimental import EventsExecutor
+from std_msgs.msg import String
+from quad_common.ros_support import apply_ros_env_defaults
+
+apply_ros_env_defaults()
+rclpy.init(args=[])
+node = rclpy.create_node("plain_info_probe")
+node.create_subscription(String, "/plain_info_probe", lambda msg, info: None, 10, raw=True)
+pub = node.create_publisher(String, "/plain_info_probe", 10)
+node.create_timer(0.01, lambda: pub.publish(String(data="x")))
+executor = EventsExecutor(context=node.context)
+executor.add_node(node)
+for _ in range(200):
+    executor.spin_once(timeout_sec=0.05)
+print("served")
+"""
+
+
+def test_the_pinned_events_executor_still_fails_on_a_plain_two_argument_callback():
+    """Why ``with_message_info`` exists: the pinned rclpy's EventsExecutor calls a (msg, info) callback with
+    one tuple and fails. If an rclpy update fixes that, this test says the adapter can go."""
+    out = subprocess.run([sys.executable, "-c", PLAIN_INFO], capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0 and "served" not in out.stdout, (out.stdout, out.stderr)
+    assert "SystemError" in out.stderr, out.stderr

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import inspect
 import io
 import math
 import os
@@ -41,6 +42,7 @@ __all__ = [
     "spin_node",
     "subscribed_by",
     "teardown_hung",
+    "with_message_info",
 ]
 
 # Reliable, and deep enough that a lagging subscriber (the recorder on a busy
@@ -166,7 +168,8 @@ def spin_node(node: Any, timeout_sec: float = 0.1, *, events: bool = False) -> N
     ``events``: rclpy's EventsExecutor (C++, ``rclpy.experimental``) instead of the Python
     SingleThreadedExecutor, which rebuilds its wait set in Python at every wait: in a realtime 100 Hz flight
     the controller's process then used 4.4-5.0 ms of CPU a tick instead of 5.3-6.0, traj_gen's 1.2-1.4
-    instead of 1.6-1.8 (README, Results). A stop signal then sets a flag and wakes the executor, and
+    instead of 1.6-1.8, the recorder's (its callbacks through :func:`with_message_info`) 1.1-1.5 instead of
+    2.7-3.0 (README, Results). A stop signal then sets a flag and wakes the executor, and
     KeyboardInterrupt is raised here after the spin, as it would be from a callback: raised inside one, the
     EventsExecutor logs it as a FATAL exception in that callback.
     """
@@ -195,6 +198,37 @@ def spin_node(node: Any, timeout_sec: float = 0.1, *, events: bool = False) -> N
         executor.shutdown(timeout_sec=0)
     if stop:
         raise KeyboardInterrupt(f"signal {stop[0]}")
+
+
+class _WithMessageInfo:
+    """A subscription callback ``fn(msg, info)`` that either executor calls right (see :func:`with_message_info`)."""
+
+    __slots__ = ("__signature__", "_fn")
+
+    def __init__(self, fn: Callable[[Any, Any], Any]) -> None:
+        self._fn = fn
+        # What rclpy's Subscription reads to choose "message and info" (it binds one argument, then two).
+        self.__signature__ = inspect.Signature(
+            [inspect.Parameter(name, inspect.Parameter.POSITIONAL_ONLY) for name in ("msg", "info")]
+        )
+
+    def __call__(self, *args: Any) -> Any:
+        if len(args) == 1:  # the EventsExecutor: one (msg, info) tuple
+            msg, info = args[0]
+            return self._fn(msg, info)
+        return self._fn(*args)
+
+
+def with_message_info(fn: Callable[[Any, Any], Any]) -> Callable[..., Any]:
+    """``fn(msg, info)`` as a subscription callback that gets the message info under either executor.
+
+    rclpy gives a callback that binds two arguments the message and its info (a dict: source and received
+    timestamps, sequence numbers). The Python executors call it with both (``callback(msg, info)``); the
+    pinned rclpy's EventsExecutor calls it with the one tuple ``(msg, info)``, so a plain two-argument
+    callback fails there (``SystemError: null argument to internal routine`` out of ``spin_once``). This
+    callable says (msg, info) to rclpy's signature check and takes either call.
+    """
+    return _WithMessageInfo(fn)
 
 
 def _executor(node: Any, events: bool) -> Any:

@@ -62,6 +62,7 @@ from quad_common.ros_support import (
     exit_now,
     no_qos_events,
     spin_node,
+    with_message_info,
 )
 from quad_common.vehicle import DEFAULT_VEHICLE, load_vehicle
 
@@ -300,7 +301,7 @@ class RecorderNode(Node):
             self._recorded[topic] = self.create_subscription(
                 msg_class,
                 topic,
-                partial(self._on_message, topic, _starts_with_stamp(msg_type, msg_class)),
+                with_message_info(partial(self._on_message, topic, _starts_with_stamp(msg_type, msg_class))),
                 self._request_qos(publishers),
                 raw=True,
                 event_callbacks=no_qos_events(publisher=False),  # each new publisher is checked here instead
@@ -481,7 +482,7 @@ def main(args: list[str] | None = None) -> None:
     status = 0
     try:
         try:
-            spin_node(node)
+            spin_node(node, events=True)
         except KeyboardInterrupt:
             # Ignore further signals: finishing the file matters more than stopping fast.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
