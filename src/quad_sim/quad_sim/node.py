@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -350,7 +350,7 @@ class QuadSimNode(Node):
         return SetParametersResult(successful=True)
 
     # -- main loop -----------------------------------------------------------
-    def run(self, executor: SingleThreadedExecutor | None = None, stop: Callable[[], bool] = lambda: False) -> None:
+    def run(self, executor: Executor | None = None, stop: Callable[[], bool] = lambda: False) -> None:
         """Tick until ``duration_s`` of simulated time (or forever) in the configured mode.
 
         ``executor``: the one to spin (the composed process's, which holds the other nodes too); ``stop``:
@@ -465,7 +465,7 @@ class QuadSimNode(Node):
             odom.twist.covariance[7 * i] = std * std
         self._odom_pub.publish(odom)
 
-    def _wait_for_gate(self, executor: SingleThreadedExecutor, stop: Callable[[], bool]) -> None:
+    def _wait_for_gate(self, executor: Executor, stop: Callable[[], bool]) -> None:
         """Hold tick 0 until every 'topic:count' of the gate is met, so no subscriber misses it."""
         gate = self.config.start_when_subscribed
         if not gate:

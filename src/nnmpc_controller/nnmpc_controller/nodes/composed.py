@@ -7,7 +7,7 @@ topics with the same QoS, through DDS. What changes is the plumbing under them:
 
 - one DDS participant, so Fast DDS hands a message to a reader of the same
   process without a transport, and no process wakes another one per message;
-- one executor thread runs every callback, the sim's tick loop spinning it.
+- one executor thread (rclpy's EventsExecutor) runs every callback, the sim's tick loop spinning it.
 
 In lockstep a flight is the same message for message: the bags' states and
 commands are bit for bit those of the separate-process flight (tested). A
@@ -96,12 +96,15 @@ def run(nodes: list[tuple[str, list[str]]]) -> int:
     0 flown, 1 an error, 2 a node could not start, 130 stopped by a signal before the flight's end."""
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
 
     from nnmpc_controller.errors import RecorderError
 
     init_node_process([])  # no global ROS arguments: each node has its own
-    executor = SingleThreadedExecutor()
+    # rclpy's EventsExecutor (C++): the Python one rebuilt the wait set of all four nodes' entities at every
+    # wait, in the thread that also runs the sim's loop and every callback (README, Results, Speed).
+    executor = EventsExecutor()
     stop = _StopRequest(executor)
     built: dict[str, Any] = {}
     status, error = 0, ""
@@ -161,6 +164,9 @@ def _close(built: dict[str, Any], executor: Any) -> int:
     status = 0
     for node in built.values():
         executor.remove_node(node)
+    # Before any node is destroyed: the EventsExecutor drops its callbacks on their DDS entities here, not at
+    # remove_node, which only queues that for its next spin.
+    executor.shutdown(timeout_sec=0)
     for name, node in reversed(built.items()):
         if name == "recorder":
             continue
@@ -169,7 +175,6 @@ def _close(built: dict[str, Any], executor: Any) -> int:
         except Exception as exc:  # the others, and the bag above all, still close
             print(f"[ERROR] closing node '{name}': {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             status = 1
-    executor.shutdown()
     recorder = built.get("recorder")
     if recorder is not None:
         status = max(status, _close_recorder(recorder))
