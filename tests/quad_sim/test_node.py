@@ -191,6 +191,60 @@ def test_realtime_counts_late_and_missed_ticks_on_its_status_topic(rclpy_context
 
 
 @pytest.mark.graph
+@pytest.mark.parametrize("mode, how", [("realtime", "SIGINT"), ("lockstep", "SIGTERM")])
+def test_a_stop_signal_ends_the_sim_s_own_process_between_ticks(rclpy_context, mode, how):
+    """The sim's process spins rclpy's EventsExecutor: a stop signal mid-flight (the odometry and the commands
+    going both ways) ends its loop at the next spin: exit 0 with its stop summary, no FATAL line or traceback,
+    and every tick it counted published, in order. (A signal inside a callback, which the EventsExecutor would
+    log as FATAL without ``stop_on_signal``, is timed on purpose in tests/quad_common/test_run_node.py.)"""
+    import os
+    import re
+    import signal
+
+    hover = load_vehicle("paper").to_quad_params().hover_u
+    driver = rclpy_context.create_node("stop_driver")
+    stamps: list[int] = []
+    commands = driver.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
+
+    def on_odom(msg: Odometry) -> None:
+        stamps.append(stamp_to_ns(msg.header.stamp))
+        commands.publish(command_to_msg(list(hover), stamps[-1]))
+
+    driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "quad_sim.node", "--ros-args", "-p", f"mode:={mode}", "-p", "rate_hz:=100.0",
+         "-p", f"initial_state:={START}", "-p", "start_when_subscribed:=['/quad/odom@stop_driver']"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    executor = SingleThreadedExecutor()
+    executor.add_node(driver)
+    try:
+        deadline = time.monotonic() + 60
+        while len(stamps) < 50 and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+        assert len(stamps) >= 50, "the flight did not start"
+        os.kill(proc.pid, getattr(signal, how))
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        _, stderr = proc.communicate(timeout=30)
+        for _ in range(20):  # what was still on its way
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        driver.destroy_node()
+    assert proc.returncode == 0, stderr[-3000:]
+    assert "FATAL" not in stderr and "Traceback" not in stderr, stderr[-3000:]
+    ticks = re.search(r"stopped at t=\S+ s: ticks=(\d+)", stderr)
+    assert ticks is not None, stderr[-3000:]
+    assert stamps == [k * PERIOD_NS for k in range(len(stamps))]  # every tick, in order
+    assert int(ticks.group(1)) in (len(stamps), len(stamps) - 1), (ticks.group(0), len(stamps))
+
+
+@pytest.mark.graph
 def test_realtime_in_a_shared_executor_answers_every_tick_behind_a_busy_node(rclpy_context):
     """The composed process's case: the sim's realtime loop spins an executor in which a node added before the
     one that answers the odometry always has a message ready (it republishes each one it takes). Every tick

@@ -17,6 +17,7 @@ import re
 import signal
 import sys
 from collections.abc import Callable
+from contextlib import nullcontext
 from typing import Any, NoReturn
 
 from quad_common.errors import StartupError
@@ -40,6 +41,7 @@ __all__ = [
     "run_node",
     "single_threaded_blas",
     "spin_node",
+    "stop_on_signal",
     "subscribed_by",
     "teardown_hung",
     "with_message_info",
@@ -177,27 +179,42 @@ def spin_node(node: Any, timeout_sec: float = 0.1, *, events: bool = False) -> N
 
     executor = _executor(node, events)
     executor.add_node(node)
-    stop: list[int] = []
-    previous = {}
-    if events:
-
-        def request_stop(signum: int, frame: object) -> None:
-            _SIGNALLED.append(signum)
-            stop.append(signum)
-            executor.wake()
-
-        previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     freeze_heap()
-    try:
-        while rclpy.ok(context=node.context) and not stop:
-            executor.spin_once(timeout_sec=timeout_sec)
-    finally:
-        for sig, handler in previous.items():
+    with stop_on_signal(executor) if events else nullcontext([]) as stop:
+        try:
+            while rclpy.ok(context=node.context) and not stop:
+                executor.spin_once(timeout_sec=timeout_sec)
+        finally:
+            executor.remove_node(node)
+            executor.shutdown(timeout_sec=0)
+
+
+class stop_on_signal:  # lower case: used as a function, ``with stop_on_signal(executor) as stop:``
+    """SIGINT and SIGTERM, while inside, append the signal to ``stop`` (the list ``as`` gives) and wake
+    ``executor`` instead of raising in whatever callback runs: the loop inside ends when it sees ``stop``,
+    and KeyboardInterrupt is raised at the ``with``'s end, as a stop signal raises it in a Python loop. For
+    rclpy's EventsExecutor, which logs a KeyboardInterrupt raised inside a callback as a FATAL exception of
+    that callback. The handlers before are back afterwards."""
+
+    def __init__(self, executor: Any) -> None:
+        self._executor = executor
+        self.stop: list[int] = []
+        self._previous: dict[int, Any] = {}
+
+    def _request_stop(self, signum: int, frame: object) -> None:
+        _SIGNALLED.append(signum)
+        self.stop.append(signum)
+        self._executor.wake()
+
+    def __enter__(self) -> list[int]:
+        self._previous = {sig: signal.signal(sig, self._request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self.stop
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        for sig, handler in self._previous.items():
             signal.signal(sig, handler)
-        executor.remove_node(node)
-        executor.shutdown(timeout_sec=0)
-    if stop:
-        raise KeyboardInterrupt(f"signal {stop[0]}")
+        if self.stop and exc_type is None:
+            raise KeyboardInterrupt(f"signal {self.stop[0]}")
 
 
 class _WithMessageInfo:

@@ -43,6 +43,7 @@ from quad_common.ros_support import (
     graph_qos,
     no_qos_events,
     run_node,
+    stop_on_signal,
     subscribed_by,
 )
 from quad_common.vehicle import DEFAULT_VEHICLE, VEHICLES, vehicle_params
@@ -514,8 +515,24 @@ class QuadSimNode(Node):
         self.get_logger().info(f"stopped at t={self.sim.time:.2f} s: {summary}")
 
 
+def _fly(node: QuadSimNode) -> None:
+    """The sim's own process: its loop on rclpy's EventsExecutor (C++), not the Python executor, which
+    rebuilt the wait set at every wait: in realtime at 100 Hz the sim's process used 1.9-2.3 ms of CPU a tick
+    instead of 2.7-3.0, and late ticks fell from 697, 342, 200 to 263, 58, 79 of 3000 in three alternating
+    pairs; lockstep was within noise, and bit for bit the same flight (README, Results, Speed). A stop
+    signal ends the loop at its next spin (:func:`stop_on_signal`)."""
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor(context=node.context)
+    with stop_on_signal(executor) as stop:
+        try:
+            node.run(executor, stop=lambda: bool(stop))
+        finally:
+            executor.shutdown(timeout_sec=0)  # its callbacks on the node's entities go before destroy_node
+
+
 def main(args: list[str] | None = None) -> None:
-    exit_now(run_node(QuadSimNode, args=args, spin=lambda node: node.run()))
+    exit_now(run_node(QuadSimNode, args=args, spin=_fly))
 
 
 if __name__ == "__main__":
