@@ -203,6 +203,7 @@ def test_a_stop_signal_ends_the_sim_s_own_process_between_ticks(rclpy_context, m
 
     hover = load_vehicle("paper").to_quad_params().hover_u
     driver = rclpy_context.create_node("stop_driver")
+    gate = "start_when_subscribed:=['/quad/odom@stop_driver']"
     stamps: list[int] = []
     commands = driver.create_publisher(Float64MultiArray, "/quad/rotor_cmd", graph_qos())
 
@@ -212,8 +213,8 @@ def test_a_stop_signal_ends_the_sim_s_own_process_between_ticks(rclpy_context, m
 
     driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
     proc = subprocess.Popen(
-        [sys.executable, "-m", "quad_sim.node", "--ros-args", "-p", f"mode:={mode}", "-p", "rate_hz:=100.0",
-         "-p", f"initial_state:={START}", "-p", "start_when_subscribed:=['/quad/odom@stop_driver']"],
+        [sys.executable, "-m", "quad_sim.node", "--ros-args"]
+        + [a for p in (f"mode:={mode}", "rate_hz:=100.0", f"initial_state:={START}", gate) for a in ("-p", p)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
