@@ -249,8 +249,10 @@ except KeyboardInterrupt as exc:
 def test_spin_node_serves_raw_and_typed_messages_the_message_info_and_timers_and_stops_on_a_signal(executor):
     """A real node on rclpy's EventsExecutor or the Python one: raw and typed subscriptions, one taking the
     message info through ``with_message_info`` (the recorder's publish times), and a timer served; SIGINT
-    inside a callback ends the spin, KeyboardInterrupt is raised after it (not inside the callback, where the
-    C++ executor would log a FATAL exception), and the process's own handler is back."""
+    inside a callback ends the spin with KeyboardInterrupt. On the EventsExecutor (the case ``stop_on_signal``
+    is for) it is raised after the spin, not inside the callback, where the C++ executor would log a FATAL
+    exception, and the process's own handler is back; the Python executor keeps the process's handler, which
+    raises inside the callback, as it always did."""
     import json
 
     out = subprocess.run([sys.executable, "-c", EVENTS, executor], capture_output=True, text=True, timeout=60)

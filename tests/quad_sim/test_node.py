@@ -195,8 +195,9 @@ def test_realtime_counts_late_and_missed_ticks_on_its_status_topic(rclpy_context
 def test_a_stop_signal_ends_the_sim_s_own_process_between_ticks(rclpy_context, mode, how):
     """The sim's process spins rclpy's EventsExecutor: a stop signal mid-flight (the odometry and the commands
     going both ways) ends its loop at the next spin: exit 0 with its stop summary, no FATAL line or traceback,
-    and every tick it counted published, in order. (A signal inside a callback, which the EventsExecutor would
-    log as FATAL without ``stop_on_signal``, is timed on purpose in tests/quad_common/test_run_node.py.)"""
+    and every tick it counted published, in order. An end-to-end check of the stop path, which the Python
+    executor passed too; a signal inside a callback, which the EventsExecutor would log as FATAL without
+    ``stop_on_signal``, is timed on purpose in tests/quad_common/test_run_node.py."""
     import os
     import re
     import signal

@@ -72,17 +72,30 @@ def horizon_to_cdr(points: Sequence[HorizonPoint], t_ns: int, dt: float, frame_i
     if n == 0:
         return CDR_LE + _layout(0, frame_id, joint).pack(*head)
     rows = np.zeros((n, 24))  # per point: 1, transform (7), 1, velocity twist (6), 1, acceleration twist (6), time
-    rows[:, 1:4] = cast("ArrayLike", [p.position for p in points])
-    half_yaws = [p.yaw / 2 for p in points]
+    rows[:, 1:4] = _vectors(points, "position")
+    half_yaws = [float(p.yaw) / 2 for p in points]
     rows[:, 6] = [math.sin(h) for h in half_yaws]  # the rotation about z: x = y = 0
     rows[:, 7] = [math.cos(h) for h in half_yaws]
-    rows[:, 9:12] = cast("ArrayLike", [p.velocity for p in points])
-    rows[:, 14] = [p.yaw_rate for p in points]
-    rows[:, 16:19] = cast("ArrayLike", [p.acceleration for p in points])
+    rows[:, 9:12] = _vectors(points, "velocity")
+    rows[:, 14] = [float(p.yaw_rate) for p in points]
+    rows[:, 16:19] = _vectors(points, "acceleration")
     values = rows.astype(object)
     values[:, [0, 8, 15]] = 1  # one transform, one velocity, one acceleration
     values[:, 22:24] = _times_from_start(n, dt)
     return CDR_LE + _layout(n, frame_id, joint).pack(*head, *values.ravel().tolist())
+
+
+def _vectors(points: Sequence[HorizonPoint], name: str) -> NDArray[np.float64]:
+    """The points' ``name`` (position, velocity or acceleration) as an (n, 3) array; ValueError naming the field
+    for any other shape (numpy would otherwise spread a 1-vector over all three)."""
+    why = f"reference point {name}s must have 3 components each"
+    try:
+        out = np.array(cast("ArrayLike", [getattr(p, name) for p in points]), dtype=float)
+    except ValueError as exc:  # of different lengths
+        raise ValueError(f"{why} ({exc})") from None
+    if out.shape != (len(points), 3):
+        raise ValueError(f"{why} (got an array of shape {out.shape})")
+    return out
 
 
 @lru_cache(maxsize=16)

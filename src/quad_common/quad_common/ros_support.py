@@ -171,9 +171,11 @@ def spin_node(node: Any, timeout_sec: float = 0.1, *, events: bool = False) -> N
     SingleThreadedExecutor, which rebuilds its wait set in Python at every wait: in a realtime 100 Hz flight
     the controller's process then used 4.4-5.0 ms of CPU a tick instead of 5.3-6.0, traj_gen's 1.2-1.4
     instead of 1.6-1.8, the recorder's (its callbacks through :func:`with_message_info`) 1.1-1.5 instead of
-    2.7-3.0 (README, Results). A stop signal then sets a flag and wakes the executor, and
-    KeyboardInterrupt is raised here after the spin, as it would be from a callback: raised inside one, the
-    EventsExecutor logs it as a FATAL exception in that callback.
+    2.7-3.0 (README, Results). A stop signal then sets a flag (:class:`stop_on_signal`), the loop ends
+    within one ``timeout_sec``, and KeyboardInterrupt is raised here after the spin, as it would be from a
+    callback: raised inside one, the EventsExecutor logs it as a FATAL exception in that callback. An
+    exception of a callback's own is logged so too (with its traceback) and then propagates out of the spin
+    as from the Python executor.
     """
     import rclpy
 
@@ -190,11 +192,14 @@ def spin_node(node: Any, timeout_sec: float = 0.1, *, events: bool = False) -> N
 
 
 class stop_on_signal:  # lower case: used as a function, ``with stop_on_signal(executor) as stop:``
-    """SIGINT and SIGTERM, while inside, append the signal to ``stop`` (the list ``as`` gives) and wake
-    ``executor`` instead of raising in whatever callback runs: the loop inside ends when it sees ``stop``,
-    and KeyboardInterrupt is raised at the ``with``'s end, as a stop signal raises it in a Python loop. For
-    rclpy's EventsExecutor, which logs a KeyboardInterrupt raised inside a callback as a FATAL exception of
-    that callback. The handlers before are back afterwards."""
+    """SIGINT and SIGTERM, while inside, append the signal to ``stop`` (the list ``as`` gives) instead of raising
+    in whatever callback runs; the loop inside ends when it sees ``stop``, and KeyboardInterrupt is raised at the
+    ``with``'s end, as a stop signal raises it in a Python loop. For rclpy's EventsExecutor, which logs a
+    KeyboardInterrupt raised inside a callback as a FATAL exception of that callback. Python runs the handler
+    when the main thread next runs Python code (a callback, or ``spin_once`` returning at its timeout at the
+    latest), so the loop stops within one ``spin_once`` timeout. The handler also calls ``executor.wake()``,
+    which ends the Python executor's wait at once and on the EventsExecutor only queues a pass over the nodes'
+    entities. The handlers before are back afterwards."""
 
     def __init__(self, executor: Any) -> None:
         self._executor = executor

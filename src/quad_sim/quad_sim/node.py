@@ -53,7 +53,7 @@ from quad_sim.tick_account import TickAccount
 
 __all__ = ["STATUS_TOPIC", "QuadSimNode", "SimNodeConfig", "main", "parse_subscriber_gate"]
 
-SPIN_TIMEOUT_S = 0.05  # every spin_once of the tick loop: one value, so the executor keeps its ready callbacks
+SPIN_TIMEOUT_S = 0.05  # the tick loop's spin_once: one value, so the Python executor keeps its ready callbacks
 
 STATUS_TOPIC = (
     "/quad/sim_status"  # diagnostic_msgs/DiagnosticArray: the tick account, each simulated second and at the end
@@ -365,7 +365,10 @@ class QuadSimNode(Node):
         cfg = self.config
         period_ns = cfg.period_ns
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
-        wake = self._deadline_timer() if cfg.mode != "lockstep" else None
+        # The Python executor needs a timer to wake it at each deadline (below); the EventsExecutor's wait ends
+        # at its timeout itself, and a timer there could fire a period late (a dispatch queued behind a message).
+        timed = cfg.mode != "lockstep" and isinstance(executor, Executor)
+        wake = self._deadline_timer() if timed else None
         wall_start = time.monotonic()
         missed_in_a_row = 0
         status_every = max(1, round(cfg.rate_hz))  # one status per simulated second
@@ -403,14 +406,14 @@ class QuadSimNode(Node):
                 next_wall = wall_start + (tick + 1) * period_ns * 1e-9
                 remaining = next_wall - time.monotonic()
                 if remaining > 0 and wake is not None:
-                    # The steady timer wakes the executor at the deadline: spin_once keeps its constant timeout,
-                    # because rclpy's executor drops what its last wait found ready whenever the timeout
+                    # The Python executor: the steady timer wakes it at the deadline, and spin_once keeps its
+                    # constant timeout, because that executor drops what its last wait found ready whenever the timeout
                     # changes, and then serves only the first ready callback in node order per wait (the
                     # composed process's recorder, ahead of the controller, starved it: issue "Speed").
                     wake.timer_period_ns = max(1, math.ceil(remaining * 1e9))
                     wake.reset()  # from now: it fires at or after next_wall
-                while next_wall - time.monotonic() > 0 and not stop():
-                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+                while (left := next_wall - time.monotonic()) > 0 and not stop():
+                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S if wake is not None else min(SPIN_TIMEOUT_S, left))
             if tick + 1 < n_ticks:
                 # The next tick's time before stepping to it: traj_gen builds that tick's reference while the
                 # sim steps (0.8 ms a 0.1 s tick), so the controller has it when the odometry comes (issue "Speed").

@@ -136,8 +136,9 @@ def run(nodes: list[tuple[str, list[str]]]) -> int:
 
 
 class _StopRequest:
-    """SIGINT and SIGTERM set ``requested`` and wake the executor, instead of raising in whatever callback
-    is running (a recorder half through a write): the sim's loop ends the flight at its next spin."""
+    """SIGINT and SIGTERM set ``requested`` (and call the executor's ``wake``), instead of raising in whatever
+    callback is running (a recorder half through a write): the sim's loop ends the flight once its current
+    ``spin_once`` returns (at its timeout at the latest)."""
 
     def __init__(self, executor: Any) -> None:
         self.requested = False
