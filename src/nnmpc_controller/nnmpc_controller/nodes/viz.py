@@ -241,7 +241,7 @@ class VizNode(Node):
     def serve(self) -> None:
         """Started at full speed; from here on the loop's processes get the CPU first. Spin until stopped."""
         lower_priority(NICE)
-        spin_node(self)
+        spin_node(self, events=True)  # the C++ executor, as every node of the flight (README, Results, Speed)
 
 
 def lower_priority(nice: int) -> None:
