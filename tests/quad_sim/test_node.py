@@ -33,9 +33,12 @@ def _command(k: int, hover: tuple[float, ...]) -> list[float]:
     return [h * (1.0 + 0.05 * math.sin(0.7 * k + i)) for i, h in enumerate(hover)]
 
 
-def _run_sim(driver, params: list[str], *, until=lambda: True, each_spin=lambda: None, limit_s: float = 60.0) -> str:
+def _run_sim(
+    driver, params: list[str], *, until=lambda: True, each_spin=lambda proc: None, limit_s: float = 60.0
+) -> str:
     """Run quad_sim with ``-p`` ``params`` while spinning ``driver`` until the sim has exited and ``until()``
-    holds (``limit_s`` at most), calling ``each_spin()`` after every spin; the sim's stderr, once it exited 0."""
+    holds (``limit_s`` at most), calling ``each_spin(proc)`` (the sim's process) after every spin; the sim's
+    stderr, once it exited 0."""
     args = [a for p in params for a in ("-p", p)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "quad_sim.node", "--ros-args", *args],
@@ -49,7 +52,7 @@ def _run_sim(driver, params: list[str], *, until=lambda: True, each_spin=lambda:
         deadline = time.monotonic() + limit_s
         while (proc.poll() is None or not until()) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.01)
-            each_spin()
+            each_spin(proc)
         _, stderr = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
@@ -178,7 +181,7 @@ def test_realtime_counts_late_and_missed_ticks_on_its_status_topic(rclpy_context
             f"start_when_subscribed:=['/quad/odom@late_driver', '{STATUS_TOPIC}@late_driver']",
         ],
         until=lambda: len(statuses) >= 4,
-        each_spin=answer_due,
+        each_spin=lambda proc: answer_due(),
     )
     # one status per simulated second (every 5 ticks) and the last at the end: 4 in all
     values = [{kv.key: kv.value for kv in s.values} for s in statuses]
@@ -213,32 +216,20 @@ def test_a_stop_signal_ends_the_sim_s_own_process_between_ticks(rclpy_context, m
         commands.publish(command_to_msg(list(hover), stamps[-1]))
 
     driver.create_subscription(Odometry, "/quad/odom", on_odom, graph_qos())
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "quad_sim.node", "--ros-args"]
-        + [a for p in (f"mode:={mode}", "rate_hz:=100.0", f"initial_state:={START}", gate) for a in ("-p", p)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    signalled: list[float] = []  # when the stop signal went
+
+    def stop_mid_flight(proc: subprocess.Popen) -> None:
+        if not signalled and len(stamps) >= 50:
+            os.kill(proc.pid, getattr(signal, how))
+            signalled.append(time.monotonic())
+
+    stderr = _run_sim(
+        driver,
+        [f"mode:={mode}", "rate_hz:=100.0", f"initial_state:={START}", gate],
+        until=lambda: bool(signalled) and time.monotonic() - signalled[0] > 1.0,  # then what was on its way
+        each_spin=stop_mid_flight,
     )
-    executor = SingleThreadedExecutor()
-    executor.add_node(driver)
-    try:
-        deadline = time.monotonic() + 60
-        while len(stamps) < 50 and time.monotonic() < deadline and proc.poll() is None:
-            executor.spin_once(timeout_sec=0.01)
-        assert len(stamps) >= 50, "the flight did not start"
-        os.kill(proc.pid, getattr(signal, how))
-        while proc.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-        _, stderr = proc.communicate(timeout=30)
-        for _ in range(20):  # what was still on its way
-            executor.spin_once(timeout_sec=0.01)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        executor.shutdown()
-        driver.destroy_node()
-    assert proc.returncode == 0, stderr[-3000:]
+    assert signalled, "the flight did not start"
     assert "FATAL" not in stderr and "Traceback" not in stderr, stderr[-3000:]
     ticks = re.search(r"stopped at t=\S+ s: ticks=(\d+)", stderr)
     assert ticks is not None, stderr[-3000:]
