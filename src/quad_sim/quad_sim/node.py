@@ -173,7 +173,7 @@ class QuadSimNode(Node):
         self._fresh_command = False
         self._tick_stamp = 0
         self._last_applied_stamp = 0
-        self._throttle = LogThrottle()  # each kind of bad command said at most once a second
+        self._throttle = LogThrottle()  # each kind of bad command, and a missed tick, said at most once a second
         reliable = graph_qos()
         # No QoS event handlers: each would be visited at every wait of the loop's executor (no_qos_events)
         quiet = {"event_callbacks": no_qos_events(publisher=True)}
@@ -393,10 +393,10 @@ class QuadSimNode(Node):
                 else:
                     self.account.timed_out()
                     missed_in_a_row += 1
-                    self.get_logger().warning(
-                        f"no command for tick {tick} within {cfg.lockstep_timeout_s} s; holding the last one",
-                        throttle_duration_sec=1.0,
-                    )
+                    if self._throttle("no_command", 1.0):
+                        self.get_logger().warning(
+                            f"no command for tick {tick} within {cfg.lockstep_timeout_s} s; holding the last one"
+                        )
                     if missed_in_a_row > cfg.max_missed_ticks:
                         raise RuntimeError(
                             f"no rotor command for {missed_in_a_row} ticks in a row (lockstep, "
