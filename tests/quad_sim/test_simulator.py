@@ -72,3 +72,34 @@ def test_the_float_loop_is_bit_for_bit_the_numpy_rk4_with_disturbance_and_ground
         for _ in range(100):
             want = twin._ground_contact(rk4_step(want, u_held, 0.001, params, d), u_held)
         assert np.array_equal(got, want), (trial, np.abs(got - want).max())
+
+
+@pytest.mark.parametrize("vehicle", ["paper", "hummingbird", "crazyflie"])
+def test_a_tick_in_the_air_is_compiled_and_one_that_touches_the_ground_is_flown_on_floats(vehicle, monkeypatch):
+    """Simulator.step takes CasADi's compiled loop (quad_common.symbolic) where the tick stays in the air and
+    finite, and the float loop otherwise; either way its result is the float loop's, to the bit."""
+    from quad_common.vehicle import load_vehicle
+
+    params = QuadParams() if vehicle == "paper" else load_vehicle(vehicle).to_quad_params()
+    cfg = SimConfig(disturbance_std_linear=0.5, disturbance_std_angular=0.2, seed=5)
+    calls: list[int] = []
+    floats = Simulator._integrate_floats
+
+    def counted(self, *args):
+        calls.append(1)
+        return floats(self, *args)
+
+    monkeypatch.setattr(Simulator, "_integrate_floats", counted)
+    rng = np.random.default_rng(17)
+    for trial in range(30):
+        start = np.concatenate([rng.normal(0, 1, 3), rng.normal(0, 0.3, 3), rng.normal(0, 1, 6)])
+        on_ground = trial % 3 == 0
+        start[2], start[8] = (0.02, -1.0) if on_ground else (5.0, 0.0)  # sinking onto the ground within 0.1 s
+        u = np.array(params.hover_u) * rng.uniform(0.3, 1.4, 4)
+        sim, twin = Simulator(params, cfg, state=start.copy()), Simulator(params, cfg, state=start.copy())
+        calls.clear()
+        got = sim.step(u, 0.1)
+        assert calls == ([1] if on_ground else []), trial
+        u_held = np.clip(u, params.u_min, params.u_max)
+        want = floats(twin, start.copy(), u_held, 0.001, 100, twin._draw_disturbance())
+        assert np.array_equal(got, want), (trial, np.abs(got - want).max())

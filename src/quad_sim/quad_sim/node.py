@@ -167,6 +167,9 @@ class QuadSimNode(Node):
             self.sim = make_plant(plant, vehicle_name, params, sim_config, np.array(initial), rotorpy_options)
         except NnmpcError as err:
             raise StartupError(f"parameter 'plant' = {plant!r}: {err}") from None
+        prepare = getattr(self.sim, "prepare", None)  # the builtin plant's compiled loop, built before tick 0
+        if prepare is not None:
+            prepare(self.config.period_ns * 1e-9)
         self.u: NDArray[np.float64] = np.array(params.hover_u)
         self.counts = {"commands": 0, "rejected": 0, "clipped": 0, "stale": 0}  # ticks, late, missed: the account
         self.account = TickAccount()

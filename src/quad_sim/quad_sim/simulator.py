@@ -1,4 +1,4 @@
-"""The plant: RK4 at 1 kHz over :func:`quad_common.dynamics.state_derivative`.
+"""The plant: RK4 at 1 kHz over :func:`quad_common.dynamics.state_derivative` (compiled by CasADi, to the bit).
 
 Rotor commands are held between control ticks (zero-order hold); a ground
 plane at z = 0 stops the vehicle sinking; the disturbance d of the paper's
@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step, rk4_step_floats
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import DEFAULT_PLANT, PLANTS, QuadParams
+from quad_common.symbolic import compiled_rk4
 
 if TYPE_CHECKING:
     from quad_sim.rotorpy_plant import RotorPyConfig
@@ -166,10 +167,35 @@ class Simulator:
         self.time += duration
         return s.copy()
 
+    def prepare(self, duration: float) -> None:
+        """Build the compiled loop for steps of ``duration`` s now, so that the first such step does not pay for it
+        (CasADi's import and the build: about 0.2 s the first time in a process, 25 ms each after)."""
+        n_sub = max(1, round(duration / self.config.dt_internal))
+        c = self.config
+        compiled_rk4(
+            self.params, duration / n_sub, n_sub, not (c.disturbance_std_linear == c.disturbance_std_angular == 0.0)
+        )
+
     def _integrate(
         self, s: NDArray[np.float64], u: NDArray[np.float64], h: float, n_sub: int, d: NDArray[np.float64] | None
     ) -> NDArray[np.float64]:
-        """``n_sub`` RK4 steps of ``h``, on Python floats (:func:`rk4_step_floats`, bit for bit :func:`rk4_step`)."""
+        """``n_sub`` RK4 steps of ``h``: :func:`rk4_step_floats`'s, bit for bit :func:`rk4_step`'s.
+
+        First compiled (:func:`quad_common.symbolic.compiled_rk4`, the same doubles about ten times faster);
+        where that tick touches the ground or leaves the finite numbers, again on Python floats, step by step,
+        which handle both: the compiled steps before that point are the float loop's to the bit, so the result
+        is the loop's either way.
+        """
+        d_list = None if d is None else np.asarray(d, dtype=np.float64).tolist()
+        end, lowest = compiled_rk4(self.params, h, n_sub, d_list is not None).tick(s.tolist(), u.tolist(), d_list)
+        if np.isfinite(end).all() and not (self.config.ground and lowest <= 0.0):
+            return end
+        return self._integrate_floats(s, u, h, n_sub, d)
+
+    def _integrate_floats(
+        self, s: NDArray[np.float64], u: NDArray[np.float64], h: float, n_sub: int, d: NDArray[np.float64] | None
+    ) -> NDArray[np.float64]:
+        """:meth:`_integrate` on Python floats (:func:`rk4_step_floats`), the ground contact after each step."""
         x, u_list = s.tolist(), u.tolist()
         d_list = None if d is None else np.asarray(d, dtype=np.float64).tolist()
         for i in range(n_sub):

@@ -1,7 +1,7 @@
 """``nnmpc bench``: speed of the parts and of the lockstep graph, as p50/p99 with ratios.
 
 Figures: one call of the dynamics function, one 0.1 s simulator tick (100 RK4
-steps), one geometric-controller tick, and the real-time factor of a whole 30 s
+steps, compiled, and on Python floats alternating with it), one geometric-controller tick, and the real-time factor of a whole 30 s
 rd1 flight through DDS against the same flight in-process (the graph's
 overhead); then :mod:`.bench_speed`'s: the NNMPC tick's profile and its floor,
 a lockstep NNMPC flight, and realtime NNMPC flights at 50 and 100 Hz.
@@ -37,6 +37,25 @@ def _time_calls(fn: Callable[[], object], n: int) -> list[float]:
         fn()
         out.append(time.perf_counter() - t0)
     return out
+
+
+def _sim_tick_figures(params: QuadParams, u: np.ndarray, n: int) -> dict[str, Any]:
+    """One 0.1 s simulator tick (``Simulator.step``: the compiled loop), and alternating with it the same 100 RK4
+    steps on Python floats (the simulator's loop before the compiled one, and its fallback on the ground)."""
+    sim = Simulator(params, state=hover_state((0, 0, 3)))
+    sim.prepare(TICK_S)
+    n_sub = round(TICK_S / sim.config.dt_internal)
+    compiled: list[float] = []
+    floats: list[float] = []
+    for _ in range(n):
+        state = sim.state.copy()
+        t0 = time.perf_counter()
+        sim.step(u, TICK_S)
+        t1 = time.perf_counter()
+        sim._integrate_floats(state, u, TICK_S / n_sub, n_sub, None)
+        floats.append(time.perf_counter() - t1)
+        compiled.append(t1 - t0)
+    return {"sim_tick_ms": percentiles(compiled, 1e3), "sim_tick_floats_ms": percentiles(floats, 1e3)}
 
 
 def _scene_figures(n: int) -> dict[str, Any]:
@@ -95,8 +114,7 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     n = 2000 if quick else 20000
     results: dict[str, Any] = {"machine": machine_description()}
     results["dynamics_call_us"] = percentiles(_time_calls(lambda: state_derivative(s, u, params), n), 1e6)
-    sim = Simulator(params, state=hover_state((0, 0, 3)))
-    results["sim_tick_ms"] = percentiles(_time_calls(lambda: sim.step(u, TICK_S), 100 if quick else 600), 1e3)
+    results.update(_sim_tick_figures(params, u, 100 if quick else 600))
 
     traj = make_trajectory("rd1")
     ctrl = make_controller("geometric", params)
@@ -130,9 +148,14 @@ def run_bench(*, quick: bool = False, out: Path | None = None) -> int:
     print(f"nnmpc bench on {results['machine']}")
     print(f"{'figure':<28}{'p50':>10}{'p99':>10}{'max':>10}{'n':>8}")
     scene_keys = ("scene_ms", "scene_array_hand_ms", "scene_array_type_store_ms")
-    for key in ("dynamics_call_us", "sim_tick_ms", "geometric_tick_ms", *scene_keys):
+    for key in ("dynamics_call_us", "sim_tick_ms", "sim_tick_floats_ms", "geometric_tick_ms", *scene_keys):
         r = results[key]
         print(f"{key:<28}{r['p50']:>10.3f}{r['p99']:>10.3f}{r['max']:>10.3f}{r['n']:>8}")
+    compiled, floats = results["sim_tick_ms"]["p50"], results["sim_tick_floats_ms"]["p50"]
+    print(
+        f"sim_tick_ms: 100 RK4 steps compiled by CasADi (the simulator's loop), against the same steps on Python "
+        f"floats (sim_tick_floats_ms), alternating: p50 {floats / compiled:.1f}x faster"
+    )
     hand, store = results["scene_array_hand_ms"]["p50"], results["scene_array_type_store_ms"]["p50"]
     print(
         f"scene_ms: the recorder's /nnmpc/scene, decodes included; its MarkerArray alone by hand "

@@ -1,0 +1,194 @@
+"""The one dynamics function on CasADi symbols: for the nonlinear MPCs, and compiled for the simulator's loop.
+
+- :func:`casadi_physics_dynamics`: ``dynamics_equations`` (DESIGN.md §3) on
+  CasADi scalars, the right-hand side that ``nmpc-nominal`` and the true-model
+  NMPC integrate in their graphs.
+- :func:`compiled_rk4`: the simulator's inner loop, ``n_sub`` steps of
+  :func:`~quad_common.dynamics.rk4_step_floats`, as one ``casadi.Function``
+  that CasADi's virtual machine evaluates (no compiler, no generated code).
+  Its graph holds the same operations in the same order as the loop on
+  Python floats, so it gives the same doubles (tested to the bit on random
+  states of every shipped vehicle), about ten times faster: the Python loop
+  spends most of a 0.1 s tick in the interpreter, 400 calls of the equations.
+
+CasADi (pinned with the project) is imported when one of these is first
+called, not with ``quad_common``. No rclpy here.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_common.dynamics import N_INPUT, N_STATE, dynamics_equations
+from quad_common.params import QuadParams
+
+__all__ = ["CompiledRK4", "casadi_physics_dynamics", "compiled_rk4"]
+
+
+def casadi_physics_dynamics(params: QuadParams) -> Callable[[Any, Any], Any]:
+    """The Newton-Euler right-hand side of ``quad_common.dynamics`` (DESIGN.md §3) as a CasADi expression builder.
+
+    ``f(x, u)`` takes CasADi columns (12,) and (4,) (``SX`` or ``MX``) and
+    returns the (12, 1) expression of x_dot. It is the very function the
+    simulator integrates, ``dynamics_equations``, evaluated on CasADi scalars
+    with ``casadi.sin/cos/sqrt``. CasADi's ``SX`` and ``MX`` do not implement
+    Python's ``abs`` (casadi 3.7), which the drag terms use, so the scalars go
+    through a wrapper that maps it to ``fabs``. Aerodynamics are included when
+    ``params.A_k > 0`` (pass ``params.aero_off`` for the nominal model).
+
+    Note that ``sqrt(vx^2 + vy^2)`` of the aerodynamic lift is not
+    differentiable at zero horizontal speed (its derivative is NaN there in
+    CasADi): the true-model variant is for evaluation, the nominal model has
+    no such term.
+    """
+    import casadi as ca
+
+    scalar = _scalar_type()
+
+    def f(x: Any, u: Any) -> Any:
+        rhs = dynamics_equations(
+            [scalar(x[i]) for i in range(N_STATE)],
+            [scalar(u[i]) for i in range(N_INPUT)],
+            params,
+            scalar.lift(ca.sin),
+            scalar.lift(ca.cos),
+            scalar.lift(ca.sqrt),
+        )
+        return ca.vertcat(*(scalar.unwrap(v) for v in rhs))
+
+    return f
+
+
+class CompiledRK4:
+    """``n_sub`` RK4 steps of ``h`` with the input (and disturbance) held, as one CasADi function.
+
+    ``states(x, u, d)`` returns every step's state, (12, n_sub); ``tick(x, u,
+    d)`` only the last one and the lowest height on the way, what the simulator
+    needs for its ground contact, in less time. ``x`` (12), ``u`` (4) and ``d``
+    (6, or None when built without a disturbance) are sequences of floats.
+    Bit for bit ``n_sub`` calls of :func:`~quad_common.dynamics.rk4_step_floats`
+    while the state stays finite; a non-finite value comes out as NaN or inf
+    (where the float loop may raise instead), so check before trusting it.
+    """
+
+    def __init__(self, params: QuadParams, h: float, n_sub: int, disturbed: bool) -> None:
+        import casadi as ca
+
+        if not (math.isfinite(h) and h > 0.0) or n_sub < 1:
+            raise ValueError(f"compiled_rk4 needs h > 0 and n_sub >= 1, got h = {h!r}, n_sub = {n_sub!r}")
+        self.h, self.n_sub, self.disturbed = h, n_sub, disturbed
+        f = casadi_physics_dynamics(params)
+        x, u = ca.SX.sym("x", N_STATE), ca.SX.sym("u", N_INPUT)
+        d = ca.SX.sym("d", 6)
+        half, sixth = 0.5 * h, h / 6.0  # computed in Python, as rk4_step_floats does
+
+        def k(s: list[Any]) -> list[Any]:
+            out = f(ca.vertcat(*s), u)
+            return [out[i] + d[i - 6] if disturbed and i >= 6 else out[i] for i in range(N_STATE)]
+
+        s = [x[i] for i in range(N_STATE)]
+        k1 = k(s)
+        k2 = k([a + half * b for a, b in zip(s, k1)])
+        k3 = k([a + half * b for a, b in zip(s, k2)])
+        k4 = k([a + h * b for a, b in zip(s, k3)])
+        end = [a + sixth * (((b1 + 2.0 * b2) + 2.0 * b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+        step = ca.Function("rk4_step", [x, u, d], [ca.vertcat(*end)])
+        steps = step.mapaccum("rk4_steps", n_sub)  # the state accumulates; u and d are given per step
+        x0, u_held, d_held = ca.MX.sym("x", N_STATE), ca.MX.sym("u", N_INPUT), ca.MX.sym("d", 6)
+        held = steps(x0, ca.repmat(u_held, 1, n_sub), ca.repmat(d_held, 1, n_sub))
+        self._states = ca.Function("rk4_states", [x0, u_held, d_held], [held])
+        # The tick's end and the lowest height on the way, on SX (the graph expanded: no MX nodes to visit);
+        # the whole path out as a numpy array would cost a third of the call.
+        self._tick = ca.Function("rk4_tick", [x0, u_held, d_held], [held[:, -1], ca.mmin(held[2, :])]).expand()
+        self._no_d = [0.0] * 6
+
+    def _d(self, d: Any) -> Any:
+        if (d is not None) != self.disturbed:
+            raise ValueError(f"built {'with' if self.disturbed else 'without'} a disturbance, called otherwise")
+        return self._no_d if d is None else d
+
+    def states(self, x: Any, u: Any, d: Any = None) -> NDArray[np.float64]:
+        """Every step's state (12, n_sub), from ``x`` with ``u`` (and ``d``) held."""
+        out: NDArray[np.float64] = self._states(x, u, self._d(d)).full()
+        return out
+
+    def tick(self, x: Any, u: Any, d: Any = None) -> tuple[NDArray[np.float64], float]:
+        """The last step's state (12,) and the lowest height z over the steps (the simulator's ground check).
+
+        A state that leaves the finite numbers on the way stays non-finite to the end (x + h k of an inf or a
+        NaN is one), so checking the end state is checking every step; the lowest height is then meaningless.
+        """
+        end, low = self._tick(x, u, self._d(d))
+        return np.asarray(end.full()).reshape(N_STATE), float(low)
+
+
+@functools.lru_cache(maxsize=64)
+def compiled_rk4(params: QuadParams, h: float, n_sub: int, disturbed: bool) -> CompiledRK4:
+    """The :class:`CompiledRK4` of these arguments, built once per process (about 20 ms) and then shared."""
+    return CompiledRK4(params, h, n_sub, disturbed)
+
+
+@functools.cache
+def _scalar_type() -> Any:
+    """The CasADi scalar wrapper class (built on first use, so that importing this module does not import CasADi)."""
+    import casadi as ca
+
+    class Scalar:
+        """A CasADi scalar expression with Python's arithmetic, ``abs`` (as ``fabs``) included."""
+
+        __slots__ = ("e",)
+
+        def __init__(self, e: Any) -> None:
+            self.e = e
+
+        @staticmethod
+        def unwrap(v: Any) -> Any:
+            return v.e if isinstance(v, Scalar) else v
+
+        @staticmethod
+        def lift(fn: Callable[[Any], Any]) -> Callable[[Any], Scalar]:
+            return lambda v: Scalar(fn(Scalar.unwrap(v)))
+
+        def __add__(self, o: Any) -> Scalar:
+            return Scalar(self.e + Scalar.unwrap(o))
+
+        def __radd__(self, o: Any) -> Scalar:
+            return Scalar(Scalar.unwrap(o) + self.e)
+
+        def __sub__(self, o: Any) -> Scalar:
+            return Scalar(self.e - Scalar.unwrap(o))
+
+        def __rsub__(self, o: Any) -> Scalar:
+            return Scalar(Scalar.unwrap(o) - self.e)
+
+        def __mul__(self, o: Any) -> Scalar:
+            return Scalar(self.e * Scalar.unwrap(o))
+
+        def __rmul__(self, o: Any) -> Scalar:
+            return Scalar(Scalar.unwrap(o) * self.e)
+
+        def __truediv__(self, o: Any) -> Scalar:
+            return Scalar(self.e / Scalar.unwrap(o))
+
+        def __rtruediv__(self, o: Any) -> Scalar:
+            return Scalar(Scalar.unwrap(o) / self.e)
+
+        def __pow__(self, o: Any) -> Scalar:
+            return Scalar(self.e ** Scalar.unwrap(o))
+
+        def __neg__(self) -> Scalar:
+            return Scalar(-self.e)
+
+        def __pos__(self) -> Scalar:
+            return self
+
+        def __abs__(self) -> Scalar:
+            return Scalar(ca.fabs(self.e))
+
+    return Scalar
