@@ -112,6 +112,7 @@ def tick_figures(quick: bool) -> dict[str, Any]:
         totals.append(time.perf_counter() - t0)
         for key in PARTS:
             parts[key].append(out.info.get(key, float("nan")) * 1e-3)
+    after_idle = _after_idle(params, sequence)
     flops = _tick_flops(controller)
     rate = _matmul_gflops(controller.model)
     floor_ms = flops / (rate * 1e9) * 1e3
@@ -124,6 +125,36 @@ def tick_figures(quick: bool) -> dict[str, Any]:
         "nnmpc_tick_floor_ms": floor_ms,
         "nnmpc_tick_over_floor": total["p50"] / floor_ms,
         "rti": _rti_figures(params, sequence),
+        "after_idle": after_idle,
+    }
+
+
+IDLE_S = 0.004  # about a lockstep node's wait between its command and the next odometry
+
+
+def _after_idle(params: Any, sequence: list[Any], block: int = 25) -> dict[str, Any]:
+    """The same ticks by two controllers in alternating blocks of ``block``: one computing tick after tick, the
+    other after :data:`IDLE_S` asleep before each (a node waits so for its next odometry). On the project's VM
+    a thread that has slept computes slower for a while, which is part of why a node's compute exceeds the
+    figure in process."""
+    from nnmpc_controller.controllers import make_controller
+
+    runs: dict[float, tuple[Any, list[float]]] = {
+        0.0: (make_controller("nnmpc", params), []),
+        IDLE_S: (make_controller("nnmpc", params), []),
+    }
+    for start in range(0, len(sequence), block):
+        for pause, (controller, times) in runs.items():
+            for state, ref in sequence[start : start + block]:
+                if pause:
+                    time.sleep(pause)
+                t0 = time.perf_counter()
+                controller.compute(state, ref)
+                times.append(time.perf_counter() - t0)
+    return {
+        "idle_s": IDLE_S,
+        "busy_ms": percentiles(runs[0.0][1], 1e3),
+        "after_idle_ms": percentiles(runs[IDLE_S][1], 1e3),
     }
 
 
@@ -238,6 +269,12 @@ def print_speed(results: dict[str, Any]) -> None:
         f"  floor: {results['nnmpc_tick_mflop']:.1f} MFLOP at {results['matmul_gflops']:.1f} GFLOP/s "
         f"(float64 products at the network's sizes) = {results['nnmpc_tick_floor_ms']:.2f} ms; "
         f"tick p50 / floor = {results['nnmpc_tick_over_floor']:.1f}"
+    )
+    a = results["after_idle"]
+    print(
+        f"  the same ticks each after {1e3 * a['idle_s']:g} ms asleep (a node's wait for its odometry), alternating with "
+        f"ticks right after another: p50 {a['after_idle_ms']['p50']:.2f} / p99 {a['after_idle_ms']['p99']:.2f} ms "
+        f"against {a['busy_ms']['p50']:.2f} / {a['busy_ms']['p99']:.2f} ms"
     )
     r = results["rti"]
     print(
