@@ -167,9 +167,6 @@ class QuadSimNode(Node):
             self.sim = make_plant(plant, vehicle_name, params, sim_config, np.array(initial), rotorpy_options)
         except NnmpcError as err:
             raise StartupError(f"parameter 'plant' = {plant!r}: {err}") from None
-        prepare = getattr(self.sim, "prepare", None)  # the builtin plant's compiled loop, built before tick 0
-        if prepare is not None:
-            prepare(self.config.period_ns * 1e-9)
         self.u: NDArray[np.float64] = np.array(params.hover_u)
         self.counts = {"commands": 0, "rejected": 0, "clipped": 0, "stale": 0}  # ticks, late, missed: the account
         self.account = TickAccount()
@@ -363,8 +360,7 @@ class QuadSimNode(Node):
         """
         executor = executor or SingleThreadedExecutor()
         executor.add_node(self)
-        self._wait_for_gate(executor, stop)
-        freeze_heap()  # every node of the process is built and matched: no full collection over it in the flight
+        self._before_tick_0(executor, stop)
         cfg = self.config
         period_ns = cfg.period_ns
         n_ticks = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else sys.maxsize
@@ -431,6 +427,16 @@ class QuadSimNode(Node):
         if wake is not None:
             self.destroy_timer(wake)
         executor.remove_node(self)
+
+    def _before_tick_0(self, executor: Executor, stop: Callable[[], bool]) -> None:
+        """The plant's compiled loop built (the builtin's: CasADi's import and build, about 0.2 s), the start gate
+        met, the heap frozen: every node of the process is built and matched, so no full collection over it in the
+        flight, and tick 0 pays for nothing of the start."""
+        prepare = getattr(self.sim, "prepare", None)
+        if prepare is not None:
+            prepare(self.config.period_ns * 1e-9)
+        self._wait_for_gate(executor, stop)
+        freeze_heap()
 
     def _deadline_timer(self) -> Any:
         """A steady-clock timer whose callback does nothing: the realtime loop sets it to fire at each tick's
