@@ -294,3 +294,23 @@ def test_the_full_run_is_planned_flight_by_flight_each_flown_once() -> None:
     with pytest.raises(ValueError, match="two different flights of the run are labelled 'x'"):
         planner("x", "nnmpc", "rd1")
         planner("x", "geometric", "rd1")
+
+
+def test_the_longest_flight_is_started_first() -> None:
+    """Parallel runs start their jobs by expected cost, the longest first. In --quick, nmpc-node on R_d3 is about
+    half the run (IPOPT meets its per-tick CPU budget on R_d3's peaks); started third, tied with nmpc-node on
+    R_d1 and R_d2, it ran alone at the end of a 2-worker run."""
+    from nnmpc_controller.analysis import experiments as ex
+    from nnmpc_controller.analysis.metrics import flight_cost
+    from quad_common import QuadParams
+
+    spec = PaperExperimentSpec(quick=True)
+    planner = ex._Planner()
+    models = {n: f"/models/{n}" for n in (*CASE2_MODELS, "blackbox-l51")}
+    ex._experiments(planner, spec, QuadParams(), models, ex._header(spec))
+    costs = {r.label: ex._cost(r) for r in planner.requests}
+    first = sorted(costs, key=lambda label: -costs[label])
+    assert first[:3] == ["nmpc-node on rd3", "nmpc-node on rd1", "nmpc-node on rd2"]
+    assert costs["nmpc-node on rd3"] > costs["nmpc-node on rd1"] + costs["nmpc-node on rd2"]
+    assert flight_cost("nmpc-nominal", "rd3") > flight_cost("nmpc-nominal", "rd1") > flight_cost("nnmpc", "rd3")
+    assert flight_cost("someone-else", "rd3") == 1.0  # a controller without a figure: the NNMPC's

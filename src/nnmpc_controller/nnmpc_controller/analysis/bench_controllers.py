@@ -29,10 +29,10 @@ import numpy as np
 
 from nnmpc_controller.analysis.harness import fly_closed_loop, horizon_from_trajectory
 from nnmpc_controller.analysis.metrics import (
-    CONTROLLER_COST,
     CRASH_DISTANCE_M,
     SETTLE_S,
     fallback_ticks,
+    flight_cost,
     machine_description,
     percentiles,
     position_error,
@@ -182,7 +182,7 @@ def run_controller_bench(
             f"{name} on {traj}",
             _track,
             (name, traj, params, spec.duration, options),
-            cost=CONTROLLER_COST.get(name, 1.0),
+            cost=flight_cost(name, traj),
         )
         for traj, name in cells
     ]

@@ -44,10 +44,10 @@ import numpy as np
 
 from nnmpc_controller.analysis.harness import fly_closed_loop
 from nnmpc_controller.analysis.metrics import (
-    CONTROLLER_COST,
     CRASH_DISTANCE_M,
     SETTLE_S,
     fallback_ticks,
+    flight_cost,
     machine_description,
     percentiles,
     position_error,
@@ -406,7 +406,7 @@ class _Flown:
 def _cost(request: _Request) -> float:
     mpc = request.kwargs.get("mpc")
     horizon = mpc.horizon / HORIZON_STEPS if isinstance(mpc, MPCConfig) else 1.0
-    return CONTROLLER_COST.get(request.controller, 1.0) * horizon
+    return flight_cost(request.controller, request.traj_name) * horizon
 
 
 def fly_flight(

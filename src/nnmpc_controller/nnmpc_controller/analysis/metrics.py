@@ -22,8 +22,10 @@ __all__ = [
     "CONTROLLER_COST",
     "CRASH_DISTANCE_M",
     "SETTLE_S",
+    "TRAJECTORY_COST",
     "attitude_error",
     "fallback_ticks",
+    "flight_cost",
     "machine_description",
     "percentiles",
     "position_error",
@@ -90,3 +92,14 @@ def machine_description() -> str:
 # A flight's expected run time by controller, relative to the NNMPC's: the order in which parallel runs
 # start their flights (the slowest first), nothing more.
 CONTROLLER_COST = {"nmpc-node": 6.0, "nmpc-nominal": 3.0, "mpc-oracle": 1.5, "nnmpc": 1.0, "geometric": 0.3}
+# ... times this on a trajectory where the controller's solver takes longer than on R_d1. IPOPT meets its CPU-time
+# budget (1 s a tick) on R_d3's saturating peaks: in `experiment paper --quick` (2026-12-25), nmpc-node took 25.2 s
+# on R_d3 against 5.1 and 5.0 s on R_d1 and R_d2, half the run's 50.5 s; nmpc-nominal 2.1 against 1.2-1.4 s.
+# Without it the R_d3 flight, tied with the other two, started third and ran alone at the end.
+TRAJECTORY_COST = {("nmpc-node", "rd3"): 5.0, ("nmpc-nominal", "rd3"): 1.5}
+
+
+def flight_cost(controller: str, trajectory: str) -> float:
+    """A flight's expected run time relative to the NNMPC's on R_d1 (:data:`CONTROLLER_COST`,
+    :data:`TRAJECTORY_COST`): what parallel runs order their flights by, the longest first."""
+    return CONTROLLER_COST.get(controller, 1.0) * TRAJECTORY_COST.get((controller, trajectory), 1.0)
