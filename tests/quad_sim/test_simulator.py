@@ -74,13 +74,16 @@ def test_the_float_loop_is_bit_for_bit_the_numpy_rk4_with_disturbance_and_ground
         assert np.array_equal(got, want), (trial, np.abs(got - want).max())
 
 
-@pytest.mark.parametrize("vehicle", ["paper", "hummingbird", "crazyflie"])
+@pytest.mark.parametrize("vehicle", ["paper", "hummingbird", "crazyflie", "b-equals-Izz"])
 def test_a_tick_in_the_air_is_compiled_and_one_that_touches_the_ground_is_flown_on_floats(vehicle, monkeypatch):
     """Simulator.step takes CasADi's compiled loop (quad_common.symbolic) where the tick stays in the air and
-    finite, and the float loop otherwise; either way its result is the float loop's, to the bit."""
+    finite, and the float loop otherwise; either way its result has the float loop's bits."""
     from quad_common.vehicle import load_vehicle
 
-    params = QuadParams() if vehicle == "paper" else load_vehicle(vehicle).to_quad_params()
+    if vehicle == "b-equals-Izz":  # constants that CasADi's simplification on the fly would have folded
+        params = QuadParams(b=2.3)
+    else:
+        params = QuadParams() if vehicle == "paper" else load_vehicle(vehicle).to_quad_params()
     cfg = SimConfig(disturbance_std_linear=0.5, disturbance_std_angular=0.2, seed=5)
     calls: list[int] = []
     floats = Simulator._integrate_floats
@@ -102,4 +105,4 @@ def test_a_tick_in_the_air_is_compiled_and_one_that_touches_the_ground_is_flown_
         assert calls == ([1] if on_ground else []), trial
         u_held = np.clip(u, params.u_min, params.u_max)
         want = floats(twin, start.copy(), u_held, 0.001, 100, twin._draw_disturbance())
-        assert np.array_equal(got, want), (trial, np.abs(got - want).max())
+        assert np.array_equal(got.view(np.uint64), want.view(np.uint64)), (trial, np.abs(got - want).max())

@@ -6,10 +6,14 @@
 - :func:`compiled_rk4`: the simulator's inner loop, ``n_sub`` steps of
   :func:`~quad_common.dynamics.rk4_step_floats`, as one ``casadi.Function``
   that CasADi's virtual machine evaluates (no compiler, no generated code).
-  Its graph holds the same operations in the same order as the loop on
-  Python floats, so it gives the same doubles (tested to the bit on random
-  states of every shipped vehicle), about ten times faster: the Python loop
-  spends most of a 0.1 s tick in the interpreter, 400 calls of the equations.
+  It is built with CasADi's simplification on the fly switched off, which
+  would otherwise rewrite ``(k x) / m`` as ``x`` when ``k == m``, ``x + 0`` as
+  ``x`` and the like, each a last-bit (or sign-of-zero) difference. So its
+  graph holds the same operations in the same order as the loop on Python
+  floats, and it gives the same doubles (tested bit for bit, sign of zero
+  included, on random states of every shipped vehicle and of vehicles whose
+  constants coincide), about five to ten times faster: the Python loop spends
+  most of a 0.1 s tick in the interpreter, 400 calls of the equations.
 
 CasADi (pinned with the project) is imported when one of these is first
 called, not with ``quad_common``. No rclpy here.
@@ -17,8 +21,11 @@ called, not with ``quad_common``. No rclpy here.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
@@ -83,6 +90,16 @@ class CompiledRK4:
         if not (math.isfinite(h) and h > 0.0) or n_sub < 1:
             raise ValueError(f"compiled_rk4 needs h > 0 and n_sub >= 1, got h = {h!r}, n_sub = {n_sub!r}")
         self.h, self.n_sub, self.disturbed = h, n_sub, disturbed
+        self._no_d = [0.0] * 6
+        simplifying = ca.GlobalOptions.getSimplificationOnTheFly()
+        ca.GlobalOptions.setSimplificationOnTheFly(False)  # every operation of the float loop, as written
+        try:
+            self._build(ca, params)
+        finally:
+            ca.GlobalOptions.setSimplificationOnTheFly(simplifying)
+
+    def _build(self, ca: Any, params: QuadParams) -> None:
+        h, n_sub, disturbed = self.h, self.n_sub, self.disturbed
         f = casadi_physics_dynamics(params)
         x, u = ca.SX.sym("x", N_STATE), ca.SX.sym("u", N_INPUT)
         d = ca.SX.sym("d", 6)
@@ -106,7 +123,6 @@ class CompiledRK4:
         # The tick's end and the lowest height on the way, on SX (the graph expanded: no MX nodes to visit);
         # the whole path out as a numpy array would cost a third of the call.
         self._tick = ca.Function("rk4_tick", [x0, u_held, d_held], [held[:, -1], ca.mmin(held[2, :])]).expand()
-        self._no_d = [0.0] * 6
 
     def _d(self, d: Any) -> Any:
         if (d is not None) != self.disturbed:
@@ -128,10 +144,45 @@ class CompiledRK4:
         return np.asarray(end.full()).reshape(N_STATE), float(low)
 
 
-@functools.lru_cache(maxsize=64)
+_BUILT: OrderedDict[tuple[Any, ...], CompiledRK4] = OrderedDict()
+_KEEP = 8  # the last ones used: a process flies one vehicle at one rate, and each holds 5-10 MB
+
+
 def compiled_rk4(params: QuadParams, h: float, n_sub: int, disturbed: bool) -> CompiledRK4:
-    """The :class:`CompiledRK4` of these arguments, built once per process (about 20 ms) and then shared."""
-    return CompiledRK4(params, h, n_sub, disturbed)
+    """The :class:`CompiledRK4` of these arguments, built once per process (30-60 ms here) and then shared.
+
+    Keyed by the parameters' values (a mixer given as lists too: a ``QuadParams`` need not be hashable)."""
+    key = (_values(params), float(h), int(n_sub), bool(disturbed))
+    with _LOCK:
+        built = _BUILT.get(key)
+        if built is not None:
+            _BUILT.move_to_end(key)
+            return built
+    built = CompiledRK4(params, h, n_sub, disturbed)
+    with _LOCK:
+        _BUILT[key] = built
+        while len(_BUILT) > _KEEP:
+            _BUILT.popitem(last=False)
+    return built
+
+
+_LOCK = threading.Lock()
+
+
+def _values(params: QuadParams) -> tuple[Any, ...]:
+    """The parameters as a hashable tuple, the mixer's rows as tuples; a value's type kept (1 and 1.0 and -0.0 and
+    0.0 are not one key: their arithmetic can differ in the sign of a zero)."""
+    out: list[Any] = []
+    for f in dataclasses.fields(params):
+        value = getattr(params, f.name)
+        if f.name == "mixer" and value is not None:
+            value = tuple(tuple((type(v), v, math.copysign(1.0, v)) for v in row) for row in value)
+        elif isinstance(value, float):
+            value = (type(value), value, math.copysign(1.0, value))
+        else:
+            value = (type(value), value)
+        out.append(value)
+    return tuple(out)
 
 
 @functools.cache

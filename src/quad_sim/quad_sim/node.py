@@ -348,6 +348,7 @@ class QuadSimNode(Node):
         except (InvalidParameterError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.sim.params, self.sim.config = new_params, new_config
+        self._prepare_plant()  # new constants: their compiled loop built here, not in the next tick's step
         return SetParametersResult(successful=True)
 
     # -- main loop -----------------------------------------------------------
@@ -429,14 +430,18 @@ class QuadSimNode(Node):
         executor.remove_node(self)
 
     def _before_tick_0(self, executor: Executor, stop: Callable[[], bool]) -> None:
-        """The plant's compiled loop built (the builtin's: CasADi's import and build, about 0.2 s), the start gate
-        met, the heap frozen: every node of the process is built and matched, so no full collection over it in the
-        flight, and tick 0 pays for nothing of the start."""
+        """The plant's compiled loop built, the start gate met, the heap frozen: every node of the process is built
+        and matched, so no full collection over it in the flight, and tick 0 pays for nothing of the start."""
+        self._prepare_plant()
+        self._wait_for_gate(executor, stop)
+        freeze_heap()
+
+    def _prepare_plant(self) -> None:
+        """The builtin plant's compiled loop for this node's tick, built now (30-60 ms; CasADi's import the first
+        time) rather than in a tick's step: before tick 0, and when a parameter changes its constants."""
         prepare = getattr(self.sim, "prepare", None)
         if prepare is not None:
             prepare(self.config.period_ns * 1e-9)
-        self._wait_for_gate(executor, stop)
-        freeze_heap()
 
     def _deadline_timer(self) -> Any:
         """A steady-clock timer whose callback does nothing: the realtime loop sets it to fire at each tick's

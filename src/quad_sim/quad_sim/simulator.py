@@ -169,7 +169,7 @@ class Simulator:
 
     def prepare(self, duration: float) -> None:
         """Build the compiled loop for steps of ``duration`` s now, so that the first such step does not pay for it
-        (CasADi's import and the build: about 0.2 s the first time in a process, 25 ms each after)."""
+        (30-60 ms on the project's 2-core machine, and CasADi's import the first time in a process)."""
         n_sub = max(1, round(duration / self.config.dt_internal))
         c = self.config
         compiled_rk4(
@@ -181,10 +181,9 @@ class Simulator:
     ) -> NDArray[np.float64]:
         """``n_sub`` RK4 steps of ``h``: :func:`rk4_step_floats`'s, bit for bit :func:`rk4_step`'s.
 
-        First compiled (:func:`quad_common.symbolic.compiled_rk4`, the same doubles about ten times faster);
-        where that tick touches the ground or leaves the finite numbers, again on Python floats, step by step,
-        which handle both: the compiled steps before that point are the float loop's to the bit, so the result
-        is the loop's either way.
+        First compiled (:func:`quad_common.symbolic.compiled_rk4`: the same doubles, five to ten times faster).
+        A tick that touches the ground or leaves the finite numbers is flown again from its start on Python
+        floats (:meth:`_integrate_floats`), which handle both; so the result is the float loop's either way.
         """
         d_list = None if d is None else np.asarray(d, dtype=np.float64).tolist()
         end, lowest = compiled_rk4(self.params, h, n_sub, d_list is not None).tick(s.tolist(), u.tolist(), d_list)

@@ -297,9 +297,9 @@ def test_the_full_run_is_planned_flight_by_flight_each_flown_once() -> None:
 
 
 def test_the_longest_flight_is_started_first() -> None:
-    """Parallel runs start their jobs by expected cost, the longest first. In --quick, nmpc-node on R_d3 is about
-    half the run (IPOPT meets its per-tick CPU budget on R_d3's peaks); started third, tied with nmpc-node on
-    R_d1 and R_d2, it ran alone at the end of a 2-worker run."""
+    """The jobs' costs, by which parallel runs start them (execution sorts by (-cost, plan order)): in --quick,
+    nmpc-node on R_d3 is about half the run (IPOPT meets its per-tick CPU budget on R_d3's peaks); tied with
+    nmpc-node on R_d1 and R_d2, it started third and ran alone at the end of a 2-worker run."""
     from nnmpc_controller.analysis import experiments as ex
     from nnmpc_controller.analysis.metrics import flight_cost
     from quad_common import QuadParams

@@ -267,3 +267,23 @@ def test_controller_watchdog_runs_on_every_simulated_clock_update_and_its_timer_
     np.testing.assert_allclose(node._cmd_pub.publish.messages[-1].data, [4.905] * 4)
     node.set_parameters([Parameter("use_sim_time", value=False)])
     assert not clock.ros_time_is_active and not node._watchdog_timer.is_canceled()
+
+
+def test_a_physical_parameter_change_builds_the_sim_s_compiled_loop_then_not_in_a_tick(sim_node, monkeypatch):
+    """The builtin plant's compiled RK4 is built when the constants change (and before tick 0), not in the next
+    tick's step, where its 30-60 ms would make a realtime tick late."""
+    import quad_common.symbolic as symbolic
+
+    built: list[float] = []
+    real = symbolic.CompiledRK4
+
+    class Counted(real):  # type: ignore[misc, valid-type]
+        def __init__(self, params, *args):
+            built.append(params.A_k)
+            super().__init__(params, *args)
+
+    monkeypatch.setattr(symbolic, "CompiledRK4", Counted)
+    assert sim_node.set_parameters([Parameter("A_k", value=0.123)])[0].successful
+    assert built == [0.123]
+    sim_node.sim.step(sim_node.u, sim_node.config.period_ns * 1e-9)  # asks for that loop: built already
+    assert built == [0.123]

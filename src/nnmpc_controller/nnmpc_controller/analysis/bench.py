@@ -47,14 +47,15 @@ def _sim_tick_figures(params: QuadParams, u: np.ndarray, n: int) -> dict[str, An
     n_sub = round(TICK_S / sim.config.dt_internal)
     compiled: list[float] = []
     floats: list[float] = []
-    for _ in range(n):
+    for i in range(n):
         state = sim.state.copy()
-        t0 = time.perf_counter()
-        sim.step(u, TICK_S)
-        t1 = time.perf_counter()
-        sim._integrate_floats(state, u, TICK_S / n_sub, n_sub, None)
-        floats.append(time.perf_counter() - t1)
-        compiled.append(t1 - t0)
+        for first in (i % 2, 1 - i % 2):  # which one goes first alternates too
+            t0 = time.perf_counter()
+            if first:
+                sim.step(u, TICK_S)
+            else:
+                sim._integrate_floats(state, u, TICK_S / n_sub, n_sub, None)
+            (compiled if first else floats).append(time.perf_counter() - t0)
     return {"sim_tick_ms": percentiles(compiled, 1e3), "sim_tick_floats_ms": percentiles(floats, 1e3)}
 
 
