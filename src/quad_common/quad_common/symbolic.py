@@ -91,12 +91,16 @@ class CompiledRK4:
             raise ValueError(f"compiled_rk4 needs h > 0 and n_sub >= 1, got h = {h!r}, n_sub = {n_sub!r}")
         self.h, self.n_sub, self.disturbed = h, n_sub, disturbed
         self._no_d = [0.0] * 6
-        simplifying = ca.GlobalOptions.getSimplificationOnTheFly()
-        ca.GlobalOptions.setSimplificationOnTheFly(False)  # every operation of the float loop, as written
-        try:
-            self._build(ca, params)
-        finally:
-            ca.GlobalOptions.setSimplificationOnTheFly(simplifying)
+        # Every operation of the float loop, as written. The option is CasADi's, process-wide: built under _LOCK so
+        # that two of these do not interleave; a graph some other thread builds meanwhile is built without
+        # simplification too (the same expressions, unsimplified).
+        with _LOCK:
+            simplifying = ca.GlobalOptions.getSimplificationOnTheFly()
+            ca.GlobalOptions.setSimplificationOnTheFly(False)
+            try:
+                self._build(ca, params)
+            finally:
+                ca.GlobalOptions.setSimplificationOnTheFly(simplifying)
 
     def _build(self, ca: Any, params: QuadParams) -> None:
         h, n_sub, disturbed = self.h, self.n_sub, self.disturbed
