@@ -106,3 +106,21 @@ def test_a_tick_in_the_air_is_compiled_and_one_that_touches_the_ground_is_flown_
         u_held = np.clip(u, params.u_min, params.u_max)
         want = floats(twin, start.copy(), u_held, 0.001, 100, twin._draw_disturbance())
         assert np.array_equal(got.view(np.uint64), want.view(np.uint64)), (trial, np.abs(got - want).max())
+
+
+def test_a_replaced_parameter_set_is_stepped_with_its_own_compiled_loop():
+    """The simulator keeps the compiled loop it last used, by the parameters' identity: replaced parameters (as
+    the node's parameter callback replaces them) are stepped with theirs, the float loop's bits for them."""
+    from dataclasses import replace
+
+    start = hover_state((0, 0, 5)) + np.array([0, 0, 0, 0.1, -0.05, 0.2, 1.0, -0.5, 0.3, 0.2, -0.1, 0.1])
+    sim = Simulator(P, state=start.copy())
+    u = np.full(4, P.hover_input)
+    sim.step(u, 0.1)
+    sim.params = replace(P, A_k=0.05)
+    before = sim.state.copy()
+    got = sim.step(u, 0.1)
+    want = Simulator(sim.params, state=before)._integrate_floats(before, u, 0.001, 100, None)
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+    old = Simulator(P, state=before)._integrate_floats(before, u, 0.001, 100, None)
+    assert not np.array_equal(got, old)  # the drag did change

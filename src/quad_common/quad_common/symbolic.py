@@ -22,7 +22,6 @@ called, not with ``quad_common``. No rclpy here.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import threading
 from collections import OrderedDict
@@ -56,18 +55,16 @@ def casadi_physics_dynamics(params: QuadParams) -> Callable[[Any, Any], Any]:
     """
     import casadi as ca
 
-    scalar = _scalar_type()
-
     def f(x: Any, u: Any) -> Any:
         rhs = dynamics_equations(
-            [scalar(x[i]) for i in range(N_STATE)],
-            [scalar(u[i]) for i in range(N_INPUT)],
+            [_Scalar(x[i]) for i in range(N_STATE)],
+            [_Scalar(u[i]) for i in range(N_INPUT)],
             params,
-            scalar.lift(ca.sin),
-            scalar.lift(ca.cos),
-            scalar.lift(ca.sqrt),
+            _Scalar.lift(ca.sin),
+            _Scalar.lift(ca.cos),
+            _Scalar.lift(ca.sqrt),
         )
-        return ca.vertcat(*(scalar.unwrap(v) for v in rhs))
+        return ca.vertcat(*(_Scalar.unwrap(v) for v in rhs))
 
     return f
 
@@ -189,61 +186,56 @@ def _values(params: QuadParams) -> tuple[Any, ...]:
     return tuple(out)
 
 
-@functools.cache
-def _scalar_type() -> Any:
-    """The CasADi scalar wrapper class (built on first use, so that importing this module does not import CasADi)."""
-    import casadi as ca
+class _Scalar:
+    """A CasADi scalar expression with Python's arithmetic, ``abs`` (as ``fabs``) included."""
 
-    class Scalar:
-        """A CasADi scalar expression with Python's arithmetic, ``abs`` (as ``fabs``) included."""
+    __slots__ = ("e",)
 
-        __slots__ = ("e",)
+    def __init__(self, e: Any) -> None:
+        self.e = e
 
-        def __init__(self, e: Any) -> None:
-            self.e = e
+    @staticmethod
+    def unwrap(v: Any) -> Any:
+        return v.e if isinstance(v, _Scalar) else v
 
-        @staticmethod
-        def unwrap(v: Any) -> Any:
-            return v.e if isinstance(v, Scalar) else v
+    @staticmethod
+    def lift(fn: Callable[[Any], Any]) -> Callable[[Any], _Scalar]:
+        return lambda v: _Scalar(fn(_Scalar.unwrap(v)))
 
-        @staticmethod
-        def lift(fn: Callable[[Any], Any]) -> Callable[[Any], Scalar]:
-            return lambda v: Scalar(fn(Scalar.unwrap(v)))
+    def __add__(self, o: Any) -> _Scalar:
+        return _Scalar(self.e + _Scalar.unwrap(o))
 
-        def __add__(self, o: Any) -> Scalar:
-            return Scalar(self.e + Scalar.unwrap(o))
+    def __radd__(self, o: Any) -> _Scalar:
+        return _Scalar(_Scalar.unwrap(o) + self.e)
 
-        def __radd__(self, o: Any) -> Scalar:
-            return Scalar(Scalar.unwrap(o) + self.e)
+    def __sub__(self, o: Any) -> _Scalar:
+        return _Scalar(self.e - _Scalar.unwrap(o))
 
-        def __sub__(self, o: Any) -> Scalar:
-            return Scalar(self.e - Scalar.unwrap(o))
+    def __rsub__(self, o: Any) -> _Scalar:
+        return _Scalar(_Scalar.unwrap(o) - self.e)
 
-        def __rsub__(self, o: Any) -> Scalar:
-            return Scalar(Scalar.unwrap(o) - self.e)
+    def __mul__(self, o: Any) -> _Scalar:
+        return _Scalar(self.e * _Scalar.unwrap(o))
 
-        def __mul__(self, o: Any) -> Scalar:
-            return Scalar(self.e * Scalar.unwrap(o))
+    def __rmul__(self, o: Any) -> _Scalar:
+        return _Scalar(_Scalar.unwrap(o) * self.e)
 
-        def __rmul__(self, o: Any) -> Scalar:
-            return Scalar(Scalar.unwrap(o) * self.e)
+    def __truediv__(self, o: Any) -> _Scalar:
+        return _Scalar(self.e / _Scalar.unwrap(o))
 
-        def __truediv__(self, o: Any) -> Scalar:
-            return Scalar(self.e / Scalar.unwrap(o))
+    def __rtruediv__(self, o: Any) -> _Scalar:
+        return _Scalar(_Scalar.unwrap(o) / self.e)
 
-        def __rtruediv__(self, o: Any) -> Scalar:
-            return Scalar(Scalar.unwrap(o) / self.e)
+    def __pow__(self, o: Any) -> _Scalar:
+        return _Scalar(self.e ** _Scalar.unwrap(o))
 
-        def __pow__(self, o: Any) -> Scalar:
-            return Scalar(self.e ** Scalar.unwrap(o))
+    def __neg__(self) -> _Scalar:
+        return _Scalar(-self.e)
 
-        def __neg__(self) -> Scalar:
-            return Scalar(-self.e)
+    def __pos__(self) -> _Scalar:
+        return self
 
-        def __pos__(self) -> Scalar:
-            return self
+    def __abs__(self) -> _Scalar:
+        import casadi as ca  # imported already by whoever built the expression: a lookup here
 
-        def __abs__(self) -> Scalar:
-            return Scalar(ca.fabs(self.e))
-
-    return Scalar
+        return _Scalar(ca.fabs(self.e))

@@ -437,11 +437,10 @@ class QuadSimNode(Node):
         freeze_heap()
 
     def _prepare_plant(self) -> None:
-        """The builtin plant's compiled loop for this node's tick, built now (30-60 ms; CasADi's import the first
-        time) rather than in a tick's step: before tick 0, and when a parameter changes its constants."""
-        prepare = getattr(self.sim, "prepare", None)
-        if prepare is not None:
-            prepare(self.config.period_ns * 1e-9)
+        """What the plant's steps of this node's tick need built (the builtin's compiled loop: 30-60 ms, CasADi's
+        import the first time), built now rather than in a tick's step: before tick 0, and when a parameter
+        changes its constants."""
+        self.sim.prepare(self.config.period_ns * 1e-9)
 
     def _deadline_timer(self) -> Any:
         """A steady-clock timer whose callback does nothing: the realtime loop sets it to fire at each tick's

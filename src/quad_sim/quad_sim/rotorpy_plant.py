@@ -421,6 +421,9 @@ class RotorPyPlant:
         self.time += duration
         return s.copy()
 
+    def prepare(self, duration: float) -> None:
+        """Nothing to build: RotorPy's own integrator steps the plant (the :class:`Plant` protocol's hook)."""
+
     def measure(self) -> FloatArray:
         """The state as odometry reports it: true state plus seeded measurement noise (as the builtin's)."""
         return measured_state(self._state, self.config, self._noise_rng)

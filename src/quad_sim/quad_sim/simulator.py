@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from quad_common.dynamics import N_INPUT, N_STATE, collective_thrust, rk4_step, rk4_step_floats
 from quad_common.errors import InvalidParameterError, NnmpcError
 from quad_common.params import DEFAULT_PLANT, PLANTS, QuadParams
-from quad_common.symbolic import compiled_rk4
+from quad_common.symbolic import CompiledRK4, compiled_rk4
 
 if TYPE_CHECKING:
     from quad_sim.rotorpy_plant import RotorPyConfig
@@ -121,6 +121,11 @@ def measured_state(state: NDArray[np.float64], config: SimConfig, rng: np.random
     return state + rng.normal(0.0, 1.0, N_STATE) * std
 
 
+def _disturbed(config: SimConfig) -> bool:
+    """Whether ``config`` draws a disturbance each tick (either of its stds is not zero)."""
+    return not (config.disturbance_std_linear == 0.0 and config.disturbance_std_angular == 0.0)
+
+
 def draw_disturbance(config: SimConfig, rng: np.random.Generator) -> NDArray[np.float64] | None:
     """One tick's disturbance d (6,): linear (world, m/s^2) then angular (body, rad/s^2); None when off.
 
@@ -128,7 +133,7 @@ def draw_disturbance(config: SimConfig, rng: np.random.Generator) -> NDArray[np.
     same sequence on any plant.
     """
     c = config
-    if c.disturbance_std_linear == 0.0 and c.disturbance_std_angular == 0.0:
+    if not _disturbed(c):
         return None
     std = np.repeat(np.array([c.disturbance_std_linear, c.disturbance_std_angular], dtype=np.float64), 3)
     return rng.normal(0.0, 1.0, 6) * std
@@ -149,14 +154,16 @@ class Simulator:
             raise InvalidParameterError("initial_state", self.state.tolist(), "must be finite")
         self._rng = np.random.default_rng(self.config.seed)
         self._noise_rng = np.random.default_rng([self.config.seed, 1])
+        # The compiled loop last used, with what it was for: params by identity (they are frozen), so a tick does
+        # not key the process's cache by the parameters' values (9-18 us) unless they were replaced.
+        self._last_compiled: tuple[QuadParams, float, int, bool, CompiledRK4] | None = None
 
     def step(self, u: ArrayLike, duration: float) -> NDArray[np.float64]:
         """Advance ``duration`` seconds holding ``u`` (clipped to the limits); returns the state."""
         if not (math.isfinite(duration) and duration > 0):
             raise SimulationError(f"step duration {duration!r} must be finite and > 0 s")
         u_held = np.clip(np.asarray(u, dtype=np.float64), self.params.u_min, self.params.u_max)
-        n_sub = max(1, round(duration / self.config.dt_internal))
-        h = duration / n_sub
+        h, n_sub = self._substeps(duration)
         disturbance = self._draw_disturbance()
         s = self._integrate(self.state, u_held, h, n_sub, disturbance)
         if not np.all(np.isfinite(s)):
@@ -170,11 +177,20 @@ class Simulator:
     def prepare(self, duration: float) -> None:
         """Build the compiled loop for steps of ``duration`` s now, so that the first such step does not pay for it
         (30-60 ms on the project's 2-core machine, and CasADi's import the first time in a process)."""
+        self._compiled(*self._substeps(duration), _disturbed(self.config))
+
+    def _substeps(self, duration: float) -> tuple[float, int]:
+        """The RK4 step h and the number of them in ``duration`` (about ``dt_internal`` each)."""
         n_sub = max(1, round(duration / self.config.dt_internal))
-        c = self.config
-        compiled_rk4(
-            self.params, duration / n_sub, n_sub, not (c.disturbance_std_linear == c.disturbance_std_angular == 0.0)
-        )
+        return duration / n_sub, n_sub
+
+    def _compiled(self, h: float, n_sub: int, with_disturbance: bool) -> CompiledRK4:
+        last = self._last_compiled
+        if last is not None and last[0] is self.params and last[1:4] == (h, n_sub, with_disturbance):
+            return last[4]
+        built = compiled_rk4(self.params, h, n_sub, with_disturbance)
+        self._last_compiled = (self.params, h, n_sub, with_disturbance, built)
+        return built
 
     def _integrate(
         self, s: NDArray[np.float64], u: NDArray[np.float64], h: float, n_sub: int, d: NDArray[np.float64] | None
@@ -186,7 +202,7 @@ class Simulator:
         floats (:meth:`_integrate_floats`), which handle both; so the result is the float loop's either way.
         """
         d_list = None if d is None else np.asarray(d, dtype=np.float64).tolist()
-        end, lowest = compiled_rk4(self.params, h, n_sub, d_list is not None).tick(s.tolist(), u.tolist(), d_list)
+        end, lowest = self._compiled(h, n_sub, d_list is not None).tick(s.tolist(), u.tolist(), d_list)
         if np.isfinite(end).all() and not (self.config.ground and lowest <= 0.0):
             return end
         return self._integrate_floats(s, u, h, n_sub, d)
@@ -243,6 +259,10 @@ class Plant(Protocol):
     time: float
 
     def step(self, u: ArrayLike, duration: float) -> NDArray[np.float64]: ...
+
+    def prepare(self, duration: float) -> None:
+        """Whatever steps of ``duration`` s need built, built now (the node calls it before tick 0 and when its
+        parameters change), so that no step pays for it."""
 
     def measure(self) -> NDArray[np.float64]: ...
 
